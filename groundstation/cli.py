@@ -1,0 +1,110 @@
+"""The ``groundstation`` command. Only finished subcommands are listed."""
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from groundstation import __version__
+from groundstation.errors import HookgraspError
+from groundstation.logging_setup import configure_logging
+from groundstation.mission_file import Mission, default_mission, load_mission
+from groundstation.model.dynamics import HookedQuadrotor
+
+log = logging.getLogger(__name__)
+
+EXCITATION_STEP = 1e-3
+"""Integration step of the model self-check [s]."""
+
+
+def _model_self_check(mission: Mission) -> list[str]:
+    """Check the model the mission will fly with; return the report lines.
+
+    Hover at the start pose must be an equilibrium before and after the grasp, and the drone
+    and hook forms (eqs. 6 and 8) must agree under one second of excitation.
+    """
+    model = HookedQuadrotor()
+    xi = np.zeros(16)
+    xi[0:3] = mission.drone_start.position_m
+    xi[8] = mission.drone_start.yaw_rad
+    lines = []
+    for kappa, phase in ((1.0, "before grasp"), (0.0, "after grasp")):
+        load_mass = model.params.load_mass(kappa, mission.payload.mass_kg)
+        u = np.array([model.params.hover_thrust(load_mass), 0.0, 0.0, 0.0])
+        residual = np.max(np.abs(model.drone_derivative(xi, u, load_mass)))
+        lines.append(
+            f"hover {phase:12s} m_L = {load_mass:.3f} kg, F = {u[0]:.3f} N, |ξ̇| = {residual:.1e}"
+        )
+        if residual > 1e-9:
+            raise HookgraspError(f"hover {phase} is not an equilibrium (|ξ̇| = {residual:.2e})")
+    load_mass = model.params.load_mass(0.0, mission.payload.mass_kg)
+    t = np.arange(0.0, 1.0, EXCITATION_STEP)
+    hover = model.params.hover_thrust(load_mass)
+    inputs = np.column_stack(
+        [
+            hover * (1 + 0.1 * np.sin(2 * np.pi * t)),
+            5e-4 * np.sin(2 * np.pi * 1.3 * t),
+            8e-4 * np.sin(2 * np.pi * 0.9 * t),
+            np.zeros_like(t),
+        ]
+    )
+    drone_form = model.simulate("drone", xi, inputs, load_mass, EXCITATION_STEP)
+    hook_form = model.simulate("hook", model.hook_state(xi), inputs, load_mass, EXCITATION_STEP)
+    gap = np.max(np.abs(model.hook_state(drone_form[-1])[0:3] - hook_form[-1, 0:3]))
+    lines.append(f"drone vs hook form after 1 s of excitation: {gap:.1e} m apart")
+    if gap > 1e-6:
+        raise HookgraspError(f"the two model forms disagree by {gap:.2e} m")
+    return lines
+
+
+def _check(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission) if args.mission else default_mission()
+    print(mission.summary())
+    print()
+    print("model")
+    for line in _model_self_check(mission):
+        print(f"  {line}")
+    print()
+    print("ok: the mission file is valid and the model is consistent")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="groundstation",
+        description="Ground station for hook-based aerial grasping from a moving platform.",
+    )
+    parser.add_argument("--version", action="version", version=f"hookgrasp {__version__}")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more log output (-v, -vv)"
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    check = commands.add_parser(
+        "check",
+        help="validate a mission file and self-check the dynamics model it flies with",
+        description=(
+            "Parse a mission file (default: the paper's rough-terrain scenario), print the "
+            "task, and check the quadrotor-hook model: hover is an equilibrium before and "
+            "after the grasp, and the drone and hook forms of the equations agree."
+        ),
+    )
+    check.add_argument("mission", nargs="?", type=Path, help="mission TOML file")
+    check.set_defaults(run=_check)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    configure_logging(args.verbose)
+    try:
+        return args.run(args)
+    except HookgraspError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,543 @@
+"""The mission: one grasping task as frozen dataclasses, each checked when it is built.
+
+One dataclass per table of the mission file (``groundstation/mission_file.py`` reads and
+writes the file). Field names are the file's keys, with the unit in the name (``speed_m_s``,
+``window_s``, ``yaw_rad``), so an error path such as ``grasp.window_s`` names both the key in
+the file and the attribute in the code. Every check lives in ``__post_init__``: a mission
+built in Python is held to the same rules as one read from a file, and every refusal is a
+:class:`~groundstation.errors.ConfigError` whose message starts with the dotted field path
+and says what kind of fault it is ("wrong type", "out of range", ...).
+
+Frames: positions are in the inertial (motion-capture) frame, z up, in metres; yaw is about
++z in radians. Defaults are the paper's (Sec. VI) unless a field says otherwise. Equation
+numbers follow the project's convention (DESIGN.md): grasp condition eq. 9, costs eq. 10,
+bounds eq. 11, relaxed complementarity eq. 14.
+"""
+
+import enum
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from groundstation.errors import ConfigError
+
+Hint = Callable[[float, float, float], str]
+"""Maps (value, lo, hi) of an out-of-range number to a guess at the mistake, or ""."""
+
+# ---------------------------------------------------------------------------------------
+# Value checks shared by every table: each converts, or says what was wrong.
+# ---------------------------------------------------------------------------------------
+
+
+def describe(value: object) -> str:
+    """Name a parsed TOML value's type for an error message, e.g. ``"string 'fast'"``."""
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, int | float):
+        return f"number {value!r}"
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, list | tuple):
+        return f"an array of {len(value)}"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _number(path: str, value: object) -> float:
+    """``value`` as a finite float; booleans, strings and tables are refused."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{path}: wrong type: expected a number, got {describe(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ConfigError(f"{path}: out of range: the number is too large") from None
+    if not math.isfinite(number):
+        raise ConfigError(f"{path}: out of range: must be finite, got {number}")
+    return number
+
+
+def _real(
+    path: str,
+    value: object,
+    lo: float,
+    hi: float,
+    unit: str,
+    *,
+    lo_open: bool = False,
+    hint: Hint | None = None,
+) -> float:
+    """A finite number in [lo, hi] (in (lo, hi] with ``lo_open``); ``hint`` guesses why not."""
+    number = _number(path, value)
+    if lo <= number <= hi and not (lo_open and number == lo):
+        return number
+    guess = hint(number, lo, hi) if hint is not None else ""
+    interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    raise ConfigError(
+        f"{path}: out of range: {number:g} is outside {interval} {unit}"
+        + (f"; {guess}" if guess else "")
+    )
+
+
+def _unit_hint(unit: str, per_base: float, base: str, *, always: bool = False) -> Hint:
+    """Hint "<unit>?" for a value too large, when value/per_base fits (or ``always``)."""
+
+    def hint(value: float, lo: float, hi: float) -> str:
+        if value > hi and (always or lo < value / per_base <= hi):
+            return f"{unit}? {value:g} {unit} is {value / per_base:.4g} {base}"
+        return ""
+
+    return hint
+
+
+_KMH = _unit_hint("km/h", 3.6, "m/s", always=True)
+_GRAMS = _unit_hint("g", 1000.0, "kg")
+_CM = _unit_hint("cm", 100.0, "m")
+_MS = _unit_hint("ms", 1000.0, "s")
+
+
+def _degrees(value: float, lo: float, hi: float) -> str:
+    return f"degrees? {value:g}° is {math.radians(value):.6g} rad"
+
+
+def _integer(path: str, value: object, lo: int, hi: int) -> int:
+    """An integer in [lo, hi]; floats such as ``6.0`` are refused as the wrong type."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"{path}: wrong type: expected an integer, got {describe(value)}")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{path}: out of range: {value} is outside [{lo}, {hi}]")
+    return value
+
+
+def _string(path: str, value: object, *, allow_empty: bool = False) -> str:
+    if not isinstance(value, str):
+        raise ConfigError(f"{path}: wrong type: expected a string, got {describe(value)}")
+    if not allow_empty and not value.strip():
+        raise ConfigError(f"{path}: out of range: must not be empty")
+    return value
+
+
+def _vector(path: str, value: object, length: int) -> tuple[float, ...]:
+    """``length`` finite numbers as a tuple; the message says what came instead."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
+        raise ConfigError(
+            f"{path}: wrong type: expected an array of {length} numbers, got {describe(value)}"
+        )
+    if len(value) != length:
+        raise ConfigError(f"{path}: wrong length: expected {length} numbers, got {len(value)}")
+    return tuple(_number(f"{path}[{i}]", item) for i, item in enumerate(value))
+
+
+def _weights(path: str, value: object, length: int, *, positive: bool = False) -> tuple:
+    """Diagonal entries of a weight matrix: ``length`` non-negative (or positive) numbers."""
+    weights = _vector(path, value, length)
+    for i, weight in enumerate(weights):
+        if weight < 0 or (positive and weight == 0):
+            need = "positive" if positive else "non-negative"
+            raise ConfigError(f"{path}[{i}]: out of range: weight must be {need}, got {weight:g}")
+    return weights
+
+
+def _yaw(path: str, value: object) -> float:
+    """A yaw angle in [−2π, 2π] rad; beyond that it was most likely written in degrees."""
+    return _real(path, value, -2 * math.pi, 2 * math.pi, "rad (±2π)", hint=_degrees)
+
+
+def _choice(path: str, value: object, kind: type[enum.Enum]) -> enum.Enum:
+    """An enum member from itself or its string value; the error lists the valid ones."""
+    if isinstance(value, kind):
+        return value
+    valid = ", ".join(f'"{member.value}"' for member in kind)
+    if not isinstance(value, str):
+        raise ConfigError(f"{path}: wrong type: expected one of {valid}, got {describe(value)}")
+    try:
+        return kind(value)
+    except ValueError:
+        raise ConfigError(f"{path}: unknown value {value!r}; valid values: {valid}") from None
+
+
+def _check(spec: object, name: str, checker: Callable, *args, **kwargs) -> None:
+    """Run ``checker`` on field ``name`` of a frozen spec and store the converted value.
+
+    The error path is ``<spec.SECTION>.<name>``, e.g. ``grasp.zeta``.
+    """
+    path = f"{spec.SECTION}.{name}"  # type: ignore[attr-defined]
+    object.__setattr__(spec, name, checker(path, getattr(spec, name), *args, **kwargs))
+
+
+# ---------------------------------------------------------------------------------------
+# The tables of a mission.
+# ---------------------------------------------------------------------------------------
+
+
+class PathKind(enum.Enum):
+    """Where the UGV's reference path comes from."""
+
+    PAPERCLIP = "paperclip"
+    """The lab's paperclip: straights x = ±0.8 m for |y| ≤ 0.7 m joined by semicircles of
+    radius 0.8 m about (0, ±0.7) m, perimeter ≈ 7.83 m (lab §6; the paper's paperclip figure)."""
+    POINTS = "points"
+    """A closed path through ``UgvSpec.path_points_m``."""
+
+
+class TerrainKind(enum.Enum):
+    """The ground under the UGV."""
+
+    FLAT = "flat"
+    ROUGH = "rough"
+    """Revealed part by part while the UGV drives (paper Sec. VI-B)."""
+
+
+def _path_points(path: str, value: object) -> tuple[tuple[float, float], ...]:
+    """A closed path: ≥ 4 finite (x, y) points and no zero-length segment; () for none."""
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
+        raise ConfigError(
+            f"{path}: wrong type: expected an array of [x, y] points, got {describe(value)}"
+        )
+    points = tuple(_vector(f"{path}[{i}]", point, 2) for i, point in enumerate(value))
+    if points and len(points) < 4:
+        raise ConfigError(
+            f"{path}: wrong length: a closed path needs at least 4 points, got {len(points)}"
+        )
+    for i, point in enumerate(points):
+        if point == points[(i + 1) % len(points)]:
+            what = f"points {i} and {i + 1} coincide"
+            if i == len(points) - 1:
+                what = "the path closes by itself; do not repeat the first point at the end"
+            raise ConfigError(f"{path}: zero-length segment: {what}")
+    return points
+
+
+@dataclass(frozen=True)
+class UgvSpec:
+    """How the ground vehicle carrying the payload drives: table ``[ugv]``."""
+
+    SECTION: ClassVar[str] = "ugv"
+
+    speed_m_s: float
+    """Reference speed along the path [m/s], in (0, 3]; the paper drives 0.5–1.0 m/s."""
+    path: PathKind = PathKind.PAPERCLIP
+    """Reference path; a file that gives only ``path_points_m`` means ``POINTS``."""
+    path_points_m: tuple[tuple[float, float], ...] = ()
+    """Closed path as (x, y) points [m; inertial frame], at least 4, the last joined to the
+    first (do not repeat the first point); inside the arena. Empty for the paperclip."""
+    start_arc_length_m: float = 0.0
+    """Arc length along the path where the UGV starts [m], ≥ 0."""
+    payload_yaw_on_trailer_rad: float = 0.0
+    """Initial yaw of the payload relative to the trailer [rad], in [−2π, 2π]."""
+
+    def __post_init__(self) -> None:
+        _check(self, "speed_m_s", _real, 0.0, 3.0, "m/s", lo_open=True, hint=_KMH)
+        _check(self, "path", _choice, PathKind)
+        _check(self, "path_points_m", _path_points)
+        if self.path is PathKind.PAPERCLIP and self.path_points_m:
+            raise ConfigError('ugv.path_points_m: conflicts with path = "paperclip"; give one')
+        if self.path is PathKind.POINTS and not self.path_points_m:
+            raise ConfigError('ugv.path_points_m: missing required field (path = "points")')
+        _check(self, "start_arc_length_m", _real, 0.0, 1e4, "m")
+        _check(self, "payload_yaw_on_trailer_rad", _yaw)
+
+
+@dataclass(frozen=True)
+class TerrainSpec:
+    """The ground the UGV drives on: table ``[terrain]`` (rough terrain: paper Sec. VI-B)."""
+
+    SECTION: ClassVar[str] = "terrain"
+    ROUGH_KEYS: ClassVar[tuple[str, ...]] = (
+        "parts",
+        "height_range_m",
+        "grid_spacing_m",
+        "min_reveal_interval_s",
+        "seed",
+    )
+    """Keys a mission file may give only with ``kind = "rough"``."""
+
+    kind: TerrainKind = TerrainKind.FLAT
+    """Flat ground, or rough terrain revealed part by part."""
+    parts: int = 6
+    """Number of terrain parts revealed one after another (paper: 6)."""
+    height_range_m: tuple[float, float] = (0.0, 0.12)
+    """Range [lo, hi] of the random node heights [m], within [0, 0.5] (paper: [0, 0.12])."""
+    grid_spacing_m: float = 0.25
+    """Spacing of the uniform grid of height nodes, joined by flat facets [m] (paper: 0.25)."""
+    min_reveal_interval_s: float = 1.4
+    """Least time between two revealed parts [s]; the paper's worst-case replanning time."""
+    seed: int = 0
+    """Seed of the random heights, so that a rough mission is reproducible."""
+
+    def __post_init__(self) -> None:
+        _check(self, "kind", _choice, TerrainKind)
+        _check(self, "parts", _integer, 1, 100)
+        _check(self, "height_range_m", _vector, 2)
+        for i, height in enumerate(self.height_range_m):
+            _real(f"terrain.height_range_m[{i}]", height, 0.0, 0.5, "m", hint=_CM)
+        lo, hi = self.height_range_m
+        if lo > hi:
+            raise ConfigError(f"terrain.height_range_m: reversed: lo {lo:g} m > hi {hi:g} m")
+        _check(self, "grid_spacing_m", _real, 0.0, 5.0, "m", lo_open=True, hint=_CM)
+        _check(self, "min_reveal_interval_s", _real, 0.0, 60.0, "s")
+        _check(self, "seed", _integer, 0, 2**63 - 1)
+        if self.kind is TerrainKind.FLAT:
+            for name in self.ROUGH_KEYS:
+                if getattr(self, name) != getattr(TerrainSpec, name):
+                    raise ConfigError(
+                        f'terrain.{name}: only used with kind = "rough", but kind is "flat"'
+                    )
+
+
+MAX_DURATION_S = 120.0
+"""Longest accepted mission [s]: far beyond the paper's 17 s, well inside one battery."""
+
+
+@dataclass(frozen=True)
+class GraspSpec:
+    """When the grasp happens and how hard: table ``[grasp]`` (paper Sec. III-B)."""
+
+    SECTION: ClassVar[str] = "grasp"
+
+    window_s: tuple[float, float]
+    """Grasp time window [T̲_g, T̄_g] [s], measured from the start of the trajectory."""
+    duration_s: float
+    """Duration T_f of the whole trajectory [s]; 0 < T̲_g ≤ T̄_g < T_f (Sec. III-B)."""
+    zeta: float
+    """Relative-velocity factor ζ > 0 of the grasp condition, eq. (9) [-]: the hook meets
+    the payload at its velocity plus ζ times it turned onto the payload's x axis."""
+
+    def __post_init__(self) -> None:
+        _check(self, "duration_s", _real, 0.0, MAX_DURATION_S, "s", lo_open=True, hint=_MS)
+        _check(self, "window_s", _vector, 2)
+        _check(self, "zeta", _real, 0.0, math.inf, "", lo_open=True)
+        (lo, hi), duration = self.window_s, self.duration_s
+        if lo > hi:
+            raise ConfigError(
+                f"grasp.window_s: reversed: start {lo:g} s is after end {hi:g} s; "
+                "write [T_g_lo, T_g_hi]"
+            )
+        if lo <= 0 or hi >= duration:
+            raise ConfigError(
+                f"grasp.window_s: window [{lo:g}, {hi:g}] s is not inside (0, duration_s) = "
+                f"(0, {duration:g}) s; need 0 < T_g_lo <= T_g_hi < T_f"
+            )
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """Where the payload is taken: table ``[target]`` (r_L,f and ψ_f of Phase 3)."""
+
+    SECTION: ClassVar[str] = "target"
+
+    position_m: tuple[float, float, float]
+    """Target r_L,f of the hook and payload [m; inertial frame]; inside the arena."""
+    yaw_rad: float
+    """Target yaw ψ_f of the drone [rad], in [−2π, 2π]."""
+
+    def __post_init__(self) -> None:
+        _check(self, "position_m", _vector, 3)
+        _check(self, "yaw_rad", _yaw)
+
+
+@dataclass(frozen=True)
+class PayloadSpec:
+    """The payload riding on the trailer: table ``[payload]``."""
+
+    SECTION: ClassVar[str] = "payload"
+
+    mass_kg: float
+    """Payload mass m_load [kg], in (0, 0.5]; the paper's is 0.1 (lab §3.1 lists 0.07–0.1)."""
+
+    def __post_init__(self) -> None:
+        _check(self, "mass_kg", _real, 0.0, 0.5, "kg", lo_open=True, hint=_GRAMS)
+
+
+@dataclass(frozen=True)
+class DroneStartSpec:
+    """Where the drone hovers when the mission begins: table ``[drone_start]``."""
+
+    SECTION: ClassVar[str] = "drone_start"
+
+    position_m: tuple[float, float, float]
+    """Drone CoM [m; inertial frame] (the hook hangs a rod length below); inside the arena."""
+    yaw_rad: float = 0.0
+    """Drone yaw [rad], in [−2π, 2π]."""
+
+    def __post_init__(self) -> None:
+        _check(self, "position_m", _vector, 3)
+        _check(self, "yaw_rad", _yaw)
+
+
+_FAR_M = 20.0
+"""A coordinate beyond this [m] is no lab's: the arena check then suggests mm or cm."""
+
+
+@dataclass(frozen=True)
+class ArenaSpec:
+    """The box the planner may fly in (position part of ξ̃_d,min/max, eq. 11): ``[arena]``."""
+
+    SECTION: ClassVar[str] = "arena"
+
+    min_m: tuple[float, float, float] = (-2.5, -2.5, 0.05)
+    """Lower corner [m; inertial frame]."""
+    max_m: tuple[float, float, float] = (2.5, 2.5, 2.2)
+    """Upper corner [m; inertial frame]; above ``min_m`` on every axis."""
+
+    def __post_init__(self) -> None:
+        _check(self, "min_m", _vector, 3)
+        _check(self, "max_m", _vector, 3)
+        for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
+            if not lo < hi:
+                raise ConfigError(
+                    f"arena.max_m: out of range: on axis {axis} max {hi:g} m is not above "
+                    f"min {lo:g} m"
+                )
+
+    def contains(self, point: Sequence[float]) -> bool:
+        """Whether ``point`` (x, y[, z]) [m] lies in the box, bounds included."""
+        return all(lo <= p <= hi for p, lo, hi in zip(point, self.min_m, self.max_m, strict=False))
+
+    def check_inside(self, path: str, point: Sequence[float]) -> None:
+        """Raise a :class:`ConfigError` naming ``path`` unless ``point`` is in the box."""
+        if self.contains(point):
+            return
+        axis = next(i for i, p in enumerate(point) if not self.min_m[i] <= p <= self.max_m[i])
+        scaled = [("millimetres", 1e3), ("centimetres", 1e2)]
+        guess = [unit for unit, k in scaled if self.contains([p / k for p in point])]
+        if max(abs(p) for p in point) < _FAR_M:
+            guess = []
+        raise ConfigError(
+            f"{path}: out of range: ({', '.join(f'{p:g}' for p in point)}) m lies outside the "
+            f"arena: {'xyz'[axis]} = {point[axis]:g} m is not in "
+            f"[{self.min_m[axis]:g}, {self.max_m[axis]:g}] m" + (f"; {guess[0]}?" if guess else "")
+        )
+
+
+PAPER_PLANNER_STATE_WEIGHTS = (1, 1, 1, 0.1, 0.1, 0.1, 0, 0, 3, 0.5, 0.5, 0.5, 0, 0, 1, 1)
+"""diag W_Q = diag(I3, 0.1 I3, 0_2, 3, 0.5 I3, 0_2, I2) over ξ̃ (eq. 8) (paper Sec. VI-A)."""
+PAPER_CONTROLLER_STATE_WEIGHTS = (10, 10, 10, 1, 1, 10, 0.1, 0.1, 0.1, 1, 1, 1, 0.1, 0.1, 0.1, 0.1)
+"""diag 𝒲_Q = 𝒲_F = diag(10 I3, I2, 10, 0.1 I3, I3, 0.1 I4) over ξ (eq. 6) (Sec. VI-A)."""
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """Trajectory-optimisation settings: table ``[planner]`` (defaults: paper Sec. VI-A)."""
+
+    SECTION: ClassVar[str] = "planner"
+
+    step_s: float = 0.05
+    """Sampling time h of the RK4 multiple-shooting grid [s]."""
+    delay_steps: int = 10
+    """Delay T_d [steps of h] with which Phase 1 follows the payload."""
+    state_weights: tuple[float, ...] = PAPER_PLANNER_STATE_WEIGHTS
+    """16 diagonal entries of W_Q over ξ̃ = [r_L, ṙ_L, λ, ω, α, β, α̇, β̇] (eq. 10), ≥ 0."""
+    input_weights: tuple[float, ...] = (20, 20, 20, 20)
+    """4 diagonal entries of W_R over u = [F, τ_x, τ_y, τ_z] (eq. 10), ≥ 0."""
+    slack_max: float = 1e-3
+    """Bound ν_max of the complementarity slack, eq. (14), in [0, 0.01] [units of f_gr]."""
+
+    def __post_init__(self) -> None:
+        _check(self, "step_s", _real, 0.0, 1.0, "s", lo_open=True, hint=_MS)
+        _check(self, "delay_steps", _integer, 0, 10_000)
+        _check(self, "state_weights", _weights, 16)
+        _check(self, "input_weights", _weights, 4)
+        _check(self, "slack_max", _real, 0.0, 0.01, "")
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """LTV-LQR tracking-controller settings: table ``[controller]`` (paper Sec. VI-A)."""
+
+    SECTION: ClassVar[str] = "controller"
+
+    state_weights: tuple[float, ...] = PAPER_CONTROLLER_STATE_WEIGHTS
+    """16 diagonal entries of 𝒲_Q over ξ = [r, ṙ, λ, ω, α, β, α̇, β̇] (eq. 6), ≥ 0."""
+    terminal_weights: tuple[float, ...] = PAPER_CONTROLLER_STATE_WEIGHTS
+    """16 diagonal entries of the terminal weight 𝒲_F of the Riccati recursion, ≥ 0."""
+    input_weights: tuple[float, ...] = (5, 40, 40, 40)
+    """4 diagonal entries of 𝒲_R over u = [F, τ]; positive, since Riccati needs 𝒲_R ≻ 0."""
+    rate_hz: float = 500.0
+    """Rate at which the onboard controller applies the gains [Hz] (lab §10.1)."""
+
+    def __post_init__(self) -> None:
+        _check(self, "state_weights", _weights, 16)
+        _check(self, "terminal_weights", _weights, 16)
+        _check(self, "input_weights", _weights, 4, positive=True)
+        _check(self, "rate_hz", _real, 0.0, 1000.0, "Hz", lo_open=True)
+
+
+@dataclass(frozen=True)
+class Mission:
+    """One grasping task: what the UGV does, when to grasp, where to take the payload.
+
+    Built by :func:`groundstation.mission_file.load_mission` from a file, or directly in
+    Python; either way every table is checked, and so is how they fit together: the drone
+    start, the target and a path given as points lie in the arena, and the planner step fits
+    before the window opens and between its end and ``duration_s``.
+    """
+
+    name: str
+    """Short name of the mission."""
+    ugv: UgvSpec
+    grasp: GraspSpec
+    target: TargetSpec
+    payload: PayloadSpec
+    drone_start: DroneStartSpec
+    description: str = ""
+    """Free text: what the mission is and where its numbers come from."""
+    terrain: TerrainSpec = field(default_factory=TerrainSpec)
+    arena: ArenaSpec = field(default_factory=ArenaSpec)
+    planner: PlannerSpec = field(default_factory=PlannerSpec)
+    controller: ControllerSpec = field(default_factory=ControllerSpec)
+
+    def __post_init__(self) -> None:
+        _string("name", self.name)
+        _string("description", self.description, allow_empty=True)
+        self.arena.check_inside("drone_start.position_m", self.drone_start.position_m)
+        self.arena.check_inside("target.position_m", self.target.position_m)
+        for i, point in enumerate(self.ugv.path_points_m):
+            self.arena.check_inside(f"ugv.path_points_m[{i}]", point)
+        step, (lo, hi) = self.planner.step_s, self.grasp.window_s
+        if step > lo or step > self.grasp.duration_s - hi:
+            raise ConfigError(
+                f"planner.step_s: out of range: the step {step:g} s must fit before the window "
+                f"opens ({lo:g} s) and between its end and duration_s "
+                f"({self.grasp.duration_s - hi:g} s)"
+            )
+
+    def summary(self) -> str:
+        """A few aligned lines describing the mission for a person, units included."""
+        ugv, grasp, terrain, start = self.ugv, self.grasp, self.terrain, self.drone_start
+        path = f"{len(ugv.path_points_m)}-point path" if ugv.path_points_m else "paperclip"
+        ground = "flat"
+        if terrain.kind is TerrainKind.ROUGH:
+            lo, hi = terrain.height_range_m
+            ground = (
+                f"rough, {terrain.parts} parts, heights {lo:g}–{hi:g} m on a "
+                f"{terrain.grid_spacing_m:g} m grid, ≥ {terrain.min_reveal_interval_s:g} s "
+                f"apart, seed {terrain.seed}"
+            )
+        arena = zip(self.arena.min_m, self.arena.max_m, strict=True)
+        rows = {
+            "mission": self.name,
+            "ugv": f"{path} at {ugv.speed_m_s:g} m/s from s = {ugv.start_arc_length_m:g} m, "
+            f"payload yaw on trailer {_angle(ugv.payload_yaw_on_trailer_rad)}",
+            "terrain": ground,
+            "payload": f"{self.payload.mass_kg:g} kg",
+            "grasp": f"window {grasp.window_s[0]:g}–{grasp.window_s[1]:g} s of "
+            f"T_f = {grasp.duration_s:g} s, ζ = {grasp.zeta:g}",
+            "drone start": f"{_point(start.position_m)}, yaw {_angle(start.yaw_rad)}",
+            "target": f"{_point(self.target.position_m)}, yaw {_angle(self.target.yaw_rad)}",
+            "arena": " × ".join(f"[{lo:g}, {hi:g}]" for lo, hi in arena) + " m",
+            "planner": f"h = {self.planner.step_s:g} s, T_d = {self.planner.delay_steps} "
+            f"steps, ν_max = {self.planner.slack_max:g}",
+            "controller": f"LTV-LQR at {self.controller.rate_hz:g} Hz",
+        }
+        width = max(len(label) for label in rows)
+        return "\n".join(f"{label:<{width}}  {text}" for label, text in rows.items())
+
+
+def _angle(rad: float) -> str:
+    return f"{rad:.4g} rad ({math.degrees(rad):.4g}°)"
+
+
+def _point(values: Sequence[float]) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in values) + ") m"

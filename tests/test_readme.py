@@ -1,0 +1,71 @@
+"""The README's two commands: CI runs the second, this file runs the first one's job."""
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def readme_commands() -> list[str]:
+    """The lines of the README's first code block: the main-job and test commands."""
+    text = (ROOT / "README.md").read_text()
+    block = re.search(r"```bash\n(.*?)```", text, re.DOTALL)
+    if block is None:
+        raise AssertionError("README.md must open with a bash block of two commands")
+    return [line for line in block.group(1).splitlines() if line.strip()]
+
+
+def test_readme_opens_with_two_commands():
+    text = (ROOT / "README.md").read_text()
+    assert text.index("```bash") < 40, "the commands must come first"
+    commands = readme_commands()
+    assert len(commands) == 2
+    assert all(command.startswith("python3 -m venv .venv") for command in commands)
+
+
+def test_ci_runs_exactly_the_readme_test_command():
+    ci_lines = (ROOT / ".ci" / "run").read_text().splitlines()
+    assert readme_commands()[1] in ci_lines
+
+
+def _job_of(command: str) -> list[str]:
+    """The part after the set-up, with the venv's scripts taken from this interpreter."""
+    job = command.split("&&")[-1].split()
+    executable = Path(job[0]).name
+    return [str(Path(sys.executable).parent / executable), *job[1:]]
+
+
+def test_main_job_runs():
+    result = subprocess.run(
+        _job_of(readme_commands()[0]), capture_output=True, text=True, timeout=300, cwd=ROOT
+    )
+    assert result.returncode == 0, result.stderr
+    assert "rough" in result.stdout.lower()
+    assert "ok:" in result.stdout
+
+
+@pytest.mark.slow
+def test_main_command_on_a_fresh_clone(tmp_path):
+    """The whole first command, set-up included, in a clean clone of the committed tree."""
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+    clone = tmp_path / "clone"
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+    env = {key: value for key, value in os.environ.items() if key != "VIRTUAL_ENV"}
+    result = subprocess.run(
+        readme_commands()[0],
+        shell=True,
+        cwd=clone,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        env=env,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "ok:" in result.stdout
