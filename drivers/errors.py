@@ -1,0 +1,22 @@
+"""The drivers' error hierarchy.
+
+``drivers`` may not import ``groundstation`` (see DESIGN.md), so its errors live here. Each
+derives from :class:`DriverError` and from the builtin it refines, so callers may catch
+either.
+"""
+
+
+class DriverError(Exception):
+    """Base class of every error the drivers raise on purpose."""
+
+
+class ProtocolError(DriverError, ValueError):
+    """Bytes, or the fields of a wire-format object, that break the format's rules.
+
+    Raised by every decoder for malformed input (wrong magic, bad CRC, truncation, …) and by
+    the constructors of wire-format objects whose fields could not be encoded.
+    """
+
+
+class InputError(DriverError, ValueError):
+    """An array or option given to a drivers function has the wrong shape or value."""

@@ -1,0 +1,7 @@
+"""Wire formats, pure functions of bytes shared by the real drivers and the fakes.
+
+- :mod:`.spline`: quantized uniform B-splines, the curve type of the bundle;
+- :mod:`.bundle`: the mission bundle (reference, gains, masses, times; CRC-checked);
+- :mod:`.gains`: compression of sampled gain schedules and references, and its error;
+- :mod:`.chunking`: chunked, acknowledged, verified transfer over CRTP or MAVLink TUNNEL.
+"""

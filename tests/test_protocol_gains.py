@@ -1,0 +1,97 @@
+"""Compression of sampled curves into bundle splines: sample rule, guards, error bound."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drivers.errors import InputError
+from drivers.protocol.gains import (
+    compress_gains,
+    compress_reference,
+    compression_error,
+    fit_spline,
+    gain_compression_error,
+    segment_samples,
+)
+
+
+def test_samples_at_a_break_split_into_left_and_right_limits():
+    times = np.array([0.0, 0.5, 1.0, 1.0, 1.5, 2.0, 2.5, 3.0])
+    groups = segment_samples(times, [0.0, 1.0, 2.0, 3.0])
+    assert [g.tolist() for g in groups] == [[0, 1, 2], [3, 4, 5], [5, 6, 7]]
+
+
+def test_a_step_at_the_grasp_is_kept_exactly_on_both_sides():
+    left = np.linspace(0.0, 1.0, 21)
+    right = np.linspace(1.0, 2.0, 21)
+    times = np.concatenate([left, right])
+    values = np.concatenate([np.sin(left), 5.0 + np.cos(right)])[:, None]
+    spline = fit_spline(times, values, [0.0, 1.0, 2.0], tolerance=1e-4)
+    error = compression_error(spline, times, values)
+    assert error.max_abs <= 1e-4
+    assert spline.evaluate(1.0)[0] == pytest.approx(5.0 + np.cos(1.0), abs=1e-4)
+    assert spline.evaluate(1.0, segment=0)[0] == pytest.approx(np.sin(1.0), abs=1e-4)
+
+
+def test_constant_and_zero_entries_are_guarded():
+    times = np.linspace(0.0, 4.0, 81)
+    gains = np.zeros((times.size, 4, 16))
+    gains[:, 0, 2] = 4.3746  # constant: K_max = K_min
+    gains[:, 1, 1] = -0.9 + 0.1 * np.sin(times)
+    spline = compress_gains(times, gains, [0.0, 4.0], relative_tolerance=1e-3)
+    assert np.all(np.isfinite(spline.coefficients()))
+    assert np.count_nonzero(spline.scales) == 1
+    k = spline.evaluate(times).reshape(-1, 4, 16)
+    np.testing.assert_allclose(k[:, 0, 2], np.float32(4.3746))
+    np.testing.assert_array_equal(k[:, 3, :], 0.0)
+    error = gain_compression_error(spline, times, gains)
+    assert error.relative <= 1e-3
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    degree=st.sampled_from((1, 3)),
+    tolerance=st.sampled_from((1e-2, 1e-3, 1e-4)),
+)
+def test_fit_meets_its_tolerance_on_smooth_samples(seed, degree, tolerance):
+    rng = np.random.default_rng(seed)
+    times = np.linspace(0.0, 5.0, 101)
+    frequencies = rng.uniform(0.05, 0.6, size=(1, 6))
+    values = np.sin(2 * np.pi * frequencies * times[:, None] + rng.uniform(0, 6, (1, 6)))
+    spline = fit_spline(times, values, [0.0, 5.0], tolerance, degree=degree)
+    # the fit meets the tolerance unless it ran out of pieces (then it interpolates)
+    assert compression_error(spline, times, values).max_abs <= tolerance * 1.01
+
+
+def test_compress_reference_scales_tolerance_per_channel():
+    times = np.linspace(0.0, 2.0, 41)
+    states = np.zeros((41, 16))
+    states[:, 0] = 3.0 * np.sin(times)
+    states[:, 12] = 0.01 * np.sin(3 * times)
+    inputs = np.column_stack([np.full(41, 6.5), np.zeros((41, 3))])
+    spline = compress_reference(times, states, inputs, [0.0, 2.0], relative_tolerance=1e-3)
+    error = compression_error(spline, times, np.hstack([states, inputs]))
+    assert error.per_channel[0] <= 3e-3
+    assert error.per_channel[12] <= 1e-5
+
+
+@pytest.mark.parametrize(
+    ("times", "values", "breaks", "message"),
+    [
+        ([0.0, 1.0], [[1.0]], [0.0, 1.0], "values"),
+        ([0.0, 2.0], [[1.0], [2.0]], [0.0, 1.0], "span"),
+        ([0.0, 0.5, 0.5, 1.0], [[1.0]] * 4, [0.0, 1.0], "repeat"),
+        ([0.0, 1.0], [[1.0], [np.nan]], [0.0, 1.0], "finite"),
+        ([0.0, 1.0], [[1.0], [2.0]], [1.0, 0.0], "increasing"),
+    ],
+)
+def test_bad_samples_raise_input_error(times, values, breaks, message):
+    with pytest.raises(InputError, match=message):
+        fit_spline(times, values, breaks, tolerance=1e-3)
+
+
+def test_gain_shape_is_checked():
+    with pytest.raises(InputError, match=r"\(3, 4, 16\)"):
+        compress_gains(np.linspace(0, 1, 3), np.zeros((3, 16, 4)), [0.0, 1.0])
