@@ -20,3 +20,10 @@ class ProtocolError(DriverError, ValueError):
 
 class InputError(DriverError, ValueError):
     """An array or option given to a drivers function has the wrong shape or value."""
+
+
+class LinkError(DriverError, ConnectionError):
+    """A link to a drone or a mocap server could not be opened, was lost, or refused a command.
+
+    The message says which link (URI or address) and why.
+    """
