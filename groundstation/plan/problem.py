@@ -1,0 +1,271 @@
+"""The grasping problem of paper Sec. III-B/C, on the planner's grid, apart from any solver.
+
+A :class:`GraspTask` says what is wanted (window, duration, target, weights, bounds); with a
+:class:`PayloadForecast` and the drone's current state it becomes a :class:`GraspProblem`:
+per-node references, weights and bounds of the OCP (15), ready to be transcribed.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from groundstation.checks import as_array
+from groundstation.errors import ConfigError
+from groundstation.mission_file import Mission
+from groundstation.model.params import AerialManipulator
+from groundstation.plan.forecast import PayloadForecast, grasp_targets
+
+
+@dataclass(frozen=True)
+class GraspTolerance:
+    """Scales of the grasp errors in the complementarity rows (see ``transcription``).
+
+    ν_max is a fraction of these: at the grasp node every position component is within
+    ν_max·position_m of the payload, and so on.
+    """
+
+    position_m: float = 0.01
+    yaw_rad: float = float(np.deg2rad(2.0))
+    velocity_m_s: float = 0.05
+
+
+@dataclass(frozen=True)
+class GraspTask:
+    """What the plan must do (paper Sec. III-B), in physical units.
+
+    Attributes
+    ----------
+    window_s, duration_s
+        Grasp window [T_g_lo, T_g_hi] and duration T_f [s], 0 < T_g_lo ≤ T_g_hi < T_f.
+    target_position_m, target_yaw_rad
+        Where the hook carries the payload, r_L,f [m] and ψ_f [rad].
+    zeta
+        Relative approach velocity factor ζ of eq. (9).
+    payload_mass_kg
+        m_load [kg].
+    step_s, delay_steps
+        Grid step h [s] and Phase 1 delay T_d [steps].
+    state_weights, input_weights
+        Diagonals of W_Q (16) and W_R (4) of eq. (10), the same in every phase.
+    slack_max
+        ν_max of eq. (14), as a fraction of the :class:`GraspTolerance` of each error.
+    arena_min_m, arena_max_m
+        Flying space for the hook position [m].
+    max_tilt_rad, max_rod_angle_rad
+        Bounds on roll and pitch, and on α and β [rad].
+    max_speed_m_s, max_body_rate_rad_s, max_rod_rate_rad_s, max_yaw_rad
+        Bounds on |ṙ_L|, |ω|, |α̇|, |β̇| and |ψ|. Every variable is bounded: besides being
+        safe, finite bounds keep HPIPM's interior point well conditioned (with infinite
+        ones its multipliers did not satisfy the QP's optimality conditions).
+    """
+
+    window_s: tuple[float, float]
+    duration_s: float
+    target_position_m: tuple[float, float, float]
+    target_yaw_rad: float
+    zeta: float
+    payload_mass_kg: float
+    step_s: float = 0.05
+    delay_steps: int = 10
+    state_weights: tuple[float, ...] = (1, 1, 1, 0.1, 0.1, 0.1, 0, 0, 3, 0.5, 0.5, 0.5, 0, 0, 1, 1)
+    input_weights: tuple[float, ...] = (20, 20, 20, 20)
+    slack_max: float = 1e-3
+    arena_min_m: tuple[float, float, float] = (-2.5, -2.5, 0.05)
+    arena_max_m: tuple[float, float, float] = (2.5, 2.5, 2.2)
+    max_tilt_rad: float = float(np.deg2rad(45.0))
+    max_rod_angle_rad: float = float(np.deg2rad(60.0))
+    max_speed_m_s: float = 5.0
+    max_body_rate_rad_s: float = 10.0
+    max_rod_rate_rad_s: float = 15.0
+    max_yaw_rad: float = float(4 * np.pi)
+    tolerance: GraspTolerance = field(default_factory=GraspTolerance)
+
+    def __post_init__(self) -> None:
+        lo, hi = self.window_s
+        if not 0 < lo <= hi < self.duration_s:
+            raise ConfigError(
+                f"grasp window {self.window_s} s must satisfy 0 < T_g_lo <= T_g_hi < T_f = "
+                f"{self.duration_s} s"
+            )
+        if len(self.state_weights) != 16 or len(self.input_weights) != 4:
+            raise ConfigError("weights: need 16 state and 4 input weights")
+        for name in ("zeta", "step_s", "slack_max", "payload_mass_kg"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_mission(cls, mission: Mission) -> "GraspTask":
+        return cls(
+            window_s=mission.grasp.window_s,
+            duration_s=mission.grasp.duration_s,
+            target_position_m=mission.target.position_m,
+            target_yaw_rad=mission.target.yaw_rad,
+            zeta=mission.grasp.zeta,
+            payload_mass_kg=mission.payload.mass_kg,
+            step_s=mission.planner.step_s,
+            delay_steps=mission.planner.delay_steps,
+            state_weights=mission.planner.state_weights,
+            input_weights=mission.planner.input_weights,
+            slack_max=mission.planner.slack_max,
+            arena_min_m=mission.arena.min_m,
+            arena_max_m=mission.arena.max_m,
+        )
+
+    def grid(self) -> tuple[int, int, int]:
+        """(N_g_lo, N_g_hi, N_f): window and duration rounded to the grid (Sec. III-C)."""
+        lo, hi = (round(t / self.step_s) for t in self.window_s)
+        return lo, hi, round(self.duration_s / self.step_s)
+
+
+@dataclass(frozen=True)
+class GraspProblem:
+    """The OCP (15) on the grid k = 0 … N, with everything indexed by node.
+
+    A replan after N_rp steps (paper Sec. III-C, end) is the same problem on the shrunk
+    horizon N_f − N_rp with the window moved N_rp nodes earlier; it keeps the structural
+    horizon N of the first plan and holds the nodes past its own end at the terminal hover
+    (an exact equilibrium, so those stages cost nothing and change nothing). One
+    transcription, and one compiled solver, then serves every replan.
+
+    Attributes
+    ----------
+    task
+        The task it came from.
+    window
+        (N_g_lo, N_g_hi): nodes where ε may be non-zero.
+    horizon
+        N, the number of steps of the structure.
+    active_horizon
+        The node where the terminal condition applies (N_f − N_rp); nodes after it hover.
+    elapsed_steps
+        N_rp, the steps flown since the first plan's start.
+    initial_state, initial_kappa
+        ξ̃(0) (16) [hook form] and κ(0).
+    state_reference
+        (N, 16) ξ̃_r^i(k) of the phase node k belongs to.
+    input_reference
+        (N, 4) u_r(k) = [(m + m_L) g, 0, 0, 0] with m_L of that phase.
+    grasp_position, grasp_velocity, grasp_yaw
+        (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9).
+    terminal_state
+        ξ̃_d,f (16): hook at rest at the target, level, rod hanging.
+    """
+
+    task: GraspTask
+    params: AerialManipulator
+    window: tuple[int, int]
+    horizon: int
+    active_horizon: int
+    elapsed_steps: int
+    initial_state: np.ndarray
+    initial_kappa: float
+    state_reference: np.ndarray
+    input_reference: np.ndarray
+    grasp_position: np.ndarray
+    grasp_velocity: np.ndarray
+    grasp_yaw: np.ndarray
+    terminal_state: np.ndarray
+
+    @property
+    def step(self) -> float:
+        return self.task.step_s
+
+    @property
+    def hover_input(self) -> np.ndarray:
+        """u that holds the loaded hook still at the target: the tail's input."""
+        loaded = self.params.hook.hook_mass + self.task.payload_mass_kg
+        return np.array([self.params.hover_thrust(loaded), 0.0, 0.0, 0.0])
+
+
+def build_problem(
+    task: GraspTask,
+    forecast: PayloadForecast,
+    initial_state,
+    params: AerialManipulator | None = None,
+    elapsed_steps: int = 0,
+) -> GraspProblem:
+    """Assemble the per-node data of the OCP (15); raise :class:`ConfigError` if malformed.
+
+    Parameters
+    ----------
+    initial_state
+        ξ̃ at the plan's start (eq. 7), in the hook form.
+    forecast
+        The payload's motion from the plan's start on, on the task's grid, covering the
+        remaining duration.
+    elapsed_steps
+        N_rp for a replan (Sec. III-C): the window and duration shrink by that many steps.
+    """
+    params = params or AerialManipulator()
+    lo, hi, horizon = task.grid()
+    if not 0 < lo <= hi < horizon:
+        raise ConfigError(
+            f"grasp window {task.window_s} s must lie inside (0, {task.duration_s}) s "
+            f"(on the grid: nodes {lo}..{hi} of {horizon})"
+        )
+    lo, hi = max(lo - elapsed_steps, 1), hi - elapsed_steps
+    active = horizon - elapsed_steps
+    if hi < 1:
+        raise ConfigError(f"the grasp window closed {-hi * task.step_s:.2f} s ago; nothing to plan")
+    if abs(forecast.step - task.step_s) > 1e-9 or len(forecast.times) < active + 1:
+        raise ConfigError(
+            f"forecast: need {active + 1} points spaced {task.step_s} s, got "
+            f"{len(forecast.times)} spaced {forecast.step:.4g} s"
+        )
+    x0 = as_array("initial_state", initial_state, (16,))
+    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta)
+    position = _hold_last(forecast.position[: active + 1], horizon + 1)
+    grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
+    grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
+
+    reference = np.zeros((horizon, 16))
+    nodes = np.arange(horizon)
+    delayed = np.clip(nodes - task.delay_steps, 0, None)
+    phase1, phase2 = nodes < lo, (nodes >= lo) & (nodes < hi)
+    phase3 = nodes >= hi
+    reference[phase1, 0:3] = position[delayed[phase1]]
+    reference[phase1, 8] = grasp_yaw[delayed[phase1]]
+    reference[phase2, 0:3] = position[nodes[phase2]]
+    reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
+    reference[phase2, 8] = grasp_yaw[nodes[phase2]]
+    target_yaw = _unwrap_near(np.array([task.target_yaw_rad]), grasp_yaw[hi])[0]
+    reference[phase3, 0:3] = task.target_position_m
+    reference[phase3, 8] = target_yaw
+
+    hook = params.hook.hook_mass
+    input_reference = np.zeros((horizon, 4))
+    input_reference[:, 0] = params.hover_thrust(hook)
+    input_reference[phase3, 0] = params.hover_thrust(hook + task.payload_mass_kg)
+
+    terminal = np.zeros(16)
+    terminal[0:3] = task.target_position_m
+    terminal[8] = target_yaw
+    return GraspProblem(
+        task=task,
+        params=params,
+        window=(lo, hi),
+        horizon=horizon,
+        active_horizon=active,
+        elapsed_steps=elapsed_steps,
+        initial_state=x0,
+        initial_kappa=1.0,
+        state_reference=reference,
+        input_reference=input_reference,
+        grasp_position=position,
+        grasp_velocity=grasp_velocity,
+        grasp_yaw=grasp_yaw,
+        terminal_state=terminal,
+    )
+
+
+def _hold_last(values: np.ndarray, count: int) -> np.ndarray:
+    """``values`` extended to ``count`` rows by repeating the last one."""
+    extra = count - len(values)
+    return values if extra <= 0 else np.concatenate([values, np.repeat(values[-1:], extra, 0)])
+
+
+def _unwrap_near(angles: np.ndarray, anchor: float) -> np.ndarray:
+    """Unwrap ``angles`` and shift them by whole turns so the first lies within π of anchor."""
+    unwrapped = np.unwrap(angles)
+    turns = np.round((anchor - unwrapped[0]) / (2 * np.pi))
+    return unwrapped + 2 * np.pi * turns

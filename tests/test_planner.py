@@ -1,0 +1,101 @@
+"""The planner: one grasp in the window, SQP against IPOPT, infeasible tasks, replanning."""
+
+import numpy as np
+import pytest
+from plan_fixtures import circle_forecast, hook_start, short_task, straight_forecast
+
+from groundstation.errors import ConfigError
+from groundstation.plan.forecast import wrap_angle
+from groundstation.plan.planner import GraspPlanner
+from groundstation.plan.solve import PlanStatus
+from groundstation.plan.transcription import EPSILON, KAPPA
+
+
+@pytest.fixture(scope="module")
+def planner() -> GraspPlanner:
+    return GraspPlanner(short_task())
+
+
+@pytest.fixture(scope="module")
+def plan(planner):
+    return planner.plan(straight_forecast(8.0), hook_start())
+
+
+def assert_one_grasp_within_tolerances(plan):
+    assert plan.status is PlanStatus.SOLVED, plan.message
+    assert plan.max_gap < 1e-6 and plan.max_complementarity < 1e-6
+    lo, hi = plan.problem.window
+    k = plan.grasp_index
+    assert lo <= k <= hi
+    epsilon = plan.inputs[:, EPSILON]
+    assert epsilon[k] == pytest.approx(1.0, abs=1e-9)
+    assert np.count_nonzero(epsilon > 1e-9) == 1
+    kappa = plan.states[:, KAPPA]
+    assert np.all(kappa[: k + 1] > 1 - 1e-9) and np.all(kappa[k + 1 :] < 1e-9)
+    position, velocity, yaw = plan.grasp_errors()
+    assert position < 0.01 and velocity < 0.05 and yaw < np.deg2rad(2)
+
+
+def test_plan_grasps_once_inside_the_window(planner, plan):
+    assert_one_grasp_within_tolerances(plan)
+    lbw, ubw = planner.transcription.bounds(plan.problem, plan.grasp_index)
+    w = planner.transcription.join(plan.states, plan.inputs)
+    assert np.all(w >= lbw - 1e-9) and np.all(w <= ubw + 1e-9)
+    print(
+        f"\nsqp: grasp at {plan.grasp_time_s:.2f} s, J = {plan.objective:.4f}, "
+        f"{plan.iterations} iterations, {plan.solve_time_s:.2f} s ({plan.message})"
+    )
+
+
+def test_sqp_and_ipopt_agree(planner, plan):
+    reference = planner.reference_plan(straight_forecast(8.0), hook_start(), plan.grasp_index)
+    assert reference.status is PlanStatus.SOLVED, reference.message
+    assert reference.grasp_index == plan.grasp_index
+    assert reference.objective == pytest.approx(plan.objective, rel=0.01)
+    print(
+        f"\nipopt: J = {reference.objective:.4f} against sqp {plan.objective:.4f}, "
+        f"{reference.solve_time_s:.2f} s against {plan.solve_time_s:.2f} s"
+    )
+
+
+def test_payload_facing_backwards_is_grasped_from_the_side(planner):
+    """The second branch of eq. (9): |ψ̄_p| > π/2, so ψ_r = ψ_p − sgn(ψ̄_p)·π/2."""
+    forecast = circle_forecast(8.0, yaw_offset=2.5)
+    start = hook_start((0.5, -1.2, 0.7))
+    plan = planner.plan(forecast, start)
+    assert_one_grasp_within_tolerances(plan)
+    k = plan.grasp_index
+    expected_yaw = forecast.yaw[k] - np.pi / 2
+    assert abs(wrap_angle(plan.states[k, 8] - expected_yaw)) < np.deg2rad(2)
+
+
+@pytest.mark.parametrize(
+    ("task_changes", "start", "reason"),
+    [
+        ({"window_s": (0.5, 0.8)}, (2.4, 2.4, 2.0), "out of reach"),
+        ({"target_position_m": (4.0, 0.0, 0.5)}, (0.5, -1.0, 0.7), "target"),
+    ],
+)
+def test_impossible_tasks_fail_with_a_reason(task_changes, start, reason):
+    planner = GraspPlanner(short_task(**task_changes))
+    plan = planner.plan(straight_forecast(8.0), hook_start(start))
+    assert plan.status is PlanStatus.INFEASIBLE
+    assert reason in plan.message
+    assert plan.solve_time_s < 1.0 or plan.iterations == 0
+
+
+def test_window_reaching_the_end_is_refused_before_planning():
+    with pytest.raises(ConfigError, match="T_g_hi < T_f"):
+        short_task(window_s=(3.0, 8.0))
+
+
+def test_replan_from_a_perturbed_state_keeps_the_grasp_in_the_window(planner, plan):
+    elapsed = 20
+    state = plan.states[elapsed, :16].copy()
+    state[0:3] += [0.03, -0.02, 0.01]
+    state[3:6] += [0.05, 0.0, -0.03]
+    replanned = planner.replan(plan, elapsed, straight_forecast(8.0).shifted(elapsed), state)
+    assert_one_grasp_within_tolerances(replanned)
+    assert replanned.grasp_index == plan.grasp_index - elapsed
+    np.testing.assert_allclose(replanned.states[0, :16], state)
+    print(f"\nreplan: {replanned.iterations} iterations, {replanned.solve_time_s * 1e3:.0f} ms")
