@@ -1,0 +1,150 @@
+"""Did the hook grasp the payload? Decided from the world's state alone (lab §16 pitfall 19).
+
+The payload counts as **grasped** once, for ``hold`` seconds without a break,
+
+1. it is *lifted clear of the trailer*: no payload geom touches the trailer plate and the
+   lowest corner of its shell is at least ``clearance`` above the plate's top plane, and
+2. it *moves with the hook*: the ring centre is within ``capture_distance`` of the hook's
+   cup and their velocities differ by less than ``speed_tolerance``.
+
+The grasp time is the start of that interval. Nothing here touches the simulation: no weld,
+no equality, no attach; the detector only reads positions and contacts.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.errors import ConfigError
+from groundstation.twin.world import LOAD, UGV, World
+
+
+@dataclass(frozen=True)
+class GraspCriteria:
+    """Thresholds of the grasp test."""
+
+    clearance: float = 0.02
+    """Least height of the payload's lowest shell corner above the plate's top plane [m]."""
+    capture_distance: float = 0.05
+    """Greatest distance from the ring centre to the hook's cup site [m]."""
+    speed_tolerance: float = 0.3
+    """Greatest difference between ring-centre and hook velocities [m/s]."""
+    hold: float = 0.1
+    """How long both conditions must hold without a break [s]."""
+
+    def __post_init__(self) -> None:
+        for name in ("clearance", "capture_distance", "speed_tolerance", "hold"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"GraspCriteria.{name} must be positive")
+
+
+@dataclass(frozen=True)
+class GraspStatus:
+    """What the detector has seen so far.
+
+    Attributes
+    ----------
+    grasped : bool
+        The grasp conditions held for ``hold`` seconds at some time.
+    time : float or None
+        Start of the first such interval [s, simulation time].
+    lifted : bool
+        Condition 1 holds now.
+    with_hook : bool
+        Condition 2 holds now.
+    lift_height : float
+        Height of the payload's lowest shell corner above the plate plane now [m].
+    hook_distance : float
+        Ring centre to hook cup now [m].
+    """
+
+    grasped: bool
+    time: float | None
+    lifted: bool
+    with_hook: bool
+    lift_height: float
+    hook_distance: float
+
+
+class GraspDetector:
+    """Watch a world and report when the payload has been grasped.
+
+    Parameters
+    ----------
+    world : World
+    hook : str
+        Name prefix of the hook head whose ``hook_cup`` site is watched (``"drone/"`` for
+        the drone's hook, ``"probe/"`` for the kinematic probe).
+    criteria : GraspCriteria
+    """
+
+    def __init__(self, world: World, hook: str, criteria: GraspCriteria | None = None) -> None:
+        self.world = world
+        self.criteria = criteria or GraspCriteria()
+        model = world.model
+        self._cup = model.site(hook + "hook_cup").id
+        self._ring = model.site(LOAD + "ring_centre").id
+        self._plate = model.geom(UGV + "plate").id
+        self._seat = model.site(UGV + "payload_seat").id
+        load_body = model.body(LOAD + "body").id
+        self._load_geoms = {g for g in range(model.ngeom) if model.geom_bodyid[g] == load_body}
+        shell = model.geom(LOAD + "shell")
+        half = model.geom_size[shell.id]
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        self._shell = shell.id
+        self._corners = signs * half
+        self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
+        self._since: float | None = None
+        self._grasp_time: float | None = None
+        self.status = GraspStatus(False, None, False, False, 0.0, np.inf)
+
+    def _touches_plate(self) -> bool:
+        d = self.world.data
+        for i in range(d.ncon):
+            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
+            if self._plate in (g1, g2) and (g1 in self._load_geoms or g2 in self._load_geoms):
+                return True
+        return False
+
+    def _lift_height(self) -> float:
+        d = self.world.data
+        rot = d.geom_xmat[self._shell].reshape(3, 3)
+        corners = d.geom_xpos[self._shell] + self._corners @ rot.T
+        seat_rot = d.site_xmat[self._seat].reshape(3, 3)
+        normal = seat_rot[:, 2]
+        return float(np.min((corners - d.site_xpos[self._seat]) @ normal))
+
+    def update(self) -> GraspStatus:
+        """Read the world's current state; call after every step (or at a fixed rate)."""
+        d = self.world.data
+        t = float(d.time)
+        cup, ring = d.site_xpos[self._cup].copy(), d.site_xpos[self._ring].copy()
+        if self._prev is None or t <= self._prev[0]:
+            rel_speed = np.inf
+        else:
+            t0, cup0, ring0 = self._prev
+            rel_speed = float(np.linalg.norm((ring - ring0) - (cup - cup0)) / (t - t0))
+        self._prev = (t, cup, ring)
+        c = self.criteria
+        height = self._lift_height()
+        distance = float(np.linalg.norm(ring - cup))
+        lifted = height >= c.clearance and not self._touches_plate()
+        with_hook = distance <= c.capture_distance and rel_speed <= c.speed_tolerance
+        if lifted and with_hook:
+            if self._since is None:
+                self._since = t
+            if self._grasp_time is None and t - self._since >= c.hold - 1e-12:
+                self._grasp_time = self._since
+        else:
+            self._since = None
+        self.status = GraspStatus(
+            grasped=self._grasp_time is not None,
+            time=self._grasp_time,
+            lifted=lifted,
+            with_hook=with_hook,
+            lift_height=height,
+            hook_distance=distance,
+        )
+        return self.status

@@ -1,0 +1,314 @@
+"""The composed MuJoCo world: terrain, UGV with trailer, payload and (optionally) the drone.
+
+Parts are attached with name prefixes, so every element is addressed by name:
+
+==========  ==========================================================
+prefix      part
+==========  ==========================================================
+``ugv/``    car and trailer (:func:`~.parts_ugv.car_part`)
+``load/``   payload (:func:`~.parts_ugv.payload_part`)
+``drone/``  quadrotor with hook rod (:func:`~.parts_quadrotor.quadrotor_part`)
+``probe/``  a kinematically driven hook head (:func:`~.parts_quadrotor.hook_probe_part`)
+==========  ==========================================================
+
+The terrain's height field and geom are both named ``terrain``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from groundstation.errors import ConfigError
+from groundstation.model.params import HookRod, Quadrotor
+from groundstation.twin.bodies import Car, Contact, HookHead, Payload, RotorLimits, Trailer
+from groundstation.twin.parts_quadrotor import hook_probe_part, quadrotor_part
+from groundstation.twin.parts_ugv import ackermann, car_part, payload_part
+from groundstation.twin.terrain import Terrain
+
+UGV = "ugv/"
+LOAD = "load/"
+DRONE = "drone/"
+PROBE = "probe/"
+
+
+def yaw_quat(yaw: float) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a rotation by ``yaw`` [rad] about the inertial z axis."""
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def quat_yaw(quat) -> float:
+    """Yaw angle [rad] of a quaternion (w, x, y, z) (z-y-x Euler angles)."""
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """What goes into the world and where it starts.
+
+    Attributes
+    ----------
+    car_position : tuple of float
+        Initial (x, y) of the car's chassis origin [m; inertial].
+    car_yaw : float
+        Initial heading of car and trailer [rad].
+    payload_yaw : float
+        Payload yaw relative to the trailer [rad] (lab §15 uses 0, 45° and 135°).
+    drone_position : tuple of float or None
+        Initial position of the drone's CoM [m; inertial]; ``None`` leaves the drone out.
+    hook_probe : bool
+        Add a kinematically driven hook head ``probe/`` for tests (:meth:`World.set_probe`).
+        Its axes are the payload's initial axes (hook x along payload x).
+    timestep : float
+        Physics step [s] (1–2 ms).
+    """
+
+    car_position: tuple[float, float] = (0.8, 0.0)
+    car_yaw: float = np.pi / 2
+    payload_yaw: float = 0.0
+    drone_position: tuple[float, float, float] | None = None
+    hook_probe: bool = False
+    timestep: float = 0.001
+    car: Car = field(default_factory=Car)
+    trailer: Trailer = field(default_factory=Trailer)
+    payload: Payload = field(default_factory=Payload)
+    quadrotor: Quadrotor = field(default_factory=Quadrotor)
+    hook: HookRod = field(default_factory=HookRod)
+    head: HookHead = field(default_factory=HookHead)
+    rotors: RotorLimits = field(default_factory=RotorLimits)
+    contact: Contact = field(default_factory=Contact)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.timestep <= 0.005:
+            raise ConfigError(f"timestep must be in (0, 0.005] s, got {self.timestep!r}")
+        if self.drone_position is not None and len(self.drone_position) != 3:
+            raise ConfigError(f"drone_position needs 3 values, got {self.drone_position!r}")
+
+    def probe_yaw(self) -> float:
+        """Yaw of the hook probe's frame [rad]: the payload's initial yaw."""
+        return self.car_yaw + self.payload_yaw
+
+    def seat_offset(self) -> np.ndarray:
+        """Payload seat in the car frame on flat ground with the trailer straight [m]."""
+        x = -self.car.hitch_x - self.trailer.drawbar_length + self.trailer.payload_x
+        z = self.trailer.plate_top_height - self.car.wheel_radius
+        return np.array([x, 0.0, z])
+
+
+@dataclass(frozen=True)
+class CarState:
+    """The car's planar state as a mocap would give it.
+
+    Attributes
+    ----------
+    position : numpy.ndarray
+        Chassis origin (x, y, z) [m; inertial].
+    yaw : float
+        Heading [rad].
+    speed : float
+        Longitudinal velocity [m/s; chassis x].
+    lateral_speed : float
+        Lateral velocity [m/s; chassis y].
+    yaw_rate : float
+        [rad/s].
+    """
+
+    position: np.ndarray
+    yaw: float
+    speed: float
+    lateral_speed: float
+    yaw_rate: float
+
+
+class World:
+    """The compiled world with its data, terrain and named accessors.
+
+    Parameters
+    ----------
+    config : WorldConfig
+    terrain : Terrain or None
+        Terrain of the scenario; ``None`` makes flat ground (a height field at 0).
+    """
+
+    def __init__(self, config: WorldConfig | None = None, terrain: Terrain | None = None) -> None:
+        self.config = config or WorldConfig()
+        self.terrain = terrain or Terrain(seed=None)
+        self.model = build_spec(self.config, self.terrain).compile()
+        self.data = mujoco.MjData(self.model)
+        self.terrain.apply(self.model)
+        self._wheels = [
+            self.model.body(i).name
+            for i in range(self.model.nbody)
+            if self.model.body(i).name.startswith(UGV + "wheel_")
+        ]
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps."""
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    def reveal(self, part: int) -> None:
+        """Reveal terrain part ``part`` now."""
+        self.terrain.reveal(part, self.model)
+
+    def body_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Position [m; inertial] and quaternion (w, x, y, z) of body ``name``."""
+        b = self.data.body(name)
+        return b.xpos.copy(), b.xquat.copy()
+
+    def body_velocity(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Linear velocity of the body's centre of mass and its angular velocity
+        [m/s, rad/s; inertial axes] (MuJoCo's ``mj_objectVelocity``)."""
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(
+            self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.model.body(name).id, vel, 0
+        )
+        return vel[3:].copy(), vel[:3].copy()
+
+    def car_state(self) -> CarState:
+        """Pose and velocity of the car's chassis."""
+        pos, quat = self.body_pose(UGV + "chassis")
+        lin, ang = self.body_velocity(UGV + "chassis")
+        yaw = quat_yaw(quat)
+        c, s = np.cos(yaw), np.sin(yaw)
+        return CarState(
+            position=pos,
+            yaw=yaw,
+            speed=float(c * lin[0] + s * lin[1]),
+            lateral_speed=float(-s * lin[0] + c * lin[1]),
+            yaw_rate=float(ang[2]),
+        )
+
+    def set_ugv_command(self, steer: float, duty: float) -> None:
+        """Command the car: bicycle steering angle [rad] (split by Ackermann) and duty [-]."""
+        left, right = ackermann(steer, self.config.car)
+        self.data.actuator(UGV + "steer_left").ctrl[0] = left
+        self.data.actuator(UGV + "steer_right").ctrl[0] = right
+        self.data.actuator(UGV + "throttle").ctrl[0] = duty
+
+    def set_probe(self, position, velocity) -> None:
+        """Place the hook probe's frame origin (the rod end) and set its velocity.
+
+        Parameters
+        ----------
+        position, velocity : array_like
+            Shape (3,) [m, m/s; inertial frame]. Call before every step to drive the probe
+            along a prescribed path.
+        """
+        if not self.config.hook_probe:
+            raise ConfigError("this world has no hook probe (WorldConfig.hook_probe=False)")
+        yaw = self.config.probe_yaw()
+        c, s = np.cos(yaw), np.sin(yaw)
+        rot_t = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+        local_p = rot_t @ np.asarray(position, dtype=float)
+        local_v = rot_t @ np.asarray(velocity, dtype=float)
+        for k, axis in enumerate("xyz"):
+            joint = self.model.joint(f"{PROBE}probe_{axis}")
+            self.data.qpos[joint.qposadr[0]] = local_p[k]
+            self.data.qvel[joint.dofadr[0]] = local_v[k]
+
+    def wheel_positions(self) -> np.ndarray:
+        """Centres of all car and trailer wheels [m; inertial], shape (8, 3)."""
+        return np.array([self.data.body(name).xpos for name in self._wheels])
+
+    def payload_tilt(self) -> float:
+        """Angle between the payload's z axis and the inertial z axis [rad]."""
+        _, q = self.body_pose(LOAD + "body")
+        x, y = q[1], q[2]
+        return float(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1.0, 1.0)))
+
+    def payload_tilt_on_plate(self) -> float:
+        """Angle between the payload's z axis and the trailer plate's normal [rad]."""
+        z_load = self.data.body(LOAD + "body").xmat.reshape(3, 3)[:, 2]
+        z_plate = self.data.body(UGV + "trailer").xmat.reshape(3, 3)[:, 2]
+        return float(np.arccos(np.clip(z_load @ z_plate, -1.0, 1.0)))
+
+
+class TerrainRevealer:
+    """Reveal the terrain's parts one by one while the world runs (paper Sec. VI).
+
+    A part is revealed when at least ``interval`` seconds have passed since the last one and
+    no wheel stands on a grid cell the part changes; parts are taken in ``order``, skipping
+    (for now) any that is under a wheel.
+
+    Parameters
+    ----------
+    order : sequence of int or None
+        Order of the parts; ``None`` is 0, 1, 2, ...
+    interval : float
+        Least time between two reveals [s] (the paper: 1.4 s, the replanning time).
+    start : float
+        Earliest time of the first reveal [s].
+    """
+
+    def __init__(self, order=None, interval: float = 1.4, start: float = 0.0) -> None:
+        if not interval >= 0:
+            raise ConfigError(f"interval must be >= 0, got {interval!r}")
+        self._order = None if order is None else [int(k) for k in order]
+        self.interval = float(interval)
+        self._next_time = float(start)
+        self.log: list[tuple[float, int]] = []
+        """(time [s], part) of every reveal so far."""
+
+    def __call__(self, world: World) -> int | None:
+        """Reveal the next part if it is due and clear of the wheels; return it or ``None``."""
+        terrain = world.terrain
+        order = self._order if self._order is not None else range(terrain.n_parts)
+        if world.time < self._next_time:
+            return None
+        under: set[int] = set()
+        for x, y, _ in world.wheel_positions():
+            under |= terrain.parts_under(x, y)
+        for part in order:
+            if part not in terrain.revealed and part not in under:
+                world.reveal(part)
+                self.log.append((world.time, part))
+                self._next_time = world.time + self.interval
+                return part
+        return None
+
+
+def build_spec(config: WorldConfig, terrain: Terrain) -> mujoco.MjSpec:
+    """Compose the world's ``MjSpec`` from its parts (see the module docstring for names)."""
+    spec = mujoco.MjSpec()
+    spec.modelname = "hookgrasp_world"
+    spec.compiler.degree = False  # every angle here is in radians
+    spec.option.timestep = config.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.worldbody.add_light(name="sun", pos=[0, 0, 4], dir=[0, 0, -1])
+    terrain.add_to(spec, config.contact)
+
+    car = config.car
+    x, y = config.car_position
+    car_frame = spec.worldbody.add_frame(
+        pos=[x, y, car.wheel_radius + 1e-3], quat=yaw_quat(config.car_yaw)
+    )
+    spec.attach(car_part(car, config.trailer, config.contact), prefix=UGV, frame=car_frame)
+
+    c, s = np.cos(config.car_yaw), np.sin(config.car_yaw)
+    seat = config.seat_offset()
+    seat_world = np.array([x + c * seat[0], y + s * seat[0], car.wheel_radius + seat[2] + 2e-3])
+    load_frame = spec.worldbody.add_frame(
+        pos=seat_world, quat=yaw_quat(config.car_yaw + config.payload_yaw)
+    )
+    spec.attach(payload_part(config.payload, config.contact), prefix=LOAD, frame=load_frame)
+
+    if config.drone_position is not None:
+        drone_frame = spec.worldbody.add_frame(pos=list(config.drone_position))
+        part = quadrotor_part(
+            config.quadrotor, config.hook, config.head, config.rotors, config.contact
+        )
+        spec.attach(part, prefix=DRONE, frame=drone_frame)
+    if config.hook_probe:
+        probe_frame = spec.worldbody.add_frame(quat=yaw_quat(config.probe_yaw()))
+        spec.attach(hook_probe_part(config.head, config.contact), prefix=PROBE, frame=probe_frame)
+    return spec

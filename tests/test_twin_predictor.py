@@ -1,0 +1,130 @@
+"""Tests of the digital twin's payload forecast (twin.predictor, paper Sec. III-A).
+
+The truth is the world at 1 ms with the UGV's controller in the loop; the twin is started
+from the truth's state as a perfect motion capture gives it and runs at its own step. The
+forecast is compared with what the truth then does. Figures are printed (``pytest -s``).
+"""
+
+import time
+
+import numpy as np
+import pytest
+
+from groundstation.errors import ConfigError, ShapeError
+from groundstation.twin.path import paperclip
+from groundstation.twin.predictor import (
+    BodyMeasurement,
+    InitialStateNoise,
+    PayloadPredictor,
+    PredictorConfig,
+    benchmark_twin,
+    measure,
+)
+from groundstation.twin.terrain import Terrain
+from groundstation.twin.ugv_controller import UgvController
+from groundstation.twin.world import LOAD, TerrainRevealer, World, WorldConfig
+
+HORIZON = 10.0
+"""Forecast length compared with the truth [s]."""
+
+
+def _truth(speed: float, terrain: Terrain | None, settle: float):
+    """The truth world after ``settle`` seconds of driving, and a function that runs it on."""
+    path = paperclip()
+    world = World(WorldConfig(car_position=(0.8, 0.0), car_yaw=np.pi / 2), terrain)
+    controller = UgvController(path, speed)
+    revealer = TerrainRevealer(interval=0.0) if terrain is not None else None
+
+    def run(duration: float, record: list | None = None) -> None:
+        for _ in range(round(duration / controller.period)):
+            if revealer is not None:
+                revealer(world)
+            cmd = controller.update(world.car_state())
+            world.set_ugv_command(cmd.steer, cmd.duty)
+            world.step(round(controller.period / world.model.opt.timestep))
+            if record is not None:
+                record.append(world.data.site(LOAD + "ring_centre").xpos.copy())
+
+    run(settle)
+    return path, world, controller, run
+
+
+def _future(world, run) -> np.ndarray:
+    """Ring centre of the truth on the 0.05 s grid for HORIZON seconds [m]."""
+    record = [world.data.site(LOAD + "ring_centre").xpos.copy()]
+    run(HORIZON, record)
+    return np.array(record)[::2]
+
+
+@pytest.mark.parametrize("timestep", [0.001, 0.005])
+def test_forecast_from_the_true_state_on_flat_ground(timestep):
+    """Flat ground, 0.8 m/s: the twin predicts the ring centre 10 s ahead within 2 cm."""
+    path, world, controller, run = _truth(0.8, None, settle=3.0)
+    twin = PayloadPredictor(path, 0.8, PredictorConfig(timestep=timestep))
+    start = time.perf_counter()
+    forecast = twin.predict(measure(world, controller), HORIZON)
+    wall = time.perf_counter() - start
+    truth = _future(world, run)
+    error = np.linalg.norm(forecast.position - truth, axis=1)
+    speed = np.linalg.norm(forecast.velocity, axis=1)
+    print(
+        f"\ntwin at {1000 * timestep:.0f} ms: {HORIZON / wall:.0f}x real time, max error "
+        f"{100 * error.max():.2f} cm, at 10 s {100 * error[-1]:.2f} cm"
+    )
+    assert forecast.times[-1] == pytest.approx(HORIZON)
+    assert forecast.step == pytest.approx(0.05)
+    assert error.max() < 0.02
+    assert np.median(speed) == pytest.approx(0.8, rel=0.05)
+    assert np.all(np.abs(np.diff(forecast.yaw)) < 0.2)  # unwrapped, continuous
+
+
+def test_forecast_error_table_with_noise_and_rough_terrain():
+    """Measured, not bounded tightly: errors of the 10 s forecast with noisy initial states
+    (5 mm, 0.01 rad, 0.02 m/s, 0.05 rad/s on every body, seeded) on flat and rough ground."""
+    rows = []
+    for label, terrain in (("flat", None), ("rough", Terrain(seed=2))):
+        path, world, controller, run = _truth(0.5, terrain, settle=6.0)
+        if terrain is not None:
+            assert len(terrain.revealed) == terrain.n_parts  # the twin knows all of it
+        measurement = measure(world, controller)
+        twin = PayloadPredictor(path, 0.5, terrain=terrain)
+        forecasts = [twin.predict(measurement, HORIZON)]
+        rng = np.random.default_rng(11)
+        for _ in range(2):
+            forecasts.append(twin.predict(measurement, HORIZON, InitialStateNoise(), rng))
+        truth = _future(world, run)
+        for k, forecast in enumerate(forecasts):
+            error = np.linalg.norm(forecast.position - truth, axis=1)
+            rows.append((label, "exact" if k == 0 else f"noise {k}", error.max(), error[-1]))
+    print("\nterrain  start     max error [cm]  error at 10 s [cm]")
+    for label, start, worst, last in rows:
+        print(f"{label:8s} {start:9s} {100 * worst:14.2f} {100 * last:19.2f}")
+    for label, start, worst, _ in rows:
+        assert np.isfinite(worst)
+        if label == "flat":
+            assert worst < 0.05, (label, start)
+
+
+def test_bad_predictor_inputs():
+    path = paperclip()
+    with pytest.raises(ConfigError):
+        PredictorConfig(timestep=0.01)
+    with pytest.raises(ConfigError):
+        PayloadPredictor(path, 0.5, PredictorConfig(grid_step=0.03))  # not a whole control step
+    twin = PayloadPredictor(path, 0.5)
+    world = World()
+    m = measure(world)
+    with pytest.raises(ConfigError):
+        twin.predict(m, 0.0)
+    with pytest.raises(ConfigError):
+        twin.predict(m, 1.0, noise=InitialStateNoise())
+    with pytest.raises(ShapeError):
+        BodyMeasurement(np.zeros(2), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
+
+
+def test_benchmark_reports_a_real_time_factor():
+    """The bench figure exists and is computed from a real forecast (no timing assertion)."""
+    bench = benchmark_twin(horizon=2.0)
+    print(f"\ntwin benchmark: {bench.real_time_factor:.0f}x real time at {bench.timestep} s")
+    assert bench.horizon == 2.0 and bench.wall_time > 0
+    assert bench.real_time_factor == pytest.approx(bench.horizon / bench.wall_time)
