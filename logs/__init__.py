@@ -2,3 +2,44 @@
 
 Never imports ``groundstation`` (see DESIGN.md).
 """
+
+from logs.errors import LogClosedError, LogError, LogInputError, LogReadError, LogWriteError
+from logs.mcap_sink import WriterOptions
+from logs.reader import FlightLogReader, LoggedAttachment, LoggedMessage, open_log
+from logs.records import (
+    EventLevel,
+    GainScheduleLog,
+    LinkStats,
+    PayloadForecastLog,
+    PlanLog,
+    SceneBox,
+    SceneLineStrip,
+    SceneMesh,
+    SolverStats,
+    Topic,
+)
+from logs.writer import FlightLog
+
+__all__ = [
+    "EventLevel",
+    "FlightLog",
+    "FlightLogReader",
+    "GainScheduleLog",
+    "LinkStats",
+    "LogClosedError",
+    "LogError",
+    "LogInputError",
+    "LogReadError",
+    "LogWriteError",
+    "LoggedAttachment",
+    "LoggedMessage",
+    "PayloadForecastLog",
+    "PlanLog",
+    "SceneBox",
+    "SceneLineStrip",
+    "SceneMesh",
+    "SolverStats",
+    "Topic",
+    "WriterOptions",
+    "open_log",
+]

@@ -1,0 +1,454 @@
+"""What the flight log records, as frozen dataclasses checked at construction.
+
+These are the log's own shapes, independent of ``groundstation`` (DESIGN.md): the station maps
+its forecasts, plans and gain schedules onto them. Arrays are stored as read-only ``float64``
+copies, so a record cannot change after it was handed to the writer. Times inside a record
+are seconds on the record's own axis (plan time, forecast time); times of messages are integer
+nanoseconds on the station clock (``time.time_ns``).
+"""
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from logs.errors import LogInputError
+
+
+def as_rows(name: str, value, columns: int | None, rows: int | None = None) -> np.ndarray:
+    """Return ``value`` as a read-only float64 copy of shape (rows, columns), or (rows,).
+
+    Parameters
+    ----------
+    name : str
+        What the value is, for the error message.
+    value : array_like
+        The data.
+    columns : int or None
+        Number of columns; ``None`` for a 1-D array, ``-1`` for any number of columns.
+    rows : int or None
+        Required number of rows, or ``None`` for any.
+
+    Raises
+    ------
+    LogInputError
+        If the shape differs ("hook_position_m: expected (N, 3), got (5, 2)") or a value is
+        not a real number.
+    """
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise LogInputError(f"{name}: expected real numbers, got {value!r:.80}") from exc
+    want_rows = "N" if rows is None else str(rows)
+    if columns is None:
+        expected, ok = f"({want_rows},)", array.ndim == 1
+    elif columns == -1:
+        expected, ok = f"({want_rows}, n)", array.ndim == 2
+    else:
+        expected = f"({want_rows}, {columns})"
+        ok = array.ndim == 2 and array.shape[1] == columns
+    if not ok or (rows is not None and array.shape[0] != rows):
+        raise LogInputError(f"{name}: expected {expected}, got {array.shape}")
+    array.setflags(write=False)
+    return array
+
+
+def as_vector(name: str, value, size: int) -> tuple[float, ...]:
+    """Return ``value`` as a tuple of ``size`` finite floats, or raise :class:`LogInputError`.
+
+    Cheap enough (about a microsecond) for the real-time callers of the writer.
+    """
+    try:
+        vector = tuple(float(x) for x in value)
+    except (TypeError, ValueError) as exc:
+        raise LogInputError(f"{name}: expected {size} real numbers, got {value!r:.80}") from exc
+    if len(vector) != size:
+        raise LogInputError(f"{name}: expected {size} values, got {len(vector)}")
+    if not all(map(math.isfinite, vector)):
+        raise LogInputError(f"{name}: not finite: {vector}")
+    return vector
+
+
+def _check_count(name: str, value: int, lowest: int = 0) -> None:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < lowest:
+        raise LogInputError(f"{name}: expected an integer >= {lowest}, got {value!r}")
+
+
+def _check_text(name: str, value: str) -> None:
+    if not isinstance(value, str):
+        raise LogInputError(f"{name}: expected a string, got {type(value).__name__}")
+
+
+class Topic(StrEnum):
+    """The topics the station writes and :mod:`logs.rerun_view` lays out.
+
+    Poses (``foxglove.PoseInFrame``, world frame): drone, hook, UGV, trailer, payload. ``TF``
+    carries ``foxglove.FrameTransform``, ``SCENE`` ``foxglove.SceneUpdate``. Scalars:
+    ``ROD_ANGLES`` with ``alpha`` and ``beta`` [rad] (and their rates [rad/s] if wanted),
+    ``TRACKING_ERROR`` with named errors [m]. The rest carry our own messages, one type each.
+    """
+
+    POSE_DRONE = "/pose/drone"
+    POSE_HOOK = "/pose/hook"
+    POSE_UGV = "/pose/ugv"
+    POSE_TRAILER = "/pose/trailer"
+    POSE_PAYLOAD = "/pose/payload"
+    TF = "/tf"
+    SCENE = "/scene"
+    ROD_ANGLES = "/rod_angles"
+    TRACKING_ERROR = "/tracking_error"
+    FORECAST = "/forecast"
+    PLAN = "/plan"
+    GAINS = "/gains"
+    EVENTS = "/events"
+    LINK = "/link"
+    TIMING = "/timing"
+    BUNDLE = "/bundle"
+    LOG_STATISTICS = "/log/statistics"
+
+
+class EventLevel(StrEnum):
+    """Severity of a mission event."""
+
+    INFO = "info"
+    WARNING = "warning"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    """Outcome of one OCP solve.
+
+    Attributes
+    ----------
+    solver : str
+        Solver name, e.g. ``"sqp_rti/hpipm"`` or ``"ipopt"``.
+    status : str
+        The solver's status text, e.g. ``"Solve_Succeeded"``.
+    success : bool
+        Whether the plan may be flown.
+    iterations : int
+        Iterations taken [-].
+    solve_time_s : float
+        Wall-clock solve time [s].
+    cost : float
+        Optimal cost [-], NaN if unknown.
+    constraint_violation : float
+        Largest constraint violation at the solution, NaN if unknown.
+    """
+
+    solver: str
+    status: str
+    success: bool
+    iterations: int
+    solve_time_s: float
+    cost: float = math.nan
+    constraint_violation: float = math.nan
+
+    def __post_init__(self) -> None:
+        _check_text("solver", self.solver)
+        _check_text("status", self.status)
+        _check_count("iterations", self.iterations)
+        if not isinstance(self.success, bool):
+            raise LogInputError(f"success: expected a bool, got {self.success!r}")
+        if not self.solve_time_s >= 0.0:
+            raise LogInputError(f"solve_time_s: expected >= 0, got {self.solve_time_s!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class PayloadForecastLog:
+    """The twin's forecast of the payload (DESIGN.md ``PayloadForecast``).
+
+    Attributes
+    ----------
+    forecast_id : int
+        Increasing number of the forecast in this run.
+    frame_id : str
+        Frame of positions and velocities, e.g. ``"world"``.
+    time_s : ndarray, shape (N,)
+        Forecast times [s, planner time axis].
+    position_m : ndarray, shape (N, 3)
+        Payload position [m, frame_id].
+    velocity_m_s : ndarray, shape (N, 3)
+        Payload velocity [m/s, frame_id].
+    yaw_rad : ndarray, shape (N,)
+        Payload yaw [rad].
+    slip_angle_rad : ndarray, shape (N,)
+        Angle between the payload's velocity and its body x axis [rad].
+    """
+
+    forecast_id: int
+    frame_id: str
+    time_s: np.ndarray
+    position_m: np.ndarray
+    velocity_m_s: np.ndarray
+    yaw_rad: np.ndarray
+    slip_angle_rad: np.ndarray
+
+    def __post_init__(self) -> None:
+        _check_count("forecast_id", self.forecast_id)
+        _check_text("frame_id", self.frame_id)
+        n = as_rows("time_s", self.time_s, None).shape[0]
+        for name, columns in (
+            ("time_s", None),
+            ("position_m", 3),
+            ("velocity_m_s", 3),
+            ("yaw_rad", None),
+            ("slip_angle_rad", None),
+        ):
+            object.__setattr__(self, name, as_rows(name, getattr(self, name), columns, n))
+
+
+@dataclass(frozen=True, eq=False)
+class PlanLog:
+    """One plan: the discrete OCP solution on its grid (DESIGN.md ``Plan``).
+
+    K = N + 1 grid points carry the states, N intervals the inputs (multiple shooting).
+
+    Attributes
+    ----------
+    plan_id : int
+        Number of the plan in this run; the bundle flying it has the same id.
+    frame_id : str
+        Frame of the hook path, e.g. ``"world"``.
+    start_time_ns : int
+        Station time at which plan time 0 applies [ns, ``time.time_ns`` clock].
+    time_s : ndarray, shape (K,)
+        Grid times [s, plan time].
+    state : ndarray, shape (K, n_x)
+        State ξ̃ on the grid (eq. 8 of the paper), in the model's order and units.
+    input : ndarray, shape (K - 1, n_u)
+        Input u on the intervals: thrust [N], torques [N m].
+    hook_position_m : ndarray, shape (K, 3)
+        Planned hook position [m, frame_id].
+    kappa : ndarray, shape (K,)
+        Cumulative grasp index κ (eq. 13) [-].
+    epsilon : ndarray, shape (K - 1,)
+        Grasp index ε (eq. 12) [-].
+    nu : ndarray, shape (K - 1,)
+        Complementarity slack ν (eq. 14) [-].
+    grasp_index : int
+        Grid index of the grasp, in [0, K).
+    solver : SolverStats
+        How the solve went.
+    """
+
+    plan_id: int
+    frame_id: str
+    start_time_ns: int
+    time_s: np.ndarray
+    state: np.ndarray
+    input: np.ndarray
+    hook_position_m: np.ndarray
+    kappa: np.ndarray
+    epsilon: np.ndarray
+    nu: np.ndarray
+    grasp_index: int
+    solver: SolverStats
+
+    def __post_init__(self) -> None:
+        _check_count("plan_id", self.plan_id)
+        _check_count("start_time_ns", self.start_time_ns)
+        _check_text("frame_id", self.frame_id)
+        k = as_rows("time_s", self.time_s, None).shape[0]
+        if k < 2:
+            raise LogInputError(f"time_s: expected at least 2 grid points, got {k}")
+        for name, columns, rows in (
+            ("time_s", None, k),
+            ("state", -1, k),
+            ("input", -1, k - 1),
+            ("hook_position_m", 3, k),
+            ("kappa", None, k),
+            ("epsilon", None, k - 1),
+            ("nu", None, k - 1),
+        ):
+            object.__setattr__(self, name, as_rows(name, getattr(self, name), columns, rows))
+        _check_count("grasp_index", self.grasp_index)
+        if self.grasp_index >= k:
+            raise LogInputError(f"grasp_index: expected in [0, {k}), got {self.grasp_index}")
+        if not isinstance(self.solver, SolverStats):
+            raise LogInputError(f"solver: expected SolverStats, got {type(self.solver).__name__}")
+
+    @property
+    def grasp_point_m(self) -> tuple[float, float, float]:
+        """Planned hook position at the grasp [m, frame_id]."""
+        x, y, z = self.hook_position_m[self.grasp_index]
+        return float(x), float(y), float(z)
+
+
+@dataclass(frozen=True, eq=False)
+class GainScheduleLog:
+    """The LTV-LQR gain schedule K(t) of one plan (paper Sec. IV).
+
+    Attributes
+    ----------
+    plan_id : int
+        The plan the gains belong to.
+    time_s : ndarray, shape (M,)
+        Times [s, plan time].
+    gain : ndarray, shape (M, n_u, n_x)
+        Gains K(t) [input unit / state unit]; u = u* − K (ξ − ξ*).
+    """
+
+    plan_id: int
+    time_s: np.ndarray
+    gain: np.ndarray
+
+    def __post_init__(self) -> None:
+        _check_count("plan_id", self.plan_id)
+        m = as_rows("time_s", self.time_s, None).shape[0]
+        object.__setattr__(self, "time_s", as_rows("time_s", self.time_s, None, m))
+        try:
+            gain = np.array(self.gain, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise LogInputError("gain: expected real numbers") from exc
+        if gain.ndim != 3 or gain.shape[0] != m:
+            raise LogInputError(f"gain: expected ({m}, n_u, n_x), got {gain.shape}")
+        gain.setflags(write=False)
+        object.__setattr__(self, "gain", gain)
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    """Health of one radio link over the last reporting window.
+
+    Attributes
+    ----------
+    link : str
+        Link name, e.g. ``"crazyradio"`` or ``"mavlink"``.
+    packets_sent, packets_received, packets_lost : int
+        Counters since the link opened [-].
+    latency_s : float
+        Round-trip latency (cflib: 95th percentile of echo pings) [s], NaN if unknown.
+    link_quality : float
+        Share of packets that went through without retries, in [0, 1], NaN if unknown.
+    uplink_rate_hz, downlink_rate_hz : float
+        Packet rates [1/s], NaN if unknown.
+    """
+
+    link: str
+    packets_sent: int
+    packets_received: int
+    packets_lost: int
+    latency_s: float = math.nan
+    link_quality: float = math.nan
+    uplink_rate_hz: float = math.nan
+    downlink_rate_hz: float = math.nan
+
+    def __post_init__(self) -> None:
+        _check_text("link", self.link)
+        for name in ("packets_sent", "packets_received", "packets_lost"):
+            _check_count(name, getattr(self, name))
+
+
+@dataclass(frozen=True)
+class SceneBox:
+    """A box in the 3-D scene (UGV body, trailer, payload).
+
+    Attributes
+    ----------
+    entity_id : str
+        Name of the entity, stable over the run.
+    frame_id : str
+        Frame the box is given in.
+    center_m : tuple of 3 float
+        Box centre [m, frame_id].
+    quaternion_xyzw : tuple of 4 float
+        Box orientation in frame_id [-].
+    size_m : tuple of 3 float
+        Edge lengths along the box axes [m].
+    color_rgba : tuple of 4 float
+        Colour, each in [0, 1].
+    """
+
+    entity_id: str
+    frame_id: str
+    center_m: Sequence[float]
+    quaternion_xyzw: Sequence[float]
+    size_m: Sequence[float]
+    color_rgba: Sequence[float] = (0.6, 0.6, 0.6, 1.0)
+
+    def __post_init__(self) -> None:
+        _check_text("entity_id", self.entity_id)
+        _check_text("frame_id", self.frame_id)
+        object.__setattr__(self, "center_m", as_vector("center_m", self.center_m, 3))
+        object.__setattr__(
+            self, "quaternion_xyzw", as_vector("quaternion_xyzw", self.quaternion_xyzw, 4)
+        )
+        object.__setattr__(self, "size_m", as_vector("size_m", self.size_m, 3))
+        object.__setattr__(self, "color_rgba", as_vector("color_rgba", self.color_rgba, 4))
+
+
+@dataclass(frozen=True, eq=False)
+class SceneLineStrip:
+    """A polyline in the 3-D scene (paths, the rod).
+
+    Attributes
+    ----------
+    entity_id, frame_id : str
+        As for :class:`SceneBox`.
+    points_m : ndarray, shape (N, 3)
+        Vertices [m, frame_id].
+    thickness_m : float
+        Line width [m].
+    color_rgba : tuple of 4 float
+        Colour, each in [0, 1].
+    """
+
+    entity_id: str
+    frame_id: str
+    points_m: np.ndarray
+    thickness_m: float = 0.01
+    color_rgba: Sequence[float] = (1.0, 1.0, 1.0, 1.0)
+
+    def __post_init__(self) -> None:
+        _check_text("entity_id", self.entity_id)
+        _check_text("frame_id", self.frame_id)
+        object.__setattr__(self, "points_m", as_rows("points_m", self.points_m, 3))
+        object.__setattr__(self, "color_rgba", as_vector("color_rgba", self.color_rgba, 4))
+
+
+@dataclass(frozen=True, eq=False)
+class SceneMesh:
+    """A triangle mesh in the 3-D scene (the terrain height field).
+
+    Attributes
+    ----------
+    entity_id, frame_id : str
+        As for :class:`SceneBox`.
+    vertices_m : ndarray, shape (V, 3)
+        Vertex positions [m, frame_id].
+    triangles : ndarray of int, shape (T, 3)
+        Vertex indices of each triangle, counter-clockwise seen from outside.
+    color_rgba : tuple of 4 float
+        Colour, each in [0, 1].
+    """
+
+    entity_id: str
+    frame_id: str
+    vertices_m: np.ndarray
+    triangles: np.ndarray
+    color_rgba: Sequence[float] = (0.45, 0.4, 0.3, 1.0)
+
+    def __post_init__(self) -> None:
+        _check_text("entity_id", self.entity_id)
+        _check_text("frame_id", self.frame_id)
+        vertices = as_rows("vertices_m", self.vertices_m, 3)
+        triangles = as_rows("triangles", self.triangles, 3)
+        if np.any(triangles != np.round(triangles)) or np.any(triangles < 0):
+            raise LogInputError("triangles: expected non-negative integer indices")
+        if triangles.size and triangles.max() >= vertices.shape[0]:
+            raise LogInputError(
+                f"triangles: index {int(triangles.max())} beyond {vertices.shape[0]} vertices"
+            )
+        indices = triangles.astype(np.uint32)
+        indices.setflags(write=False)
+        object.__setattr__(self, "vertices_m", vertices)
+        object.__setattr__(self, "triangles", indices)
+        object.__setattr__(self, "color_rgba", as_vector("color_rgba", self.color_rgba, 4))
+
+
+ScenePrimitive = SceneBox | SceneLineStrip | SceneMesh
+"""Anything :meth:`logs.writer.FlightLog.log_scene` draws."""

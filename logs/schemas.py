@@ -1,0 +1,489 @@
+"""Protobuf messages of the flight log: the standard Foxglove ones and our own.
+
+Poses, frame transforms and the 3-D scene use the Foxglove schemas (``foxglove.PoseInFrame``,
+``foxglove.FrameTransform``, ``foxglove.SceneUpdate``) unchanged, so that Foxglove and
+``rerun FILE.mcap`` show them without help. What has no Foxglove schema (scalars, forecasts,
+plans, gain schedules, mission events, link statistics, timings, bundles, the log's own drop
+counts) lives in the package ``hookgrasp.logs``, whose file descriptor is built here from
+``descriptor_pb2`` without ``protoc`` and registered in the default descriptor pool; the
+MCAP writer embeds it, with its dependencies, as a ``FileDescriptorSet``.
+
+Arrays are flat ``repeated double`` fields (packed, row-major) next to their row widths:
+compact, exact, and simple to read back with the schema alone.
+"""
+
+import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.CubePrimitive_pb2 import CubePrimitive
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.Pose_pb2 import Pose
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
+from foxglove_schemas_protobuf.SceneEntity_pb2 import SceneEntity
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
+from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
+
+from logs.errors import LogReadError
+from logs.records import (
+    GainScheduleLog,
+    LinkStats,
+    PayloadForecastLog,
+    PlanLog,
+    SceneBox,
+    SceneLineStrip,
+    SceneMesh,
+    ScenePrimitive,
+    SolverStats,
+)
+
+PACKAGE = "hookgrasp.logs"
+FILE_NAME = "hookgrasp/logs/flight_log.proto"
+
+_F = descriptor_pb2.FieldDescriptorProto
+_TIMESTAMP = ".google.protobuf.Timestamp"
+_SCALAR_TYPES = {
+    "double": _F.TYPE_DOUBLE,
+    "string": _F.TYPE_STRING,
+    "bool": _F.TYPE_BOOL,
+    "uint32": _F.TYPE_UINT32,
+    "uint64": _F.TYPE_UINT64,
+    "bytes": _F.TYPE_BYTES,
+}
+
+# message name -> fields (name, type, repeated); a type starting with "." is a message.
+_MESSAGES: dict[str, list[tuple[str, str, bool]]] = {
+    "NamedValue": [("name", "string", False), ("value", "double", False)],
+    "Scalars": [("timestamp", _TIMESTAMP, False), ("values", ".hookgrasp.logs.NamedValue", True)],
+    "PayloadForecast": [
+        ("timestamp", _TIMESTAMP, False),
+        ("frame_id", "string", False),
+        ("forecast_id", "uint32", False),
+        ("time_s", "double", True),
+        ("position_m", "double", True),
+        ("velocity_m_s", "double", True),
+        ("yaw_rad", "double", True),
+        ("slip_angle_rad", "double", True),
+    ],
+    "SolverStatistics": [
+        ("solver", "string", False),
+        ("status", "string", False),
+        ("success", "bool", False),
+        ("iterations", "uint32", False),
+        ("solve_time_s", "double", False),
+        ("cost", "double", False),
+        ("constraint_violation", "double", False),
+    ],
+    "Plan": [
+        ("timestamp", _TIMESTAMP, False),
+        ("frame_id", "string", False),
+        ("plan_id", "uint32", False),
+        ("start_time", _TIMESTAMP, False),
+        ("time_s", "double", True),
+        ("state_dim", "uint32", False),
+        ("state", "double", True),
+        ("input_dim", "uint32", False),
+        ("input", "double", True),
+        ("hook_position_m", "double", True),
+        ("kappa", "double", True),
+        ("epsilon", "double", True),
+        ("nu", "double", True),
+        ("grasp_index", "uint32", False),
+        ("grasp_point", ".foxglove.Vector3", False),
+        ("solver", ".hookgrasp.logs.SolverStatistics", False),
+    ],
+    "GainSchedule": [
+        ("timestamp", _TIMESTAMP, False),
+        ("plan_id", "uint32", False),
+        ("n_inputs", "uint32", False),
+        ("n_states", "uint32", False),
+        ("time_s", "double", True),
+        ("gain", "double", True),
+    ],
+    "MissionEvent": [
+        ("timestamp", _TIMESTAMP, False),
+        ("from_state", "string", False),
+        ("to_state", "string", False),
+        ("reason", "string", False),
+        ("level", "string", False),
+    ],
+    "LinkStatistics": [
+        ("timestamp", _TIMESTAMP, False),
+        ("link", "string", False),
+        ("packets_sent", "uint64", False),
+        ("packets_received", "uint64", False),
+        ("packets_lost", "uint64", False),
+        ("latency_s", "double", False),
+        ("link_quality", "double", False),
+        ("uplink_rate_hz", "double", False),
+        ("downlink_rate_hz", "double", False),
+    ],
+    "Timing": [
+        ("timestamp", _TIMESTAMP, False),
+        ("stage", "string", False),
+        ("duration_s", "double", False),
+    ],
+    "Bundle": [
+        ("timestamp", _TIMESTAMP, False),
+        ("plan_id", "uint32", False),
+        ("slot", "uint32", False),
+        ("start_time_s", "double", False),
+        ("duration_s", "double", False),
+        ("attachment", "string", False),
+        ("data", "bytes", False),
+    ],
+    "TopicCount": [("topic", "string", False), ("count", "uint64", False)],
+    "LogStatistics": [
+        ("timestamp", _TIMESTAMP, False),
+        ("queue_capacity", "uint64", False),
+        ("queue_high_water", "uint64", False),
+        ("dropped", ".hookgrasp.logs.TopicCount", True),
+        ("written", ".hookgrasp.logs.TopicCount", True),
+    ],
+}
+
+
+def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """Build the ``hookgrasp/logs/flight_log.proto`` file descriptor from :data:`_MESSAGES`."""
+    fdp = descriptor_pb2.FileDescriptorProto(
+        name=FILE_NAME,
+        package=PACKAGE,
+        syntax="proto3",
+        dependency=[timestamp_pb2.DESCRIPTOR.name, Vector3.DESCRIPTOR.file.name],
+    )
+    for message_name, fields in _MESSAGES.items():
+        message = fdp.message_type.add(name=message_name)
+        for number, (name, type_name, repeated) in enumerate(fields, start=1):
+            field = message.field.add(
+                name=name,
+                number=number,
+                label=_F.LABEL_REPEATED if repeated else _F.LABEL_OPTIONAL,
+                json_name=name,
+            )
+            if type_name.startswith("."):
+                field.type = _F.TYPE_MESSAGE
+                field.type_name = type_name
+            else:
+                field.type = _SCALAR_TYPES[type_name]
+    return fdp
+
+
+def _register() -> dict[str, type]:
+    pool = descriptor_pool.Default()
+    try:
+        pool.FindFileByName(FILE_NAME)
+    except KeyError:
+        pool.AddSerializedFile(_file_descriptor().SerializeToString())
+    return {
+        name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{PACKAGE}.{name}"))
+        for name in _MESSAGES
+    }
+
+
+_CLASSES = _register()
+NamedValue = _CLASSES["NamedValue"]
+Scalars = _CLASSES["Scalars"]
+PayloadForecast = _CLASSES["PayloadForecast"]
+SolverStatistics = _CLASSES["SolverStatistics"]
+Plan = _CLASSES["Plan"]
+GainSchedule = _CLASSES["GainSchedule"]
+MissionEvent = _CLASSES["MissionEvent"]
+LinkStatistics = _CLASSES["LinkStatistics"]
+Timing = _CLASSES["Timing"]
+Bundle = _CLASSES["Bundle"]
+TopicCount = _CLASSES["TopicCount"]
+LogStatistics = _CLASSES["LogStatistics"]
+
+
+def stamp(time_ns: int) -> timestamp_pb2.Timestamp:
+    """A ``google.protobuf.Timestamp`` for ``time_ns`` [ns since the Unix epoch]."""
+    ts = timestamp_pb2.Timestamp()
+    ts.FromNanoseconds(int(time_ns))
+    return ts
+
+
+def _flat(array: np.ndarray) -> list[float]:
+    return np.asarray(array, dtype=np.float64).ravel().tolist()
+
+
+def _rows(name: str, values, rows: int, width: int) -> np.ndarray:
+    array = np.array(values, dtype=np.float64)
+    if array.size != rows * width:
+        raise LogReadError(f"{name}: {array.size} values, expected {rows} x {width}")
+    return array.reshape(rows, width)
+
+
+# --- Foxglove messages ------------------------------------------------------------------
+
+
+def pose_in_frame(time_ns: int, frame_id: str, position, quaternion_xyzw) -> PoseInFrame:
+    """``foxglove.PoseInFrame`` of a body: position [m] and orientation in ``frame_id``."""
+    x, y, z = position
+    qx, qy, qz, qw = quaternion_xyzw
+    return PoseInFrame(
+        timestamp=stamp(time_ns),
+        frame_id=frame_id,
+        pose=Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=qx, y=qy, z=qz, w=qw)),
+    )
+
+
+def frame_transform(
+    time_ns: int, parent_frame_id: str, child_frame_id: str, translation, quaternion_xyzw
+) -> FrameTransform:
+    """``foxglove.FrameTransform``: the child frame's pose [m, -] in the parent frame."""
+    x, y, z = translation
+    qx, qy, qz, qw = quaternion_xyzw
+    return FrameTransform(
+        timestamp=stamp(time_ns),
+        parent_frame_id=parent_frame_id,
+        child_frame_id=child_frame_id,
+        translation=Vector3(x=x, y=y, z=z),
+        rotation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+    )
+
+
+def _color(rgba) -> Color:
+    r, g, b, a = rgba
+    return Color(r=r, g=g, b=b, a=a)
+
+
+def _points(array: np.ndarray) -> list[Point3]:
+    return [Point3(x=x, y=y, z=z) for x, y, z in array.tolist()]
+
+
+def scene_update(time_ns: int, primitives: list[ScenePrimitive]) -> SceneUpdate:
+    """``foxglove.SceneUpdate`` with one entity per primitive; entities live until replaced."""
+    update = SceneUpdate()
+    identity = Pose(orientation=Quaternion(w=1.0))
+    for primitive in primitives:
+        entity = SceneEntity(
+            timestamp=stamp(time_ns), frame_id=primitive.frame_id, id=primitive.entity_id
+        )
+        if isinstance(primitive, SceneBox):
+            x, y, z = primitive.center_m
+            qx, qy, qz, qw = primitive.quaternion_xyzw
+            sx, sy, sz = primitive.size_m
+            entity.cubes.append(
+                CubePrimitive(
+                    pose=Pose(
+                        position=Vector3(x=x, y=y, z=z),
+                        orientation=Quaternion(x=qx, y=qy, z=qz, w=qw),
+                    ),
+                    size=Vector3(x=sx, y=sy, z=sz),
+                    color=_color(primitive.color_rgba),
+                )
+            )
+        elif isinstance(primitive, SceneLineStrip):
+            entity.lines.append(
+                LinePrimitive(
+                    type=LinePrimitive.LINE_STRIP,
+                    pose=identity,
+                    thickness=primitive.thickness_m,
+                    points=_points(primitive.points_m),
+                    color=_color(primitive.color_rgba),
+                )
+            )
+        elif isinstance(primitive, SceneMesh):
+            entity.triangles.append(
+                TriangleListPrimitive(
+                    pose=identity,
+                    points=_points(primitive.vertices_m),
+                    color=_color(primitive.color_rgba),
+                    indices=primitive.triangles.ravel().tolist(),
+                )
+            )
+        update.entities.append(entity)
+    return update
+
+
+# --- our own messages: records to and from Protobuf ---------------------------------------
+
+
+def scalars_to_proto(time_ns: int, values: dict[str, float]) -> Scalars:
+    """``hookgrasp.logs.Scalars``: named values, in the order given."""
+    return Scalars(
+        timestamp=stamp(time_ns),
+        values=[NamedValue(name=name, value=value) for name, value in values.items()],
+    )
+
+
+def scalars_from_proto(message: Scalars) -> dict[str, float]:
+    """The named values of a ``Scalars`` message."""
+    return {item.name: item.value for item in message.values}
+
+
+def forecast_to_proto(time_ns: int, forecast: PayloadForecastLog) -> PayloadForecast:
+    """``hookgrasp.logs.PayloadForecast`` of a :class:`PayloadForecastLog`."""
+    return PayloadForecast(
+        timestamp=stamp(time_ns),
+        frame_id=forecast.frame_id,
+        forecast_id=forecast.forecast_id,
+        time_s=_flat(forecast.time_s),
+        position_m=_flat(forecast.position_m),
+        velocity_m_s=_flat(forecast.velocity_m_s),
+        yaw_rad=_flat(forecast.yaw_rad),
+        slip_angle_rad=_flat(forecast.slip_angle_rad),
+    )
+
+
+def forecast_from_proto(message: PayloadForecast) -> PayloadForecastLog:
+    """The :class:`PayloadForecastLog` a ``PayloadForecast`` message carries."""
+    n = len(message.time_s)
+    return PayloadForecastLog(
+        forecast_id=message.forecast_id,
+        frame_id=message.frame_id,
+        time_s=np.array(message.time_s),
+        position_m=_rows("position_m", message.position_m, n, 3),
+        velocity_m_s=_rows("velocity_m_s", message.velocity_m_s, n, 3),
+        yaw_rad=np.array(message.yaw_rad),
+        slip_angle_rad=np.array(message.slip_angle_rad),
+    )
+
+
+def solver_to_proto(stats: SolverStats) -> SolverStatistics:
+    """``hookgrasp.logs.SolverStatistics`` of a :class:`SolverStats`."""
+    return SolverStatistics(
+        solver=stats.solver,
+        status=stats.status,
+        success=stats.success,
+        iterations=stats.iterations,
+        solve_time_s=stats.solve_time_s,
+        cost=stats.cost,
+        constraint_violation=stats.constraint_violation,
+    )
+
+
+def solver_from_proto(message: SolverStatistics) -> SolverStats:
+    """The :class:`SolverStats` a ``SolverStatistics`` message carries."""
+    return SolverStats(
+        solver=message.solver,
+        status=message.status,
+        success=message.success,
+        iterations=message.iterations,
+        solve_time_s=message.solve_time_s,
+        cost=message.cost,
+        constraint_violation=message.constraint_violation,
+    )
+
+
+def plan_to_proto(time_ns: int, plan: PlanLog) -> Plan:
+    """``hookgrasp.logs.Plan`` of a :class:`PlanLog`, with the grasp point spelled out."""
+    gx, gy, gz = plan.grasp_point_m
+    return Plan(
+        timestamp=stamp(time_ns),
+        frame_id=plan.frame_id,
+        plan_id=plan.plan_id,
+        start_time=stamp(plan.start_time_ns),
+        time_s=_flat(plan.time_s),
+        state_dim=plan.state.shape[1],
+        state=_flat(plan.state),
+        input_dim=plan.input.shape[1],
+        input=_flat(plan.input),
+        hook_position_m=_flat(plan.hook_position_m),
+        kappa=_flat(plan.kappa),
+        epsilon=_flat(plan.epsilon),
+        nu=_flat(plan.nu),
+        grasp_index=plan.grasp_index,
+        grasp_point=Vector3(x=gx, y=gy, z=gz),
+        solver=solver_to_proto(plan.solver),
+    )
+
+
+def plan_from_proto(message: Plan) -> PlanLog:
+    """The :class:`PlanLog` a ``Plan`` message carries."""
+    k = len(message.time_s)
+    return PlanLog(
+        plan_id=message.plan_id,
+        frame_id=message.frame_id,
+        start_time_ns=message.start_time.ToNanoseconds(),
+        time_s=np.array(message.time_s),
+        state=_rows("state", message.state, k, message.state_dim),
+        input=_rows("input", message.input, max(k - 1, 0), message.input_dim),
+        hook_position_m=_rows("hook_position_m", message.hook_position_m, k, 3),
+        kappa=np.array(message.kappa),
+        epsilon=np.array(message.epsilon),
+        nu=np.array(message.nu),
+        grasp_index=message.grasp_index,
+        solver=solver_from_proto(message.solver),
+    )
+
+
+def gains_to_proto(time_ns: int, gains: GainScheduleLog) -> GainSchedule:
+    """``hookgrasp.logs.GainSchedule`` of a :class:`GainScheduleLog` (gains row-major)."""
+    _, n_inputs, n_states = gains.gain.shape
+    return GainSchedule(
+        timestamp=stamp(time_ns),
+        plan_id=gains.plan_id,
+        n_inputs=n_inputs,
+        n_states=n_states,
+        time_s=_flat(gains.time_s),
+        gain=_flat(gains.gain),
+    )
+
+
+def gains_from_proto(message: GainSchedule) -> GainScheduleLog:
+    """The :class:`GainScheduleLog` a ``GainSchedule`` message carries."""
+    m, n_u, n_x = len(message.time_s), message.n_inputs, message.n_states
+    gain = _rows("gain", message.gain, m, n_u * n_x).reshape(m, n_u, n_x)
+    return GainScheduleLog(plan_id=message.plan_id, time_s=np.array(message.time_s), gain=gain)
+
+
+def link_to_proto(time_ns: int, stats: LinkStats) -> LinkStatistics:
+    """``hookgrasp.logs.LinkStatistics`` of a :class:`LinkStats`."""
+    return LinkStatistics(
+        timestamp=stamp(time_ns),
+        link=stats.link,
+        packets_sent=stats.packets_sent,
+        packets_received=stats.packets_received,
+        packets_lost=stats.packets_lost,
+        latency_s=stats.latency_s,
+        link_quality=stats.link_quality,
+        uplink_rate_hz=stats.uplink_rate_hz,
+        downlink_rate_hz=stats.downlink_rate_hz,
+    )
+
+
+def link_from_proto(message: LinkStatistics) -> LinkStats:
+    """The :class:`LinkStats` a ``LinkStatistics`` message carries."""
+    return LinkStats(
+        link=message.link,
+        packets_sent=message.packets_sent,
+        packets_received=message.packets_received,
+        packets_lost=message.packets_lost,
+        latency_s=message.latency_s,
+        link_quality=message.link_quality,
+        uplink_rate_hz=message.uplink_rate_hz,
+        downlink_rate_hz=message.downlink_rate_hz,
+    )
+
+
+def mission_event(time_ns: int, from_state: str, to_state: str, reason: str, level: str):
+    """``hookgrasp.logs.MissionEvent``: a state transition, its reason and severity."""
+    return MissionEvent(
+        timestamp=stamp(time_ns),
+        from_state=from_state,
+        to_state=to_state,
+        reason=reason,
+        level=level,
+    )
+
+
+def timing(time_ns: int, stage: str, duration_s: float):
+    """``hookgrasp.logs.Timing``: how long a stage took [s]."""
+    return Timing(timestamp=stamp(time_ns), stage=stage, duration_s=duration_s)
+
+
+def bundle(time_ns, plan_id, slot, start_time_s, duration_s, attachment, data):
+    """``hookgrasp.logs.Bundle``: an uploaded bundle, its header numbers and its bytes."""
+    return Bundle(
+        timestamp=stamp(time_ns),
+        plan_id=plan_id,
+        slot=slot,
+        start_time_s=start_time_s,
+        duration_s=duration_s,
+        attachment=attachment,
+        data=data,
+    )

@@ -1,0 +1,106 @@
+"""The Rerun review: a headless .rrd with the prepared layout that Rerun's own tools accept.
+
+Also checks, with Rerun's MCAP importer, that the Foxglove-typed channels of a flight log are
+recognised as such (``rerun FILE.mcap`` shows poses and transforms without our help).
+"""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from test_logs_roundtrip import write_synthetic_flight
+
+from logs import open_log
+from logs.rerun_view import review_blueprint, save_review
+
+RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+needs_cli = pytest.mark.skipif(RERUN is None, reason="the rerun command line tool is missing")
+
+
+def rerun_cli(*args: str) -> str:
+    done = subprocess.run([RERUN, *args], capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 0, done.stderr
+    return done.stdout + done.stderr
+
+
+@pytest.fixture(scope="module")
+def flight_log(tmp_path_factory):
+    path = tmp_path_factory.mktemp("review") / "flight.mcap"
+    write_synthetic_flight(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def review(flight_log):
+    return save_review(flight_log, flight_log.with_suffix(".rrd"))
+
+
+def test_review_writes_a_non_empty_recording_headless(review):
+    assert review.exists()
+    assert review.stat().st_size > 10_000
+    print(f"\nreview recording: {review.stat().st_size} bytes")
+
+
+@needs_cli
+def test_rerun_verifies_the_recording(review):
+    assert "verified without error" in rerun_cli("rrd", "verify", str(review))
+
+
+@needs_cli
+def test_recording_holds_the_layouts_entities(review):
+    stats = rerun_cli("rrd", "stats", str(review))
+    for entity in (
+        "/world/drone",
+        "/world/hook",
+        "/world/ugv",
+        "/world/trailer",
+        "/world/payload",
+        "/world/rod",
+        "/world/hook_path/flown",
+        "/world/plan/path",
+        "/world/plan/grasp",
+        "/world/forecast",
+        "/world/frames/drone",
+        "/world/scene/ugv",
+        "/world/frames/drone/scene/drone_body",
+        "/world/scene/paperclip/lines",
+        "/world/scene/terrain/mesh/0",
+        "/metrics/rod_angles/alpha",
+        "/metrics/rod_angles/beta",
+        "/metrics/tracking_error/hook_m",
+        "/metrics/timing/plan",
+        "/metrics/timing/replan",
+        "/metrics/timing/solver",
+        "/metrics/link/crazyradio/latency_s",
+        "/events",
+        "/viewport",
+    ):
+        assert f"{entity}:" in stats, entity
+
+
+def test_blueprint_has_a_view_per_scalar_topic(flight_log):
+    blueprint = review_blueprint(open_log(flight_log))
+    scene, panels = blueprint.root_container.contents
+    assert str(scene.origin) == "/world"
+    names = [view.name for view in panels.contents]
+    assert names == ["rod angles", "tracking error", "timings [s]", "links", "mission events"]
+
+
+@needs_cli
+def test_rerun_reads_the_foxglove_channels_of_the_mcap_itself(flight_log, tmp_path):
+    converted = tmp_path / "converted.rrd"
+    rerun_cli("mcap", "convert", str(flight_log), "-o", str(converted))
+    stats = rerun_cli("rrd", "stats", str(converted))
+    assert "InstancePoses3D:translations" in stats  # foxglove.PoseInFrame
+    assert "Transform3D:translation" in stats  # foxglove.FrameTransform
+    assert "/pose/drone:" in stats
+
+
+@needs_cli
+def test_rerun_finds_no_structural_issue_in_the_mcap(flight_log):
+    report = rerun_cli("mcap", "check", str(flight_log))
+    rows = [line.split() for line in report.splitlines() if line.startswith(("ok", "warn", "err"))]
+    assert len(rows) == len(open_log(flight_log).topics())
+    assert {row[0] for row in rows} == {"ok"}
