@@ -1,0 +1,4 @@
+"""The Crazyflie link on cflib: :class:`~drivers.crazyflie.link.CrazyflieLink`.
+
+:mod:`.commands` holds the mission-command wire format it shares with the fake drone.
+"""

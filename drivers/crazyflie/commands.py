@@ -1,0 +1,128 @@
+"""Mission commands on the Crazyflie app channel, beside the chunked bundle upload.
+
+The app channel (CRTP port PLATFORM, channel 2; protocols §1.9) carries 30-byte packets
+with no guarantee. Two layers share it, told apart by the high nibble of byte 0:
+
+- ``0x1_``: the chunked upload of :mod:`drivers.protocol.chunking` (its protocol version 1);
+- ``0xA_``: the mission commands below, each a request the drone answers, so the station
+  resends until it hears the answer (requests are idempotent).
+
+Layout (little-endian)::
+
+    TIME   station → drone: 0xA1, seq (u8)                       2 bytes
+           drone → station: 0xA1, seq, drone clock (u64 µs)       10 bytes
+    START  station → drone: 0xA2, seq, slot (u8), transfer CRC-32 (u32),
+                            start time (u64 µs, drone clock)      15 bytes
+           drone → station: 0xA2, seq, status (u8)                3 bytes
+
+The drone clock counts from the drone's boot. START names the slot and the CRC-32 of the
+whole uploaded blob; the drone refuses (``StartStatus``) a slot whose upload is not complete
+and verified, whose CRC differs, or whose bytes are no valid bundle.
+"""
+
+import enum
+import struct
+from dataclasses import dataclass
+
+from drivers.errors import ProtocolError
+
+COMMAND_NIBBLE = 0xA
+CHUNKING_NIBBLE = 0x1
+TIME = 0xA1
+START = 0xA2
+_TIME_REPLY = struct.Struct("<BBQ")
+_START = struct.Struct("<BBBIQ")
+_START_REPLY = struct.Struct("<BBB")
+
+
+class StartStatus(enum.IntEnum):
+    """The drone's answer to START."""
+
+    ACCEPTED = 0
+    NOT_VERIFIED = 1
+    """The slot's upload is missing, incomplete or failed its CRC."""
+    CRC_DIFFERS = 2
+    """The slot holds another blob than the one named."""
+    INVALID_BUNDLE = 3
+    """The verified bytes do not decode as a bundle."""
+
+
+@dataclass(frozen=True)
+class TimeRequest:
+    """Ask for the drone clock."""
+
+    seq: int
+
+
+@dataclass(frozen=True)
+class TimeReply:
+    """The drone clock [µs since boot] when the request was handled."""
+
+    seq: int
+    drone_time_us: int
+
+
+@dataclass(frozen=True)
+class StartRequest:
+    """Fly ``slot`` (whose blob has CRC-32 ``crc``) from ``start_time_us`` [µs, drone clock]."""
+
+    seq: int
+    slot: int
+    crc: int
+    start_time_us: int
+
+
+@dataclass(frozen=True)
+class StartReply:
+    """The drone's answer to the START with this ``seq``."""
+
+    seq: int
+    status: StartStatus
+
+
+Command = TimeRequest | TimeReply | StartRequest | StartReply
+
+
+def is_command(raw: bytes) -> bool:
+    """True if an app-channel packet belongs to this layer (not to the chunked upload)."""
+    return len(raw) > 0 and raw[0] >> 4 == COMMAND_NIBBLE
+
+
+def encode_command(command: Command) -> bytes:
+    """The app-channel bytes of one command; out-of-range fields raise :class:`ProtocolError`."""
+    try:
+        if isinstance(command, TimeRequest):
+            return bytes([TIME, command.seq])
+        if isinstance(command, TimeReply):
+            return _TIME_REPLY.pack(TIME, command.seq, command.drone_time_us)
+        if isinstance(command, StartRequest):
+            return _START.pack(START, command.seq, command.slot, command.crc, command.start_time_us)
+        if isinstance(command, StartReply):
+            return _START_REPLY.pack(START, command.seq, StartStatus(command.status))
+    except (struct.error, ValueError) as error:
+        raise ProtocolError(f"command: cannot encode {command}: {error}") from None
+    raise ProtocolError(f"command: unknown type {type(command).__name__}")
+
+
+def decode_command(raw: bytes, *, from_drone: bool) -> Command:
+    """Parse one command packet (``from_drone`` picks replies); bad bytes raise ProtocolError."""
+    raw = bytes(raw)
+    if not raw:
+        raise ProtocolError("command: empty packet")
+    kind, size = raw[0], len(raw)
+    if kind == TIME and not from_drone and size == 2:
+        return TimeRequest(raw[1])
+    if kind == TIME and from_drone and size == _TIME_REPLY.size:
+        _, seq, stamp = _TIME_REPLY.unpack(raw)
+        return TimeReply(seq, stamp)
+    if kind == START and not from_drone and size == _START.size:
+        _, seq, slot, crc, start = _START.unpack(raw)
+        if slot not in (0, 1):
+            raise ProtocolError(f"start: slot {slot}, expected 0 or 1")
+        return StartRequest(seq, slot, crc, start)
+    if kind == START and from_drone and size == _START_REPLY.size:
+        _, seq, status = _START_REPLY.unpack(raw)
+        if status not in StartStatus._value2member_map_:
+            raise ProtocolError(f"start reply: unknown status {status}")
+        return StartReply(seq, StartStatus(status))
+    raise ProtocolError(f"command: kind 0x{kind:02X} with {size} bytes is not valid here")

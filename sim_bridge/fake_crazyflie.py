@@ -1,0 +1,589 @@
+"""A fake Crazyflie that unmodified cflib connects to over ``udp://host:port``.
+
+Every datagram in and out passes the :class:`~sim_bridge.radio.RadioModel` (rate cap,
+latency, bursty loss, blackouts). The fake decodes CRTP and hands the
+:class:`Firmware` only decoded things; the firmware supplies the log values.
+
+CRTP implemented (protocols §1):
+
+- LINKCTRL: echo (channel 0, cflib's latency ping), link source "Bitcraze Crazyflie"
+  (channel 1), null packets answered with a null packet (cflib's UDP scan);
+- PLATFORM: protocol version (channel 1); the app channel (channel 2) carrying the chunked
+  bundle upload into two slots (:class:`~drivers.protocol.chunking.ChunkReceiver`) and the
+  mission commands of :mod:`drivers.crazyflie.commands` (clock, start);
+  (the app channel rather than memory writes: see :mod:`drivers.crazyflie.link`); a START
+  is refused unless its slot holds a verified blob with the named CRC that decodes as a bundle;
+  starting a slot protects it from uploads until a stop;
+- LOGGING: TOC v2, reset, create/append (v2), delete, start, stop, periodic log data with
+  the 24-bit millisecond timestamp;
+- PARAM: TOC v2, read, write (answered with the new value);
+- MEM: memory count (none);
+- LOCALIZATION: external pose (generic channel, ``EXT_POSE``), external position (channel 0),
+  emergency stop; APP port channel 1: the rod pose, 7 float32 (lab §11), accepted at most
+  every 16 ms as the AIMotionLab firmware does;
+- SETPOINT_HL: take-off, land, stop; SUPERVISOR: arm/disarm.
+
+Not implemented (counted in ``counters["unhandled"]``): console, low-level and generic
+setpoints (counted only), trajectory memory and the high-level trajectory commands, go-to,
+memory read/write, parameter set-by-name and persistence, log TOC v1 and raw-memory log
+variables, the supervisor's state queries, firmware version queries, safelink.
+"""
+
+import argparse
+import asyncio
+import contextlib
+import errno
+import logging
+import struct
+import zlib
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import ClassVar, Literal, Protocol
+
+import numpy as np
+
+from drivers.crazyflie.commands import (
+    StartReply,
+    StartRequest,
+    StartStatus,
+    TimeReply,
+    TimeRequest,
+    decode_command,
+    encode_command,
+    is_command,
+)
+from drivers.errors import InputError, ProtocolError
+from drivers.protocol.bundle import Bundle, decode_bundle
+from drivers.protocol.chunking import CRTP_FRAMING, ChunkReceiver
+from sim_bridge.crtp import (
+    LOG_APPEND_V2,
+    LOG_CREATE_V2,
+    LOG_DELETE,
+    CrtpPacket,
+    CType,
+    LogBlock,
+    Port,
+    TocEntry,
+    configure_log_block,
+    decode_crtp,
+    encode_crtp,
+    toc_reply,
+)
+from sim_bridge.radio import RadioModel, add_radio_arguments, radio_from_arguments
+
+logger = logging.getLogger(__name__)
+
+PROTOCOL_VERSION = 10
+"""CRTP protocol version reported to cflib (≥ 4 selects the v2 TOCs)."""
+APP_CHANNEL = 2
+ROD_POSE_INTERVAL = 0.016
+"""Rod poses closer together than this [s] are dropped (AIMotionLab firmware, lab §11)."""
+
+Body = Literal["drone", "rod"]
+CommandKind = Literal["takeoff", "land", "stop", "arm", "disarm", "emergency_stop"]
+
+
+@dataclass(frozen=True)
+class DroneCommand:
+    """A decoded high-level or supervisor command."""
+
+    kind: CommandKind
+    height: float = 0.0
+    """Target height of take-off and land [m, world z]."""
+    duration: float = 0.0
+    """Time to reach it [s]."""
+    yaw: float | None = None
+    """Target yaw [rad]; None keeps the current one."""
+
+
+class Firmware(Protocol):
+    """The firmware behind the fake; every time is the drone clock [s since boot].
+
+    The fake calls these on its event loop. A firmware that runs its own 500 Hz task on the
+    same loop reads :meth:`FakeCrazyflie.drone_time` and, for a link watchdog,
+    :attr:`FakeCrazyflie.last_packet`.
+    """
+
+    def on_pose(
+        self, body: Body, position: np.ndarray, quaternion: np.ndarray | None, time: float
+    ) -> None:
+        """External pose: position (3,) [m, world], quaternion (4,) x, y, z, w, or None."""
+
+    def on_command(self, command: DroneCommand, time: float) -> None:
+        """A high-level or supervisor command arrived."""
+
+    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> None:
+        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock]."""
+
+    def on_param(self, name: str, value: float) -> None:
+        """Parameter ``group.name`` was set to ``value``."""
+
+    def log_values(self, time: float) -> Mapping[str, float]:
+        """Current log variables (``group.name`` → value); missing ones log as 0."""
+
+
+def _quaternion_to_rpy(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+class MocapEchoFirmware:
+    """A firmware without controller or physics: its state estimate is the latest pose.
+
+    Velocity is the finite difference of the last two drone poses; hook angles α, β invert
+    the rod direction q = [−cos α sin β, sin α, −cos α cos β] of the rod's body −z axis.
+    Commands, started plans and parameters are kept for inspection.
+    """
+
+    STATES: ClassVar[dict[str, int]] = {
+        "takeoff": 2,
+        "land": 4,
+        "stop": 5,
+        "emergency_stop": 5,
+        "arm": 1,
+        "disarm": 0,
+    }
+    """``mission.state`` after each command (0 idle, 3 running a plan)."""
+
+    def __init__(self) -> None:
+        self.position = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.attitude = np.zeros(3)
+        self.hook_angles = (0.0, 0.0)
+        self.state = 0
+        self.slot = 0
+        self.plan_id = 0
+        self.poses: Counter[str] = Counter()
+        self.commands: list[DroneCommand] = []
+        self.started: list[tuple[int, Bundle, float]] = []
+        self.params: dict[str, float] = {}
+        self._pose_time: float | None = None
+
+    def on_pose(self, body, position, quaternion, time) -> None:
+        self.poses[body] += 1
+        if body == "rod" and quaternion is not None:
+            x, y, z, w = quaternion
+            down = -np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+            self.hook_angles = (
+                float(np.arcsin(np.clip(down[1], -1, 1))),
+                float(np.arctan2(-down[0], -down[2])),
+            )
+        elif body == "drone":
+            if self._pose_time is not None and time > self._pose_time:
+                self.velocity = (position - self.position) / (time - self._pose_time)
+            self.position, self._pose_time = np.array(position, dtype=float), time
+            if quaternion is not None:
+                self.attitude = _quaternion_to_rpy(quaternion)
+
+    def on_command(self, command, time) -> None:
+        self.commands.append(command)
+        self.state = self.STATES[command.kind]
+
+    def on_start(self, slot, bundle, start_time) -> None:
+        self.started.append((slot, bundle, start_time))
+        self.state, self.slot, self.plan_id = 3, slot, bundle.plan_id
+
+    def on_param(self, name, value) -> None:
+        self.params[name] = value
+
+    def log_values(self, time) -> Mapping[str, float]:
+        names = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
+        values = np.concatenate([self.position, self.velocity, self.attitude])
+        out = {f"stateEstimate.{n}": float(v) for n, v in zip(names, values, strict=True)}
+        out |= {"hook.alpha": self.hook_angles[0], "hook.beta": self.hook_angles[1]}
+        out |= {"pm.vbat": 3.9, "mission.state": self.state, "mission.slot": self.slot}
+        return out | {"mission.plan_id": self.plan_id}
+
+
+_F = CType.FLOAT
+LOG_TOC = (
+    *(TocEntry("stateEstimate", n, _F) for n in ("x", "y", "z", "vx", "vy", "vz")),
+    *(TocEntry("stateEstimate", n, _F) for n in ("roll", "pitch", "yaw")),
+    TocEntry("hook", "alpha", _F),
+    TocEntry("hook", "beta", _F),
+    TocEntry("pm", "vbat", _F),
+    TocEntry("mission", "state", CType.UINT8),
+    TocEntry("mission", "slot", CType.UINT8),
+    TocEntry("mission", "plan_id", CType.UINT32),
+)
+"""Log variables of the fake (the telemetry of :mod:`drivers.crazyflie`)."""
+PARAM_TOC = (
+    TocEntry("stabilizer", "controller", CType.UINT8, value=7),
+    TocEntry("commander", "enHighLevel", CType.UINT8, value=1),
+    TocEntry("pptraj", "traj_mode_drone", CType.UINT8, value=1),
+    TocEntry("Lqr2", "rod_length_safety", _F, value=0.6),
+    TocEntry("Lqr2", "payload_mass", _F, value=0.02),
+    TocEntry("mission", "slots", CType.UINT8, read_only=True, value=2),
+)
+"""Parameters of the fake, with their initial values."""
+
+
+class FakeCrazyflie(asyncio.DatagramProtocol):
+    """The fake drone's radio end: a UDP server speaking CRTP (module docstring).
+
+    Parameters
+    ----------
+    firmware
+        What receives decoded traffic and supplies log values.
+    radio
+        The radio model between station and drone; a perfect-enough default radio if None.
+    host, port
+        Where to listen; cflib's scan probes 127.0.0.1:19850–19859.
+    max_bundle
+        Largest blob a slot accepts [bytes].
+    clock_skew
+        Relative rate error of the drone clock (the firmware's ``usecTimestamp`` ran 1.18 %
+        fast for a decade, protocols §1.9).
+
+    Use ``async with FakeCrazyflie(...) as fake:``; :attr:`counters` counts packets by kind.
+    """
+
+    def __init__(
+        self,
+        firmware: Firmware,
+        radio: RadioModel | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 19850,
+        max_bundle: int = 64 * 1024,
+        clock_skew: float = 0.0,
+    ) -> None:
+        if not 0 <= port <= 65535:
+            raise InputError(f"port: expected 0 … 65535, got {port}")
+        if not abs(clock_skew) < 0.1:
+            raise InputError(f"clock_skew: expected |skew| < 0.1, got {clock_skew!r}")
+        self.clock_skew = float(clock_skew)
+        self.firmware = firmware
+        self.radio = radio or RadioModel.create()
+        self.host, self.port = host, port
+        self.receiver = ChunkReceiver(CRTP_FRAMING, max_length=max_bundle)
+        self.params = {entry.full_name: entry.value for entry in PARAM_TOC}
+        self.counters: Counter[str] = Counter()
+        self.last_packet = -np.inf
+        """Drone-clock time [s] of the last packet through the radio (for link watchdogs)."""
+        self._transport: asyncio.DatagramTransport | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._boot = 0.0
+        self._peer: tuple[str, int] | None = None
+        self._blocks: dict[int, LogBlock] = {}
+        self._log_timers: dict[int, asyncio.TimerHandle] = {}
+        self._last_rod = -np.inf
+        self._start_replies: dict[tuple[int, int, int, int], StartStatus] = {}
+
+    async def __aenter__(self) -> "FakeCrazyflie":
+        self._loop = asyncio.get_running_loop()
+        self._boot = self._loop.time()
+        await self._loop.create_datagram_endpoint(lambda: self, local_addr=(self.host, self.port))
+        return self
+
+    async def __aexit__(self, *exc_info) -> None:
+        self.close()
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """The bound (host, port); the port is the real one if 0 was asked for."""
+        if self._transport is None:
+            raise InputError("fake crazyflie: not started")
+        return self._transport.get_extra_info("sockname")[:2]
+
+    @property
+    def uri(self) -> str:
+        """The cflib URI of this fake."""
+        host, port = self.address
+        return f"udp://{host}:{port}"
+
+    def drone_time(self) -> float:
+        """The drone clock [s since boot], running ``1 + clock_skew`` times the loop's clock."""
+        return (self._loop.time() - self._boot) * (1 + self.clock_skew) if self._loop else 0.0
+
+    def verified_crc(self, slot: int) -> int | None:
+        """CRC-32 of the verified blob in ``slot``, None if none is verified."""
+        blob = self.receiver.verified(slot)
+        return None if blob is None else zlib.crc32(blob)
+
+    def close(self) -> None:
+        """Stop logging and close the socket."""
+        self.close_blocks()
+        if self._transport is not None:
+            self._transport.close()
+
+    # -- datagram I/O through the radio -------------------------------------------------
+
+    def connection_made(self, transport) -> None:
+        self._transport = transport
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        now = self._loop.time()
+        if not 1 <= len(data) <= 31:
+            self.counters["malformed"] += 1
+            return
+        arrival = self.radio.uplink.transmit(len(data), now)
+        if arrival is not None:
+            self._loop.call_at(arrival, self._handle, data, addr)
+
+    def _send(self, packet: CrtpPacket, addr) -> None:
+        if self._transport is None or self._transport.is_closing() or addr is None:
+            return
+        raw = encode_crtp(packet)
+        arrival = self.radio.downlink.transmit(len(raw), self._loop.time())
+        if arrival is not None:
+            self._loop.call_at(arrival, self._deliver, raw, addr)
+
+    def _deliver(self, raw: bytes, addr) -> None:
+        if self._transport is not None and not self._transport.is_closing():
+            self._transport.sendto(raw, addr)
+            self.counters["sent"] += 1
+
+    def _handle(self, raw: bytes, addr) -> None:
+        try:
+            packet = decode_crtp(raw)
+        except ProtocolError:
+            self.counters["malformed"] += 1
+            return
+        self.counters["received"] += 1
+        self.last_packet = self.drone_time()
+        if packet.is_null:
+            self._send(packet, addr)
+            return
+        self._peer = addr
+        handler = self._HANDLERS.get(packet.port)
+        try:
+            reply = handler(self, packet) if handler else None
+        except (ProtocolError, struct.error, IndexError):
+            self.counters["malformed"] += 1
+            return
+        if handler is None or reply is NotImplemented:
+            self.counters["unhandled"] += 1
+        elif reply is not None:
+            self._send(reply, addr)
+
+    # -- ports --------------------------------------------------------------------------
+
+    def _linkctrl(self, packet: CrtpPacket):
+        if packet.channel == 0:
+            return packet
+        if packet.channel == 1:
+            return CrtpPacket(Port.LINKCTRL, 1, b"Bitcraze Crazyflie")
+        return NotImplemented
+
+    def _platform(self, packet: CrtpPacket):
+        if packet.channel == 1 and packet.data[:1] == b"\x00":
+            return CrtpPacket(Port.PLATFORM, 1, bytes([0, PROTOCOL_VERSION]))
+        if packet.channel == 0 and packet.data[:1] == b"\x01":
+            self._command(DroneCommand("arm" if packet.data[1] else "disarm"))
+            return None
+        if packet.channel == APP_CHANNEL:
+            self.counters["app"] += 1
+            for data in self._app(packet.data):
+                self._send(CrtpPacket(Port.PLATFORM, APP_CHANNEL, data), self._peer)
+            return None
+        return NotImplemented
+
+    def _app(self, data: bytes) -> list[bytes]:
+        if not is_command(data):
+            before = self.receiver.malformed
+            replies = self.receiver.feed(data)
+            self.counters["malformed"] += self.receiver.malformed - before
+            return replies
+        request = decode_command(data, from_drone=False)
+        if isinstance(request, TimeRequest):
+            stamp = round(self.drone_time() * 1e6)
+            return [encode_command(TimeReply(request.seq, stamp))]
+        return [encode_command(StartReply(request.seq, self._start(request)))]
+
+    def _start(self, request: StartRequest) -> StartStatus:
+        key = (request.seq, request.slot, request.crc, request.start_time_us)
+        if key in self._start_replies:
+            return self._start_replies[key]
+        blob = self.receiver.verified(request.slot)
+        status = StartStatus.ACCEPTED
+        if blob is None:
+            status = StartStatus.NOT_VERIFIED
+        elif zlib.crc32(blob) != request.crc:
+            status = StartStatus.CRC_DIFFERS
+        else:
+            try:
+                bundle = decode_bundle(blob)
+            except ProtocolError:
+                status = StartStatus.INVALID_BUNDLE
+            else:
+                self.receiver.protect(request.slot)
+                self.firmware.on_start(request.slot, bundle, request.start_time_us * 1e-6)
+        logger.info("start of slot %d: %s", request.slot, status.name)
+        self._start_replies[key] = status
+        return status
+
+    def _command(self, command: DroneCommand) -> None:
+        self.counters["commands"] += 1
+        if command.kind in ("stop", "emergency_stop"):
+            self.receiver.protect(None)  # motors off: no slot is flying any more
+        self.firmware.on_command(command, self.drone_time())
+
+    def _toc(self, packet: CrtpPacket, entries: tuple[TocEntry, ...], *, log: bool):
+        reply = toc_reply(entries, packet.data, log=log)
+        return NotImplemented if reply is None else CrtpPacket(packet.port, 0, reply)
+
+    def _logging(self, packet: CrtpPacket):
+        if packet.channel == 0:
+            return self._toc(packet, LOG_TOC, log=True)
+        if packet.channel != 1:
+            return NotImplemented
+        command, data = packet.data[0], packet.data[1:]
+        if command == 5:  # reset
+            self.close_blocks()
+            return CrtpPacket(Port.LOGGING, 1, bytes([5, 0, 0]))
+        block_id = data[0]
+        handle = self._log_timers.pop(block_id, None)
+        if handle is not None:
+            handle.cancel()
+        if command in (LOG_CREATE_V2, LOG_APPEND_V2, LOG_DELETE):
+            status = configure_log_block(self._blocks, LOG_TOC, command, data)
+        elif command in (3, 4):  # start (period in 10 ms), stop
+            status = 0 if block_id in self._blocks else errno.ENOENT
+            if command == 3 and status == 0:
+                period = max(data[1], 1) * 0.01
+                self._log_tick(block_id, period, self._loop.time() + period)
+        else:
+            return NotImplemented
+        return CrtpPacket(Port.LOGGING, 1, bytes([command, block_id, status]))
+
+    def close_blocks(self) -> None:
+        """Stop and delete every log block (the LOGGING reset)."""
+        for handle in self._log_timers.values():
+            handle.cancel()
+        self._log_timers.clear()
+        self._blocks.clear()
+
+    def _log_tick(self, block_id: int, period: float, due: float) -> None:
+        now = self._loop.time()
+        drone_time = self.drone_time()
+        values = self.firmware.log_values(drone_time)
+        try:
+            data = self._blocks[block_id].pack(block_id, values, round(drone_time * 1000))
+        except (struct.error, ValueError, OverflowError) as error:  # a value the type can't hold
+            self.counters["log_errors"] += 1
+            logger.warning("log block %d: %s", block_id, error)
+        else:
+            self._send(CrtpPacket(Port.LOGGING, 2, data), self._peer)
+        due = max(due + period, now)
+        self._log_timers[block_id] = self._loop.call_at(due, self._log_tick, block_id, period, due)
+
+    def _param(self, packet: CrtpPacket):
+        if packet.channel == 0:
+            return self._toc(packet, PARAM_TOC, log=False)
+        if packet.channel not in (1, 2):
+            return NotImplemented
+        ident = packet.data[0] | packet.data[1] << 8
+        if ident >= len(PARAM_TOC):
+            return NotImplemented
+        entry = PARAM_TOC[ident]
+        code = "<" + entry.ctype.code
+        if packet.channel == 2 and not entry.read_only:
+            (value,) = struct.unpack(code, packet.data[2:])
+            self.params[entry.full_name] = value
+            self.firmware.on_param(entry.full_name, value)
+        value = self.params[entry.full_name]
+        value = float(value) if entry.ctype is CType.FLOAT else int(value)
+        status = b"\x00" if packet.channel == 1 else b""
+        return CrtpPacket(
+            Port.PARAM, packet.channel, packet.data[:2] + status + struct.pack(code, value)
+        )
+
+    def _mem(self, packet: CrtpPacket):
+        if packet.channel == 0 and packet.data[:1] == b"\x01":
+            return CrtpPacket(Port.MEM, 0, bytes([1, 0]))
+        return NotImplemented
+
+    def _pose(self, body: Body, floats: bytes) -> None:
+        values = np.array(struct.unpack("<7f", floats), dtype=float)
+        self.counters[f"pose_{body}"] += 1
+        self.firmware.on_pose(body, values[:3], values[3:], self.drone_time())
+
+    def _localization(self, packet: CrtpPacket):
+        if packet.channel == 0 and len(packet.data) == 12:
+            position = np.array(struct.unpack("<3f", packet.data), dtype=float)
+            self.counters["pose_drone"] += 1
+            self.firmware.on_pose("drone", position, None, self.drone_time())
+            return None
+        if packet.channel == 1 and packet.data[:1] == b"\x08" and len(packet.data) == 29:
+            self._pose("drone", packet.data[1:])
+            return None
+        if packet.channel == 1 and packet.data[:1] == b"\x03":
+            self._command(DroneCommand("emergency_stop"))
+            return None
+        return NotImplemented
+
+    def _app_port(self, packet: CrtpPacket):
+        if packet.channel != 1 or len(packet.data) != 28:
+            return NotImplemented
+        now = self.drone_time()
+        if now - self._last_rod <= ROD_POSE_INTERVAL:
+            self.counters["rod_gated"] += 1
+            return None
+        self._last_rod = now
+        self._pose("rod", packet.data)
+        return None
+
+    def _high_level(self, packet: CrtpPacket):
+        command = packet.data[0]
+        if command == 3:
+            self._command(DroneCommand("stop"))
+        elif command in (7, 8) and len(packet.data) == 15:
+            _, height, yaw, current, duration = struct.unpack("<Bff?f", packet.data[1:])
+            kind = "takeoff" if command == 7 else "land"
+            self._command(DroneCommand(kind, height, duration, None if current else yaw))
+        else:
+            return NotImplemented
+        return None
+
+    def _supervisor(self, packet: CrtpPacket):
+        if packet.channel == 1 and packet.data[:1] == b"\x01":
+            self._command(DroneCommand("arm" if packet.data[1] else "disarm"))
+            return None
+        return NotImplemented
+
+    def _setpoint(self, packet: CrtpPacket):
+        self.counters["setpoints"] += 1
+
+    _HANDLERS: ClassVar[dict] = {
+        Port.LINKCTRL: _linkctrl,
+        Port.PLATFORM: _platform,
+        Port.LOGGING: _logging,
+        Port.PARAM: _param,
+        Port.MEM: _mem,
+        Port.LOCALIZATION: _localization,
+        Port.APP: _app_port,
+        Port.SETPOINT_HL: _high_level,
+        Port.SUPERVISOR: _supervisor,
+        Port.COMMANDER: _setpoint,
+        Port.COMMANDER_GENERIC: _setpoint,
+    }
+
+
+async def serve(firmware: Firmware, radio: RadioModel | None = None, **options) -> None:
+    """Run a fake Crazyflie until cancelled (``options`` as for :class:`FakeCrazyflie`)."""
+    async with FakeCrazyflie(firmware, radio, **options) as fake:
+        logger.info("fake crazyflie on %s", fake.uri)
+        await asyncio.Event().wait()
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m sim_bridge.fake_crazyflie``: a :class:`MocapEchoFirmware` behind the radio."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=19850)
+    add_radio_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO)
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(
+            serve(MocapEchoFirmware(), radio_from_arguments(args), host=args.host, port=args.port)
+        )
+
+
+if __name__ == "__main__":
+    main()

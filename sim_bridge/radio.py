@@ -1,0 +1,231 @@
+"""A radio model between the station and the fake drone: rate cap, latency, bursty loss.
+
+Each direction is a :class:`RadioChannel`, a pure, seeded model that is told when a packet is
+handed to it and answers when it arrives (or that it was lost); the fake Crazyflie applies it
+to every CRTP packet in and out. What it models (protocols §1.2–1.3):
+
+- packets of at most 31 bytes (a CRTP header and 30 payload bytes); bigger ones are refused;
+- a packet-rate cap (about 500 packets/s each way): each packet occupies the air for
+  1 / rate seconds, packets queue behind each other, and a packet that finds more than
+  ``queue_limit`` packets waiting is dropped (counted as an overflow);
+- a latency with uniform jitter, first in, first out;
+- loss from a two-state Gilbert–Elliott chain stepped once per packet: in the good state a
+  packet is lost with ``loss_good``, in the bad state with ``loss_bad``; the chain moves
+  good → bad with ``p_good_to_bad`` and bad → good with ``p_bad_to_good``, so bursts last
+  1 / ``p_bad_to_good`` packets on average;
+- blackouts: every packet handed over inside a blackout window is lost.
+
+The loss is what reaches the application, after the nRF radio's own retransmissions. Note that
+cflib's ``udp://`` driver does not resend unanswered requests (``needs_resending`` is
+False), so loss during cflib's connection set-up stalls it; connect on a clean radio and
+impair it afterwards, or let the link's connect timeout retry.
+"""
+
+import argparse
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from drivers.errors import InputError
+
+MAX_PACKET_SIZE = 31
+"""Largest datagram [bytes]: one CRTP header byte and 30 payload bytes."""
+
+
+def _probability(name: str, value: float) -> None:
+    if not 0.0 <= value <= 1.0:
+        raise InputError(f"{name}: expected a probability in [0, 1], got {value!r}")
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    """One direction's imperfections (module docstring)."""
+
+    rate: float = 500.0
+    """Packet-rate cap [packets/s]."""
+    latency: float = 0.002
+    """One-way latency [s]."""
+    jitter: float = 0.0
+    """Uniform extra latency in [0, jitter] [s]; delivery stays first in, first out."""
+    queue_limit: int = 32
+    """Packets that may wait for the air before new ones are dropped."""
+    loss_good: float = 0.0
+    """Loss probability in the good state."""
+    loss_bad: float = 0.0
+    """Loss probability in the bad (burst) state."""
+    p_good_to_bad: float = 0.0
+    """Per-packet probability of entering a burst."""
+    p_bad_to_good: float = 1.0
+    """Per-packet probability of leaving a burst (1 / mean burst length [packets])."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise InputError(f"rate: expected > 0 packets/s, got {self.rate!r}")
+        if not (self.latency >= 0 and self.jitter >= 0):
+            raise InputError(f"latency {self.latency!r} and jitter {self.jitter!r} must be ≥ 0 s")
+        if type(self.queue_limit) is not int or self.queue_limit < 1:
+            raise InputError(f"queue_limit: expected an int ≥ 1, got {self.queue_limit!r}")
+        for name in ("loss_good", "loss_bad", "p_good_to_bad", "p_bad_to_good"):
+            _probability(name, getattr(self, name))
+        if self.p_bad_to_good == 0 and self.p_good_to_bad > 0:
+            raise InputError("p_bad_to_good: must be > 0 when bursts can start")
+
+    @property
+    def mean_loss(self) -> float:
+        """Long-run fraction of packets lost (stationary Gilbert–Elliott chain)."""
+        total = self.p_good_to_bad + self.p_bad_to_good
+        bad = 0.0 if total == 0 else self.p_good_to_bad / total
+        return (1 - bad) * self.loss_good + bad * self.loss_bad
+
+    def with_bursty_loss(
+        self, mean_loss: float, mean_burst: float = 4.0, loss_bad: float = 1.0
+    ) -> "RadioConfig":
+        """This configuration with Gilbert–Elliott loss of the given mean and burst length.
+
+        Parameters
+        ----------
+        mean_loss
+            Long-run fraction of packets lost, in [0, ``loss_bad``).
+        mean_burst
+            Mean burst length [packets], ≥ 1.
+        loss_bad
+            Loss probability inside a burst; the good state is loss-free.
+        """
+        _probability("loss_bad", loss_bad)
+        if not (0 <= mean_loss < loss_bad or mean_loss == 0) or not mean_burst >= 1:
+            raise InputError(
+                f"mean_loss {mean_loss!r} must lie in [0, loss_bad) and mean_burst "
+                f"{mean_burst!r} be ≥ 1 packet"
+            )
+        bad = mean_loss / loss_bad
+        leave = 1.0 / mean_burst
+        return replace(
+            self,
+            loss_good=0.0,
+            loss_bad=loss_bad,
+            p_bad_to_good=leave,
+            p_good_to_bad=leave * bad / (1 - bad),
+        )
+
+
+@dataclass
+class ChannelCounters:
+    """What happened to the packets handed to one :class:`RadioChannel`."""
+
+    offered: int = 0
+    delivered: int = 0
+    lost: int = 0
+    """Lost to the Gilbert–Elliott chain."""
+    overflowed: int = 0
+    """Dropped because the queue for the air was full."""
+    blacked_out: int = 0
+    """Lost inside a blackout window."""
+
+
+@dataclass
+class RadioChannel:
+    """One direction of the radio; pure apart from its seeded generator.
+
+    Parameters
+    ----------
+    config
+        The imperfections; replace at any time with :meth:`configure`.
+    rng
+        The generator for loss and jitter (seed it for repeatable runs).
+    """
+
+    config: RadioConfig
+    rng: np.random.Generator
+    counters: ChannelCounters = field(default_factory=ChannelCounters)
+    _air_free: float = -math.inf
+    _last_arrival: float = -math.inf
+    _bad: bool = False
+    _blackouts: list[tuple[float, float]] = field(default_factory=list)
+
+    def configure(self, config: RadioConfig) -> None:
+        """Use ``config`` from the next packet on."""
+        self.config = config
+
+    def blackout(self, start: float, duration: float) -> None:
+        """Lose every packet handed over in [start, start + duration) [s, the caller's clock]."""
+        if not duration >= 0:
+            raise InputError(f"duration: expected ≥ 0 s, got {duration!r}")
+        self._blackouts.append((start, start + duration))
+
+    def transmit(self, size: int, now: float) -> float | None:
+        """Hand over ``size`` bytes at ``now`` [s]; returns the arrival time, or None if lost."""
+        if not 1 <= size <= MAX_PACKET_SIZE:
+            raise InputError(f"size: expected 1 … {MAX_PACKET_SIZE} bytes, got {size}")
+        config, counters = self.config, self.counters
+        counters.offered += 1
+        self._blackouts = [(a, b) for a, b in self._blackouts if b > now]
+        if any(a <= now < b for a, b in self._blackouts):
+            counters.blacked_out += 1
+            return None
+        airtime = 1.0 / config.rate
+        start = max(now, self._air_free)
+        if (start - now) / airtime > config.queue_limit:
+            counters.overflowed += 1
+            return None
+        self._air_free = start + airtime
+        self._bad = bool(
+            self.rng.random() < (1 - config.p_bad_to_good if self._bad else config.p_good_to_bad)
+        )
+        if self.rng.random() < (config.loss_bad if self._bad else config.loss_good):
+            counters.lost += 1
+            return None
+        jitter = config.jitter * self.rng.random() if config.jitter else 0.0
+        arrival = max(start + airtime + config.latency + jitter, self._last_arrival)
+        self._last_arrival = arrival
+        counters.delivered += 1
+        return arrival
+
+
+@dataclass
+class RadioModel:
+    """Both directions of the radio, from one seed.
+
+    ``uplink`` carries station → drone, ``downlink`` drone → station.
+    """
+
+    uplink: RadioChannel
+    downlink: RadioChannel
+
+    @classmethod
+    def create(
+        cls, config: RadioConfig | None = None, seed: int = 0, downlink: RadioConfig | None = None
+    ) -> "RadioModel":
+        """A radio with ``config`` uplink (and ``downlink``, default the same), seeded."""
+        config = config or RadioConfig()
+        up_rng, down_rng = np.random.default_rng(seed).spawn(2)
+        return cls(RadioChannel(config, up_rng), RadioChannel(downlink or config, down_rng))
+
+    def configure(self, config: RadioConfig, downlink: RadioConfig | None = None) -> None:
+        """Reconfigure both directions (the downlink like the uplink unless given)."""
+        self.uplink.configure(config)
+        self.downlink.configure(downlink or config)
+
+    def blackout(self, start: float, duration: float) -> None:
+        """Drop everything, both ways, in [start, start + duration) [s]."""
+        self.uplink.blackout(start, duration)
+        self.downlink.blackout(start, duration)
+
+
+def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the radio's command-line options (``--radio-…``) to ``parser``."""
+    group = parser.add_argument_group("radio model (each direction)")
+    group.add_argument("--radio-rate", type=float, default=500.0, help="packets/s cap")
+    group.add_argument("--radio-latency", type=float, default=0.002, help="one-way latency [s]")
+    group.add_argument("--radio-jitter", type=float, default=0.0, help="extra latency [s]")
+    group.add_argument("--radio-loss", type=float, default=0.0, help="mean packet loss, 0 … 1")
+    group.add_argument("--radio-burst", type=float, default=4.0, help="mean burst [packets]")
+    group.add_argument("--radio-seed", type=int, default=0, help="seed of loss and jitter")
+
+
+def radio_from_arguments(args: argparse.Namespace) -> RadioModel:
+    """The :class:`RadioModel` the options of :func:`add_radio_arguments` describe."""
+    config = RadioConfig(rate=args.radio_rate, latency=args.radio_latency, jitter=args.radio_jitter)
+    if args.radio_loss > 0:
+        config = config.with_bursty_loss(args.radio_loss, mean_burst=args.radio_burst)
+    return RadioModel.create(config, seed=args.radio_seed)

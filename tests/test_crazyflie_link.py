@@ -1,0 +1,331 @@
+"""The Crazyflie DroneLink against the fake drone through the radio model.
+
+Every scenario runs under ``asyncio.timeout``, so a hang fails the test instead of blocking.
+The link connects on a clean radio (cflib's udp driver does not resend its set-up requests),
+then the radio is impaired. Run with ``-s`` to see the upload figures.
+"""
+
+import asyncio
+import socket
+import subprocess
+import sys
+import time
+import zlib
+
+import numpy as np
+import pytest
+from test_protocol_mission import DURATION, GRASP, sample_times, synthetic_gains
+from test_protocol_mission import synthetic_reference as synthetic_states
+
+from drivers.errors import InputError, LinkError
+from drivers.link import open_link
+from drivers.protocol.bundle import Bundle, decode_bundle, encode_bundle
+from drivers.protocol.chunking import Status
+from drivers.protocol.gains import compress_gains, compress_reference
+from sim_bridge.fake_crazyflie import FakeCrazyflie, MocapEchoFirmware
+from sim_bridge.radio import RadioConfig, RadioModel
+
+SCENARIO_TIMEOUT = 20.0
+
+
+@pytest.fixture(scope="module")
+def bundle_bytes() -> bytes:
+    """A 17 s mission bundle made as in test_protocol_mission."""
+    times, phase = sample_times()
+    states, inputs = synthetic_states(times, phase)
+    breaks = (0.0, GRASP, DURATION)
+    bundle = Bundle(
+        plan_id=7,
+        start_time=0.0,
+        duration=DURATION,
+        switch_time=GRASP,
+        load_mass_before=0.02,
+        load_mass_after=0.096,
+        reference=compress_reference(times, states, inputs, breaks, relative_tolerance=1e-3),
+        gains=compress_gains(times, synthetic_gains(times, phase), breaks, 2e-3),
+    )
+    return encode_bundle(bundle)
+
+
+def run(scenario):
+    async def bounded():
+        async with asyncio.timeout(SCENARIO_TIMEOUT):
+            return await scenario()
+
+    return asyncio.run(bounded())
+
+
+async def wait_until(condition, timeout: float) -> None:
+    async with asyncio.timeout(timeout):
+        while not condition():
+            await asyncio.sleep(0.01)
+
+
+def connect(fake: FakeCrazyflie, tmp_path, **options):
+    return open_link(fake.uri, cache_dir=tmp_path, **options)
+
+
+def test_an_unknown_scheme_is_a_clear_error():
+    async def scenario():
+        for uri in ("mavlink://127.0.0.1:14550", "127.0.0.1:19850"):
+            with pytest.raises(InputError, match=r"radio://, udp://"):
+                async with open_link(uri):
+                    pass
+
+    run(scenario)
+
+
+def test_a_17_s_bundle_survives_10_percent_bursty_loss_and_starts(bundle_bytes, tmp_path):
+    firmware = MocapEchoFirmware()
+    radio = RadioModel.create(seed=11)
+    lossy = RadioConfig().with_bursty_loss(0.10, mean_burst=4.0)
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(firmware, radio, port=0) as fake,
+            connect(fake, tmp_path) as link,
+        ):
+            radio.configure(lossy)
+            report = await link.upload(bundle_bytes, slot=0)
+            at_time = time.monotonic() + 0.5
+            await link.start(0, at_time)
+            offset = link.statistics().clock_offset
+            return report, fake.verified_crc(0), at_time + offset
+
+    report, verified, drone_start = run(scenario)
+    print(
+        f"\nupload of {report.size} bytes at 10 % bursty loss: {report.duration:.3f} s, "
+        f"{report.packets} packets, {report.resent} resent; radio lost "
+        f"{radio.uplink.counters.lost} up / {radio.downlink.counters.lost} down"
+    )
+    assert report.crc == zlib.crc32(bundle_bytes) == verified
+    assert radio.uplink.counters.lost > 0 and report.resent > 0
+    ((slot, started, start_time),) = firmware.started
+    assert slot == 0 and started == decode_bundle(bundle_bytes)
+    assert start_time == pytest.approx(drone_start, abs=0.2)
+
+
+def test_an_incomplete_upload_is_refused_at_start(bundle_bytes, tmp_path):
+    radio = RadioModel.create(seed=2)
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(MocapEchoFirmware(), radio, port=0) as fake,
+            connect(fake, tmp_path, upload_timeout=0.6) as link,
+        ):
+            loop = asyncio.get_running_loop()
+            radio.blackout(loop.time() + 0.1, 1.0)  # cuts the upload short
+            with pytest.raises(LinkError, match="not verified"):
+                await link.upload(bundle_bytes, slot=1)
+            partial = fake.receiver.status(1)
+            await wait_until(lambda: not link.statistics().lost, 3.0)
+            with pytest.raises(LinkError, match="NOT_VERIFIED"):
+                await link.start(1, time.monotonic())
+            with pytest.raises(LinkError, match="nothing was uploaded"):
+                await link.start(0, time.monotonic())
+            return partial
+
+    assert run(scenario) is Status.RECEIVING
+
+
+def test_verified_bytes_that_are_no_bundle_are_refused_at_start(tmp_path):
+    firmware = MocapEchoFirmware()
+    garbage = bytes(np.random.default_rng(3).integers(0, 256, 3000, dtype=np.uint8))
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake, connect(fake, tmp_path) as link:
+            report = await link.upload(garbage, slot=1)
+            with pytest.raises(LinkError, match="INVALID_BUNDLE"):
+                await link.start(1, time.monotonic())
+            return report, fake.verified_crc(1)
+
+    report, verified = run(scenario)
+    assert report.crc == verified == zlib.crc32(garbage)
+    assert firmware.started == []
+
+
+def test_a_one_second_radio_blackout_is_reported_and_nothing_hangs(tmp_path):
+    radio = RadioModel.create(seed=4)
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(MocapEchoFirmware(), radio, port=0) as fake,
+            connect(fake, tmp_path, command_timeout=0.4) as link,
+        ):
+            await link.upload(b"not a bundle", slot=0)
+            before = link.statistics()
+            radio.blackout(asyncio.get_running_loop().time(), 1.0)
+            with pytest.raises(LinkError, match="no answer"):
+                await link.start(0, time.monotonic())
+            await wait_until(lambda: link.statistics().lost, 2.0)
+            during = link.statistics()
+            await wait_until(lambda: not link.statistics().lost, 3.0)
+            samples = link.telemetry()
+            async with asyncio.timeout(2.0):
+                sample = await anext(samples)
+            await samples.aclose()
+            return before, during, link.statistics(), sample
+
+    before, during, after, sample = run(scenario)
+    assert not before.lost and before.losses == 0
+    assert during.lost and during.silence > 0.5 and during.connected
+    assert not after.lost and after.losses == 1
+    assert np.all(np.isfinite(sample.position))
+
+
+def test_streamed_poses_reach_the_fake_newest_first(tmp_path):
+    firmware = MocapEchoFirmware()
+    sent = 200
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake, connect(fake, tmp_path) as link:
+            for i in range(sent):
+                link.send_pose("drone", [0.01 * i, 1.0, 2.0], [0.0, 0.0, 0.0, 1.0])
+                link.send_pose("rod", [0.01 * i, 1.0, 1.5], [np.sin(0.1), 0.0, 0.0, np.cos(0.1)])
+            newest = 0.01 * (sent - 1)
+            await wait_until(lambda: firmware.position[0] == pytest.approx(newest), 2.0)
+            await wait_until(
+                lambda: (
+                    link.statistics().poses_sent + link.statistics().poses_superseded == 2 * sent
+                ),
+                2.0,
+            )
+            samples = link.telemetry()
+            async with asyncio.timeout(2.0):
+                while True:  # the pose and the hook angles come in separate log blocks
+                    sample = await anext(samples)
+                    if sample.position[0] == pytest.approx(newest) and sample.hook_angles[0]:
+                        break
+            await samples.aclose()
+            with pytest.raises(InputError):
+                link.send_pose("payload", [0, 0, 0], [0, 0, 0, 1])
+            return link.statistics(), sample
+
+    stats, sample = run(scenario)
+    assert stats.poses_sent + stats.poses_superseded == 2 * sent
+    assert firmware.poses["drone"] >= 1 and firmware.poses["rod"] >= 1
+    assert sample.position == pytest.approx([0.01 * (sent - 1), 1.0, 2.0])
+    # the rod turned 0.2 rad about world x: α = 0.2 with q = [−cos α sin β, sin α, −cos α cos β]
+    assert sample.hook_angles == pytest.approx([0.2, 0.0], abs=1e-6)
+
+
+def test_arm_takeoff_land_and_stop_reach_the_firmware(tmp_path):
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake, connect(fake, tmp_path) as link:
+            await link.arm()
+            await wait_until(lambda: firmware.state == 1, 2.0)
+            await link.takeoff(1.0, duration=2.0)
+            await wait_until(lambda: firmware.state == 2, 2.0)
+            await link.land()
+            await wait_until(lambda: firmware.state == 4, 2.0)
+            await link.stop()
+            await wait_until(lambda: firmware.state == 5, 2.0)
+            samples = link.telemetry()
+            async with asyncio.timeout(2.0):
+                while (await anext(samples)).mission_state != 5:
+                    pass
+            await samples.aclose()
+            return fake.counters
+
+    counters = run(scenario)
+    kinds = {command.kind for command in firmware.commands}
+    assert kinds == {"arm", "takeoff", "land", "stop"} and counters["unhandled"] == 0
+    takeoff = next(command for command in firmware.commands if command.kind == "takeoff")
+    assert (takeoff.height, takeoff.duration, takeoff.yaw) == (1.0, 2.0, None)
+
+
+def test_the_flying_slot_refuses_uploads_and_the_other_takes_the_replan(bundle_bytes, tmp_path):
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(firmware, port=0) as fake,
+            connect(fake, tmp_path) as link,
+        ):
+            await link.upload(bundle_bytes, slot=0)
+            await link.start(0, time.monotonic() + 1.0)
+            with pytest.raises(LinkError, match="REFUSED"):
+                await link.upload(bundle_bytes[::-1], slot=0)
+            replan = await link.upload(bundle_bytes, slot=1)
+            await link.start(1, time.monotonic() + 2.0)
+            return replan, fake.verified_crc(0), fake.verified_crc(1)
+
+    replan, first, second = run(scenario)
+    assert first == second == replan.crc == zlib.crc32(bundle_bytes)
+    assert [slot for slot, _, _ in firmware.started] == [0, 1]
+
+
+def test_connecting_to_nothing_fails_with_a_link_error(tmp_path):
+    async def scenario():
+        async with FakeCrazyflie(MocapEchoFirmware(), port=0) as fake:
+            uri = fake.uri  # a port that was just freed
+        with pytest.raises(LinkError, match="could not connect after 2 attempts"):
+            async with open_link(uri, cache_dir=tmp_path, attempts=2, connect_timeout=0.5):
+                pass
+
+    run(scenario)
+
+
+def test_when_the_drone_goes_away_the_link_says_so_and_streams_end(tmp_path):
+    async def scenario():
+        fake = FakeCrazyflie(MocapEchoFirmware(), port=0)
+        async with fake, connect(fake, tmp_path) as link:
+            samples = link.telemetry()
+            await anext(samples)
+            fake.close()
+            async for _ in samples:  # ends once cflib reports the link dead
+                pass
+            with pytest.raises(LinkError, match="closed"):
+                await link.upload(b"late", slot=0)
+            return link.statistics()
+
+    assert not run(scenario).connected
+
+
+def test_the_fake_as_its_own_process_takes_an_upload(bundle_bytes, tmp_path):
+    """``python -m sim_bridge.fake_crazyflie`` with a slow radio, reached over loopback.
+
+    No loss from the start: cflib's udp driver would not resend its connection set-up.
+    """
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    command = [sys.executable, "-m", "sim_bridge.fake_crazyflie", "--port", str(port)]
+    command += ["--radio-latency", "0.01", "--radio-rate", "300"]
+    process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
+    try:
+        assert "fake crazyflie on" in process.stderr.readline()
+
+        async def scenario():
+            async with open_link(f"udp://127.0.0.1:{port}", cache_dir=tmp_path) as link:
+                return await link.upload(bundle_bytes, slot=0)
+
+        assert run(scenario).crc == zlib.crc32(bundle_bytes)
+    finally:
+        process.terminate()
+        process.wait(timeout=5)
+
+
+def test_the_link_tracks_a_skewed_drone_clock_and_starts_on_it(bundle_bytes, tmp_path):
+    """The drone clock runs 1.18 % fast (the firmware's old ``usecTimestamp`` error)."""
+    skew, firmware = 0.0118, MocapEchoFirmware()
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(firmware, port=0, clock_skew=skew) as fake,
+            connect(fake, tmp_path, clock_interval=0.1) as link,
+        ):
+            await link.upload(bundle_bytes, slot=0)
+            await wait_until(lambda: link.statistics().clock_skew != 0, 5.0)
+            await asyncio.sleep(0.5)  # a longer baseline for the fit
+            now, drone_now = time.monotonic(), fake.drone_time()
+            await link.start(0, now + 1.0)
+            return link.statistics(), drone_now + 1.0 * (1 + skew)
+
+    stats, truth = run(scenario)
+    ((_, _, start_time),) = firmware.started
+    print(f"\nskew {stats.clock_skew:.5f} (true {skew}), start {start_time - truth:+.4f} s off")
+    assert stats.clock_skew == pytest.approx(skew, abs=3e-3)
+    assert start_time == pytest.approx(truth, abs=0.05)
