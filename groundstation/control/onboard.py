@@ -1,0 +1,193 @@
+"""The onboard tracking law as the firmware runs it (paper Sec. IV, lab §10.2 and §11).
+
+At the attitude rate (500 Hz) the drone computes
+
+    u = clamp(u*(t) − K(t) (ξ̂ − ξ*(t)))
+
+from its state estimate ξ̂ (drone form, eq. 1), with the yaw error wrapped to (−π, π]; the
+thrust is clamped to [thrust_min, thrust_max], each torque to ±torque_max, and the torques are
+zero whenever the applied thrust is ≤ 0 (no thrust, no authority; lab §10.2). Everything here
+is a pure function of arrays, so the fake firmware (``sim_bridge``), the closed-loop
+simulation of :mod:`.closed_loop` and the tests run the same code.
+
+Reference and gains come from a :class:`TrackingSource`: two callables of plan time, built
+either from a :class:`~groundstation.control.reference.Reference` and a
+:class:`~groundstation.control.lqr.GainSchedule` (:meth:`TrackingSource.from_schedule`) or
+from an uploaded :class:`~drivers.protocol.bundle.Bundle` (:meth:`TrackingSource.from_bundle`,
+through :func:`~drivers.protocol.bundle.reference_at` and
+:func:`~drivers.protocol.bundle.gains_at`), or from any two callables with those signatures.
+
+The rod angles come from the rod's own pose (lab §11: the rod is its own rigid body), by
+inverting eq. (2b): α = asin(q_y), β = atan2(−q_x, −q_z), with q the unit vector from the
+joint to the hook in the inertial frame. α and β are absolute angles (not relative to the
+drone's body), as in the model.
+"""
+
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from drivers.protocol.bundle import Bundle, gains_at, reference_at
+from groundstation.checks import as_array
+from groundstation.control.lqr import GainSchedule
+from groundstation.control.reference import YAW, ControlError, Reference
+from groundstation.model.dynamics import N_INPUT, N_STATE
+from groundstation.model.params import ActuatorLimits
+
+ReferenceFunction = Callable[[float], tuple[np.ndarray, np.ndarray]]
+"""Plan time [s] → (ξ*(t) (16,), u*(t) (4,))."""
+GainFunction = Callable[[float], np.ndarray]
+"""Plan time [s] → K(t) (4, 16)."""
+
+
+def wrap_angle(angle):
+    """``angle`` [rad] wrapped to (−π, π] (scalar or array)."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
+
+
+def tracking_error(xi, xi_ref) -> np.ndarray:
+    """η = ξ − ξ* (16,) with the yaw entry wrapped to (−π, π] [SI units of each state]."""
+    error = as_array("xi", xi, (N_STATE,)) - as_array("xi_ref", xi_ref, (N_STATE,))
+    error[YAW] = wrap_angle(error[YAW])
+    return error
+
+
+def saturate(u, limits: ActuatorLimits) -> np.ndarray:
+    """Clamp u = [F, τ] to the actuator limits; zero torques when the clamped F ≤ 0 [N, N m]."""
+    out = as_array("u", u, (N_INPUT,)).copy()
+    out[0] = min(max(out[0], limits.thrust_min), limits.thrust_max)
+    torque_max = np.asarray(limits.torque_max, dtype=float)
+    out[1:] = np.clip(out[1:], -torque_max, torque_max) if out[0] > 0 else 0.0
+    return out
+
+
+def control_law(xi, xi_ref, u_ref, gain, limits: ActuatorLimits) -> np.ndarray:
+    """u = sat(u* − K (ξ − ξ*)) of lab §10.2, with the yaw error wrapped.
+
+    Parameters
+    ----------
+    xi
+        State estimate ξ̂ (16,), drone form (eq. 1).
+    xi_ref, u_ref
+        ξ*(t) (16,) and u*(t) (4,) [N, N m].
+    gain
+        K(t) (4, 16) [input unit / state unit].
+    limits
+        Thrust and torque bounds.
+
+    Returns
+    -------
+    The input to apply, (4,) [N, N m, body frame].
+    """
+    k = as_array("gain", gain, (N_INPUT, N_STATE))
+    u = as_array("u_ref", u_ref, (N_INPUT,)) - k @ tracking_error(xi, xi_ref)
+    return saturate(u, limits)
+
+
+@dataclass(frozen=True)
+class TrackingSource:
+    """Where the onboard law reads ξ*(t), u*(t) and K(t) at plan time t [s]."""
+
+    reference: ReferenceFunction
+    """t → (ξ*(t), u*(t))."""
+    gains: GainFunction
+    """t → K(t)."""
+
+    @classmethod
+    def from_schedule(cls, reference: Reference, schedule: GainSchedule) -> "TrackingSource":
+        """From the station's own reference and gain schedule (no compression)."""
+
+        def reference_of(t: float) -> tuple[np.ndarray, np.ndarray]:
+            return reference.state(float(t)), reference.input(float(t))
+
+        return cls(reference_of, schedule.gain)
+
+    @classmethod
+    def from_bundle(cls, bundle: Bundle) -> "TrackingSource":
+        """From an uploaded bundle, exactly as the drone evaluates it (plan time t ∈ [0, T])."""
+        return cls(functools.partial(reference_at, bundle), functools.partial(gains_at, bundle))
+
+
+@dataclass(frozen=True)
+class OnboardController:
+    """The firmware's tracking controller: a source, the actuator limits and its rate."""
+
+    source: TrackingSource
+    limits: ActuatorLimits
+    rate_hz: float = 500.0
+    """Rate at which :meth:`command` is called [Hz] (lab §10.1)."""
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ControlError(f"rate_hz: must be > 0 Hz, got {self.rate_hz}")
+
+    @property
+    def period(self) -> float:
+        """1 / rate [s]; the input is held over one period (zero-order hold)."""
+        return 1.0 / self.rate_hz
+
+    def command(self, t: float, xi_estimate) -> np.ndarray:
+        """The input (4,) [N, N m] at plan time ``t`` [s] for the state estimate ξ̂ (16,)."""
+        xi_ref, u_ref = self.source.reference(t)
+        return control_law(xi_estimate, xi_ref, u_ref, self.source.gains(t), self.limits)
+
+
+def rod_direction_from_quaternion(quaternion, order: Literal["wxyz", "xyzw"]) -> np.ndarray:
+    """Unit vector q from the joint to the hook [inertial frame] from the rod's orientation.
+
+    The rod's body frame has its z axis along the rod, pointing from the hook towards the
+    joint (the twin's hook frame), so q = −R e3 with R the rod's body-to-inertial rotation.
+
+    Parameters
+    ----------
+    quaternion
+        The rod's orientation, (4,), in the given component ``order`` (MuJoCo: ``"wxyz"``;
+        NatNet and OptiTrack: ``"xyzw"``); need not be normalized.
+    order
+        Component order; required, so every boundary states it (lab §16 pitfall 13).
+    """
+    quat = as_array("quaternion", quaternion, (4,))
+    if order == "wxyz":
+        w, x, y, z = quat
+    elif order == "xyzw":
+        x, y, z, w = quat
+    else:
+        raise ControlError(f"order: expected 'wxyz' or 'xyzw', got {order!r}")
+    norm2 = w * w + x * x + y * y + z * z
+    if not norm2 > 0:
+        raise ControlError("quaternion: zero norm")
+    s = 2.0 / norm2
+    third_column = np.array([s * (x * z + w * y), s * (y * z - w * x), 1.0 - s * (x * x + y * y)])
+    return -third_column
+
+
+def rod_angles(direction) -> np.ndarray:
+    """[α, β] [rad] of eq. (2b) from the rod direction q (3,) [inertial frame, any length].
+
+    α = asin(q_y) ∈ [−π/2, π/2], β = atan2(−q_x, −q_z) ∈ (−π, π]; the inverse of
+    q = [−cos α sin β, sin α, −cos α cos β] for |α| < π/2.
+    """
+    q = as_array("direction", direction, (3,))
+    norm = float(np.linalg.norm(q))
+    if not norm > 0:
+        raise ControlError("direction: zero vector")
+    q = q / norm
+    return np.array([np.arcsin(np.clip(q[1], -1.0, 1.0)), np.arctan2(-q[0], -q[2])])
+
+
+def rod_angles_and_rates(direction_before, direction_now, interval: float) -> np.ndarray:
+    """[α, β, α̇, β̇] at the later of two rod directions taken ``interval`` seconds apart.
+
+    The rates are the backward difference of the angles [rad/s], β's difference wrapped to
+    (−π, π] so that a pass through ±π does not produce a spike.
+    """
+    if not interval > 0:
+        raise ControlError(f"interval: must be > 0 s, got {interval}")
+    before = rod_angles(direction_before)
+    now = rod_angles(direction_now)
+    change = now - before
+    change[1] = wrap_angle(change[1])
+    return np.concatenate([now, change / interval])
