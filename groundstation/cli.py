@@ -1,6 +1,7 @@
 """The ``groundstation`` command. Only finished subcommands are listed."""
 
 import argparse
+import json
 import logging
 import sys
 from pathlib import Path
@@ -71,6 +72,61 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load(args: argparse.Namespace) -> Mission:
+    return load_mission(args.mission) if args.mission else default_mission()
+
+
+def _plan(args: argparse.Namespace) -> int:
+    from groundstation.plan.planner import GraspPlanner
+    from groundstation.plan.problem import GraspTask
+    from groundstation.plots import plot_plan
+    from groundstation.scenario import Scenario
+
+    mission = _load(args)
+    print(
+        f"mission {mission.name}: UGV at {mission.ugv.speed_m_s} m/s, window "
+        f"{mission.grasp.window_s[0]}–{mission.grasp.window_s[1]} s of "
+        f"{mission.grasp.duration_s} s"
+    )
+    scenario = Scenario.from_mission(mission)
+    scenario.drive(args.settle)
+    forecast = scenario.forecast(mission.grasp.duration_s)
+    print(f"forecast: {len(forecast.times)} points from the twin")
+    planner = GraspPlanner(GraspTask.from_mission(mission))
+    print(f"planner built in {planner.build_time_s:.1f} s")
+    plan = planner.plan(forecast, scenario.drone_start_hook_state(HookedQuadrotor()))
+    print(f"plan: {plan.status.value} — {plan.message}")
+    if not plan.success:
+        return 1
+    position, velocity, yaw = plan.grasp_errors()
+    print(
+        f"grasp at {plan.grasp_time_s:.2f} s: hook {position * 1e3:.3f} mm from the payload, "
+        f"{velocity * 1e2:.3f} cm/s from v_r, {np.rad2deg(yaw):.3f}° from ψ_r"
+    )
+    print(
+        f"J = {plan.objective:.3f}, {plan.iterations} SQP iterations in "
+        f"{plan.solve_time_s:.2f} s (QP {plan.timings.get('qp', 0.0):.2f} s), "
+        f"max gap {plan.max_gap:.1e}"
+    )
+    figure = plot_plan(plan, args.out, mission.name)
+    print(f"figure: {figure}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from groundstation.bench import bench_plan, bench_twin, format_table, jsonable
+
+    def progress(message: str) -> None:
+        print(message, file=sys.stderr)
+
+    if args.what == "plan":
+        results = bench_plan(_load(args), runs=args.runs, progress=progress)
+    else:
+        results = bench_twin(runs=args.runs, progress=progress)
+    print(json.dumps(jsonable(results), indent=2) if args.json else format_table(results))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundstation",
@@ -93,6 +149,37 @@ def build_parser() -> argparse.ArgumentParser:
     )
     check.add_argument("mission", nargs="?", type=Path, help="mission TOML file")
     check.set_defaults(run=_check)
+
+    plan = commands.add_parser(
+        "plan",
+        help="forecast the payload with the twin and plan the grasp; print and plot the plan",
+        description=(
+            "Stand the UGV on its path, drive it up to speed, forecast the payload with the "
+            "digital twin, solve the grasp OCP (paper eq. 15) with the SQP planner, and write "
+            "a figure of the plan (paths, κ and ε, rod angles, speeds)."
+        ),
+    )
+    plan.add_argument("mission", nargs="?", type=Path, help="mission TOML file")
+    plan.add_argument("--out", type=Path, default=Path("plan.png"), help="figure file")
+    plan.add_argument(
+        "--settle", type=float, default=2.0, help="seconds the UGV drives before the forecast [s]"
+    )
+    plan.set_defaults(run=_plan)
+
+    bench = commands.add_parser(
+        "bench",
+        help="benchmarks with ratios against a reference measured in the same run",
+        description=(
+            "plan: cold SQP, warm replan and IPOPT on the same transcription of a mission "
+            "(default: rough terrain); twin: the forecast's real-time factor against the "
+            "1 ms world."
+        ),
+    )
+    bench.add_argument("what", choices=["plan", "twin"])
+    bench.add_argument("mission", nargs="?", type=Path, help="mission TOML file (plan only)")
+    bench.add_argument("--runs", type=int, default=3, help="repetitions of each timing")
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.set_defaults(run=_bench)
     return parser
 
 

@@ -1,5 +1,7 @@
 """The ``groundstation`` command line: what it lists, what it prints, how it fails."""
 
+import json
+
 import pytest
 
 from groundstation.cli import build_parser, main
@@ -9,7 +11,7 @@ from groundstation.mission_file import shipped_missions
 def test_only_finished_subcommands_are_listed():
     parser = build_parser()
     commands = next(a for a in parser._actions if a.dest == "command")
-    assert sorted(commands.choices) == ["check"]
+    assert sorted(commands.choices) == ["bench", "check", "plan"]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_missions()))
@@ -27,3 +29,31 @@ def test_check_refuses_a_bad_file_with_a_message(tmp_path, capsys):
     assert main(["check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "bad.toml" in err and "missing" in err
+
+
+def test_bench_twin_prints_the_real_time_factor_as_json(capsys):
+    assert main(["bench", "twin", "--runs", "1", "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert results["real_time_factor"] > 1.0
+    assert results["ratio_twin_over_world"] > 1.0
+
+
+@pytest.mark.slow
+def test_plan_solves_a_shipped_mission_and_writes_its_figure(tmp_path, capsys):
+    figure = tmp_path / "plan.png"
+    mission = str(shipped_missions()["flight_3"])
+    assert main(["plan", mission, "--out", str(figure)]) == 0
+    out = capsys.readouterr().out
+    assert "plan: solved" in out
+    assert figure.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_bench_plan_prints_the_figures_the_issue_names(capsys):
+    assert main(["bench", "plan", "--runs", "1", "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    for key in ("sqp_cold_s", "sqp_warm_s", "ipopt_s", "ratio_ipopt_over_sqp", "grasp_time_s",
+                "grasp_position_error_m", "grasp_velocity_error_mps"):
+        assert key in results
+    assert results["grasp_position_error_m"] < 0.01
+    assert results["objective_gap_relative"] < 0.01

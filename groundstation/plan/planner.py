@@ -37,6 +37,10 @@ log = logging.getLogger(__name__)
 
 COARSE_CANDIDATES = 5
 """Grasp nodes tried evenly over the window before the search narrows."""
+COARSE_ITERATIONS = 8
+"""SQP iterations given to each coarse candidate: enough to rank them."""
+RANKING_VIOLATION = 1e-3
+"""Largest constraint violation of a solve whose objective may rank its grasp node."""
 
 
 class GraspPlanner:
@@ -74,14 +78,25 @@ class GraspPlanner:
         solved: dict[int, tuple[float, object]] = {}
         lo, hi = problem.window
         candidates = np.unique(np.linspace(lo, hi, COARSE_CANDIDATES).round().astype(int))
-        for node in candidates:
-            solved[int(node)] = self._pinned(problem, int(node), None)
+        for node in candidates:  # a rough ranking: a few iterations each
+            solved[int(node)] = self._pinned(problem, int(node), None, COARSE_ITERATIONS)
         step = max(1, int(np.diff(candidates).max(initial=1)) // 2)
+        finished: set[int] = set()  # nodes given the full iteration budget
         while True:  # narrow around the best node until neighbours one step away are known
             best = min(solved, key=lambda k: solved[k][0])
+            if not np.isfinite(solved[best][0]):
+                break
+            if not solved[best][1].converged:
+                if best in finished:
+                    solved[best] = (np.inf, solved[best][1])
+                else:
+                    solved[best] = self._pinned(problem, best, solved[best][1])
+                    finished.add(best)
+                continue
             new = [k for k in (best - step, best + step) if lo <= k <= hi and k not in solved]
             for node in new:
                 solved[node] = self._pinned(problem, node, solved[_nearest(solved, node)][1])
+                finished.add(node)
             if not new and step == 1:
                 break
             if not new:
@@ -89,7 +104,7 @@ class GraspPlanner:
         best = min(solved, key=lambda k: solved[k][0])
         objective, result = solved[best]
         elapsed = time.perf_counter() - started
-        if not np.isfinite(objective):
+        if not np.isfinite(objective) or not result.converged:
             return failed_plan(
                 problem,
                 PlanStatus.NOT_CONVERGED,
@@ -110,16 +125,20 @@ class GraspPlanner:
         )
         return replace(plan, lam_g=result.lam_g)
 
-    def _pinned(self, problem: GraspProblem, node: int, warm):
-        """(objective, result) of the problem with the grasp pinned at ``node``."""
+    def _pinned(self, problem: GraspProblem, node: int, warm, max_iter: int = 30):
+        """(score, result) of the problem with the grasp pinned at ``node``.
+
+        The score is the objective where the solution is nearly feasible (a ranking of
+        unconverged coarse solves), else infinite.
+        """
         tr = self.transcription
         if warm is None:
             guess, lam = initial_guess(problem, tr, node), None
         else:
             guess, lam = _move_grasp(tr, warm.w, node, problem.initial_kappa), warm.lam_g
         lbw, ubw = tr.bounds(problem, node)
-        result = self.sqp.solve(guess, tr.parameters(problem), lbw, ubw, lam)
-        objective = result.objective if result.converged else np.inf
+        result = self.sqp.solve(guess, tr.parameters(problem), lbw, ubw, lam, max_iter=max_iter)
+        objective = result.objective if result.max_violation < RANKING_VIOLATION else np.inf
         log.debug("grasp node %d: %s, J = %.6g", node, result.message, result.objective)
         return objective, result
 

@@ -25,6 +25,11 @@ from groundstation.plan.transcription import N_GRASP_ROWS, N_PARAM, NX, NZ, Tran
 log = logging.getLogger(__name__)
 
 MERIT_MEMORY = 4
+
+EXACT_QP_ITERATIONS = 45
+"""Interior-point iterations allowed to a QP with the unmodified Hessian. A convex one took
+20-32 here; one that is not convex on the constraints' null space never finishes, so it is
+cut short and the rest of the solve uses clipped blocks (slower to converge, but safe)."""
 """Iterations the non-monotone line search looks back."""
 
 
@@ -89,20 +94,27 @@ class SqpSolver:
         self._values = compiled(values, compile_functions).map(n)
         self._jacobian_layout = _JacobianLayout(n, rows)
         self._hessian_sparsity = _block_diagonal_sparsity(n)
-        self._qp = ca.conic(
-            "sqp_qp",
-            "hpipm",
-            {"h": self._hessian_sparsity, "a": self._jacobian_layout.sparsity},
-            {
-                "N": n,
-                "nx": [NX] * (n + 1),
-                "nu": [NZ - NX] * n + [0],
-                "ng": tr.constraints_per_stage,
-                "error_on_fail": False,
-                "print_time": False,
-                "hpipm": {"iter_max": 100, "mode": "robust"},
-            },
-        )
+        self.last_qp_iterations: int | None = None
+        self._qp = {
+            convexify: ca.conic(
+                "sqp_qp",
+                "hpipm",
+                {"h": self._hessian_sparsity, "a": self._jacobian_layout.sparsity},
+                {
+                    "N": n,
+                    "nx": [NX] * (n + 1),
+                    "nu": [NZ - NX] * n + [0],
+                    "ng": tr.constraints_per_stage,
+                    "error_on_fail": False,
+                    "print_time": False,
+                    "hpipm": {
+                        "iter_max": 100 if convexify else EXACT_QP_ITERATIONS,
+                        "mode": "robust",
+                    },
+                },
+            )
+            for convexify in (False, True)
+        }
 
     # -- evaluation -------------------------------------------------------------------
 
@@ -196,6 +208,7 @@ class SqpSolver:
         penalty, merits = 10.0, []
         qp_time = eval_time = 0.0
         step_norm, message, converged, previous_f = np.inf, "maximum iterations", False, None
+        convexify = False
         iteration = 0
         for iteration in range(1, max_iter + 1):
             started = time.perf_counter()
@@ -210,7 +223,7 @@ class SqpSolver:
                 converged, message = True, f"converged in {iteration - 1} iterations"
                 break
             started = time.perf_counter()
-            step, lam_qp, blocks = self._solve_qp(lin, w, lbw, ubw, lbg, ubg)
+            step, lam_qp, blocks, convexify = self._solve_qp(lin, w, lbw, ubw, lbg, ubg, convexify)
             qp_time += time.perf_counter() - started
             if step is None:
                 message = "QP failed even with a convexified Hessian"
@@ -227,7 +240,7 @@ class SqpSolver:
                 violation,
                 step_norm,
                 alpha,
-                self._qp.stats().get("iter_count"),
+                self.last_qp_iterations,
             )
             previous_f = lin.f
             w = np.clip(w + alpha * step, lbw, ubw)
@@ -246,13 +259,16 @@ class SqpSolver:
             message=message,
         )
 
-    def _solve_qp(self, lin, w, lbw, ubw, lbg, ubg):
-        """The SQP step and the new multipliers; retry with clipped blocks if HPIPM fails."""
+    def _solve_qp(self, lin, w, lbw, ubw, lbg, ubg, convexify: bool):
+        """The SQP step, the new multipliers, the Hessian blocks used and whether they were
+        convexified; if the exact Hessian's QP fails, its blocks are clipped and it is solved
+        again. None for the step if even that fails."""
         n = self.transcription.horizon
         fixed = (lbw == ubw)[: n * NZ].reshape(n, NZ)
-        for clip in (False, True):
+        for clip in (False, True) if not convexify else (True,):
             hess, blocks = self._hessian(lin.hessian_blocks, fixed, clip)
-            sol = self._qp(
+            qp = self._qp[clip]
+            sol = qp(
                 h=hess,
                 g=lin.grad,
                 a=lin.jac,
@@ -262,10 +278,11 @@ class SqpSolver:
                 ubx=ubw - w,
             )
             step = np.asarray(sol["x"]).ravel()
-            if self._qp.stats().get("success", False) and np.all(np.isfinite(step)):
-                return step, np.asarray(sol["lam_a"]).ravel(), blocks
-            log.debug("QP failed (%s), clip=%s", self._qp.stats().get("return_status"), clip)
-        return None, None, None
+            self.last_qp_iterations = qp.stats().get("iter_count")
+            if qp.stats().get("success", False) and np.all(np.isfinite(step)):
+                return step, np.asarray(sol["lam_a"]).ravel(), blocks, clip
+            log.debug("QP failed (%s), clip=%s", qp.stats().get("return_status"), clip)
+        return None, None, None, True
 
     def _line_search(self, w, step, params, lin, penalty, history: list[float]) -> float:
         """Backtracking on the ℓ1 merit f + ρ‖c‖₁, non-monotone over recent iterations.
