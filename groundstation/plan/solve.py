@@ -194,6 +194,7 @@ class IpoptSolver:
             transcription.nlp,
             {
                 "ipopt.print_level": 0,
+                "ipopt.sb": "yes",  # no banner on stdout (it would break --json output)
                 "print_time": False,
                 "ipopt.max_iter": max_iter,
                 "ipopt.tol": 1e-8,
