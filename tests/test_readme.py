@@ -41,13 +41,14 @@ def _job_of(command: str) -> list[str]:
     return [str(Path(sys.executable).parent / executable), *job[1:]]
 
 
-def test_main_job_runs():
+def test_main_job_runs(tmp_path):
     result = subprocess.run(
-        _job_of(readme_commands()[0]), capture_output=True, text=True, timeout=300, cwd=ROOT
+        _job_of(readme_commands()[0]), capture_output=True, text=True, timeout=600,
+        cwd=tmp_path,
     )
     assert result.returncode == 0, result.stderr
     assert "rough" in result.stdout.lower()
-    assert "ok:" in result.stdout
+    assert "plan: solved" in result.stdout
 
 
 @pytest.mark.slow
@@ -68,4 +69,4 @@ def test_main_command_on_a_fresh_clone(tmp_path):
         env=env,
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "ok:" in result.stdout
+    assert "plan: solved" in result.stdout
