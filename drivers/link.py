@@ -1,6 +1,6 @@
 """The one drone-link interface, and :func:`open_link` that picks an implementation by URI.
 
-Every link (Crazyflie on cflib today, MAVLink later) offers the same asyncio shape:
+Every link (Crazyflie on cflib, MAVLink on pymavlink) offers the same asyncio shape:
 
 .. code-block:: python
 
@@ -162,7 +162,20 @@ def _crazyflie(uri: str, **options) -> Awaitable[DroneLink]:
     return CrazyflieLink.connect(uri, **options)
 
 
-LINKS: dict[str, LinkFactory] = {"radio": _crazyflie, "udp": _crazyflie}
+def _mavlink(uri: str, **options) -> Awaitable[DroneLink]:
+    from drivers.mavlink.link import MavlinkLink
+
+    return MavlinkLink.connect(uri, **options)
+
+
+LINKS: dict[str, LinkFactory] = {
+    "radio": _crazyflie,
+    "udp": _crazyflie,
+    # MAVLink: pymavlink's plain "udp:" would clash with cflib's "udp://", hence "udpin://".
+    "udpout": _mavlink,
+    "udpin": _mavlink,
+    "tcp": _mavlink,
+}
 """URI scheme → coroutine function ``(uri, **options)`` that connects; MAVLink goes here."""
 
 

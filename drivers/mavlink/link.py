@@ -1,0 +1,602 @@
+"""The MAVLink :class:`~drivers.link.DroneLink` on pymavlink (``udpout://``, ``udpin://``, ``tcp://``).
+
+pymavlink is synchronous, so its connection lives in a :class:`~.port.Port` thread; every
+batch of parsed messages is handed to the event loop with ``loop.call_soon_threadsafe``, and
+the loop only ever queues messages for that thread. Nothing here blocks the loop.
+
+What goes over the link (conventions in :mod:`.protocol`):
+
+- a GCS ``HEARTBEAT`` at 1 Hz; the vehicle's heartbeats are its proof of life: none for
+  ``loss_timeout`` and the link counts as lost (:meth:`MavlinkLink.statistics`);
+- the drone's mocap pose as ``ATT_POS_MOCAP`` and the rod's as a private ``TUNNEL`` payload,
+  each in a newest-wins mailbox; **quaternions are x, y, z, w here and w, x, y, z on the wire,
+  positions world (z up) here and NED on the wire**; the conversion is done only in this
+  module (and the fake vehicle);
+- the bundle by :class:`~drivers.protocol.chunking.ChunkSender` in ``TUNNEL`` messages
+  (``TUNNEL_FRAMING``, ``payload_type`` ``TUNNEL_PAYLOAD_TYPE``), acknowledged by ``TUNNEL``
+  messages from the vehicle, at a paced packet rate;
+- commands as ``COMMAND_LONG``, resent (``confirmation`` counting up) until a ``COMMAND_ACK``;
+  anything but ``MAV_RESULT_ACCEPTED``, or no answer, raises :class:`LinkError` with the
+  reason;
+- the vehicle clock by ``TIMESYNC`` exchanges (offset from the shortest round trip, skew from
+  a line through the last exchanges), used to state START times on the vehicle clock;
+- telemetry from ``LOCAL_POSITION_NED`` (one sample each), ``ATTITUDE``, ``SYS_STATUS`` and the
+  named values of :mod:`.protocol`.
+
+MAVLink 2 signing: give ``signing_key`` (32 bytes, or the path of a key file in the format of
+:func:`.protocol.load_signing_key`); then every message we send is signed and the vehicle's
+messages must carry a valid signature. A vehicle that signs but is refused our messages
+answers nothing; the errors then say why (we have no key, or the vehicle's signatures do not
+match ours).
+"""
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from drivers.crazyflie.commands import StartStatus
+from drivers.errors import InputError, LinkError
+from drivers.link import DroneLink, LinkStatistics, PoseName, UploadReport
+from drivers.mavlink.port import Port
+from drivers.mavlink.protocol import (
+    FORCE_DISARM,
+    ROD_POSE_PAYLOAD_TYPE,
+    START_PLAN,
+    encode_rod_pose,
+    encode_start,
+    load_signing_key,
+    mavlink_device,
+    quaternion_to_mavlink,
+    world_to_ned,
+)
+from drivers.mavlink.telemetry import TelemetryAssembler, VehicleClock
+from drivers.protocol.chunking import (
+    TUNNEL_FRAMING,
+    TUNNEL_PAYLOAD_TYPE,
+    ChunkSender,
+    SenderState,
+)
+
+logger = logging.getLogger(__name__)
+
+_RESULTS = {value: entry.name for value, entry in mavlink.enums["MAV_RESULT"].items()}
+
+
+def _tunnel(target: tuple[int, int], payload_type: int, payload: bytes):
+    padded = list(payload) + [0] * (128 - len(payload))
+    return mavlink.MAVLink_tunnel_message(*target, payload_type, len(payload), padded)
+
+
+class MavlinkLink(DroneLink):
+    """A connected MAVLink vehicle; make one with :meth:`connect` (or ``open_link``)."""
+
+    def __init__(self, uri: str, key: bytes | None, options: dict) -> None:
+        self.uri = uri
+        self.counters: Counter[str] = Counter()
+        """``malformed``, ``bad_signature``, ``unsigned_refused``, ``other_system`` messages."""
+        self._key = key
+        self._options = options
+        self._loop = asyncio.get_running_loop()
+        self._port: Port | None = None
+        self._target: tuple[int, int] | None = None
+        self._heartbeat_future: asyncio.Future = self._loop.create_future()
+        self._connected = False
+        self._closed = False
+        self._vehicle_signs = False
+        self._lost = False
+        self._losses = 0
+        self._last_rx = self._last_heartbeat = time.monotonic()
+        self._received = 0
+        self._latency = math.nan
+        self._clock = VehicleClock()
+        self._timesync: dict[int, asyncio.Future] = {}
+        self._acks: dict[int, asyncio.Future] = {}
+        self._command_locks: dict[int, asyncio.Lock] = {}
+        self._chunks: ChunkSender | None = None
+        self._tags = [0, 0]
+        self._slot_crc: dict[int, int] = {}
+        self._last_upload: UploadReport | None = None
+        self._telemetry = TelemetryAssembler()
+        self._subscribers: list[asyncio.Queue] = []
+        self._dropped = 0
+        self._tasks: list[asyncio.Task] = []
+
+    # -- connection ---------------------------------------------------------------------
+
+    @classmethod
+    async def connect(
+        cls,
+        uri: str,
+        *,
+        signing_key: bytes | str | Path | None = None,
+        accept_unsigned: bool = False,
+        system: int = 255,
+        component: int = mavlink.MAV_COMP_ID_MISSIONPLANNER,
+        connect_timeout: float = 5.0,
+        loss_timeout: float = 3.0,
+        heartbeat_period: float = 1.0,
+        command_timeout: float = 0.5,
+        command_attempts: int = 3,
+        upload_rate: float = 1000.0,
+        resend_after: float = 0.05,
+        upload_timeout: float = 30.0,
+        clock_interval: float = 2.0,
+    ) -> "MavlinkLink":
+        """Open the link, wait for the vehicle's heartbeat and synchronise the clocks.
+
+        Parameters
+        ----------
+        uri
+            ``udpout://host:port``, ``udpin://host:port`` or ``tcp://host:port``.
+        signing_key
+            MAVLink 2 signing secret (32 bytes) or the path of a key file; None: no signing.
+        accept_unsigned
+            With a key, still accept unsigned messages from the vehicle.
+        system, component
+            Our MAVLink ids (255 and the mission planner's 190 by default).
+        connect_timeout
+            Until the first vehicle heartbeat [s].
+        loss_timeout
+            Heartbeat silence after which the link counts as lost [s].
+        heartbeat_period
+            Period of our GCS heartbeat [s] (1 Hz is the MAVLink rule).
+        command_timeout, command_attempts
+            Wait for a ``COMMAND_ACK`` this long [s] per sending, and send this many times.
+        upload_rate
+            Upload ``TUNNEL`` messages per second.
+        resend_after
+            Resend time of unanswered upload packets [s], above the round trip.
+        upload_timeout
+            Give an upload up after this long [s].
+        clock_interval
+            Period of the ``TIMESYNC`` exchanges [s].
+
+        If the vehicle answers no ``TIMESYNC`` (e.g. it refuses our unsigned messages) the
+        link still opens for telemetry; :meth:`start` then raises.
+        """
+        device = mavlink_device(uri)
+        if command_attempts < 1 or not upload_rate > 0 or not heartbeat_period > 0:
+            raise InputError("command_attempts ≥ 1, upload_rate > 0, heartbeat_period > 0")
+        if isinstance(signing_key, str | Path):
+            signing_key = load_signing_key(signing_key)
+        if signing_key is not None and len(signing_key) != 32:
+            raise InputError(f"signing_key: expected 32 bytes, got {len(signing_key)}")
+        options = dict(
+            loss_timeout=loss_timeout,
+            command_timeout=command_timeout,
+            command_attempts=command_attempts,
+            upload_rate=upload_rate,
+            resend_after=resend_after,
+            upload_timeout=upload_timeout,
+        )
+        link = cls(uri, signing_key, options)
+        try:
+            link._port = await asyncio.to_thread(
+                Port,
+                device,
+                system=system,
+                component=component,
+                deliver=link._from_thread,
+                on_dead=lambda why: link._post(link._on_dead, why),
+                signing_key=signing_key,
+                accept_unsigned=accept_unsigned,
+            )
+        except OSError as error:
+            raise LinkError(f"{uri}: cannot open: {error}") from None
+        link._port.start()
+        link._connected = True
+        link._tasks.append(asyncio.create_task(link._heartbeat(heartbeat_period)))
+        try:
+            async with asyncio.timeout(connect_timeout):
+                await link._heartbeat_future
+        except TimeoutError:
+            await link.close()
+            raise LinkError(
+                f"{uri}: no vehicle heartbeat within {connect_timeout} s{link._hint()}"
+            ) from None
+        except BaseException:
+            await link.close()
+            raise
+        link._last_rx = link._last_heartbeat = time.monotonic()
+        link._tasks.append(asyncio.create_task(link._watch()))
+        try:
+            await link._sync_clock(6)
+        except LinkError as error:
+            logger.warning("%s", error)
+        link._tasks.append(asyncio.create_task(link._keep_clock(clock_interval)))
+        return link
+
+    def _post(self, function, *args) -> None:
+        with contextlib.suppress(RuntimeError):  # the loop is closed: nobody is listening
+            self._loop.call_soon_threadsafe(function, *args)
+
+    def _from_thread(self, batch: list, received: float) -> None:
+        self._post(self._on_batch, batch, received)
+
+    def _on_dead(self, why: str) -> None:
+        self._connected = False
+        self._fail_pending(LinkError(f"{self.uri}: {why}"))
+        self._end_streams()
+
+    def _hint(self) -> str:
+        """Why the vehicle may ignore us, from what its messages showed."""
+        bad, unsigned = self.counters["bad_signature"], self.counters["unsigned_refused"]
+        if bad:
+            return f"; {bad} vehicle messages failed the signature check (wrong signing key?)"
+        if unsigned:
+            return f"; {unsigned} unsigned vehicle messages refused (accept_unsigned=True?)"
+        if self._key is None and self._vehicle_signs:
+            return "; the vehicle signs its messages and this link has no signing key"
+        return ""
+
+    def _check_open(self) -> None:
+        if self._closed or not self._connected:
+            raise LinkError(f"{self.uri}: link is closed")
+
+    def _fail_pending(self, error: LinkError) -> None:
+        for future in [*self._acks.values(), *self._timesync.values()]:
+            if not future.done():
+                future.set_exception(error)
+
+    def _end_streams(self) -> None:
+        for queue in self._subscribers:
+            if queue.full():
+                queue.get_nowait()
+            queue.put_nowait(None)
+
+    async def _heartbeat(self, period: float) -> None:
+        beat = mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
+        )
+        deadline = self._loop.time()
+        while True:
+            self._port.send(beat)
+            deadline = max(deadline + period, self._loop.time())
+            await asyncio.sleep(deadline - self._loop.time())
+
+    async def _watch(self) -> None:
+        timeout = self._options["loss_timeout"]
+        while True:
+            await asyncio.sleep(timeout / 5)
+            silent = time.monotonic() - self._last_heartbeat > timeout
+            if silent and not self._lost:
+                self._losses += 1
+                logger.warning("%s: link lost (no heartbeat for %.2f s)", self.uri, timeout)
+            elif self._lost and not silent:
+                logger.info("%s: link back", self.uri)
+            self._lost = silent
+
+    # -- incoming -----------------------------------------------------------------------
+
+    def _on_batch(self, batch: list, received: float) -> None:
+        for message in batch:
+            kind = message.get_type()
+            if kind == "BAD_DATA":
+                self._on_bad(message)
+                continue
+            source = (message.get_srcSystem(), message.get_srcComponent())
+            vehicle = kind == "HEARTBEAT" and message.type != mavlink.MAV_TYPE_GCS
+            if vehicle and self._target is None:
+                self._target = source
+            if self._target is None or source[0] != self._target[0]:
+                self.counters["other_system"] += 1
+                continue
+            self._received += 1
+            self._last_rx = received
+            frame = message.get_msgbuf()
+            version2 = frame[0] == mavlink.PROTOCOL_MARKER_V2
+            self._vehicle_signs |= version2 and bool(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED)
+            handler = self._HANDLERS.get(kind)
+            if handler is not None:
+                handler(self, message, received)
+
+    def _on_bad(self, message) -> None:
+        if "signature" not in str(message.reason):
+            self.counters["malformed"] += 1
+        elif len(message.data) > 2 and message.data[2] & mavlink.MAVLINK_IFLAG_SIGNED:
+            self.counters["bad_signature"] += 1
+        else:
+            self.counters["unsigned_refused"] += 1
+
+    def _on_heartbeat(self, message, received: float) -> None:
+        self._last_heartbeat = received
+        if not self._heartbeat_future.done():
+            self._heartbeat_future.set_result(None)
+
+    def _on_ack(self, message, received: float) -> None:
+        if message.target_system not in (0, self._port.mav.srcSystem):
+            return  # another ground station's answer
+        future = self._acks.get(message.command)
+        if future is not None and not future.done():
+            future.set_result(message)
+
+    def _on_tunnel(self, message, received: float) -> None:
+        if message.payload_type != TUNNEL_PAYLOAD_TYPE or self._chunks is None:
+            return
+        length = min(message.payload_length, len(message.payload))
+        self._chunks.handle(bytes(message.payload[:length]), received)
+
+    def _on_timesync(self, message, received: float) -> None:
+        if message.tc1 == 0:  # the vehicle synchronises with us: answer with our clock
+            reply = mavlink.MAVLink_timesync_message(time.monotonic_ns(), message.ts1)
+            self._port.send(reply)
+            return
+        future = self._timesync.get(message.ts1)
+        if future is not None and not future.done():
+            future.set_result((message.tc1 * 1e-9, received))
+
+    def _on_telemetry(self, message, received: float) -> None:
+        sample = self._telemetry.take(message, received)
+        if sample is None:
+            return
+        for queue in self._subscribers:
+            if queue.full():
+                queue.get_nowait()
+                self._dropped += 1
+            queue.put_nowait(sample)
+
+    _HANDLERS = {  # noqa: RUF012 (a class-level dispatch table)
+        "HEARTBEAT": _on_heartbeat,
+        "COMMAND_ACK": _on_ack,
+        "TUNNEL": _on_tunnel,
+        "TIMESYNC": _on_timesync,
+        "NAMED_VALUE_FLOAT": _on_telemetry,
+        "NAMED_VALUE_INT": _on_telemetry,
+        "ATTITUDE": _on_telemetry,
+        "SYS_STATUS": _on_telemetry,
+        "LOCAL_POSITION_NED": _on_telemetry,
+    }
+
+    # -- clock --------------------------------------------------------------------------
+
+    async def _sync_clock(self, samples: int = 3) -> None:
+        """``TIMESYNC`` ``samples`` times; keep the one with the shortest round trip."""
+        self._check_open()
+        best = None
+        for _ in range(samples):
+            stamp = time.monotonic_ns()
+            future = self._timesync[stamp] = self._loop.create_future()
+            self._port.send(mavlink.MAVLink_timesync_message(0, stamp))
+            try:
+                async with asyncio.timeout(self._options["command_timeout"]):
+                    vehicle, received = await future
+            except TimeoutError:
+                continue
+            finally:
+                del self._timesync[stamp]
+            sent = stamp * 1e-9
+            if best is None or received - sent < best[0]:
+                best = (received - sent, (sent + received) / 2, vehicle)
+        if best is None:
+            raise LinkError(f"{self.uri}: no answer to TIMESYNC{self._hint()}")
+        self._latency = best[0] * 1e3
+        self._clock.add(*best[1:])
+
+    async def _keep_clock(self, interval: float) -> None:
+        while True:
+            await asyncio.sleep(interval)
+            with contextlib.suppress(LinkError):
+                await self._sync_clock()
+
+    # -- commands -----------------------------------------------------------------------
+
+    async def _command(self, command: int, params, what: str):
+        """Send ``COMMAND_LONG`` until a ``COMMAND_ACK``; the ACK, or :class:`LinkError`."""
+        self._check_open()
+        lock = self._command_locks.setdefault(command, asyncio.Lock())
+        timeout, attempts = self._options["command_timeout"], self._options["command_attempts"]
+        async with lock:
+            try:
+                for confirmation in range(attempts):
+                    future = self._acks[command] = self._loop.create_future()
+                    self._port.send(
+                        mavlink.MAVLink_command_long_message(
+                            *self._target, command, confirmation, *params
+                        )
+                    )
+                    with contextlib.suppress(TimeoutError):
+                        async with asyncio.timeout(timeout):
+                            ack = await future
+                            while ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                                future = self._acks[command] = self._loop.create_future()
+                                ack = await future
+                            return ack
+            finally:
+                self._acks.pop(command, None)
+        raise LinkError(
+            f"{self.uri}: no COMMAND_ACK to {what} after {attempts} × {timeout} s{self._hint()}"
+        )
+
+    async def _accepted(self, command: int, params, what: str) -> None:
+        ack = await self._command(command, params, what)
+        if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            name = _RESULTS.get(ack.result, str(ack.result))
+            raise LinkError(f"{self.uri}: vehicle refused {what}: {name}")
+
+    async def arm(self, armed: bool = True) -> None:
+        """``MAV_CMD_COMPONENT_ARM_DISARM``; raises :class:`LinkError` unless accepted."""
+        params = (float(bool(armed)), 0, 0, 0, 0, 0, 0)
+        await self._accepted(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, params, "arm/disarm")
+
+    async def takeoff(self, height: float, duration: float) -> None:
+        """``MAV_CMD_NAV_TAKEOFF`` to ``height`` [m, world z] over ``duration`` [s]."""
+        if not (math.isfinite(height) and duration > 0):
+            raise InputError(f"takeoff: height {height!r} m and duration {duration!r} s > 0")
+        params = (0, 0, duration, math.nan, math.nan, math.nan, height)
+        await self._accepted(mavlink.MAV_CMD_NAV_TAKEOFF, params, "takeoff")
+
+    async def land(self, duration: float = 3.0) -> None:
+        """``MAV_CMD_NAV_LAND`` where the vehicle is, over ``duration`` [s]."""
+        params = (0, 0, duration, math.nan, math.nan, math.nan, 0)
+        await self._accepted(mavlink.MAV_CMD_NAV_LAND, params, "land")
+
+    async def stop(self) -> None:
+        """Force disarm: the motors stop now, even in flight."""
+        params = (0, FORCE_DISARM, 0, 0, 0, 0, 0)
+        await self._accepted(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, params, "stop")
+
+    async def start(self, slot: int, at_time: float) -> None:
+        if slot not in self._slot_crc:
+            raise LinkError(f"{self.uri}: nothing was uploaded to slot {slot} on this link")
+        if not self._clock.known:
+            await self._sync_clock()
+        start_us = round(self._clock.to_vehicle(at_time) * 1e6)
+        if start_us < 0:
+            raise InputError(f"start: {at_time} s is before the vehicle booted")
+        params = encode_start(slot, self._slot_crc[slot], start_us)
+        ack = await self._command(START_PLAN, params, f"START of slot {slot}")
+        if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+            reason = _RESULTS.get(ack.result, str(ack.result))
+            known = ack.result_param2 in StartStatus._value2member_map_
+            if ack.result == mavlink.MAV_RESULT_DENIED and known:
+                reason = StartStatus(ack.result_param2).name
+            raise LinkError(f"{self.uri}: vehicle refused to start slot {slot}: {reason}")
+
+    # -- upload -------------------------------------------------------------------------
+
+    async def upload(self, bundle: bytes, slot: int) -> UploadReport:
+        self._check_open()
+        if slot not in (0, 1):
+            raise InputError(f"slot: expected 0 or 1, got {slot!r}")
+        if self._chunks is not None:
+            raise LinkError(f"{self.uri}: an upload is already running")
+        options = self._options
+        self._tags[slot] = (self._tags[slot] + 1) % 256
+        sender = ChunkSender(
+            bundle,
+            slot=slot,
+            tag=self._tags[slot],
+            framing=TUNNEL_FRAMING,
+            resend_after=options["resend_after"],
+        )
+        self._chunks, self._slot_crc[slot] = sender, sender.crc
+        period = 0.01
+        allowance = options["upload_rate"] * period
+        silent_limit = options["command_timeout"] * options["command_attempts"]
+        credit, started = 0.0, time.monotonic()
+        deadline = self._loop.time()
+        try:
+            async with asyncio.timeout(options["upload_timeout"]):
+                while not sender.done:
+                    self._check_open()
+                    if sender.state is SenderState.FAILED:
+                        raise LinkError(
+                            f"{self.uri}: vehicle refused the upload to slot {slot}: "
+                            f"{sender.failure.name}"
+                        )
+                    waited = time.monotonic() - started
+                    if sender.state is SenderState.BEGINNING and waited > silent_limit:
+                        raise LinkError(
+                            f"{self.uri}: vehicle did not answer the upload to slot {slot} "
+                            f"within {silent_limit:.2f} s{self._hint()}"
+                        )
+                    credit = min(credit + allowance, 2 * allowance)
+                    for raw in sender.poll(time.monotonic(), int(credit)):
+                        self._port.send(_tunnel(self._target, TUNNEL_PAYLOAD_TYPE, raw))
+                        credit -= 1
+                    deadline = max(deadline + period, self._loop.time())
+                    await asyncio.sleep(deadline - self._loop.time())
+        except TimeoutError:
+            raise LinkError(
+                f"{self.uri}: upload of {len(bundle)} bytes to slot {slot} not verified after "
+                f"{options['upload_timeout']} s ({sender.state.value}){self._hint()}"
+            ) from None
+        finally:
+            self._chunks = None
+        report = UploadReport(
+            slot,
+            sender.tag,
+            len(bundle),
+            sender.crc,
+            sender.packets_sent,
+            sender.chunks_resent,
+            time.monotonic() - started,
+        )
+        self._last_upload = report
+        return report
+
+    # -- poses, telemetry, statistics ---------------------------------------------------
+
+    def send_pose(self, name: PoseName, position, quaternion) -> None:
+        """Queue a pose (3,) [m, world] and (4,) x, y, z, w; stamped on the vehicle clock.
+
+        The drone's goes as ``ATT_POS_MOCAP`` (NED, w, x, y, z), the rod's as the rod-pose
+        ``TUNNEL`` payload of :mod:`.protocol`. The stamp is the vehicle clock [µs] once
+        synchronised, the station clock before.
+        """
+        position = np.asarray(position, dtype=float)
+        quaternion = np.asarray(quaternion, dtype=float)
+        if position.shape != (3,) or quaternion.shape != (4,):
+            raise InputError(
+                f"pose: expected position (3,) and quaternion (4,), got {position.shape} "
+                f"and {quaternion.shape}"
+            )
+        if self._closed or self._port is None or self._target is None:
+            return
+        now = time.monotonic()
+        clock = self._clock.to_vehicle(now) if self._clock.known else now
+        stamp = max(0, round(clock * 1e6))
+        if name == "drone":
+            ned = world_to_ned(position)
+            message = mavlink.MAVLink_att_pos_mocap_message(
+                stamp, quaternion_to_mavlink(quaternion).tolist(), *ned.tolist(), [math.nan] * 21
+            )
+        elif name == "rod":
+            payload = encode_rod_pose(stamp, position, quaternion)
+            message = _tunnel(self._target, ROD_POSE_PAYLOAD_TYPE, payload)
+        else:
+            raise InputError(f"pose name: expected 'drone' or 'rod', got {name!r}")
+        self._port.send_latest(name, message)
+
+    async def telemetry(self, buffer: int = 256):
+        queue: asyncio.Queue = asyncio.Queue(maxsize=buffer)
+        self._subscribers.append(queue)
+        try:
+            while self._connected and not self._closed:
+                sample = await queue.get()
+                if sample is None:
+                    return
+                yield sample
+        finally:
+            self._subscribers.remove(queue)
+
+    def statistics(self) -> LinkStatistics:
+        now = time.monotonic()
+        port = self._port
+        return LinkStatistics(
+            uri=self.uri,
+            connected=self._connected and not self._closed,
+            lost=self._lost,
+            losses=self._losses,
+            silence=now - self._last_rx,
+            latency=self._latency,
+            link_quality=math.nan,
+            packets_sent=port.sent if port else 0,
+            packets_received=self._received,
+            poses_sent=port.latest_sent if port else 0,
+            poses_superseded=port.superseded if port else 0,
+            telemetry_dropped=self._dropped,
+            clock_offset=self._clock.to_vehicle(now) - now,
+            clock_skew=self._clock.skew,
+            last_upload=self._last_upload,
+        )
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for task in self._tasks:
+            task.cancel()
+        self._fail_pending(LinkError(f"{self.uri}: link closed"))
+        self._end_streams()
+        if self._port is not None:
+            self._port.close()
+            if self._port.is_alive():
+                await asyncio.to_thread(self._port.join, 2.0)

@@ -1,0 +1,467 @@
+"""A fake MAVLink 2 vehicle on UDP for the real :class:`~drivers.mavlink.link.MavlinkLink`.
+
+It listens like an autopilot's UDP port (the station connects with ``udpout://host:port``)
+and answers whoever sent the last datagram. Every datagram is parsed by pymavlink's own
+MAVLink 2 codec (one datagram holds whole frames; a partial frame left at its end is
+dropped). The vehicle hands a :class:`~sim_bridge.fake_crazyflie.Firmware`, the same plug-in
+the fake Crazyflie drives, only decoded things in the world frame (conventions in
+:mod:`drivers.mavlink.protocol`), and turns the firmware's log values into telemetry.
+
+MAVLink implemented:
+
+- ``HEARTBEAT`` out at ``heartbeat_rate`` (quadrotor, armed flag, state); the GCS's counted;
+- ``COMMAND_LONG`` → ``COMMAND_ACK``: arm/disarm, force disarm (stop), take-off, land and the
+  private START_PLAN; START is refused (``MAV_RESULT_DENIED``, ``result_param2`` a
+  :class:`~drivers.crazyflie.commands.StartStatus`) unless its slot holds a verified blob with
+  the named CRC that decodes as a bundle; a started slot refuses uploads until a stop;
+  unknown commands get ``MAV_RESULT_UNSUPPORTED``;
+- ``TUNNEL`` with the chunking payload type into a two-slot
+  :class:`~drivers.protocol.chunking.ChunkReceiver`, its ACKs sent back as ``TUNNEL``; the
+  rod-pose payload; ``ATT_POS_MOCAP`` for the drone's pose;
+- ``TIMESYNC`` requests answered with the vehicle clock [ns since boot];
+- telemetry at ``telemetry_rate``: ``ATTITUDE``, ``NAMED_VALUE_FLOAT`` hook angles,
+  ``NAMED_VALUE_INT`` mission state, slot and plan id, then ``LOCAL_POSITION_NED``; ``SYS_STATUS``
+  (battery) once a second.
+
+With a signing key every message out is signed, and every incoming message that is unsigned
+or wrongly signed (bad signature, replayed or stale timestamp) is refused, except
+``RADIO_STATUS`` as ArduPilot does: it is dropped without an answer, as a real autopilot
+drops it, and counted by message name in :attr:`FakeMavlinkVehicle.refused`.
+
+Not implemented (counted in ``counters["unhandled"]``): parameters, missions, MAVFTP, modes,
+``COMMAND_INT``, setpoint streams, ``VISION_POSITION_ESTIMATE`` and ``ODOMETRY`` input, the
+``SETUP_SIGNING`` message.
+"""
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import math
+import time
+import zlib
+from collections import Counter
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from drivers.crazyflie.commands import StartStatus
+from drivers.errors import InputError, ProtocolError
+from drivers.mavlink.protocol import (
+    FORCE_DISARM,
+    HOOK_ALPHA,
+    HOOK_BETA,
+    MISSION_SLOT,
+    MISSION_STATE,
+    PLAN_ID,
+    ROD_POSE_PAYLOAD_TYPE,
+    START_PLAN,
+    decode_rod_pose,
+    decode_start,
+    euler_to_mavlink,
+    load_signing_key,
+    ned_to_world,
+    quaternion_from_mavlink,
+    signing_timestamp,
+    world_to_ned,
+)
+from drivers.protocol.bundle import decode_bundle
+from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
+from sim_bridge.fake_crazyflie import DroneCommand, Firmware, MocapEchoFirmware
+
+logger = logging.getLogger(__name__)
+
+ALLOWED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+"""Message ids accepted unsigned while signing is on (ArduPilot's choice)."""
+_NAMES = {message_id: cls.msgname for message_id, cls in mavlink.mavlink_map.items()}
+_ACCEPTED, _DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+
+
+def _message_name(frame: bytes) -> str:
+    """The message name in a raw MAVLink 2 frame's header, or ``unknown``."""
+    if len(frame) < 10 or frame[0] != mavlink.PROTOCOL_MARKER_V2:
+        return "unknown"
+    return _NAMES.get(int.from_bytes(frame[7:10], "little"), "unknown")
+
+
+class FakeMavlinkVehicle(asyncio.DatagramProtocol):
+    """The fake vehicle's UDP end (module docstring).
+
+    Parameters
+    ----------
+    firmware
+        What receives decoded traffic and supplies log values (``stateEstimate.x`` …).
+    host, port
+        Where to listen (port 0: any free port, see :attr:`uri`).
+    system, component
+        The vehicle's MAVLink ids.
+    signing_key
+        32-byte secret or the path of a key file
+        (:func:`~drivers.mavlink.protocol.load_signing_key`); None: no signing.
+    heartbeat_rate, telemetry_rate
+        Messages per second [Hz].
+    max_bundle
+        Largest blob a slot accepts [bytes].
+    loss
+        Probability that an incoming datagram is lost (seeded by ``seed``).
+    clock_skew
+        Relative rate error of the vehicle clock.
+
+    Use ``async with FakeMavlinkVehicle(...) as fake:``; :attr:`counters` counts by kind.
+    """
+
+    def __init__(
+        self,
+        firmware: Firmware,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 14550,
+        system: int = 1,
+        component: int = mavlink.MAV_COMP_ID_AUTOPILOT1,
+        signing_key: bytes | str | None = None,
+        heartbeat_rate: float = 1.0,
+        telemetry_rate: float = 50.0,
+        max_bundle: int = 64 * 1024,
+        loss: float = 0.0,
+        seed: int = 0,
+        clock_skew: float = 0.0,
+    ) -> None:
+        if not 0 <= port <= 65535 or not 0 <= loss < 1 or not abs(clock_skew) < 0.1:
+            raise InputError(f"port {port}, loss {loss} or clock_skew {clock_skew} out of range")
+        if not (heartbeat_rate > 0 and telemetry_rate > 0):
+            raise InputError("heartbeat_rate and telemetry_rate must be > 0 Hz")
+        if isinstance(signing_key, str):
+            signing_key = load_signing_key(signing_key)
+        self.firmware = firmware
+        self.host, self.port = host, port
+        self.system = system
+        self.heartbeat_rate, self.telemetry_rate = heartbeat_rate, telemetry_rate
+        self.loss, self.clock_skew = loss, clock_skew
+        self.receiver = ChunkReceiver(TUNNEL_FRAMING, max_length=max_bundle)
+        self.counters: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
+        """Messages refused by signing, by message name."""
+        self.last_packet = -math.inf
+        """Vehicle-clock time [s] of the last accepted message (for link watchdogs)."""
+        self.armed = False
+        self._rng = np.random.default_rng(seed)
+        self._mav = mavlink.MAVLink(self, srcSystem=system, srcComponent=component)
+        self._mav.robust_parsing = True
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise InputError(f"signing_key: expected 32 bytes, got {len(signing_key)}")
+            signing = self._mav.signing
+            signing.secret_key = bytes(signing_key)
+            signing.sign_outgoing = True
+            signing.link_id = 0
+            signing.timestamp = signing_timestamp(time.time())
+            signing.allow_unsigned_callback = lambda mav, message_id: message_id in ALLOWED_UNSIGNED
+        self._boot = time.monotonic()
+        self._transport: asyncio.DatagramTransport | None = None
+        self._peer: tuple[str, int] | None = None
+        self._quiet_until = -math.inf
+        self._timers: list[asyncio.Task] = []
+        self._starts: dict[tuple[int, int, int], StartStatus] = {}
+
+    # -- life cycle ---------------------------------------------------------------------
+
+    async def __aenter__(self) -> "FakeMavlinkVehicle":
+        loop = asyncio.get_running_loop()
+        await loop.create_datagram_endpoint(lambda: self, local_addr=(self.host, self.port))
+        self._timers = [
+            asyncio.create_task(self._every(1 / self.heartbeat_rate, self._send_heartbeat)),
+            asyncio.create_task(self._every(1 / self.telemetry_rate, self._send_telemetry)),
+        ]
+        return self
+
+    async def __aexit__(self, *exc_info) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the timers and close the socket."""
+        for timer in self._timers:
+            timer.cancel()
+        if self._transport is not None:
+            self._transport.close()
+
+    @property
+    def uri(self) -> str:
+        """The station's URI for this vehicle (``udpout://host:port``)."""
+        if self._transport is None:
+            raise InputError("fake MAVLink vehicle: not started")
+        host, port = self._transport.get_extra_info("sockname")[:2]
+        return f"udpout://{host}:{port}"
+
+    def drone_time(self) -> float:
+        """The vehicle clock [s since boot], running ``1 + clock_skew`` times the real one."""
+        return (time.monotonic() - self._boot) * (1 + self.clock_skew)
+
+    def blackout(self, duration: float) -> None:
+        """Drop every datagram in and out for ``duration`` [s] from now."""
+        self._quiet_until = time.monotonic() + duration
+
+    @property
+    def blacked_out(self) -> bool:
+        """True during a :meth:`blackout`."""
+        return time.monotonic() < self._quiet_until
+
+    def verified_crc(self, slot: int) -> int | None:
+        """CRC-32 of the verified blob in ``slot``, None if none is verified."""
+        blob = self.receiver.verified(slot)
+        return None if blob is None else zlib.crc32(blob)
+
+    async def _every(self, period: float, action) -> None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time()
+        while True:
+            action()
+            deadline = max(deadline + period, loop.time())
+            await asyncio.sleep(deadline - loop.time())
+
+    # -- datagram I/O ---------------------------------------------------------------------
+
+    def connection_made(self, transport) -> None:
+        self._transport = transport
+
+    def write(self, frame: bytes) -> None:
+        """The codec's output: one frame to the peer (called by pymavlink's ``send``)."""
+        transport = self._transport
+        if transport is None or transport.is_closing() or self._peer is None:
+            return
+        if self.blacked_out:
+            self.counters["blacked_out"] += 1
+            return
+        transport.sendto(bytes(frame), self._peer)
+        self.counters["sent"] += 1
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        if self.blacked_out:
+            self.counters["blacked_out"] += 1
+            return
+        if self.loss and self._rng.random() < self.loss:
+            self.counters["lost"] += 1
+            return
+        first, self._peer = self._peer is None, addr
+        self.handle_datagram(data)
+        if first:  # a new ground station: tell it at once who is here
+            self._send_heartbeat()
+
+    def handle_datagram(self, data: bytes) -> None:
+        """Parse one datagram and act on every message in it; never raises on bad bytes."""
+        messages = self._mav.parse_buffer(bytes(data)) or []
+        mav = self._mav  # UDP keeps frames whole: a partial frame at the end is garbage
+        mav.buf, mav.buf_index = bytearray(), 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        for message in messages:
+            kind = message.get_type()
+            if kind == "BAD_DATA":
+                self._bad(message)
+                continue
+            self.counters["received"] += 1
+            self.last_packet = self.drone_time()
+            handler = self._HANDLERS.get(kind)
+            if handler is None:
+                self.counters["unhandled"] += 1
+                continue
+            try:
+                handler(self, message)
+            except ProtocolError as error:
+                self.counters["malformed"] += 1
+                logger.debug("malformed %s: %s", kind, error)
+
+    def _bad(self, message) -> None:
+        if "signature" not in str(message.reason):
+            self.counters["malformed"] += 1
+            return
+        name = _message_name(bytes(message.data))
+        signed = len(message.data) > 2 and message.data[2] & mavlink.MAVLINK_IFLAG_SIGNED
+        self.counters["refused_bad_signature" if signed else "refused_unsigned"] += 1
+        self.refused[name] += 1
+        logger.info("refused %s %s", "wrongly signed" if signed else "unsigned", name)
+
+    # -- messages -----------------------------------------------------------------------
+
+    def _heartbeat(self, message) -> None:
+        self.counters["gcs_heartbeats"] += 1
+
+    def _command(self, message) -> None:
+        if message.target_system not in (0, self.system):
+            self.counters["other_system"] += 1
+            return
+        self.counters["commands"] += 1
+        result, detail = self._run_command(message)
+        ack = mavlink.MAVLink_command_ack_message(
+            message.command, result, 0, detail, message.get_srcSystem(), message.get_srcComponent()
+        )
+        self._mav.send(ack)
+
+    def _run_command(self, message) -> tuple[int, int]:
+        """(MAV_RESULT, result_param2) of one COMMAND_LONG."""
+        p = (message.param1, message.param2, message.param3, message.param4)
+        p += (message.param5, message.param6, message.param7)
+        if message.command == START_PLAN:
+            status = self._start(p)
+            return (_ACCEPTED if status is StartStatus.ACCEPTED else _DENIED), int(status)
+        if message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1:
+                self.armed = True
+                self._firmware_command(DroneCommand("arm"))
+            elif p[0] == 0:
+                self.armed = False
+                stop = round(p[1]) == FORCE_DISARM
+                if stop:
+                    self.receiver.protect(None)  # motors off: no slot is flying any more
+                    self._starts.clear()
+                self._firmware_command(DroneCommand("stop" if stop else "disarm"))
+            else:
+                return mavlink.MAV_RESULT_FAILED, 0
+            return _ACCEPTED, 0
+        if message.command in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND):
+            duration = p[2] if math.isfinite(p[2]) and p[2] > 0 else 3.0
+            if message.command == mavlink.MAV_CMD_NAV_LAND:
+                self._firmware_command(DroneCommand("land", 0.0, duration))
+                return _ACCEPTED, 0
+            if not math.isfinite(p[6]):
+                return mavlink.MAV_RESULT_FAILED, 0
+            yaw = None if not math.isfinite(p[3]) else -p[3]  # NED heading → world yaw
+            self._firmware_command(DroneCommand("takeoff", p[6], duration, yaw))
+            return _ACCEPTED, 0
+        self.counters["unsupported"] += 1
+        return mavlink.MAV_RESULT_UNSUPPORTED, 0
+
+    def _firmware_command(self, command: DroneCommand) -> None:
+        self.firmware.on_command(command, self.drone_time())
+
+    def _start(self, params: tuple[float, ...]) -> StartStatus:
+        slot, crc, start_us = decode_start(params)
+        key = (slot, crc, start_us)
+        if key in self._starts:  # a resent START: answer again, start only once
+            return self._starts[key]
+        blob = self.receiver.verified(slot)
+        status = StartStatus.ACCEPTED
+        if blob is None:
+            status = StartStatus.NOT_VERIFIED
+        elif zlib.crc32(blob) != crc:
+            status = StartStatus.CRC_DIFFERS
+        else:
+            try:
+                bundle = decode_bundle(blob)
+            except ProtocolError:
+                status = StartStatus.INVALID_BUNDLE
+            else:
+                self.receiver.protect(slot)
+                self.firmware.on_start(slot, bundle, start_us * 1e-6)
+        logger.info("start of slot %d: %s", slot, status.name)
+        self._starts[key] = status
+        return status
+
+    def _tunnel(self, message) -> None:
+        length = message.payload_length
+        if not 0 < length <= len(message.payload):
+            raise ProtocolError(f"tunnel: payload_length {length}")
+        payload = bytes(message.payload[:length])
+        if message.payload_type == TUNNEL_PAYLOAD_TYPE:
+            self.counters["chunks"] += 1
+            before = self.receiver.malformed
+            replies = self.receiver.feed(payload)
+            self.counters["malformed"] += self.receiver.malformed - before
+            target = (message.get_srcSystem(), message.get_srcComponent())
+            for reply in replies:
+                padded = list(reply) + [0] * (128 - len(reply))
+                self._mav.send(
+                    mavlink.MAVLink_tunnel_message(*target, TUNNEL_PAYLOAD_TYPE, len(reply), padded)
+                )
+        elif message.payload_type == ROD_POSE_PAYLOAD_TYPE:
+            _, position, quaternion = decode_rod_pose(payload)
+            self.counters["pose_rod"] += 1
+            self.firmware.on_pose("rod", position, quaternion, self.drone_time())
+        else:
+            self.counters["unhandled"] += 1
+
+    def _mocap(self, message) -> None:
+        values = np.array([message.x, message.y, message.z, *message.q], dtype=float)
+        if not np.all(np.isfinite(values)):
+            raise ProtocolError("ATT_POS_MOCAP: non-finite value")
+        self.counters["pose_drone"] += 1
+        position, quaternion = ned_to_world(values[:3]), quaternion_from_mavlink(values[3:])
+        self.firmware.on_pose("drone", position, quaternion, self.drone_time())
+
+    def _timesync(self, message) -> None:
+        if message.tc1 == 0:
+            now_ns = round(self.drone_time() * 1e9)
+            self._mav.send(mavlink.MAVLink_timesync_message(now_ns, message.ts1))
+
+    _HANDLERS = {  # noqa: RUF012 (a class-level dispatch table)
+        "HEARTBEAT": _heartbeat,
+        "COMMAND_LONG": _command,
+        "TUNNEL": _tunnel,
+        "ATT_POS_MOCAP": _mocap,
+        "TIMESYNC": _timesync,
+    }
+
+    # -- outgoing -----------------------------------------------------------------------
+
+    def _send_heartbeat(self) -> None:
+        mode = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        mode |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0
+        state = mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+        beat = mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_GENERIC, mode, 0, state, 3
+        )
+        self._mav.send(beat)
+
+    def _send_telemetry(self) -> None:
+        if self._peer is None:
+            return
+        now = self.drone_time()
+        stamp = round(now * 1000) % 2**32
+        values = self.firmware.log_values(now)
+
+        def get(name: str) -> float:
+            return float(values.get(name, 0.0))
+
+        names = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
+        state = [get(f"stateEstimate.{name}") for name in names]
+        send = self._mav.send
+        send(mavlink.MAVLink_attitude_message(stamp, *euler_to_mavlink(*state[6:]), 0, 0, 0))
+        for name, key in ((HOOK_ALPHA, "hook.alpha"), (HOOK_BETA, "hook.beta")):
+            send(mavlink.MAVLink_named_value_float_message(stamp, name.encode(), get(key)))
+        for name, key in (
+            (MISSION_STATE, "mission.state"),
+            (MISSION_SLOT, "mission.slot"),
+            (PLAN_ID, "mission.plan_id"),
+        ):
+            value = (int(get(key)) + 2**31) % 2**32 - 2**31  # wrapped into int32
+            send(mavlink.MAVLink_named_value_int_message(stamp, name.encode(), value))
+        self.counters["telemetry"] += 1
+        if (self.counters["telemetry"] - 1) % max(1, round(self.telemetry_rate)) == 0:
+            millivolts = min(0xFFFE, max(0, round(get("pm.vbat") * 1000)))
+            status = (0, 0, 0, 0, millivolts, -1, -1, 0, 0, 0, 0, 0, 0)
+            send(mavlink.MAVLink_sys_status_message(*status))
+        position, velocity = world_to_ned(state[:3]), world_to_ned(state[3:6])
+        send(mavlink.MAVLink_local_position_ned_message(stamp, *position, *velocity))
+
+
+async def serve(firmware: Firmware, **options) -> None:
+    """Run a fake vehicle until cancelled (``options`` as for :class:`FakeMavlinkVehicle`)."""
+    async with FakeMavlinkVehicle(firmware, **options) as fake:
+        logger.info("fake MAVLink vehicle: connect with %s", fake.uri)
+        await asyncio.Event().wait()
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m sim_bridge.fake_mavlink``: a :class:`MocapEchoFirmware` behind MAVLink."""
+    parser = argparse.ArgumentParser(description="A fake MAVLink 2 vehicle on UDP.")
+    parser.add_argument("--host", default="127.0.0.1")
+    parser.add_argument("--port", type=int, default=14550)
+    parser.add_argument("--signing-key", help="key file: 32 raw bytes or 64 hex digits")
+    parser.add_argument("--loss", type=float, default=0.0, help="incoming loss, 0 … 1")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO)
+    options = dict(host=args.host, port=args.port, signing_key=args.signing_key, loss=args.loss)
+    with contextlib.suppress(KeyboardInterrupt):
+        asyncio.run(serve(MocapEchoFirmware(), **options))
+
+
+if __name__ == "__main__":
+    main()

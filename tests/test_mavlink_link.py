@@ -1,0 +1,407 @@
+"""The MAVLink DroneLink against the fake MAVLink vehicle on UDP loopback.
+
+Every scenario runs under ``asyncio.timeout``, so a hang fails the test instead of blocking.
+The fake listens on a free port (port 0), so parallel runs do not clash.
+"""
+
+import asyncio
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+import zlib
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+from test_protocol_mission import DURATION, GRASP, sample_times, synthetic_gains
+from test_protocol_mission import synthetic_reference as synthetic_states
+
+from drivers.errors import InputError, LinkError
+from drivers.mavlink.link import MavlinkLink
+from drivers.protocol.bundle import Bundle, encode_bundle
+from drivers.protocol.gains import compress_gains, compress_reference
+from sim_bridge.fake_crazyflie import MocapEchoFirmware
+from sim_bridge.fake_mavlink import FakeMavlinkVehicle
+
+SCENARIO_TIMEOUT = 20.0
+KEY = bytes(range(100, 132))
+FAST = dict(connect_timeout=3.0, command_timeout=0.3, command_attempts=2)
+
+
+@pytest.fixture(scope="module")
+def bundle_bytes() -> bytes:
+    """A 17 s mission bundle made as in test_protocol_mission (about 5 KB)."""
+    times, phase = sample_times()
+    states, inputs = synthetic_states(times, phase)
+    breaks = (0.0, GRASP, DURATION)
+    bundle = Bundle(
+        plan_id=9,
+        start_time=0.0,
+        duration=DURATION,
+        switch_time=GRASP,
+        load_mass_before=0.02,
+        load_mass_after=0.096,
+        reference=compress_reference(times, states, inputs, breaks, relative_tolerance=1e-3),
+        gains=compress_gains(times, synthetic_gains(times, phase), breaks, 2e-3),
+    )
+    return encode_bundle(bundle)
+
+
+def run(scenario):
+    async def bounded():
+        async with asyncio.timeout(SCENARIO_TIMEOUT):
+            return await scenario()
+
+    return asyncio.run(bounded())
+
+
+async def wait_until(condition, timeout: float) -> None:
+    async with asyncio.timeout(timeout):
+        while not condition():
+            await asyncio.sleep(0.01)
+
+
+def test_the_bundle_uploads_verifies_and_starts(bundle_bytes):
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0) as fake:
+            link = await MavlinkLink.connect(fake.uri, **FAST)
+            try:
+                report = await link.upload(bundle_bytes, slot=0)
+                await link.start(0, at_time=time.monotonic() + 1.0)
+                return report, fake.verified_crc(0), link.statistics(), fake.drone_time()
+            finally:
+                await link.close()
+
+    report, confirmed, statistics, now = run(scenario)
+    print(
+        f"\nMAVLink upload: {report.size} bytes in {report.packets} TUNNEL messages, "
+        f"{report.duration * 1e3:.1f} ms, TIMESYNC round trip {statistics.latency:.2f} ms"
+    )
+    assert 3000 < len(bundle_bytes) < 8192
+    assert report.crc == zlib.crc32(bundle_bytes) == confirmed
+    assert statistics.last_upload == report
+    [(slot, bundle, start_time)] = firmware.started
+    assert slot == 0 and bundle.plan_id == 9
+    assert now < start_time < now + 1.5  # on the vehicle clock, about a second ahead
+
+
+def test_the_upload_survives_loss_by_resending(bundle_bytes):
+    async def scenario():
+        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0, loss=0.2, seed=3) as fake:
+            link = await MavlinkLink.connect(fake.uri, **FAST)
+            try:
+                report = await link.upload(bundle_bytes, slot=1)
+                return report, fake.verified_crc(1), fake.counters["lost"]
+            finally:
+                await link.close()
+
+    report, confirmed, lost = run(scenario)
+    assert lost > 0 and report.resent > 0
+    assert confirmed == report.crc == zlib.crc32(bundle_bytes)
+
+
+def test_a_slot_that_did_not_verify_or_is_no_bundle_is_refused_at_start(bundle_bytes):
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0) as fake:
+            link = await MavlinkLink.connect(fake.uri, **FAST)
+            try:
+                fake.blackout(1.0)
+                with pytest.raises(LinkError, match="did not answer the upload"):
+                    await link.upload(bundle_bytes, slot=0)
+                await wait_until(lambda: not fake.blacked_out, 2.0)
+                with pytest.raises(LinkError, match="NOT_VERIFIED"):
+                    await link.start(0, time.monotonic() + 1.0)
+                await link.upload(os.urandom(700), slot=1)
+                with pytest.raises(LinkError, match="INVALID_BUNDLE"):
+                    await link.start(1, time.monotonic() + 1.0)
+                with pytest.raises(LinkError, match="nothing was uploaded"):
+                    await MavlinkLink.start(link, 2, 0.0)
+            finally:
+                await link.close()
+
+    run(scenario)
+    assert firmware.started == []
+
+
+def test_commands_reach_the_firmware_and_poses_arrive_in_the_world_frame():
+    firmware = MocapEchoFirmware()
+    position = np.array([0.5, -1.25, 1.5])
+    angle = 0.3  # about z, world frame: q = (0, 0, sin(a/2), cos(a/2))
+    quaternion = np.array([0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2)])
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0) as fake:
+            link = await MavlinkLink.connect(fake.uri, **FAST)
+            try:
+                await link.arm()
+                await link.takeoff(1.0, duration=2.0)
+                link.send_pose("drone", position, quaternion)
+                link.send_pose("rod", position - [0, 0, 0.5], [0.0, 0.0, 0.0, 1.0])
+                await wait_until(lambda: firmware.poses["rod"] > 0, 2.0)
+
+                def echoed(sample):
+                    return np.allclose(sample.position, position, atol=1e-5)
+
+                async for sample in link.telemetry():
+                    if echoed(sample):
+                        break
+                await link.land()
+                await link.stop()
+                return sample, fake.armed
+            finally:
+                await link.close()
+
+    sample, armed = run(scenario)
+    kinds = [command.kind for command in firmware.commands]
+    assert kinds == ["arm", "takeoff", "land", "stop"] and not armed
+    assert firmware.commands[1].height == 1.0 and firmware.commands[1].duration == 2.0
+    np.testing.assert_allclose(firmware.position, position, atol=1e-6)
+    np.testing.assert_allclose(sample.attitude, [0.0, 0.0, angle], atol=1e-6)
+    np.testing.assert_allclose(sample.hook_angles, [0.0, 0.0], atol=1e-6)
+    assert sample.battery == pytest.approx(3.9) and sample.mission_state == 2
+
+
+def test_with_the_right_key_everything_is_signed_and_works(bundle_bytes, tmp_path):
+    key_file = tmp_path / "vehicle.key"
+    key_file.write_text(KEY.hex() + "\n")
+
+    async def scenario():
+        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0, signing_key=KEY) as fake:
+            link = await MavlinkLink.connect(fake.uri, signing_key=key_file, **FAST)
+            try:
+                await link.arm()
+                report = await link.upload(bundle_bytes, slot=0)
+                return report, fake
+            finally:
+                await link.close()
+
+    report, fake = run(scenario)
+    assert report.crc == fake.verified_crc(0)
+    assert sum(fake.refused.values()) == 0 and fake._mav.signing.goodsig_count > 0
+
+
+def test_an_unsigned_link_is_refused_with_a_reason():
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0, signing_key=KEY) as fake:
+            link = await MavlinkLink.connect(fake.uri, **FAST)  # heartbeats are readable
+            try:
+                async with asyncio.timeout(3.0):
+                    with pytest.raises(LinkError, match="no signing key") as refusal:
+                        await link.arm()
+                    with pytest.raises(LinkError, match="did not answer the upload"):
+                        await link.upload(b"x" * 300, slot=0)
+                return fake, str(refusal.value)
+            finally:
+                await link.close()
+
+    fake, reason = run(scenario)
+    assert "COMMAND_ACK" in reason
+    assert fake.refused["COMMAND_LONG"] == FAST["command_attempts"]
+    assert fake.refused["TUNNEL"] > 0 and fake.counters["refused_unsigned"] > 0
+    assert firmware.commands == [] and fake.receiver.status(0) is None
+
+
+def test_a_wrong_key_is_refused_both_ways():
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0, signing_key=KEY) as fake:
+            with pytest.raises(LinkError, match="failed the signature check"):
+                await MavlinkLink.connect(fake.uri, signing_key=bytes(32), connect_timeout=1.0)
+            # a wrongly signed COMMAND_LONG straight from pymavlink gets no answer
+            host, port = fake.uri.removeprefix("udpout://").split(":")
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.bind(("127.0.0.1", 0))
+                codec = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+                codec.signing.secret_key, codec.signing.sign_outgoing = b"\x01" * 32, True
+                codec.signing.link_id, codec.signing.timestamp = 7, fake._mav.signing.timestamp
+                command = mavlink.MAVLink_command_long_message(
+                    1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0
+                )
+                before = fake.counters["refused_bad_signature"]
+                sock.sendto(command.pack(codec), (host, int(port)))
+                await wait_until(lambda: fake.counters["refused_bad_signature"] > before, 2.0)
+            return fake
+
+    fake = run(scenario)
+    assert fake.refused["COMMAND_LONG"] == 1 and firmware.commands == []
+    assert fake.counters["commands"] == 0
+
+
+def test_heartbeat_loss_is_detected_and_recovery_seen():
+    async def scenario():
+        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0, heartbeat_rate=10.0) as fake:
+            link = await MavlinkLink.connect(fake.uri, loss_timeout=0.3, **FAST)
+            try:
+                assert not link.statistics().lost
+                fake.blackout(1.0)
+                await wait_until(lambda: link.statistics().lost, 2.0)
+                await wait_until(lambda: not link.statistics().lost, 3.0)
+                return link.statistics()
+            finally:
+                await link.close()
+
+    statistics = run(scenario)
+    assert statistics.losses == 1 and statistics.connected
+
+
+def test_the_event_loop_keeps_ticking_during_an_upload(bundle_bytes):
+    async def scenario():
+        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake:
+            link = await MavlinkLink.connect(fake.uri, upload_rate=300.0, **FAST)
+            ticks: list[float] = []
+
+            async def ticker():
+                while True:
+                    ticks.append(time.monotonic())
+                    await asyncio.sleep(0.001)
+
+            task = asyncio.create_task(ticker())
+            try:
+                report = await link.upload(bundle_bytes, slot=0)
+            finally:
+                task.cancel()
+                await link.close()
+            return report, np.diff(ticks)
+
+    report, gaps = run(scenario)
+    assert report.duration > 0.1  # paced: long enough to see blocking
+    assert gaps.size > 20 and gaps.max() < 0.1  # generous: a blocking recv would take ≥ 0.1 s
+
+
+def test_connecting_to_nothing_fails_quickly_with_a_link_error():
+    async def scenario():
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+            with pytest.raises(LinkError, match="no vehicle heartbeat"):
+                await MavlinkLink.connect(f"udpout://127.0.0.1:{port}", connect_timeout=0.5)
+        with pytest.raises(InputError):
+            await MavlinkLink.connect("udp://127.0.0.1:19850")
+
+    run(scenario)
+
+
+def test_a_replayed_signed_command_is_refused():
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0, signing_key=KEY) as fake:
+            host, port = fake.uri.removeprefix("udpout://").split(":")
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                sock.bind(("127.0.0.1", 0))
+                codec = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+                codec.signing.secret_key, codec.signing.sign_outgoing = KEY, True
+                codec.signing.link_id, codec.signing.timestamp = 9, fake._mav.signing.timestamp
+                command = mavlink.MAVLink_command_long_message(
+                    1, 1, mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, 3.0, 0, 0, 0, 0
+                )
+                frame = bytes(command.pack(codec))
+                sock.sendto(frame, (host, int(port)))
+                await wait_until(lambda: len(firmware.commands) == 1, 2.0)
+                sock.sendto(frame, (host, int(port)))  # the same bytes again: a replay
+                await wait_until(lambda: fake.counters["refused_bad_signature"] == 1, 2.0)
+            return fake
+
+    fake = run(scenario)
+    assert [command.kind for command in firmware.commands] == ["land"]
+    assert fake.refused["COMMAND_LONG"] == 1
+
+
+def test_the_fake_as_its_own_process_takes_a_signed_upload(bundle_bytes, tmp_path):
+    key_file = tmp_path / "vehicle.key"
+    key_file.write_bytes(KEY)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    command = [sys.executable, "-m", "sim_bridge.fake_mavlink", "--port", str(port)]
+    process = subprocess.Popen(
+        [*command, "--signing-key", str(key_file)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+
+    async def scenario():
+        uri = f"udpout://127.0.0.1:{port}"
+        link = await MavlinkLink.connect(uri, signing_key=KEY, connect_timeout=15.0)
+        try:
+            return await link.upload(bundle_bytes, slot=0)
+        finally:
+            await link.close()
+
+    try:
+        report = run(scenario)
+    finally:
+        process.terminate()
+        process.wait(timeout=5)
+    assert report.crc == zlib.crc32(bundle_bytes)
+
+
+def test_a_signing_link_refuses_an_unsigned_vehicle_with_a_reason():
+    async def scenario():
+        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake:
+            with pytest.raises(LinkError, match="unsigned vehicle messages refused"):
+                await MavlinkLink.connect(fake.uri, signing_key=KEY, connect_timeout=1.0)
+            link = await MavlinkLink.connect(
+                fake.uri, signing_key=KEY, accept_unsigned=True, **FAST
+            )
+            try:
+                await link.arm()
+            finally:
+                await link.close()
+            return fake
+
+    fake = run(scenario)
+    assert fake.armed
+
+
+def test_the_link_tracks_a_skewed_vehicle_clock(bundle_bytes):
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with FakeMavlinkVehicle(firmware, port=0, clock_skew=0.02) as fake:
+            link = await MavlinkLink.connect(fake.uri, clock_interval=0.2, **FAST)
+            try:
+                await wait_until(lambda: link.statistics().clock_skew != 0, 5.0)
+                await asyncio.sleep(1.0)
+                await link.upload(bundle_bytes, slot=0)
+                at_time = time.monotonic() + 2.0
+                await link.start(0, at_time)
+                expected = fake.drone_time() + 2.0 * 1.02  # the vehicle clock runs 2 % fast
+                return link.statistics(), expected
+            finally:
+                await link.close()
+
+    statistics, expected = run(scenario)
+    assert statistics.clock_skew == pytest.approx(0.02, abs=0.003)
+    [(_, _, start_time)] = firmware.started
+    assert start_time == pytest.approx(expected, abs=0.02)
+
+
+def test_the_flying_slot_refuses_uploads_and_the_other_takes_the_replan(bundle_bytes):
+    async def scenario():
+        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake:
+            link = await MavlinkLink.connect(fake.uri, **FAST)
+            try:
+                await link.upload(bundle_bytes, slot=0)
+                await link.start(0, time.monotonic() + 0.5)
+                with pytest.raises(LinkError, match="REFUSED"):
+                    await link.upload(bundle_bytes[::-1], slot=0)
+                replan = await link.upload(bundle_bytes[:-1] + b"\x00", slot=1)
+                await link.stop()  # motors off: slot 0 takes uploads again
+                await link.upload(bundle_bytes[::-1], slot=0)
+                return replan, fake.verified_crc(1), fake.verified_crc(0)
+            finally:
+                await link.close()
+
+    replan, crc1, crc0 = run(scenario)
+    assert replan.crc == crc1 and crc0 == zlib.crc32(bundle_bytes[::-1])
