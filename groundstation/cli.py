@@ -127,6 +127,20 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _lap(args: argparse.Namespace) -> int:
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")  # off-screen; must precede importing mujoco
+    from groundstation.twin.render import render_lap
+
+    seed = None if args.flat else args.seed
+    render_lap(args.out, speed=args.speed, seed=seed, frames=args.frames)
+    print(
+        f"one lap at {args.speed} m/s on {'flat' if seed is None else 'rough'} ground: {args.out}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundstation",
@@ -180,6 +194,21 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=int, default=3, help="repetitions of each timing")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(run=_bench)
+
+    lap = commands.add_parser(
+        "lap",
+        help="render one lap of the UGV, trailer and payload on the terrain to a PNG",
+        description=(
+            "Drive the UGV once round the paperclip in the MuJoCo world, revealing the rough "
+            "terrain part by part, and save snapshots side by side (off-screen, EGL)."
+        ),
+    )
+    lap.add_argument("--out", type=Path, default=Path("lap.png"), help="PNG file")
+    lap.add_argument("--speed", type=float, default=0.5, help="UGV reference speed [m/s]")
+    lap.add_argument("--seed", type=int, default=2, help="terrain seed")
+    lap.add_argument("--flat", action="store_true", help="flat ground instead of rough")
+    lap.add_argument("--frames", type=int, default=6, help="number of snapshots")
+    lap.set_defaults(run=_lap)
     return parser
 
 

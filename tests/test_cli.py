@@ -1,6 +1,8 @@
 """The ``groundstation`` command line: what it lists, what it prints, how it fails."""
 
 import json
+import subprocess
+import sys
 
 import pytest
 
@@ -11,7 +13,7 @@ from groundstation.mission_file import shipped_missions
 def test_only_finished_subcommands_are_listed():
     parser = build_parser()
     commands = next(a for a in parser._actions if a.dest == "command")
-    assert sorted(commands.choices) == ["bench", "check", "plan"]
+    assert sorted(commands.choices) == ["bench", "check", "lap", "plan"]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_missions()))
@@ -52,8 +54,30 @@ def test_plan_solves_a_shipped_mission_and_writes_its_figure(tmp_path, capsys):
 def test_bench_plan_prints_the_figures_the_issue_names(capsys):
     assert main(["bench", "plan", "--runs", "1", "--json"]) == 0
     results = json.loads(capsys.readouterr().out)
-    for key in ("sqp_cold_s", "sqp_warm_s", "ipopt_s", "ratio_ipopt_over_sqp", "grasp_time_s",
-                "grasp_position_error_m", "grasp_velocity_error_mps"):
+    for key in (
+        "sqp_cold_s",
+        "sqp_warm_s",
+        "ipopt_s",
+        "ratio_ipopt_over_sqp",
+        "grasp_time_s",
+        "grasp_position_error_m",
+        "grasp_velocity_error_mps",
+    ):
         assert key in results
     assert results["grasp_position_error_m"] < 0.01
     assert results["objective_gap_relative"] < 0.01
+
+
+def test_lap_renders_a_picture(tmp_path):
+    """In a fresh process: the off-screen GL platform must be chosen before mujoco loads."""
+    out = tmp_path / "lap.png"
+    result = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "lap", "--out", str(out), "--frames", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    if result.returncode != 0 and ("EGL" in result.stderr or "OpenGL" in result.stderr):
+        pytest.skip(f"no off-screen OpenGL here: {result.stderr.strip().splitlines()[-1]}")
+    assert result.returncode == 0, result.stderr
+    assert out.stat().st_size > 10_000

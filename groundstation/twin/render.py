@@ -7,10 +7,9 @@ context uploads the height field as it is at that moment (terrain revealed so fa
 
 from __future__ import annotations
 
-import struct
-import zlib
 from pathlib import Path
 
+import matplotlib.image
 import mujoco
 import numpy as np
 
@@ -19,24 +18,6 @@ from groundstation.twin.path import paperclip
 from groundstation.twin.terrain import Terrain
 from groundstation.twin.ugv_controller import UgvController
 from groundstation.twin.world import TerrainRevealer, World, WorldConfig
-
-
-def write_png(path: str | Path, image: np.ndarray) -> None:
-    """Write an (H, W, 3) uint8 RGB image as a PNG file (no imaging library needed)."""
-    img = np.asarray(image)
-    if img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-        raise ConfigError(f"image: expected (H, W, 3) uint8, got {img.shape} {img.dtype}")
-    height, width, _ = img.shape
-    raw = b"".join(b"\x00" + img[row].tobytes() for row in range(height))
-
-    def chunk(kind: bytes, payload: bytes) -> bytes:
-        body = kind + payload
-        return struct.pack(">I", len(payload)) + body + struct.pack(">I", zlib.crc32(body))
-
-    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
-    png += chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
-    Path(path).write_bytes(png)
 
 
 def _camera() -> mujoco.MjvCamera:
@@ -114,5 +95,5 @@ def render_lap(
     for i, img in enumerate(images):
         r, c = divmod(i, columns)
         sheet[r * height : (r + 1) * height, c * width : (c + 1) * width] = img
-    write_png(png_path, sheet)
+    matplotlib.image.imsave(Path(png_path), sheet)
     return sheet
