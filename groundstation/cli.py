@@ -141,6 +141,30 @@ def _lap(args: argparse.Namespace) -> int:
     return 0
 
 
+def _review(args: argparse.Namespace) -> int:
+    from logs.errors import LogError
+
+    try:
+        if args.save:
+            from logs.rerun_view import save_review
+
+            print(f"recording written: {save_review(args.log, args.save)}")
+            return 0
+        import rerun as rr
+
+        from logs.reader import open_log
+        from logs.rerun_view import APPLICATION_ID, log_review, review_blueprint
+
+        log = open_log(args.log)
+        recording = rr.RecordingStream(APPLICATION_ID)
+        recording.spawn(default_blueprint=review_blueprint(log))
+        log_review(log, recording)
+    except (LogError, OSError) as error:
+        print(f"error: {args.log}: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="groundstation",
@@ -209,6 +233,19 @@ def build_parser() -> argparse.ArgumentParser:
     lap.add_argument("--flat", action="store_true", help="flat ground instead of rough")
     lap.add_argument("--frames", type=int, default=6, help="number of snapshots")
     lap.set_defaults(run=_lap)
+
+    review = commands.add_parser(
+        "review",
+        help="open a flight log (MCAP) in Rerun with a prepared layout",
+        description=(
+            "3-D scene, planned against flown hook path, rod angles, tracking errors, solver "
+            "and link timings, mission events. With --save the recording goes to an .rrd file "
+            "and no viewer is started."
+        ),
+    )
+    review.add_argument("log", type=Path, help="MCAP flight log")
+    review.add_argument("--save", type=Path, help="write the recording here instead")
+    review.set_defaults(run=_review)
     return parser
 
 

@@ -13,7 +13,7 @@ from groundstation.mission_file import shipped_missions
 def test_only_finished_subcommands_are_listed():
     parser = build_parser()
     commands = next(a for a in parser._actions if a.dest == "command")
-    assert sorted(commands.choices) == ["bench", "check", "lap", "plan"]
+    assert sorted(commands.choices) == ["bench", "check", "lap", "plan", "review"]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_missions()))
@@ -81,3 +81,19 @@ def test_lap_renders_a_picture(tmp_path):
         pytest.skip(f"no off-screen OpenGL here: {result.stderr.strip().splitlines()[-1]}")
     assert result.returncode == 0, result.stderr
     assert out.stat().st_size > 10_000
+
+
+def test_review_saves_a_recording_of_a_flight_log(tmp_path, capsys):
+    from test_logs_roundtrip import write_synthetic_flight
+
+    log = tmp_path / "flight.mcap"
+    write_synthetic_flight(log)
+    out = tmp_path / "flight.rrd"
+    assert main(["review", str(log), "--save", str(out)]) == 0
+    assert out.stat().st_size > 1000
+    assert "recording written" in capsys.readouterr().out
+
+
+def test_review_of_a_missing_log_is_a_clear_error(tmp_path, capsys):
+    assert main(["review", str(tmp_path / "nothing.mcap"), "--save", str(tmp_path / "x.rrd")]) == 2
+    assert "nothing.mcap" in capsys.readouterr().err
