@@ -14,51 +14,20 @@ import zlib
 
 import numpy as np
 import pytest
-from test_protocol_mission import DURATION, GRASP, sample_times, synthetic_gains
-from test_protocol_mission import synthetic_reference as synthetic_states
+from link_fixtures import mission_bundle_bytes, run, wait_until
 
 from drivers.errors import InputError, LinkError
 from drivers.link import open_link
-from drivers.protocol.bundle import Bundle, decode_bundle, encode_bundle
+from drivers.protocol.bundle import decode_bundle
 from drivers.protocol.chunking import Status
-from drivers.protocol.gains import compress_gains, compress_reference
 from sim_bridge.fake_crazyflie import FakeCrazyflie, MocapEchoFirmware
 from sim_bridge.radio import RadioConfig, RadioModel
-
-SCENARIO_TIMEOUT = 20.0
 
 
 @pytest.fixture(scope="module")
 def bundle_bytes() -> bytes:
-    """A 17 s mission bundle made as in test_protocol_mission."""
-    times, phase = sample_times()
-    states, inputs = synthetic_states(times, phase)
-    breaks = (0.0, GRASP, DURATION)
-    bundle = Bundle(
-        plan_id=7,
-        start_time=0.0,
-        duration=DURATION,
-        switch_time=GRASP,
-        load_mass_before=0.02,
-        load_mass_after=0.096,
-        reference=compress_reference(times, states, inputs, breaks, relative_tolerance=1e-3),
-        gains=compress_gains(times, synthetic_gains(times, phase), breaks, 2e-3),
-    )
-    return encode_bundle(bundle)
-
-
-def run(scenario):
-    async def bounded():
-        async with asyncio.timeout(SCENARIO_TIMEOUT):
-            return await scenario()
-
-    return asyncio.run(bounded())
-
-
-async def wait_until(condition, timeout: float) -> None:
-    async with asyncio.timeout(timeout):
-        while not condition():
-            await asyncio.sleep(0.01)
+    """A 17 s mission bundle (plan 7)."""
+    return mission_bundle_bytes(plan_id=7)
 
 
 def connect(fake: FakeCrazyflie, tmp_path, **options):

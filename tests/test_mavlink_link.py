@@ -15,67 +15,36 @@ import zlib
 
 import numpy as np
 import pytest
+from link_fixtures import mission_bundle_bytes, run, wait_until
 from pymavlink.dialects.v20 import common as mavlink
-from test_protocol_mission import DURATION, GRASP, sample_times, synthetic_gains
-from test_protocol_mission import synthetic_reference as synthetic_states
 
 from drivers.errors import InputError, LinkError
+from drivers.link import open_link
 from drivers.mavlink.link import MavlinkLink
-from drivers.protocol.bundle import Bundle, encode_bundle
-from drivers.protocol.gains import compress_gains, compress_reference
 from sim_bridge.fake_crazyflie import MocapEchoFirmware
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
 
-SCENARIO_TIMEOUT = 20.0
 KEY = bytes(range(100, 132))
 FAST = dict(connect_timeout=3.0, command_timeout=0.3, command_attempts=2)
 
 
 @pytest.fixture(scope="module")
 def bundle_bytes() -> bytes:
-    """A 17 s mission bundle made as in test_protocol_mission (about 5 KB)."""
-    times, phase = sample_times()
-    states, inputs = synthetic_states(times, phase)
-    breaks = (0.0, GRASP, DURATION)
-    bundle = Bundle(
-        plan_id=9,
-        start_time=0.0,
-        duration=DURATION,
-        switch_time=GRASP,
-        load_mass_before=0.02,
-        load_mass_after=0.096,
-        reference=compress_reference(times, states, inputs, breaks, relative_tolerance=1e-3),
-        gains=compress_gains(times, synthetic_gains(times, phase), breaks, 2e-3),
-    )
-    return encode_bundle(bundle)
-
-
-def run(scenario):
-    async def bounded():
-        async with asyncio.timeout(SCENARIO_TIMEOUT):
-            return await scenario()
-
-    return asyncio.run(bounded())
-
-
-async def wait_until(condition, timeout: float) -> None:
-    async with asyncio.timeout(timeout):
-        while not condition():
-            await asyncio.sleep(0.01)
+    """A 17 s mission bundle (plan 9, about 5 KB)."""
+    return mission_bundle_bytes(plan_id=9)
 
 
 def test_the_bundle_uploads_verifies_and_starts(bundle_bytes):
     firmware = MocapEchoFirmware()
 
     async def scenario():
-        async with FakeMavlinkVehicle(firmware, port=0) as fake:
-            link = await MavlinkLink.connect(fake.uri, **FAST)
-            try:
-                report = await link.upload(bundle_bytes, slot=0)
-                await link.start(0, at_time=time.monotonic() + 1.0)
-                return report, fake.verified_crc(0), link.statistics(), fake.drone_time()
-            finally:
-                await link.close()
+        async with (
+            FakeMavlinkVehicle(firmware, port=0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            report = await link.upload(bundle_bytes, slot=0)
+            await link.start(0, at_time=time.monotonic() + 1.0)
+            return report, fake.verified_crc(0), link.statistics(), fake.drone_time()
 
     report, confirmed, statistics, now = run(scenario)
     print(
@@ -92,13 +61,12 @@ def test_the_bundle_uploads_verifies_and_starts(bundle_bytes):
 
 def test_the_upload_survives_loss_by_resending(bundle_bytes):
     async def scenario():
-        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0, loss=0.2, seed=3) as fake:
-            link = await MavlinkLink.connect(fake.uri, **FAST)
-            try:
-                report = await link.upload(bundle_bytes, slot=1)
-                return report, fake.verified_crc(1), fake.counters["lost"]
-            finally:
-                await link.close()
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0, loss=0.2, seed=3) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            report = await link.upload(bundle_bytes, slot=1)
+            return report, fake.verified_crc(1), fake.counters["lost"]
 
     report, confirmed, lost = run(scenario)
     assert lost > 0 and report.resent > 0
@@ -109,22 +77,21 @@ def test_a_slot_that_did_not_verify_or_is_no_bundle_is_refused_at_start(bundle_b
     firmware = MocapEchoFirmware()
 
     async def scenario():
-        async with FakeMavlinkVehicle(firmware, port=0) as fake:
-            link = await MavlinkLink.connect(fake.uri, **FAST)
-            try:
-                fake.blackout(1.0)
-                with pytest.raises(LinkError, match="did not answer the upload"):
-                    await link.upload(bundle_bytes, slot=0)
-                await wait_until(lambda: not fake.blacked_out, 2.0)
-                with pytest.raises(LinkError, match="NOT_VERIFIED"):
-                    await link.start(0, time.monotonic() + 1.0)
-                await link.upload(os.urandom(700), slot=1)
-                with pytest.raises(LinkError, match="INVALID_BUNDLE"):
-                    await link.start(1, time.monotonic() + 1.0)
-                with pytest.raises(LinkError, match="nothing was uploaded"):
-                    await MavlinkLink.start(link, 2, 0.0)
-            finally:
-                await link.close()
+        async with (
+            FakeMavlinkVehicle(firmware, port=0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            fake.blackout(1.0)
+            with pytest.raises(LinkError, match="did not answer the upload"):
+                await link.upload(bundle_bytes, slot=0)
+            await wait_until(lambda: not fake.blacked_out, 2.0)
+            with pytest.raises(LinkError, match="NOT_VERIFIED"):
+                await link.start(0, time.monotonic() + 1.0)
+            await link.upload(os.urandom(700), slot=1)
+            with pytest.raises(LinkError, match="INVALID_BUNDLE"):
+                await link.start(1, time.monotonic() + 1.0)
+            with pytest.raises(LinkError, match="nothing was uploaded"):
+                await MavlinkLink.start(link, 2, 0.0)
 
     run(scenario)
     assert firmware.started == []
@@ -137,26 +104,25 @@ def test_commands_reach_the_firmware_and_poses_arrive_in_the_world_frame():
     quaternion = np.array([0.0, 0.0, math.sin(angle / 2), math.cos(angle / 2)])
 
     async def scenario():
-        async with FakeMavlinkVehicle(firmware, port=0) as fake:
-            link = await MavlinkLink.connect(fake.uri, **FAST)
-            try:
-                await link.arm()
-                await link.takeoff(1.0, duration=2.0)
-                link.send_pose("drone", position, quaternion)
-                link.send_pose("rod", position - [0, 0, 0.5], [0.0, 0.0, 0.0, 1.0])
-                await wait_until(lambda: firmware.poses["rod"] > 0, 2.0)
+        async with (
+            FakeMavlinkVehicle(firmware, port=0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            await link.arm()
+            await link.takeoff(1.0, duration=2.0)
+            link.send_pose("drone", position, quaternion)
+            link.send_pose("rod", position - [0, 0, 0.5], [0.0, 0.0, 0.0, 1.0])
+            await wait_until(lambda: firmware.poses["rod"] > 0, 2.0)
 
-                def echoed(sample):
-                    return np.allclose(sample.position, position, atol=1e-5)
+            def echoed(sample):
+                return np.allclose(sample.position, position, atol=1e-5)
 
-                async for sample in link.telemetry():
-                    if echoed(sample):
-                        break
-                await link.land()
-                await link.stop()
-                return sample, fake.armed
-            finally:
-                await link.close()
+            async for sample in link.telemetry():
+                if echoed(sample):
+                    break
+            await link.land()
+            await link.stop()
+            return sample, fake.armed
 
     sample, armed = run(scenario)
     kinds = [command.kind for command in firmware.commands]
@@ -173,14 +139,13 @@ def test_with_the_right_key_everything_is_signed_and_works(bundle_bytes, tmp_pat
     key_file.write_text(KEY.hex() + "\n")
 
     async def scenario():
-        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0, signing_key=KEY) as fake:
-            link = await MavlinkLink.connect(fake.uri, signing_key=key_file, **FAST)
-            try:
-                await link.arm()
-                report = await link.upload(bundle_bytes, slot=0)
-                return report, fake
-            finally:
-                await link.close()
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0, signing_key=KEY) as fake,
+            open_link(fake.uri, signing_key=key_file, **FAST) as link,
+        ):
+            await link.arm()
+            report = await link.upload(bundle_bytes, slot=0)
+            return report, fake
 
     report, fake = run(scenario)
     assert report.crc == fake.verified_crc(0)
@@ -239,16 +204,15 @@ def test_a_wrong_key_is_refused_both_ways():
 
 def test_heartbeat_loss_is_detected_and_recovery_seen():
     async def scenario():
-        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0, heartbeat_rate=10.0) as fake:
-            link = await MavlinkLink.connect(fake.uri, loss_timeout=0.3, **FAST)
-            try:
-                assert not link.statistics().lost
-                fake.blackout(1.0)
-                await wait_until(lambda: link.statistics().lost, 2.0)
-                await wait_until(lambda: not link.statistics().lost, 3.0)
-                return link.statistics()
-            finally:
-                await link.close()
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0, heartbeat_rate=10.0) as fake,
+            open_link(fake.uri, loss_timeout=0.3, **FAST) as link,
+        ):
+            assert not link.statistics().lost
+            fake.blackout(1.0)
+            await wait_until(lambda: link.statistics().lost, 2.0)
+            await wait_until(lambda: not link.statistics().lost, 3.0)
+            return link.statistics()
 
     statistics = run(scenario)
     assert statistics.losses == 1 and statistics.connected
@@ -332,11 +296,8 @@ def test_the_fake_as_its_own_process_takes_a_signed_upload(bundle_bytes, tmp_pat
 
     async def scenario():
         uri = f"udpout://127.0.0.1:{port}"
-        link = await MavlinkLink.connect(uri, signing_key=KEY, connect_timeout=15.0)
-        try:
+        async with open_link(uri, signing_key=KEY, connect_timeout=15.0) as link:
             return await link.upload(bundle_bytes, slot=0)
-        finally:
-            await link.close()
 
     try:
         report = run(scenario)
@@ -351,13 +312,8 @@ def test_a_signing_link_refuses_an_unsigned_vehicle_with_a_reason():
         async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake:
             with pytest.raises(LinkError, match="unsigned vehicle messages refused"):
                 await MavlinkLink.connect(fake.uri, signing_key=KEY, connect_timeout=1.0)
-            link = await MavlinkLink.connect(
-                fake.uri, signing_key=KEY, accept_unsigned=True, **FAST
-            )
-            try:
+            async with open_link(fake.uri, signing_key=KEY, accept_unsigned=True, **FAST) as link:
                 await link.arm()
-            finally:
-                await link.close()
             return fake
 
     fake = run(scenario)
@@ -368,18 +324,17 @@ def test_the_link_tracks_a_skewed_vehicle_clock(bundle_bytes):
     firmware = MocapEchoFirmware()
 
     async def scenario():
-        async with FakeMavlinkVehicle(firmware, port=0, clock_skew=0.02) as fake:
-            link = await MavlinkLink.connect(fake.uri, clock_interval=0.2, **FAST)
-            try:
-                await wait_until(lambda: link.statistics().clock_skew != 0, 5.0)
-                await asyncio.sleep(1.0)
-                await link.upload(bundle_bytes, slot=0)
-                at_time = time.monotonic() + 2.0
-                await link.start(0, at_time)
-                expected = fake.drone_time() + 2.0 * 1.02  # the vehicle clock runs 2 % fast
-                return link.statistics(), expected
-            finally:
-                await link.close()
+        async with (
+            FakeMavlinkVehicle(firmware, port=0, clock_skew=0.02) as fake,
+            open_link(fake.uri, clock_interval=0.2, **FAST) as link,
+        ):
+            await wait_until(lambda: link.statistics().clock_skew != 0, 5.0)
+            await asyncio.sleep(1.0)
+            await link.upload(bundle_bytes, slot=0)
+            at_time = time.monotonic() + 2.0
+            await link.start(0, at_time)
+            expected = fake.drone_time() + 2.0 * 1.02  # the vehicle clock runs 2 % fast
+            return link.statistics(), expected
 
     statistics, expected = run(scenario)
     assert statistics.clock_skew == pytest.approx(0.02, abs=0.003)
@@ -389,19 +344,18 @@ def test_the_link_tracks_a_skewed_vehicle_clock(bundle_bytes):
 
 def test_the_flying_slot_refuses_uploads_and_the_other_takes_the_replan(bundle_bytes):
     async def scenario():
-        async with FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake:
-            link = await MavlinkLink.connect(fake.uri, **FAST)
-            try:
-                await link.upload(bundle_bytes, slot=0)
-                await link.start(0, time.monotonic() + 0.5)
-                with pytest.raises(LinkError, match="REFUSED"):
-                    await link.upload(bundle_bytes[::-1], slot=0)
-                replan = await link.upload(bundle_bytes[:-1] + b"\x00", slot=1)
-                await link.stop()  # motors off: slot 0 takes uploads again
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            await link.upload(bundle_bytes, slot=0)
+            await link.start(0, time.monotonic() + 0.5)
+            with pytest.raises(LinkError, match="REFUSED"):
                 await link.upload(bundle_bytes[::-1], slot=0)
-                return replan, fake.verified_crc(1), fake.verified_crc(0)
-            finally:
-                await link.close()
+            replan = await link.upload(bundle_bytes[:-1] + b"\x00", slot=1)
+            await link.stop()  # motors off: slot 0 takes uploads again
+            await link.upload(bundle_bytes[::-1], slot=0)
+            return replan, fake.verified_crc(1), fake.verified_crc(0)
 
     replan, crc1, crc0 = run(scenario)
     assert replan.crc == crc1 and crc0 == zlib.crc32(bundle_bytes[::-1])

@@ -10,9 +10,10 @@ cflib is thread based (protocols §1.6): its callbacks fire on its receive threa
 
 Paths used: the drone's pose by ``extpos.send_extpose`` (LOCALIZATION, ``EXT_POSE``); the
 rod's pose on the APP port channel 1 as 7 float32 (the AIMotionLab firmware's load pose,
-lab §11); the bundle over the app channel by :class:`~drivers.protocol.chunking.ChunkSender`
-at a paced packet rate; START and the clock exchange of :mod:`.commands`; land and stop by the
-high-level commander; telemetry from two log blocks; latency from cflib's echo pings.
+lab §11); the bundle over the app channel, paced and acknowledged by :mod:`drivers.upload`;
+START and the clock exchange of :mod:`.commands` (the clock fit of :mod:`drivers.clock`); land
+and stop by the high-level commander; telemetry from two log blocks; latency from cflib's echo
+pings. What every link shares (statistics, streams, close) is :class:`drivers.link_base.LinkBase`.
 
 Why the app channel and not cflib's memory writes for the bundle: a memory write is
 stop-and-wait (24 bytes per packet, one request in flight, a 1 s resend timeout, no resend at
@@ -32,7 +33,6 @@ import math
 import struct
 import tempfile
 import time
-from collections import deque
 from pathlib import Path
 
 import cflib.crtp
@@ -41,6 +41,7 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
+from drivers.clock import keep_synchronised, quickest_exchange
 from drivers.crazyflie.commands import (
     CHUNKING_NIBBLE,
     StartRequest,
@@ -52,8 +53,10 @@ from drivers.crazyflie.commands import (
 )
 from drivers.crazyflie.sender import SendThread, app_packet, crtp_packet
 from drivers.errors import InputError, LinkError, ProtocolError
-from drivers.link import DroneLink, LinkStatistics, PoseName, Telemetry, UploadReport
-from drivers.protocol.chunking import CRTP_FRAMING, ChunkSender, SenderState
+from drivers.link import PoseName, Telemetry, UploadReport
+from drivers.link_base import LinkBase, check_pose
+from drivers.protocol.chunking import CRTP_FRAMING
+from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
 
@@ -66,38 +69,27 @@ STATE_BLOCK = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw")
 STATE_BLOCK += ("hook.alpha", "hook.beta", "pm.vbat", "mission.state", "mission.slot")
 
 
-class CrazyflieLink(DroneLink):
+class CrazyflieLink(LinkBase):
     """A connected Crazyflie; make one with :meth:`connect` (or :func:`drivers.link.open_link`)."""
 
     def __init__(self, uri: str, cf: Crazyflie, options: dict) -> None:
-        self.uri = uri
+        uploads = SlotUploads(
+            uri,
+            "drone",
+            CRTP_FRAMING,
+            rate=options["upload_rate"],
+            timeout=options["upload_timeout"],
+            resend_after=options["resend_after"],
+        )
+        super().__init__(uri, uploads)
         self._cf = cf
         self._options = options
-        self._loop = asyncio.get_running_loop()
         self._sender = SendThread(cf.send_packet)
         self._connected_future: asyncio.Future | None = None
-        self._connected = False
-        self._closed = False
-        self._lost = False
-        self._losses = 0
-        self._last_rx = time.monotonic()
-        self._received = 0
-        self._latency = math.nan
-        self._quality = math.nan
-        self._clock_samples: deque[tuple[float, float]] = deque(maxlen=16)
-        self._clock = (math.nan, math.nan, 1.0)
-        """Drone clock ≈ clock[1] + clock[2] · (station clock − clock[0]) [s]."""
         self._seq = 0
         self._pending: dict[tuple[int, int], asyncio.Future] = {}
-        self._chunks: ChunkSender | None = None
-        self._tags = [0, 0]
-        self._slot_crc: dict[int, int] = {}
-        self._last_upload: UploadReport | None = None
-        self._subscribers: list[asyncio.Queue] = []
-        self._dropped = 0
         self._state_values: dict[str, float] = {}
         self._stamp = (0, 0)
-        self._tasks: list[asyncio.Task] = []
         cf.connected.add_callback(lambda uri: self._post(self._on_connected, None))
         cf.connection_failed.add_callback(lambda uri, why: self._post(self._on_connected, why))
         cf.connection_lost.add_callback(lambda uri, why: self._post(self._on_dead, why))
@@ -189,19 +181,17 @@ class CrazyflieLink(DroneLink):
         link._connected = True
         link._last_rx = time.monotonic()
         link._sender.start()
-        link._tasks.append(asyncio.create_task(link._watch()))
+        watch = link._loss.run(lambda: link._last_rx, loss_timeout, uri, "nothing heard", logger)
+        link._tasks.append(asyncio.create_task(watch))
         try:
             await asyncio.to_thread(link._start_logging)
             await link._sync_clock(6)
-            link._tasks.append(asyncio.create_task(link._keep_clock(clock_interval)))
+            keep = keep_synchronised(link._sync_clock, clock_interval)
+            link._tasks.append(asyncio.create_task(keep))
         except BaseException:
             await link.close()
             raise
         return link
-
-    def _post(self, function, *args) -> None:
-        with contextlib.suppress(RuntimeError):  # the loop is closed: nobody is listening
-            self._loop.call_soon_threadsafe(function, *args)
 
     def _on_connected(self, failure: str | None) -> None:
         future = self._connected_future
@@ -215,13 +205,7 @@ class CrazyflieLink(DroneLink):
         logger.error("%s: connection lost: %s", self.uri, why.splitlines()[0])
         self._connected = False
         self._fail_pending(LinkError(f"{self.uri}: connection lost: {why.splitlines()[0]}"))
-        self._end_streams()
-
-    def _end_streams(self) -> None:
-        for queue in self._subscribers:
-            if queue.full():
-                queue.get_nowait()
-            queue.put_nowait(None)
+        self._streams.end()
 
     def _on_packet(self, packet) -> None:
         self._last_rx = time.monotonic()
@@ -232,18 +216,6 @@ class CrazyflieLink(DroneLink):
 
     def _on_quality(self, quality) -> None:
         self._quality = float(quality)
-
-    async def _watch(self) -> None:
-        timeout = self._options["loss_timeout"]
-        while True:
-            await asyncio.sleep(timeout / 5)
-            silent = time.monotonic() - self._last_rx > timeout
-            if silent and not self._lost:
-                self._losses += 1
-                logger.warning("%s: link lost (nothing heard for %.2f s)", self.uri, timeout)
-            elif self._lost and not silent:
-                logger.info("%s: link back", self.uri)
-            self._lost = silent
 
     def _start_logging(self) -> None:
         period = round(self._options["log_period"] * 1000)
@@ -261,10 +233,6 @@ class CrazyflieLink(DroneLink):
             )
             config.start()
 
-    def _check_open(self) -> None:
-        if self._closed or not self._connected:
-            raise LinkError(f"{self.uri}: link is closed")
-
     def _fail_pending(self, error: LinkError) -> None:
         for future in self._pending.values():
             if not future.done():
@@ -274,8 +242,7 @@ class CrazyflieLink(DroneLink):
 
     def _on_app(self, data: bytes, received: float) -> None:
         if data and data[0] >> 4 == CHUNKING_NIBBLE:
-            if self._chunks is not None:
-                self._chunks.handle(data, received)
+            self._uploads.handle(data, received)
             return
         if not is_command(data):
             return
@@ -314,96 +281,35 @@ class CrazyflieLink(DroneLink):
 
     async def _sync_clock(self, samples: int = 3) -> None:
         """Exchange clocks ``samples`` times; keep the one with the shortest round trip."""
-        best = None
-        for _ in range(samples):
+
+        async def exchange():
             sent = time.monotonic()
             with contextlib.suppress(LinkError):
                 reply, received = await self._request(TimeRequest(self._next_seq()), 0.3)
-                if best is None or received - sent < best[0]:
-                    best = (received - sent, (sent + received) / 2, reply.drone_time_us * 1e-6)
+                return sent, received, reply.drone_time_us * 1e-6
+            return None
+
+        best = await quickest_exchange(exchange, samples)
         if best is None:
             raise LinkError(f"{self.uri}: no answer to the clock exchange")
-        self._clock_samples.append(best[1:])
-        points = np.array(self._clock_samples)
-        newest = points[-1, 0]
-        if len(points) >= 3 and newest - points[0, 0] >= 1.0:
-            rate, intercept = np.polyfit(points[:, 0] - newest, points[:, 1], 1)
-        else:
-            rate, intercept = 1.0, points[-1, 1]
-        self._clock = (newest, float(intercept), float(rate))
-
-    async def _keep_clock(self, interval: float) -> None:
-        while True:
-            await asyncio.sleep(interval)
-            with contextlib.suppress(LinkError):
-                await self._sync_clock()
-
-    def _to_drone(self, station_time: float) -> float:
-        """Drone clock [s] at ``station_time`` [s], from the fitted offset and skew."""
-        reference, drone, rate = self._clock
-        return drone + rate * (station_time - reference)
+        self._clock.add(*best[1:])
 
     # -- DroneLink ----------------------------------------------------------------------
 
     async def upload(self, bundle: bytes, slot: int) -> UploadReport:
-        self._check_open()
-        if slot not in (0, 1):
-            raise InputError(f"slot: expected 0 or 1, got {slot!r}")
-        if self._chunks is not None:
-            raise LinkError(f"{self.uri}: an upload is already running")
-        self._tags[slot] = (self._tags[slot] + 1) % 256
-        sender = ChunkSender(
+        return await self._uploads.upload(
             bundle,
-            slot=slot,
-            tag=self._tags[slot],
-            framing=CRTP_FRAMING,
-            resend_after=self._options["resend_after"],
-        )
-        self._chunks, self._slot_crc[slot] = sender, sender.crc
-        period = 0.01
-        allowance = self._options["upload_rate"] * period
-        credit, started = 0.0, time.monotonic()
-        deadline = self._loop.time()
-        try:
-            async with asyncio.timeout(self._options["upload_timeout"]):
-                while not sender.done:
-                    self._check_open()
-                    if sender.state is SenderState.FAILED:
-                        raise LinkError(
-                            f"{self.uri}: drone refused the upload to slot {slot}: "
-                            f"{sender.failure.name}"
-                        )
-                    credit = min(credit + allowance, 2 * allowance)
-                    budget = min(int(credit), self._sender.room())
-                    for raw in sender.poll(time.monotonic(), budget):
-                        self._sender.put(app_packet(raw))
-                        credit -= 1
-                    deadline = max(deadline + period, self._loop.time())
-                    await asyncio.sleep(deadline - self._loop.time())
-        except TimeoutError:
-            raise LinkError(
-                f"{self.uri}: upload of {len(bundle)} bytes to slot {slot} not verified after "
-                f"{self._options['upload_timeout']} s ({sender.state.value})"
-            ) from None
-        finally:
-            self._chunks = None
-        report = UploadReport(
             slot,
-            sender.tag,
-            len(bundle),
-            sender.crc,
-            sender.packets_sent,
-            sender.chunks_resent,
-            time.monotonic() - started,
+            lambda raw: self._sender.put(app_packet(raw)),
+            check_open=self._check_open,
+            room=self._sender.room,
         )
-        self._last_upload = report
-        return report
 
     async def start(self, slot: int, at_time: float) -> None:
-        if slot not in self._slot_crc:
+        if slot not in self._uploads.crc:
             raise LinkError(f"{self.uri}: nothing was uploaded to slot {slot} on this link")
-        start_us = max(0, round(self._to_drone(at_time) * 1e6))
-        request = StartRequest(self._next_seq(), slot, self._slot_crc[slot], start_us)
+        start_us = max(0, round(self._clock.to_vehicle(at_time) * 1e6))
+        request = StartRequest(self._next_seq(), slot, self._uploads.crc[slot], start_us)
         reply, _ = await self._request(request, self._options["command_timeout"])
         if reply.status is not StartStatus.ACCEPTED:
             raise LinkError(f"{self.uri}: drone refused to start slot {slot}: {reply.status.name}")
@@ -436,13 +342,7 @@ class CrazyflieLink(DroneLink):
         await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, bytes([HL_STOP, 0])))
 
     def send_pose(self, name: PoseName, position, quaternion) -> None:
-        position = np.asarray(position, dtype=float)
-        quaternion = np.asarray(quaternion, dtype=float)
-        if position.shape != (3,) or quaternion.shape != (4,):
-            raise InputError(
-                f"pose: expected position (3,) and quaternion (4,), got {position.shape} "
-                f"and {quaternion.shape}"
-            )
+        position, quaternion = check_pose(position, quaternion)
         if name == "drone":
             data = struct.pack("<B7f", 8, *position, *quaternion)
             packet = crtp_packet(CRTPPort.LOCALIZATION, 1, data)
@@ -478,52 +378,12 @@ class CrazyflieLink(DroneLink):
             mission_state=int(values.get("mission.state", -1)),
             slot=int(values.get("mission.slot", -1)),
         )
-        for queue in self._subscribers:
-            if queue.full():
-                queue.get_nowait()
-                self._dropped += 1
-            queue.put_nowait(sample)
+        self._streams.publish(sample)
 
-    async def telemetry(self, buffer: int = 256):
-        queue: asyncio.Queue = asyncio.Queue(maxsize=buffer)
-        self._subscribers.append(queue)
-        try:
-            while self._connected and not self._closed:
-                sample = await queue.get()
-                if sample is None:
-                    return
-                yield sample
-        finally:
-            self._subscribers.remove(queue)
+    def _sent(self) -> tuple[int, int, int]:
+        return self._sender.sent, self._sender.poses_sent, self._sender.superseded
 
-    def statistics(self) -> LinkStatistics:
-        now = time.monotonic()
-        return LinkStatistics(
-            uri=self.uri,
-            connected=self._connected and not self._closed,
-            lost=self._lost,
-            losses=self._losses,
-            silence=now - self._last_rx,
-            latency=self._latency,
-            link_quality=self._quality,
-            packets_sent=self._sender.sent,
-            packets_received=self._received,
-            poses_sent=self._sender.poses_sent,
-            poses_superseded=self._sender.superseded,
-            telemetry_dropped=self._dropped,
-            clock_offset=self._to_drone(now) - now,
-            clock_skew=self._clock[2] - 1,
-            last_upload=self._last_upload,
-        )
-
-    async def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        for task in self._tasks:
-            task.cancel()
-        self._fail_pending(LinkError(f"{self.uri}: link closed"))
-        self._end_streams()
+    async def _release(self) -> None:
         self._sender.close()
         if self._sender.is_alive():
             await asyncio.to_thread(self._sender.join, 2.0)

@@ -14,14 +14,18 @@ What goes over the link (conventions in :mod:`.protocol`):
   module (and the fake vehicle);
 - the bundle by :class:`~drivers.protocol.chunking.ChunkSender` in ``TUNNEL`` messages
   (``TUNNEL_FRAMING``, ``payload_type`` ``TUNNEL_PAYLOAD_TYPE``), acknowledged by ``TUNNEL``
-  messages from the vehicle, at a paced packet rate;
+  messages from the vehicle, at a paced packet rate (:mod:`drivers.upload`);
 - commands as ``COMMAND_LONG``, resent (``confirmation`` counting up) until a ``COMMAND_ACK``;
   anything but ``MAV_RESULT_ACCEPTED``, or no answer, raises :class:`LinkError` with the
   reason;
 - the vehicle clock by ``TIMESYNC`` exchanges (offset from the shortest round trip, skew from
-  a line through the last exchanges), used to state START times on the vehicle clock;
+  a line through the last exchanges: :mod:`drivers.clock`), used to state START times on the
+  vehicle clock;
 - telemetry from ``LOCAL_POSITION_NED`` (one sample each), ``ATTITUDE``, ``SYS_STATUS`` and the
   named values of :mod:`.protocol`.
+
+What every link shares (statistics, telemetry streams, close) is
+:class:`drivers.link_base.LinkBase`.
 
 MAVLink 2 signing: give ``signing_key`` (32 bytes, or the path of a key file in the format of
 :func:`.protocol.load_signing_key`); then every message we send is signed and the vehicle's
@@ -38,12 +42,13 @@ import time
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from drivers.clock import keep_synchronised, quickest_exchange
 from drivers.crazyflie.commands import StartStatus
 from drivers.errors import InputError, LinkError
-from drivers.link import DroneLink, LinkStatistics, PoseName, UploadReport
+from drivers.link import PoseName, UploadReport
+from drivers.link_base import LinkBase, check_pose
 from drivers.mavlink.port import Port
 from drivers.mavlink.protocol import (
     FORCE_DISARM,
@@ -56,13 +61,9 @@ from drivers.mavlink.protocol import (
     quaternion_to_mavlink,
     world_to_ned,
 )
-from drivers.mavlink.telemetry import TelemetryAssembler, VehicleClock
-from drivers.protocol.chunking import (
-    TUNNEL_FRAMING,
-    TUNNEL_PAYLOAD_TYPE,
-    ChunkSender,
-    SenderState,
-)
+from drivers.mavlink.telemetry import TelemetryAssembler
+from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE
+from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
 
@@ -74,39 +75,33 @@ def _tunnel(target: tuple[int, int], payload_type: int, payload: bytes):
     return mavlink.MAVLink_tunnel_message(*target, payload_type, len(payload), padded)
 
 
-class MavlinkLink(DroneLink):
+class MavlinkLink(LinkBase):
     """A connected MAVLink vehicle; make one with :meth:`connect` (or ``open_link``)."""
 
     def __init__(self, uri: str, key: bytes | None, options: dict) -> None:
-        self.uri = uri
+        uploads = SlotUploads(
+            uri,
+            "vehicle",
+            TUNNEL_FRAMING,
+            rate=options["upload_rate"],
+            timeout=options["upload_timeout"],
+            resend_after=options["resend_after"],
+            answer_within=options["command_timeout"] * options["command_attempts"],
+        )
+        super().__init__(uri, uploads)
         self.counters: Counter[str] = Counter()
         """``malformed``, ``bad_signature``, ``unsigned_refused``, ``other_system`` messages."""
         self._key = key
         self._options = options
-        self._loop = asyncio.get_running_loop()
         self._port: Port | None = None
         self._target: tuple[int, int] | None = None
         self._heartbeat_future: asyncio.Future = self._loop.create_future()
-        self._connected = False
-        self._closed = False
         self._vehicle_signs = False
-        self._lost = False
-        self._losses = 0
-        self._last_rx = self._last_heartbeat = time.monotonic()
-        self._received = 0
-        self._latency = math.nan
-        self._clock = VehicleClock()
+        self._last_heartbeat = self._last_rx
         self._timesync: dict[int, asyncio.Future] = {}
         self._acks: dict[int, asyncio.Future] = {}
         self._command_locks: dict[int, asyncio.Lock] = {}
-        self._chunks: ChunkSender | None = None
-        self._tags = [0, 0]
-        self._slot_crc: dict[int, int] = {}
-        self._last_upload: UploadReport | None = None
         self._telemetry = TelemetryAssembler()
-        self._subscribers: list[asyncio.Queue] = []
-        self._dropped = 0
-        self._tasks: list[asyncio.Task] = []
 
     # -- connection ---------------------------------------------------------------------
 
@@ -205,17 +200,17 @@ class MavlinkLink(DroneLink):
             await link.close()
             raise
         link._last_rx = link._last_heartbeat = time.monotonic()
-        link._tasks.append(asyncio.create_task(link._watch()))
+        watch = link._loss.run(
+            lambda: link._last_heartbeat, loss_timeout, uri, "no heartbeat", logger
+        )
+        link._tasks.append(asyncio.create_task(watch))
         try:
             await link._sync_clock(6)
         except LinkError as error:
             logger.warning("%s", error)
-        link._tasks.append(asyncio.create_task(link._keep_clock(clock_interval)))
+        keep = keep_synchronised(link._sync_clock, clock_interval)
+        link._tasks.append(asyncio.create_task(keep))
         return link
-
-    def _post(self, function, *args) -> None:
-        with contextlib.suppress(RuntimeError):  # the loop is closed: nobody is listening
-            self._loop.call_soon_threadsafe(function, *args)
 
     def _from_thread(self, batch: list, received: float) -> None:
         self._post(self._on_batch, batch, received)
@@ -223,7 +218,7 @@ class MavlinkLink(DroneLink):
     def _on_dead(self, why: str) -> None:
         self._connected = False
         self._fail_pending(LinkError(f"{self.uri}: {why}"))
-        self._end_streams()
+        self._streams.end()
 
     def _hint(self) -> str:
         """Why the vehicle may ignore us, from what its messages showed."""
@@ -236,20 +231,10 @@ class MavlinkLink(DroneLink):
             return "; the vehicle signs its messages and this link has no signing key"
         return ""
 
-    def _check_open(self) -> None:
-        if self._closed or not self._connected:
-            raise LinkError(f"{self.uri}: link is closed")
-
     def _fail_pending(self, error: LinkError) -> None:
         for future in [*self._acks.values(), *self._timesync.values()]:
             if not future.done():
                 future.set_exception(error)
-
-    def _end_streams(self) -> None:
-        for queue in self._subscribers:
-            if queue.full():
-                queue.get_nowait()
-            queue.put_nowait(None)
 
     async def _heartbeat(self, period: float) -> None:
         beat = mavlink.MAVLink_heartbeat_message(
@@ -260,18 +245,6 @@ class MavlinkLink(DroneLink):
             self._port.send(beat)
             deadline = max(deadline + period, self._loop.time())
             await asyncio.sleep(deadline - self._loop.time())
-
-    async def _watch(self) -> None:
-        timeout = self._options["loss_timeout"]
-        while True:
-            await asyncio.sleep(timeout / 5)
-            silent = time.monotonic() - self._last_heartbeat > timeout
-            if silent and not self._lost:
-                self._losses += 1
-                logger.warning("%s: link lost (no heartbeat for %.2f s)", self.uri, timeout)
-            elif self._lost and not silent:
-                logger.info("%s: link back", self.uri)
-            self._lost = silent
 
     # -- incoming -----------------------------------------------------------------------
 
@@ -318,10 +291,10 @@ class MavlinkLink(DroneLink):
             future.set_result(message)
 
     def _on_tunnel(self, message, received: float) -> None:
-        if message.payload_type != TUNNEL_PAYLOAD_TYPE or self._chunks is None:
+        if message.payload_type != TUNNEL_PAYLOAD_TYPE or not self._uploads.running:
             return
         length = min(message.payload_length, len(message.payload))
-        self._chunks.handle(bytes(message.payload[:length]), received)
+        self._uploads.handle(bytes(message.payload[:length]), received)
 
     def _on_timesync(self, message, received: float) -> None:
         if message.tc1 == 0:  # the vehicle synchronises with us: answer with our clock
@@ -334,13 +307,8 @@ class MavlinkLink(DroneLink):
 
     def _on_telemetry(self, message, received: float) -> None:
         sample = self._telemetry.take(message, received)
-        if sample is None:
-            return
-        for queue in self._subscribers:
-            if queue.full():
-                queue.get_nowait()
-                self._dropped += 1
-            queue.put_nowait(sample)
+        if sample is not None:
+            self._streams.publish(sample)
 
     _HANDLERS = {  # noqa: RUF012 (a class-level dispatch table)
         "HEARTBEAT": _on_heartbeat,
@@ -359,8 +327,8 @@ class MavlinkLink(DroneLink):
     async def _sync_clock(self, samples: int = 3) -> None:
         """``TIMESYNC`` ``samples`` times; keep the one with the shortest round trip."""
         self._check_open()
-        best = None
-        for _ in range(samples):
+
+        async def exchange():
             stamp = time.monotonic_ns()
             future = self._timesync[stamp] = self._loop.create_future()
             self._port.send(mavlink.MAVLink_timesync_message(0, stamp))
@@ -368,22 +336,16 @@ class MavlinkLink(DroneLink):
                 async with asyncio.timeout(self._options["command_timeout"]):
                     vehicle, received = await future
             except TimeoutError:
-                continue
+                return None
             finally:
                 del self._timesync[stamp]
-            sent = stamp * 1e-9
-            if best is None or received - sent < best[0]:
-                best = (received - sent, (sent + received) / 2, vehicle)
+            return stamp * 1e-9, received, vehicle
+
+        best = await quickest_exchange(exchange, samples)
         if best is None:
             raise LinkError(f"{self.uri}: no answer to TIMESYNC{self._hint()}")
         self._latency = best[0] * 1e3
         self._clock.add(*best[1:])
-
-    async def _keep_clock(self, interval: float) -> None:
-        while True:
-            await asyncio.sleep(interval)
-            with contextlib.suppress(LinkError):
-                await self._sync_clock()
 
     # -- commands -----------------------------------------------------------------------
 
@@ -443,14 +405,14 @@ class MavlinkLink(DroneLink):
         await self._accepted(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, params, "stop")
 
     async def start(self, slot: int, at_time: float) -> None:
-        if slot not in self._slot_crc:
+        if slot not in self._uploads.crc:
             raise LinkError(f"{self.uri}: nothing was uploaded to slot {slot} on this link")
         if not self._clock.known:
             await self._sync_clock()
         start_us = round(self._clock.to_vehicle(at_time) * 1e6)
         if start_us < 0:
             raise InputError(f"start: {at_time} s is before the vehicle booted")
-        params = encode_start(slot, self._slot_crc[slot], start_us)
+        params = encode_start(slot, self._uploads.crc[slot], start_us)
         ack = await self._command(START_PLAN, params, f"START of slot {slot}")
         if ack.result != mavlink.MAV_RESULT_ACCEPTED:
             reason = _RESULTS.get(ack.result, str(ack.result))
@@ -462,67 +424,15 @@ class MavlinkLink(DroneLink):
     # -- upload -------------------------------------------------------------------------
 
     async def upload(self, bundle: bytes, slot: int) -> UploadReport:
-        self._check_open()
-        if slot not in (0, 1):
-            raise InputError(f"slot: expected 0 or 1, got {slot!r}")
-        if self._chunks is not None:
-            raise LinkError(f"{self.uri}: an upload is already running")
-        options = self._options
-        self._tags[slot] = (self._tags[slot] + 1) % 256
-        sender = ChunkSender(
+        return await self._uploads.upload(
             bundle,
-            slot=slot,
-            tag=self._tags[slot],
-            framing=TUNNEL_FRAMING,
-            resend_after=options["resend_after"],
-        )
-        self._chunks, self._slot_crc[slot] = sender, sender.crc
-        period = 0.01
-        allowance = options["upload_rate"] * period
-        silent_limit = options["command_timeout"] * options["command_attempts"]
-        credit, started = 0.0, time.monotonic()
-        deadline = self._loop.time()
-        try:
-            async with asyncio.timeout(options["upload_timeout"]):
-                while not sender.done:
-                    self._check_open()
-                    if sender.state is SenderState.FAILED:
-                        raise LinkError(
-                            f"{self.uri}: vehicle refused the upload to slot {slot}: "
-                            f"{sender.failure.name}"
-                        )
-                    waited = time.monotonic() - started
-                    if sender.state is SenderState.BEGINNING and waited > silent_limit:
-                        raise LinkError(
-                            f"{self.uri}: vehicle did not answer the upload to slot {slot} "
-                            f"within {silent_limit:.2f} s{self._hint()}"
-                        )
-                    credit = min(credit + allowance, 2 * allowance)
-                    for raw in sender.poll(time.monotonic(), int(credit)):
-                        self._port.send(_tunnel(self._target, TUNNEL_PAYLOAD_TYPE, raw))
-                        credit -= 1
-                    deadline = max(deadline + period, self._loop.time())
-                    await asyncio.sleep(deadline - self._loop.time())
-        except TimeoutError:
-            raise LinkError(
-                f"{self.uri}: upload of {len(bundle)} bytes to slot {slot} not verified after "
-                f"{options['upload_timeout']} s ({sender.state.value}){self._hint()}"
-            ) from None
-        finally:
-            self._chunks = None
-        report = UploadReport(
             slot,
-            sender.tag,
-            len(bundle),
-            sender.crc,
-            sender.packets_sent,
-            sender.chunks_resent,
-            time.monotonic() - started,
+            lambda raw: self._port.send(_tunnel(self._target, TUNNEL_PAYLOAD_TYPE, raw)),
+            check_open=self._check_open,
+            hint=self._hint,
         )
-        self._last_upload = report
-        return report
 
-    # -- poses, telemetry, statistics ---------------------------------------------------
+    # -- poses, and what LinkBase asks of the wire --------------------------------------
 
     def send_pose(self, name: PoseName, position, quaternion) -> None:
         """Queue a pose (3,) [m, world] and (4,) x, y, z, w; stamped on the vehicle clock.
@@ -531,13 +441,7 @@ class MavlinkLink(DroneLink):
         ``TUNNEL`` payload of :mod:`.protocol`. The stamp is the vehicle clock [µs] once
         synchronised, the station clock before.
         """
-        position = np.asarray(position, dtype=float)
-        quaternion = np.asarray(quaternion, dtype=float)
-        if position.shape != (3,) or quaternion.shape != (4,):
-            raise InputError(
-                f"pose: expected position (3,) and quaternion (4,), got {position.shape} "
-                f"and {quaternion.shape}"
-            )
+        position, quaternion = check_pose(position, quaternion)
         if self._closed or self._port is None or self._target is None:
             return
         now = time.monotonic()
@@ -555,47 +459,11 @@ class MavlinkLink(DroneLink):
             raise InputError(f"pose name: expected 'drone' or 'rod', got {name!r}")
         self._port.send_latest(name, message)
 
-    async def telemetry(self, buffer: int = 256):
-        queue: asyncio.Queue = asyncio.Queue(maxsize=buffer)
-        self._subscribers.append(queue)
-        try:
-            while self._connected and not self._closed:
-                sample = await queue.get()
-                if sample is None:
-                    return
-                yield sample
-        finally:
-            self._subscribers.remove(queue)
-
-    def statistics(self) -> LinkStatistics:
-        now = time.monotonic()
+    def _sent(self) -> tuple[int, int, int]:
         port = self._port
-        return LinkStatistics(
-            uri=self.uri,
-            connected=self._connected and not self._closed,
-            lost=self._lost,
-            losses=self._losses,
-            silence=now - self._last_rx,
-            latency=self._latency,
-            link_quality=math.nan,
-            packets_sent=port.sent if port else 0,
-            packets_received=self._received,
-            poses_sent=port.latest_sent if port else 0,
-            poses_superseded=port.superseded if port else 0,
-            telemetry_dropped=self._dropped,
-            clock_offset=self._clock.to_vehicle(now) - now,
-            clock_skew=self._clock.skew,
-            last_upload=self._last_upload,
-        )
+        return (port.sent, port.latest_sent, port.superseded) if port else (0, 0, 0)
 
-    async def close(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        for task in self._tasks:
-            task.cancel()
-        self._fail_pending(LinkError(f"{self.uri}: link closed"))
-        self._end_streams()
+    async def _release(self) -> None:
         if self._port is not None:
             self._port.close()
             if self._port.is_alive():

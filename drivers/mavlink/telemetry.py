@@ -1,13 +1,14 @@
-"""Pure pieces of the MAVLink link: telemetry assembled from messages, and the vehicle clock.
+"""Pure pieces of the MAVLink link: telemetry assembled from messages.
 
-Both take decoded pymavlink messages or numbers and return values; no I/O, no threads.
+It takes decoded pymavlink messages and returns values; no I/O, no threads. The vehicle clock
+moved to :mod:`drivers.clock` (both links fit it the same way); it is still importable here.
 """
 
 import math
-from collections import deque
 
 import numpy as np
 
+from drivers.clock import VehicleClock as VehicleClock
 from drivers.link import Telemetry
 from drivers.mavlink.protocol import (
     HOOK_ALPHA,
@@ -65,43 +66,3 @@ class TelemetryAssembler:
             mission_state=int(values.get(MISSION_STATE, -1)),
             slot=int(values.get(MISSION_SLOT, -1)),
         )
-
-
-class VehicleClock:
-    """The vehicle clock as a line of the station clock, from clock exchanges.
-
-    Each exchange gives (station time at its midpoint, vehicle time) [s]; the offset comes
-    from the newest, the rate from a least-squares line through the last ``keep`` once they
-    span at least ``span`` seconds.
-    """
-
-    def __init__(self, keep: int = 16, span: float = 1.0) -> None:
-        self._samples: deque[tuple[float, float]] = deque(maxlen=keep)
-        self._span = span
-        self._line = (math.nan, math.nan, 1.0)
-
-    @property
-    def known(self) -> bool:
-        """True after the first exchange."""
-        return bool(self._samples)
-
-    @property
-    def skew(self) -> float:
-        """Vehicle clock rate minus the station's; 0 until measurable."""
-        return self._line[2] - 1
-
-    def add(self, station: float, vehicle: float) -> None:
-        """One exchange: ``vehicle`` [s] read at ``station`` [s]."""
-        self._samples.append((station, vehicle))
-        points = np.array(self._samples)
-        newest = points[-1, 0]
-        if len(points) >= 3 and newest - points[0, 0] >= self._span:
-            rate, intercept = np.polyfit(points[:, 0] - newest, points[:, 1], 1)
-        else:
-            rate, intercept = 1.0, points[-1, 1]
-        self._line = (newest, float(intercept), float(rate))
-
-    def to_vehicle(self, station: float) -> float:
-        """Vehicle clock [s] at ``station`` [s]; NaN before the first exchange."""
-        reference, vehicle, rate = self._line
-        return vehicle + rate * (station - reference)
