@@ -7,13 +7,16 @@ per-node references, weights and bounds of the OCP (15), ready to be transcribed
 
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from groundstation.checks import as_array
 from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
+from groundstation.model.dynamics import rod_direction
 from groundstation.model.params import AerialManipulator
 from groundstation.plan.forecast import PayloadForecast, grasp_targets
+from groundstation.twin.bodies import HookHead
 
 
 @dataclass(frozen=True)
@@ -53,6 +56,8 @@ class GraspTask:
         Flying space for the hook position [m].
     max_tilt_rad, max_rod_angle_rad
         Bounds on roll and pitch, and on α and β [rad].
+    hook_cup_m
+        The hook's cup relative to the rod end (see the field).
     max_speed_m_s, max_body_rate_rad_s, max_rod_rate_rad_s, max_yaw_rad
         Bounds on |ṙ_L|, |ω|, |α̇|, |β̇| and |ψ|. Every variable is bounded: besides being
         safe, finite bounds keep HPIPM's interior point well conditioned (with infinite
@@ -78,6 +83,10 @@ class GraspTask:
     max_body_rate_rad_s: float = 10.0
     max_rod_rate_rad_s: float = 15.0
     max_yaw_rad: float = float(4 * np.pi)
+    hook_cup_m: tuple[float, float, float] = HookHead().cup
+    """Where the hook's cup sits relative to the rod end [m, hook frame: x forward with the
+    drone, z up along the rod]. The grasp conditions bring the cup, not the rod end, to the
+    payload's loop: the rod end is the model's point mass, the cup is what enters the loop."""
     tolerance: GraspTolerance = field(default_factory=GraspTolerance)
 
     def __post_init__(self) -> None:
@@ -256,6 +265,20 @@ def build_problem(
         grasp_yaw=grasp_yaw,
         terminal_state=terminal,
     )
+
+
+def cup_position(hook_state, cup):
+    """Where the hook's cup is, for a hook-form state ξ̃ [m, inertial].
+
+    The cup sits ``cup[2]`` along the rod from its end (eq. 2b's q; negative cup[2] is
+    further down the rod) and ``cup[0]`` forward along the drone's heading; the heading is
+    taken level, which is exact for a hanging rod and off by a second-order term when it
+    swings. Works on CasADi expressions and on numbers alike.
+    """
+    alpha, beta, yaw = hook_state[12], hook_state[13], hook_state[8]
+    q = rod_direction(alpha, beta)
+    heading = ca.vertcat(ca.cos(yaw), ca.sin(yaw), 0)
+    return hook_state[0:3] - cup[2] * q + cup[0] * heading
 
 
 def _hold_last(values: np.ndarray, count: int) -> np.ndarray:

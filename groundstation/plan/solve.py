@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from groundstation.plan.problem import GraspProblem
+from groundstation.plan.problem import GraspProblem, cup_position
 from groundstation.plan.transcription import EPSILON, KAPPA, NU, NX, Transcription
 
 log = logging.getLogger(__name__)
@@ -79,14 +79,15 @@ class Plan:
         return np.arange(len(self.states)) * self.step
 
     def grasp_errors(self) -> tuple[float, float, float]:
-        """(position [m], velocity [m/s], yaw [rad]) errors at the grasp node (eq. 9, 12)."""
+        """(cup position [m], velocity [m/s], yaw [rad]) errors at the grasp node (eq. 9, 12)."""
         k, p = self.grasp_index, self.problem
         if k is None:
             return (np.inf, np.inf, np.inf)
         x = self.states[k]
         yaw = float(np.angle(np.exp(1j * (x[8] - p.grasp_yaw[k]))))
+        cup = np.asarray(cup_position(ca.DM(x[:16]), p.task.hook_cup_m)).ravel()
         return (
-            float(np.linalg.norm(x[0:3] - p.grasp_position[k])),
+            float(np.linalg.norm(cup - p.grasp_position[k])),
             float(np.linalg.norm(x[3:6] - p.grasp_velocity[k])),
             abs(yaw),
         )
@@ -124,8 +125,13 @@ def initial_guess(
     n, end = problem.horizon, problem.active_horizon
     t = np.arange(n + 1) * problem.step
     knots = [0.0, t[grasp_node], t[end]]
-    start, meet = problem.initial_state, problem.grasp_position[grasp_node]
-    target = problem.terminal_state
+    start, target = problem.initial_state, problem.terminal_state
+    yaw = problem.grasp_yaw[grasp_node]
+    forward, _, up = problem.task.hook_cup_m
+    # the rod end where, hanging straight, it puts the cup on the payload's loop
+    meet = problem.grasp_position[grasp_node] - np.array(
+        [forward * np.cos(yaw), forward * np.sin(yaw), up]
+    )
     states = np.zeros((n + 1, NX))
     for axis in range(3):
         states[:, axis] = np.interp(t, knots, [start[axis], meet[axis], target[axis]])

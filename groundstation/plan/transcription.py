@@ -7,10 +7,11 @@ of eqs. (12)–(14) in vector form,
 
     −ν_max ≤ ε_k · e_k,i / σ_i ≤ ν_max,   i = 1 … 7,
 
-with e_k = [r_L − r_p, ṙ_L − v_r, sin(ψ − ψ_r)] the grasp errors and σ their tolerances
-(:class:`~groundstation.plan.problem.GraspTolerance`). Outside the window ε_k is bounded to 0,
-which makes its rows vanish; they exist from node 0 so that a replan, whose window is earlier,
-has the same structure.
+with e_k = [r_cup − r_p, ṙ_L − v_r, sin(ψ − ψ_r)] the grasp errors (r_cup is the hook's cup,
+:func:`~groundstation.plan.problem.cup_position`, the point that must enter the loop) and σ
+their tolerances (:class:`~groundstation.plan.problem.GraspTolerance`). Outside the window ε_k
+is bounded to 0, which makes its rows vanish; they exist from node 0 so that a replan, whose
+window is earlier, has the same structure.
 
 Why this form: for ε ≥ 0, ε·(‖Δr‖ + ‖Δψ‖ + ‖Δv‖) = 0 holds exactly when ε·e_i = 0 for every
 component, so the vector form is eq. (12) without its non-differentiable norms. Squared
@@ -34,7 +35,7 @@ import numpy as np
 
 from groundstation.model.dynamics import HookedQuadrotor, rk4
 from groundstation.model.params import AerialManipulator
-from groundstation.plan.problem import GraspProblem, GraspTask
+from groundstation.plan.problem import GraspProblem, GraspTask, cup_position
 
 NX = 17
 NU = 5
@@ -200,7 +201,7 @@ def _stage_functions(
 
     tol = task.tolerance
     error = ca.vertcat(
-        (x[0:3] - p[20:23]) / tol.position_m,
+        (cup_position(x, task.hook_cup_m) - p[20:23]) / tol.position_m,
         (x[3:6] - p[23:26]) / tol.velocity_m_s,
         ca.sin(x[8] - p[26]) / tol.yaw_rad,
     )

@@ -82,6 +82,15 @@ class HookHead:
         """Height of the bottom bar's axis in the hook frame [m] (negative: below the rod end)."""
         return -self.stem_length
 
+    @property
+    def cup(self) -> tuple[float, float, float]:
+        """The middle of the cup, where the loop's bar sits when grasped [m, hook frame].
+
+        This is the point the planner brings to the loop's centre (``GraspTask.hook_cup_m``);
+        the rod end, the model's hook point, is above and behind it.
+        """
+        return (self.bar_length / 2, 0.0, self.bar_height + 2 * self.radius)
+
 
 @dataclass(frozen=True)
 class Payload:

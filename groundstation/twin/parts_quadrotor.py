@@ -122,8 +122,7 @@ def add_hook_head(
             mass=0.0,
             rgba=[0.85, 0.6, 0.1, 1],
         )
-    cup = np.array([head.bar_length / 2, 0.0, zb + 2 * head.radius])
-    body.add_site(name="hook_cup", pos=o + cup)
+    body.add_site(name="hook_cup", pos=o + np.array(head.cup))
     body.add_site(name="hook_bottom", pos=o + np.array([0.0, 0.0, zb]))
 
 
