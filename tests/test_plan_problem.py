@@ -37,12 +37,16 @@ def test_references_follow_the_three_phases():
     forecast = straight_forecast(task.duration_s)
     problem = build_problem(task, forecast, hook_start())
     lo, hi = problem.window
+    # the rod end is referenced where, hanging, it puts the cup on the loop: the payload moves
+    # along +x with yaw 0, so the rod end is above it and behind by the cup's forward offset
+    forward, _, up = task.hook_cup_m
+    cup_offset = np.array([forward, 0.0, up])
     k = lo - 1  # phase 1: the payload, delayed by T_d steps
     np.testing.assert_allclose(
-        problem.state_reference[k, 0:3], forecast.position[k - task.delay_steps]
+        problem.state_reference[k, 0:3], forecast.position[k - task.delay_steps] - cup_offset
     )
     k = lo + 3  # phase 2: the payload itself, at the grasp velocity
-    np.testing.assert_allclose(problem.state_reference[k, 0:3], forecast.position[k])
+    np.testing.assert_allclose(problem.state_reference[k, 0:3], forecast.position[k] - cup_offset)
     np.testing.assert_allclose(problem.state_reference[k, 3:6], problem.grasp_velocity[k])
     np.testing.assert_allclose(problem.state_reference[hi, 0:3], task.target_position_m)
     hook, payload = problem.params.hook.hook_mass, task.payload_mass_kg

@@ -227,14 +227,20 @@ def build_problem(
     grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
 
+    # The references of phases 1 and 2 are for the rod end: where, hanging, it puts the cup
+    # on the payload's loop (the paper's hook point is the cup itself).
+    forward, _, up = task.hook_cup_m
+    rod_end = position - np.column_stack(
+        [forward * np.cos(grasp_yaw), forward * np.sin(grasp_yaw), np.full(len(grasp_yaw), up)]
+    )
     reference = np.zeros((horizon, 16))
     nodes = np.arange(horizon)
     delayed = np.clip(nodes - task.delay_steps, 0, None)
     phase1, phase2 = nodes < lo, (nodes >= lo) & (nodes < hi)
     phase3 = nodes >= hi
-    reference[phase1, 0:3] = position[delayed[phase1]]
+    reference[phase1, 0:3] = rod_end[delayed[phase1]]
     reference[phase1, 8] = grasp_yaw[delayed[phase1]]
-    reference[phase2, 0:3] = position[nodes[phase2]]
+    reference[phase2, 0:3] = rod_end[nodes[phase2]]
     reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
     reference[phase2, 8] = grasp_yaw[nodes[phase2]]
     target_yaw = _unwrap_near(np.array([task.target_yaw_rad]), grasp_yaw[hi])[0]

@@ -2,8 +2,10 @@
 
 The payload counts as **grasped** once, for ``hold`` seconds without a break,
 
-1. it is *lifted clear of the trailer*: no payload geom touches the trailer plate and the
-   lowest corner of its shell is at least ``clearance`` above the plate's top plane, and
+1. it is *lifted clear of the trailer*: no payload geom touches the trailer plate, and either
+   the lowest corner of its shell is at least ``clearance`` above the plate's top plane or
+   the shell is no longer over the plate at all (carried off to the side, where the plate's
+   plane means nothing), and
 2. it *moves with the hook*: the ring centre is within ``capture_distance`` of the hook's
    cup and their velocities differ by less than ``speed_tolerance``.
 
@@ -108,6 +110,17 @@ class GraspDetector:
                 return True
         return False
 
+    def _over_plate(self) -> bool:
+        """Whether any corner of the payload's shell lies over the plate's rectangle."""
+        d = self.world.data
+        rot = d.geom_xmat[self._shell].reshape(3, 3)
+        corners = d.geom_xpos[self._shell] + self._corners @ rot.T
+        plate_rot = d.geom_xmat[self._plate].reshape(3, 3)
+        local = (corners - d.geom_xpos[self._plate]) @ plate_rot
+        half = self.world.model.geom_size[self._plate]
+        inside = (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1])
+        return bool(np.any(inside))
+
     def _lift_height(self) -> float:
         d = self.world.data
         rot = d.geom_xmat[self._shell].reshape(3, 3)
@@ -130,7 +143,8 @@ class GraspDetector:
         c = self.criteria
         height = self._lift_height()
         distance = float(np.linalg.norm(ring - cup))
-        lifted = height >= c.clearance and not self._touches_plate()
+        clear = height >= c.clearance or not self._over_plate()
+        lifted = clear and not self._touches_plate()
         with_hook = distance <= c.capture_distance and rel_speed <= c.speed_tolerance
         if lifted and with_hook:
             if self._since is None:

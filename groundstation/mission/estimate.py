@@ -1,0 +1,300 @@
+"""State estimation from the motion capture: the station's trackers, pure functions.
+
+Each rigid body is tracked by an α-β filter (position and velocity) and a low-pass filter
+of the angular velocity from successive orientations, so velocities come from filtering,
+not from raw differences. The rod's angles α, β (eq. 2b) and their rates are tracked the
+same way. From the tracks: :func:`drone_state` gives ξ (eq. 1), :func:`ugv_measurement` the
+twin's input (with :func:`dolly_from_drawbar` when the dolly is not tracked), and
+:func:`grasp_step` decides from the mocap alone whether the payload hangs on the hook.
+Quaternions are x, y, z, w (as NatNet sends them) unless said otherwise.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.control.onboard import rod_angles, rod_direction_from_quaternion
+from groundstation.errors import ConfigError
+from groundstation.twin.bodies import Payload
+from groundstation.twin.predictor import BodyMeasurement, UgvMeasurement
+
+
+@dataclass(frozen=True)
+class TrackingFilter:
+    """Gains of the body trackers.
+
+    Attributes
+    ----------
+    position_gain, velocity_gain
+        α and β of the α-β filter, 0 < β < α ≤ 1 (β = α² / (2 − α) is the critically damped
+        choice; at 240 Hz the defaults track with a bandwidth of about 5 Hz).
+    angular_gain
+        Low-pass gain of the angular velocity (and of the rod-angle rates) per frame.
+    max_gap_s
+        A frame later than this after the last restarts the track [s].
+    """
+
+    position_gain: float = 0.2
+    velocity_gain: float = 0.022
+    angular_gain: float = 0.2
+    max_gap_s: float = 0.25
+
+    def __post_init__(self) -> None:
+        if not (0 < self.velocity_gain < self.position_gain <= 1 and 0 < self.angular_gain <= 1):
+            raise ConfigError("TrackingFilter: need 0 < β < α <= 1 and 0 < angular_gain <= 1")
+        if not self.max_gap_s > 0:
+            raise ConfigError(f"TrackingFilter.max_gap_s: expected > 0, got {self.max_gap_s!r}")
+
+
+@dataclass(frozen=True)
+class BodyTrack:
+    """A tracked rigid body.
+
+    Attributes
+    ----------
+    time
+        Of the last frame [s, station clock].
+    position, velocity
+        (3,) [m], [m/s], world frame; filtered.
+    quaternion_xyzw
+        (4,) orientation, body to world, as measured (sign kept continuous).
+    angular_velocity
+        (3,) [rad/s], world axes; filtered.
+    """
+
+    time: float
+    position: np.ndarray
+    velocity: np.ndarray
+    quaternion_xyzw: np.ndarray
+    angular_velocity: np.ndarray
+
+
+def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of two x, y, z, w quaternions."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def _rotation_vector(q: np.ndarray) -> np.ndarray:
+    """Axis times angle [rad] of the x, y, z, w quaternion ``q`` (shortest way round)."""
+    q = q if q[3] >= 0 else -q
+    sine = float(np.linalg.norm(q[:3]))
+    if sine < 1e-12:
+        return 2.0 * q[:3]
+    return q[:3] / sine * 2.0 * math.atan2(sine, q[3])
+
+
+def track_body(
+    previous: BodyTrack | None,
+    position,
+    quaternion_xyzw,
+    time_s: float,
+    config: TrackingFilter,
+) -> BodyTrack:
+    """The track after one more frame: α-β filter on position, low-pass on angular velocity.
+
+    A first frame, a frame more than ``config.max_gap_s`` after the last, or one not later
+    than it (re)starts the track at rest.
+    """
+    z = np.asarray(position, dtype=float)
+    q = np.asarray(quaternion_xyzw, dtype=float)
+    q = q / np.linalg.norm(q)
+    if previous is None or not 0 < time_s - previous.time <= config.max_gap_s:
+        return BodyTrack(time_s, z, np.zeros(3), q, np.zeros(3))
+    dt = time_s - previous.time
+    predicted = previous.position + previous.velocity * dt
+    residual = z - predicted
+    velocity = previous.velocity + config.velocity_gain / dt * residual
+    if q @ previous.quaternion_xyzw < 0:
+        q = -q
+    inverse = previous.quaternion_xyzw * np.array([-1.0, -1.0, -1.0, 1.0])
+    measured_rate = _rotation_vector(_quat_multiply(q, inverse)) / dt
+    rate = previous.angular_velocity + config.angular_gain * (
+        measured_rate - previous.angular_velocity
+    )
+    return BodyTrack(time_s, predicted + config.position_gain * residual, velocity, q, rate)
+
+
+@dataclass(frozen=True)
+class RodTrack:
+    """The rod's angles [α, β] [rad] (eq. 2b) and their rates [rad/s], filtered."""
+
+    time: float
+    angles: np.ndarray
+    rates: np.ndarray
+
+
+def track_rod(
+    previous: RodTrack | None, quaternion_xyzw, time_s: float, config: TrackingFilter
+) -> RodTrack:
+    """The rod track after one more frame of the rod's orientation (x, y, z, w)."""
+    angles = rod_angles(rod_direction_from_quaternion(quaternion_xyzw, "xyzw"))
+    if previous is None or not 0 < time_s - previous.time <= config.max_gap_s:
+        return RodTrack(time_s, angles, np.zeros(2))
+    dt = time_s - previous.time
+    change = angles - previous.angles
+    change[1] = math.remainder(change[1], 2 * math.pi)
+    rates = previous.rates + config.angular_gain * (change / dt - previous.rates)
+    return RodTrack(time_s, angles, rates)
+
+
+def quaternion_to_rpy(quaternion_xyzw) -> np.ndarray:
+    """Roll, pitch, yaw [rad] with R = R_z(ψ) R_y(θ) R_x(φ), as in the model."""
+    x, y, z, w = np.asarray(quaternion_xyzw, dtype=float)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+def rotation(quaternion_xyzw) -> np.ndarray:
+    """Body-to-world rotation matrix (3, 3) of a unit x, y, z, w quaternion."""
+    x, y, z, w = np.asarray(quaternion_xyzw, dtype=float)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def drone_state(drone: BodyTrack, rod: RodTrack) -> np.ndarray:
+    """ξ = [r, ṙ, φ θ ψ, ω (body axes), α, β, α̇, β̇] (eq. 1), (16,), from the tracks."""
+    rpy = quaternion_to_rpy(drone.quaternion_xyzw)
+    omega_body = rotation(drone.quaternion_xyzw).T @ drone.angular_velocity
+    return np.concatenate([drone.position, drone.velocity, rpy, omega_body, rod.angles, rod.rates])
+
+
+def hook_position(drone_position, rod_angles_rad, rod_length: float) -> np.ndarray:
+    """r_L = r + L q with q = [−cos α sin β, sin α, −cos α cos β] (eq. 2a) [m]."""
+    alpha, beta = rod_angles_rad
+    q = np.array(
+        [-math.cos(alpha) * math.sin(beta), math.sin(alpha), -math.cos(alpha) * math.cos(beta)]
+    )
+    return np.asarray(drone_position, dtype=float) + rod_length * q
+
+
+def _measurement(track: BodyTrack) -> BodyMeasurement:
+    x, y, z, w = track.quaternion_xyzw
+    return BodyMeasurement(
+        track.position, np.array([w, x, y, z]), track.velocity, track.angular_velocity
+    )
+
+
+def dolly_from_drawbar(car: BodyTrack, trailer: BodyTrack, hitch_local_m) -> BodyTrack:
+    """The dolly's pose and velocity when the mocap tracks only car and trailer.
+
+    The rear frame turns on the turntable about the dolly's origin, so both share the
+    origin; the dolly's x axis points along the drawbar, from its origin to the hitch on the
+    car (``hitch_local_m``, (3,) [m, car frame]), its z axis is the trailer's made
+    perpendicular to that. Its yaw rate is the drawbar's, from the hitch's velocity
+    relative to the dolly; its roll and pitch rates are the trailer's.
+    """
+    arm = rotation(car.quaternion_xyzw) @ np.asarray(hitch_local_m, dtype=float)
+    bar = car.position + arm - trailer.position
+    length = float(np.linalg.norm(bar))
+    x_axis = bar / length
+    z_axis = rotation(trailer.quaternion_xyzw)[:, 2]
+    z_axis = z_axis - (z_axis @ x_axis) * x_axis
+    z_axis /= np.linalg.norm(z_axis)
+    matrix = np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis])
+    hitch_velocity = car.velocity + np.cross(car.angular_velocity, arm)
+    rate = trailer.angular_velocity.copy()
+    rate[2] = np.cross(x_axis, hitch_velocity - trailer.velocity)[2] / length
+    return BodyTrack(trailer.time, trailer.position, trailer.velocity, _quaternion(matrix), rate)
+
+
+def _quaternion(matrix: np.ndarray) -> np.ndarray:
+    """The x, y, z, w quaternion of a rotation matrix (Shepperd's method)."""
+    trace = np.trace(matrix)
+    m = matrix
+    if trace > 0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
+    else:
+        i = int(np.argmax(np.diag(m)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
+        q[i] = s / 4
+        q[j] = (m[j, i] + m[i, j]) / s
+        q[k] = (m[k, i] + m[i, k]) / s
+    q = np.array(q)
+    return q / np.linalg.norm(q)
+
+
+def ugv_measurement(
+    car: BodyTrack, dolly: BodyTrack, trailer: BodyTrack, payload: BodyTrack
+) -> UgvMeasurement:
+    """The twin's input from the tracks (steering and the controller's lead are unknown: 0)."""
+    return UgvMeasurement(
+        _measurement(car), _measurement(dolly), _measurement(trailer), _measurement(payload)
+    )
+
+
+def ring_centre(payload: BodyTrack, height: float = Payload().ring_centre_height) -> np.ndarray:
+    """The point the hook must hit: ``height`` up the payload's z axis [m, world]."""
+    return payload.position + height * rotation(payload.quaternion_xyzw)[:, 2]
+
+
+@dataclass(frozen=True)
+class GraspCriteria:
+    """When the mocap shows the payload on the hook (as :mod:`groundstation.twin.grasp_detector`).
+
+    Attributes
+    ----------
+    lift_m
+        Least rise of the payload above its height on the trailer [m].
+    capture_distance_m
+        Greatest distance of the ring centre from the hook [m].
+    speed_tolerance_m_s
+        Greatest velocity difference of payload and drone [m/s].
+    hold_s
+        How long all three must hold [s].
+    """
+
+    lift_m: float = 0.03
+    capture_distance_m: float = 0.1
+    speed_tolerance_m_s: float = 0.4
+    hold_s: float = 0.15
+
+
+@dataclass(frozen=True)
+class GraspWatch:
+    """What :func:`grasp_step` has seen: since when the conditions hold, and the grasp."""
+
+    since: float | None = None
+    grasped_at: float | None = None
+
+
+def grasp_step(
+    watch: GraspWatch,
+    now: float,
+    hook: np.ndarray,
+    drone_velocity: np.ndarray,
+    payload: BodyTrack,
+    payload_rest_height_m: float,
+    criteria: GraspCriteria,
+) -> GraspWatch:
+    """One frame of the grasp test: lifted, with the hook, moving with the drone, held."""
+    if watch.grasped_at is not None:
+        return watch
+    lifted = payload.position[2] - payload_rest_height_m >= criteria.lift_m
+    near = np.linalg.norm(ring_centre(payload) - hook) <= criteria.capture_distance_m
+    along = np.linalg.norm(payload.velocity - drone_velocity) <= criteria.speed_tolerance_m_s
+    if not (lifted and near and along):
+        return GraspWatch()
+    since = now if watch.since is None else watch.since
+    if now - since >= criteria.hold_s:
+        return GraspWatch(since, since)
+    return GraspWatch(since)

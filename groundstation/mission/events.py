@@ -1,0 +1,237 @@
+"""The mission's vocabulary: the events the state machine takes, the actions it returns,
+and the transitions it records (see :mod:`groundstation.mission.state_machine`).
+
+Times are the station clock [s].
+"""
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.mission.safety import SafetyVerdict
+
+
+class Phase(enum.StrEnum):
+    CONNECT = "connect"
+    PREFLIGHT = "preflight"
+    TAKEOFF = "takeoff"
+    PLAN = "plan"
+    UPLOAD = "upload"
+    WAIT_START = "wait_start"
+    TRACK = "track"
+    CARRY = "carry"
+    HOLD = "hold"
+    LAND = "land"
+    DONE = "done"
+
+
+# -- events ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Connected:
+    """Link and motion capture are up."""
+
+
+@dataclass(frozen=True)
+class PreflightChecked:
+    """The preflight checks ran; ``problems`` says what failed (empty: all passed)."""
+
+    problems: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Time passes; ``drone_position`` (3,) [m, world] is the latest estimate, if any."""
+
+    drone_position: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class PlanReady:
+    """The pipeline finished plan ``plan_id``: predict, plan, gains, encode."""
+
+    plan_id: int
+    success: bool
+    reason: str
+    duration_s: float = math.nan
+    grasp_time_s: float | None = None
+    """Planned grasp [s, plan time]."""
+
+
+@dataclass(frozen=True)
+class Uploaded:
+    """An upload ended; ``success`` if the drone verified the bytes."""
+
+    plan_id: int
+    slot: int
+    success: bool
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class StartAcknowledged:
+    """The drone accepted (or refused) to fly ``slot`` from the stated time."""
+
+    plan_id: int
+    slot: int
+    success: bool
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class WorldChanged:
+    """Terrain news, or the payload drifting from its forecast: reason to replan."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class GraspDetected:
+    """The mocap shows the payload lifted with the hook since ``time`` [s]."""
+
+    time: float
+
+
+@dataclass(frozen=True)
+class Landed:
+    """The drone is down."""
+
+
+@dataclass(frozen=True)
+class Safety:
+    """The safety monitor's verdict changed."""
+
+    verdict: SafetyVerdict
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Something the mission needs failed (a command, the worker); the mission ends."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Interrupted:
+    """The operator stopped the mission (Ctrl-C) or the station is shutting down."""
+
+    reason: str = "interrupted"
+
+
+Event = (
+    Connected
+    | PreflightChecked
+    | Tick
+    | PlanReady
+    | Uploaded
+    | StartAcknowledged
+    | WorldChanged
+    | GraspDetected
+    | Landed
+    | Safety
+    | Failure
+    | Interrupted
+)
+
+
+# -- actions --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RunPreflight:
+    """Run the preflight checks and answer with :class:`PreflightChecked`."""
+
+
+@dataclass(frozen=True)
+class TakeOff:
+    """Take off to the start pose."""
+
+    duration_s: float
+
+
+@dataclass(frozen=True)
+class RequestPlan:
+    """Predict, plan, compute gains and encode plan ``plan_id`` starting at ``start_time``.
+
+    ``previous_plan_id`` is None for a cold plan; otherwise the plan to replan from on the
+    shrinking horizon. ``from_flight`` says whether the drone flies the previous plan (start
+    from its planned state at ``start_time``) or hovers (start from the measured state).
+    """
+
+    plan_id: int
+    start_time: float
+    previous_plan_id: int | None
+    from_flight: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class Upload:
+    """Upload plan ``plan_id`` into ``slot`` and verify it; answer with :class:`Uploaded`."""
+
+    plan_id: int
+    slot: int
+
+
+@dataclass(frozen=True)
+class Start:
+    """Tell the drone to fly ``slot`` from ``at_time``; answer with :class:`StartAcknowledged`."""
+
+    plan_id: int
+    slot: int
+    at_time: float
+
+
+@dataclass(frozen=True)
+class Land:
+    reason: str
+
+
+@dataclass(frozen=True)
+class EmergencyStop:
+    reason: str
+
+
+@dataclass(frozen=True)
+class Finish:
+    """The mission is over; ``outcome`` says how."""
+
+    outcome: str
+
+
+Action = RunPreflight | TakeOff | RequestPlan | Upload | Start | Land | EmergencyStop | Finish
+
+
+@dataclass(frozen=True)
+class Transition:
+    """A phase change (or a plan switch inside a phase) and why."""
+
+    time: float
+    from_phase: Phase
+    to_phase: Phase
+    reason: str
+    level: str = "info"
+    """``info``, ``warning`` or ``error``."""
+
+
+@dataclass(frozen=True)
+class FlownPlan:
+    """A plan the drone has accepted."""
+
+    plan_id: int
+    slot: int
+    start_time: float
+    duration_s: float
+    grasp_time_s: float | None
+
+    @property
+    def end_time(self) -> float:
+        return self.start_time + self.duration_s
+
+    @property
+    def grasp_at(self) -> float | None:
+        """The planned grasp [s, station clock]."""
+        return None if self.grasp_time_s is None else self.start_time + self.grasp_time_s

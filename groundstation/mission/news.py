@@ -1,0 +1,85 @@
+"""Terrain news: the simulated world telling the station that a terrain part is revealed.
+
+In the paper's rough-terrain scenario (Sec. VI-B) the terrain is discovered part by part
+during the flight, each part at least 1.4 s after the last. The world's news server
+(``sim_bridge.terrain_news``) speaks UTF-8 JSON objects over UDP on loopback: the station
+sends ``{"type": "subscribe"}`` (and again at least every few seconds to stay subscribed),
+and receives one object per revealed part, those revealed before first::
+
+    {"type": "terrain", "part": 3, "time": 4.2, "spacing": 0.25,
+     "half_extent": [1.5, 2.25], "nodes": [[i, j, height], ...]}
+
+The station needs ``part`` (the :class:`groundstation.twin.terrain.Terrain` index) and
+``time`` (world time of the reveal [s]); the node heights are the twin's own terrain's,
+drawn from the mission's seed, and are checked for form only. Anything else raises
+:class:`NewsError`; the station counts and drops it.
+"""
+
+import json
+import math
+from dataclasses import dataclass
+
+from groundstation.errors import HookgraspError
+
+MAX_DATAGRAM = 65_507
+"""Longest UDP payload [bytes]."""
+SUBSCRIBE = b'{"type":"subscribe"}'
+"""What the station sends to subscribe, and to renew its subscription."""
+UNSUBSCRIBE = b'{"type":"unsubscribe"}'
+
+
+class NewsError(HookgraspError, ValueError):
+    """A news datagram that breaks the format of the module docstring."""
+
+
+@dataclass(frozen=True)
+class TerrainNews:
+    """Terrain part ``part`` was revealed at world time ``time_s`` [s]."""
+
+    part: int
+    time_s: float
+
+    def __post_init__(self) -> None:
+        if isinstance(self.part, bool) or not isinstance(self.part, int) or self.part < 0:
+            raise NewsError(f"part: expected an index >= 0, got {self.part!r}")
+        if isinstance(self.time_s, bool) or not isinstance(self.time_s, int | float):
+            raise NewsError(f"time: expected a number, got {self.time_s!r}")
+        if not math.isfinite(self.time_s) or self.time_s < 0:
+            raise NewsError(f"time: expected a finite time >= 0, got {self.time_s!r}")
+
+
+def encode_news(news: TerrainNews) -> bytes:
+    """A minimal ``terrain`` datagram for ``news`` (no node heights)."""
+    message = {"type": "terrain", "part": news.part, "time": float(news.time_s)}
+    return json.dumps(message, separators=(",", ":")).encode()
+
+
+def _check_nodes(nodes: object) -> None:
+    if not isinstance(nodes, list):
+        raise NewsError("nodes: expected a list of [row, column, height]")
+    for node in nodes:
+        if not (isinstance(node, list) and len(node) == 3):
+            raise NewsError(f"nodes: expected [row, column, height], got {node!r:.40}")
+        row, column, height = node
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in (row, column)):
+            raise NewsError(f"nodes: row and column must be integers, got {node!r:.40}")
+        if isinstance(height, bool) or not isinstance(height, int | float):
+            raise NewsError(f"nodes: height must be a number, got {node!r:.40}")
+
+
+def decode_news(data: bytes) -> TerrainNews:
+    """Parse one datagram; :class:`NewsError` if it is not terrain news."""
+    if not isinstance(data, bytes | bytearray) or len(data) > MAX_DATAGRAM:
+        raise NewsError(f"expected at most {MAX_DATAGRAM} bytes of JSON")
+    try:
+        message = json.loads(bytes(data).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
+        raise NewsError(f"not UTF-8 JSON: {error}") from None
+    if not isinstance(message, dict) or message.get("type") != "terrain":
+        raise NewsError('expected a JSON object with "type": "terrain"')
+    missing = {"part", "time"} - set(message)
+    if missing:
+        raise NewsError(f"missing {sorted(missing)}")
+    if "nodes" in message:
+        _check_nodes(message["nodes"])
+    return TerrainNews(message["part"], message["time"])

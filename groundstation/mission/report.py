@@ -1,0 +1,297 @@
+"""What a mission run is told (:class:`StationOptions`) and reports (:class:`MissionSummary`)."""
+
+import json
+import math
+import statistics
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from groundstation.errors import ConfigError
+from groundstation.mission.safety import SafetyLimits
+from groundstation.mission.state_machine import MissionTiming, Transition, describe
+from groundstation.mission_file import Mission
+from groundstation.pipeline import GraspCriteria, TrackingFilter
+
+DELIVERY_TOLERANCE_M = 0.1
+"""The payload counts as delivered within this distance of the target [m]."""
+
+
+@dataclass(frozen=True)
+class BodyNames:
+    """Streaming names of the mocap's rigid bodies (the world runner's by default).
+
+    ``dolly`` is None when the mocap does not track the dolly; it is then estimated from
+    car and trailer (:func:`groundstation.pipeline.dolly_from_drawbar`).
+    """
+
+    drone: str = "drone"
+    rod: str = "rod"
+    ugv: str = "ugv"
+    trailer: str = "trailer"
+    payload: str = "payload"
+    dolly: str | None = None
+
+    def required(self) -> tuple[str, ...]:
+        names = (self.drone, self.rod, self.ugv, self.trailer, self.payload, self.dolly)
+        return tuple(n for n in names if n is not None)
+
+
+@dataclass(frozen=True)
+class StationOptions:
+    """Everything one run of the station needs.
+
+    Attributes
+    ----------
+    mission
+        The parsed mission file.
+    drone_uri
+        ``udp://host:port`` (the fake) or ``radio://…`` (a Crazyflie).
+    natnet_server, natnet_command_port, natnet_data_port, natnet_local_address
+        The NatNet server's address and command port [UDP], the local data port (0: unicast
+        to an OS-chosen port), and the local interface.
+    natnet_multicast
+        Join the server's multicast group instead of unicast.
+    bodies
+        Rigid-body names.
+    log_path
+        The MCAP file to write.
+    news_address
+        (host, port) of the world's terrain-news server; None without terrain news.
+    radio_loss, radio_latency_s, mocap_dropout_s, seed
+        Fault knobs of the simulated hardware: the launcher passes them to ``sim_bridge``;
+        the station records them in the log and the summary.
+    rerun
+        Open the finished log in the Rerun viewer.
+    timing, safety, tracking, grasp
+        The state machine's clocks, the safety limits (None: from the mission's arena),
+        the trackers' gains and the grasp test.
+    pose_rate_hz
+        Rate of external poses sent to the drone [Hz].
+    drift_threshold_m
+        Payload distance from its forecast that asks for a replan [m].
+    landed_height_m
+        The drone counts as landed when its hook is below this height and the drone nearly
+        still [m, world z] (the hook touches the ground first).
+    link_options
+        Extra options of the drone link's ``connect``.
+    compile_functions
+        Compile the planner's CasADi functions to C (faster solves, slower start).
+    worker_niceness
+        How much the planning worker lowers its scheduling priority (Unix ``nice``).
+    status
+        Called with a one-line status about twice a second (the CLI's live status line).
+    """
+
+    mission: Mission
+    drone_uri: str
+    log_path: Path
+    natnet_server: str = "127.0.0.1"
+    natnet_command_port: int = 1510
+    natnet_data_port: int = 0
+    natnet_local_address: str = "127.0.0.1"
+    natnet_multicast: bool = False
+    bodies: BodyNames = field(default_factory=BodyNames)
+    news_address: tuple[str, int] | None = None
+    radio_loss: float = 0.0
+    radio_latency_s: float = 0.0
+    mocap_dropout_s: float = 0.0
+    seed: int = 0
+    rerun: bool = False
+    timing: MissionTiming = field(default_factory=MissionTiming)
+    safety: SafetyLimits | None = None
+    tracking: TrackingFilter = field(default_factory=TrackingFilter)
+    grasp: GraspCriteria = field(default_factory=GraspCriteria)
+    pose_rate_hz: float = 100.0
+    drift_threshold_m: float = 0.05
+    landed_height_m: float = 0.15
+    link_options: Mapping[str, object] = field(default_factory=dict)
+    compile_functions: bool = True
+    worker_niceness: int = 0
+    status: Callable[[str], None] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mission, Mission):
+            raise ConfigError(f"mission: expected a Mission, got {type(self.mission).__name__}")
+        scheme = self.drone_uri.partition("://")[0]
+        if scheme not in ("udp", "radio"):
+            raise ConfigError(f"drone_uri: expected udp://… or radio://…, got {self.drone_uri!r}")
+        for name in ("pose_rate_hz", "drift_threshold_m", "landed_height_m"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ConfigError(f"{name}: expected > 0, got {getattr(self, name)!r}")
+        object.__setattr__(self, "log_path", Path(self.log_path))
+
+    def safety_limits(self) -> SafetyLimits:
+        """The safety limits: given, or from the mission's arena."""
+        arena = self.mission.arena
+        return self.safety or SafetyLimits.for_arena(arena.min_m, arena.max_m)
+
+
+@dataclass(frozen=True)
+class StageTiming:
+    """Wall-clock times of one pipeline stage over the run [s]."""
+
+    count: int
+    min_s: float
+    median_s: float
+    max_s: float
+
+    @classmethod
+    def of(cls, samples: list[float]) -> "StageTiming":
+        if not samples:
+            return cls(0, math.nan, math.nan, math.nan)
+        return cls(len(samples), min(samples), statistics.median(samples), max(samples))
+
+
+@dataclass(frozen=True)
+class MissionSummary:
+    """How a run went.
+
+    Attributes
+    ----------
+    outcome
+        The state machine's last word.
+    grasped, grasp_time_s
+        Whether the mocap showed the payload on the hook, and when [s since the first plan's
+        start].
+    hook_error_at_grasp_m
+        Measured hook-to-ring distance at the flown plan's planned grasp time [m].
+    delivered, delivery_error_m
+        Grasped and the payload's ring within 10 cm of the target when the plan ended;
+        that distance [m].
+    timings
+        Per stage: predict, plan, lqr, encode, upload.
+    replans, replans_flown, max_replan_s
+        Replans requested, those switched in, and the longest replan (predict → encode) [s].
+    transitions
+        Every transition, with reason.
+    log_path, log_dropped
+        The MCAP file and the messages its writer dropped.
+    faults
+        The fault knobs of the run.
+    """
+
+    outcome: str
+    grasped: bool
+    grasp_time_s: float | None
+    hook_error_at_grasp_m: float | None
+    delivered: bool
+    delivery_error_m: float | None
+    timings: dict[str, StageTiming]
+    replans: int
+    replans_flown: int
+    max_replan_s: float | None
+    transitions: tuple[Transition, ...]
+    log_path: Path
+    log_dropped: int
+    faults: dict[str, float]
+
+    def as_dict(self) -> dict:
+        """The summary as plain JSON types (the CLI's ``--json``)."""
+        return {
+            "outcome": self.outcome,
+            "grasped": self.grasped,
+            "grasp_time_s": self.grasp_time_s,
+            "delivered": self.delivered,
+            "hook_error_at_grasp_m": self.hook_error_at_grasp_m,
+            "delivery_error_m": self.delivery_error_m,
+            "replans": self.replans,
+            "replans_flown": self.replans_flown,
+            "max_replan_s": self.max_replan_s,
+            "timings": {
+                name: {"count": t.count, "min_s": t.min_s, "median_s": t.median_s,
+                       "max_s": t.max_s}
+                for name, t in self.timings.items()
+            },
+            "transitions": [
+                {"time_s": t.time, "from": str(t.from_phase), "to": str(t.to_phase),
+                 "reason": t.reason, "level": t.level}
+                for t in self.transitions
+            ],
+            "log": str(self.log_path),
+            "log_dropped": self.log_dropped,
+            "faults": dict(self.faults),
+        }  # fmt: skip
+
+    def to_json(self) -> str:
+        """:meth:`as_dict` as one line of JSON (NaN written as null)."""
+
+        def clean(value):
+            if isinstance(value, float) and not math.isfinite(value):
+                return None
+            if isinstance(value, dict):
+                return {k: clean(v) for k, v in value.items()}
+            if isinstance(value, list):
+                return [clean(v) for v in value]
+            return value
+
+        return json.dumps(clean(self.as_dict()))
+
+    def report(self) -> str:
+        """A few lines for people."""
+
+        def metres(value: float | None) -> str:
+            return "—" if value is None else f"{100 * value:.1f} cm"
+
+        grasp = "no"
+        if self.grasped:
+            grasp = "yes" if self.grasp_time_s is None else f"yes, at {self.grasp_time_s:.2f} s"
+        lines = [
+            f"outcome      {self.outcome}",
+            f"grasped      {grasp}",
+            f"hook error   {metres(self.hook_error_at_grasp_m)} at the planned grasp",
+            f"delivered    {'yes' if self.delivered else 'no'} "
+            f"({metres(self.delivery_error_m)} from the target)",
+            f"replans      {self.replans} requested, {self.replans_flown} flown"
+            + ("" if self.max_replan_s is None else f", longest {self.max_replan_s:.2f} s"),
+            "timings      stage     count     min  median     max [s]",
+        ]
+        for name, t in self.timings.items():
+            figures = " ".join(
+                "      —" if math.isnan(v) else f"{v:7.3f}" for v in (t.min_s, t.median_s, t.max_s)
+            )
+            lines.append(f"             {name:8s} {t.count:6d} {figures}")
+        lines.append("transitions")
+        lines += [f"  {line}" for line in describe(list(self.transitions))]
+        faults = ", ".join(f"{k} {v:g}" for k, v in self.faults.items() if v)
+        lines.append(f"faults       {faults or 'none'}")
+        dropped = f" ({self.log_dropped} messages dropped)" if self.log_dropped else ""
+        lines.append(f"log          {self.log_path}{dropped}")
+        return "\n".join(lines)
+
+
+def summarize(station, faults: dict[str, float]) -> MissionSummary:
+    """The :class:`MissionSummary` of a finished :class:`groundstation.station.Station`."""
+    machine = station.machine
+    outcomes = list(station.outcomes.values())
+    timings = {
+        stage: StageTiming.of([o.timings[stage] for o in outcomes if stage in o.timings])
+        for stage in ("predict", "plan", "lqr", "encode")
+    }
+    timings["upload"] = StageTiming.of(station.uploads)
+    replans = [sum(o.timings.values()) for o in outcomes if o.plan_id > 1]
+    t0 = station.t0
+    grasp_time = None
+    if machine.grasped_at is not None and station.first_start is not None:
+        grasp_time = machine.grasped_at - station.first_start
+    delivered = (
+        machine.grasped_at is not None
+        and station.delivery_error is not None
+        and station.delivery_error <= DELIVERY_TOLERANCE_M
+    )
+    return MissionSummary(
+        outcome=machine.outcome or str(machine.phase),
+        grasped=machine.grasped_at is not None,
+        grasp_time_s=grasp_time,
+        hook_error_at_grasp_m=station.hook_error_at_grasp,
+        delivered=delivered,
+        delivery_error_m=station.delivery_error,
+        timings=timings,
+        replans=machine.counters.replans_requested,
+        replans_flown=machine.counters.replans_flown,
+        max_replan_s=max(replans, default=None),
+        transitions=tuple(replace(t, time=t.time - t0) for t in machine.transitions),
+        log_path=station.options.log_path,
+        log_dropped=sum(station.log.dropped.values()),
+        faults=faults,
+    )

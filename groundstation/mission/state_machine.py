@@ -1,0 +1,497 @@
+"""The mission state machine (issue 7 item 2): events in, actions out, nothing else.
+
+connect → preflight → take off to the start pose → plan (predict, plan, gains, encode) →
+upload and verify → start at an agreed time → track (replanning on terrain news or on the
+payload drifting from its forecast: each replan is uploaded into the spare slot and started
+at a stated switch time; a failed or late replan keeps the current plan) → the grasp seen
+in the mocap → carry → land → done. The safety monitor's verdicts hold the mission, or end
+it by landing or stopping the motors, from any phase.
+
+:class:`MissionMachine` does no I/O and reads no clock: the shell (:mod:`groundstation.station`)
+gives it events with the station time, executes the actions it returns and feeds their
+outcomes back as events. Every phase change is a :class:`Transition` with a reason; so is
+every switch to a replanned plan and every replan that is kept out.
+
+Times are the station clock [s]. Plan times start at each plan's ``start_time``.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from groundstation.errors import ConfigError
+from groundstation.mission.events import (
+    Action,
+    Connected,
+    EmergencyStop,
+    Event,
+    Failure,
+    Finish,
+    FlownPlan,
+    GraspDetected,
+    Interrupted,
+    Land,
+    Landed,
+    Phase,
+    PlanReady,
+    PreflightChecked,
+    RequestPlan,
+    RunPreflight,
+    Safety,
+    Start,
+    StartAcknowledged,
+    TakeOff,
+    Tick,
+    Transition,
+    Upload,
+    Uploaded,
+    WorldChanged,
+)
+from groundstation.mission.safety import SafetyAction, SafetyVerdict
+
+FLYING = frozenset(
+    {Phase.TAKEOFF, Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START, Phase.TRACK, Phase.CARRY}
+)
+"""Phases in which the drone is in the air and under the mission's control."""
+
+
+@dataclass(frozen=True)
+class MissionTiming:
+    """The machine's clocks and tolerances.
+
+    Attributes
+    ----------
+    takeoff_height_m, takeoff_duration_s
+        The take-off command; the climb goes to the start pose's height.
+    takeoff_timeout_s
+        Longest wait to settle at the start pose before landing [s].
+    start_tolerance_m, settle_s
+        The drone is at the start pose once within this distance for this long [m, s].
+    first_plan_lead_s
+        The first plan starts this long after it is requested [s]: time to predict, plan,
+        compute gains, encode and upload (the paper's budget is 1.4 s on its hardware).
+    replan_lead_s
+        A replan switches in at least this long after it is requested [s]; longer if the
+        last replan took more than 80 % of it.
+    refresh_lead_s
+        The first plan is replanned from a fresh measurement this long before its start
+        (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
+    start_margin_s
+        An upload must be verified at least this long before its start time [s], else the
+        plan is late.
+    replan_cutoff_s
+        No replan switches in later than this before the planned grasp [s].
+    step_s
+        The planner's grid; switch times lie on the active plan's grid [s].
+    land_timeout_s
+        Longest wait for the landing to be confirmed [s].
+    max_hold_s
+        Longest hold before the mission lands [s].
+    """
+
+    takeoff_duration_s: float = 2.5
+    takeoff_timeout_s: float = 15.0
+    start_tolerance_m: float = 0.1
+    settle_s: float = 0.5
+    first_plan_lead_s: float = 60.0
+    replan_lead_s: float = 3.0
+    refresh_lead_s: float = 10.0
+    start_margin_s: float = 0.3
+    replan_cutoff_s: float = 1.0
+    step_s: float = 0.05
+    land_timeout_s: float = 8.0
+    max_hold_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if name == "refresh_lead_s" and value == 0:
+                continue
+            if not 0 < value < math.inf:
+                raise ConfigError(f"MissionTiming.{name}: expected > 0, got {value!r}")
+        if self.start_margin_s >= min(self.first_plan_lead_s, self.replan_lead_s):
+            raise ConfigError("MissionTiming: start_margin_s must be below both plan leads")
+        if 0 < self.refresh_lead_s < self.replan_lead_s:
+            raise ConfigError("MissionTiming: refresh_lead_s must be 0 or >= replan_lead_s")
+
+
+FIRST_PLAN_ATTEMPTS = 3
+"""Cold plans tried before the mission lands for want of one in time."""
+
+
+@dataclass
+class _Request:
+    plan_id: int
+    start_time: float
+    previous_plan_id: int | None
+    requested_at: float
+    ready: PlanReady | None = None
+    slot: int | None = None
+
+
+@dataclass
+class MissionCounters:
+    """What happened to the replans."""
+
+    replans_requested: int = 0
+    replans_flown: int = 0
+    replans_failed: int = 0
+    replans_late: int = 0
+    replans_skipped: int = 0
+
+
+class MissionMachine:
+    """The mission's phases; feed it with :meth:`handle` (module docstring)."""
+
+    def __init__(
+        self, timing: MissionTiming | None = None, start_position: np.ndarray | None = None
+    ) -> None:
+        self.timing = timing or MissionTiming()
+        self.start_position = None if start_position is None else np.asarray(start_position, float)
+        """The start pose's position (3,) [m, world]; None accepts wherever take-off ends."""
+        self.phase = Phase.CONNECT
+        self.transitions: list[Transition] = []
+        self.counters = MissionCounters()
+        self.active: FlownPlan | None = None
+        """The plan the drone flies (or will fly from its start time)."""
+        self.next: FlownPlan | None = None
+        """An accepted replan waiting for its switch time."""
+        self.grasped_at: float | None = None
+        self.outcome: str | None = None
+        self._request: _Request | None = None
+        self._replan_reason: str | None = None
+        self._plans = 0
+        self._entered = 0.0
+        self._settled_since: float | None = None
+        self._held_from: Phase | None = None
+        self._first_attempts = 1
+        self._refresh_due = False
+        self._replan_took = 0.0
+        """Request to verified start of the last replan flown [s]; stretches the next lead."""
+
+    # -- bookkeeping ------------------------------------------------------------------------
+
+    @property
+    def done(self) -> bool:
+        return self.phase is Phase.DONE
+
+    def _go(self, now: float, phase: Phase, reason: str, level: str = "info") -> None:
+        self.transitions.append(Transition(now, self.phase, phase, reason, level))
+        self.phase, self._entered = phase, now
+
+    def _note(self, now: float, reason: str, level: str = "info") -> None:
+        self.transitions.append(Transition(now, self.phase, self.phase, reason, level))
+
+    def _finish(self, now: float, outcome: str, level: str = "info") -> list[Action]:
+        self.outcome = outcome
+        self._go(now, Phase.DONE, outcome, level)
+        return [Finish(outcome)]
+
+    def _land(self, now: float, reason: str, level: str = "info") -> list[Action]:
+        if self.phase in (Phase.LAND, Phase.DONE):
+            return []
+        if self.phase in (Phase.CONNECT, Phase.PREFLIGHT):
+            return self._finish(now, f"ended before take-off: {reason}", level)
+        self.outcome = reason
+        self._go(now, Phase.LAND, reason, level)
+        return [Land(reason)]
+
+    def _new_request(
+        self, now: float, start_time: float, previous: int | None, from_flight: bool, reason: str
+    ) -> list[Action]:
+        self._plans += 1
+        self._request = _Request(self._plans, start_time, previous, now)
+        return [RequestPlan(self._plans, start_time, previous, from_flight, reason)]
+
+    # -- the machine ------------------------------------------------------------------------
+
+    def handle(self, event: Event, now: float) -> list[Action]:
+        """Take ``event`` at station time ``now`` [s]; return the actions to execute."""
+        if self.phase is Phase.DONE:
+            return []
+        if isinstance(event, Safety):
+            return self._safety(event.verdict, now)
+        if isinstance(event, Interrupted):
+            return self._land(now, f"operator: {event.reason}", "warning")
+        if isinstance(event, Failure):
+            return self._land(now, f"failure: {event.reason}", "error")
+        if isinstance(event, Landed):
+            if self.phase is Phase.LAND:
+                return self._finish(now, self.outcome or "landed")
+            return []
+        if isinstance(event, GraspDetected) and self.grasped_at is None:
+            self.grasped_at = event.time
+            if self.phase is Phase.TRACK:
+                self._go(now, Phase.CARRY, f"grasp seen in the mocap at {event.time:.2f} s")
+            else:
+                self._note(now, f"grasp seen in the mocap at {event.time:.2f} s")
+            return []
+        if isinstance(event, PlanReady | Uploaded | StartAcknowledged):
+            return self._pipeline(event, now)
+        if isinstance(event, WorldChanged):
+            return self._world_changed(event.reason, now)
+        handler = {
+            Phase.CONNECT: self._connect,
+            Phase.PREFLIGHT: self._preflight,
+            Phase.TAKEOFF: self._takeoff,
+            Phase.HOLD: self._hold,
+            Phase.LAND: self._landing,
+        }.get(self.phase, self._flying)
+        return handler(event, now)
+
+    def _connect(self, event: Event, now: float) -> list[Action]:
+        if isinstance(event, Connected):
+            self._go(now, Phase.PREFLIGHT, "link and motion capture connected")
+            return [RunPreflight()]
+        return []
+
+    def _preflight(self, event: Event, now: float) -> list[Action]:
+        if not isinstance(event, PreflightChecked):
+            return []
+        if event.problems:
+            return self._finish(
+                now, "refused before take-off: " + "; ".join(event.problems), "error"
+            )
+        self._go(now, Phase.TAKEOFF, "preflight checks passed")
+        return [TakeOff(self.timing.takeoff_duration_s)]
+
+    def _takeoff(self, event: Event, now: float) -> list[Action]:
+        if not isinstance(event, Tick):
+            return []
+        timing = self.timing
+        if now - self._entered > timing.takeoff_timeout_s:
+            return self._land(
+                now, f"not at the start pose {timing.takeoff_timeout_s} s after take-off", "error"
+            )
+        if event.drone_position is None or not self._near_start(event.drone_position):
+            self._settled_since = None
+            return []
+        self._settled_since = self._settled_since if self._settled_since is not None else now
+        if now - self._settled_since < timing.settle_s:
+            return []
+        self._go(now, Phase.PLAN, "at the start pose")
+        return self._new_request(
+            now, now + timing.first_plan_lead_s, None, False, "first plan from the start pose"
+        )
+
+    def _near_start(self, position: np.ndarray) -> bool:
+        if self.start_position is None:
+            return True
+        error = np.linalg.norm(np.asarray(position, float) - self.start_position)
+        return bool(error <= self.timing.start_tolerance_m)
+
+    def _flying(self, event: Event, now: float) -> list[Action]:
+        if not isinstance(event, Tick):
+            return []
+        if self.next is not None and now >= self.next.start_time:
+            old, self.active, self.next = self.active, self.next, None
+            self.counters.replans_flown += 1
+            self._note(
+                now,
+                f"switched from plan {old.plan_id} to plan {self.active.plan_id} "
+                f"(slot {self.active.slot})",
+            )
+        active = self.active
+        if self.phase is Phase.WAIT_START and active is not None and now >= active.start_time:
+            self._go(now, Phase.TRACK, f"plan {active.plan_id} started at the agreed time")
+        if self.phase in (Phase.TRACK, Phase.CARRY) and now >= active.end_time:
+            if self.grasped_at is not None:
+                return self._land(now, f"plan {active.plan_id} flown with the payload: delivered")
+            return self._land(now, f"plan {active.plan_id} ended without a grasp", "warning")
+        idle = self._request is None and self.next is None
+        if self._refresh_due and idle and active.start_time - now <= self.timing.refresh_lead_s:
+            self._refresh_due = False
+            return self._replan("refresh the forecast before the start", now)
+        if self._replan_reason is not None and idle:
+            return self._replan(self._replan_reason, now)
+        return []
+
+    def _hold(self, event: Event, now: float) -> list[Action]:
+        if isinstance(event, Tick) and now - self._entered > self.timing.max_hold_s:
+            return self._land(now, f"held for longer than {self.timing.max_hold_s} s", "error")
+        return []
+
+    def _landing(self, event: Event, now: float) -> list[Action]:
+        if isinstance(event, Tick) and now - self._entered > self.timing.land_timeout_s:
+            return self._finish(
+                now, f"{self.outcome} (landing not confirmed in {self.timing.land_timeout_s} s)"
+            )
+        return []
+
+    # -- planning, uploads, starts ----------------------------------------------------------
+
+    def _pipeline(self, event: PlanReady | Uploaded | StartAcknowledged, now: float):
+        request = self._request
+        if request is None or event.plan_id != request.plan_id:
+            return []
+        first = request.previous_plan_id is None or self.active is None
+        usable = self.phase in (Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START, Phase.TRACK)
+        if isinstance(event, PlanReady):
+            request.ready = event
+            if not event.success:
+                return self._rejected(request, f"plan {event.plan_id} failed: {event.reason}", now)
+            if not usable:
+                return self._rejected(
+                    request, f"plan {event.plan_id} ready while {self.phase}", now
+                )
+            if now + self.timing.start_margin_s >= request.start_time:
+                return self._rejected(
+                    request, f"plan {event.plan_id} ready after its start time", now, late=True
+                )
+            request.slot = 0 if self.active is None else 1 - self.active.slot
+            if self.phase is Phase.PLAN:
+                self._go(now, Phase.UPLOAD, f"plan {event.plan_id} ready: {event.reason}")
+            return [Upload(event.plan_id, request.slot)]
+        if isinstance(event, Uploaded):
+            if not event.success:
+                return self._rejected(request, f"upload failed: {event.reason}", now)
+            if not usable:
+                return self._rejected(request, f"upload done while {self.phase}", now)
+            if now + self.timing.start_margin_s >= request.start_time:
+                return self._rejected(
+                    request, f"plan {event.plan_id} verified too late to start", now, late=True
+                )
+            return [Start(event.plan_id, event.slot, request.start_time)]
+        if not event.success:
+            return self._rejected(request, f"drone refused to start: {event.reason}", now)
+        ready = request.ready
+        flown = FlownPlan(
+            event.plan_id, event.slot, request.start_time, ready.duration_s, ready.grasp_time_s
+        )
+        self._request = None
+        if not first:
+            self._replan_took = now - request.requested_at
+        if first:
+            self.active = flown
+            self._go(
+                now,
+                Phase.WAIT_START,
+                f"plan {flown.plan_id} verified in slot {flown.slot}, starts at "
+                f"{flown.start_time:.2f} s",
+            )
+            self._refresh_due = self.timing.refresh_lead_s > 0
+        else:
+            self.next = flown
+            self._note(
+                now,
+                f"plan {flown.plan_id} verified in slot {flown.slot}, switches in at "
+                f"{flown.start_time:.2f} s",
+            )
+        return []
+
+    def _rejected(self, request: _Request, reason: str, now: float, late: bool = False):
+        """A plan that will not fly. A late first plan is made again with a lead 1.5 times
+        what it took (at most ``FIRST_PLAN_ATTEMPTS`` times); another failed first plan
+        lands; a replan is dropped and the current plan kept."""
+        self._request = None
+        if self.active is None:
+            if self.phase not in (Phase.PLAN, Phase.UPLOAD):
+                return []
+            if late and self._first_attempts < FIRST_PLAN_ATTEMPTS:
+                self._first_attempts += 1
+                lead = max(self.timing.first_plan_lead_s, 1.5 * (now - request.requested_at))
+                self._note(now, f"{reason}; planning again with a {lead:.1f} s lead", "warning")
+                if self.phase is Phase.UPLOAD:
+                    self._go(now, Phase.PLAN, f"plan {request.plan_id} was late")
+                return self._new_request(now, now + lead, None, False, "the last plan was late")
+            return self._land(now, f"no plan to fly: {reason}", "error")
+        if late:
+            self.counters.replans_late += 1
+        else:
+            self.counters.replans_failed += 1
+        self._note(now, f"{reason}; keeping plan {self.active.plan_id}", "warning")
+        return []
+
+    def _world_changed(self, reason: str, now: float) -> list[Action]:
+        if self.phase in (Phase.PLAN, Phase.UPLOAD):
+            self._replan_reason = reason  # the plan being made may not know it yet
+            return []
+        if self.phase not in (Phase.WAIT_START, Phase.TRACK):
+            return []
+        if self._request is not None or self.next is not None:
+            self._replan_reason = reason  # replan again once the current one is settled
+            return []
+        return self._replan(reason, now)
+
+    def _replan(self, reason: str, now: float) -> list[Action]:
+        """Request a replan from the plan flown at the switch time, if there is still time."""
+        self._replan_reason = None
+        active = self.active
+        step = self.timing.step_s
+        lead = max(self.timing.replan_lead_s, 1.25 * self._replan_took)
+        earliest = max(now + lead, active.start_time)
+        switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
+        grasp = active.grasp_at
+        if grasp is None or switch > grasp - self.timing.replan_cutoff_s:
+            self.counters.replans_skipped += 1
+            self._note(now, f"{reason}: too close to the grasp to replan; keeping the plan")
+            return []
+        self.counters.replans_requested += 1
+        self._note(now, f"replanning: {reason}")
+        return self._new_request(now, switch, active.plan_id, True, reason)
+
+    # -- safety -----------------------------------------------------------------------------
+
+    def _safety(self, verdict: SafetyVerdict, now: float) -> list[Action]:
+        if verdict.action is SafetyAction.EMERGENCY_STOP:
+            if self.phase in (Phase.CONNECT, Phase.PREFLIGHT):
+                return self._finish(now, f"safety: {verdict.reason}", "error")
+            actions: list[Action] = [EmergencyStop(verdict.reason)]
+            return actions + self._finish(now, f"emergency stop: {verdict.reason}", "error")
+        if verdict.action is SafetyAction.LAND:
+            return self._land(now, f"safety: {verdict.reason}", "error")
+        if verdict.action is SafetyAction.HOLD:
+            if self.phase in FLYING:
+                self._held_from = self.phase
+                self._go(now, Phase.HOLD, f"safety: {verdict.reason}", "warning")
+            return []
+        if self.phase is Phase.HOLD:
+            resume = self._held_from or Phase.TAKEOFF
+            if self.active is not None and now >= self.active.start_time:
+                resume = Phase.CARRY if self.grasped_at is not None else Phase.TRACK
+            self._go(now, resume, f"safety: {verdict.reason} again")
+            if resume in (Phase.PLAN, Phase.UPLOAD) and self._request is None:
+                self.phase = Phase.PLAN
+                lead = self.timing.first_plan_lead_s
+                return self._new_request(now, now + lead, None, False, "plan again after a hold")
+        return []
+
+
+def describe(transitions: list[Transition]) -> list[str]:
+    """One line per transition, for reports."""
+    return [
+        f"{t.time:9.3f} s  {t.from_phase:>10} → {t.to_phase:<10} {t.reason}" for t in transitions
+    ]
+
+
+__all__ = [
+    "Action",
+    "Connected",
+    "EmergencyStop",
+    "Event",
+    "Failure",
+    "Finish",
+    "FlownPlan",
+    "GraspDetected",
+    "Interrupted",
+    "Land",
+    "Landed",
+    "MissionCounters",
+    "MissionMachine",
+    "MissionTiming",
+    "Phase",
+    "PlanReady",
+    "PreflightChecked",
+    "RequestPlan",
+    "RunPreflight",
+    "Safety",
+    "Start",
+    "StartAcknowledged",
+    "TakeOff",
+    "Tick",
+    "Transition",
+    "Upload",
+    "Uploaded",
+    "WorldChanged",
+    "describe",
+]

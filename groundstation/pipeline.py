@@ -1,0 +1,457 @@
+"""The station's pure core: estimate, forecast, plan, gains and bundle; data in, data out.
+
+Estimation (on the loop, cheap) lives in :mod:`groundstation.mission.estimate` and is
+re-exported here: body and rod trackers, the state ξ, the twin's input, the grasp test.
+
+Planning (in a worker, heavy): :func:`forecast_payload` (the twin, Sec. III-A, its forecast
+resampled to start exactly at the plan's start time), the cold plan or the
+shrinking-horizon replan (Sec. III-C) of :class:`~groundstation.plan.planner.GraspPlanner`,
+:func:`control_stage` (reference and LTV-LQR gains, Sec. IV) and :func:`bundle_stage` (the
+bytes that go up). :class:`PipelineWorker` holds the objects that are expensive to build
+(planner, twin, linearization) and the plans made so far; :func:`run_job` runs one
+:class:`PlanJob` on it in a worker process, each stage timed.
+"""
+
+import contextlib
+import math
+import multiprocessing
+import os
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.protocol.bundle import Bundle, encode_bundle
+from drivers.protocol.gains import compress_gains, compress_reference
+from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, solve_lqr
+from groundstation.control.reference import Reference, reference_from_plan
+from groundstation.errors import ConfigError, HookgraspError
+from groundstation.mission.estimate import (
+    BodyTrack,
+    GraspCriteria,
+    GraspWatch,
+    RodTrack,
+    TrackingFilter,
+    dolly_from_drawbar,
+    drone_state,
+    grasp_step,
+    hook_position,
+    quaternion_to_rpy,
+    ring_centre,
+    rotation,
+    track_body,
+    track_rod,
+    ugv_measurement,
+)
+from groundstation.mission_file import Mission
+from groundstation.model.dynamics import HookedQuadrotor
+from groundstation.plan.forecast import PayloadForecast
+from groundstation.plan.planner import GraspPlanner, unreachable
+from groundstation.plan.problem import GraspTask
+from groundstation.plan.solve import Plan
+from groundstation.plan.transcription import EPSILON, KAPPA
+from groundstation.scenario import mission_path, mission_terrain
+from groundstation.twin.predictor import (
+    PayloadPredictor,
+    PredictorConfig,
+    UgvMeasurement,
+)
+from groundstation.twin.world import UGV, WorldConfig
+
+# -- planning -----------------------------------------------------------------------------
+
+
+class PipelineError(HookgraspError, RuntimeError):
+    """A planning job could not be run (bad request; solver failures are outcomes, not errors)."""
+
+
+def forecast_payload(
+    predictor: PayloadPredictor,
+    measurement: UgvMeasurement,
+    lead_s: float,
+    duration_s: float,
+    step_s: float,
+) -> PayloadForecast:
+    """The payload's forecast from ``lead_s`` after the measurement, for ``duration_s``.
+
+    The twin runs from the measurement for lead + duration, and its forecast is resampled
+    (linearly, between its grid points) onto the plan's grid lead + k·h, k = 0 … N.
+    """
+    if lead_s < 0:
+        raise PipelineError(f"the plan starts {-lead_s:.3f} s before its measurement")
+    steps = round(duration_s / step_s)
+    raw = predictor.predict(measurement, lead_s + duration_s + 2 * step_s)
+    times = lead_s + step_s * np.arange(steps + 1)
+
+    def at(values: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(times, raw.times, v) for v in values.T])
+
+    return PayloadForecast(
+        times - lead_s,
+        at(raw.position),
+        at(raw.velocity),
+        np.interp(times, raw.times, raw.yaw),
+    )
+
+
+def load_masses(plan: Plan, model: HookedQuadrotor, payload_mass_kg: float) -> np.ndarray:
+    """m_L per stage from κ at the stage's start (eq. 15f), (N,) [kg]."""
+    kappa = np.clip(plan.states[:-1, KAPPA], 0.0, 1.0).round()
+    return model.params.load_mass(kappa, payload_mass_kg)
+
+
+def control_stage(
+    model: HookedQuadrotor,
+    linearization: Linearization,
+    weights: LqrWeights,
+    plan: Plan,
+    payload_mass_kg: float,
+    rate_hz: float,
+) -> tuple[Reference, GainSchedule]:
+    """The reference ξ*(t), u*(t) and the LTV-LQR gain schedule K(t) of ``plan`` (Sec. IV)."""
+    reference = reference_from_plan(
+        model,
+        plan.times,
+        plan.states[:, :KAPPA],
+        plan.inputs[:, :EPSILON],
+        load_masses(plan, model, payload_mass_kg),
+    )
+    solution = solve_lqr(reference, linearization, weights, period=1.0 / rate_hz)
+    return reference, solution.schedule
+
+
+def bundle_stage(
+    reference: Reference,
+    schedule: GainSchedule,
+    plan_id: int,
+    start_time: float,
+    samples_per_segment: int = 351,
+    reference_tolerance: float = 1e-2,
+    gain_tolerance: float = 2e-2,
+) -> tuple[Bundle, bytes]:
+    """The bundle flying ``reference`` with ``schedule`` from ``start_time`` [s, station].
+
+    The tolerances are the splines' relative fitting tolerances (:mod:`drivers.protocol.gains`).
+    On a 16.5 s plan 1e-2 and 2e-2 keep the reference within about 0.1 mm and K(t) within
+    about 3 % of its largest entry, at less than half the bytes of the drivers' defaults;
+    the upload time over the radio is what bounds how late a replan may be asked for.
+    """
+    times, states, inputs = [], [], []
+    for index, segment in enumerate(reference.segments):
+        t = np.linspace(segment.start, segment.end, samples_per_segment)
+        times.append(t)
+        states.append(reference.state(t, index))
+        inputs.append(reference.input(t, index))
+    t_g = reference.grasp_time
+    bundle = Bundle(
+        plan_id=plan_id,
+        start_time=float(start_time),
+        duration=reference.duration,
+        switch_time=reference.duration if t_g is None else t_g,
+        load_mass_before=float(reference.load_mass(0.0)),
+        load_mass_after=float(reference.load_mass(reference.end_time)),
+        reference=compress_reference(
+            np.concatenate(times),
+            np.vstack(states),
+            np.vstack(inputs),
+            reference.breaks,
+            relative_tolerance=reference_tolerance,
+        ),
+        gains=compress_gains(schedule.times, schedule.gains, schedule.breaks, gain_tolerance),
+    )
+    return bundle, encode_bundle(bundle)
+
+
+@dataclass(frozen=True)
+class PlanJob:
+    """One request to the worker (station clock [s] throughout).
+
+    ``hook_state`` is the measured ξ̃ (16,) at ``measured_at``; ``previous_plan_id`` and
+    ``from_flight`` as in :class:`groundstation.mission.state_machine.RequestPlan`.
+    """
+
+    plan_id: int
+    start_time: float
+    measured_at: float
+    car: BodyTrack
+    trailer: BodyTrack
+    payload: BodyTrack
+    hook_state: np.ndarray
+    previous_plan_id: int | None = None
+    from_flight: bool = False
+    revealed_parts: tuple[int, ...] = ()
+    iterations: int = 3
+    """SQP iterations of a replan (3: real-time iterations; more when there is time)."""
+    dolly: BodyTrack | None = None
+    """Tracked dolly, if the mocap has one; else estimated (:func:`dolly_from_drawbar`)."""
+
+
+@dataclass(frozen=True)
+class PlanOutcome:
+    """What the worker hands back: the plan's verdict, its bundle and what to log."""
+
+    plan_id: int
+    success: bool
+    reason: str
+    start_time: float
+    timings: dict[str, float]
+    """Wall-clock time of each stage [s]: predict, plan, lqr, encode."""
+    duration_s: float = math.nan
+    grasp_time_s: float | None = None
+    bundle: bytes = b""
+    solver: dict = field(default_factory=dict)
+    """iterations, solve_time_s, objective, max_gap, grasp position error [m]."""
+    times: np.ndarray | None = None
+    states: np.ndarray | None = None
+    inputs: np.ndarray | None = None
+    hook_path: np.ndarray | None = None
+    """Planned hook positions (N + 1, 3) [m]."""
+    forecast: PayloadForecast | None = None
+    gain_times: np.ndarray | None = None
+    gains: np.ndarray | None = None
+
+
+class PipelineWorker:
+    """The heavy objects of one mission, and the plans made so far, in one process."""
+
+    def __init__(self, mission: Mission, compile_functions: bool = True) -> None:
+        self.mission = mission
+        self.task = GraspTask.from_mission(mission)
+        self.planner = GraspPlanner(self.task, compile_functions=compile_functions)
+        self.model = HookedQuadrotor(self.planner.params)
+        self.linearization = Linearization(self.model)
+        self.weights = LqrWeights.from_controller_spec(mission.controller)
+        world = WorldConfig(payload_yaw=mission.ugv.payload_yaw_on_trailer_rad, timestep=0.005)
+        self.terrain = mission_terrain(mission)
+        self.predictor = PayloadPredictor(
+            mission_path(mission),
+            mission.ugv.speed_m_s,
+            PredictorConfig(world=world),
+            self.terrain,
+        )
+        self.hitch_local_m = self.predictor.world.model.body(UGV + "drawbar").pos.copy()
+        """Where the drawbar hangs on the car [m, car frame]."""
+        self.plans: dict[int, tuple[Plan, float]] = {}
+        """Plans by id, with their start time [s, station clock]."""
+
+    def _measurement(self, job: PlanJob) -> UgvMeasurement:
+        dolly = job.dolly or dolly_from_drawbar(job.car, job.trailer, self.hitch_local_m)
+        return ugv_measurement(job.car, dolly, job.trailer, job.payload)
+
+    def feasibility(self, job: PlanJob) -> str | None:
+        """Why ``job``'s cold plan cannot succeed, if that is plain before solving; else None.
+
+        Forecasts the payload and checks the task against it (flying space, reach in the
+        grasp window: :func:`groundstation.plan.planner.unreachable`); no solve.
+        """
+        step = self.task.step_s
+        forecast = forecast_payload(
+            self.predictor,
+            self._measurement(job),
+            job.start_time - job.measured_at,
+            self.task.duration_s,
+            step,
+        )
+        try:
+            problem = self.planner.problem(forecast, np.asarray(job.hook_state, dtype=float))
+        except ConfigError as error:
+            return str(error)
+        return unreachable(problem)
+
+    def run(self, job: PlanJob) -> PlanOutcome:
+        """Predict, plan, compute gains and encode ``job``; solver failures are outcomes."""
+        for part in job.revealed_parts:
+            if part not in self.terrain.revealed:
+                self.terrain.reveal(part)
+        step = self.task.step_s
+        timings: dict[str, float] = {}
+        previous = None
+        initial = np.asarray(job.hook_state, dtype=float)
+        elapsed = 0
+        if job.previous_plan_id is not None:
+            if job.previous_plan_id not in self.plans:
+                raise PipelineError(f"plan {job.previous_plan_id} is not known to the worker")
+            previous, previous_start = self.plans[job.previous_plan_id]
+            shift = round((job.start_time - previous_start) / step)
+            if shift < 0 or shift >= len(previous.states) - 1:
+                raise PipelineError(f"start {shift} steps into plan {job.previous_plan_id}")
+            elapsed = previous.problem.elapsed_steps + shift
+            if job.from_flight:
+                initial = previous.states[shift, :KAPPA]
+        duration = self.task.duration_s - elapsed * step
+        started = time.perf_counter()
+        forecast = forecast_payload(
+            self.predictor, self._measurement(job), job.start_time - job.measured_at, duration,
+            step,
+        )  # fmt: skip
+        timings["predict"] = time.perf_counter() - started
+        started = time.perf_counter()
+        if previous is None:
+            plan = self.planner.plan(forecast, initial)
+        else:
+            plan = self.planner.replan(previous, elapsed, forecast, initial, job.iterations)
+        timings["plan"] = time.perf_counter() - started
+        base = dict(plan_id=job.plan_id, start_time=job.start_time, forecast=forecast)
+        if not plan.success:
+            return PlanOutcome(success=False, reason=plan.message, timings=timings, **base)
+        started = time.perf_counter()
+        mass = self.task.payload_mass_kg
+        rate = self.mission.controller.rate_hz
+        reference, schedule = control_stage(
+            self.model, self.linearization, self.weights, plan, mass, rate
+        )
+        timings["lqr"] = time.perf_counter() - started
+        started = time.perf_counter()
+        _, data = bundle_stage(reference, schedule, job.plan_id, job.start_time)
+        timings["encode"] = time.perf_counter() - started
+        self.plans[job.plan_id] = (plan, job.start_time)
+        position_error, _, _ = plan.grasp_errors()
+        return PlanOutcome(
+            success=True,
+            reason=plan.message,
+            timings=timings,
+            duration_s=reference.duration,
+            grasp_time_s=plan.grasp_time_s,
+            bundle=data,
+            solver=dict(
+                iterations=plan.iterations,
+                solve_time_s=plan.solve_time_s,
+                objective=float(plan.objective),
+                max_gap=float(plan.max_gap),
+                grasp_position_error_m=position_error,
+                grasp_index=plan.grasp_index,
+            ),
+            times=plan.times,
+            states=plan.states,
+            inputs=plan.inputs,
+            hook_path=plan.states[:, 0:3],
+            gain_times=schedule.times,
+            gains=schedule.gains,
+            **base,
+        )
+
+
+_worker: PipelineWorker | None = None
+"""The worker of this process (:func:`init_worker`); one per worker process."""
+
+
+def init_worker(mission: Mission, compile_functions: bool = True, niceness: int = 0) -> None:
+    """Build this process's :class:`PipelineWorker` (a ``ProcessPoolExecutor`` initializer).
+
+    The process lowers its scheduling priority by ``niceness`` first (0: not at all), so
+    that on a busy machine the real-time processes (the station's loop, a simulated world)
+    can come first; on a machine shared with other work that starves the planner.
+    """
+    global _worker
+    if niceness and hasattr(os, "nice"):
+        os.nice(niceness)
+    _worker = PipelineWorker(mission, compile_functions)
+
+
+def run_job(job: PlanJob) -> PlanOutcome:
+    """Run ``job`` on this process's worker; failures come back as outcomes with a reason."""
+    if _worker is None:
+        raise PipelineError("init_worker was not called in this process")
+    try:
+        return _worker.run(job)
+    except (HookgraspError, ValueError, ArithmeticError) as error:
+        return PlanOutcome(
+            job.plan_id, False, f"{type(error).__name__}: {error}", job.start_time, {}
+        )
+
+
+def check_job(job: PlanJob) -> str | None:
+    """:meth:`PipelineWorker.feasibility` on this process's worker."""
+    if _worker is None:
+        raise PipelineError("init_worker was not called in this process")
+    try:
+        return _worker.feasibility(job)
+    except (HookgraspError, ValueError, ArithmeticError) as error:
+        return f"{type(error).__name__}: {error}"
+
+
+def warm_up() -> float:
+    """Touch the worker so that it is built; returns the process's build time of the planner [s]."""
+    if _worker is None:
+        raise PipelineError("init_worker was not called in this process")
+    return _worker.planner.build_time_s
+
+
+__all__ = [
+    "BodyTrack",
+    "GraspCriteria",
+    "GraspWatch",
+    "PipelineError",
+    "PipelineWorker",
+    "PlanJob",
+    "PlanOutcome",
+    "RodTrack",
+    "TrackingFilter",
+    "bundle_stage",
+    "check_job",
+    "control_stage",
+    "dolly_from_drawbar",
+    "drone_state",
+    "forecast_payload",
+    "grasp_step",
+    "hook_position",
+    "init_worker",
+    "quaternion_to_rpy",
+    "ring_centre",
+    "rotation",
+    "run_job",
+    "start_worker",
+    "stop_worker",
+    "track_body",
+    "track_rod",
+    "ugv_measurement",
+    "warm_up",
+]
+
+
+@contextlib.contextmanager
+def _single_threaded_numerics():
+    """Let processes started inside have single-threaded BLAS/OpenMP (unless set already).
+
+    The worker runs one solve at a time; on a small machine shared with the real-time
+    processes, BLAS thread pools only fight them for the cores.
+    """
+    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    added = [name for name in names if name not in os.environ]
+    os.environ.update({name: "1" for name in added})
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
+
+
+def start_worker(
+    mission: Mission, compile_functions: bool = True, niceness: int = 0
+) -> tuple[ProcessPoolExecutor, Future]:
+    """A one-process pool whose process holds a :class:`PipelineWorker` of ``mission``.
+
+    The process is spawned now (not forked: the station runs cflib threads), with
+    single-threaded BLAS; the returned future of :func:`warm_up` is done once the planner
+    is built there.
+    """
+    executor = ProcessPoolExecutor(
+        1,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=init_worker,
+        initargs=(mission, compile_functions, niceness),
+    )
+    with _single_threaded_numerics():  # the process is spawned inside the first submit
+        built = executor.submit(warm_up)
+    return executor, built
+
+
+def stop_worker(executor: ProcessPoolExecutor | None) -> None:
+    """Shut the worker down without waiting for a plan still being solved."""
+    if executor is None:
+        return
+    processes = list(getattr(executor, "_processes", {}).values())  # no public handle
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()

@@ -1,0 +1,618 @@
+"""The ground station: an asyncio shell around the pure core (DESIGN.md ``station.py``).
+
+One :class:`asyncio.TaskGroup` runs, on the station clock (:func:`time.monotonic`):
+
+- **mocap in**: NatNet frames → body trackers (:mod:`groundstation.mission.estimate`) → the drone's
+  and the rod's poses straight out to the link (its one-slot mailbox: newest wins, never
+  queued behind anything), at most ``pose_rate_hz``; poses logged at a lower rate; the grasp
+  test on every frame;
+- **telemetry in** from the drone;
+- **supervise** at 20 Hz (absolute deadlines): the safety monitor, the state machine's ticks,
+  the tracking error, the payload's drift from its forecast, landing detection, link
+  statistics and the status line;
+- **terrain news** from the simulated world (subscribe, receive, replan);
+- **commands**, one task each, for what the state machine asks (take-off, upload, start,
+  land); their failures come back to the machine as events;
+- the **pipeline** (predict → plan → LQR → encode) runs in a worker process
+  (:class:`concurrent.futures.ProcessPoolExecutor`), so the loop never waits for it; each
+  stage's time is measured there and logged here.
+
+Cancelling :func:`run_mission` (Ctrl-C) lands the drone first (shielded), then closes the
+link and the log, then re-raises.
+"""
+
+import asyncio
+import contextlib
+import logging
+import math
+import platform
+import time
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+
+import numpy as np
+
+from drivers.errors import DriverError, LinkError
+from drivers.link import DroneLink, Telemetry, open_link
+from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
+from groundstation import __version__
+from groundstation.mission import state_machine as sm
+from groundstation.mission.logbook import StationLog
+from groundstation.mission.news import SUBSCRIBE, NewsError, decode_news
+from groundstation.mission.report import MissionSummary, StationOptions, summarize
+from groundstation.mission.safety import SafetyInputs, SafetyMonitor
+from groundstation.mission_file import mission_to_toml
+from groundstation.model.dynamics import HookedQuadrotor
+from groundstation.pipeline import (
+    BodyTrack,
+    GraspWatch,
+    PlanJob,
+    PlanOutcome,
+    RodTrack,
+    check_job,
+    drone_state,
+    grasp_step,
+    hook_position,
+    ring_centre,
+    run_job,
+    start_worker,
+    stop_worker,
+    track_body,
+    track_rod,
+)
+
+logger = logging.getLogger(__name__)
+
+SUPERVISE_PERIOD = 0.05
+"""Period of the supervising task [s]."""
+POSE_LOG_PERIOD = 0.02
+"""Least time between two logged poses of a body [s]."""
+MOCAP_WAIT_S = 5.0
+"""Longest wait, after connecting, for the mocap to track drone and rod [s]."""
+REFINE_LEAD_S = 10.0
+"""A replan with more time than this before its switch iterates to convergence."""
+NEWS_RENEW_PERIOD = 2.0
+"""The terrain-news subscription is renewed this often [s]."""
+
+
+class _NewsEndpoint(asyncio.DatagramProtocol):
+    def __init__(self, queue: asyncio.Queue) -> None:
+        self.queue = queue
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        if not self.queue.full():
+            self.queue.put_nowait(data)
+
+
+class Station:
+    """One run of the mission (use :func:`run_mission`)."""
+
+    def __init__(self, options: StationOptions, log: StationLog) -> None:
+        self.options = options
+        self.log = log
+        self.model = HookedQuadrotor()
+        self.machine = sm.MissionMachine(options.timing, options.mission.drone_start.position_m)
+        self.monitor = SafetyMonitor(options.safety_limits())
+        self.tracks: dict[str, BodyTrack] = {}
+        self.rod: RodTrack | None = None
+        self.last_mocap: float | None = None
+        self.telemetry: Telemetry | None = None
+        self.revealed: set[int] = set()
+        self.outcomes: dict[int, PlanOutcome] = {}
+        self.uploads: list[float] = []
+        self.grasp = GraspWatch()
+        self.payload_rest_height: float | None = None
+        self.hook_error_at_grasp: float | None = None
+        self.delivery_error: float | None = None
+        self.first_start: float | None = None
+        self.t0 = time.monotonic()
+        self._done = asyncio.Event()
+        self._link: DroneLink | None = None
+        self._executor: ProcessPoolExecutor | None = None
+        self._tasks: asyncio.TaskGroup | None = None
+        self._commands: set[asyncio.Task] = set()
+        self._last_pose_out = -math.inf
+        self._last_logged: dict[str, float] = {}
+        self._landed_since: float | None = None
+        self._last_drift = -math.inf
+        self._grasp_checked: int | None = None
+        self._news_bad = 0
+
+    # -- the state machine's side ---------------------------------------------------------
+
+    def feed(self, event: sm.Event) -> None:
+        """Give ``event`` to the state machine now and carry out what it asks."""
+        now = time.monotonic()
+        seen = len(self.machine.transitions)
+        actions = self.machine.handle(event, now)
+        for transition in self.machine.transitions[seen:]:
+            self.log.transition(transition)
+            logger.info("%s → %s: %s", transition.from_phase, transition.to_phase,
+                        transition.reason)  # fmt: skip
+        for action in actions:
+            self._execute(action)
+
+    def _execute(self, action: sm.Action) -> None:
+        if isinstance(action, sm.RunPreflight):
+            self._command(self._preflight())
+        elif isinstance(action, sm.TakeOff):
+            self._command(self._takeoff(action))
+        elif isinstance(action, sm.RequestPlan):
+            self._command(self._plan(action))
+        elif isinstance(action, sm.Upload):
+            self._command(self._upload(action))
+        elif isinstance(action, sm.Start):
+            self._command(self._start(action))
+        elif isinstance(action, sm.Land):
+            self._measure_delivery()
+            self._command(self._land())
+        elif isinstance(action, sm.EmergencyStop):
+            self._command(self._link.stop())
+        elif isinstance(action, sm.Finish):
+            self._done.set()
+
+    def _command(self, coroutine) -> None:
+        task = self._tasks.create_task(self._guarded(coroutine))
+        self._commands.add(task)
+        task.add_done_callback(self._commands.discard)
+
+    async def _guarded(self, coroutine) -> None:
+        try:
+            await coroutine
+        except BrokenProcessPool:
+            self.feed(sm.Failure("the planning worker process died"))
+        except (DriverError, OSError) as error:
+            if self.machine.phase in (sm.Phase.LAND, sm.Phase.DONE):
+                self.log.note(time.monotonic(), f"command failed while landing: {error}")
+            else:
+                self.feed(sm.Failure(str(error)))
+
+    def preflight_problems(self) -> tuple[str, ...]:
+        """What forbids take-off: missing bodies, the drone away from its start, the link."""
+        problems = []
+        tracked = set(self.tracks)
+        if self.rod is not None:
+            tracked.add(self.options.bodies.rod)
+        missing = [n for n in self.options.bodies.required() if n not in tracked]
+        if missing:
+            problems.append(f"mocap does not track {', '.join(missing)}")
+        drone = self.tracks.get(self.options.bodies.drone)
+        start = np.asarray(self.options.mission.drone_start.position_m)
+        if drone is not None:
+            away = float(np.linalg.norm(drone.position[:2] - start[:2]))
+            if away > 0.2:
+                problems.append(f"the drone stands {away:.2f} m from the start pose's x, y")
+        limits = self.monitor.limits
+        if np.any(start < limits.geofence_min_m) or np.any(start > limits.geofence_max_m):
+            problems.append("the start pose is outside the geofence")
+        statistics = self._link.statistics()
+        if not statistics.connected or statistics.lost:
+            problems.append("the drone link is down")
+        battery = math.nan if self.telemetry is None else self.telemetry.battery
+        if battery < 3.4:
+            problems.append(f"battery at {battery:.2f} V")
+        return tuple(problems)
+
+    # -- commands -------------------------------------------------------------------------
+
+    async def _preflight(self) -> None:
+        """The checks of :meth:`preflight_problems`, then the task against a forecast."""
+        problems = list(self.preflight_problems())
+        if not problems:
+            job = self._job(0, time.monotonic() + self.options.timing.first_plan_lead_s)
+            loop = asyncio.get_running_loop()
+            reason = await loop.run_in_executor(self._executor, check_job, job)
+            if reason:
+                problems.append(f"the mission is infeasible: {reason}")
+        self.feed(sm.PreflightChecked(tuple(problems)))
+
+    def _job(self, plan_id: int, start_time: float, request: sm.RequestPlan | None = None):
+        """A job for the worker from the state estimate now (KeyError: a body is missing).
+
+        A cold plan starts from the hover at the start pose (where the take-off brings the
+        drone); a replan from the measured state, or from the flown plan's own."""
+        names = self.options.bodies
+        if request is None or request.previous_plan_id is None:
+            xi = np.zeros(16)
+            xi[0:3] = self.options.mission.drone_start.position_m
+            xi[8] = self.options.mission.drone_start.yaw_rad
+        else:
+            xi = drone_state(self.tracks[names.drone], self.rod)
+        return PlanJob(
+            plan_id=plan_id,
+            start_time=start_time,
+            measured_at=time.monotonic(),
+            car=self.tracks[names.ugv],
+            trailer=self.tracks[names.trailer],
+            payload=self.tracks[names.payload],
+            hook_state=self.model.hook_state(xi),
+            previous_plan_id=None if request is None else request.previous_plan_id,
+            from_flight=request is not None and request.from_flight,
+            revealed_parts=tuple(sorted(self.revealed)),
+            iterations=3 if start_time - time.monotonic() < REFINE_LEAD_S else 20,
+            dolly=self.tracks.get(names.dolly) if names.dolly else None,
+        )
+
+    async def _takeoff(self, action: sm.TakeOff) -> None:
+        await self._link.arm()
+        await self._link.takeoff(self.options.mission.drone_start.position_m[2], action.duration_s)
+
+    async def _plan(self, action: sm.RequestPlan) -> None:
+        try:
+            job = self._job(action.plan_id, action.start_time, action)
+        except (KeyError, AttributeError, ValueError) as error:
+            self.feed(sm.PlanReady(action.plan_id, False, f"no state estimate: {error!r}"))
+            return
+        loop = asyncio.get_running_loop()
+        started = time.monotonic()
+        outcome: PlanOutcome = await loop.run_in_executor(self._executor, run_job, job)
+        self.log.outcome(outcome, time.monotonic() - started)
+        self.outcomes[outcome.plan_id] = outcome
+        self.feed(
+            sm.PlanReady(
+                outcome.plan_id,
+                outcome.success,
+                outcome.reason,
+                outcome.duration_s,
+                outcome.grasp_time_s,
+            )
+        )
+
+    async def _upload(self, action: sm.Upload) -> None:
+        outcome = self.outcomes[action.plan_id]
+        try:
+            report = await self._link.upload(outcome.bundle, action.slot)
+        except LinkError as error:
+            self.feed(sm.Uploaded(action.plan_id, action.slot, False, str(error)))
+            return
+        self.uploads.append(report.duration)
+        self.log.upload(outcome, action.slot, report)
+        self.feed(sm.Uploaded(action.plan_id, action.slot, True))
+
+    async def _start(self, action: sm.Start) -> None:
+        try:
+            await self._link.start(action.slot, action.at_time)
+        except LinkError as error:
+            self.feed(sm.StartAcknowledged(action.plan_id, action.slot, False, str(error)))
+            return
+        if self.first_start is None:
+            self.first_start = action.at_time
+        self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True))
+
+    async def _land(self) -> None:
+        await self._link.land()
+
+    # -- mocap in, pose out ---------------------------------------------------------------
+
+    async def mocap_in(self, mocap: NatNetClient) -> None:
+        while True:
+            try:
+                async with contextlib.aclosing(mocap.frames()) as frames:
+                    async for frame in frames:
+                        self.on_frame(frame)
+                return
+            except LinkError as error:  # silence: the safety monitor sees it; keep listening
+                logger.warning("%s", error)
+                await asyncio.sleep(0.05)
+
+    def on_frame(self, frame: MocapFrame) -> None:
+        """Track every body of ``frame``, send the drone's and rod's poses, test the grasp."""
+        names, config = self.options.bodies, self.options.tracking
+        t = frame.exposure_time
+        for name, pose in frame.bodies.items():
+            if not pose.tracking_valid:
+                continue
+            if name == names.rod:
+                self.rod = track_rod(self.rod, pose.quaternion_xyzw, t, config)
+                self._log_pose(name, pose.position, pose.quaternion_xyzw, t)
+            else:
+                track = track_body(self.tracks.get(name), pose.position, pose.quaternion_xyzw,
+                                   t, config)  # fmt: skip
+                self.tracks[name] = track
+                self._log_pose(name, track.position, track.quaternion_xyzw, t)
+        drone, rod = frame.bodies.get(names.drone), frame.bodies.get(names.rod)
+        if drone is None or rod is None or not (drone.tracking_valid and rod.tracking_valid):
+            return
+        self.last_mocap = frame.receive_time
+        if frame.receive_time - self._last_pose_out >= 1.0 / self.options.pose_rate_hz:
+            self._last_pose_out = frame.receive_time
+            self._link.send_pose("drone", np.asarray(drone.position), np.asarray(
+                drone.quaternion_xyzw))  # fmt: skip
+            self._link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
+        self._watch_grasp(frame.receive_time)
+
+    def _log_pose(self, name: str, position, quaternion, t: float) -> None:
+        if t - self._last_logged.get(name, -math.inf) < POSE_LOG_PERIOD:
+            return
+        self._last_logged[name] = t
+        self.log.pose(name, self.options.bodies, position, quaternion, t)
+        if name == self.options.bodies.rod and self.options.bodies.drone in self.tracks:
+            hook = self.hook()
+            self.log.pose("hook", self.options.bodies, hook, quaternion, t)
+            self.log.rod(self.rod, t)
+
+    def hook(self) -> np.ndarray:
+        """The hook's position from the drone and rod tracks [m, world]."""
+        drone = self.tracks[self.options.bodies.drone]
+        return hook_position(drone.position, self.rod.angles, self.model.params.hook.length)
+
+    def _watch_grasp(self, now: float) -> None:
+        names = self.options.bodies
+        payload = self.tracks.get(names.payload)
+        if payload is None or self.rod is None:
+            return
+        if self.payload_rest_height is None:
+            self.payload_rest_height = float(payload.position[2])
+        drone = self.tracks[names.drone]
+        self.grasp = grasp_step(self.grasp, now, self.hook(), drone.velocity, payload,
+                                self.payload_rest_height, self.options.grasp)  # fmt: skip
+        if self.grasp.grasped_at is not None and self.machine.grasped_at is None:
+            self.feed(sm.GraspDetected(self.grasp.grasped_at))
+
+    # -- telemetry, news ------------------------------------------------------------------
+
+    async def telemetry_in(self) -> None:
+        async for sample in self._link.telemetry():
+            self.telemetry = sample
+
+    async def news_in(self, address: tuple[str, int]) -> None:
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue = asyncio.Queue(maxsize=64)
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _NewsEndpoint(queue), remote_addr=address
+        )
+        try:
+            renew = self._tasks.create_task(self._renew(transport))
+            while True:
+                data = await queue.get()
+                try:
+                    news = decode_news(data)
+                except NewsError as error:
+                    self._news_bad += 1
+                    logger.debug("news dropped: %s", error)
+                    continue
+                if news.part in self.revealed:
+                    continue
+                self.revealed.add(news.part)
+                self.feed(
+                    sm.WorldChanged(f"terrain part {news.part} revealed at {news.time_s:.2f} s")
+                )
+        finally:
+            renew.cancel()
+            transport.close()
+
+    @staticmethod
+    async def _renew(transport: asyncio.DatagramTransport) -> None:
+        while True:
+            transport.sendto(SUBSCRIBE)
+            await asyncio.sleep(NEWS_RENEW_PERIOD)
+
+    # -- supervision ----------------------------------------------------------------------
+
+    async def supervise(self) -> None:
+        loop = asyncio.get_running_loop()
+        deadline = loop.time()
+        ticks = 0
+        while not self._done.is_set():
+            now = time.monotonic()
+            drone = self.tracks.get(self.options.bodies.drone)
+            position = None if drone is None else drone.position
+            error = self._tracking_error(now)
+            statistics = self._link.statistics()
+            verdict = self.monitor.update(
+                SafetyInputs(
+                    now=now,
+                    flying=self.machine.phase in sm.FLYING or self.machine.phase is sm.Phase.HOLD,
+                    last_mocap=self.last_mocap,
+                    drone_position=position,
+                    link_connected=statistics.connected,
+                    link_lost=statistics.lost,
+                    tracking_error_m=error,
+                )
+            )
+            if verdict is not None:
+                self.feed(sm.Safety(verdict))
+            self.feed(sm.Tick(position))
+            self._check_drift(now)
+            self._check_landed(now, drone)
+            if ticks % 10 == 0:
+                self.log.link(statistics, now)
+                if self.options.status is not None:
+                    self.options.status(self.status_line(now, error))
+            ticks += 1
+            deadline = max(deadline + SUPERVISE_PERIOD, loop.time())
+            await asyncio.sleep(deadline - loop.time())
+
+    def _active(self, now: float) -> tuple[PlanOutcome, float] | None:
+        active = self.machine.active
+        if active is None or now < active.start_time or active.plan_id not in self.outcomes:
+            return None
+        return self.outcomes[active.plan_id], now - active.start_time
+
+    def _tracking_error(self, now: float) -> float | None:
+        """Measured hook vs planned hook now [m]; logs it, and the error at the planned grasp."""
+        flown = self._active(now)
+        if flown is None or self.rod is None or self.machine.phase not in (
+            sm.Phase.TRACK, sm.Phase.CARRY, sm.Phase.HOLD
+        ):  # fmt: skip
+            return None
+        outcome, tau = flown
+        planned = np.array([np.interp(tau, outcome.times, c) for c in outcome.hook_path.T])
+        hook = self.hook()
+        error = float(np.linalg.norm(hook - planned))
+        self.log.tracking(error, hook - planned, now)
+        active = self.machine.active
+        grasp_at = active.grasp_at
+        if grasp_at is not None and now >= grasp_at and self._grasp_checked is None:
+            payload = self.tracks.get(self.options.bodies.payload)
+            if payload is not None:
+                self._grasp_checked = active.plan_id
+                self.hook_error_at_grasp = float(np.linalg.norm(hook - ring_centre(payload)))
+                self.log.note(now, f"hook {100 * self.hook_error_at_grasp:.1f} cm from the "
+                                   f"payload's ring at the planned grasp")  # fmt: skip
+        return error
+
+    def _check_drift(self, now: float) -> None:
+        flown = self._active(now)
+        payload = self.tracks.get(self.options.bodies.payload)
+        if flown is None or payload is None or self.machine.grasped_at is not None:
+            return
+        outcome, tau = flown
+        forecast = outcome.forecast
+        expected = np.array([np.interp(tau, forecast.times, c) for c in forecast.position.T])
+        drift = float(np.linalg.norm(ring_centre(payload) - expected))
+        if drift > self.options.drift_threshold_m and now - self._last_drift > 2.0:
+            self._last_drift = now
+            self.feed(sm.WorldChanged(f"payload {100 * drift:.1f} cm from its forecast"))
+
+    def _check_landed(self, now: float, drone: BodyTrack | None) -> None:
+        if self.machine.phase is not sm.Phase.LAND or drone is None:
+            self._landed_since = None
+            return
+        down = self.rod is not None and self.hook()[2] < self.options.landed_height_m
+        still = np.linalg.norm(drone.velocity) < 0.1 and now - drone.time < 0.2
+        if not (down and still):
+            self._landed_since = None
+        elif self._landed_since is None:
+            self._landed_since = now
+        elif now - self._landed_since > 0.5:
+            self.feed(sm.Landed())
+
+    def _measure_delivery(self) -> None:
+        payload = self.tracks.get(self.options.bodies.payload)
+        if payload is None or self.machine.grasped_at is None:
+            return
+        target = np.asarray(self.options.mission.target.position_m)
+        self.delivery_error = float(np.linalg.norm(ring_centre(payload) - target))
+
+    def status_line(self, now: float, error: float | None) -> str:
+        """One line: time, phase, hook tracking error, link and mocap health."""
+        statistics = self._link.statistics()
+        mocap = "—" if self.last_mocap is None else f"{1000 * (now - self.last_mocap):.0f} ms"
+        tracking = "—" if error is None else f"{100 * error:.1f} cm"
+        latency = statistics.latency
+        return (
+            f"{now - self.t0:7.2f} s  {self.machine.phase:<10}  hook error {tracking:>8}  "
+            f"mocap age {mocap:>7}  link {'lost' if statistics.lost else 'ok'} "
+            f"{'' if math.isnan(latency) else f'{latency:.0f} ms'}  "
+            f"replans {self.machine.counters.replans_requested}"
+        )
+
+    # -- the run --------------------------------------------------------------------------
+
+    async def run(self) -> None:
+        options = self.options
+        natnet = NatNetConfig(
+            server_address=options.natnet_server,
+            local_address=options.natnet_local_address,
+            command_port=options.natnet_command_port,
+            data_port=options.natnet_data_port,
+            multicast=options.natnet_multicast,
+            required_bodies=options.bodies.required(),
+            frame_timeout=0.25,
+        )
+        self._executor, built = start_worker(
+            options.mission, options.compile_functions, options.worker_niceness
+        )
+        try:
+            warming = asyncio.wrap_future(built)
+            async with (
+                open_link(options.drone_uri, **options.link_options) as link,
+                NatNetClient(natnet) as mocap,
+            ):
+                self._link = link
+                try:
+                    await self._fly(mocap, warming)
+                except BaseException:
+                    await asyncio.shield(self._land_on_exit())
+                    raise
+        finally:
+            stop_worker(self._executor)
+
+    async def _fly(self, mocap: NatNetClient, warming: asyncio.Future) -> None:
+        async with asyncio.TaskGroup() as tasks:
+            self._tasks = tasks
+            loops = [tasks.create_task(self.mocap_in(mocap))]
+            loops.append(tasks.create_task(self.telemetry_in()))
+            if self.options.news_address is not None:
+                loops.append(tasks.create_task(self.news_in(self.options.news_address)))
+            try:
+                build = await warming
+                self.log.note(time.monotonic(), f"planner built in the worker in {build:.1f} s")
+                async with asyncio.timeout(MOCAP_WAIT_S):
+                    while self.options.bodies.drone not in self.tracks or self.rod is None:
+                        await asyncio.sleep(0.02)
+            except TimeoutError:
+                self.feed(sm.Failure(f"the mocap did not track the drone and its rod in "
+                                     f"{MOCAP_WAIT_S} s"))  # fmt: skip
+            except BrokenProcessPool:
+                self.feed(sm.Failure("the planning worker process could not start"))
+            else:
+                self.feed(sm.Connected())
+                loops.append(tasks.create_task(self.supervise()))
+            await self._done.wait()
+            for task in loops + list(self._commands):
+                task.cancel()
+
+    async def _land_on_exit(self) -> None:
+        """Land before leaving on a failure or cancellation, if the drone may be in the air."""
+        phase = self.machine.phase
+        if phase in (sm.Phase.CONNECT, sm.Phase.PREFLIGHT) or self._link is None:
+            return
+        if phase is not sm.Phase.DONE:
+            self.log.note(time.monotonic(), f"station stopping in {phase}: landing", "warning")
+        with contextlib.suppress(DriverError, TimeoutError):
+            async with asyncio.timeout(2.0):
+                await self._link.land()
+
+
+async def run_mission(options: StationOptions) -> MissionSummary:
+    """Fly ``options.mission`` through the real drivers and return how it went.
+
+    Raises
+    ------
+    drivers.errors.LinkError
+        If the drone or the motion capture cannot be reached (nothing has flown).
+    """
+    metadata = {
+        "mission": {"name": options.mission.name, "toml": mission_to_toml(options.mission)},
+        "versions": {"hookgrasp": __version__, "python": platform.python_version()},
+        "station": {
+            "drone_uri": options.drone_uri,
+            "natnet": f"{options.natnet_server}:{options.natnet_command_port}",
+            "faults": repr(_faults(options)),
+        },
+    }
+    log = StationLog.open(options.log_path, metadata)
+    station = Station(options, log)
+    try:
+        await station.run()
+    finally:
+        await asyncio.shield(asyncio.to_thread(log.close))
+    summary = summarize(station, _faults(options))
+    if options.rerun:
+        _show_in_rerun(options.log_path)
+    return summary
+
+
+def _show_in_rerun(path) -> None:
+    """Open the finished log in a Rerun viewer with the review layout."""
+    import rerun as rr
+
+    from logs.reader import open_log
+    from logs.rerun_view import APPLICATION_ID, log_review, review_blueprint
+
+    log = open_log(path)
+    recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"mission:{log.path.name}")
+    recording.spawn(default_blueprint=review_blueprint(log))
+    log_review(log, recording)
+    recording.flush()
+
+
+def _faults(options: StationOptions) -> dict[str, float]:
+    return {
+        "radio_loss": options.radio_loss,
+        "radio_latency_s": options.radio_latency_s,
+        "mocap_dropout_s": options.mocap_dropout_s,
+        "seed": float(options.seed),
+    }

@@ -1,0 +1,147 @@
+"""``python -m sim_bridge``: the whole fake hardware in one asyncio process.
+
+The mission's MuJoCo world (UGV with trailer and payload, terrain, the drone with its hook)
+runs in real time × ``--speed`` under :class:`~sim_bridge.world_runner.WorldRunner`; the
+drone flies on :class:`~sim_bridge.firmware.DroneFirmware` behind a fake Crazyflie that
+unmodified cflib reaches at ``udp://127.0.0.1:PORT`` through the radio model; a fake NatNet
+server streams the world's rigid bodies (``drone``, ``rod``, ``ugv``, ``trailer``,
+``payload``); terrain news (:mod:`sim_bridge.terrain_news`) announces each terrain part as
+the world reveals it (from the drone's take-off on, at the mission's least interval).
+
+The drone stands at the mission's start pose, motors off, until the station takes off; the
+station streams the drone's and the rod's poses back (as it would from a real mocap), and
+the firmware's failsafes watch that stream and the radio link.
+
+Clock: the firmware's clock is the world's time shifted onto the fake's drone clock at
+start. At ``--speed 1`` the two agree (to the stepping granularity, ≈ 2–20 ms); at other
+speeds radio and mocap stay on the wall clock, so use them only for runs without a station.
+
+One line on standard output says where everything listens; SIGINT or SIGTERM shut down
+cleanly (sockets closed, exit status 0).
+"""
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+
+from groundstation.mission_file import default_mission, load_mission, shipped_missions
+from groundstation.mission_schema import TerrainKind
+from groundstation.twin.world import TerrainRevealer
+from sim_bridge.fake_crazyflie import FakeCrazyflie
+from sim_bridge.firmware import DroneFirmware, FirmwareConfig
+from sim_bridge.natnet_server import FakeNatNetConfig, FakeNatNetServer
+from sim_bridge.radio import add_radio_arguments, radio_from_arguments
+from sim_bridge.terrain_news import TerrainNewsServer
+from sim_bridge.world_runner import RIGID_BODIES, ImuNoise, WorldRunner, scenario_with_drone
+
+logger = logging.getLogger("sim_bridge")
+
+
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m sim_bridge", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument(
+        "--mission",
+        default=None,
+        help="mission TOML file, or the name of a shipped one (default: the default mission)",
+    )
+    parser.add_argument("--host", default="127.0.0.1", help="address of every server")
+    parser.add_argument("--port", type=int, default=19850, help="fake Crazyflie UDP port")
+    parser.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port")
+    parser.add_argument("--natnet-rate", type=float, default=240.0, help="mocap rate [Hz]")
+    parser.add_argument("--news-port", type=int, default=19870, help="terrain news UDP port")
+    parser.add_argument("--speed", type=float, default=1.0, help="world time per wall time")
+    parser.add_argument("--timestep", type=float, default=0.002, help="physics step [s]")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the IMU noise")
+    parser.add_argument("--log-level", default="INFO")
+    add_radio_arguments(parser)
+    args = parser.parse_args(argv)
+    if not args.speed > 0:
+        parser.error("--speed must be > 0")
+    if args.timestep not in (0.001, 0.002):
+        parser.error("--timestep must be 0.001 or 0.002 s (it must divide the 2 ms period)")
+    return args
+
+
+def mission_of(name: str | None):
+    if name is None:
+        return default_mission()
+    shipped = shipped_missions()
+    return load_mission(shipped.get(name, name))
+
+
+async def serve(args: argparse.Namespace) -> None:
+    mission = mission_of(args.mission)
+    scenario = scenario_with_drone(mission, args.timestep)
+    rod = scenario.world.config.hook.length
+    arena = mission.arena
+    firmware = DroneFirmware(
+        config=FirmwareConfig(
+            geofence_min=arena.min_m, geofence_max=(*arena.max_m[:2], arena.max_m[2] + rod)
+        )
+    )
+    revealer = None
+    if mission.terrain.kind is not TerrainKind.FLAT:
+        revealer = TerrainRevealer(interval=mission.terrain.min_reveal_interval_s)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    radio = radio_from_arguments(args)
+    async with contextlib.AsyncExitStack() as stack:
+        fake = await stack.enter_async_context(
+            FakeCrazyflie(firmware, radio, host=args.host, port=args.port)
+        )
+        firmware.link_time = lambda: fake.last_packet
+        runner = WorldRunner(
+            scenario,
+            firmware,
+            imu=ImuNoise(),
+            revealer=revealer,
+            clock_offset=fake.drone_time() - scenario.world.time,
+            seed=args.seed,
+        )
+        natnet = await stack.enter_async_context(
+            FakeNatNetServer(
+                FakeNatNetConfig(
+                    bodies=tuple(RIGID_BODIES),
+                    rate=args.natnet_rate,
+                    address=args.host,
+                    command_port=args.natnet_port,
+                ),
+                runner.poses,
+            )
+        )
+        news = await stack.enter_async_context(
+            TerrainNewsServer(scenario.terrain, host=args.host, port=args.news_port)
+        )
+        runner.reveal_listeners.append(news.reveal)
+        natnet_host, natnet_port = natnet.command_address
+        news_host, news_port = news.address
+        print(
+            f"sim_bridge: mission {mission.name}; crazyflie {fake.uri}; "
+            f"natnet {natnet_host}:{natnet_port}; terrain news {news_host}:{news_port}",
+            flush=True,
+        )
+        world = loop.create_task(runner.run(args.speed, stop))
+        stopped = loop.create_task(stop.wait())
+        await asyncio.wait({world, stopped}, return_when=asyncio.FIRST_COMPLETED)
+        stop.set()
+        await world  # re-raises a failure of the world
+        stopped.cancel()
+    logger.info("shut down at world time %.3f s", runner.time)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_arguments(argv)
+    logging.basicConfig(level=args.log_level, stream=sys.stderr)
+    asyncio.run(serve(args))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

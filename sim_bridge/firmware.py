@@ -1,0 +1,482 @@
+"""The fake drone firmware: estimator, 500 Hz tracking controller, plan slots and failsafes.
+
+It implements :class:`~sim_bridge.fake_crazyflie.Firmware` (the fake radio end calls
+``on_pose``, ``on_command``, ``on_start``, ``on_param``, ``log_values``) and is driven by the
+world (:mod:`sim_bridge.world_runner`), which feeds the IMU with :meth:`DroneFirmware.imu`
+and asks for the input with :meth:`DroneFirmware.tick` every controller period. The same
+object runs behind the fake Crazyflie and, without any radio, in the closed-loop tests.
+
+Modes (``mission.state`` in the log):
+
+========  ==  ===============================================================================
+OFF       0   motors off; the state after boot. Take-off needs a drone pose.
+HOVER     2   hold a set point with the constant LQR gain of the model linearized at hover
+              (scipy's continuous ARE, the paper's weights), feed-forward (m + m_L) g
+PLAN      3   fly the started bundle with the onboard law of
+              :class:`~groundstation.control.onboard.OnboardController`
+LAND      4   descend at ``landing_speed`` with the drone states fed back only (no hook terms:
+              the hook touches the ground first), hover gains; the set point goes down to
+              the rod end on the ground, the thrust is cut at the touchdown height
+LANDED    5   motors off after touchdown (or after a stop / emergency stop)
+========  ==  ===============================================================================
+
+Plans: two slots. :meth:`DroneFirmware.on_start` (called by the radio end once the slot's
+upload verified with the named CRC and decoded) or :meth:`DroneFirmware.start_blob` (the
+same checks for a caller without a radio) stores the plan; it is refused if it starts in the
+past beyond its end, or if its reference leaves the geofence. At its start time the plan
+replaces whatever flies (atomic switch between slots); when it ends the drone hovers at the
+plan's last point. The modelled payload mass switches at the bundle's switch time: the
+bundle's gains and feed-forward carry it, and the hover after the plan uses the "after" mass.
+
+Failsafes (protocols §1.11, but stricter than the stock firmware, as the issue asks):
+
+- no drone pose for ``pose_timeout`` or no radio packet for ``link_timeout`` while flying →
+  hover at the estimated position for ``failsafe_hover`` seconds, then land; latched: a
+  returning link does not resume the plan;
+- the estimate outside the geofence (with ``geofence_margin``) → land;
+- the thrust is cut only after touchdown (the set point reached the touchdown height and the
+  estimate is below it plus ``touchdown_tolerance``, or stopped descending for ``stall_time``:
+  the hook rests on higher ground), or on a stop / emergency stop command.
+
+Times are the drone clock [s since boot]; in the radio-less tests the world's time.
+"""
+
+import logging
+import zlib
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+from scipy.linalg import solve_continuous_are
+
+from drivers.crazyflie.commands import StartStatus
+from drivers.errors import ProtocolError
+from drivers.protocol.bundle import Bundle, decode_bundle, load_mass_at, reference_at
+from groundstation.control.lqr import Linearization, LqrWeights
+from groundstation.control.onboard import OnboardController, TrackingSource, control_law
+from groundstation.model.dynamics import HookedQuadrotor
+from groundstation.twin.bodies import RotorLimits
+from groundstation.twin.parts_quadrotor import allocation_matrix
+from sim_bridge.estimator import EstimatorGains, StateEstimator
+
+logger = logging.getLogger(__name__)
+
+HOOK_STATES = slice(12, 16)
+"""Columns of α, β, α̇, β̇ in the gain (zeroed while landing)."""
+
+
+class Mode(IntEnum):
+    """Flight mode; the value is the logged ``mission.state``."""
+
+    OFF = 0
+    HOVER = 2
+    PLAN = 3
+    LAND = 4
+    LANDED = 5
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """Failsafe limits, landing and estimation settings of the fake firmware."""
+
+    geofence_min: tuple[float, float, float] = (-2.5, -2.5, 0.0)
+    """Lower corner of the allowed drone positions [m, inertial] (z unused: landing)."""
+    geofence_max: tuple[float, float, float] = (2.5, 2.5, 2.6)
+    """Upper corner [m, inertial]."""
+    geofence_margin: float = 0.3
+    """How far outside the fence the estimate may be before the drone lands [m]."""
+    pose_timeout: float = 0.5
+    """No drone pose for this long while flying → failsafe [s]."""
+    link_timeout: float = 0.5
+    """No radio packet for this long while flying → failsafe [s]."""
+    failsafe_hover: float = 1.0
+    """Hover this long before the failsafe landing [s]."""
+    landing_speed: float = 0.3
+    """Descent rate of the landing set point [m/s]."""
+    ground_z: float = 0.0
+    """Height of the ground under the drone [m]; touchdown is when the hook reaches it."""
+    touchdown_clearance: float = 0.075
+    """Rod end above the ground at touchdown [m]: the hook head's depth below the rod end
+    (the twin's J: 7 cm stem and 3 mm capsule radius) and 2 mm."""
+    touchdown_tolerance: float = 0.02
+    """The thrust is cut at z ≤ z_touchdown + this [m]."""
+    stall_time: float = 1.0
+    """With the set point at the bottom, a drone that has moved less than ``stall_motion``
+    in height for this long rests on its hook on higher ground: cut [s]."""
+    stall_motion: float = 0.01
+    """See ``stall_time`` [m]."""
+    rate_hz: float = 500.0
+    """Controller and estimator rate [Hz] (lab §10.1)."""
+    estimator: EstimatorGains = field(default_factory=EstimatorGains)
+    feedforward_lead: float = 0.03
+    """The plan's feed-forward u*(t + lead) is read this far ahead [s] to make up for the
+    rotors' lag, which the planner's and the LQR's model lack (the world's motor time
+    constant, 30 ms); the reference state ξ*(t) and K(t) are read at t."""
+    rotors: RotorLimits = field(default_factory=RotorLimits)
+    """Thrust range of each rotor, for the mixer's saturation priorities."""
+
+
+@dataclass
+class _Slot:
+    bundle: Bundle
+    start_time: float
+    slot: int
+
+
+def hover_gain(
+    model: HookedQuadrotor, load_mass: float, yaw: float = 0.0, weights: LqrWeights | None = None
+) -> np.ndarray:
+    """Constant LQR gain K (4, 16) of the drone-form model linearized at hover with ``yaw``.
+
+    The continuous ARE with 𝒲_Q and 𝒲_R (the paper's weights by default).
+    """
+    weights = weights or LqrWeights()
+    xi = np.zeros(16)
+    xi[8] = yaw
+    u = np.array([model.params.hover_thrust(load_mass), 0.0, 0.0, 0.0])
+    a, b = Linearization(model).jacobians(xi, u, load_mass)
+    p = solve_continuous_are(a, b, weights.Q, weights.R)
+    return np.linalg.solve(weights.R, b.T @ p)
+
+
+def _largest_scale(base: np.ndarray, direction: np.ndarray, high: float) -> float:
+    """Largest s in [0, 1] with 0 ≤ base + s·direction ≤ high on every rotor (base inside)."""
+    scale = 1.0
+    for f0, d in zip(base, direction, strict=True):
+        if d > 0 and f0 + d > high:
+            scale = min(scale, (high - f0) / d)
+        elif d < 0 and f0 + d < 0:
+            scale = min(scale, -f0 / d)
+    return max(scale, 0.0)
+
+
+def prioritize(u: np.ndarray, allocation: np.ndarray, thrust_max: float) -> np.ndarray:
+    """The u = [F, τ] the rotors can produce, giving up yaw torque first, then roll and pitch.
+
+    The rotor thrusts f = A⁻¹u must lie in [0, ``thrust_max``]; a naive per-rotor clip of
+    an unreachable yaw torque would change the total thrust (with this frame's yaw
+    coefficient a 0.3 N m yaw demand asks for ±12 N of differential thrust). So: the
+    total thrust is clipped to [0, 4 f_max]; τ_z is scaled down until the rotors fit; if
+    F and τ_z = 0 alone do not fit, τ_x, τ_y are scaled likewise. Returns A f.
+    """
+    inverse = np.linalg.inv(allocation)
+    u = np.asarray(u, dtype=float).copy()
+    u[0] = min(max(u[0], 0.0), 4 * thrust_max)
+    thrust_only = inverse @ np.array([u[0], 0.0, 0.0, 0.0])
+    tilt = inverse @ np.array([0.0, u[1], u[2], 0.0])
+    s_tilt = _largest_scale(thrust_only, tilt, thrust_max)
+    base = thrust_only + s_tilt * tilt
+    yaw = inverse @ np.array([0.0, 0.0, 0.0, u[3]])
+    s_yaw = _largest_scale(base, yaw, thrust_max) if s_tilt == 1.0 else 0.0
+    f = np.clip(base + s_yaw * yaw, 0.0, thrust_max)
+    return allocation @ f
+
+
+class DroneFirmware:
+    """The fake firmware (module docstring).
+
+    Parameters
+    ----------
+    model
+        The nominal model the firmware believes in (masses, rod length, limits).
+    config
+        Failsafes, landing and estimator settings.
+    link_time
+        Drone-clock time of the last radio packet (``lambda: fake.last_packet``), or None
+        when no radio is watched (the radio-less tests).
+    """
+
+    def __init__(
+        self,
+        model: HookedQuadrotor | None = None,
+        config: FirmwareConfig | None = None,
+        link_time: Callable[[], float] | None = None,
+    ) -> None:
+        self.model = model or HookedQuadrotor()
+        self.config = config or FirmwareConfig()
+        self.link_time = link_time
+        self.estimator = StateEstimator(self.config.estimator)
+        self.limits = self.model.params.limits
+        self._allocation = allocation_matrix(self.model.params.quadrotor)
+        self.mode = Mode.OFF
+        self.failsafe: str | None = None
+        """Why the failsafe fired ("pose", "link", "geofence"), or None."""
+        self.refused: list[tuple[int, str]] = []
+        """(slot, reason) of every plan refused."""
+        self.params: dict[str, float] = {}
+        self.load_mass = self.model.params.hook.hook_mass
+        """The modelled lumped load mass m_L [kg] now."""
+        self.input = np.zeros(4)
+        """The last commanded u = [F, τ] [N, N m] (zeros with the motors off)."""
+        self.last_pose = -np.inf
+        """Drone clock of the last drone pose [s]."""
+        self._slots: dict[int, _Slot] = {}
+        self._pending: _Slot | None = None
+        self._active: _Slot | None = None
+        self._controller: OnboardController | None = None
+        self._setpoint = np.zeros(3)
+        self._yaw = 0.0
+        self._climb: tuple[float, float, float, float] | None = None
+        self._hover_until = np.inf
+        self._gains: dict[tuple[float, float], np.ndarray] = {}
+        self._bottom: deque[tuple[float, float]] = deque()
+
+    # -- Firmware protocol ----------------------------------------------------------------
+
+    def on_pose(self, body, position, quaternion, time) -> None:
+        """External pose of ``"drone"`` or ``"rod"`` (quaternion x, y, z, w).
+
+        The arrival is stamped on the firmware's own clock (the 500 Hz task's): ``time``,
+        but never later than one period after the last tick (the radio end's clock may run
+        ahead of a world that steps in bursts).
+        """
+        last = self.estimator.time
+        stamp = time if last is None else min(time, last + 1.0 / self.config.rate_hz)
+        if body == "drone":
+            self.estimator.drone_pose(position, quaternion, stamp)
+            if self.estimator.initialized:
+                self.last_pose = stamp
+        elif body == "rod" and quaternion is not None:
+            self.estimator.rod_pose(quaternion, stamp)
+
+    def on_command(self, command, time) -> None:
+        """Take-off, land, stop, emergency stop; arm and disarm are accepted silently."""
+        if command.kind == "takeoff":
+            self.takeoff(command.height, command.duration, time, command.yaw)
+        elif command.kind == "land":
+            if self.mode in (Mode.HOVER, Mode.PLAN):
+                self._land()
+        elif command.kind in ("stop", "emergency_stop"):
+            self._motors_off(Mode.LANDED if self.mode is not Mode.OFF else Mode.OFF)
+
+    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> None:
+        """A verified bundle for ``slot``: fly it from ``start_time`` [s, drone clock]."""
+        reason = self._check_plan(bundle, start_time)
+        if reason is not None:
+            self.refused.append((slot, reason))
+            logger.warning("plan of slot %d refused: %s", slot, reason)
+            return
+        entry = _Slot(bundle, float(start_time), slot)
+        self._slots[slot] = entry
+        self._pending = entry
+
+    def on_param(self, name: str, value: float) -> None:
+        self.params[name] = value
+
+    def log_values(self, time) -> Mapping[str, float]:
+        xi = self.estimator.state()
+        names = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
+        out = {f"stateEstimate.{n}": float(v) for n, v in zip(names, xi[:9], strict=True)}
+        out |= {"hook.alpha": float(xi[12]), "hook.beta": float(xi[13]), "pm.vbat": 3.9}
+        slot = self._active or self._pending
+        out |= {"mission.state": int(self.mode), "mission.slot": slot.slot if slot else 0}
+        return out | {"mission.plan_id": slot.bundle.plan_id if slot else 0}
+
+    # -- the station's start path without a radio ----------------------------------------
+
+    def start_blob(self, slot: int, blob: bytes | None, crc: int, start_time: float) -> StartStatus:
+        """Start the bundle bytes ``blob`` of ``slot`` (None: the upload did not verify).
+
+        The checks of the radio end: a verified blob, the CRC-32 the station names, a
+        bundle that decodes; then :meth:`on_start`'s own checks.
+        """
+        if blob is None:
+            status = StartStatus.NOT_VERIFIED
+        elif zlib.crc32(blob) != crc:
+            status = StartStatus.CRC_DIFFERS
+        else:
+            try:
+                bundle = decode_bundle(blob)
+            except ProtocolError:
+                status = StartStatus.INVALID_BUNDLE
+            else:
+                self.on_start(slot, bundle, start_time)
+                return StartStatus.ACCEPTED
+        self.refused.append((slot, status.name))
+        return status
+
+    # -- inputs from the world -------------------------------------------------------------
+
+    def imu(self, gyro, accelerometer) -> None:
+        """Gyro [rad/s] and accelerometer [m/s²], body frame, (3,) each, sampled now."""
+        self.estimator.imu(gyro, accelerometer)
+
+    @property
+    def motors_on(self) -> bool:
+        return self.mode in (Mode.HOVER, Mode.PLAN, Mode.LAND)
+
+    def takeoff(self, height: float, duration: float, time: float, yaw: float | None = None):
+        """Hover at the present (x, y), climbing to ``height`` [m] over ``duration`` [s]."""
+        if not self.estimator.initialized or self.mode not in (Mode.OFF, Mode.LANDED, Mode.HOVER):
+            logger.warning("take-off refused in mode %s", self.mode.name)
+            return
+        self.failsafe = None
+        xi = self.estimator.state()
+        self._setpoint = xi[0:3].copy()
+        self._yaw = float(xi[8]) if yaw is None else float(yaw)
+        self._climb = (time, float(xi[2]), float(height), max(float(duration), 1e-3))
+        self._hover_until = np.inf
+        self.mode = Mode.HOVER
+
+    # -- the 500 Hz task --------------------------------------------------------------------
+
+    def tick(self, time: float) -> np.ndarray:
+        """Estimate, supervise and control at drone time ``time``; returns u (4,) [N, N m]."""
+        self.estimator.predict(time)
+        xi = self.estimator.state()
+        if self.motors_on:
+            self._supervise(time, xi)
+        if self.mode is Mode.HOVER or self.mode is Mode.PLAN:
+            self._switch_plans(time)
+        if self.mode is Mode.PLAN:
+            u = self._fly_plan(time, xi)
+        elif self.mode is Mode.HOVER:
+            u = self._hover(time, xi)
+        elif self.mode is Mode.LAND:
+            u = self._descend(time, xi)
+        else:
+            u = np.zeros(4)
+        if self.motors_on:
+            u = prioritize(u, self._allocation, self.config.rotors.thrust_max)
+        self.input = u
+        return u
+
+    def _supervise(self, time: float, xi: np.ndarray) -> None:
+        c = self.config
+        if self.failsafe is None:
+            link_age = 0.0 if self.link_time is None else time - self.link_time()
+            reason = None
+            if time - self.last_pose > c.pose_timeout:
+                reason = "pose"
+            elif link_age > c.link_timeout:
+                reason = "link"
+            elif self._outside_fence(xi[0:3]):
+                reason = "geofence"
+            if reason is not None:
+                logger.warning("failsafe (%s) at %.3f s in mode %s", reason, time, self.mode.name)
+                self.failsafe = reason
+                self._pending = self._active = None
+                if reason == "geofence":
+                    self._land()
+                elif self.mode is not Mode.LAND:
+                    self._hold(xi, time + c.failsafe_hover)
+        if self.mode is Mode.HOVER and time >= self._hover_until:
+            self._land()
+
+    def _outside_fence(self, position: np.ndarray) -> bool:
+        c = self.config
+        low = np.array(c.geofence_min[:2]) - c.geofence_margin
+        high = np.array(c.geofence_max) + c.geofence_margin
+        return bool(np.any(position[:2] < low) or np.any(position > high))
+
+    def _check_plan(self, bundle: Bundle, start_time: float) -> str | None:
+        now = self.estimator.time
+        if now is not None and start_time + bundle.duration <= now:
+            return f"ends before now ({start_time + bundle.duration:.3f} ≤ {now:.3f} s)"
+        for t in np.linspace(0.0, bundle.duration, max(2, int(bundle.duration / 0.05) + 1)):
+            xi, _ = reference_at(bundle, float(t))
+            if not np.all(np.isfinite(xi)):
+                return f"reference not finite at {t:.2f} s"
+            if self._outside_fence(xi[0:3]):
+                return f"reference leaves the geofence at {t:.2f} s"
+        return None
+
+    def _switch_plans(self, time: float) -> None:
+        pending = self._pending
+        if pending is not None and time >= pending.start_time:
+            self._pending, self._active = None, pending
+            self._controller = OnboardController(
+                self._source(pending.bundle), self.limits, self.config.rate_hz
+            )
+            self.mode = Mode.PLAN
+            logger.info("plan %d of slot %d started", pending.bundle.plan_id, pending.slot)
+
+    def _source(self, bundle: Bundle) -> TrackingSource:
+        """The bundle's reference and gains, the feed-forward read ``feedforward_lead`` ahead."""
+        lead = self.config.feedforward_lead
+
+        def reference(t: float) -> tuple[np.ndarray, np.ndarray]:
+            xi, u = reference_at(bundle, t)
+            return xi, (u if lead == 0 else reference_at(bundle, t + lead)[1])
+
+        return TrackingSource(reference, TrackingSource.from_bundle(bundle).gains)
+
+    def _fly_plan(self, time: float, xi: np.ndarray) -> np.ndarray:
+        active = self._active
+        plan_time = time - active.start_time
+        bundle = active.bundle
+        self.load_mass = load_mass_at(bundle, min(plan_time, bundle.duration))
+        if plan_time >= bundle.duration:
+            end, _ = reference_at(bundle, bundle.duration)
+            self._active = None
+            self._hold(end, np.inf)
+            return self._hover(time, xi)
+        return self._controller.command(plan_time, xi)
+
+    def _hold(self, xi: np.ndarray, until: float) -> None:
+        self._setpoint, self._yaw = xi[0:3].copy(), float(xi[8])
+        self._climb, self._hover_until, self.mode = None, until, Mode.HOVER
+
+    def _gain(self) -> np.ndarray:
+        key = (round(self.load_mass, 6), round(float(np.mod(self._yaw, 2 * np.pi)), 2))
+        if key not in self._gains:
+            self._gains[key] = hover_gain(self.model, key[0], key[1])
+        return self._gains[key]
+
+    def _hover_reference(self) -> tuple[np.ndarray, np.ndarray]:
+        xi_ref = np.zeros(16)
+        xi_ref[0:3], xi_ref[8] = self._setpoint, self._yaw
+        return xi_ref, np.array([self.model.params.hover_thrust(self.load_mass), 0.0, 0.0, 0.0])
+
+    def _hover(self, time: float, xi: np.ndarray) -> np.ndarray:
+        if self._climb is not None:
+            start, z0, z1, duration = self._climb
+            s = min(max((time - start) / duration, 0.0), 1.0)
+            self._setpoint[2] = z0 + s * (z1 - z0)
+        xi_ref, u_ref = self._hover_reference()
+        return control_law(xi, xi_ref, u_ref, self._gain(), self.limits)
+
+    def _land(self) -> None:
+        xi = self.estimator.state()
+        self._setpoint, self._yaw = xi[0:3].copy(), float(xi[8])
+        self._pending = self._active = None
+        self._climb = None
+        self._bottom.clear()
+        self.mode = Mode.LAND
+
+    @property
+    def touchdown_height(self) -> float:
+        """Drone height [m] at which the hook end is ``touchdown_clearance`` above ground."""
+        c = self.config
+        return c.ground_z + self.model.params.hook.length + c.touchdown_clearance
+
+    def _descend(self, time: float, xi: np.ndarray) -> np.ndarray:
+        c = self.config
+        step = c.landing_speed / c.rate_hz
+        floor = self.touchdown_height - c.touchdown_clearance  # the rod end on the ground
+        self._setpoint[2] = max(self._setpoint[2] - step, floor)
+        if self._setpoint[2] <= self.touchdown_height:
+            self._bottom.append((time, float(xi[2])))
+            while self._bottom[0][0] < time - c.stall_time:
+                self._bottom.popleft()
+            heights = [z for _, z in self._bottom]
+            stalled = (
+                time - self._bottom[0][0] >= c.stall_time - 1e-9
+                and max(heights) - min(heights) < c.stall_motion
+            )
+            if stalled or xi[2] <= self.touchdown_height + c.touchdown_tolerance:
+                logger.info("touchdown at %.3f s, z %.3f m", time, xi[2])
+                self._motors_off(Mode.LANDED)
+                return np.zeros(4)
+        gain = self._gain().copy()
+        gain[:, HOOK_STATES] = 0.0
+        xi_ref, u_ref = self._hover_reference()
+        xi_ref[HOOK_STATES] = xi[HOOK_STATES]
+        return control_law(xi, xi_ref, u_ref, gain, self.limits)
+
+    def _motors_off(self, mode: Mode) -> None:
+        self.mode = mode
+        self._pending = self._active = None
+        self.input = np.zeros(4)

@@ -1,0 +1,329 @@
+"""The mission state machine as pure transitions, driven by fake events."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from groundstation.errors import ConfigError
+from groundstation.mission.safety import SafetyAction, SafetyVerdict
+from groundstation.mission.state_machine import (
+    Connected,
+    EmergencyStop,
+    Failure,
+    Finish,
+    GraspDetected,
+    Interrupted,
+    Land,
+    Landed,
+    MissionMachine,
+    MissionTiming,
+    Phase,
+    PlanReady,
+    PreflightChecked,
+    RequestPlan,
+    RunPreflight,
+    Safety,
+    Start,
+    StartAcknowledged,
+    TakeOff,
+    Tick,
+    Uploaded,
+    WorldChanged,
+    describe,
+)
+
+START = np.array([1.0, 1.0, 1.1])
+TIMING = MissionTiming(first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2)
+DURATION, GRASP = 16.5, 9.0
+
+
+def one(actions, kind):
+    found = [a for a in actions if isinstance(a, kind)]
+    assert len(found) == 1, actions
+    return found[0]
+
+
+def to_tracking(machine: MissionMachine) -> float:
+    """Drive a machine from connect to tracking its first plan; return the time."""
+    now = 0.0
+    assert isinstance(one(machine.handle(Connected(), now), RunPreflight), RunPreflight)
+    one(machine.handle(PreflightChecked(()), now), TakeOff)
+    assert machine.phase is Phase.TAKEOFF
+    now = 2.0
+    assert machine.handle(Tick(START + 0.5), now) == []  # not there yet
+    assert machine.handle(Tick(START + 0.01), now) == []  # there, settling
+    request = one(machine.handle(Tick(START), now + 0.3), RequestPlan)
+    now += 0.3
+    assert machine.phase is Phase.PLAN
+    assert request.previous_plan_id is None and not request.from_flight
+    assert request.start_time == pytest.approx(now + TIMING.first_plan_lead_s)
+    upload = one(
+        machine.handle(PlanReady(request.plan_id, True, "ok", DURATION, GRASP), now + 3), Upload
+    )
+    assert upload.slot == 0 and machine.phase is Phase.UPLOAD
+    start = one(machine.handle(Uploaded(request.plan_id, 0, True), now + 3.5), Start)
+    assert start.at_time == request.start_time
+    assert machine.handle(StartAcknowledged(request.plan_id, 0, True), now + 3.6) == []
+    assert machine.phase is Phase.WAIT_START
+    machine.handle(Tick(START), request.start_time)
+    assert machine.phase is Phase.TRACK
+    return request.start_time
+
+
+from groundstation.mission.state_machine import Upload  # noqa: E402
+
+
+def test_the_whole_mission_grasps_carries_and_lands():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    machine.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
+    assert machine.phase is Phase.CARRY
+    assert machine.handle(Tick(START), started + 10.0) == []
+    land = one(machine.handle(Tick(START), started + DURATION), Land)
+    assert "delivered" in land.reason and machine.phase is Phase.LAND
+    finish = one(machine.handle(Landed(), started + DURATION + 2), Finish)
+    assert "delivered" in finish.outcome and machine.done
+    phases = [t.to_phase for t in machine.transitions if t.to_phase != t.from_phase]
+    assert phases == [
+        Phase.PREFLIGHT, Phase.TAKEOFF, Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START,
+        Phase.TRACK, Phase.CARRY, Phase.LAND, Phase.DONE,
+    ]  # fmt: skip
+    assert all(t.reason for t in machine.transitions)
+    assert len(describe(machine.transitions)) == len(machine.transitions)
+
+
+def test_a_failed_preflight_refuses_before_take_off():
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    finish = one(machine.handle(PreflightChecked(("target outside the arena",)), 0.1), Finish)
+    assert "refused before take-off" in finish.outcome and "target" in finish.outcome
+    assert machine.done and machine.handle(Tick(START), 1.0) == []
+
+
+def test_take_off_that_never_settles_lands():
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    assert machine.handle(Tick(START + 1.0), 10.0) == []
+    land = one(machine.handle(Tick(START + 1.0), 16.0), Land)
+    assert "start pose" in land.reason
+
+
+def test_a_failed_first_plan_lands():
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    machine.handle(Tick(START), 1.0)
+    request = one(machine.handle(Tick(START), 1.5), RequestPlan)
+    land = one(machine.handle(PlanReady(request.plan_id, False, "infeasible"), 3.0), Land)
+    assert "infeasible" in land.reason
+
+
+def test_a_late_first_plan_is_replanned_from_the_hover():
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    machine.handle(Tick(START), 1.0)
+    request = one(machine.handle(Tick(START), 1.5), RequestPlan)
+    late = request.start_time + 1.0
+    ready = PlanReady(request.plan_id, True, "ok", DURATION, GRASP)
+    retry = one(machine.handle(ready, late), RequestPlan)
+    assert retry.previous_plan_id is None and not retry.from_flight
+    took = late - 1.5
+    assert retry.start_time == pytest.approx(late + 1.5 * took)
+    for _ in range(2):
+        late = retry.start_time + 1.0
+        ready = PlanReady(retry.plan_id, True, "ok", DURATION, GRASP)
+        actions = machine.handle(ready, late)
+        if actions and isinstance(actions[0], RequestPlan):
+            retry = actions[0]
+    land = one(actions, Land)
+    assert "no plan to fly" in land.reason and machine.phase is Phase.LAND
+
+
+def test_world_change_replans_into_the_spare_slot_and_switches_at_the_stated_time():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    now = started + 2.02
+    replan = one(machine.handle(WorldChanged("terrain part 2 revealed"), now), RequestPlan)
+    assert replan.previous_plan_id == 1 and replan.from_flight
+    assert replan.start_time >= now + TIMING.replan_lead_s
+    steps = (replan.start_time - started) / TIMING.step_s
+    assert steps == pytest.approx(round(steps))  # on the flown plan's grid
+    # news while replanning: remembered, asked for after this replan settles
+    assert machine.handle(WorldChanged("terrain part 3 revealed"), now + 0.1) == []
+    upload = one(
+        machine.handle(PlanReady(2, True, "ok", DURATION - 3, GRASP - 3), now + 0.4), Upload
+    )
+    assert upload.slot == 1
+    one(machine.handle(Uploaded(2, 1, True), now + 0.6), Start)
+    machine.handle(StartAcknowledged(2, 1, True), now + 0.65)
+    assert machine.active.plan_id == 1 and machine.next.plan_id == 2
+    machine.handle(Tick(START), replan.start_time - 0.01)
+    assert machine.active.plan_id == 1
+    again = one(machine.handle(Tick(START), replan.start_time), RequestPlan)
+    assert machine.active.plan_id == 2 and machine.counters.replans_flown == 1
+    assert again.previous_plan_id == 2 and "part 3" in again.reason
+    assert any("switched from plan 1 to plan 2" in t.reason for t in machine.transitions)
+
+
+def test_a_failed_or_late_replan_keeps_the_current_plan():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    replan = one(machine.handle(WorldChanged("payload drifted 0.2 m"), started + 1), RequestPlan)
+    assert machine.handle(PlanReady(replan.plan_id, False, "not converged"), started + 1.5) == []
+    assert machine.active.plan_id == 1 and machine.phase is Phase.TRACK
+    replan = one(machine.handle(WorldChanged("payload drifted 0.2 m"), started + 2), RequestPlan)
+    machine.handle(PlanReady(replan.plan_id, True, "ok", DURATION, GRASP), started + 2.5)
+    assert machine.handle(Uploaded(replan.plan_id, 1, True), replan.start_time) == []
+    assert machine.active.plan_id == 1 and machine.next is None
+    assert machine.counters.replans_failed == 1 and machine.counters.replans_late == 1
+    notes = [t for t in machine.transitions if t.level == "warning"]
+    assert len(notes) == 2 and all("keeping plan 1" in t.reason for t in notes)
+
+
+def test_no_replan_close_to_the_grasp():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    assert machine.handle(WorldChanged("terrain part 5"), started + GRASP - 1.5) == []
+    assert machine.counters.replans_skipped == 1
+
+
+def test_a_plan_ending_without_a_grasp_lands_with_a_warning():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    land = one(machine.handle(Tick(START), started + DURATION), Land)
+    assert "without a grasp" in land.reason
+    assert machine.transitions[-1].level == "warning"
+    finish = one(machine.handle(Tick(START), started + DURATION + 9), Finish)
+    assert "not confirmed" in finish.outcome
+
+
+def test_hold_then_recovery_resumes_tracking():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    hold = SafetyVerdict(SafetyAction.HOLD, "mocap dropout")
+    assert machine.handle(Safety(hold), started + 1) == []
+    assert machine.phase is Phase.HOLD
+    assert machine.handle(WorldChanged("terrain"), started + 1.1) == []  # no replan while held
+    machine.handle(Safety(SafetyVerdict(SafetyAction.NOMINAL, "all checks pass")), started + 1.2)
+    assert machine.phase is Phase.TRACK
+
+
+def test_a_long_hold_lands():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    machine.handle(Safety(SafetyVerdict(SafetyAction.HOLD, "mocap dropout")), started + 1)
+    land = one(machine.handle(Tick(None), started + 1 + TIMING.max_hold_s + 0.1), Land)
+    assert "held" in land.reason
+
+
+def test_a_hold_while_planning_plans_again_on_recovery():
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    machine.handle(Tick(START), 1.0)
+    request = one(machine.handle(Tick(START), 1.5), RequestPlan)
+    machine.handle(Safety(SafetyVerdict(SafetyAction.HOLD, "mocap dropout")), 2.0)
+    assert machine.handle(PlanReady(request.plan_id, True, "ok", DURATION, GRASP), 2.1) == []
+    again = one(machine.handle(Safety(SafetyVerdict(SafetyAction.NOMINAL, "ok")), 2.2), RequestPlan)
+    assert machine.phase is Phase.PLAN and again.plan_id == request.plan_id + 1
+
+
+@pytest.mark.parametrize(
+    "event, words",
+    [
+        (Safety(SafetyVerdict(SafetyAction.LAND, "mocap lost")), "mocap lost"),
+        (Failure("worker died"), "worker died"),
+        (Interrupted("Ctrl-C"), "Ctrl-C"),
+    ],
+)
+def test_safety_failures_and_interrupts_land_from_tracking(event, words):
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    land = one(machine.handle(event, started + 1), Land)
+    assert words in land.reason and machine.phase is Phase.LAND
+    assert machine.handle(WorldChanged("terrain"), started + 2) == []
+    one(machine.handle(Landed(), started + 4), Finish)
+
+
+def test_emergency_stop_ends_the_mission_at_once():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    verdict = SafetyVerdict(SafetyAction.EMERGENCY_STOP, "geofence")
+    actions = machine.handle(Safety(verdict), started + 1)
+    assert isinstance(actions[0], EmergencyStop) and isinstance(actions[1], Finish)
+    assert machine.done
+
+
+def test_timing_is_validated():
+    with pytest.raises(ConfigError, match="replan_lead_s"):
+        MissionTiming(replan_lead_s=0)
+    with pytest.raises(ConfigError, match="refresh_lead_s"):
+        MissionTiming(replan_lead_s=2.0, refresh_lead_s=1.0)
+    with pytest.raises(ConfigError, match="start_margin_s"):
+        MissionTiming(replan_lead_s=0.2, start_margin_s=0.3)
+
+
+EVENTS = st.one_of(
+    st.just(Connected()),
+    st.builds(PreflightChecked, st.sampled_from([(), ("bad",)])),
+    st.builds(Tick, st.sampled_from([None, START, START + 1])),
+    st.builds(PlanReady, st.integers(1, 4), st.booleans(), st.just("r"), st.just(DURATION),
+              st.just(GRASP)),
+    st.builds(Uploaded, st.integers(1, 4), st.integers(0, 1), st.booleans()),
+    st.builds(StartAcknowledged, st.integers(1, 4), st.integers(0, 1), st.booleans()),
+    st.builds(WorldChanged, st.just("news")),
+    st.builds(GraspDetected, st.floats(0, 100)),
+    st.just(Landed()),
+    st.builds(Safety, st.builds(SafetyVerdict, st.sampled_from(list(SafetyAction)), st.just("s"))),
+    st.just(Interrupted()),
+)  # fmt: skip
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(EVENTS, st.floats(0, 5)), max_size=40))
+def test_any_event_sequence_keeps_the_machine_consistent(steps):
+    machine = MissionMachine(TIMING, START)
+    now = 0.0
+    for event, dt in steps:
+        now += dt
+        actions = machine.handle(event, now)
+        assert all(not isinstance(a, Start) or a.slot in (0, 1) for a in actions)
+        if any(isinstance(a, Finish) for a in actions):
+            assert machine.done and machine.outcome
+    for earlier, later in zip(machine.transitions, machine.transitions[1:], strict=False):
+        assert earlier.time <= later.time and later.from_phase == earlier.to_phase
+
+
+def test_a_slow_replan_stretches_the_next_replans_lead():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    now = started + 0.5
+    replan = one(machine.handle(WorldChanged("terrain part 1"), now), RequestPlan)
+    machine.handle(PlanReady(replan.plan_id, True, "ok", DURATION, GRASP), now + 0.5)
+    one(machine.handle(Uploaded(replan.plan_id, 1, True), now + 0.6), Start)
+    took = 1.4  # request to verified start, close to the configured 1.5 s lead
+    machine.handle(StartAcknowledged(replan.plan_id, 1, True), now + took)
+    machine.handle(Tick(START), replan.start_time)
+    now = replan.start_time + 0.01
+    again = one(machine.handle(WorldChanged("terrain part 2"), now), RequestPlan)
+    assert again.start_time - now >= 1.25 * took > TIMING.replan_lead_s
+
+
+def test_a_first_plan_verified_early_is_refreshed_shortly_before_its_start():
+    timing = MissionTiming(first_plan_lead_s=20.0, replan_lead_s=1.5, refresh_lead_s=4.0)
+    machine = MissionMachine(timing, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    machine.handle(Tick(START), 1.0)
+    request = one(machine.handle(Tick(START), 1.6), RequestPlan)
+    machine.handle(PlanReady(request.plan_id, True, "ok", DURATION, GRASP), 1.7)
+    machine.handle(Uploaded(request.plan_id, 0, True), 1.8)
+    machine.handle(StartAcknowledged(request.plan_id, 0, True), 1.9)
+    assert machine.handle(Tick(START), 2.0) == []  # 19.6 s before the start: too early
+    refresh = one(machine.handle(Tick(START), request.start_time - 3.9), RequestPlan)
+    assert refresh.previous_plan_id == request.plan_id and refresh.from_flight
+    assert refresh.start_time == pytest.approx(request.start_time)
+    assert "refresh" in refresh.reason

@@ -1,0 +1,181 @@
+"""The closed loop in the MuJoCo world: a real plan flown by the fake firmware, grasp by contact.
+
+No radio here: the firmware object is driven directly by the world runner, on the same code
+path as behind the fake Crazyflie (IMU from the world with noise, drone and rod poses
+delayed 8 ms with mocap noise, 500 Hz law, 2 ms physics step, motor lag, mixer saturation).
+The station's part (forecast, plan, reference, LQR, bundle) is done on the world while the
+world waits for the planner. The grasp is physical: the hook's contact with the loop lifts
+the payload; the detector decides from the state alone.
+
+The figure reported is the hook position error at the planned grasp time: the rod end
+(the model's hook point r + L q) minus the planned one; the hook radius is 2.3 cm.
+"""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from test_sim_cases import plan_from_state
+
+from groundstation.mission_file import load_mission, shipped_missions
+from groundstation.model.dynamics import HookedQuadrotor
+from groundstation.model.params import AerialManipulator
+from groundstation.twin.world import LOAD
+from sim_bridge.fake_crazyflie import DroneCommand
+from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode
+from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
+
+HOOK_RADIUS = 0.023
+TRACKING_FROM = 2.5
+"""Plan time [s] after which the opening yaw turn (beyond the rotors' yaw authority) is over."""
+SETTLE = 2.5
+"""Hover before planning [s]: the UGV comes up to speed, the drone settles after take-off."""
+
+
+def fly_mission(name: str, inertia_scale: float = 1.0, seed: int = 0) -> dict:
+    mission = load_mission(shipped_missions()[name])
+    nominal = AerialManipulator()
+    quad = nominal.quadrotor
+    jx, jy, jz = (quad.inertia_x * inertia_scale, quad.inertia_y * inertia_scale, quad.inertia_z)
+    if jx + jy < jz:  # no rigid body has that inertia (MuJoCo refuses it): scale J_z too
+        jz *= inertia_scale
+    truth = replace(nominal, quadrotor=replace(quad, inertia_x=jx, inertia_y=jy, inertia_z=jz))
+    scenario = scenario_with_drone(mission, timestep=0.002, truth=truth)
+    for part in range(scenario.terrain.n_parts):  # terrain known in advance here
+        scenario.world.reveal(part)
+    arena = mission.arena
+    firmware = DroneFirmware(
+        HookedQuadrotor(nominal),
+        FirmwareConfig(geofence_min=arena.min_m, geofence_max=(*arena.max_m[:2], 2.6)),
+    )
+    runner = WorldRunner(scenario, firmware, mocap=MocapFeed(), seed=seed)
+    runner.advance(0.2)
+    height = mission.drone_start.position_m[2]
+    firmware.on_command(DroneCommand("takeoff", height, 0.5), runner.time)
+    runner.advance(SETTLE)
+    assert firmware.mode is Mode.HOVER
+    flight = plan_from_state(scenario, firmware.model, firmware.estimator.state())
+    reference = flight.reference
+    start = runner.time
+    firmware.on_start(0, flight.bundle, start)
+    assert not firmware.refused
+    taus, errors, lifted, contact, rings, cups = [], [], [], None, [], []
+    model, data = scenario.world.model, scenario.world.data
+    hook_geoms = {g for g in range(model.ngeom) if model.geom(g).name.startswith("drone/hook")}
+    load_geoms = {g for g in range(model.ngeom) if model.geom(g).name.startswith(LOAD)}
+    load0 = scenario.world.body_pose(LOAD + "body")[0]
+    while runner.time < start + reference.duration:
+        runner.step()
+        tau = runner.time - start
+        taus.append(tau)
+        errors.append(runner.hook_end() - reference.hook_position(min(tau, reference.duration)))
+        lifted.append(runner.grasp.lifted and runner.grasp.with_hook)
+        rings.append(data.site(LOAD + "ring_centre").xpos.copy())
+        cups.append(runner.hook_cup())
+        if contact is None:
+            pairs = {(int(c.geom1), int(c.geom2)) for c in data.contact[: data.ncon]}
+            if any({a, b} & hook_geoms and {a, b} & load_geoms for a, b in pairs):
+                contact = tau
+    taus, errors = np.array(taus), np.array(errors)
+    t_g = reference.grasp_time
+    at_grasp = np.array([np.interp(t_g, taus, errors[:, j]) for j in range(3)])
+    k_g = int(np.argmin(np.abs(taus - t_g)))
+    forecast_error = rings[k_g] - reference.hook_position(t_g)
+    cup_to_ring = cups[k_g] - rings[k_g]
+    target = np.array(mission.target.position_m)
+    load1 = scenario.world.body_pose(LOAD + "body")[0]
+    result = {
+        "grasp_error": float(np.linalg.norm(at_grasp)),
+        "grasp_error_xyz": at_grasp,
+        "planned_grasp": t_g,
+        "detected": runner.grasp.grasped,
+        "detected_time": None if runner.grasp.time is None else runner.grasp.time - start,
+        "carried_s": float(np.sum(lifted) * runner.period),
+        "target_distance_before": float(np.linalg.norm(load0[:2] - target[:2])),
+        "target_distance_after": float(np.linalg.norm(load1[:2] - target[:2])),
+        "worst_before_grasp": float(np.linalg.norm(errors[taus < t_g], axis=1).max()),
+        "first_contact": contact,
+        "forecast_error": forecast_error,
+        "cup_to_ring": cup_to_ring,
+        "worst_before_contact": float(
+            np.linalg.norm(errors[(taus > TRACKING_FROM) & (taus < (contact or t_g))], axis=1).max()
+        ),
+        "worst_last_second": float(
+            np.linalg.norm(
+                errors[(taus > (contact or t_g) - 1.0) & (taus < (contact or t_g))], axis=1
+            ).max()
+        ),
+        "plan_message": flight.plan.message,
+    }
+    print(
+        f"\n{name} (inertia × {inertia_scale}): hook error at the planned grasp "
+        f"{result['grasp_error'] * 1e3:.1f} mm {np.round(at_grasp * 1e3, 1)} at {t_g:.2f} s; "
+        f"worst before it {result['worst_before_grasp'] * 1e3:.0f} mm; first hook-payload "
+        f"contact at {contact} s, worst error from {TRACKING_FROM} s to then "
+        f"{result['worst_before_contact'] * 1e3:.1f} mm, in its last second "
+        f"{result['worst_last_second'] * 1e3:.1f} mm; detector: grasped "
+        f"{result['detected']} at {result['detected_time']} s, payload with the hook "
+        f"{result['carried_s']:.2f} s; payload to target {result['target_distance_before']:.2f}"
+        f" → {result['target_distance_after']:.2f} m; at the planned grasp the ring centre "
+        f"minus the planned hook point {np.round(forecast_error * 1e3, 1)} mm, the hook cup "
+        f"minus the ring centre {np.round(cup_to_ring * 1e3, 1)} mm"
+    )
+    return result
+
+
+def check_tracking(result: dict) -> None:
+    """What the firmware answers for: tracking the plan until the hook touches the payload."""
+    assert result["worst_last_second"] < 0.01
+    assert result["worst_before_contact"] < 0.03
+
+
+def check(result: dict) -> None:
+    assert result["grasp_error"] < HOOK_RADIUS
+    assert result["detected"]
+    assert result["detected_time"] >= result["planned_grasp"] - 0.2
+    assert result["carried_s"] > 0.5
+    assert result["target_distance_after"] < 0.3 * result["target_distance_before"]
+
+
+@pytest.fixture(scope="module")
+def flight_3():
+    return fly_mission("flight_3")
+
+
+@pytest.mark.slow
+def test_flight_3_tracks_the_plan_until_the_hook_touches_the_payload(
+    flight_3,
+):
+    check_tracking(flight_3)
+
+
+@pytest.mark.slow
+def test_flight_3_grasps_physically_and_carries_the_payload_to_the_target(flight_3):
+    check(flight_3)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name",
+    [
+        "flight_1",
+        "flight_2",
+        pytest.param(
+            "rough_terrain",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="the forecast puts the ring 0.22 m from where it is at the planned grasp; "
+                "the hook (14 mm from its plan) never touches the payload",
+            ),
+        ),
+    ],
+)
+def test_the_other_missions_grasp(name):
+    check(fly_mission(name))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scale", [0.8, 1.2])
+def test_flight_3_with_inertia_mismatch_grasps(scale):
+    """J_x, J_y × scale; at 0.8, J_z × 0.8 as well (J_x + J_y ≥ J_z must hold)."""
+    check(fly_mission("flight_3", inertia_scale=scale))

@@ -1,0 +1,202 @@
+"""The fake firmware on its own and in the world: plan checks, slots, mixer, failsafes."""
+
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_control_cases import hover_plan
+from test_sim_cases import make_bundle
+
+from drivers.crazyflie.commands import StartStatus
+from drivers.protocol.bundle import encode_bundle
+from groundstation.control.lqr import Linearization, solve_lqr
+from groundstation.control.reference import reference_from_plan
+from groundstation.mission_file import load_mission, shipped_missions
+from groundstation.model.dynamics import HookedQuadrotor
+from groundstation.twin.bodies import RotorLimits
+from groundstation.twin.parts_quadrotor import allocation_matrix
+from sim_bridge.fake_crazyflie import DroneCommand
+from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize
+from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
+
+MODEL = HookedQuadrotor()
+HOVER_Z = 1.1 + MODEL.params.hook.length
+
+
+@pytest.fixture(scope="module")
+def hover_bundle():
+    """A 2 s hover at (0, 0, 1.5) with a (no-op) mass switch in the middle."""
+    plan = hover_plan(MODEL, 2.0)
+    masses = plan.load_masses.copy()
+    masses[len(masses) // 2 :] += 1e-6  # a switch, so the bundle has its break
+    reference = reference_from_plan(MODEL, plan.times, plan.hook_states, plan.inputs, masses)
+    return make_bundle(reference, solve_lqr(reference, Linearization(MODEL)).schedule)
+
+
+def hovering_firmware(**config) -> DroneFirmware:
+    firmware = DroneFirmware(MODEL, FirmwareConfig(**config))
+    feed(firmware, 0.0)
+    firmware.tick(0.0)
+    firmware.on_command(DroneCommand("takeoff", HOVER_Z, 0.1), 0.0)
+    return firmware
+
+
+def feed(firmware: DroneFirmware, t: float, position=(0.0, 0.0, HOVER_Z)) -> None:
+    """The IMU and poses of a drone hovering still at ``position``."""
+    firmware.imu(np.zeros(3), np.array([0.0, 0.0, 9.81]))
+    firmware.on_pose("drone", np.array(position), np.array([0.0, 0.0, 0.0, 1.0]), t)
+    firmware.on_pose("rod", np.array(position), np.array([0.0, 0.0, 0.0, 1.0]), t)
+
+
+def run(firmware: DroneFirmware, start: float, end: float) -> None:
+    for t in np.arange(start, end, 0.002):
+        feed(firmware, float(t))
+        firmware.tick(float(t))
+
+
+def test_hover_gain_stabilizes_the_model_at_hover():
+    mass = MODEL.params.hook.hook_mass
+    gain = hover_gain(MODEL, mass, yaw=0.7)
+    xi = np.zeros(16)
+    xi[8] = 0.7
+    a, b = Linearization(MODEL).jacobians(xi, [MODEL.params.hover_thrust(mass), 0, 0, 0], mass)
+    assert np.linalg.eigvals(a - b @ gain).real.max() < 0
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-2.0, 70.0),
+    st.floats(-2.0, 2.0),
+    st.floats(-2.0, 2.0),
+    st.floats(-1.0, 1.0),
+)
+def test_prioritized_inputs_are_reachable_and_keep_what_they_can(thrust, tx, ty, tz):
+    allocation = allocation_matrix(MODEL.params.quadrotor)
+    f_max = RotorLimits().thrust_max
+    u = np.array([thrust, tx, ty, tz])
+    out = prioritize(u, allocation, f_max)
+    rotors = np.linalg.solve(allocation, out)
+    assert np.all(rotors >= -1e-9) and np.all(rotors <= f_max + 1e-9)
+    wanted = np.linalg.solve(allocation, u)
+    if np.all(wanted >= 0) and np.all(wanted <= f_max):
+        np.testing.assert_allclose(out, u, atol=1e-9)
+    elif 0 <= thrust <= 4 * f_max:
+        tilt_ok = np.linalg.solve(allocation, [thrust, tx, ty, 0.0])
+        if np.all(tilt_ok >= 0) and np.all(tilt_ok <= f_max):
+            np.testing.assert_allclose(out[:3], u[:3], atol=1e-9)  # only yaw gave way
+            assert abs(out[3]) <= abs(tz) + 1e-12
+
+
+def test_a_bundle_not_verified_with_another_crc_or_corrupt_is_refused(hover_bundle):
+    firmware = hovering_firmware()
+    blob = encode_bundle(hover_bundle)
+    assert firmware.start_blob(0, None, 0, 1.0) is StartStatus.NOT_VERIFIED
+    assert firmware.start_blob(0, blob, zlib.crc32(blob) ^ 1, 1.0) is StartStatus.CRC_DIFFERS
+    corrupt = bytearray(blob)
+    corrupt[len(corrupt) // 2] ^= 0x40
+    status = firmware.start_blob(0, bytes(corrupt), zlib.crc32(bytes(corrupt)), 1.0)
+    assert status is StartStatus.INVALID_BUNDLE
+    run(firmware, 0.002, 1.5)
+    assert firmware.mode is Mode.HOVER
+    assert [reason for _, reason in firmware.refused] == [
+        "NOT_VERIFIED",
+        "CRC_DIFFERS",
+        "INVALID_BUNDLE",
+    ]
+    assert firmware.start_blob(1, blob, zlib.crc32(blob), 1.6) is StartStatus.ACCEPTED
+    run(firmware, 1.5, 1.7)
+    assert firmware.mode is Mode.PLAN
+
+
+def test_a_plan_outside_the_geofence_or_already_over_is_refused(hover_bundle):
+    firmware = hovering_firmware(geofence_max=(2.5, 2.5, 1.0), geofence_margin=0.1)
+    firmware.on_start(0, hover_bundle, 0.5)
+    assert "geofence" in firmware.refused[-1][1]
+    firmware = hovering_firmware()
+    run(firmware, 0.002, 3.0)
+    firmware.on_start(0, hover_bundle, 0.5)
+    assert "ends before now" in firmware.refused[-1][1]
+    assert firmware.mode is Mode.HOVER
+
+
+def test_two_slots_switch_at_the_stated_time(hover_bundle):
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.2)
+    run(firmware, 0.002, 0.5)
+    assert firmware.log_values(0.5)["mission.slot"] == 0
+    firmware.on_start(1, hover_bundle, 1.0)
+    run(firmware, 0.5, 0.998)
+    assert firmware.mode is Mode.PLAN and firmware.log_values(1.0)["mission.slot"] == 0
+    run(firmware, 0.998, 1.01)
+    values = firmware.log_values(1.01)
+    assert values["mission.slot"] == 1 and values["mission.state"] == int(Mode.PLAN)
+
+
+def test_link_silence_makes_the_drone_hover_then_land():
+    last_packet = [0.0]
+    firmware = DroneFirmware(MODEL, link_time=lambda: last_packet[0])
+    feed(firmware, 0.0)
+    firmware.tick(0.0)
+    firmware.on_command(DroneCommand("takeoff", HOVER_Z, 0.1), 0.0)
+    modes = []
+    for t in np.arange(0.002, 2.2, 0.002):
+        if t < 0.5:
+            last_packet[0] = t
+        feed(firmware, float(t))
+        firmware.tick(float(t))
+        modes.append(firmware.mode)
+    assert firmware.failsafe == "link"
+    assert modes[int(0.95 / 0.002)] is Mode.HOVER and firmware.failsafe == "link"
+    assert modes[-1] is Mode.LAND  # … for 1 s, then land
+
+
+# -- in the world ---------------------------------------------------------------------------
+
+
+def world_flight(config: FirmwareConfig, feed_config: MocapFeed, height: float, seconds: float):
+    mission = load_mission(shipped_missions()["flight_3"])
+    scenario = scenario_with_drone(mission)
+    firmware = DroneFirmware(MODEL, config)
+    runner = WorldRunner(scenario, firmware, mocap=feed_config, seed=1)
+    runner.advance(0.2)
+    firmware.on_command(DroneCommand("takeoff", height, 1.0), runner.time)
+    rows = []
+    while runner.time < seconds:
+        runner.step()
+        rows.append((runner.time, firmware.mode, runner.truth_state()[2], runner.hook_end()[2]))
+    return runner, firmware, rows
+
+
+def landed_row(rows):
+    return next(r for r in rows if r[1] is Mode.LANDED)
+
+
+def test_pose_stream_stopping_for_0_6_s_makes_the_drone_hover_then_land_on_the_ground():
+    runner, firmware, rows = world_flight(
+        FirmwareConfig(), MocapFeed(blackouts=((2.0, 0.6),)), 1.1, 8.5
+    )
+    failsafe_at = next(r[0] for r in rows if r[0] > 2.0 and r[1] is not Mode.HOVER)
+    cut = landed_row(rows)
+    print(
+        f"\npose loss at 2.0 s: hover until {failsafe_at:.2f} s, landed at {cut[0]:.2f} s "
+        f"with the drone at {cut[2]:.3f} m and the hook end at {cut[3] * 100:.1f} cm"
+    )
+    assert firmware.failsafe == "pose"
+    assert 3.4 < failsafe_at < 3.7  # 0.5 s without poses, then 1 s of hover
+    assert firmware.mode is Mode.LANDED and np.all(firmware.input == 0)
+    assert np.all(runner.world.data.ctrl[runner._actuators] == 0)
+    assert cut[3] < 0.1  # the hook (7 cm below the rod end) is on the ground at the cut
+    descent = [r for r in rows if failsafe_at < r[0] < cut[0]]
+    assert all(b[2] <= a[2] + 0.01 for a, b in zip(descent, descent[50:], strict=False))
+
+
+def test_leaving_the_geofence_lands_the_drone():
+    config = FirmwareConfig(geofence_max=(2.5, 2.5, 1.3), geofence_margin=0.2)
+    _, firmware, rows = world_flight(config, MocapFeed(), 2.0, 8.0)
+    highest = max(r[2] for r in rows)
+    print(f"\ngeofence at 1.5 m: highest {highest:.3f} m, landed at {landed_row(rows)[0]:.2f} s")
+    assert firmware.failsafe == "geofence"
+    assert firmware.mode is Mode.LANDED
+    assert highest < 1.65

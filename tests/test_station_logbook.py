@@ -1,0 +1,83 @@
+"""The station's log vocabulary: every record it writes comes back from the reader."""
+
+import time
+
+import numpy as np
+import pytest
+
+from drivers.link import LinkStatistics, UploadReport
+from groundstation.mission.events import Phase, Transition
+from groundstation.mission.logbook import StationLog
+from groundstation.mission.report import BodyNames
+from groundstation.pipeline import PlanOutcome, RodTrack
+from groundstation.plan.forecast import PayloadForecast
+from logs import Topic, open_log
+
+
+def outcome(plan_id: int = 3, success: bool = True) -> PlanOutcome:
+    k = 11
+    t = 0.05 * np.arange(k)
+    states = np.zeros((k, 17))
+    states[:, 0] = t
+    states[:6, 16] = 1.0
+    inputs = np.zeros((k - 1, 5))
+    inputs[5, 4] = 1.0
+    forecast = PayloadForecast(t, np.column_stack([t, t, t]), np.ones((k, 3)), np.zeros(k))
+    return PlanOutcome(
+        plan_id=plan_id, success=success, reason="sqp: converged", start_time=time.monotonic(),
+        timings={"predict": 0.1, "plan": 0.2, "lqr": 0.05, "encode": 0.01}, duration_s=0.5,
+        grasp_time_s=0.25, bundle=b"HGMB-bytes", times=t, states=states, inputs=inputs,
+        hook_path=states[:, :3], forecast=forecast, gain_times=t, gains=np.ones((k, 4, 16)),
+        solver={"iterations": 7, "solve_time_s": 0.2, "objective": 3.5, "max_gap": 1e-9,
+                "grasp_index": 5},
+    )  # fmt: skip
+
+
+def test_every_station_record_is_read_back(tmp_path):
+    path = tmp_path / "log.mcap"
+    log = StationLog.open(path, {"mission": {"name": "test"}})
+    now = time.monotonic()
+    log.transition(Transition(now, Phase.TRACK, Phase.CARRY, "grasp seen", "info"))
+    log.note(now, "replan kept out", "warning")
+    bodies = BodyNames()
+    for name in ("drone", "hook", "ugv", "trailer", "payload", "rod"):
+        log.pose(name, bodies, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0), now)
+    log.rod(RodTrack(now, np.array([0.1, -0.2]), np.array([0.0, 0.5])), now)
+    log.tracking(0.03, np.array([0.01, 0.02, 0.0]), now)
+    statistics = LinkStatistics(
+        "udp://127.0.0.1:1", True, False, 0, 0.01, 12.0, float("nan"), 10, 9, 5, 1, 0,
+        0.0, 0.0, None,
+    )  # fmt: skip
+    log.link(statistics, now)
+    log.outcome(outcome(), 0.4)
+    log.outcome(outcome(4, success=False), 0.3)
+    log.upload(outcome(), 1, UploadReport(1, 2, 10, 123, 4, 0, 0.05))
+    log.close()
+    assert sum(log.dropped.values()) == 0
+
+    reader = open_log(path)
+    topics = set(reader.topics())
+    for topic in Topic:
+        if topic is not Topic.SCENE:
+            assert topic in topics, topic
+    events = [m.message.reason for m in reader.messages([Topic.EVENTS])]
+    assert "grasp seen" in events and "replan kept out" in events
+    assert any("plan 4 failed" in e for e in events)
+    plans = list(reader.messages([Topic.PLAN]))
+    assert len(plans) == 1 and plans[0].message.plan_id == 3  # only the plan that succeeded
+    stages = {m.message.stage for m in reader.messages([Topic.TIMING])}
+    assert stages == {"predict", "plan", "lqr", "encode", "pipeline", "upload"}
+    assert [a.data for a in reader.attachments() if a.name.startswith("bundle_3_")] == [
+        b"HGMB-bytes"
+    ]
+    angles = next(iter(reader.messages([Topic.ROD_ANGLES]))).message
+    assert angles is not None
+    assert reader.metadata()["mission"]["name"] == "test"
+
+
+def test_log_times_follow_the_station_clock(tmp_path):
+    log = StationLog.open(tmp_path / "t.mcap", {})
+    now = time.monotonic()
+    assert log.ns(now + 1.0) - log.ns(now) == pytest.approx(1e9, abs=1)
+    assert abs(log.ns(now) - time.time_ns()) < 1e8
+    log.close()

@@ -1,0 +1,63 @@
+"""The planning worker in this process: a cold plan, then a replan from flight (slow)."""
+
+import numpy as np
+import pytest
+
+from drivers.protocol.bundle import decode_bundle
+from groundstation.mission_file import default_mission
+from groundstation.pipeline import BodyTrack, PipelineWorker, PlanJob, forecast_payload
+from groundstation.scenario import Scenario
+from groundstation.twin.predictor import measure
+
+
+def track(body, t: float) -> BodyTrack:
+    w, x, y, z = body.quaternion
+    return BodyTrack(t, body.position, body.velocity, np.array([x, y, z, w]),
+                     body.angular_velocity)  # fmt: skip
+
+
+@pytest.mark.slow
+def test_a_cold_plan_and_a_replan_from_flight():
+    mission = default_mission()
+    worker = PipelineWorker(mission)
+    scenario = Scenario.from_mission(mission)
+    scenario.drive(1.0)
+    truth = measure(scenario.world, scenario.controller)
+    hook = scenario.drone_start_hook_state(worker.model)
+    job = PlanJob(1, 102.0, 100.0, track(truth.car, 100.0), track(truth.trailer, 100.0),
+                  track(truth.payload, 100.0), hook)  # fmt: skip
+    first = worker.run(job)
+    print(f"\ncold: {first.timings}, bundle {len(first.bundle)} bytes")
+    assert first.success, first.reason
+    bundle = decode_bundle(first.bundle)
+    assert bundle.plan_id == 1 and bundle.start_time == 102.0
+    assert bundle.switch_time == pytest.approx(first.grasp_time_s + 0.05)  # first heavy stage
+    lo, hi = mission.grasp.window_s
+    assert lo <= first.grasp_time_s <= hi
+    scenario.drive(2.0)
+    truth = measure(scenario.world, scenario.controller)
+    job = PlanJob(2, 105.0, 102.0, track(truth.car, 102.0), track(truth.trailer, 102.0),
+                  track(truth.payload, 102.0), hook, previous_plan_id=1, from_flight=True,
+                  revealed_parts=(0, 1))  # fmt: skip
+    second = worker.run(job)
+    print(f"replan: {second.timings}, bundle {len(second.bundle)} bytes")
+    assert second.success, second.reason
+    assert worker.terrain.revealed == {0, 1}
+    shift = 60  # (105 − 102) s / 0.05 s
+    assert second.states[0, :16] == pytest.approx(first.states[shift, :16])
+    assert second.grasp_time_s == pytest.approx(first.grasp_time_s - 3.0, abs=0.5)
+
+
+def test_the_forecast_is_resampled_onto_the_plans_grid():
+    mission = default_mission()
+    scenario = Scenario.from_mission(mission)
+    scenario.drive(1.0)
+    truth = measure(scenario.world, scenario.controller)
+    predictor = scenario.predictor
+    raw = predictor.predict(truth, 3.0)
+    shifted = forecast_payload(predictor, truth, 0.5, 2.0, 0.05)
+    assert shifted.times[0] == 0.0 and shifted.times[-1] == pytest.approx(2.0)
+    assert shifted.position[0] == pytest.approx(raw.position[10], abs=1e-9)
+    between = forecast_payload(predictor, truth, 0.525, 1.0, 0.05)
+    expected = 0.5 * (raw.position[10] + raw.position[11])
+    assert between.position[0] == pytest.approx(expected, abs=1e-9)
