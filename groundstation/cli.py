@@ -127,6 +127,21 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mission(args: argparse.Namespace) -> int:
+    from groundstation.launcher import fly
+
+    mission = _load(args)
+    print(
+        f"mission {mission.name}: {'simulated (sim_bridge)' if args.sim else 'hardware'}, "
+        f"log {args.log}",
+        file=sys.stderr,
+    )
+    summary = fly(args, mission, args.mission)
+    print(file=sys.stderr)
+    print(summary.to_json() if args.json else summary.report())
+    return 0 if summary.grasped else 1
+
+
 def _lap(args: argparse.Namespace) -> int:
     import os
 
@@ -218,6 +233,39 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=int, default=3, help="repetitions of each timing")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(run=_bench)
+
+    mission = commands.add_parser(
+        "mission",
+        help="fly the whole mission: take off, predict, plan, upload, track, replan, grasp, land",
+        description=(
+            "With --sim the MuJoCo world, the fake drone and the fake mocap start as a process "
+            "on loopback and the station reaches them through the real drivers. Otherwise give "
+            "the drone (--crazyflie URI or --mavlink URL) and the mocap (--natnet HOST). "
+            "Writes an MCAP log and prints a summary; exit status 0 only if the payload was "
+            "grasped."
+        ),
+    )
+    mission.add_argument("mission", nargs="?", type=Path, help="mission TOML file")
+    mission.add_argument("--sim", action="store_true", help="fly against sim_bridge")
+    mission.add_argument("--crazyflie", metavar="URI", help="e.g. radio://0/80/2M/E7E7E7E7E7")
+    mission.add_argument("--mavlink", metavar="URL", help="e.g. udpout:192.0.2.1:14550")
+    mission.add_argument("--natnet", metavar="HOST", help="the Motive host")
+    mission.add_argument("--log", type=Path, default=Path("flight.mcap"), help="MCAP log")
+    mission.add_argument(
+        "--radio-loss",
+        type=float,
+        default=0.0,
+        help="--sim: mean packet loss of the fake radio, 0 … 1",
+    )
+    mission.add_argument(
+        "--radio-latency",
+        type=float,
+        default=0.002,
+        help="--sim: one-way latency of the fake radio [s]",
+    )
+    mission.add_argument("--rerun", action="store_true", help="open the log in Rerun after")
+    mission.add_argument("--json", action="store_true", help="print the summary as JSON")
+    mission.set_defaults(run=_mission)
 
     lap = commands.add_parser(
         "lap",

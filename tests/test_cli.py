@@ -13,7 +13,7 @@ from groundstation.mission_file import shipped_missions
 def test_only_finished_subcommands_are_listed():
     parser = build_parser()
     commands = next(a for a in parser._actions if a.dest == "command")
-    assert sorted(commands.choices) == ["bench", "check", "lap", "plan", "review"]
+    assert sorted(commands.choices) == ["bench", "check", "lap", "mission", "plan", "review"]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_missions()))
@@ -97,3 +97,24 @@ def test_review_saves_a_recording_of_a_flight_log(tmp_path, capsys):
 def test_review_of_a_missing_log_is_a_clear_error(tmp_path, capsys):
     assert main(["review", str(tmp_path / "nothing.mcap"), "--save", str(tmp_path / "x.rrd")]) == 2
     assert "nothing.mcap" in capsys.readouterr().err
+
+
+def test_mission_without_sim_or_drone_is_a_clear_error(tmp_path, capsys):
+    assert main(["mission", "--log", str(tmp_path / "f.mcap")]) == 2
+    assert "--sim" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_mission_sim_grasps_the_payload_through_the_real_drivers(tmp_path):
+    """The main job: sim_bridge as a process, cflib, NatNet, the station; a flat mission."""
+    log = tmp_path / "flight.mcap"
+    mission = str(shipped_missions()["flight_3"])
+    result = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "mission", "--sim", mission, "--log",
+         str(log), "--json"],
+        capture_output=True, text=True, timeout=900, cwd=tmp_path,
+    )  # fmt: skip
+    summary = json.loads(result.stdout)
+    assert summary["grasped"], result.stderr[-2000:]
+    assert result.returncode == 0
+    assert log.stat().st_size > 10_000
