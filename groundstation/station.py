@@ -30,6 +30,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
+import casadi as ca
 import numpy as np
 
 from drivers.errors import DriverError, LinkError
@@ -37,6 +38,7 @@ from drivers.link import DroneLink, Telemetry, open_link
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
 from groundstation import __version__
 from groundstation.mission import state_machine as sm
+from groundstation.mission.estimate import quaternion_to_rpy, rotation
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.news import SUBSCRIBE, NewsError, decode_news
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
@@ -60,6 +62,7 @@ from groundstation.pipeline import (
     track_body,
     track_rod,
 )
+from groundstation.plan.problem import GraspTask, cup_position
 
 logger = logging.getLogger(__name__)
 
@@ -102,6 +105,7 @@ class Station:
         self.uploads: list[float] = []
         self.grasp = GraspWatch()
         self.payload_rest_height: float | None = None
+        self.payload_seat: np.ndarray | None = None
         self.hook_error_at_grasp: float | None = None
         self.delivery_error: float | None = None
         self.first_start: float | None = None
@@ -336,16 +340,33 @@ class Station:
         drone = self.tracks[self.options.bodies.drone]
         return hook_position(drone.position, self.rod.angles, self.model.params.hook.length)
 
+    def hook_cup(self) -> np.ndarray:
+        """Where the hook's cup is (the point that enters the loop) [m, world]."""
+        drone = self.tracks[self.options.bodies.drone]
+        state = np.zeros(16)
+        state[0:3] = self.hook()
+        state[8] = quaternion_to_rpy(drone.quaternion_xyzw)[2]
+        state[12:14] = self.rod.angles
+        return np.asarray(cup_position(ca.DM(state), GraspTask.hook_cup_m)).ravel()
+
     def _watch_grasp(self, now: float) -> None:
         names = self.options.bodies
         payload = self.tracks.get(names.payload)
         if payload is None or self.rod is None:
             return
+        trailer = self.tracks.get(names.trailer)
         if self.payload_rest_height is None:
             self.payload_rest_height = float(payload.position[2])
+            if trailer is not None:  # the payload's seat, in the trailer's frame
+                self.payload_seat = rotation(trailer.quaternion_xyzw).T @ (
+                    payload.position - trailer.position
+                )
+        seat = None
+        if trailer is not None and self.payload_seat is not None:
+            seat = trailer.position + rotation(trailer.quaternion_xyzw) @ self.payload_seat
         drone = self.tracks[names.drone]
-        self.grasp = grasp_step(self.grasp, now, self.hook(), drone.velocity, payload,
-                                self.payload_rest_height, self.options.grasp)  # fmt: skip
+        self.grasp = grasp_step(self.grasp, now, self.hook_cup(), drone.velocity, payload,
+                                self.payload_rest_height, self.options.grasp, seat)  # fmt: skip
         if self.grasp.grasped_at is not None and self.machine.grasped_at is None:
             self.feed(sm.GraspDetected(self.grasp.grasped_at))
 

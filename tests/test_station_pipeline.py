@@ -143,6 +143,22 @@ def test_the_grasp_needs_lift_hook_and_common_motion_held_for_a_while():
     assert far == GraspWatch()
 
 
+def test_a_payload_carried_off_low_counts_as_off_the_trailer():
+    """Carried away below the plate's height: not lifted, but far from its seat."""
+    criteria, rest, seat = GraspCriteria(), 0.2, np.array([0.0, 0.0, 0.2])
+    watch = GraspWatch()
+    for k in range(100):
+        t = k * 0.01
+        payload = BodyTrack(t, np.array([0.3 + 0.3 * t, 0.0, 0.15]), np.array([0.3, 0, 0]),
+                            np.array([0.0, 0, 0, 1]), np.zeros(3))  # fmt: skip
+        watch = grasp_step(watch, t, ring_centre(payload), payload.velocity, payload, rest,
+                           criteria, seat)  # fmt: skip
+    assert watch.grasped_at == pytest.approx(0.0)
+    on_seat = BodyTrack(0.0, seat.copy(), np.zeros(3), np.array([0.0, 0, 0, 1]), np.zeros(3))
+    assert grasp_step(GraspWatch(), 0.0, ring_centre(on_seat), np.zeros(3), on_seat, rest,
+                      criteria, seat) == GraspWatch()  # fmt: skip
+
+
 def _payload(lift: float, t: float = 0.0) -> BodyTrack:
     return BodyTrack(t, np.array([0.0, 0.0, 0.2 + lift]), np.array([0.3, 0, 0]),
                      np.array([0.0, 0, 0, 1]), np.zeros(3))  # fmt: skip

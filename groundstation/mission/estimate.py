@@ -254,7 +254,10 @@ class GraspCriteria:
     Attributes
     ----------
     lift_m
-        Least rise of the payload above its height on the trailer [m].
+        Least rise of the payload above its height on the trailer [m] …
+    separation_m
+        … or least distance from its seat on the trailer [m]: a payload carried off low,
+        below the plate's height, is off the trailer too.
     capture_distance_m
         Greatest distance of the ring centre from the hook [m].
     speed_tolerance_m_s
@@ -264,6 +267,7 @@ class GraspCriteria:
     """
 
     lift_m: float = 0.03
+    separation_m: float = 0.15
     capture_distance_m: float = 0.1
     speed_tolerance_m_s: float = 0.4
     hold_s: float = 0.15
@@ -285,11 +289,18 @@ def grasp_step(
     payload: BodyTrack,
     payload_rest_height_m: float,
     criteria: GraspCriteria,
+    seat: np.ndarray | None = None,
 ) -> GraspWatch:
-    """One frame of the grasp test: lifted, with the hook, moving with the drone, held."""
+    """One frame of the grasp test: off the trailer, with the hook, moving with it, held.
+
+    ``hook`` is the hook's cup [m, world]; ``seat`` where the payload would be if it still
+    stood on the trailer (None: only its height tells).
+    """
     if watch.grasped_at is not None:
         return watch
-    lifted = payload.position[2] - payload_rest_height_m >= criteria.lift_m
+    lifted = payload.position[2] - payload_rest_height_m >= criteria.lift_m or (
+        seat is not None and np.linalg.norm(payload.position - seat) >= criteria.separation_m
+    )
     near = np.linalg.norm(ring_centre(payload) - hook) <= criteria.capture_distance_m
     along = np.linalg.norm(payload.velocity - drone_velocity) <= criteria.speed_tolerance_m_s
     if not (lifted and near and along):
