@@ -22,14 +22,15 @@ class Collision(enum.IntFlag):
 
     Two geoms touch when the contype of one shares a bit with the conaffinity of the other.
     Each part's geom has contype = its own bit and conaffinity = the bits it touches:
-    wheels and payload touch the terrain, the payload touches the trailer plate and the
-    hook head; everything else is visual only."""
+    wheels, payload and the drone's frame touch the terrain, the payload touches the trailer
+    plate and the hook head; everything else is visual only."""
 
     TERRAIN = 1
     WHEEL = 2
     PLATE = 4
     PAYLOAD = 8
     HOOK = 16
+    DRONE = 32
 
 
 def _require_positive(obj, signed: tuple[str, ...] = ()) -> None:

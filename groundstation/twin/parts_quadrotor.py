@@ -164,12 +164,14 @@ def quadrotor_part(
     drone.inertia = [quad.inertia_x, quad.inertia_y, quad.inertia_z]
     drone.add_site(name="com")
     visual = {"contype": 0, "conaffinity": 0, "mass": 0.0, "group": 1}
-    drone.add_geom(
-        name="frame",
+    drone.add_geom(  # the frame stands on the ground after landing (it has no mass: the
+        name="frame",  # body's inertia is explicit)
         type=mujoco.mjtGeom.mjGEOM_BOX,
         size=[0.04, 0.03, 0.015],
         rgba=[0.2, 0.2, 0.25, 1],
-        **visual,
+        contype=int(Collision.DRONE),
+        conaffinity=int(Collision.TERRAIN),
+        mass=0.0,
     )
     for name, pos in zip(ROTOR_NAMES, rotor_positions(quad), strict=True):
         drone.add_geom(
