@@ -4,6 +4,7 @@ import argparse
 import json
 import logging
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -142,6 +143,35 @@ def _mission(args: argparse.Namespace) -> int:
     return 0 if summary.grasped else 1
 
 
+def _analyze(args: argparse.Namespace) -> int:
+    from groundstation.robust.batch import paper_cases, run_batch
+
+    mission = _load(args)
+    cases = paper_cases(speeds=args.speeds)[: args.cases]
+    started = time.monotonic()
+
+    def progress(done: int, total: int, result) -> None:
+        bar = "#" * round(30 * done / total)
+        radius = "—" if result.radius_m is None else f"ρ* {result.radius_m * 1e2:.2f} cm"
+        print(
+            f"\r[{bar:30s}] {done}/{total} case {result.case.index}: {radius} "
+            f"({time.monotonic() - started:.0f} s)",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    print(
+        f"IQC robustness analysis of {len(cases)} cases of {mission.name} "
+        f"(minutes per case on this machine)",
+        file=sys.stderr,
+    )
+    result = run_batch(mission, cases, progress=progress, workers=args.workers)
+    print(file=sys.stderr)
+    print(result.to_json() if args.json else result.table())
+    return 0 if result.solved else 1
+
+
 def _lap(args: argparse.Namespace) -> int:
     import os
 
@@ -266,6 +296,24 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument("--rerun", action="store_true", help="open the log in Rerun after")
     mission.add_argument("--json", action="store_true", help="print the summary as JSON")
     mission.set_defaults(run=_mission)
+
+    analyze = commands.add_parser(
+        "analyze",
+        help="IQC robustness batch (paper Sec. V): ρ* per case against Monte-Carlo flights",
+        description=(
+            "For each case (UGV speed × drone start; the paper's 48 by default) plan, compute "
+            "the LTV-LQR, bound the hook's error at the grasp by the IQC analysis (Riccati "
+            "route) and fly Monte-Carlo runs of the nonlinear loop; print a table."
+        ),
+    )
+    analyze.add_argument("mission", nargs="?", type=Path, help="mission TOML file")
+    analyze.add_argument("--cases", type=int, default=None, help="only the first N cases")
+    analyze.add_argument(
+        "--speeds", type=float, nargs="+", default=[0.6, 0.8, 1.0], help="UGV speeds [m/s]"
+    )
+    analyze.add_argument("--workers", type=int, default=1, help="processes")
+    analyze.add_argument("--json", action="store_true", help="print one JSON object")
+    analyze.set_defaults(run=_analyze)
 
     lap = commands.add_parser(
         "lap",

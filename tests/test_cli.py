@@ -13,7 +13,15 @@ from groundstation.mission_file import shipped_missions
 def test_only_finished_subcommands_are_listed():
     parser = build_parser()
     commands = next(a for a in parser._actions if a.dest == "command")
-    assert sorted(commands.choices) == ["bench", "check", "lap", "mission", "plan", "review"]
+    assert sorted(commands.choices) == [
+        "analyze",
+        "bench",
+        "check",
+        "lap",
+        "mission",
+        "plan",
+        "review",
+    ]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_missions()))
@@ -118,3 +126,13 @@ def test_mission_sim_grasps_the_payload_through_the_real_drivers(tmp_path):
     assert summary["grasped"], result.stderr[-2000:]
     assert result.returncode == 0
     assert log.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_analyze_one_case_prints_a_sound_bound(capsys):
+    mission = str(shipped_missions()["flight_1"])
+    assert main(["analyze", mission, "--cases", "1", "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    case = results["cases"][0]
+    assert case["rho_m"] is not None, case["error"]
+    assert case["mc_m"] <= case["rho_m"]
