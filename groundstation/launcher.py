@@ -38,14 +38,16 @@ def free_udp_ports(count: int) -> list[int]:
 
 
 @contextlib.contextmanager
-def sim_bridge(mission_file: Path, radio_loss: float, radio_latency_s: float, natnet_rate: float):
-    """The fake hardware as a process; yields (crazyflie port, natnet port, news port)."""
+def sim_bridge(*arguments: str):
+    """``python -m sim_bridge ARGUMENTS`` on free loopback ports, as a process.
+
+    Yields (crazyflie port, natnet port, news port); the process is ended on exit.
+    """
     ports = free_udp_ports(3)
     command = [
-        sys.executable, "-m", "sim_bridge", "--mission", str(mission_file),
-        "--port", str(ports[0]), "--natnet-port", str(ports[1]), "--news-port", str(ports[2]),
-        "--natnet-rate", str(natnet_rate), "--radio-loss", str(radio_loss),
-        "--radio-latency", str(radio_latency_s), "--log-level", "WARNING",
+        sys.executable, "-m", "sim_bridge", "--port", str(ports[0]),
+        "--natnet-port", str(ports[1]), "--news-port", str(ports[2]),
+        "--log-level", "WARNING", *arguments,
     ]  # fmt: skip
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
     try:
@@ -96,7 +98,10 @@ def fly(args, mission: Mission, mission_file: Path | None):
                 from groundstation.mission_file import mission_to_toml
 
                 mission_file.write_text(mission_to_toml(mission))
-            with sim_bridge(mission_file, args.radio_loss, args.radio_latency, 120.0) as ports:
+            with sim_bridge(
+                "--mission", str(mission_file), "--natnet-rate", "120",
+                "--radio-loss", str(args.radio_loss), "--radio-latency", str(args.radio_latency),
+            ) as ports:  # fmt: skip
                 crazyflie, natnet, news = ports
                 options = StationOptions(
                     mission=mission,

@@ -13,8 +13,8 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from drivers.protocol.bundle import Bundle
-from drivers.protocol.gains import compress_gains, compress_reference
 from groundstation.model.dynamics import HookedQuadrotor, rk4
+from groundstation.pipeline import bundle_stage
 
 STEP = 0.05
 PAYLOAD_MASS = 0.1
@@ -102,26 +102,13 @@ def hover_plan(model: HookedQuadrotor, duration: float) -> PlanArrays:
     return PlanArrays(STEP * np.arange(stages + 1), hook_states, inputs, np.full(stages, load), 0)
 
 
-def make_bundle(reference, schedule, samples_per_segment: int = 351) -> Bundle:
-    """The bundle the station would upload: reference and gains compressed, both one-sided
-    values kept at the grasp. Plan times must start at 0 (the bundle's clock)."""
-    t_g = reference.grasp_time
-    left = np.linspace(0.0, t_g, samples_per_segment)
-    right = np.linspace(t_g, reference.end_time, samples_per_segment)
-    states = np.vstack([reference.state(left, 0), reference.state(right, 1)])
-    inputs = np.vstack([reference.input(left, 0), reference.input(right, 1)])
-    return Bundle(
-        plan_id=7,
-        start_time=0.0,
-        duration=reference.duration,
-        switch_time=t_g,
-        load_mass_before=reference.load_mass(0.0),
-        load_mass_after=reference.load_mass(t_g),
-        reference=compress_reference(
-            np.concatenate([left, right]), states, inputs, reference.breaks
-        ),
-        gains=compress_gains(schedule.times, schedule.gains, schedule.breaks),
+def make_bundle(reference, schedule, plan_id: int = 7) -> Bundle:
+    """The bundle the station would upload (its own builder), with the drivers' default,
+    tight fitting tolerances. Plan times must start at 0 (the bundle's clock)."""
+    bundle, _ = bundle_stage(
+        reference, schedule, plan_id, 0.0, reference_tolerance=1e-3, gain_tolerance=2e-3
     )
+    return bundle
 
 
 def test_feasible_plan_swings_the_rod_and_switches_mass_once():

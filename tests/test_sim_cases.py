@@ -7,9 +7,9 @@ here directly on the world so the firmware tests can fly a real plan without a r
 from dataclasses import dataclass
 
 import numpy as np
+from test_control_cases import make_bundle
 
 from drivers.protocol.bundle import Bundle
-from drivers.protocol.gains import compress_gains, compress_reference
 from groundstation.control.lqr import GainSchedule, Linearization, solve_lqr
 from groundstation.control.reference import Reference, reference_from_plan
 from groundstation.model.dynamics import HookedQuadrotor
@@ -42,28 +42,6 @@ def plan_from_state(scenario, model: HookedQuadrotor, drone_state, plan_id: int 
     reference = reference_from_plan(model, times, plan.states[:, :16], plan.inputs[:, :4], masses)
     schedule = solve_lqr(reference, Linearization(model)).schedule
     return PlannedFlight(plan, reference, schedule, make_bundle(reference, schedule, plan_id))
-
-
-def make_bundle(reference: Reference, schedule: GainSchedule, plan_id: int = 1) -> Bundle:
-    """The bundle the station uploads: reference and gains compressed, both one-sided values
-    kept at the grasp; plan time 0 is the reference's start."""
-    t_g = reference.grasp_time
-    left = np.linspace(0.0, t_g, 201)
-    right = np.linspace(t_g, reference.end_time, 201)
-    states = np.vstack([reference.state(left, 0), reference.state(right, 1)])
-    inputs = np.vstack([reference.input(left, 0), reference.input(right, 1)])
-    return Bundle(
-        plan_id=plan_id,
-        start_time=0.0,
-        duration=reference.duration,
-        switch_time=t_g,
-        load_mass_before=reference.load_mass(0.0),
-        load_mass_after=reference.load_mass(t_g),
-        reference=compress_reference(
-            np.concatenate([left, right]), states, inputs, reference.breaks
-        ),
-        gains=compress_gains(schedule.times, schedule.gains, schedule.breaks),
-    )
 
 
 def test_the_bundle_reproduces_its_reference_and_gains():

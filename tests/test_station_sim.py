@@ -6,47 +6,15 @@ for real time. Run with ``-m slow -s`` to see the summary.
 """
 
 import asyncio
-import contextlib
-import socket
-import subprocess
-import sys
 
 import pytest
 
+from groundstation.launcher import sim_bridge
 from groundstation.mission.report import StationOptions
 from groundstation.mission.state_machine import MissionTiming
 from groundstation.mission_file import default_mission, load_mission, shipped_missions
 from groundstation.station import run_mission
 from logs import Topic, open_log
-
-
-def free_udp_ports(count: int) -> list[int]:
-    sockets = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
-    try:
-        for s in sockets:
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in sockets]
-    finally:
-        for s in sockets:
-            s.close()
-
-
-@contextlib.contextmanager
-def sim_bridge(*arguments: str):
-    """The fake hardware as a process; yields (crazyflie port, natnet port, news port)."""
-    ports = free_udp_ports(3)
-    command = [sys.executable, "-m", "sim_bridge", "--port", str(ports[0]),
-               "--natnet-port", str(ports[1]), "--news-port", str(ports[2]),
-               "--log-level", "WARNING", *arguments]  # fmt: skip
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-    try:
-        line = process.stdout.readline()
-        if not line.startswith("sim_bridge:"):
-            raise RuntimeError(f"sim_bridge did not start: {line!r}")
-        yield ports
-    finally:
-        process.terminate()
-        process.wait(10)
 
 
 def fly_sim(tmp_path, *arguments: str, mission: str | None = None, timing=None):
