@@ -112,8 +112,12 @@ def check_accounting(frames: list[MocapFrame], client: NatNetClient) -> None:
     assert numbers == sorted(set(numbers))
     stats = client.statistics()
     first_seen = numbers[0]  # frames before it were published before the client connected
-    assert stats.frames == len(frames)
-    assert stats.lost == numbers[-1] - first_seen + 1 - len(frames)
+    # The client goes on receiving until it is closed: frames that arrived after the last
+    # one taken here are counted but not in ``frames`` (at most a queue's worth).
+    unread = stats.frames - len(frames)
+    assert 0 <= unread <= client.config.queue_size
+    if unread == 0:
+        assert stats.lost == numbers[-1] - first_seen + 1 - len(frames)
     assert stats.stale == 0 and stats.overflow == 0
 
 
