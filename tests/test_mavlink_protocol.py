@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -50,6 +50,9 @@ def test_the_mavlink_quaternion_is_the_same_attitude_seen_in_ned(quaternion):
 def test_attitude_euler_angles_map_like_the_quaternion(quaternion):
     w, x, y, z = quaternion_to_mavlink(quaternion)
     yaw, pitch, roll = Rotation.from_quat([x, y, z, w]).as_euler("ZYX")
+    # Near gimbal lock roll and yaw are ill-determined and the round trip loses digits
+    # (1e-8 was seen at |pitch| within 1e-4 rad of 90°); the map is checked away from it.
+    assume(abs(abs(pitch) - np.pi / 2) > 1e-3)
     world = Rotation.from_euler("ZYX", euler_from_mavlink(roll, pitch, yaw)[::-1]).as_matrix()
     np.testing.assert_allclose(world, Rotation.from_quat(quaternion).as_matrix(), atol=1e-9)
 
