@@ -164,6 +164,9 @@ def prioritize(u: np.ndarray, allocation: np.ndarray, thrust_max: float) -> np.n
     inverse = np.linalg.inv(allocation)
     u = np.asarray(u, dtype=float).copy()
     u[0] = min(max(u[0], 0.0), 4 * thrust_max)
+    wanted = inverse @ u
+    if np.all(wanted >= 0.0) and np.all(wanted <= thrust_max):
+        return u  # reachable as it is (yaw may be what keeps a rotor above zero)
     thrust_only = inverse @ np.array([u[0], 0.0, 0.0, 0.0])
     tilt = inverse @ np.array([0.0, u[1], u[2], 0.0])
     s_tilt = _largest_scale(thrust_only, tilt, thrust_max)
