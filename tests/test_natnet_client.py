@@ -126,19 +126,19 @@ def test_reads_360_hz_with_correct_poses_and_sane_latency():
         async with connected(server_config(), world) as (server, client):
             assert set(client.rigid_bodies) == set(BODIES)
             assert client.rigid_bodies["hook3"] == 2
-            started = time.monotonic()
             frames = await collect(client, 3.0)
-            elapsed = time.monotonic() - started
-            return server, client, frames, elapsed
+            return server, client, frames
 
-    server, client, frames, elapsed = run(scenario())
+    server, client, frames = run(scenario())
     stats = client.statistics()
     check_poses(frames)
     check_accounting(frames, client)
     assert stats.malformed == 0 and stats.foreign == 0 and stats.unknown_bodies == 0
-    # Rate: frame numbers advance at the configured rate; most frames get through.
+    # Rate: frame numbers advance at the configured rate on the server's own clock (its
+    # stamps, not the test's wall clock); most frames get through.
     span = frames[-1].frame_number - frames[0].frame_number
-    assert 0.8 * 360 * elapsed < span < 1.2 * 360 * elapsed
+    stamped = frames[-1].server_time - frames[0].server_time
+    assert span == pytest.approx(360 * stamped, rel=0.01, abs=2)
     assert len(frames) > 0.5 * span
     assert 100 < stats.rate < 450
     # Latency: never below what the server itself stamped (5 ms configured), bounded above.
