@@ -122,6 +122,10 @@ def _bench(args: argparse.Namespace) -> int:
 
     if args.what == "plan":
         results = bench_plan(_load(args), runs=args.runs, progress=progress)
+    elif args.what == "station":
+        from groundstation.bench_station import bench_station
+
+        results = bench_station(_load(args), progress=progress)
     else:
         results = bench_twin(runs=args.runs, progress=progress)
     print(json.dumps(jsonable(results), indent=2) if args.json else format_table(results))
@@ -195,15 +199,9 @@ def _review(args: argparse.Namespace) -> int:
 
             print(f"recording written: {save_review(args.log, args.save)}")
             return 0
-        import rerun as rr
+        from logs.rerun_view import spawn_review
 
-        from logs.reader import open_log
-        from logs.rerun_view import APPLICATION_ID, log_review, review_blueprint
-
-        log = open_log(args.log)
-        recording = rr.RecordingStream(APPLICATION_ID)
-        recording.spawn(default_blueprint=review_blueprint(log))
-        log_review(log, recording)
+        spawn_review(args.log)
     except (LogError, OSError) as error:
         print(f"error: {args.log}: {error}", file=sys.stderr)
         return 2
@@ -254,12 +252,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="benchmarks with ratios against a reference measured in the same run",
         description=(
             "plan: cold SQP, warm replan and IPOPT on the same transcription of a mission "
-            "(default: rough terrain); twin: the forecast's real-time factor against the "
-            "1 ms world."
+            "(default: rough terrain); station: mocap frame in to poses out at 360 Hz "
+            "against python -m sim_bridge; twin: the forecast's real-time factor against "
+            "the 1 ms world."
         ),
     )
-    bench.add_argument("what", choices=["plan", "twin"])
-    bench.add_argument("mission", nargs="?", type=Path, help="mission TOML file (plan only)")
+    bench.add_argument("what", choices=["plan", "station", "twin"])
+    bench.add_argument(
+        "mission", nargs="?", type=Path, help="mission TOML file (plan and station only)"
+    )
     bench.add_argument("--runs", type=int, default=3, help="repetitions of each timing")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(run=_bench)

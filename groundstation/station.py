@@ -22,6 +22,7 @@ link and the log, then re-raises.
 """
 
 import asyncio
+import collections
 import contextlib
 import logging
 import math
@@ -30,7 +31,6 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-import casadi as ca
 import numpy as np
 
 from drivers.errors import DriverError, LinkError
@@ -40,7 +40,7 @@ from groundstation import __version__
 from groundstation.mission import state_machine as sm
 from groundstation.mission.estimate import quaternion_to_rpy, rotation
 from groundstation.mission.logbook import StationLog
-from groundstation.mission.news import SUBSCRIBE, NewsError, decode_news
+from groundstation.mission.news import NewsError, TerrainNews, receive_news
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
 from groundstation.mission.safety import SafetyInputs, SafetyMonitor
 from groundstation.mission_file import mission_to_toml
@@ -54,6 +54,7 @@ from groundstation.pipeline import (
     check_job,
     drone_state,
     grasp_step,
+    hook_cup_position,
     hook_position,
     ring_centre,
     run_job,
@@ -62,7 +63,7 @@ from groundstation.pipeline import (
     track_body,
     track_rod,
 )
-from groundstation.plan.problem import GraspTask, cup_position
+from groundstation.plan.problem import GraspTask
 
 logger = logging.getLogger(__name__)
 
@@ -74,17 +75,6 @@ MOCAP_WAIT_S = 5.0
 """Longest wait, after connecting, for the mocap to track drone and rod [s]."""
 REFINE_LEAD_S = 10.0
 """A replan with more time than this before its switch iterates to convergence."""
-NEWS_RENEW_PERIOD = 2.0
-"""The terrain-news subscription is renewed this often [s]."""
-
-
-class _NewsEndpoint(asyncio.DatagramProtocol):
-    def __init__(self, queue: asyncio.Queue) -> None:
-        self.queue = queue
-
-    def datagram_received(self, data: bytes, addr) -> None:
-        if not self.queue.full():
-            self.queue.put_nowait(data)
 
 
 class Station:
@@ -111,7 +101,7 @@ class Station:
         self.first_start: float | None = None
         self.t0 = time.monotonic()
         self._done = asyncio.Event()
-        self._link: DroneLink | None = None
+        self.link: DroneLink | None = None
         self._executor: ProcessPoolExecutor | None = None
         self._tasks: asyncio.TaskGroup | None = None
         self._commands: set[asyncio.Task] = set()
@@ -121,6 +111,8 @@ class Station:
         self._last_drift = -math.inf
         self._grasp_checked: int | None = None
         self._news_bad = 0
+        self.pose_latency: collections.deque[float] = collections.deque(maxlen=4096)
+        """Frame received → drone and rod poses handed to the link, newest last [s]."""
 
     # -- the state machine's side ---------------------------------------------------------
 
@@ -151,7 +143,7 @@ class Station:
             self._measure_delivery()
             self._command(self._land())
         elif isinstance(action, sm.EmergencyStop):
-            self._command(self._link.stop())
+            self._command(self.link.stop())
         elif isinstance(action, sm.Finish):
             self._done.set()
 
@@ -189,7 +181,7 @@ class Station:
         limits = self.monitor.limits
         if np.any(start < limits.geofence_min_m) or np.any(start > limits.geofence_max_m):
             problems.append("the start pose is outside the geofence")
-        statistics = self._link.statistics()
+        statistics = self.link.statistics()
         if not statistics.connected or statistics.lost:
             problems.append("the drone link is down")
         battery = math.nan if self.telemetry is None else self.telemetry.battery
@@ -238,8 +230,8 @@ class Station:
         )
 
     async def _takeoff(self, action: sm.TakeOff) -> None:
-        await self._link.arm()
-        await self._link.takeoff(self.options.mission.drone_start.position_m[2], action.duration_s)
+        await self.link.arm()
+        await self.link.takeoff(self.options.mission.drone_start.position_m[2], action.duration_s)
 
     async def _plan(self, action: sm.RequestPlan) -> None:
         try:
@@ -265,7 +257,7 @@ class Station:
     async def _upload(self, action: sm.Upload) -> None:
         outcome = self.outcomes[action.plan_id]
         try:
-            report = await self._link.upload(outcome.bundle, action.slot)
+            report = await self.link.upload(outcome.bundle, action.slot)
         except LinkError as error:
             self.feed(sm.Uploaded(action.plan_id, action.slot, False, str(error)))
             return
@@ -275,7 +267,7 @@ class Station:
 
     async def _start(self, action: sm.Start) -> None:
         try:
-            await self._link.start(action.slot, action.at_time)
+            await self.link.start(action.slot, action.at_time)
         except LinkError as error:
             self.feed(sm.StartAcknowledged(action.plan_id, action.slot, False, str(error)))
             return
@@ -284,7 +276,7 @@ class Station:
         self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True))
 
     async def _land(self) -> None:
-        await self._link.land()
+        await self.link.land()
 
     # -- mocap in, pose out ---------------------------------------------------------------
 
@@ -320,9 +312,10 @@ class Station:
         self.last_mocap = frame.receive_time
         if frame.receive_time - self._last_pose_out >= 1.0 / self.options.pose_rate_hz:
             self._last_pose_out = frame.receive_time
-            self._link.send_pose("drone", np.asarray(drone.position), np.asarray(
+            self.link.send_pose("drone", np.asarray(drone.position), np.asarray(
                 drone.quaternion_xyzw))  # fmt: skip
-            self._link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
+            self.link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
+            self.pose_latency.append(time.monotonic() - frame.receive_time)
         self._watch_grasp(frame.receive_time)
 
     def _log_pose(self, name: str, position, quaternion, t: float) -> None:
@@ -343,11 +336,8 @@ class Station:
     def hook_cup(self) -> np.ndarray:
         """Where the hook's cup is (the point that enters the loop) [m, world]."""
         drone = self.tracks[self.options.bodies.drone]
-        state = np.zeros(16)
-        state[0:3] = self.hook()
-        state[8] = quaternion_to_rpy(drone.quaternion_xyzw)[2]
-        state[12:14] = self.rod.angles
-        return np.asarray(cup_position(ca.DM(state), GraspTask.hook_cup_m)).ravel()
+        yaw = quaternion_to_rpy(drone.quaternion_xyzw)[2]
+        return hook_cup_position(self.hook(), self.rod.angles, yaw, GraspTask.hook_cup_m)
 
     def _watch_grasp(self, now: float) -> None:
         names = self.options.bodies
@@ -373,40 +363,24 @@ class Station:
     # -- telemetry, news ------------------------------------------------------------------
 
     async def telemetry_in(self) -> None:
-        async for sample in self._link.telemetry():
+        async for sample in self.link.telemetry():
             self.telemetry = sample
 
     async def news_in(self, address: tuple[str, int]) -> None:
-        loop = asyncio.get_running_loop()
-        queue: asyncio.Queue = asyncio.Queue(maxsize=64)
-        transport, _ = await loop.create_datagram_endpoint(
-            lambda: _NewsEndpoint(queue), remote_addr=address
-        )
-        try:
-            renew = self._tasks.create_task(self._renew(transport))
-            while True:
-                data = await queue.get()
-                try:
-                    news = decode_news(data)
-                except NewsError as error:
-                    self._news_bad += 1
-                    logger.debug("news dropped: %s", error)
-                    continue
-                if news.part in self.revealed:
-                    continue
-                self.revealed.add(news.part)
-                self.feed(
-                    sm.WorldChanged(f"terrain part {news.part} revealed at {news.time_s:.2f} s")
-                )
-        finally:
-            renew.cancel()
-            transport.close()
+        await receive_news(address, self.on_news, self._count_bad_news)
 
-    @staticmethod
-    async def _renew(transport: asyncio.DatagramTransport) -> None:
-        while True:
-            transport.sendto(SUBSCRIBE)
-            await asyncio.sleep(NEWS_RENEW_PERIOD)
+    def on_news(self, news: TerrainNews) -> None:
+        """A terrain part is known now: the twin gets it, and the world has changed."""
+        if news.part in self.revealed:
+            return
+        self.revealed.add(news.part)
+        self.feed(sm.WorldChanged(f"terrain part {news.part} revealed at {news.time_s:.2f} s"))
+
+    def _count_bad_news(self, error: NewsError) -> None:
+        self._news_bad += 1
+        if self._news_bad == 1 or self._news_bad % 100 == 0:
+            self.log.note(time.monotonic(), f"{self._news_bad} bad news datagrams dropped "
+                                            f"(last: {error})", "warning")  # fmt: skip
 
     # -- supervision ----------------------------------------------------------------------
 
@@ -419,7 +393,7 @@ class Station:
             drone = self.tracks.get(self.options.bodies.drone)
             position = None if drone is None else drone.position
             error = self._tracking_error(now)
-            statistics = self._link.statistics()
+            statistics = self.link.statistics()
             verdict = self.monitor.update(
                 SafetyInputs(
                     now=now,
@@ -438,6 +412,10 @@ class Station:
             self._check_landed(now, drone)
             if ticks % 10 == 0:
                 self.log.link(statistics, now)
+                if self.pose_latency:
+                    p50, p99 = np.percentile(self.pose_latency, [50, 99])
+                    self.log.timing("pose_out_p50", p50, now)
+                    self.log.timing("pose_out_p99", p99, now)
                 if self.options.status is not None:
                     self.options.status(self.status_line(now, error))
             ticks += 1
@@ -508,7 +486,7 @@ class Station:
 
     def status_line(self, now: float, error: float | None) -> str:
         """One line: time, phase, hook tracking error, link and mocap health."""
-        statistics = self._link.statistics()
+        statistics = self.link.statistics()
         mocap = "—" if self.last_mocap is None else f"{1000 * (now - self.last_mocap):.0f} ms"
         tracking = "—" if error is None else f"{100 * error:.1f} cm"
         latency = statistics.latency
@@ -523,15 +501,7 @@ class Station:
 
     async def run(self) -> None:
         options = self.options
-        natnet = NatNetConfig(
-            server_address=options.natnet_server,
-            local_address=options.natnet_local_address,
-            command_port=options.natnet_command_port,
-            data_port=options.natnet_data_port,
-            multicast=options.natnet_multicast,
-            required_bodies=options.bodies.required(),
-            frame_timeout=0.25,
-        )
+        natnet = natnet_config(options)
         self._executor, built = start_worker(
             options.mission, options.compile_functions, options.worker_niceness
         )
@@ -541,7 +511,7 @@ class Station:
                 open_link(options.drone_uri, **options.link_options) as link,
                 NatNetClient(natnet) as mocap,
             ):
-                self._link = link
+                self.link = link
                 try:
                     await self._fly(mocap, warming)
                 except BaseException:
@@ -578,13 +548,26 @@ class Station:
     async def _land_on_exit(self) -> None:
         """Land before leaving on a failure or cancellation, if the drone may be in the air."""
         phase = self.machine.phase
-        if phase in (sm.Phase.CONNECT, sm.Phase.PREFLIGHT) or self._link is None:
+        if phase in (sm.Phase.CONNECT, sm.Phase.PREFLIGHT) or self.link is None:
             return
         if phase is not sm.Phase.DONE:
             self.log.note(time.monotonic(), f"station stopping in {phase}: landing", "warning")
         with contextlib.suppress(DriverError, TimeoutError):
             async with asyncio.timeout(2.0):
-                await self._link.land()
+                await self.link.land()
+
+
+def natnet_config(options: StationOptions) -> NatNetConfig:
+    """The NatNet client's configuration for ``options``."""
+    return NatNetConfig(
+        server_address=options.natnet_server,
+        local_address=options.natnet_local_address,
+        command_port=options.natnet_command_port,
+        data_port=options.natnet_data_port,
+        multicast=options.natnet_multicast,
+        required_bodies=options.bodies.required(),
+        frame_timeout=0.25,
+    )
 
 
 async def run_mission(options: StationOptions) -> MissionSummary:
@@ -612,22 +595,10 @@ async def run_mission(options: StationOptions) -> MissionSummary:
         await asyncio.shield(asyncio.to_thread(log.close))
     summary = summarize(station, _faults(options))
     if options.rerun:
-        _show_in_rerun(options.log_path)
+        from logs.rerun_view import spawn_review
+
+        spawn_review(options.log_path)
     return summary
-
-
-def _show_in_rerun(path) -> None:
-    """Open the finished log in a Rerun viewer with the review layout."""
-    import rerun as rr
-
-    from logs.reader import open_log
-    from logs.rerun_view import APPLICATION_ID, log_review, review_blueprint
-
-    log = open_log(path)
-    recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"mission:{log.path.name}")
-    recording.spawn(default_blueprint=review_blueprint(log))
-    log_review(log, recording)
-    recording.flush()
 
 
 def _faults(options: StationOptions) -> dict[str, float]:

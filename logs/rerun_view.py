@@ -336,6 +336,21 @@ def log_review(log: FlightLogReader, recording: rr.RecordingStream) -> None:
     _Review(log, recording).run()
 
 
+def spawn_review(mcap_path: str | Path) -> None:
+    """Open a Rerun viewer on the review of ``mcap_path`` with its layout.
+
+    Raises
+    ------
+    LogReadError
+        If the flight log cannot be read.
+    """
+    log = open_log(mcap_path)
+    recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
+    recording.spawn(default_blueprint=review_blueprint(log))
+    log_review(log, recording)
+    recording.flush()
+
+
 def save_review(mcap_path: str | Path, rrd_path: str | Path) -> Path:
     """Write the review of ``mcap_path`` with its layout to ``rrd_path``, without a viewer.
 

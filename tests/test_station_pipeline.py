@@ -159,6 +159,45 @@ def test_a_payload_carried_off_low_counts_as_off_the_trailer():
                       criteria, seat) == GraspWatch()  # fmt: skip
 
 
+def test_a_payload_raised_by_the_terrain_on_its_seat_is_not_grasped():
+    """The trailer on a 10 cm bump lifts the payload with it: the seat rose too."""
+    criteria, rest = GraspCriteria(), 0.2
+    seat = np.array([0.0, 0.0, 0.3])
+    watch = GraspWatch()
+    for k in range(100):
+        t = k * 0.01
+        payload = BodyTrack(t, seat + np.array([0.0, 0.0, 0.005]), np.array([0.3, 0, 0]),
+                            np.array([0.0, 0, 0, 1]), np.zeros(3))  # fmt: skip
+        watch = grasp_step(watch, t, ring_centre(payload), payload.velocity, payload, rest,
+                           criteria, seat)  # fmt: skip
+    assert watch == GraspWatch()
+    lifted = BodyTrack(0.0, seat + np.array([0.0, 0.0, 0.05]), np.array([0.3, 0, 0]),
+                       np.array([0.0, 0, 0, 1]), np.zeros(3))  # fmt: skip
+    watch = GraspWatch()
+    for k in range(30):
+        watch = grasp_step(watch, k * 0.01, ring_centre(lifted), lifted.velocity, lifted, rest,
+                           criteria, seat)  # fmt: skip
+    assert watch.grasped_at == pytest.approx(0.0)
+
+
 def _payload(lift: float, t: float = 0.0) -> BodyTrack:
     return BodyTrack(t, np.array([0.0, 0.0, 0.2 + lift]), np.array([0.3, 0, 0]),
                      np.array([0.0, 0, 0, 1]), np.zeros(3))  # fmt: skip
+
+
+def test_the_numeric_cup_is_the_planner_s_cup():
+    """The mocap path's cup (numbers) and the planner's (CasADi) are one geometry."""
+    import casadi as ca
+
+    from groundstation.pipeline import hook_cup_position
+    from groundstation.plan.problem import GraspTask, cup_position
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        state = np.zeros(16)
+        state[0:3] = rng.uniform(-1, 1, 3)
+        state[8] = rng.uniform(-np.pi, np.pi)
+        state[12:14] = rng.uniform(-0.6, 0.6, 2)
+        planned = np.asarray(cup_position(ca.DM(state), GraspTask.hook_cup_m)).ravel()
+        measured = hook_cup_position(state[0:3], state[12:14], state[8], GraspTask.hook_cup_m)
+        assert measured == pytest.approx(planned, abs=1e-12)

@@ -175,13 +175,27 @@ def drone_state(drone: BodyTrack, rod: RodTrack) -> np.ndarray:
     return np.concatenate([drone.position, drone.velocity, rpy, omega_body, rod.angles, rod.rates])
 
 
-def hook_position(drone_position, rod_angles_rad, rod_length: float) -> np.ndarray:
-    """r_L = r + L q with q = [−cos α sin β, sin α, −cos α cos β] (eq. 2a) [m]."""
+def _rod_direction(rod_angles_rad) -> np.ndarray:
+    """q = [−cos α sin β, sin α, −cos α cos β] (eq. 2b)."""
     alpha, beta = rod_angles_rad
-    q = np.array(
+    return np.array(
         [-math.cos(alpha) * math.sin(beta), math.sin(alpha), -math.cos(alpha) * math.cos(beta)]
     )
-    return np.asarray(drone_position, dtype=float) + rod_length * q
+
+
+def hook_position(drone_position, rod_angles_rad, rod_length: float) -> np.ndarray:
+    """r_L = r + L q (eq. 2a) [m]."""
+    return np.asarray(drone_position, dtype=float) + rod_length * _rod_direction(rod_angles_rad)
+
+
+def hook_cup_position(hook, rod_angles_rad, yaw_rad: float, cup) -> np.ndarray:
+    """The hook's cup from the rod end ``hook`` [m]: the numbers-only twin of
+    :func:`groundstation.plan.problem.cup_position` (same geometry, no CasADi on the
+    mocap path, where it cost 0.2 ms a frame)."""
+    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    return (
+        np.asarray(hook, dtype=float) - cup[2] * _rod_direction(rod_angles_rad) + (cup[0] * heading)
+    )
 
 
 def _measurement(track: BodyTrack) -> BodyMeasurement:
@@ -294,13 +308,18 @@ def grasp_step(
     """One frame of the grasp test: off the trailer, with the hook, moving with it, held.
 
     ``hook`` is the hook's cup [m, world]; ``seat`` where the payload would be if it still
-    stood on the trailer (None: only its height tells).
+    stood on the trailer, from the trailer's pose now. With a seat, the rise is measured from
+    it (on rough terrain the trailer lifts the payload by the terrain's height, up to
+    12 cm, which is no grasp); without one, from ``payload_rest_height_m``.
     """
     if watch.grasped_at is not None:
         return watch
-    lifted = payload.position[2] - payload_rest_height_m >= criteria.lift_m or (
-        seat is not None and np.linalg.norm(payload.position - seat) >= criteria.separation_m
-    )
+    if seat is None:
+        lifted = payload.position[2] - payload_rest_height_m >= criteria.lift_m
+    else:
+        lifted = payload.position[2] - seat[2] >= criteria.lift_m or bool(
+            np.linalg.norm(payload.position - seat) >= criteria.separation_m
+        )
     near = np.linalg.norm(ring_centre(payload) - hook) <= criteria.capture_distance_m
     along = np.linalg.norm(payload.velocity - drone_velocity) <= criteria.speed_tolerance_m_s
     if not (lifted and near and along):

@@ -103,6 +103,9 @@ class StationLog:
         )
         self.flight_log.log_link(Topic.LINK, self.ns(now), stats)
 
+    def timing(self, name: str, seconds: float, now: float) -> None:
+        self.flight_log.log_timing(Topic.TIMING, self.ns(now), name, float(seconds))
+
     def outcome(self, outcome: PlanOutcome, wall_s: float) -> None:
         """The timings of a pipeline run, its forecast, and its plan and gains if it has one."""
         now = self.ns(time.monotonic())

@@ -15,8 +15,11 @@ drawn from the mission's seed, and are checked for form only. Anything else rais
 :class:`NewsError`; the station counts and drops it.
 """
 
+import asyncio
 import json
+import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from groundstation.errors import HookgraspError
@@ -26,6 +29,10 @@ MAX_DATAGRAM = 65_507
 SUBSCRIBE = b'{"type":"subscribe"}'
 """What the station sends to subscribe, and to renew its subscription."""
 UNSUBSCRIBE = b'{"type":"unsubscribe"}'
+RENEW_PERIOD_S = 2.0
+"""The subscription is renewed this often [s]."""
+
+logger = logging.getLogger(__name__)
 
 
 class NewsError(HookgraspError, ValueError):
@@ -83,3 +90,48 @@ def decode_news(data: bytes) -> TerrainNews:
     if "nodes" in message:
         _check_nodes(message["nodes"])
     return TerrainNews(message["part"], message["time"])
+
+
+class _Inbox(asyncio.DatagramProtocol):
+    def __init__(self, queue: asyncio.Queue) -> None:
+        self.queue = queue
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        if not self.queue.full():
+            self.queue.put_nowait(data)
+
+
+async def receive_news(
+    address: tuple[str, int],
+    on_news: Callable[[TerrainNews], None],
+    on_bad: Callable[[NewsError], None],
+) -> None:
+    """Subscribe to the news server at ``address`` and hand every datagram on, until cancelled.
+
+    Each terrain datagram goes to ``on_news`` (repeats included: the server resends what was
+    revealed before a subscription), anything else to ``on_bad``; the subscription is renewed
+    every :data:`RENEW_PERIOD_S`.
+    """
+    loop = asyncio.get_running_loop()
+    queue: asyncio.Queue = asyncio.Queue(maxsize=64)
+    transport, _ = await loop.create_datagram_endpoint(lambda: _Inbox(queue), remote_addr=address)
+
+    async def renew() -> None:
+        while True:
+            transport.sendto(SUBSCRIBE)
+            await asyncio.sleep(RENEW_PERIOD_S)
+
+    renewing = asyncio.create_task(renew())
+    try:
+        while True:
+            data = await queue.get()
+            try:
+                news = decode_news(data)
+            except NewsError as error:
+                logger.debug("news dropped: %s", error)
+                on_bad(error)
+                continue
+            on_news(news)
+    finally:
+        renewing.cancel()
+        transport.close()

@@ -248,7 +248,7 @@ class MissionSummary:
         ]
         for name, t in self.timings.items():
             figures = " ".join(
-                "      —" if math.isnan(v) else f"{v:7.3f}" for v in (t.min_s, t.median_s, t.max_s)
+                "      —" if math.isnan(v) else f"{v:7.4f}" for v in (t.min_s, t.median_s, t.max_s)
             )
             lines.append(f"             {name:8s} {t.count:6d} {figures}")
         lines.append("transitions")
@@ -269,6 +269,7 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         for stage in ("predict", "plan", "lqr", "encode")
     }
     timings["upload"] = StageTiming.of(station.uploads)
+    timings["pose_out"] = StageTiming.of(list(station.pose_latency))
     replans = [sum(o.timings.values()) for o in outcomes if o.plan_id > 1]
     t0 = station.t0
     grasp_time = None
