@@ -26,7 +26,6 @@ import collections
 import contextlib
 import logging
 import math
-import platform
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -43,7 +42,6 @@ from groundstation.mission.logbook import StationLog
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
 from groundstation.mission.safety import SafetyInputs, SafetyMonitor
-from groundstation.mission_file import mission_to_toml
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.pipeline import (
     BodyTrack,
@@ -578,33 +576,17 @@ async def run_mission(options: StationOptions) -> MissionSummary:
     drivers.errors.LinkError
         If the drone or the motion capture cannot be reached (nothing has flown).
     """
-    metadata = {
-        "mission": {"name": options.mission.name, "toml": mission_to_toml(options.mission)},
-        "versions": {"hookgrasp": __version__, "python": platform.python_version()},
-        "station": {
-            "drone_uri": options.drone_uri,
-            "natnet": f"{options.natnet_server}:{options.natnet_command_port}",
-            "faults": repr(_faults(options)),
-        },
-    }
-    log = StationLog.open(options.log_path, metadata)
+    log = StationLog.open(options.log_path, options.log_metadata(__version__))
     station = Station(options, log)
+    live = None
+    if options.rerun:
+        from logs.rerun_view import LiveReview
+
+        live = LiveReview(options.log_path)
     try:
         await station.run()
     finally:
         await asyncio.shield(asyncio.to_thread(log.close))
-    summary = summarize(station, _faults(options))
-    if options.rerun:
-        from logs.rerun_view import spawn_review
-
-        spawn_review(options.log_path)
-    return summary
-
-
-def _faults(options: StationOptions) -> dict[str, float]:
-    return {
-        "radio_loss": options.radio_loss,
-        "radio_latency_s": options.radio_latency_s,
-        "mocap_dropout_s": options.mocap_dropout_s,
-        "seed": float(options.seed),
-    }
+        if live is not None:
+            await asyncio.to_thread(live.close)
+    return summarize(station, options.faults())

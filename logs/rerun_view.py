@@ -29,6 +29,7 @@ is ``world`` are drawn (others are skipped with a warning): the station logs in 
 """
 
 import logging
+import threading
 from collections import defaultdict
 from pathlib import Path
 
@@ -37,6 +38,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from logs import schemas
+from logs.errors import LogReadError
 from logs.reader import FlightLogReader, LoggedMessage, open_log
 from logs.records import Topic
 
@@ -75,11 +77,16 @@ def _at(recording: rr.RecordingStream, message: LoggedMessage) -> None:
 class _Review:
     """Collects the log's messages by kind, then sends them to one recording."""
 
-    def __init__(self, log: FlightLogReader, recording: rr.RecordingStream) -> None:
+    def __init__(
+        self,
+        log: FlightLogReader,
+        recording: rr.RecordingStream,
+        messages: list[LoggedMessage] | None = None,
+    ) -> None:
         self.log = log
         self.rec = recording
         self.by_topic: dict[str, list[LoggedMessage]] = defaultdict(list)
-        for message in log.messages():
+        for message in log.messages() if messages is None else messages:
             self.by_topic[message.topic].append(message)
 
     def of(self, schema_name: str) -> dict[str, list[LoggedMessage]]:
@@ -349,6 +356,80 @@ def spawn_review(mcap_path: str | Path) -> None:
     recording.spawn(default_blueprint=review_blueprint(log))
     log_review(log, recording)
     recording.flush()
+
+
+def follow_review(
+    mcap_path: str | Path,
+    recording: rr.RecordingStream,
+    stop: threading.Event,
+    period_s: float = 1.0,
+) -> int:
+    """Send the flight log to ``recording`` while it is being written, until ``stop`` is set.
+
+    Every ``period_s`` the file is read as far as its finished chunks go (the writer closes a
+    chunk at least every second or so), and only the messages not sent yet go out; the
+    layout is sent again when new topics appear, and the flown hook path is kept whole.
+    A last pass runs after ``stop``. Returns the number of messages sent.
+    """
+    sent: dict[str, int] = defaultdict(int)
+    flown: list[np.ndarray] = []
+    topics: set[str] = set()
+    total = 0
+    while True:
+        stopping = stop.wait(period_s)
+        try:
+            log = open_log(mcap_path)
+            by_topic: dict[str, list[LoggedMessage]] = defaultdict(list)
+            for message in log.messages(log_time_order=False):
+                by_topic[message.topic].append(message)
+        except (LogReadError, OSError) as error:  # not written far enough yet
+            logger.debug("live review: %s", error)
+            if stopping:
+                return total
+            continue
+        if set(by_topic) - topics:
+            topics |= set(by_topic)
+            recording.send_blueprint(review_blueprint(log))
+        new = []
+        for topic, messages in by_topic.items():
+            new += messages[sent[topic] :]
+            sent[topic] = len(messages)
+        if new:
+            _Review(log, recording, sorted(new, key=lambda m: m.log_time_ns)).run()
+            hook = [m.message.pose.position for m in new if m.topic == Topic.POSE_HOOK]
+            flown += [np.array([p.x, p.y, p.z]) for p in hook]
+            if flown:
+                recording.log(
+                    "/world/hook_path/flown",
+                    rr.LineStrips3D([flown], colors=[_FLOWN], radii=0.004, labels=["flown"]),
+                    static=True,
+                )
+            total += len(new)
+        if stopping:
+            return total
+
+
+class LiveReview:
+    """A Rerun viewer following a flight log while it is written (``mission --rerun``).
+
+    Spawns the viewer and runs :func:`follow_review` in a daemon thread; :meth:`close`
+    sends what is left and stops.
+    """
+
+    def __init__(self, mcap_path: str | Path, period_s: float = 1.0) -> None:
+        path = Path(mcap_path)
+        self.recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"live:{path.name}")
+        self.recording.spawn()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=follow_review, args=(path, self.recording, self._stop, period_s), daemon=True
+        )
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(30.0)
+        self.recording.flush()
 
 
 def save_review(mcap_path: str | Path, rrd_path: str | Path) -> Path:

@@ -104,3 +104,43 @@ def test_rerun_finds_no_structural_issue_in_the_mcap(flight_log):
     rows = [line.split() for line in report.splitlines() if line.startswith(("ok", "warn", "err"))]
     assert len(rows) == len(open_log(flight_log).topics())
     assert {row[0] for row in rows} == {"ok"}
+
+
+@needs_cli
+def test_the_live_review_follows_a_log_while_it_is_written(tmp_path):
+    """What is logged after the follower started reaches the recording too."""
+    import threading
+    import time
+
+    import rerun as rr
+
+    from logs import FlightLog, Topic, WriterOptions
+    from logs.rerun_view import APPLICATION_ID, follow_review
+
+    path, rrd = tmp_path / "live.mcap", tmp_path / "live.rrd"
+    recording = rr.RecordingStream(APPLICATION_ID, recording_id="live-test")
+    recording.save(rrd)
+    recording.flush()
+    empty = rrd.stat().st_size
+    stop = threading.Event()
+    sent: list[int] = []
+    options = WriterOptions(flush_interval_s=0.1)
+    with FlightLog.open(path, {}, options) as log:
+        follower = threading.Thread(
+            target=lambda: sent.append(follow_review(path, recording, stop, period_s=0.1))
+        )
+        follower.start()
+        for k in range(20):
+            log.log_pose(Topic.POSE_DRONE, 10**9 + k * 10**7, [0.0, 0.0, 1.0], [0, 0, 0, 1.0])
+        time.sleep(0.6)  # the follower sends the drone alone, while the log is open
+        recording.flush()
+        assert rrd.stat().st_size > empty + 1000
+        for k in range(20):
+            log.log_pose(Topic.POSE_PAYLOAD, 2 * 10**9 + k * 10**7, [1.0, 0, 0.2], [0, 0, 0, 1.0])
+    stop.set()
+    follower.join(30)
+    recording.flush()
+    recording.disconnect()
+    assert sent == [41]  # 40 poses and the writer's closing statistics
+    stats = rerun_cli("rrd", "stats", str(rrd))
+    assert "/world/drone" in stats and "/world/payload" in stats

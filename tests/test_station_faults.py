@@ -145,7 +145,7 @@ def test_a_radio_cut_lands_and_reports_it_without_a_traceback(tmp_path):
     assert any("link lost" in r for r in event_reasons(summary.log_path))
 
 
-@pytest.mark.parametrize("uri", ["tcp://127.0.0.1:1", "127.0.0.1"])
+@pytest.mark.parametrize("uri", ["ftp://127.0.0.1:1", "127.0.0.1"])
 def test_bad_options_are_refused(tmp_path, uri):
     from groundstation.errors import ConfigError
 

@@ -2,15 +2,17 @@
 
 import json
 import math
+import platform
 import statistics
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from drivers.link import LINKS
 from groundstation.errors import ConfigError
 from groundstation.mission.safety import SafetyLimits
 from groundstation.mission.state_machine import MissionTiming, Transition, describe
-from groundstation.mission_file import Mission
+from groundstation.mission_file import Mission, mission_to_toml
 from groundstation.pipeline import GraspCriteria, TrackingFilter
 
 DELIVERY_TOLERANCE_M = 0.1
@@ -114,12 +116,34 @@ class StationOptions:
         if not isinstance(self.mission, Mission):
             raise ConfigError(f"mission: expected a Mission, got {type(self.mission).__name__}")
         scheme = self.drone_uri.partition("://")[0]
-        if scheme not in ("udp", "radio"):
-            raise ConfigError(f"drone_uri: expected udp://… or radio://…, got {self.drone_uri!r}")
+        if scheme not in LINKS:
+            known = ", ".join(f"{name}://…" for name in LINKS)
+            raise ConfigError(f"drone_uri: expected one of {known}, got {self.drone_uri!r}")
         for name in ("pose_rate_hz", "drift_threshold_m", "landed_height_m"):
             if not 0 < getattr(self, name) < math.inf:
                 raise ConfigError(f"{name}: expected > 0, got {getattr(self, name)!r}")
         object.__setattr__(self, "log_path", Path(self.log_path))
+
+    def faults(self) -> dict[str, float]:
+        """The faults asked of the simulated hardware (zero: none)."""
+        return {
+            "radio_loss": self.radio_loss,
+            "radio_latency_s": self.radio_latency_s,
+            "mocap_dropout_s": self.mocap_dropout_s,
+            "seed": float(self.seed),
+        }
+
+    def log_metadata(self, version: str) -> dict[str, dict[str, str]]:
+        """The flight log's metadata records: mission file, versions, link and faults."""
+        return {
+            "mission": {"name": self.mission.name, "toml": mission_to_toml(self.mission)},
+            "versions": {"hookgrasp": version, "python": platform.python_version()},
+            "station": {
+                "drone_uri": self.drone_uri,
+                "natnet": f"{self.natnet_server}:{self.natnet_command_port}",
+                "faults": repr(self.faults()),
+            },
+        }
 
     def safety_limits(self) -> SafetyLimits:
         """The safety limits: given, or from the mission's arena."""
