@@ -27,3 +27,16 @@ class LinkError(DriverError, ConnectionError):
 
     The message says which link (URI or address) and why.
     """
+
+
+class StartRefusedError(LinkError):
+    """The drone answered a start with a refusal.
+
+    ``status`` is the :class:`~drivers.crazyflie.commands.StartStatus` (over both links),
+    ``reason`` the drone's words (may be empty).
+    """
+
+    def __init__(self, message: str, status, reason: str = "") -> None:
+        super().__init__(message)
+        self.status = status
+        self.reason = reason

@@ -126,6 +126,10 @@ def _bench(args: argparse.Namespace) -> int:
         from groundstation.bench_station import bench_station
 
         results = bench_station(_load(args), progress=progress)
+    elif args.what == "uplink":
+        from groundstation.bench_uplink import run_bench_uplink
+
+        results = run_bench_uplink(_load(args), runs=args.runs, progress=progress)
     else:
         results = bench_twin(runs=args.runs, progress=progress)
     print(json.dumps(jsonable(results), indent=2) if args.json else format_table(results))
@@ -148,11 +152,16 @@ def _mission(args: argparse.Namespace) -> int:
 
 
 def _analyze(args: argparse.Namespace) -> int:
+    from groundstation.robust.analysis import AnalysisSettings
     from groundstation.robust.batch import paper_cases, run_batch
+    from groundstation.robust.montecarlo import MonteCarloOptions
 
     mission = _load(args)
     cases = paper_cases(speeds=args.speeds)[: args.cases]
     started = time.monotonic()
+    # 16 adversarial flights (the δ box's corners, both signs of the worst-case η_0 and d)
+    # and 4 random ones per case: the random ones have never been the worst
+    settings = AnalysisSettings(monte_carlo=MonteCarloOptions(random_samples=4))
 
     def progress(done: int, total: int, result) -> None:
         bar = "#" * round(30 * done / total)
@@ -167,10 +176,10 @@ def _analyze(args: argparse.Namespace) -> int:
 
     print(
         f"IQC robustness analysis of {len(cases)} cases of {mission.name} "
-        f"(minutes per case on this machine)",
+        f"(about a minute per case and worker on this machine)",
         file=sys.stderr,
     )
-    result = run_batch(mission, cases, progress=progress, workers=args.workers)
+    result = run_batch(mission, cases, settings, progress=progress, workers=args.workers)
     print(file=sys.stderr)
     print(result.to_json() if args.json else result.table())
     return 0 if result.solved else 1
@@ -257,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
             "the 1 ms world."
         ),
     )
-    bench.add_argument("what", choices=["plan", "station", "twin"])
+    bench.add_argument("what", choices=["plan", "station", "twin", "uplink"])
     bench.add_argument(
         "mission", nargs="?", type=Path, help="mission TOML file (plan and station only)"
     )
@@ -294,6 +303,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.002,
         help="--sim: one-way latency of the fake radio [s]",
     )
+    mission.add_argument(
+        "--mocap-dropout",
+        metavar="START_S:DURATION_S",
+        action="append",
+        help="--sim: tracking lost in that span (repeatable)",
+    )
+    mission.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file")
     mission.add_argument("--rerun", action="store_true", help="open the log in Rerun after")
     mission.add_argument("--json", action="store_true", help="print the summary as JSON")
     mission.set_defaults(run=_mission)

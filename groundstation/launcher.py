@@ -3,11 +3,17 @@
 With ``--sim`` the fake hardware (the MuJoCo world, the fake drone firmware behind a fake
 Crazyflie, the fake NatNet server, terrain news) starts as a separate process on loopback
 and the station reaches it through the real drivers, exactly as it would reach hardware.
+``--sim --mavlink udpout:127.0.0.1:PORT`` puts the firmware behind the fake MAVLink vehicle
+on PORT instead (0 or no port: a free one), signed with ``--signing-key FILE`` if given.
+``--mocap-dropout START_S:DURATION_S`` (repeatable) loses tracking in that span of the
+simulation (the fake NatNet server and the drone's pose stream both stop). The radio's loss
+starts once the station's link is up (``--radio-clean-connect`` of ``sim_bridge``).
 This module never imports ``sim_bridge``; it runs it.
 """
 
 import asyncio
 import contextlib
+import re
 import socket
 import subprocess
 import sys
@@ -38,15 +44,22 @@ def free_udp_ports(count: int) -> list[int]:
 
 
 @contextlib.contextmanager
-def sim_bridge(*arguments: str):
+def sim_bridge(*arguments: str, link: str = "crazyflie", mavlink_port: int | None = None):
     """``python -m sim_bridge ARGUMENTS`` on free loopback ports, as a process.
 
-    Yields (crazyflie port, natnet port, news port); the process is ended on exit.
+    ``link`` is ``crazyflie`` or ``mavlink`` (then on ``mavlink_port``, a free one if None
+    or 0). Yields (drone port, natnet port, news port); the process is ended on exit.
     """
-    ports = free_udp_ports(3)
+    if link not in ("crazyflie", "mavlink"):
+        raise HookgraspError(f"sim_bridge: unknown link {link!r}")
+    ports = free_udp_ports(4)
+    if link == "mavlink" and mavlink_port:
+        ports[3] = mavlink_port
+    drone = ports[3] if link == "mavlink" else ports[0]
     command = [
         sys.executable, "-m", "sim_bridge", "--port", str(ports[0]),
         "--natnet-port", str(ports[1]), "--news-port", str(ports[2]),
+        "--link", link, "--mavlink-port", str(ports[3]),
         "--log-level", "WARNING", *arguments,
     ]  # fmt: skip
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
@@ -55,13 +68,45 @@ def sim_bridge(*arguments: str):
         if not line.startswith("sim_bridge:"):
             raise HookgraspError(f"sim_bridge did not start (it said {line.strip()!r})")
         print(line.strip(), file=sys.stderr)
-        yield ports
+        yield drone, ports[1], ports[2]
     finally:
         process.terminate()
         try:
             process.wait(10)
         except subprocess.TimeoutExpired:
             process.kill()
+
+
+def mavlink_port(url: str) -> int:
+    """The port of a MAVLink URL (``udpout:host:port`` or ``udpout://host:port``); 0 if none."""
+    match = re.fullmatch(r"(?:udpout|udpin|udp|tcp):(?://)?[^:/]*(?::(\d{1,5}))?", url)
+    if match is None:
+        raise HookgraspError(f"--mavlink {url!r}: expected udpout:HOST:PORT")
+    return int(match[1] or 0)
+
+
+def sim_arguments(args) -> list[str]:
+    """The ``sim_bridge`` options the ``mission --sim`` command line asks for."""
+    extra = ["--radio-clean-connect"]
+    for dropout in getattr(args, "mocap_dropout", None) or ():
+        text = dropout if isinstance(dropout, str) else f"{dropout[0]}:{dropout[1]}"
+        extra += ["--mocap-dropout", text]
+    key = getattr(args, "signing_key", None)
+    if key is not None:
+        extra += ["--signing-key", str(key)]
+    return extra
+
+
+def dropout_seconds(args) -> float:
+    """Total length of the ``--mocap-dropout`` spans [s] (for the station's record)."""
+    total = 0.0
+    for dropout in getattr(args, "mocap_dropout", None) or ():
+        text = dropout if isinstance(dropout, str) else f"{dropout[0]}:{dropout[1]}"
+        try:
+            total += float(text.partition(":")[2])
+        except ValueError:
+            raise HookgraspError(f"--mocap-dropout {text!r}: expected START_S:DURATION_S") from None
+    return total
 
 
 def mission_options(args, mission: Mission, mission_file: Path | None) -> StationOptions:
@@ -71,6 +116,7 @@ def mission_options(args, mission: Mission, mission_file: Path | None) -> Statio
         raise HookgraspError("give --sim, or a drone with --crazyflie URI or --mavlink URL")
     if args.mavlink and "://" not in uri:
         uri = uri.replace(":", "://", 1)  # pymavlink's udpout:host:port spelling
+    key = getattr(args, "signing_key", None)
     return StationOptions(
         mission=mission,
         drone_uri=uri,
@@ -80,6 +126,7 @@ def mission_options(args, mission: Mission, mission_file: Path | None) -> Statio
         radio_latency_s=args.radio_latency,
         rerun=args.rerun,
         status=_status_line,
+        link_options={} if key is None or not args.mavlink else {"signing_key": key},
     )
 
 
@@ -98,23 +145,36 @@ def fly(args, mission: Mission, mission_file: Path | None):
                 from groundstation.mission_file import mission_to_toml
 
                 mission_file.write_text(mission_to_toml(mission))
+            link = "mavlink" if args.mavlink else "crazyflie"
             with sim_bridge(
                 "--mission", str(mission_file), "--natnet-rate", "120",
                 "--radio-loss", str(args.radio_loss), "--radio-latency", str(args.radio_latency),
+                *sim_arguments(args),
+                link=link,
+                mavlink_port=mavlink_port(args.mavlink) if args.mavlink else None,
             ) as ports:  # fmt: skip
-                crazyflie, natnet, news = ports
+                drone, natnet, news = ports
+                if link == "mavlink":
+                    uri = f"udpout://127.0.0.1:{drone}"
+                    link_options = {"upload_rate": 250.0}
+                    if getattr(args, "signing_key", None) is not None:
+                        link_options["signing_key"] = args.signing_key
+                else:
+                    uri = f"udp://127.0.0.1:{drone}"
+                    link_options = {"upload_rate": 450.0}
                 options = StationOptions(
                     mission=mission,
-                    drone_uri=f"udp://127.0.0.1:{crazyflie}",
+                    drone_uri=uri,
                     log_path=args.log,
                     natnet_command_port=natnet,
                     news_address=("127.0.0.1", news),
                     radio_loss=args.radio_loss,
                     radio_latency_s=args.radio_latency,
+                    mocap_dropout_s=dropout_seconds(args),
                     rerun=args.rerun,
                     status=_status_line,
                 )
-                options = replace(options, link_options={"upload_rate": 450.0})
+                options = replace(options, link_options=link_options)
                 return asyncio.run(run_mission(options))
     except DriverError as error:
         raise HookgraspError(f"link: {error}") from error

@@ -12,6 +12,18 @@ The drone stands at the mission's start pose, motors off, until the station take
 station streams the drone's and the rod's poses back (as it would from a real mocap), and
 the firmware's failsafes watch that stream and the radio link.
 
+``--link mavlink`` puts the firmware behind the fake MAVLink vehicle instead
+(:mod:`sim_bridge.fake_mavlink`, ``udpout://HOST:MAVLINK_PORT`` for the station), through the
+same radio model (one MAVLink frame per packet, up to 280 bytes), with MAVLink 2 signing if
+``--signing-key FILE`` is given. ``--radio-clean-connect`` holds the radio's loss back until the
+station's link is up.
+
+``--mocap-dropout START_S:DURATION_S`` (repeatable) is tracking lost, as on real hardware: the
+fake NatNet server sends no frame exposed in [START_S, START_S + DURATION_S) [s since the
+servers started], and the external poses that reach the drone in that span are dropped at
+the radio end too (counted as ``pose_dropout``), so the firmware's pose stream stops whatever
+the station does.
+
 Clock: the firmware's clock is the world's time shifted onto the fake's drone clock at
 start. At ``--speed 1`` the two agree (to the stepping granularity, ≈ 2–20 ms); at other
 speeds radio and mocap stay on the wall clock, so use them only for runs without a station.
@@ -31,9 +43,11 @@ from groundstation.mission_file import default_mission, load_mission, shipped_mi
 from groundstation.mission_schema import TerrainKind
 from groundstation.twin.world import TerrainRevealer
 from sim_bridge.fake_crazyflie import FakeCrazyflie
+from sim_bridge.fake_mavlink import FakeMavlinkVehicle
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig
+from sim_bridge.mocap_dropout import PoseDropout, parse_dropout
 from sim_bridge.natnet_server import FakeNatNetConfig, FakeNatNetServer
-from sim_bridge.radio import add_radio_arguments, radio_from_arguments
+from sim_bridge.radio import MAVLINK_PACKET_SIZE, add_radio_arguments, radio_from_arguments
 from sim_bridge.terrain_news import TerrainNewsServer
 from sim_bridge.world_runner import RIGID_BODIES, ImuNoise, WorldRunner, scenario_with_drone
 
@@ -50,7 +64,30 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
         help="mission TOML file, or the name of a shipped one (default: the default mission)",
     )
     parser.add_argument("--host", default="127.0.0.1", help="address of every server")
+    parser.add_argument(
+        "--link",
+        choices=("crazyflie", "mavlink"),
+        default="crazyflie",
+        help="which radio end the firmware sits behind (default: crazyflie)",
+    )
     parser.add_argument("--port", type=int, default=19850, help="fake Crazyflie UDP port")
+    parser.add_argument(
+        "--mavlink-port", type=int, default=14550, help="fake MAVLink vehicle UDP port"
+    )
+    parser.add_argument(
+        "--signing-key", metavar="FILE", help="MAVLink 2 signing key file (--link mavlink)"
+    )
+    parser.add_argument(
+        "--mavlink-telemetry-rate", type=float, default=20.0, help="MAVLink telemetry [Hz]"
+    )
+    parser.add_argument(
+        "--mocap-dropout",
+        metavar="START_S:DURATION_S",
+        type=parse_dropout,
+        action="append",
+        default=[],
+        help="tracking lost in [START_S, START_S + DURATION_S) (repeatable)",
+    )
     parser.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port")
     parser.add_argument("--natnet-rate", type=float, default=240.0, help="mocap rate [Hz]")
     parser.add_argument("--news-port", type=int, default=19870, help="terrain news UDP port")
@@ -64,6 +101,8 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error("--speed must be > 0")
     if args.timestep not in (0.001, 0.002):
         parser.error("--timestep must be 0.001 or 0.002 s (it must divide the 2 ms period)")
+    if args.signing_key is not None and args.link != "mavlink":
+        parser.error("--signing-key needs --link mavlink")
     return args
 
 
@@ -91,11 +130,24 @@ async def serve(args: argparse.Namespace) -> None:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    radio = radio_from_arguments(args)
+    size = MAVLINK_PACKET_SIZE if args.link == "mavlink" else None
+    radio = radio_from_arguments(args) if size is None else radio_from_arguments(args, size)
+    dropouts = tuple(args.mocap_dropout)
     async with contextlib.AsyncExitStack() as stack:
-        fake = await stack.enter_async_context(
-            FakeCrazyflie(firmware, radio, host=args.host, port=args.port)
-        )
+        if args.link == "mavlink":
+            fake = FakeMavlinkVehicle(
+                firmware,
+                host=args.host,
+                port=args.mavlink_port,
+                signing_key=args.signing_key,
+                telemetry_rate=args.mavlink_telemetry_rate,
+                radio=radio,
+            )
+        else:
+            fake = FakeCrazyflie(firmware, radio, host=args.host, port=args.port)
+        await stack.enter_async_context(fake)
+        if dropouts:
+            fake.firmware = PoseDropout(firmware, dropouts, fake.drone_time, fake.counters)
         firmware.link_time = lambda: fake.last_packet
         runner = WorldRunner(
             scenario,
@@ -112,6 +164,7 @@ async def serve(args: argparse.Namespace) -> None:
                     rate=args.natnet_rate,
                     address=args.host,
                     command_port=args.natnet_port,
+                    dropouts=dropouts,
                 ),
                 runner.poses,
             )
@@ -123,7 +176,7 @@ async def serve(args: argparse.Namespace) -> None:
         natnet_host, natnet_port = natnet.command_address
         news_host, news_port = news.address
         print(
-            f"sim_bridge: mission {mission.name}; crazyflie {fake.uri}; "
+            f"sim_bridge: mission {mission.name}; {args.link} {fake.uri}; "
             f"natnet {natnet_host}:{natnet_port}; terrain news {news_host}:{news_port}",
             flush=True,
         )

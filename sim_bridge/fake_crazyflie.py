@@ -12,8 +12,9 @@ CRTP implemented (protocols §1):
   bundle upload into two slots (:class:`~drivers.protocol.chunking.ChunkReceiver`) and the
   mission commands of :mod:`drivers.crazyflie.commands` (clock, start);
   (the app channel rather than memory writes: see :mod:`drivers.crazyflie.link`); a START
-  is refused unless its slot holds a verified blob with the named CRC that decodes as a bundle;
-  starting a slot protects it from uploads until a stop;
+  is refused unless its slot holds a verified blob with the named CRC that decodes as a bundle
+  and the firmware accepts the plan (:meth:`Firmware.on_start`'s verdict: status and reason
+  go back in the reply); starting a slot protects it from uploads until a stop;
 - LOGGING: TOC v2, reset, create/append (v2), delete, start, stop, periodic log data with
   the 24-bit millisecond timestamp;
 - PARAM: TOC v2, read, write (answered with the new value);
@@ -47,8 +48,10 @@ from drivers.crazyflie.commands import (
     StartReply,
     StartRequest,
     StartStatus,
+    StartVerdict,
     TimeReply,
     TimeRequest,
+    clip_reason,
     decode_command,
     encode_command,
     is_command,
@@ -113,8 +116,12 @@ class Firmware(Protocol):
     def on_command(self, command: DroneCommand, time: float) -> None:
         """A high-level or supervisor command arrived."""
 
-    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> None:
-        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock]."""
+    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> StartVerdict | None:
+        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock].
+
+        Returns the firmware's verdict, which goes back to the station in the START reply;
+        None counts as accepted.
+        """
 
     def on_param(self, name: str, value: float) -> None:
         """Parameter ``group.name`` was set to ``value``."""
@@ -222,6 +229,28 @@ PARAM_TOC = (
 """Parameters of the fake, with their initial values."""
 
 
+def start_verdict(
+    receiver: ChunkReceiver, firmware: Firmware, slot: int, crc: int, start_time_us: int
+) -> StartVerdict:
+    """The radio end's answer to a start of ``slot`` (both fakes): the slot must hold a
+    verified blob with CRC-32 ``crc`` that decodes as a bundle, and the firmware must accept
+    it; an accepted slot is protected from uploads until a stop."""
+    blob = receiver.verified(slot)
+    if blob is None:
+        return StartVerdict(StartStatus.NOT_VERIFIED, "upload not verified")
+    if zlib.crc32(blob) != crc:
+        return StartVerdict(StartStatus.CRC_DIFFERS, f"slot holds crc {zlib.crc32(blob):08x}")
+    try:
+        bundle = decode_bundle(blob)
+    except ProtocolError:
+        return StartVerdict(StartStatus.INVALID_BUNDLE, "bytes are no bundle")
+    verdict = firmware.on_start(slot, bundle, start_time_us * 1e-6)
+    verdict = verdict or StartVerdict(StartStatus.ACCEPTED)
+    if verdict.accepted:
+        receiver.protect(slot)
+    return verdict
+
+
 class FakeCrazyflie(asyncio.DatagramProtocol):
     """The fake drone's radio end: a UDP server speaking CRTP (module docstring).
 
@@ -272,7 +301,7 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
         self._blocks: dict[int, LogBlock] = {}
         self._log_timers: dict[int, asyncio.TimerHandle] = {}
         self._last_rod = -np.inf
-        self._start_replies: dict[tuple[int, int, int, int], StartStatus] = {}
+        self._start_replies: dict[tuple[int, int, int, int], StartVerdict] = {}
 
     async def __aenter__(self) -> "FakeCrazyflie":
         self._loop = asyncio.get_running_loop()
@@ -378,6 +407,8 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
             return None
         if packet.channel == APP_CHANNEL:
             self.counters["app"] += 1
+            if self.radio.impair():  # the station's link is up: the held-back loss starts
+                logger.info("radio impairment on from the first app-channel packet")
             for data in self._app(packet.data):
                 self._send(CrtpPacket(Port.PLATFORM, APP_CHANNEL, data), self._peer)
             return None
@@ -393,29 +424,20 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
         if isinstance(request, TimeRequest):
             stamp = round(self.drone_time() * 1e6)
             return [encode_command(TimeReply(request.seq, stamp))]
-        return [encode_command(StartReply(request.seq, self._start(request)))]
+        verdict = self._start(request)
+        reply = StartReply(request.seq, verdict.status, clip_reason(verdict.reason))
+        return [encode_command(reply)]
 
-    def _start(self, request: StartRequest) -> StartStatus:
+    def _start(self, request: StartRequest) -> StartVerdict:
         key = (request.seq, request.slot, request.crc, request.start_time_us)
         if key in self._start_replies:
             return self._start_replies[key]
-        blob = self.receiver.verified(request.slot)
-        status = StartStatus.ACCEPTED
-        if blob is None:
-            status = StartStatus.NOT_VERIFIED
-        elif zlib.crc32(blob) != request.crc:
-            status = StartStatus.CRC_DIFFERS
-        else:
-            try:
-                bundle = decode_bundle(blob)
-            except ProtocolError:
-                status = StartStatus.INVALID_BUNDLE
-            else:
-                self.receiver.protect(request.slot)
-                self.firmware.on_start(request.slot, bundle, request.start_time_us * 1e-6)
-        logger.info("start of slot %d: %s", request.slot, status.name)
-        self._start_replies[key] = status
-        return status
+        verdict = start_verdict(
+            self.receiver, self.firmware, request.slot, request.crc, request.start_time_us
+        )
+        logger.info("start of slot %d: %s %s", request.slot, verdict.status.name, verdict.reason)
+        self._start_replies[key] = verdict
+        return verdict
 
     def _command(self, command: DroneCommand) -> None:
         self.counters["commands"] += 1
@@ -565,9 +587,13 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
 
 
 async def serve(firmware: Firmware, radio: RadioModel | None = None, **options) -> None:
-    """Run a fake Crazyflie until cancelled (``options`` as for :class:`FakeCrazyflie`)."""
+    """Run a fake Crazyflie until cancelled (``options`` as for :class:`FakeCrazyflie`).
+
+    Says ``fake_crazyflie: URI`` on standard output once it listens.
+    """
     async with FakeCrazyflie(firmware, radio, **options) as fake:
         logger.info("fake crazyflie on %s", fake.uri)
+        print(f"fake_crazyflie: {fake.uri}", flush=True)
         await asyncio.Event().wait()
 
 
@@ -575,10 +601,11 @@ def main(argv: list[str] | None = None) -> None:
     """``python -m sim_bridge.fake_crazyflie``: a :class:`MocapEchoFirmware` behind the radio."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--host", default="127.0.0.1")
-    parser.add_argument("--port", type=int, default=19850)
+    parser.add_argument("--port", type=int, default=19850, help="UDP port (0: any free one)")
+    parser.add_argument("--log-level", default="INFO")
     add_radio_arguments(parser)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO)
+    logging.basicConfig(level=args.log_level)
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(
             serve(MocapEchoFirmware(), radio_from_arguments(args), host=args.host, port=args.port)

@@ -12,8 +12,9 @@ MAVLink implemented:
 - ``HEARTBEAT`` out at ``heartbeat_rate`` (quadrotor, armed flag, state); the GCS's counted;
 - ``COMMAND_LONG`` → ``COMMAND_ACK``: arm/disarm, force disarm (stop), take-off, land and the
   private START_PLAN; START is refused (``MAV_RESULT_DENIED``, ``result_param2`` a
-  :class:`~drivers.crazyflie.commands.StartStatus`) unless its slot holds a verified blob with
-  the named CRC that decodes as a bundle; a started slot refuses uploads until a stop;
+  :class:`~drivers.crazyflie.commands.StartStatus`, preceded by a ``STATUSTEXT`` with the
+  reason) unless its slot holds a verified blob with the named CRC that decodes as a bundle
+  and the firmware accepts the plan; a started slot refuses uploads until a stop;
   unknown commands get ``MAV_RESULT_UNSUPPORTED``;
 - ``TUNNEL`` with the chunking payload type into a two-slot
   :class:`~drivers.protocol.chunking.ChunkReceiver`, its ACKs sent back as ``TUNNEL``; the
@@ -27,6 +28,11 @@ With a signing key every message out is signed, and every incoming message that 
 or wrongly signed (bad signature, replayed or stale timestamp) is refused, except
 ``RADIO_STATUS`` as ArduPilot does: it is dropped without an answer, as a real autopilot
 drops it, and counted by message name in :attr:`FakeMavlinkVehicle.refused`.
+
+With a :class:`~sim_bridge.radio.RadioModel` every datagram in and out passes it (one frame
+is one packet of up to 280 bytes; rate cap, latency, bursty loss, blackouts), as over the
+fake Crazyflie's radio; the simple ``loss`` and :meth:`FakeMavlinkVehicle.blackout` knobs
+apply before it.
 
 Not implemented (counted in ``counters["unhandled"]``): parameters, missions, MAVFTP, modes,
 ``COMMAND_INT``, setpoint streams, ``VISION_POSITION_ESTIMATE`` and ``ODOMETRY`` input, the
@@ -45,7 +51,7 @@ from collections import Counter
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from drivers.crazyflie.commands import StartStatus
+from drivers.crazyflie.commands import StartStatus, StartVerdict
 from drivers.errors import InputError, ProtocolError
 from drivers.mavlink.protocol import (
     FORCE_DISARM,
@@ -63,17 +69,25 @@ from drivers.mavlink.protocol import (
     ned_to_world,
     quaternion_from_mavlink,
     signing_timestamp,
+    start_refusal_text,
     world_to_ned,
 )
-from drivers.protocol.bundle import decode_bundle
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
-from sim_bridge.fake_crazyflie import DroneCommand, Firmware, MocapEchoFirmware
+from sim_bridge.fake_crazyflie import DroneCommand, Firmware, MocapEchoFirmware, start_verdict
+from sim_bridge.radio import (
+    MAVLINK_PACKET_SIZE,
+    RadioModel,
+    add_radio_arguments,
+    radio_from_arguments,
+)
 
 logger = logging.getLogger(__name__)
 
 ALLOWED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 """Message ids accepted unsigned while signing is on (ArduPilot's choice)."""
 _NAMES = {message_id: cls.msgname for message_id, cls in mavlink.mavlink_map.items()}
+_LINK_UP = frozenset({"TIMESYNC", "COMMAND_LONG", "TUNNEL"})
+"""Messages that show the station's link is up (a held-back radio impairment starts)."""
 _ACCEPTED, _DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
 
 
@@ -106,6 +120,9 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         Probability that an incoming datagram is lost (seeded by ``seed``).
     clock_skew
         Relative rate error of the vehicle clock.
+    radio
+        The radio model between station and vehicle (its ``max_size`` must hold a frame:
+        :data:`~sim_bridge.radio.MAVLINK_PACKET_SIZE`); None: datagrams pass at once.
 
     Use ``async with FakeMavlinkVehicle(...) as fake:``; :attr:`counters` counts by kind.
     """
@@ -125,6 +142,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         loss: float = 0.0,
         seed: int = 0,
         clock_skew: float = 0.0,
+        radio: RadioModel | None = None,
     ) -> None:
         if not 0 <= port <= 65535 or not 0 <= loss < 1 or not abs(clock_skew) < 0.1:
             raise InputError(f"port {port}, loss {loss} or clock_skew {clock_skew} out of range")
@@ -133,6 +151,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         if isinstance(signing_key, str):
             signing_key = load_signing_key(signing_key)
         self.firmware = firmware
+        self.radio = radio
         self.host, self.port = host, port
         self.system = system
         self.heartbeat_rate, self.telemetry_rate = heartbeat_rate, telemetry_rate
@@ -158,15 +177,16 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             signing.allow_unsigned_callback = lambda mav, message_id: message_id in ALLOWED_UNSIGNED
         self._boot = time.monotonic()
         self._transport: asyncio.DatagramTransport | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._peer: tuple[str, int] | None = None
         self._quiet_until = -math.inf
         self._timers: list[asyncio.Task] = []
-        self._starts: dict[tuple[int, int, int], StartStatus] = {}
+        self._starts: dict[tuple[int, int, int], StartVerdict] = {}
 
     # -- life cycle ---------------------------------------------------------------------
 
     async def __aenter__(self) -> "FakeMavlinkVehicle":
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         await loop.create_datagram_endpoint(lambda: self, local_addr=(self.host, self.port))
         self._timers = [
             asyncio.create_task(self._every(1 / self.heartbeat_rate, self._send_heartbeat)),
@@ -231,8 +251,29 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         if self.blacked_out:
             self.counters["blacked_out"] += 1
             return
-        transport.sendto(bytes(frame), self._peer)
-        self.counters["sent"] += 1
+        frame, peer = bytes(frame), self._peer
+        if self.radio is not None:
+            arrival = self._through(self.radio.downlink, len(frame))
+            if arrival is not None:
+                self._loop.call_at(arrival, self._deliver, frame, peer)
+            return
+        self._deliver(frame, peer)
+
+    def _through(self, channel, size: int) -> float | None:
+        """When a packet of ``size`` bytes handed to ``channel`` now arrives, None if lost."""
+        if size > channel.config.max_size:
+            self.counters["oversize"] += 1
+            return None
+        arrival = channel.transmit(size, self._loop.time())
+        if arrival is None:
+            self.counters["radio_lost"] += 1
+        return arrival
+
+    def _deliver(self, frame: bytes, peer) -> None:
+        transport = self._transport
+        if transport is not None and not transport.is_closing():
+            transport.sendto(frame, peer)
+            self.counters["sent"] += 1
 
     def datagram_received(self, data: bytes, addr) -> None:
         if self.blacked_out:
@@ -240,6 +281,16 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             return
         if self.loss and self._rng.random() < self.loss:
             self.counters["lost"] += 1
+            return
+        if self.radio is not None:
+            arrival = self._through(self.radio.uplink, len(data))
+            if arrival is not None:
+                self._loop.call_at(arrival, self._arrived, bytes(data), addr)
+            return
+        self._arrived(data, addr)
+
+    def _arrived(self, data: bytes, addr) -> None:
+        if self._transport is None or self._transport.is_closing():
             return
         first, self._peer = self._peer is None, addr
         self.handle_datagram(data)
@@ -263,6 +314,8 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             if handler is None:
                 self.counters["unhandled"] += 1
                 continue
+            if kind in _LINK_UP and self.radio is not None and self.radio.impair():
+                logger.info("radio impairment on from the first %s", kind)
             try:
                 handler(self, message)
             except ProtocolError as error:
@@ -336,24 +389,17 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         slot, crc, start_us = decode_start(params)
         key = (slot, crc, start_us)
         if key in self._starts:  # a resent START: answer again, start only once
-            return self._starts[key]
-        blob = self.receiver.verified(slot)
-        status = StartStatus.ACCEPTED
-        if blob is None:
-            status = StartStatus.NOT_VERIFIED
-        elif zlib.crc32(blob) != crc:
-            status = StartStatus.CRC_DIFFERS
+            verdict = self._starts[key]
         else:
-            try:
-                bundle = decode_bundle(blob)
-            except ProtocolError:
-                status = StartStatus.INVALID_BUNDLE
-            else:
-                self.receiver.protect(slot)
-                self.firmware.on_start(slot, bundle, start_us * 1e-6)
-        logger.info("start of slot %d: %s", slot, status.name)
-        self._starts[key] = status
-        return status
+            verdict = start_verdict(self.receiver, self.firmware, slot, crc, start_us)
+            logger.info("start of slot %d: %s %s", slot, verdict.status.name, verdict.reason)
+            self._starts[key] = verdict
+        if not verdict.accepted:  # the why, in words, just before the ACK
+            text = start_refusal_text(slot, verdict.status, verdict.reason)
+            self._mav.send(
+                mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode())
+            )
+        return verdict.status
 
     def _tunnel(self, message) -> None:
         length = message.payload_length
@@ -446,6 +492,7 @@ async def serve(firmware: Firmware, **options) -> None:
     """Run a fake vehicle until cancelled (``options`` as for :class:`FakeMavlinkVehicle`)."""
     async with FakeMavlinkVehicle(firmware, **options) as fake:
         logger.info("fake MAVLink vehicle: connect with %s", fake.uri)
+        print(f"fake_mavlink: {fake.uri}", flush=True)
         await asyncio.Event().wait()
 
 
@@ -453,12 +500,17 @@ def main(argv: list[str] | None = None) -> None:
     """``python -m sim_bridge.fake_mavlink``: a :class:`MocapEchoFirmware` behind MAVLink."""
     parser = argparse.ArgumentParser(description="A fake MAVLink 2 vehicle on UDP.")
     parser.add_argument("--host", default="127.0.0.1")
-    parser.add_argument("--port", type=int, default=14550)
+    parser.add_argument("--port", type=int, default=14550, help="UDP port (0: any free one)")
     parser.add_argument("--signing-key", help="key file: 32 raw bytes or 64 hex digits")
     parser.add_argument("--loss", type=float, default=0.0, help="incoming loss, 0 … 1")
+    parser.add_argument("--telemetry-rate", type=float, default=50.0, help="[Hz]")
+    parser.add_argument("--log-level", default="INFO")
+    add_radio_arguments(parser)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO)
+    logging.basicConfig(level=args.log_level)
     options = dict(host=args.host, port=args.port, signing_key=args.signing_key, loss=args.loss)
+    options["telemetry_rate"] = args.telemetry_rate
+    options["radio"] = radio_from_arguments(args, max_size=MAVLINK_PACKET_SIZE)
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(serve(MocapEchoFirmware(), **options))
 

@@ -23,7 +23,9 @@ LANDED    5   motors off after touchdown (or after a stop / emergency stop)
 Plans: two slots. :meth:`DroneFirmware.on_start` (called by the radio end once the slot's
 upload verified with the named CRC and decoded) or :meth:`DroneFirmware.start_blob` (the
 same checks for a caller without a radio) stores the plan; it is refused if it starts in the
-past beyond its end, or if its reference leaves the geofence. At its start time the plan
+past beyond its end (``EXPIRED``), if its reference leaves the geofence (``GEOFENCE``) or is
+not finite (``UNFLYABLE``): ``on_start`` returns that verdict with a short reason, which the
+radio end sends back to the station's ``start`` call. At its start time the plan
 replaces whatever flies (atomic switch between slots); when it ends the drone hovers at the
 plan's last point. The modelled payload mass switches at the bundle's switch time: the
 bundle's gains and feed-forward carry it, and the hover after the plan uses the "after" mass.
@@ -51,7 +53,7 @@ from enum import IntEnum
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from drivers.crazyflie.commands import StartStatus
+from drivers.crazyflie.commands import StartStatus, StartVerdict, clip_reason
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle, load_mass_at, reference_at
 from groundstation.control.lqr import Linearization, LqrWeights
@@ -254,16 +256,24 @@ class DroneFirmware:
         elif command.kind in ("stop", "emergency_stop"):
             self._motors_off(Mode.LANDED if self.mode is not Mode.OFF else Mode.OFF)
 
-    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> None:
-        """A verified bundle for ``slot``: fly it from ``start_time`` [s, drone clock]."""
-        reason = self._check_plan(bundle, start_time)
-        if reason is not None:
+    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> StartVerdict:
+        """A verified bundle for ``slot``: fly it from ``start_time`` [s, drone clock].
+
+        Returns the verdict the radio end sends back: accepted, or refused with
+        :attr:`StartStatus.EXPIRED`, :attr:`StartStatus.GEOFENCE` or
+        :attr:`StartStatus.UNFLYABLE` and a reason of at most 27 bytes.
+        """
+        refusal = self._check_plan(bundle, start_time)
+        if refusal is not None:
+            status, reason = refusal
+            reason = clip_reason(reason)
             self.refused.append((slot, reason))
-            logger.warning("plan of slot %d refused: %s", slot, reason)
-            return
+            logger.warning("plan of slot %d refused (%s): %s", slot, status.name, reason)
+            return StartVerdict(status, reason)
         entry = _Slot(bundle, float(start_time), slot)
         self._slots[slot] = entry
         self._pending = entry
+        return StartVerdict(StartStatus.ACCEPTED)
 
     def on_param(self, name: str, value: float) -> None:
         self.params[name] = value
@@ -295,8 +305,7 @@ class DroneFirmware:
             except ProtocolError:
                 status = StartStatus.INVALID_BUNDLE
             else:
-                self.on_start(slot, bundle, start_time)
-                return StartStatus.ACCEPTED
+                return self.on_start(slot, bundle, start_time).status
         self.refused.append((slot, status.name))
         return status
 
@@ -374,16 +383,18 @@ class DroneFirmware:
         high = np.array(c.geofence_max) + c.geofence_margin
         return bool(np.any(position[:2] < low) or np.any(position > high))
 
-    def _check_plan(self, bundle: Bundle, start_time: float) -> str | None:
+    def _check_plan(self, bundle: Bundle, start_time: float) -> tuple[StartStatus, str] | None:
+        """Why the plan cannot be flown (status, short reason), or None if it can."""
         now = self.estimator.time
         if now is not None and start_time + bundle.duration <= now:
-            return f"ends before now ({start_time + bundle.duration:.3f} ≤ {now:.3f} s)"
+            late = now - (start_time + bundle.duration)
+            return StartStatus.EXPIRED, f"ends before now by {late:.2f} s"
         for t in np.linspace(0.0, bundle.duration, max(2, int(bundle.duration / 0.05) + 1)):
             xi, _ = reference_at(bundle, float(t))
             if not np.all(np.isfinite(xi)):
-                return f"reference not finite at {t:.2f} s"
+                return StartStatus.UNFLYABLE, f"not finite at t={t:.2f} s"
             if self._outside_fence(xi[0:3]):
-                return f"reference leaves the geofence at {t:.2f} s"
+                return StartStatus.GEOFENCE, f"geofence at t={t:.2f} s"
         return None
 
     def _switch_plans(self, time: float) -> None:

@@ -15,8 +15,9 @@ the server's clock (tick 0 at :attr:`FakeNatNetServer.epoch`); ``timestamp`` is
 t_k − epoch [s]. After a stall the server skips frames (their numbers are never sent)
 rather than bursting.
 
-Imperfections, seeded: ``loss`` drops frames at random. A body missing from the pose
-source's answer is sent untracked (tracking-valid bit clear, zero pose).
+Imperfections, seeded: ``loss`` drops frames at random; ``dropouts`` are spans of lost
+tracking in which no frame is sent at all. A body missing from the pose source's answer is
+sent untracked (tracking-valid bit clear, zero pose).
 
 This module imports only :mod:`drivers.protocol.natnet`; it does not depend on the package
 ``sim_bridge`` being initialised.
@@ -102,6 +103,9 @@ class FakeNatNetConfig:
         Probability that a frame is not sent, in [0, 1).
     seed
         Seed of the random generator behind ``loss``.
+    dropouts
+        (start, duration) [s since :attr:`FakeNatNetServer.epoch`]: frames exposed in
+        [start, start + duration) are not sent (tracking lost).
     client_timeout
         A unicast client silent for this long gets no more frames [s].
     """
@@ -122,6 +126,7 @@ class FakeNatNetConfig:
     loss: float = 0.0
     seed: int = 0
     client_timeout: float = 5.0
+    dropouts: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.bodies or len(set(self.bodies)) != len(self.bodies):
@@ -141,6 +146,11 @@ class FakeNatNetConfig:
             raise InputError(f"loss: expected a probability in [0, 1), got {self.loss!r}")
         if not self.client_timeout > 0.0:
             raise InputError(f"client_timeout: expected > 0 s, got {self.client_timeout!r}")
+        for start, duration in self.dropouts:
+            if not (math.isfinite(start) and math.isfinite(duration) and duration > 0):
+                raise InputError(
+                    f"dropouts: expected (start, duration > 0) [s], got {start, duration}"
+                )
 
 
 class _CommandEndpoint(asyncio.DatagramProtocol):
@@ -185,6 +195,8 @@ class FakeNatNetServer:
         """Frames sent (to the group, or to at least one client)."""
         self.frames_skipped = 0
         self.frames_lost = 0
+        self.frames_dropped_out = 0
+        """Frames not sent because tracking was lost (``dropouts``)."""
         self.malformed = 0
         self.frame_number = -1
         self._clients: dict[tuple, float] = {}
@@ -313,6 +325,11 @@ class FakeNatNetServer:
                 self.frames_skipped += skip
                 number += skip
             exposure = self.epoch + number * period
+            since = exposure - self.epoch
+            if any(a <= since < a + d for a, d in config.dropouts):
+                self.frames_dropped_out += 1  # tracking lost: no frame, its number skipped
+                number += 1
+                continue
             datagram = self._frame(number, exposure)
             self.frame_number = number
             self._last_frame = datagram

@@ -4,7 +4,9 @@ Each direction is a :class:`RadioChannel`, a pure, seeded model that is told whe
 handed to it and answers when it arrives (or that it was lost); the fake Crazyflie applies it
 to every CRTP packet in and out. What it models (protocols §1.2–1.3):
 
-- packets of at most 31 bytes (a CRTP header and 30 payload bytes); bigger ones are refused;
+- packets of at most ``max_size`` bytes (31 for CRTP: a header and 30 payload bytes; 280 for
+  a MAVLink 2 frame, the same model then stands for a telemetry radio); bigger ones are
+  refused;
 - a packet-rate cap (about 500 packets/s each way): each packet occupies the air for
   1 / rate seconds, packets queue behind each other, and a packet that finds more than
   ``queue_limit`` packets waiting is dropped (counted as an overflow);
@@ -14,6 +16,11 @@ to every CRTP packet in and out. What it models (protocols §1.2–1.3):
   good → bad with ``p_good_to_bad`` and bad → good with ``p_bad_to_good``, so bursts last
   1 / ``p_bad_to_good`` packets on average;
 - blackouts: every packet handed over inside a blackout window is lost.
+
+A fake may hold the impairment back until the station's link is up (``clean_connect``:
+cflib's connection set-up is not resent over ``udp://``, so a lossy radio can stall it);
+:func:`radio_from_arguments` then starts clean and :attr:`RadioModel.impairment` holds what
+the fake switches on with :meth:`RadioModel.impair`.
 
 The loss is what reaches the application, after the nRF radio's own retransmissions. Note that
 cflib's ``udp://`` driver does not resend unanswered requests (``needs_resending`` is
@@ -30,7 +37,9 @@ import numpy as np
 from drivers.errors import InputError
 
 MAX_PACKET_SIZE = 31
-"""Largest datagram [bytes]: one CRTP header byte and 30 payload bytes."""
+"""Largest CRTP datagram [bytes]: one CRTP header byte and 30 payload bytes."""
+MAVLINK_PACKET_SIZE = 280
+"""Largest MAVLink 2 frame [bytes] (protocols §2.1)."""
 
 
 def _probability(name: str, value: float) -> None:
@@ -58,8 +67,12 @@ class RadioConfig:
     """Per-packet probability of entering a burst."""
     p_bad_to_good: float = 1.0
     """Per-packet probability of leaving a burst (1 / mean burst length [packets])."""
+    max_size: int = MAX_PACKET_SIZE
+    """Largest packet the radio carries [bytes]."""
 
     def __post_init__(self) -> None:
+        if type(self.max_size) is not int or self.max_size < 1:
+            raise InputError(f"max_size: expected an int ≥ 1 byte, got {self.max_size!r}")
         if not (math.isfinite(self.rate) and self.rate > 0):
             raise InputError(f"rate: expected > 0 packets/s, got {self.rate!r}")
         if not (self.latency >= 0 and self.jitter >= 0):
@@ -155,9 +168,9 @@ class RadioChannel:
 
     def transmit(self, size: int, now: float) -> float | None:
         """Hand over ``size`` bytes at ``now`` [s]; returns the arrival time, or None if lost."""
-        if not 1 <= size <= MAX_PACKET_SIZE:
-            raise InputError(f"size: expected 1 … {MAX_PACKET_SIZE} bytes, got {size}")
         config, counters = self.config, self.counters
+        if not 1 <= size <= config.max_size:
+            raise InputError(f"size: expected 1 … {config.max_size} bytes, got {size}")
         counters.offered += 1
         self._blackouts = [(a, b) for a, b in self._blackouts if b > now]
         if any(a <= now < b for a, b in self._blackouts):
@@ -191,6 +204,8 @@ class RadioModel:
 
     uplink: RadioChannel
     downlink: RadioChannel
+    impairment: RadioConfig | None = None
+    """The configuration :meth:`impair` switches to (held back while the link connects)."""
 
     @classmethod
     def create(
@@ -211,6 +226,14 @@ class RadioModel:
         self.uplink.blackout(start, duration)
         self.downlink.blackout(start, duration)
 
+    def impair(self) -> bool:
+        """Switch to the held-back :attr:`impairment`, once; True if it was switched now."""
+        if self.impairment is None:
+            return False
+        self.configure(self.impairment)
+        self.impairment = None
+        return True
+
 
 def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the radio's command-line options (``--radio-…``) to ``parser``."""
@@ -221,11 +244,30 @@ def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--radio-loss", type=float, default=0.0, help="mean packet loss, 0 … 1")
     group.add_argument("--radio-burst", type=float, default=4.0, help="mean burst [packets]")
     group.add_argument("--radio-seed", type=int, default=0, help="seed of loss and jitter")
+    group.add_argument(
+        "--radio-clean-connect",
+        action="store_true",
+        help="no loss until the station's link is up (its first mission command)",
+    )
 
 
-def radio_from_arguments(args: argparse.Namespace) -> RadioModel:
-    """The :class:`RadioModel` the options of :func:`add_radio_arguments` describe."""
-    config = RadioConfig(rate=args.radio_rate, latency=args.radio_latency, jitter=args.radio_jitter)
+def radio_from_arguments(args: argparse.Namespace, max_size: int = MAX_PACKET_SIZE) -> RadioModel:
+    """The :class:`RadioModel` the options of :func:`add_radio_arguments` describe.
+
+    ``max_size`` is the largest packet [bytes] (:data:`MAVLINK_PACKET_SIZE` for MAVLink).
+    With ``--radio-clean-connect`` the loss is held back in :attr:`RadioModel.impairment`.
+    """
+    config = RadioConfig(
+        rate=args.radio_rate,
+        latency=args.radio_latency,
+        jitter=args.radio_jitter,
+        max_size=max_size,
+    )
+    impaired = config
     if args.radio_loss > 0:
-        config = config.with_bursty_loss(args.radio_loss, mean_burst=args.radio_burst)
-    return RadioModel.create(config, seed=args.radio_seed)
+        impaired = config.with_bursty_loss(args.radio_loss, mean_burst=args.radio_burst)
+    clean = getattr(args, "radio_clean_connect", False)
+    radio = RadioModel.create(config if clean else impaired, seed=args.radio_seed)
+    if clean and impaired is not config:
+        radio.impairment = impaired
+    return radio

@@ -178,7 +178,7 @@ def test_app_channel_goes_both_ways_and_a_corrupted_upload_is_not_started(tmp_pa
     clock, statuses, start, verified = run(scenario())
     assert clock == TimeReply(7, clock.drone_time_us) and clock.drone_time_us > 0
     assert statuses[-1] is Status.CRC_MISMATCH
-    assert start == StartReply(8, StartStatus.NOT_VERIFIED)
+    assert start == StartReply(8, StartStatus.NOT_VERIFIED, "upload not verified")
     assert verified is None
 
 

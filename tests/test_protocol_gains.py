@@ -95,3 +95,72 @@ def test_bad_samples_raise_input_error(times, values, breaks, message):
 def test_gain_shape_is_checked():
     with pytest.raises(InputError, match=r"\(3, 4, 16\)"):
         compress_gains(np.linspace(0, 1, 3), np.zeros((3, 16, 4)), [0.0, 1.0])
+
+
+def riccati_like_gains(times: np.ndarray, end: float) -> np.ndarray:
+    """Smooth gains with a fast run to a terminal value in the last half second (N, 4, 16)."""
+    rng = np.random.default_rng(4)
+    base = rng.uniform(-2.0, 2.0, (4, 16))
+    slow = 0.2 * np.sin(0.3 * times)[:, None, None] * base
+    tail = np.exp(-(end - times) / 0.12)[:, None, None] * rng.uniform(-1.5, 1.5, (4, 16))
+    return base + slow + tail
+
+
+def test_knots_crowd_at_the_horizon_end_and_cost_fewer_bytes_at_the_same_error():
+    from drivers.protocol.spline import encode_spline
+
+    end = 16.5
+    times = np.linspace(0.0, end, 661)
+    gains = riccati_like_gains(times, end)
+    flat = gains.reshape(times.size, -1)
+    tolerance = 2e-2 * np.abs(flat).max()
+    placed = fit_spline(times, flat, [0.0, end], tolerance)
+    uniform = fit_spline(times, flat, [0.0, end], tolerance, place_knots=False)
+    assert len(encode_spline(placed)) < 0.7 * len(encode_spline(uniform))
+    assert placed.segments > 2 and placed.breaks[-2] > end - 2.1  # a short last segment
+    assert compression_error(placed, times, flat).max_abs <= tolerance
+    assert set(uniform.breaks.tolist()) <= set(placed.breaks.tolist())
+
+
+def test_channels_go_as_int8_where_that_meets_the_tolerance():
+    from drivers.protocol.spline import decode_spline, encode_spline, encoded_spline_size
+
+    times = np.linspace(0.0, 4.0, 201)
+    coarse = np.sin(times)  # tolerance 1e-2: int8 codes (step ≈ 0.008) are enough
+    fine = 3.0 * np.cos(times)  # tolerance 1e-4 needs int16 (int8 steps are 0.024)
+    values = np.column_stack([coarse, fine])
+    spline = fit_spline(times, values, [0.0, 4.0], [1e-2, 1e-4])
+    assert np.abs(spline.codes[0]).max() <= 127 < np.abs(spline.codes[1]).max()
+    data = encode_spline(spline)
+    assert len(data) == encoded_spline_size(spline) and decode_spline(data) == spline
+    error = compression_error(spline, times, values).per_channel
+    assert error[0] <= 1e-2 and error[1] <= 1e-4
+
+
+def test_a_bad_code_width_is_a_protocol_error():
+    from drivers.errors import ProtocolError
+    from drivers.protocol.spline import decode_spline, encode_spline
+
+    times = np.linspace(0.0, 1.0, 11)
+    spline = fit_spline(times, np.sin(times)[:, None], [0.0, 1.0], 1e-3, place_knots=False)
+    data = bytearray(encode_spline(spline))
+    width_at = 4 + 8 * 2 + 2 + 8  # head, two breaks, one piece count, offset and scale
+    assert data[width_at] in (1, 2)
+    data[width_at] = 3
+    with pytest.raises(ProtocolError, match="code width"):
+        decode_spline(bytes(data))
+
+
+def test_reference_ceilings_bound_position_and_hook_angle_errors():
+    from drivers.protocol.gains import REFERENCE_CEILINGS
+
+    times = np.linspace(0.0, 10.0, 201)
+    states = np.zeros((times.size, 16))
+    states[:, 0] = 1.5 * np.sin(0.4 * times)  # x [m]
+    states[:, 12] = 0.3 * np.sin(1.1 * times)  # α [rad]
+    inputs = np.tile([1.0, 0.0, 0.0, 0.0], (times.size, 1))
+    spline = compress_reference(times, states, inputs, [0.0, 10.0], relative_tolerance=5e-2)
+    error = compression_error(spline, times, np.hstack([states, inputs])).per_channel
+    assert error[0] <= REFERENCE_CEILINGS[0] and error[12] <= REFERENCE_CEILINGS[12]
+    loose = compress_reference(times, states, inputs, [0.0, 10.0], 5e-2, ceilings=None)
+    assert compression_error(loose, times, np.hstack([states, inputs])).per_channel[0] > 2e-4

@@ -13,11 +13,16 @@ Layout (little-endian)::
            drone → station: 0xA1, seq, drone clock (u64 µs)       10 bytes
     START  station → drone: 0xA2, seq, slot (u8), transfer CRC-32 (u32),
                             start time (u64 µs, drone clock)      15 bytes
-           drone → station: 0xA2, seq, status (u8)                3 bytes
+           drone → station: 0xA2, seq, status (u8), reason (UTF-8, ≤ 27 bytes)
+                                                                  3 … 30 bytes
 
 The drone clock counts from the drone's boot. START names the slot and the CRC-32 of the
 whole uploaded blob; the drone refuses (``StartStatus``) a slot whose upload is not complete
-and verified, whose CRC differs, or whose bytes are no valid bundle.
+and verified, whose CRC differs, or whose bytes are no valid bundle, and its firmware refuses
+a plan that has expired, whose reference leaves the geofence, or that it cannot fly; the
+reply's text says why in a few words (empty when accepted). The same statuses travel over
+MAVLink (:mod:`drivers.mavlink.protocol`); a link raises :class:`~drivers.errors.StartRefusedError`
+with the status and the text.
 """
 
 import enum
@@ -45,6 +50,33 @@ class StartStatus(enum.IntEnum):
     """The slot holds another blob than the one named."""
     INVALID_BUNDLE = 3
     """The verified bytes do not decode as a bundle."""
+    EXPIRED = 4
+    """The firmware refused: the plan ends before the drone's now."""
+    GEOFENCE = 5
+    """The firmware refused: the plan's reference leaves the geofence."""
+    UNFLYABLE = 6
+    """The firmware refused for another reason (e.g. a reference that is not finite)."""
+
+
+REASON_SIZE = 27
+"""Most bytes of reason text a START reply carries (30 − 3)."""
+
+
+def clip_reason(reason: str, size: int = REASON_SIZE) -> str:
+    """``reason`` cut to at most ``size`` UTF-8 bytes, on a character boundary."""
+    return reason.encode()[:size].decode(errors="ignore")
+
+
+@dataclass(frozen=True)
+class StartVerdict:
+    """A drone's answer to a start: the status and, when refused, why in words."""
+
+    status: StartStatus
+    reason: str = ""
+
+    @property
+    def accepted(self) -> bool:
+        return self.status is StartStatus.ACCEPTED
 
 
 @dataclass(frozen=True)
@@ -74,10 +106,11 @@ class StartRequest:
 
 @dataclass(frozen=True)
 class StartReply:
-    """The drone's answer to the START with this ``seq``."""
+    """The drone's answer to the START with this ``seq``; ``reason`` ≤ 27 UTF-8 bytes."""
 
     seq: int
     status: StartStatus
+    reason: str = ""
 
 
 Command = TimeRequest | TimeReply | StartRequest | StartReply
@@ -98,7 +131,10 @@ def encode_command(command: Command) -> bytes:
         if isinstance(command, StartRequest):
             return _START.pack(START, command.seq, command.slot, command.crc, command.start_time_us)
         if isinstance(command, StartReply):
-            return _START_REPLY.pack(START, command.seq, StartStatus(command.status))
+            text = command.reason.encode()
+            if len(text) > REASON_SIZE:
+                raise ValueError(f"reason longer than {REASON_SIZE} bytes")
+            return _START_REPLY.pack(START, command.seq, StartStatus(command.status)) + text
     except (struct.error, ValueError) as error:
         raise ProtocolError(f"command: cannot encode {command}: {error}") from None
     raise ProtocolError(f"command: unknown type {type(command).__name__}")
@@ -120,9 +156,13 @@ def decode_command(raw: bytes, *, from_drone: bool) -> Command:
         if slot not in (0, 1):
             raise ProtocolError(f"start: slot {slot}, expected 0 or 1")
         return StartRequest(seq, slot, crc, start)
-    if kind == START and from_drone and size == _START_REPLY.size:
-        _, seq, status = _START_REPLY.unpack(raw)
+    if kind == START and from_drone and _START_REPLY.size <= size <= 30:
+        _, seq, status = _START_REPLY.unpack(raw[: _START_REPLY.size])
         if status not in StartStatus._value2member_map_:
             raise ProtocolError(f"start reply: unknown status {status}")
-        return StartReply(seq, StartStatus(status))
+        try:
+            reason = raw[_START_REPLY.size :].decode()
+        except UnicodeDecodeError:
+            raise ProtocolError("start reply: reason is not UTF-8") from None
+        return StartReply(seq, StartStatus(status), reason)
     raise ProtocolError(f"command: kind 0x{kind:02X} with {size} bytes is not valid here")

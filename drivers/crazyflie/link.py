@@ -11,7 +11,8 @@ cflib is thread based (protocols §1.6): its callbacks fire on its receive threa
 Paths used: the drone's pose by ``extpos.send_extpose`` (LOCALIZATION, ``EXT_POSE``); the
 rod's pose on the APP port channel 1 as 7 float32 (the AIMotionLab firmware's load pose,
 lab §11); the bundle over the app channel, paced and acknowledged by :mod:`drivers.upload`;
-START and the clock exchange of :mod:`.commands` (the clock fit of :mod:`drivers.clock`); land
+START (a refusal raises :class:`~drivers.errors.StartRefusedError` with the drone's status and
+reason) and the clock exchange of :mod:`.commands` (the clock fit of :mod:`drivers.clock`); land
 and stop by the high-level commander; telemetry from two log blocks; latency from cflib's echo
 pings. What every link shares (statistics, streams, close) is :class:`drivers.link_base.LinkBase`.
 
@@ -52,7 +53,7 @@ from drivers.crazyflie.commands import (
     is_command,
 )
 from drivers.crazyflie.sender import SendThread, app_packet, crtp_packet
-from drivers.errors import InputError, LinkError, ProtocolError
+from drivers.errors import InputError, LinkError, ProtocolError, StartRefusedError
 from drivers.link import PoseName, Telemetry, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.protocol.chunking import CRTP_FRAMING
@@ -312,7 +313,12 @@ class CrazyflieLink(LinkBase):
         request = StartRequest(self._next_seq(), slot, self._uploads.crc[slot], start_us)
         reply, _ = await self._request(request, self._options["command_timeout"])
         if reply.status is not StartStatus.ACCEPTED:
-            raise LinkError(f"{self.uri}: drone refused to start slot {slot}: {reply.status.name}")
+            detail = f" ({reply.reason})" if reply.reason else ""
+            raise StartRefusedError(
+                f"{self.uri}: drone refused to start slot {slot}: {reply.status.name}{detail}",
+                reply.status,
+                reply.reason,
+            )
 
     async def _repeat(self, packet: CRTPPacket, times: int = 3) -> None:
         self._check_open()

@@ -17,7 +17,8 @@ What goes over the link (conventions in :mod:`.protocol`):
   messages from the vehicle, at a paced packet rate (:mod:`drivers.upload`);
 - commands as ``COMMAND_LONG``, resent (``confirmation`` counting up) until a ``COMMAND_ACK``;
   anything but ``MAV_RESULT_ACCEPTED``, or no answer, raises :class:`LinkError` with the
-  reason;
+  reason; a refused START raises :class:`~drivers.errors.StartRefusedError` with the
+  ``StartStatus`` of the ACK and the words of the vehicle's ``STATUSTEXT``;
 - the vehicle clock by ``TIMESYNC`` exchanges (offset from the shortest round trip, skew from
   a line through the last exchanges: :mod:`drivers.clock`), used to state START times on the
   vehicle clock;
@@ -46,7 +47,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.clock import keep_synchronised, quickest_exchange
 from drivers.crazyflie.commands import StartStatus
-from drivers.errors import InputError, LinkError
+from drivers.errors import InputError, LinkError, StartRefusedError
 from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.mavlink.port import Port
@@ -58,6 +59,7 @@ from drivers.mavlink.protocol import (
     encode_start,
     load_signing_key,
     mavlink_device,
+    parse_start_refusal,
     quaternion_to_mavlink,
     world_to_ned,
 )
@@ -102,6 +104,8 @@ class MavlinkLink(LinkBase):
         self._acks: dict[int, asyncio.Future] = {}
         self._command_locks: dict[int, asyncio.Lock] = {}
         self._telemetry = TelemetryAssembler()
+        self._refusals: dict[int, str] = {}
+        """Slot → the reason of the vehicle's last START refusal (its ``STATUSTEXT``)."""
 
     # -- connection ---------------------------------------------------------------------
 
@@ -305,6 +309,14 @@ class MavlinkLink(LinkBase):
         if future is not None and not future.done():
             future.set_result((message.tc1 * 1e-9, received))
 
+    def _on_statustext(self, message, received: float) -> None:
+        text = message.text if isinstance(message.text, str) else bytes(message.text).decode()
+        refusal = parse_start_refusal(text.rstrip("\0"))
+        if refusal is not None:
+            self._refusals[refusal[0]] = refusal[2]
+        else:
+            logger.info("%s: vehicle says: %s", self.uri, text)
+
     def _on_telemetry(self, message, received: float) -> None:
         sample = self._telemetry.take(message, received)
         if sample is not None:
@@ -315,6 +327,7 @@ class MavlinkLink(LinkBase):
         "COMMAND_ACK": _on_ack,
         "TUNNEL": _on_tunnel,
         "TIMESYNC": _on_timesync,
+        "STATUSTEXT": _on_statustext,
         "NAMED_VALUE_FLOAT": _on_telemetry,
         "NAMED_VALUE_INT": _on_telemetry,
         "ATTITUDE": _on_telemetry,
@@ -413,13 +426,20 @@ class MavlinkLink(LinkBase):
         if start_us < 0:
             raise InputError(f"start: {at_time} s is before the vehicle booted")
         params = encode_start(slot, self._uploads.crc[slot], start_us)
+        self._refusals.pop(slot, None)
         ack = await self._command(START_PLAN, params, f"START of slot {slot}")
         if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-            reason = _RESULTS.get(ack.result, str(ack.result))
+            name = _RESULTS.get(ack.result, str(ack.result))
+            status = None
             known = ack.result_param2 in StartStatus._value2member_map_
             if ack.result == mavlink.MAV_RESULT_DENIED and known:
-                reason = StartStatus(ack.result_param2).name
-            raise LinkError(f"{self.uri}: vehicle refused to start slot {slot}: {reason}")
+                status = StartStatus(ack.result_param2)
+                name = status.name
+            words = self._refusals.pop(slot, "")
+            detail = f" ({words})" if words else ""
+            raise StartRefusedError(
+                f"{self.uri}: vehicle refused to start slot {slot}: {name}{detail}", status, words
+            )
 
     # -- upload -------------------------------------------------------------------------
 

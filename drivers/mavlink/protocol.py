@@ -23,7 +23,9 @@ timestamp counts 10 µs since 2015-01-01 00:00 UTC (Unix 1420070400).
   high 16 bits of the bundle's CRC-32, param4 whole seconds and param5 microseconds of the
   start time on the vehicle clock (every value an integer that a float32 holds exactly);
   a refusal is ``MAV_RESULT_DENIED`` with ``result_param2`` a
-  :class:`~drivers.crazyflie.commands.StartStatus`;
+  :class:`~drivers.crazyflie.commands.StartStatus`, and the vehicle sends the reason just
+  before as a ``STATUSTEXT`` "start N STATUS: reason" (:func:`start_refusal_text`, at most 50
+  characters);
 - take-off ``MAV_CMD_NAV_TAKEOFF`` with param7 the height [m, world z] and param3 (``Empty``
   in common.xml) the climb duration [s]; land ``MAV_CMD_NAV_LAND`` with param3 its duration
   [s]; arm/disarm ``MAV_CMD_COMPONENT_ARM_DISARM``; stop = the same with param1 0 and param2
@@ -163,3 +165,19 @@ def decode_rod_pose(payload: bytes) -> tuple[int, np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(values)):
         raise ProtocolError("rod pose: non-finite value")
     return time_us, ned_to_world(values[:3]), quaternion_from_mavlink(values[3:])
+
+
+_REFUSAL = re.compile(r"start ([01]) ([A-Z_]+): (.*)", re.DOTALL)
+STATUSTEXT_SIZE = 50
+
+
+def start_refusal_text(slot: int, status, reason: str) -> str:
+    """The ``STATUSTEXT`` that says why START of ``slot`` was refused (≤ 50 characters)."""
+    text = f"start {slot} {status.name}: {reason}"
+    return text.encode()[:STATUSTEXT_SIZE].decode(errors="ignore")
+
+
+def parse_start_refusal(text: str) -> tuple[int, str, str] | None:
+    """(slot, status name, reason) of a :func:`start_refusal_text`, or None for other text."""
+    match = _REFUSAL.fullmatch(text)
+    return None if match is None else (int(match[1]), match[2], match[3])

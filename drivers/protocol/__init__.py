@@ -3,5 +3,6 @@
 - :mod:`.spline`: quantized uniform B-splines, the curve type of the bundle;
 - :mod:`.bundle`: the mission bundle (reference, gains, masses, times; CRC-checked);
 - :mod:`.gains`: compression of sampled gain schedules and references, and its error;
-- :mod:`.chunking`: chunked, acknowledged, verified transfer over CRTP or MAVLink TUNNEL.
+- :mod:`.chunking`: chunked, acknowledged, verified transfer over CRTP or MAVLink TUNNEL;
+- :mod:`.natnet` (with :mod:`.natnet_base`, :mod:`.natnet_models`): OptiTrack NatNet messages.
 """

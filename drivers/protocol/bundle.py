@@ -20,8 +20,8 @@ Byte layout (little-endian, no padding)::
 
     offset  size  type   field
     0       4     4s     magic b"HGMB"
-    4       2     u16    format version (1)
-    6       2     u16    header length (64 for version 1)
+    4       2     u16    format version (2)
+    6       2     u16    header length (64)
     8       4     u32    total length L, including this header and the CRC [bytes]
     12      4     u32    reference block length R [bytes]
     16      4     u32    gain block length G [bytes]
@@ -51,7 +51,8 @@ from drivers.errors import InputError, ProtocolError
 from drivers.protocol.spline import Reader, Spline, encode_spline, read_spline
 
 MAGIC = b"HGMB"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: per-channel int8 or int16 codes in the spline blocks (1: int16 only)."""
 STATE_COUNT = 16
 INPUT_COUNT = 4
 REFERENCE_CHANNELS = STATE_COUNT + INPUT_COUNT

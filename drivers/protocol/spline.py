@@ -32,7 +32,13 @@ Byte layout of a spline block (little-endian, no padding)::
     then for each channel c = 0 … C − 1:
                 4           f32      offset of channel c
                 4           f32      scale of channel c (≥ 0; 0 marks a constant channel)
-                2 M         i16[]    codes, M = Σ (n_s + d); omitted when the scale is 0
+                1           u8       code width w: 1 (int8) or 2 (int16); omitted when the
+                                     scale is 0
+                w M         i8/i16[] codes, M = Σ (n_s + d); omitted when the scale is 0
+
+The encoder writes a channel's codes as int8 when they all lie in −128 … 127 (the quantizer
+of :mod:`.gains` aims at that range first), else as int16; in memory codes are always int16.
+(Format 1 of the bundle had no width byte and only int16 codes.)
 
 Limits: M ≤ 65535 and C · M ≤ 2²² (:data:`MAX_WIDTH`, :data:`MAX_CODES`).
 """
@@ -57,9 +63,12 @@ MAX_CODES = 1 << 22
 """Most coefficients over all channels, C · M (bounds a decoder's memory to tens of MB)."""
 CODE_LIMIT = 32767
 """Largest code magnitude the quantizer produces (int16 −32768 is allowed but unused)."""
+SHORT_CODE_LIMIT = 127
+"""Largest code magnitude of a channel the quantizer sends as int8."""
 _FLOAT32_MAX = float(np.finfo(np.float32).max)
 _BLOCK_HEAD = struct.Struct("<BBH")
 _CHANNEL_HEAD = struct.Struct("<ff")
+_CODE_WIDTH = struct.Struct("<B")
 
 
 class Reader:
@@ -368,6 +377,11 @@ def segment_knots(start: float, end: float, pieces: int) -> np.ndarray:
     return start + np.arange(pieces + 1) * ((end - start) / pieces)
 
 
+def _code_width(codes: np.ndarray) -> int:
+    """Bytes per code of one channel's codes: 1 if they fit int8, else 2."""
+    return 1 if codes.size == 0 or (codes.min() >= -128 and codes.max() <= 127) else 2
+
+
 def encode_spline(spline: Spline) -> bytes:
     """The spline block's bytes (layout in the module docstring); deterministic."""
     parts = [
@@ -379,21 +393,22 @@ def encode_spline(spline: Spline) -> bytes:
         scale = spline.scales[channel]
         parts.append(_CHANNEL_HEAD.pack(spline.offsets[channel], scale))
         if scale != 0:
-            parts.append(spline.codes[channel].astype("<i2").tobytes())
+            codes = spline.codes[channel]
+            width = _code_width(codes)
+            parts.append(bytes([width]))
+            parts.append(codes.astype("<i1" if width == 1 else "<i2").tobytes())
     return b"".join(parts)
 
 
 def encoded_spline_size(spline: Spline) -> int:
     """Length of :func:`encode_spline`'s output [bytes], without encoding."""
     width = spline.codes.shape[1]
-    varying = int(np.count_nonzero(spline.scales))
-    return (
-        4
-        + 8 * (spline.segments + 1)
-        + 2 * spline.segments
-        + 8 * spline.channels
-        + (2 * width * varying)
+    codes = sum(
+        1 + _code_width(spline.codes[c]) * width
+        for c in range(spline.channels)
+        if spline.scales[c] != 0
     )
+    return 4 + 8 * (spline.segments + 1) + 2 * spline.segments + 8 * spline.channels + codes
 
 
 def read_spline(reader: Reader) -> Spline:
@@ -413,7 +428,10 @@ def read_spline(reader: Reader) -> Spline:
     for channel in range(channels):
         offsets[channel], scales[channel] = reader.unpack(_CHANNEL_HEAD)
         if math.isnan(scales[channel]) or scales[channel] != 0:
-            codes[channel] = reader.array("<i2", width)
+            (size,) = reader.unpack(_CODE_WIDTH)
+            if size not in (1, 2):
+                raise ProtocolError(f"spline block: channel {channel} code width {size}")
+            codes[channel] = reader.array("<i1" if size == 1 else "<i2", width)
     return Spline(degree, breaks, pieces, offsets, scales, codes)
 
 
