@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation import __version__
-from groundstation.errors import HookgraspError
+from groundstation.errors import ConfigError, HookgraspError
 from groundstation.logging_setup import configure_logging
 from groundstation.mission_file import Mission, default_mission, load_mission
 from groundstation.model.dynamics import HookedQuadrotor
@@ -74,7 +74,11 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _load(args: argparse.Namespace) -> Mission:
-    return load_mission(args.mission) if args.mission else default_mission()
+    config = getattr(args, "config", None)
+    if config is not None and args.mission is not None:
+        raise ConfigError("give the mission file once: as an argument or with --config")
+    path = args.mission or config
+    return load_mission(path) if path else default_mission()
 
 
 def _plan(args: argparse.Namespace) -> int:
@@ -145,7 +149,7 @@ def _mission(args: argparse.Namespace) -> int:
         f"log {args.log}",
         file=sys.stderr,
     )
-    summary = fly(args, mission, args.mission)
+    summary = fly(args, mission, args.mission or args.config)
     print(file=sys.stderr)
     print(summary.to_json() if args.json else summary.report())
     return 0 if summary.grasped else 1
@@ -286,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
         ),
     )
     mission.add_argument("mission", nargs="?", type=Path, help="mission TOML file")
+    mission.add_argument("--config", type=Path, metavar="FILE", help="mission TOML file")
     mission.add_argument("--sim", action="store_true", help="fly against sim_bridge")
     mission.add_argument("--crazyflie", metavar="URI", help="e.g. radio://0/80/2M/E7E7E7E7E7")
     mission.add_argument("--mavlink", metavar="URL", help="e.g. udpout:192.0.2.1:14550")
@@ -310,7 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="--sim: tracking lost in that span (repeatable)",
     )
     mission.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file")
-    mission.add_argument("--rerun", action="store_true", help="open the log in Rerun after")
+    mission.add_argument(
+        "--seed", type=int, default=0, help="--sim: seed of the fake radio and the IMU noise"
+    )
+    mission.add_argument("--rerun", action="store_true", help="show the flight live in Rerun")
     mission.add_argument("--json", action="store_true", help="print the summary as JSON")
     mission.set_defaults(run=_mission)
 

@@ -149,6 +149,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
             with sim_bridge(
                 "--mission", str(mission_file), "--natnet-rate", "120",
                 "--radio-loss", str(args.radio_loss), "--radio-latency", str(args.radio_latency),
+                "--seed", str(args.seed), "--radio-seed", str(args.seed),
                 *sim_arguments(args),
                 link=link,
                 mavlink_port=mavlink_port(args.mavlink) if args.mavlink else None,
@@ -171,6 +172,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
                     radio_loss=args.radio_loss,
                     radio_latency_s=args.radio_latency,
                     mocap_dropout_s=dropout_seconds(args),
+                    seed=args.seed,
                     rerun=args.rerun,
                     status=_status_line,
                 )
