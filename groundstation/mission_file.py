@@ -26,6 +26,8 @@ carry their unit in the name, and each table becomes one frozen dataclass of
     window_s = [7.5, 10.5]
     duration_s = 16.5
     zeta = 1.0
+    approach = "loop_axis"                  # eq. (9) for |ψ̄_p| > π/2: "loop_axis" (default,
+                                            # along the payload's x axis) or "paper" (side)
 
     [target]                                # required
     position_m = [1.0, 1.13, 0.4]
@@ -68,6 +70,7 @@ from groundstation.mission_schema import (
     ArenaSpec,
     ControllerSpec,
     DroneStartSpec,
+    GraspApproach,
     GraspSpec,
     Mission,
     PathKind,
@@ -87,6 +90,7 @@ __all__ = [
     "ArenaSpec",
     "ControllerSpec",
     "DroneStartSpec",
+    "GraspApproach",
     "GraspSpec",
     "Mission",
     "PathKind",

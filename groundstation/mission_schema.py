@@ -290,6 +290,19 @@ MAX_DURATION_S = 120.0
 """Longest accepted mission [s]: far beyond the paper's 17 s, well inside one battery."""
 
 
+class GraspApproach(enum.Enum):
+    """How the hook comes in when the payload's body x axis points away from its velocity
+    (|ψ̄_p| > π/2, the second branch of eq. 9)."""
+
+    LOOP_AXIS = "loop_axis"
+    """ϑ = sgn(ψ̄_p)·π: along the payload's body x axis from its front, hook yaw ψ_p − ϑ and
+    the relative velocity along the payload's −x axis. The payload's loop can only be threaded
+    along its body x axis, so this is what the world's payload needs (the authors' lab code
+    flips the yaw by π too)."""
+    PAPER = "paper"
+    """ϑ = sgn(ψ̄_p)·π/2 as printed in eq. (9): from the side, along the payload's y axis."""
+
+
 @dataclass(frozen=True)
 class GraspSpec:
     """When the grasp happens and how hard: table ``[grasp]`` (paper Sec. III-B)."""
@@ -303,11 +316,16 @@ class GraspSpec:
     zeta: float
     """Relative-velocity factor ζ > 0 of the grasp condition, eq. (9) [-]: the hook meets
     the payload at its velocity plus ζ times it turned onto the payload's x axis."""
+    approach: GraspApproach = GraspApproach.LOOP_AXIS
+    """Eq. (9)'s second branch (|ψ̄_p| > π/2): ``"loop_axis"`` (default, ϑ = sgn(ψ̄_p)·π, along
+    the payload's x axis, which its loop needs) or ``"paper"`` (ϑ = sgn(ψ̄_p)·π/2, from the
+    side). See :class:`GraspApproach`."""
 
     def __post_init__(self) -> None:
         _check(self, "duration_s", _real, 0.0, MAX_DURATION_S, "s", lo_open=True, hint=_MS)
         _check(self, "window_s", _vector, 2)
         _check(self, "zeta", _real, 0.0, math.inf, "", lo_open=True)
+        _check(self, "approach", _choice, GraspApproach)
         (lo, hi), duration = self.window_s, self.duration_s
         if lo > hi:
             raise ConfigError(

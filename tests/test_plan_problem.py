@@ -5,27 +5,83 @@ import pytest
 from plan_fixtures import hook_start, short_task, straight_forecast
 
 from groundstation.errors import ConfigError
+from groundstation.mission_file import parse_mission, shipped_missions
+from groundstation.model.params import ActuatorLimits, AerialManipulator
 from groundstation.plan.forecast import grasp_targets, wrap_angle
-from groundstation.plan.problem import build_problem
+from groundstation.plan.problem import GraspTask, build_problem, torque_limits
+from groundstation.plan.transcription import transcribe
 
 
 @pytest.mark.parametrize(
-    ("payload_yaw", "expected_yaw", "relative_direction"),
+    ("approach", "payload_yaw", "expected_yaw"),
     [
-        (0.3, 0.3, 0.3),  # body x within 90° of the velocity: approach along body x
-        (-1.2, -1.2, -1.2),
-        (2.5, 2.5 - np.pi / 2, 2.5 - np.pi / 2),  # body x backwards: from the side (eq. 9)
-        (-2.5, -2.5 + np.pi / 2, -2.5 + np.pi / 2),
+        # body x within 90° of the velocity: along body x, whichever the approach
+        ("loop_axis", 0.3, 0.3),
+        ("loop_axis", -1.2, -1.2),
+        ("paper", 0.3, 0.3),
+        ("paper", -1.2, -1.2),
+        # body x backwards (|ψ̄_p| > π/2): the paper comes from the side, ϑ = sgn(ψ̄_p)·π/2 ...
+        ("paper", 2.5, 2.5 - np.pi / 2),
+        ("paper", -2.5, -2.5 + np.pi / 2),
+        # ... the loop-axis variant along the payload's x axis from its front, ϑ = sgn(ψ̄_p)·π
+        ("loop_axis", 2.5, 2.5 - np.pi),
+        ("loop_axis", -2.5, -2.5 + np.pi),
     ],
 )
-def test_grasp_conditions_of_both_branches(payload_yaw, expected_yaw, relative_direction):
-    forecast = straight_forecast(1.0, speed=0.6, yaw=payload_yaw)
-    yaw, velocity = grasp_targets(forecast, zeta=0.5)
+def test_grasp_conditions_of_both_branches(approach, payload_yaw, expected_yaw):
+    forecast = straight_forecast(1.0, speed=0.6, yaw=payload_yaw)  # moving along +x
+    yaw, velocity = grasp_targets(forecast, zeta=0.5, approach=approach)
     np.testing.assert_allclose(wrap_angle(yaw - expected_yaw), 0.0, atol=1e-12)
     relative = velocity - forecast.velocity
     np.testing.assert_allclose(np.linalg.norm(relative, axis=1), 0.5 * 0.6)
+    # the relative velocity points along the hook's heading ψ_r
     direction = np.arctan2(relative[:, 1], relative[:, 0])
-    np.testing.assert_allclose(wrap_angle(direction - relative_direction), 0.0, atol=1e-12)
+    np.testing.assert_allclose(wrap_angle(direction - expected_yaw), 0.0, atol=1e-12)
+    if approach == "loop_axis":  # along the payload's body x axis, +x or −x
+        body_x = np.array([np.cos(payload_yaw), np.sin(payload_yaw)])
+        along = relative[:, :2] @ body_x / np.linalg.norm(relative[:, :2], axis=1)
+        np.testing.assert_allclose(np.abs(along), 1.0, atol=1e-12)
+
+
+def test_unknown_approach_is_refused():
+    with pytest.raises(ValueError, match="approach must be one of"):
+        grasp_targets(straight_forecast(1.0), zeta=0.5, approach="sideways")
+    with pytest.raises(ConfigError, match="approach must be one of"):
+        short_task(approach="sideways")
+
+
+def test_mission_file_chooses_the_approach():
+    text = shipped_missions()["flight_1"].read_text()
+    assert GraspTask.from_mission(parse_mission(text)).approach == "loop_axis"
+    default = text.replace('approach = "loop_axis"\n', "")
+    assert not any(line.startswith("approach") for line in default.splitlines())  # optional ...
+    assert GraspTask.from_mission(parse_mission(default)).approach == "loop_axis"  # ... default
+    paper = text.replace('approach = "loop_axis"', 'approach = "paper"')
+    assert GraspTask.from_mission(parse_mission(paper)).approach == "paper"
+    wrong = text.replace('approach = "loop_axis"', 'approach = "sideways"')
+    with pytest.raises(ConfigError, match=r"grasp\.approach: unknown value 'sideways'"):
+        parse_mission(wrong)
+
+
+def test_torque_bounds_come_from_the_rotors():
+    params = AerialManipulator()
+    roll, pitch, yaw = torque_limits(params)
+    assert roll == pitch == pytest.approx(0.3)  # the rotors give more; the firmware clamps
+    k, hover = params.quadrotor.yaw_torque_per_thrust, params.hover_thrust(0.01)
+    assert 0.8 * k * hover < yaw < k * hover  # ≈ 0.032 N m: no rotor thrust below zero
+    unclamped = AerialManipulator(limits=ActuatorLimits(torque_max=(9.0, 9.0, 9.0)))
+    roll, pitch, _ = torque_limits(unclamped)
+    quad = params.quadrotor
+    assert 0.4 < roll < quad.rotor_y * hover  # both pairs cannot carry it all (pitch stays 0)
+    assert pitch == pytest.approx(quad.rotor_x_front * hover)  # all thrust on the front pair
+    task = short_task()
+    problem = build_problem(task, straight_forecast(task.duration_s), hook_start())
+    transcription = transcribe(task)
+    lbw, ubw = transcription.bounds(problem, 70)
+    _, inputs_lo = transcription.split(lbw)
+    _, inputs_hi = transcription.split(ubw)
+    np.testing.assert_allclose(inputs_hi[0, 1:4], torque_limits(params))
+    np.testing.assert_allclose(inputs_lo[0, 1:4], -np.array(torque_limits(params)))
 
 
 def test_window_and_duration_are_rounded_to_the_grid():

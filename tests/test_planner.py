@@ -51,21 +51,28 @@ def test_sqp_and_ipopt_agree(planner, plan):
     reference = planner.reference_plan(straight_forecast(8.0), hook_start(), plan.grasp_index)
     assert reference.status is PlanStatus.SOLVED, reference.message
     assert reference.grasp_index == plan.grasp_index
-    assert reference.objective == pytest.approx(plan.objective, rel=0.01)
+    assert reference.objective == pytest.approx(plan.objective, rel=0.005)
     print(
         f"\nipopt: J = {reference.objective:.4f} against sqp {plan.objective:.4f}, "
         f"{reference.solve_time_s:.2f} s against {plan.solve_time_s:.2f} s"
     )
 
 
-def test_payload_facing_backwards_is_grasped_from_the_side(planner):
-    """The second branch of eq. (9): |ψ̄_p| > π/2, so ψ_r = ψ_p − sgn(ψ̄_p)·π/2."""
+@pytest.mark.parametrize(
+    ("approach", "turn"),
+    [("loop_axis", np.pi), ("paper", np.pi / 2)],
+)
+def test_payload_facing_backwards_is_grasped_on_the_chosen_axis(planner, approach, turn):
+    """The second branch of eq. (9): |ψ̄_p| > π/2, so ψ_r = ψ_p − ϑ with ϑ = sgn(ψ̄_p)·turn:
+    along the payload's x axis from its front (loop_axis), or from the side (paper)."""
+    if approach != planner.task.approach:
+        planner = GraspPlanner(short_task(approach=approach))
     forecast = circle_forecast(8.0, yaw_offset=2.5)
     start = hook_start((0.5, -1.2, 0.7))
     plan = planner.plan(forecast, start)
     assert_one_grasp_within_tolerances(plan)
     k = plan.grasp_index
-    expected_yaw = forecast.yaw[k] - np.pi / 2
+    expected_yaw = forecast.yaw[k] - turn
     assert abs(wrap_angle(plan.states[k, 8] - expected_yaw)) < np.deg2rad(2)
 
 

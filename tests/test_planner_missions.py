@@ -26,7 +26,7 @@ def test_shipped_task_is_planned_and_matches_ipopt(name):
     reference = planner.reference_plan(forecast, start, plan.grasp_index)
     assert reference.status is PlanStatus.SOLVED, reference.message
     assert reference.grasp_index == plan.grasp_index
-    assert reference.objective == pytest.approx(plan.objective, rel=0.01)
+    assert reference.objective == pytest.approx(plan.objective, rel=0.005)
     lo, hi = plan.problem.window
     print(
         f"\n{name}: grasp at {plan.grasp_time_s:.2f} s in [{lo * plan.step:.2f}, "

@@ -19,8 +19,9 @@ import casadi as ca
 log = logging.getLogger(__name__)
 
 COMPILER_FLAGS = ("-O1", "-shared", "-fPIC")
-"""-O1: the stage Hessian is 2 MB of straight-line C; -O2 took 83 s to compile it here and
--O1 8 s, for evaluations about 1.5 times slower (19 against 28 ms per SQP iteration, N = 160)."""
+"""-O1: the stage derivatives are 1 MB of straight-line C. Measured back to back at N = 330
+(rough terrain): -O1 compiles in 10 s, -O2 in 82 s and -O3 in 93 s, and one linearization
+takes 8.1, 8.4 and 8.3 ms: higher levels do not pay."""
 
 
 def cache_directory() -> Path:

@@ -77,13 +77,26 @@ def rotate_z(vectors: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return np.column_stack([c * x - s * y, s * x + c * y, z])
 
 
-def grasp_targets(forecast: PayloadForecast, zeta: float) -> tuple[np.ndarray, np.ndarray]:
+APPROACHES = ("loop_axis", "paper")
+"""How :func:`grasp_targets` treats eq. (9)'s second branch (see ``approach`` there)."""
+
+
+def grasp_targets(
+    forecast: PayloadForecast, zeta: float, approach: str = "loop_axis"
+) -> tuple[np.ndarray, np.ndarray]:
     """Target hook yaw ψ_r and velocity v_r of eq. (9) along the forecast.
 
     When the payload's body x axis is within 90° of its velocity (|ψ̄_p| ≤ π/2) the hook
     approaches along body x: ψ_r = ψ_p and v_r = v_p + ζ·R_z(ψ̄_p)·v_p, a relative velocity
-    ζ·|v_p| along body x. Otherwise it comes from the side, along the body y axis nearer to
-    the velocity: ϑ = sgn(ψ̄_p)·π/2, ψ_r = ψ_p − ϑ, v_r = v_p + ζ·R_z(ψ̄_p − ϑ)·v_p.
+    ζ·|v_p| along body x. Otherwise ψ_r = ψ_p − ϑ and v_r = v_p + ζ·R_z(ψ̄_p − ϑ)·v_p with
+
+    - ``approach="paper"``: ϑ = sgn(ψ̄_p)·π/2 as printed, from the side, along the body y
+      axis nearer to the velocity;
+    - ``approach="loop_axis"`` (default): ϑ = sgn(ψ̄_p)·π, along the body x axis from the
+      payload's front: hook yaw ψ_p ∓ π and a relative velocity ζ·|v_p| along the payload's
+      −x axis. The loop of the world's payload can be threaded along its body x axis only.
+
+    Either way the relative velocity points along the hook's heading ψ_r.
 
     Returns
     -------
@@ -91,9 +104,12 @@ def grasp_targets(forecast: PayloadForecast, zeta: float) -> tuple[np.ndarray, n
     """
     if not zeta > 0:
         raise ValueError(f"zeta must be positive, got {zeta!r}")
+    if approach not in APPROACHES:
+        raise ValueError(f"approach must be one of {APPROACHES}, got {approach!r}")
     angle = forecast.velocity_angle
     side = np.abs(angle) > np.pi / 2
-    theta = np.where(side, np.sign(angle) * np.pi / 2, 0.0)
+    turn = np.pi if approach == "loop_axis" else np.pi / 2
+    theta = np.where(side, np.sign(angle) * turn, 0.0)
     yaw = forecast.yaw - theta
     velocity = forecast.velocity + zeta * rotate_z(forecast.velocity, angle - theta)
     return yaw, velocity

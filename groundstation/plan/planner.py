@@ -3,13 +3,19 @@
 The OCP (15) is a mathematical program with complementarity constraints. An SQP can only
 keep a grasp where its initial guess has one (at a node with ε = 0 and e ≠ 0 the linearized
 complementarity freezes ε), so the planner chooses the node itself: with the grasp pinned at
-a node the problem is smooth and the exact-Hessian SQP converges in a handful of iterations;
-the objective as a function of the grasp node is searched over the window, coarsely and then
-around the best node, each solve warm-started from the nearest one already solved. The
-result is a solution of the same transcription IPOPT solves, with ε one-hot at the best node.
+a node the problem is smooth and the exact-Hessian SQP converges in a handful of iterations.
+The objective J(k) over the grasp nodes k is searched: a few SQP iterations at each of
+:data:`COARSE_CANDIDATES` nodes spread over the window rank them; then successive parabolic
+interpolation around the best (the vertex through it and its solved neighbours, else its
+neighbour), each node solved to the ranking tolerance and warm-started from the nearest
+solved one, until both neighbours of the best are worse; the winner alone is solved to full
+accuracy. On the four shipped tasks that is 7-9 node solves and 28-56 SQP iterations (it
+was about 11 solves and 90-120 iterations with a fixed coarse-to-fine halving). The result
+is a solution of the same transcription IPOPT solves, with ε one-hot at the best node.
 
-A replan (paper Sec. III-C, end) shifts the previous plan by the steps flown, takes the
-measured state as the new start, keeps the grasp node, and runs real-time iterations.
+A replan (paper Sec. III-C, end) shifts the previous plan and its multipliers by the steps
+flown, takes the measured state as the new start, keeps the grasp node, and runs real-time
+iterations (one QP each) until its residuals are below :data:`REPLAN_TOLERANCE`.
 """
 
 import logging
@@ -35,12 +41,35 @@ from groundstation.plan.transcription import EPSILON, KAPPA, Transcription, tran
 
 log = logging.getLogger(__name__)
 
-COARSE_CANDIDATES = 5
+COARSE_CANDIDATES = 4
 """Grasp nodes tried evenly over the window before the search narrows."""
-COARSE_ITERATIONS = 8
-"""SQP iterations given to each coarse candidate: enough to rank them."""
+COARSE_ITERATIONS = 3
+"""SQP iterations of a coarse candidate: enough to rank nodes 15 steps apart (its J is then
+within about 2 % of the converged one, while they differ by 10 % or more)."""
+COARSE_CONVEXIFY = True
+"""Whether coarse candidates use clipped Hessian blocks from the start."""
+COARSE_VIOLATION = 0.05
+"""Largest violation of a coarse candidate whose objective may rank it."""
+RANKING_TOLERANCE = 1e-5
+"""SQP tolerance of the solves that only rank grasp nodes (relative change of J and largest
+violation). Neighbouring nodes near the optimum differ by about 1e-3 in J, so this ranks
+them; the winner alone is then solved to :data:`FINAL_TOLERANCE`."""
+RANKING_ITERATIONS = 8
+"""SQP iterations allowed to a ranking solve."""
+FINAL_TOLERANCE = 1e-7
+"""SQP tolerance of the winner's solve: its residuals end well below the 1e-6 that "solved"
+asks for, and its objective moved by less than 1e-7 relative in its last step."""
 RANKING_VIOLATION = 1e-3
 """Largest constraint violation of a solve whose objective may rank its grasp node."""
+REPLAN_ITERATIONS = 3
+"""Real-time iterations a replan may take (one QP each)."""
+REPLAN_TOLERANCE = 1e-7
+"""A replan stops iterating once its residuals are below this (and J has settled)."""
+SHIFT_MULTIPLIERS = True
+"""Shift the previous plan's multipliers with its trajectory (they are per stage too)."""
+WARM_DISTANCE = 6
+"""A node is warm-started from the nearest solved node at most this many nodes away (its
+trajectory moved by the shift of ε); farther ones start from the initial guess."""
 
 
 class GraspPlanner:
@@ -59,6 +88,7 @@ class GraspPlanner:
         self.sqp = SqpSolver(self.transcription, compile_functions=compile_functions)
         self.build_time_s = time.perf_counter() - started
         self._ipopt: IpoptSolver | None = None
+        self._results: list = []
 
     def problem(self, forecast, initial_state, elapsed_steps: int = 0) -> GraspProblem:
         return build_problem(self.task, forecast, initial_state, self.params, elapsed_steps)
@@ -68,6 +98,7 @@ class GraspPlanner:
     def plan(self, forecast: PayloadForecast, initial_state) -> Plan:
         """Solve from scratch: search the grasp node, solving the pinned problem at each."""
         started = time.perf_counter()
+        self._results = []
         try:
             problem = self.problem(forecast, initial_state)
         except ConfigError as error:
@@ -77,30 +108,41 @@ class GraspPlanner:
             return failed_plan(problem, PlanStatus.INFEASIBLE, reason)
         solved: dict[int, tuple[float, object]] = {}
         lo, hi = problem.window
+        timings = {"coarse": 0.0, "refine": 0.0, "final": 0.0}
+        phase_started = time.perf_counter()
         candidates = np.unique(np.linspace(lo, hi, COARSE_CANDIDATES).round().astype(int))
         for node in candidates:  # a rough ranking: a few iterations each
-            solved[int(node)] = self._pinned(problem, int(node), None, COARSE_ITERATIONS)
-        step = max(1, int(np.diff(candidates).max(initial=1)) // 2)
-        finished: set[int] = set()  # nodes given the full iteration budget
-        while True:  # narrow around the best node until neighbours one step away are known
+            solved[int(node)] = self._pinned(
+                problem,
+                int(node),
+                None,
+                max_iter=COARSE_ITERATIONS,
+                violation=COARSE_VIOLATION,
+                convexify=COARSE_CONVEXIFY,
+            )
+        timings["coarse"] = time.perf_counter() - phase_started
+        phase_started = time.perf_counter()
+        while True:  # successive parabolic interpolation over the nodes
             best = min(solved, key=lambda k: solved[k][0])
-            if not np.isfinite(solved[best][0]):
-                break
-            if not solved[best][1].converged:
-                if best in finished:
-                    solved[best] = (np.inf, solved[best][1])
-                else:
-                    solved[best] = self._pinned(problem, best, solved[best][1])
-                    finished.add(best)
+            if np.isfinite(solved[best][0]) and not solved[best][1].converged:
+                # a rough candidate leads: finish it before trusting its objective
+                score, result = self._pinned(problem, best, solved[best][1], reuse=True)
+                solved[best] = (score if result.converged else np.inf, result)
                 continue
-            new = [k for k in (best - step, best + step) if lo <= k <= hi and k not in solved]
-            for node in new:
-                solved[node] = self._pinned(problem, node, solved[_nearest(solved, node)][1])
-                finished.add(node)
-            if not new and step == 1:
+            node = _next_node(solved, lo, hi)
+            if node is None:
                 break
-            if not new:
-                step = max(1, step // 2)
+            near = _nearest(solved, node)
+            warm = solved[near][1] if abs(near - node) <= WARM_DISTANCE else None
+            solved[node] = self._pinned(problem, node, warm)
+        timings["refine"] = time.perf_counter() - phase_started
+        phase_started = time.perf_counter()
+        best = min(solved, key=lambda k: solved[k][0])
+        if np.isfinite(solved[best][0]):
+            solved[best] = self._pinned(
+                problem, best, solved[best][1], tolerance=FINAL_TOLERANCE, max_iter=30, reuse=True
+            )
+        timings["final"] = time.perf_counter() - phase_started
         best = min(solved, key=lambda k: solved[k][0])
         objective, result = solved[best]
         elapsed = time.perf_counter() - started
@@ -110,7 +152,7 @@ class GraspPlanner:
                 PlanStatus.NOT_CONVERGED,
                 f"no grasp node of {lo}..{hi} gave a converged plan",
             )
-        iterations = sum(r.iterations for _, r in solved.values() if r is not None)
+        iterations = sum(r.iterations for r in self._results)
         plan = judge(
             problem,
             self.transcription,
@@ -119,27 +161,59 @@ class GraspPlanner:
             elapsed,
             f"sqp: best of {len(solved)} grasp nodes, {result.message}",
             {
-                "qp": sum(r.qp_time_s for _, r in solved.values() if r is not None),
-                "evaluation": sum(r.eval_time_s for _, r in solved.values() if r is not None),
+                **timings,
+                "qp": sum(r.qp_time_s for r in self._results),
+                "evaluation": sum(r.eval_time_s for r in self._results),
+                "node_solves": float(len(solved)),
+                "qp_interior_iterations": float(sum(r.qp_iterations for r in self._results)),
             },
         )
         return replace(plan, lam_g=result.lam_g)
 
-    def _pinned(self, problem: GraspProblem, node: int, warm, max_iter: int = 30):
+    def _pinned(
+        self,
+        problem: GraspProblem,
+        node: int,
+        warm,
+        tolerance: float = RANKING_TOLERANCE,
+        max_iter: int = RANKING_ITERATIONS,
+        reuse: bool = False,
+        violation: float = RANKING_VIOLATION,
+        convexify: bool = False,
+    ):
         """(score, result) of the problem with the grasp pinned at ``node``.
 
         The score is the objective where the solution is nearly feasible (a ranking of
-        unconverged coarse solves), else infinite.
+        unconverged solves), else infinite. ``warm`` is a result to start from (its grasp is
+        moved to ``node``; with ``reuse`` it is at ``node`` already and is continued).
         """
         tr = self.transcription
         if warm is None:
             guess, lam = initial_guess(problem, tr, node), None
+        elif reuse:
+            guess, lam = warm.w, warm.lam_g
         else:
             guess, lam = _move_grasp(tr, warm.w, node, problem.initial_kappa), warm.lam_g
         lbw, ubw = tr.bounds(problem, node)
-        result = self.sqp.solve(guess, tr.parameters(problem), lbw, ubw, lam, max_iter=max_iter)
-        objective = result.objective if result.max_violation < RANKING_VIOLATION else np.inf
-        log.debug("grasp node %d: %s, J = %.6g", node, result.message, result.objective)
+        result = self.sqp.solve(
+            guess,
+            tr.parameters(problem),
+            lbw,
+            ubw,
+            lam,
+            max_iter=max_iter,
+            tolerance=tolerance,
+            convexify=convexify,
+        )
+        self._results.append(result)
+        objective = result.objective if result.max_violation < violation else np.inf
+        log.debug(
+            "grasp node %d: %s, J = %.6g, violation %.1e",
+            node,
+            result.message,
+            result.objective,
+            result.max_violation,
+        )
         return objective, result
 
     # -- replanning ---------------------------------------------------------------------
@@ -150,13 +224,16 @@ class GraspPlanner:
         elapsed_steps: int,
         forecast: PayloadForecast,
         initial_state,
-        iterations: int = 3,
+        iterations: int = REPLAN_ITERATIONS,
     ) -> Plan:
         """Replan after ``elapsed_steps`` steps from the first plan's start (Sec. III-C).
 
         ``forecast`` starts now; ``initial_state`` is the measured ξ̃ now. The previous plan
-        is shifted to start now, the grasp node moves with it, and ``iterations`` full SQP
-        steps (real-time iterations) are taken from there.
+        is shifted to start now, the grasp node moves with it, and at most ``iterations``
+        full SQP steps (real-time iterations, one QP each) are taken from there, stopping
+        as soon as the residuals are below :data:`REPLAN_TOLERANCE`. ``iterations=1`` is the
+        paper's single real-time iteration; its residuals are then those of one Newton step
+        (about 1e-4 after a 3 cm perturbation), which the plan's status reports.
         """
         started = time.perf_counter()
         try:
@@ -177,20 +254,38 @@ class GraspPlanner:
         guess = _move_grasp(tr, guess, node, problem.initial_kappa)
         lbw, ubw = tr.bounds(problem, node)
         lam = getattr(previous, "lam_g", None)
+        if lam is not None and SHIFT_MULTIPLIERS:
+            lam = self.sqp.shifted_multipliers(lam, shift)
+        prepared = time.perf_counter()
         result = self.sqp.solve(
-            guess, tr.parameters(problem), lbw, ubw, lam, max_iter=iterations, line_search=False
+            guess,
+            tr.parameters(problem),
+            lbw,
+            ubw,
+            lam,
+            max_iter=iterations,
+            tolerance=REPLAN_TOLERANCE,
+            line_search=False,
         )
-        elapsed = time.perf_counter() - started
+        solved = time.perf_counter()
         plan = judge(
             problem,
             tr,
             result.w,
             result.iterations,
-            elapsed,
+            solved - started,
             f"sqp-rti: {result.iterations} iterations after a {shift}-step shift",
-            {"qp": result.qp_time_s, "evaluation": result.eval_time_s},
+            {
+                "preparation": prepared - started,
+                "sqp": solved - prepared,
+                "qp": result.qp_time_s,
+                "evaluation": result.eval_time_s,
+                "qp_interior_iterations": float(result.qp_iterations),
+            },
         )
-        return replace(plan, lam_g=result.lam_g)
+        plan = replace(plan, lam_g=result.lam_g)
+        plan.timings["judge"] = time.perf_counter() - solved
+        return replace(plan, solve_time_s=time.perf_counter() - started)
 
     # -- reference ----------------------------------------------------------------------
 
@@ -253,6 +348,44 @@ def unreachable(problem: GraspProblem) -> str | None:
     inside = np.all(window >= low, axis=1) & np.all(window <= high, axis=1)
     if not np.any(inside):
         return "the payload stays outside the flying space during the whole window"
+    return None
+
+
+def _next_node(solved: dict, lo: int, hi: int) -> int | None:
+    """The next grasp node to solve, or None when the best one's neighbours are both worse.
+
+    J over the grasp nodes is smooth and usually unimodal near its minimum: the vertex of
+    the parabola through the best node and its nearest solved neighbours on either side is
+    tried (rounded to a node not solved yet); where that gives nothing new, the unsolved
+    neighbour of the best node on the vertex's side, then the other one.
+    """
+    finite = {k: v[0] for k, v in solved.items() if np.isfinite(v[0])}
+    if not finite:
+        return None
+    best = min(finite, key=finite.get)
+    neighbours = [k for k in (best - 1, best + 1) if lo <= k <= hi and k not in solved]
+    if not neighbours:
+        return None
+    left = max((k for k in finite if k < best), default=None)
+    right = min((k for k in finite if k > best), default=None)
+    vertex = None
+    if left is not None and right is not None:
+        a, b, c = left, best, right
+        fa, fb, fc = finite[a], finite[b], finite[c]
+        denominator = (b - a) * (fb - fc) - (b - c) * (fb - fa)
+        if denominator != 0:
+            numerator = (b - a) ** 2 * (fb - fc) - (b - c) ** 2 * (fb - fa)
+            vertex = b - 0.5 * numerator / denominator
+            candidate = int(np.clip(round(vertex), a + 1, c - 1))
+            if candidate not in solved and lo <= candidate <= hi:
+                return candidate
+    elif left is not None or right is not None:
+        # the best node is the last solved one on its side: look beyond it, toward the edge
+        vertex = best + (1 if left is not None else -1)
+    side = 1 if vertex is not None and vertex > best else -1
+    for k in (best + side, best - side):
+        if k in neighbours:
+            return k
     return None
 
 

@@ -6,6 +6,7 @@ per-node references, weights and bounds of the OCP (15), ready to be transcribed
 """
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -15,8 +16,9 @@ from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import rod_direction
 from groundstation.model.params import AerialManipulator
-from groundstation.plan.forecast import PayloadForecast, grasp_targets
-from groundstation.twin.bodies import HookHead
+from groundstation.plan.forecast import APPROACHES, PayloadForecast, grasp_targets
+from groundstation.twin.bodies import HookHead, RotorLimits
+from groundstation.twin.parts_quadrotor import allocation_matrix
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,9 @@ class GraspTask:
         Where the hook carries the payload, r_L,f [m] and ψ_f [rad].
     zeta
         Relative approach velocity factor ζ of eq. (9).
+    approach
+        Eq. (9)'s second branch: ``"loop_axis"`` (ϑ = sgn(ψ̄_p)·π) or ``"paper"``
+        (ϑ = sgn(ψ̄_p)·π/2); see :func:`~groundstation.plan.forecast.grasp_targets`.
     payload_mass_kg
         m_load [kg].
     step_s, delay_steps
@@ -70,6 +75,7 @@ class GraspTask:
     target_yaw_rad: float
     zeta: float
     payload_mass_kg: float
+    approach: str = "loop_axis"
     step_s: float = 0.05
     delay_steps: int = 10
     state_weights: tuple[float, ...] = (1, 1, 1, 0.1, 0.1, 0.1, 0, 0, 3, 0.5, 0.5, 0.5, 0, 0, 1, 1)
@@ -98,6 +104,8 @@ class GraspTask:
             )
         if len(self.state_weights) != 16 or len(self.input_weights) != 4:
             raise ConfigError("weights: need 16 state and 4 input weights")
+        if self.approach not in APPROACHES:
+            raise ConfigError(f"approach must be one of {APPROACHES}, got {self.approach!r}")
         for name in ("zeta", "step_s", "slack_max", "payload_mass_kg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
@@ -110,6 +118,7 @@ class GraspTask:
             target_position_m=mission.target.position_m,
             target_yaw_rad=mission.target.yaw_rad,
             zeta=mission.grasp.zeta,
+            approach=mission.grasp.approach.value,
             payload_mass_kg=mission.payload.mass_kg,
             step_s=mission.planner.step_s,
             delay_steps=mission.planner.delay_steps,
@@ -222,7 +231,7 @@ def build_problem(
             f"{len(forecast.times)} spaced {forecast.step:.4g} s"
         )
     x0 = as_array("initial_state", initial_state, (16,))
-    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta)
+    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, task.approach)
     position = _hold_last(forecast.position[: active + 1], horizon + 1)
     grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
@@ -271,6 +280,49 @@ def build_problem(
         grasp_yaw=grasp_yaw,
         terminal_state=terminal,
     )
+
+
+@lru_cache(maxsize=16)
+def torque_limits(
+    params: AerialManipulator, rotor_thrust_max: float = RotorLimits().thrust_max
+) -> tuple[float, float, float]:
+    """Per-axis bounds on |τ| [N m] for the planner: what the rotors give around hover.
+
+    For each body axis, the largest torque the four rotors can produce about it alone while
+    they still carry the unloaded hover thrust F_h = (m + m_hook)·g, each rotor within
+    [0, ``rotor_thrust_max``] (a linear program in the rotor thrusts, through the mixer's
+    allocation matrix :func:`~groundstation.twin.parts_quadrotor.allocation_matrix`: arm
+    lengths 0.074/0.091 m in x and 0.087 m in y, yaw torque 0.005954 m per newton, lab §1),
+    the smaller of its two directions, and never more than the firmware's clamp
+    ``params.limits.torque_max`` (0.3 N m, the authors' 1-DoF model). The unloaded hover is
+    the smaller thrust, so the bound holds with the payload too. With the default
+    parameters: roll ≈ 0.47 → 0.3, pitch ≈ 0.45 → 0.3, and yaw ≈ 0.032 N m, the one that
+    binds: a yaw torque moves thrust from one diagonal pair to the other, no rotor can go
+    below zero, and the asymmetric frame keeps the pairs from carrying it all (k·F_h would be
+    0.036 N m). Each bound is for that axis alone (roll and yaw at
+    their bounds together may exceed what the rotors give); the firmware saturates the rest.
+    """
+    from scipy.optimize import linprog
+
+    allocation = allocation_matrix(params.quadrotor)
+    hover = params.hover_thrust(params.hook.hook_mass)
+    limits = []
+    for axis in range(1, 4):
+        others = [row for row in range(1, 4) if row != axis]
+        equality = allocation[[0, *others]]
+        target = np.array([hover, 0.0, 0.0])
+        reach = []
+        for sign in (1.0, -1.0):
+            result = linprog(
+                -sign * allocation[axis],
+                A_eq=equality,
+                b_eq=target,
+                bounds=[(0.0, rotor_thrust_max)] * 4,
+                method="highs",
+            )
+            reach.append(-result.fun if result.success else 0.0)
+        limits.append(min(min(reach), params.limits.torque_max[axis - 1]))
+    return tuple(float(v) for v in limits)
 
 
 def cup_position(hook_state, cup):

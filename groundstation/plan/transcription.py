@@ -35,7 +35,7 @@ import numpy as np
 
 from groundstation.model.dynamics import HookedQuadrotor, rk4
 from groundstation.model.params import AerialManipulator
-from groundstation.plan.problem import GraspProblem, GraspTask, cup_position
+from groundstation.plan.problem import GraspProblem, GraspTask, cup_position, torque_limits
 
 NX = 17
 NU = 5
@@ -158,8 +158,9 @@ class Transcription:
         x_lo = -x_hi
         x_lo[0:3], x_hi[0:3] = task.arena_min_m, task.arena_max_m
         x_lo[KAPPA] = 0.0
-        u_lo = np.array([limits.thrust_min, *(-np.array(limits.torque_max)), 0.0])
-        u_hi = np.array([limits.thrust_max, *limits.torque_max, 1.0])
+        torque = np.array(torque_limits(problem.params))  # from the rotors, see there
+        u_lo = np.array([limits.thrust_min, *(-torque), 0.0])
+        u_hi = np.array([limits.thrust_max, *torque, 1.0])
 
         states_lo, states_hi = np.tile(x_lo, (n + 1, 1)), np.tile(x_hi, (n + 1, 1))
         states_lo[0] = states_hi[0] = np.append(problem.initial_state, problem.initial_kappa)
