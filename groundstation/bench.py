@@ -15,7 +15,12 @@ from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask
 from groundstation.scenario import Scenario
-from groundstation.twin.predictor import PredictorConfig, benchmark_twin
+from groundstation.twin.predictor import (
+    PredictionModel,
+    PredictorConfig,
+    benchmark_twin,
+    forecast_errors,
+)
 
 REPLAN_AFTER_STEPS = 20
 """Steps flown before the benchmark's replan (1 s at h = 0.05 s)."""
@@ -25,45 +30,94 @@ def _spread(values: list[float]) -> dict[str, float]:
     return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
-def _timed(function: Callable, runs: int, progress: Callable[[str], None], label: str):
+def _timed(
+    function: Callable,
+    runs: int,
+    progress: Callable[[str], None],
+    label: str,
+    phases: tuple[str, ...] = (),
+):
     times, result = [], None
     for run in range(runs):
         started = time.perf_counter()
         result = function()
         times.append(time.perf_counter() - started)
-        progress(f"{label}: run {run + 1}/{runs} took {times[-1]:.3f} s")
+        detail = f" ({_phase_line(result, phases)})" if phases else ""
+        progress(f"{label}: run {run + 1}/{runs} took {times[-1]:.3f} s{detail}")
     return times, result
 
 
-def bench_plan(
-    mission: Mission | None = None, runs: int = 3, progress: Callable[[str], None] = print
-) -> dict:
-    """Cold SQP, warm replan and IPOPT on the mission's task (default: rough terrain).
+PLAN_TARGETS = {"sqp_cold_s": 0.3, "sqp_warm_s": 0.05, "ratio_ipopt_over_sqp": 30.0}
+"""The planner issue's targets (benchmarks, not tests)."""
 
-    The forecast comes from the twin, with the UGV driven up to speed first. The replan
-    starts 1 s later from the plan's own state there, perturbed by 3 cm and 5 cm/s.
+
+def _phases(plans: list, names: tuple[str, ...]) -> dict[str, float]:
+    """Median over runs of each named timing of the plans [s]."""
+    return {
+        name: statistics.median(p.timings.get(name, 0.0) for p in plans)
+        for name in names
+        if any(name in p.timings for p in plans)
+    }
+
+
+def _phase_line(plan, names: tuple[str, ...]) -> str:
+    return ", ".join(f"{n} {plan.timings[n]:.3f}" for n in names if n in plan.timings)
+
+
+COLD_PHASES = ("coarse", "refine", "final", "qp", "evaluation")
+REPLAN_PHASES = ("preparation", "sqp", "qp", "evaluation", "judge")
+
+
+def bench_plan(
+    mission: Mission | None = None,
+    runs: int = 3,
+    progress: Callable[[str], None] = print,
+    ipopt_runs: int | None = None,
+) -> dict:
+    """Cold SQP, warm replans and IPOPT on the mission's task (default: rough terrain).
+
+    The forecast comes from the twin, with the UGV driven up to speed first. The replans
+    start 1 s later from the plan's own state there, perturbed by 3 cm and 5 cm/s: the warm
+    replan (real-time iterations until solved, at most ``REPLAN_ITERATIONS``) and a single
+    real-time iteration (one QP, the paper's RTI, whose residuals say how far it is from
+    solved). Every time is the median of ``runs`` runs (IPOPT: ``ipopt_runs``, default the
+    same), measured in the same process one after another; the ratio is of the medians.
     """
     mission = mission or default_mission()
+    ipopt_runs = runs if ipopt_runs is None else ipopt_runs
     scenario = Scenario.from_mission(mission)
     scenario.drive(2.0)
     forecast = scenario.forecast(mission.grasp.duration_s)
     start = scenario.drone_start_hook_state(HookedQuadrotor())
     progress("building the planner (compiles the stage functions on the first run)")
+    started = time.perf_counter()
     planner = GraspPlanner(GraspTask.from_mission(mission))
-    cold_times, plan = _timed(lambda: planner.plan(forecast, start), runs, progress, "sqp cold")
+    build_s = time.perf_counter() - started
+    cold = []
+
+    def cold_plan():
+        cold.append(planner.plan(forecast, start))
+        return cold[-1]
+
+    cold_times, plan = _timed(cold_plan, runs, progress, "sqp cold", COLD_PHASES)
     if not plan.success:
         return {"mission": mission.name, "status": plan.status.value, "message": plan.message}
     state = plan.states[REPLAN_AFTER_STEPS, :16].copy()
     state[0:3] += [0.03, -0.02, 0.01]
     state[3:6] += [0.05, 0.0, 0.0]
     later = forecast.shifted(REPLAN_AFTER_STEPS)
-    warm_times, replan = _timed(
-        lambda: planner.replan(plan, REPLAN_AFTER_STEPS, later, state),
-        runs,
-        progress,
-        "sqp warm replan",
-    )
-    ipopt_runs = max(1, runs // 2)
+    warm, rti = [], []
+
+    def warm_replan():
+        warm.append(planner.replan(plan, REPLAN_AFTER_STEPS, later, state))
+        return warm[-1]
+
+    def one_iteration():
+        rti.append(planner.replan(plan, REPLAN_AFTER_STEPS, later, state, iterations=1))
+        return rti[-1]
+
+    warm_times, replan = _timed(warm_replan, runs, progress, "sqp warm replan", REPLAN_PHASES)
+    rti_times, single = _timed(one_iteration, runs, progress, "one rti", REPLAN_PHASES)
     ipopt_times, reference = _timed(
         lambda: planner.reference_plan(forecast, start, plan.grasp_index),
         ipopt_runs,
@@ -71,53 +125,121 @@ def bench_plan(
         "ipopt",
     )
     position, velocity, yaw = plan.grasp_errors()
-    sqp_cold = statistics.median(cold_times)
+    sqp_cold, sqp_warm = statistics.median(cold_times), statistics.median(warm_times)
+    ipopt = statistics.median(ipopt_times)
+    ratio = ipopt / sqp_cold
+    timings = plan.timings
     return {
         "mission": mission.name,
         "horizon_nodes": planner.transcription.horizon,
+        "runs": runs,
+        "ipopt_runs": ipopt_runs,
+        "build_s": build_s,
         "sqp_cold_s": sqp_cold,
         "sqp_cold_spread_s": _spread(cold_times),
-        "sqp_warm_s": statistics.median(warm_times),
+        "sqp_cold_phases_s": _phases(cold, COLD_PHASES),
+        "sqp_warm_s": sqp_warm,
         "sqp_warm_spread_s": _spread(warm_times),
-        "ipopt_s": statistics.median(ipopt_times),
+        "sqp_warm_phases_s": _phases(warm, REPLAN_PHASES),
+        "sqp_warm_iterations": replan.iterations,
+        "sqp_rti_s": statistics.median(rti_times),
+        "sqp_rti_spread_s": _spread(rti_times),
+        "sqp_rti_max_gap": single.max_gap,
+        "sqp_rti_status": single.status.value,
+        "ipopt_s": ipopt,
         "ipopt_spread_s": _spread(ipopt_times),
-        "ratio_ipopt_over_sqp": statistics.median(ipopt_times) / sqp_cold,
+        "ratio_ipopt_over_sqp": ratio,
+        "ratio_ipopt_over_sqp_spread": _spread([t / sqp_cold for t in ipopt_times]),
         "sqp_iterations": plan.iterations,
-        "sqp_qp_share": plan.timings.get("qp", 0.0) / plan.solve_time_s,
+        "sqp_node_solves": int(timings.get("node_solves", 0)),
+        "sqp_qp_interior_iterations": int(timings.get("qp_interior_iterations", 0)),
+        "sqp_qp_share": timings.get("qp", 0.0) / plan.solve_time_s,
+        "ipopt_iterations": reference.iterations,
         "grasp_time_s": plan.grasp_time_s,
+        "grasp_time_ipopt_s": reference.grasp_time_s,
         "grasp_position_error_m": position,
         "grasp_velocity_error_mps": velocity,
         "grasp_yaw_error_rad": yaw,
+        "max_gap": plan.max_gap,
+        "max_complementarity": plan.max_complementarity,
         "objective_sqp": plan.objective,
         "objective_ipopt": reference.objective,
         "objective_gap_relative": abs(plan.objective - reference.objective)
         / abs(reference.objective),
         "replan_status": replan.status.value,
+        "replan_max_gap": replan.max_gap,
         "replan_grasp_time_s": None
         if replan.grasp_time_s is None
         else replan.grasp_time_s + REPLAN_AFTER_STEPS * plan.step,
         "ipopt_status": reference.status.value,
+        "targets": PLAN_TARGETS,
+        "targets_met": {
+            "sqp_cold_s": sqp_cold < PLAN_TARGETS["sqp_cold_s"],
+            "sqp_warm_s": sqp_warm < PLAN_TARGETS["sqp_warm_s"],
+            "ratio_ipopt_over_sqp": ratio >= PLAN_TARGETS["ratio_ipopt_over_sqp"],
+        },
     }
+
+
+TWIN_MODELS = {
+    "twin": PredictorConfig(),
+    "full 5ms": PredictorConfig(timestep=0.005, model=PredictionModel.full()),
+}
+"""The twins ``bench twin`` compares: the default one (the lighter model at 25/3 ms) and the
+world's own model at 5 ms (the twin before the lighter model)."""
+TWIN_ERROR_CASES = (("flat", None, 0.8), ("rough", 2, 0.5), ("rough", 5, 0.5), ("rough", 2, 1.0))
+"""(ground, terrain seed, UGV speed [m/s]) of the forecast-error cases."""
 
 
 def bench_twin(runs: int = 3, progress: Callable[[str], None] = print) -> dict:
-    """Real-time factor of the twin's 17 s forecast, against the 1 ms world it predicts."""
-    twin = [benchmark_twin(17.0) for _ in range(runs)]
-    for run, result in enumerate(twin):
-        progress(f"twin (5 ms step): run {run + 1}/{runs}: {result.real_time_factor:.1f}x")
-    fine = benchmark_twin(17.0, config=PredictorConfig(timestep=0.001))
-    progress(f"world at the 1 ms step: {fine.real_time_factor:.1f}x")
-    factors = [r.real_time_factor for r in twin]
-    return {
-        "horizon_s": 17.0,
-        "twin_step_s": twin[0].timestep,
-        "real_time_factor": statistics.median(factors),
-        "real_time_factor_spread": _spread(factors),
-        "forecast_wall_s": statistics.median(r.wall_time for r in twin),
-        "world_1ms_real_time_factor": fine.real_time_factor,
-        "ratio_twin_over_world": statistics.median(factors) / fine.real_time_factor,
-        "target_real_time_factor": 100.0,
-    }
+    """Real-time factor of the twin's 17 s forecast on flat and rough ground, and its 10 s
+    forecast error against the world at 1 ms, for the default twin and the world's own model
+    at 5 ms, measured back to back.
+
+    The real-time factor is given by the wall clock (``real_time_factor_*``; the headline
+    ``real_time_factor`` is the flat one) and by processor time (``cpu_real_time_factor_*``,
+    less disturbed on a shared machine). Errors: the largest distance of the forecast ring
+    centre from the world's over 10 s, from up to three starts 13 s apart (one per run),
+    started from the world's true state with all terrain known [cm]."""
+    results: dict = {"horizon_s": 17.0, "twin_step_s": TWIN_MODELS["twin"].timestep}
+    for ground, seed in (("flat", None), ("rough", 2)):
+        timed: dict[str, list] = {name: [] for name in TWIN_MODELS}
+        for run in range(runs):
+            for name, config in TWIN_MODELS.items():
+                result = benchmark_twin(17.0, config=config, terrain_seed=seed)
+                timed[name].append(result)
+                progress(
+                    f"{name} on {ground} ground: run {run + 1}/{runs}: "
+                    f"{result.real_time_factor:.1f}x wall, {result.cpu_real_time_factor:.1f}x cpu"
+                )
+        for name, results_of in timed.items():
+            key = "" if name == "twin" else "_full_5ms"
+            wall = [r.real_time_factor for r in results_of]
+            cpu = [r.cpu_real_time_factor for r in results_of]
+            results[f"real_time_factor_{ground}{key}"] = statistics.median(wall)
+            results[f"real_time_factor_{ground}{key}_spread"] = _spread(wall)
+            results[f"cpu_real_time_factor_{ground}{key}"] = statistics.median(cpu)
+        results[f"ratio_twin_over_full_{ground}"] = statistics.median(
+            r.cpu_time for r in timed["full 5ms"]
+        ) / statistics.median(r.cpu_time for r in timed["twin"])
+    world = benchmark_twin(
+        17.0, config=PredictorConfig(timestep=0.001, model=PredictionModel.full())
+    )
+    progress(f"world at the 1 ms step: {world.real_time_factor:.1f}x")
+    results["real_time_factor"] = results["real_time_factor_flat"]
+    results["world_1ms_real_time_factor"] = world.real_time_factor
+    results["ratio_twin_over_world"] = results["real_time_factor"] / world.real_time_factor
+    results["target_real_time_factor"] = 100.0
+    for ground, seed, speed in TWIN_ERROR_CASES:
+        progress(f"forecast errors on {ground} ground at {speed} m/s (world at 1 ms) ...")
+        errors = forecast_errors(TWIN_MODELS, speed, seed, starts=max(1, min(3, runs)))
+        terrain = ground if seed is None else f"{ground}{seed}"
+        for name, values in errors.items():
+            key = "twin" if name == "twin" else "full_5ms"
+            results[f"error_10s_cm_{terrain}_{speed}_{key}"] = " ".join(
+                f"{100 * v:.2f}" for v in values
+            )
+    return results
 
 
 def format_table(results: dict) -> str:

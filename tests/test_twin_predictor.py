@@ -16,6 +16,7 @@ from groundstation.twin.predictor import (
     BodyMeasurement,
     InitialStateNoise,
     PayloadPredictor,
+    PredictionModel,
     PredictorConfig,
     benchmark_twin,
     measure,
@@ -56,11 +57,20 @@ def _future(world, run) -> np.ndarray:
     return np.array(record)[::2]
 
 
-@pytest.mark.parametrize("timestep", [0.001, 0.005])
-def test_forecast_from_the_true_state_on_flat_ground(timestep):
-    """Flat ground, 0.8 m/s: the twin predicts the ring centre 10 s ahead within 2 cm."""
+@pytest.mark.parametrize(
+    "timestep, model",
+    [
+        (0.001, PredictionModel.full()),
+        (0.005, PredictionModel.full()),
+        (0.025 / 3, PredictionModel()),  # the default: the lighter model at 25/3 ms
+        (0.025 / 3, PredictionModel(payload="fixed")),
+    ],
+)
+def test_forecast_from_the_true_state_on_flat_ground(timestep, model):
+    """Flat ground, 0.8 m/s: the twin predicts the ring centre 10 s ahead within 2 cm, with
+    the world's model and with the lighter ones (measured: 0.3 cm and 0.7–0.9 cm)."""
     path, world, controller, run = _truth(0.8, None, settle=3.0)
-    twin = PayloadPredictor(path, 0.8, PredictorConfig(timestep=timestep))
+    twin = PayloadPredictor(path, 0.8, PredictorConfig(timestep=timestep, model=model))
     start = time.perf_counter()
     forecast = twin.predict(measure(world, controller), HORIZON)
     wall = time.perf_counter() - start
@@ -68,7 +78,7 @@ def test_forecast_from_the_true_state_on_flat_ground(timestep):
     error = np.linalg.norm(forecast.position - truth, axis=1)
     speed = np.linalg.norm(forecast.velocity, axis=1)
     print(
-        f"\ntwin at {1000 * timestep:.0f} ms: {HORIZON / wall:.0f}x real time, max error "
+        f"\ntwin at {1000 * timestep:.2f} ms, {model}: {HORIZON / wall:.0f}x real time, max error "
         f"{100 * error.max():.2f} cm, at 10 s {100 * error[-1]:.2f} cm"
     )
     assert forecast.times[-1] == pytest.approx(HORIZON)
@@ -108,7 +118,13 @@ def test_forecast_error_table_with_noise_and_rough_terrain():
 def test_bad_predictor_inputs():
     path = paperclip()
     with pytest.raises(ConfigError):
-        PredictorConfig(timestep=0.01)
+        PredictorConfig(timestep=0.02)
+    with pytest.raises(ConfigError):
+        PayloadPredictor(path, 0.5, PredictorConfig(timestep=0.01))  # 25 ms is not 2.5 steps
+    with pytest.raises(ConfigError):
+        PredictionModel(tyres="box")
+    with pytest.raises(ConfigError):
+        PredictionModel(payload="welded")
     with pytest.raises(ConfigError):
         PayloadPredictor(path, 0.5, PredictorConfig(grid_step=0.03))  # not a whole control step
     twin = PayloadPredictor(path, 0.5)

@@ -107,6 +107,16 @@ def test_parts_under_a_point():
     assert len(boundary) == 4
 
 
+def test_parts_under_a_footprint():
+    """With a margin (a wheel's radius) the cells the square (x, y) ± margin meets count too."""
+    terrain = Terrain(seed=0)
+    inner = terrain.part_at(0.8, 1.1)  # cell x in [0.75, 1], y in [1, 1.25], one part
+    assert terrain.parts_under(0.8, 1.1, margin=0.05) == {inner}
+    reach = terrain.parts_under(0.8, 1.1, margin=0.15)  # reaches the cell below y = 1
+    assert reach == {inner, terrain.part_at(0.8, 0.5)}
+    assert terrain.parts_under(1.45, 2.2, margin=0.2) == {terrain.part_at(1.5, 2.25)}  # edge
+
+
 def test_bad_terrain_inputs():
     with pytest.raises(ConfigError):
         TerrainSpec(half_extent=(1.3, 2.0))

@@ -76,18 +76,18 @@ def test_paperclip_flat_ground(speed):
     assert slide < 0.02
 
 
-@pytest.mark.parametrize(("speed", "bound"), [(0.5, 0.10), (0.8, 0.10), (1.0, 0.16)])
+@pytest.mark.parametrize(("speed", "bound"), [(0.5, 0.10), (0.8, 0.10), (1.0, 0.10)])
 def test_paperclip_rough_terrain(speed, bound):
-    """The paper's terrain (three seeds), revealed part by part: lateral error bounded,
-    speed held, payload upright on the plate.
+    """The paper's terrain (three seeds), revealed part by part: lateral error under the
+    issue's 10 cm, speed held, payload upright on the plate.
 
-    The paper drives its rough terrain at 0.5 m/s. The issue's 10 cm holds at 0.5 and
-    0.8 m/s (measured up to 2 and 5 cm). At 1.0 m/s the front wheels skip over bumps in the
-    curves and the car understeers with the steering saturated at the authors' 0.5 rad for
-    up to a second: most laps stay within 4 cm, but one in a few drifts out by 10–15 cm
-    (outcomes are chaotic: a 1e-10 m change of the projection moves seed 1 from 3.5 to
-    14.5 cm). The bound there is 16 cm. The payload creeps backwards on the shaken plate (a
-    few cm per lap); it must stay upright on the plate."""
+    The paper drives its rough terrain at 0.5 m/s; measured up to 2, 5 and 5 cm at 0.5, 0.8
+    and 1.0 m/s (16 seeds: 2.8, 4.7 and 5.3 cm). At 1.0 m/s the front wheels skip over bumps
+    in the curves and the car understeers with the steering saturated at the authors'
+    0.5 rad; without the controller's speed reduction on large lateral errors
+    (``LpvGains.slow_down``) one lap in a few drifted out by 10–15 cm. Outcomes are
+    chaotic (a 1e-10 m change of the projection can move one lap by 10 cm). The payload
+    creeps backwards on the shaken plate (a few cm per lap); it must stay upright on it."""
     worst = 0.0
     for seed in (1, 2, 3):
         terrain = Terrain(seed=seed)

@@ -71,7 +71,7 @@ def test_payload_starts_on_the_seat():
 
 def test_bad_world_config():
     with pytest.raises(ConfigError):
-        WorldConfig(timestep=0.01)
+        WorldConfig(timestep=0.02)
     with pytest.raises(ConfigError):
         WorldConfig(drone_position=(0.0, 1.0))
     with pytest.raises(ConfigError):

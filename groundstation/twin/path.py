@@ -15,6 +15,7 @@ error, positive to the left of the direction of travel).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,13 +65,24 @@ class ClosedPath:
     evaluate : callable
         ``evaluate(s) -> (position (n, 2), tangent (n, 2), curvature (n,))`` for an array s of
         arc lengths already wrapped into [0, length).
+    evaluate_one : callable, optional
+        ``evaluate_one(s) -> (x, y, t_x, t_y, curvature)`` as plain floats for one wrapped
+        arc length: the same curve, faster for the projection's Newton steps (the UGV
+        controller projects every 25 ms, also inside the twin). Default: from ``evaluate``.
     """
 
-    def __init__(self, length: float, evaluate) -> None:
+    def __init__(self, length: float, evaluate, evaluate_one=None) -> None:
         if not length > 0:
             raise ConfigError(f"path length must be positive, got {length!r}")
         self._length = float(length)
         self._evaluate = evaluate
+        if evaluate_one is None:
+
+            def evaluate_one(s: float):
+                xy, t, k = evaluate(np.array([s]))
+                return float(xy[0, 0]), float(xy[0, 1]), float(t[0, 0]), float(t[0, 1]), float(k[0])
+
+        self._evaluate_one = evaluate_one
         n = max(int(np.ceil(self._length * _SAMPLES_PER_METRE)), 64)
         self._table_s = np.linspace(0.0, self._length, n, endpoint=False)
         self._table_xy, _, _ = evaluate(self._table_s)
@@ -124,7 +136,9 @@ class ClosedPath:
         Projection
         """
         p = np.asarray(point, dtype=float).reshape(-1)
-        if p.shape[0] not in (2, 3) or not np.all(np.isfinite(p)):
+        if p.shape[0] not in (2, 3) or not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            raise ShapeError(f"point: expected 2 or 3 finite values, got {point!r}")
+        if p.shape[0] == 3 and not math.isfinite(p[2]):
             raise ShapeError(f"point: expected 2 or 3 finite values, got {point!r}")
         p = p[:2]
         if s_guess is None:
@@ -135,40 +149,44 @@ class ClosedPath:
                 raise ConfigError(f"window must be positive, got {window!r}")
             n = len(self._table_s)
             spacing = self._length / n
-            centre = round(float(self.wrap(s_guess)) / spacing)
-            half = max(int(np.ceil(window / spacing)), 1)
-            idx = np.arange(centre - half, centre + half + 1) % n
-            d2 = np.sum((self._table_xy[idx] - p) ** 2, axis=1)
-            s0 = float(self._table_s[idx[int(np.argmin(d2))]])
-        s, xy, t, k = self._refine(p, s0)
-        n = np.array([-t[1], t[0]])
+            centre = round(float(s_guess) % self._length / spacing)
+            half = max(math.ceil(window / spacing), 1)
+            lo, hi = centre - half, centre + half + 1
+            if lo >= 0 and hi <= n:
+                window_xy = self._table_xy[lo:hi]
+            else:
+                window_xy = self._table_xy.take(range(lo, hi), axis=0, mode="wrap")
+            d = window_xy - p
+            k = lo + int(np.argmin(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
+            s0 = float(self._table_s[k % n])
+        s, x, y, tx, ty, k = self._refine(float(p[0]), float(p[1]), s0)
         return Projection(
             s=s,
-            lateral_error=float((p - xy) @ n),
-            point=xy,
-            tangent=t,
+            lateral_error=float((p[0] - x) * -ty + (p[1] - y) * tx),
+            point=np.array([x, y]),
+            tangent=np.array([tx, ty]),
             curvature=k,
         )
 
-    def _refine(self, p: np.ndarray, s: float):
+    def _refine(self, px: float, py: float, s: float):
         """Newton steps on (c(s) − p)·t(s) = 0 from a table seed s [m].
 
         Returns s [m] and the point, tangent and curvature there."""
         step_max = 2.0 / _SAMPLES_PER_METRE
+        length = self._length
         for _ in range(6):
-            xy, t, k = self._evaluate(np.array([self.wrap(s)]))
-            r = xy[0] - p
-            g = r @ t[0]
-            n = np.array([-t[0, 1], t[0, 0]])
-            h = 1.0 + k[0] * (r @ n)
+            x, y, tx, ty, k = self._evaluate_one(s % length)
+            rx, ry = x - px, y - py
+            g = rx * tx + ry * ty
+            h = 1.0 + k * (-rx * ty + ry * tx)
             step = -g / h if h > 1e-6 else -g
-            step = float(np.clip(step, -step_max, step_max))
+            step = min(max(step, -step_max), step_max)
             if abs(step) < 1e-9:
                 break
             s += step
         else:
-            xy, t, k = self._evaluate(np.array([self.wrap(s)]))
-        return float(self.wrap(s)), xy[0], t[0], float(k[0])
+            x, y, tx, ty, k = self._evaluate_one(s % length)
+        return float(s % length), x, y, tx, ty, k
 
     @classmethod
     def from_points(cls, points) -> ClosedPath:
@@ -275,4 +293,18 @@ def paperclip(
         k[m] = 1.0 / R
         return xy, t, k
 
-    return ClosedPath(length, evaluate)
+    def evaluate_one(s: float):
+        s = (s + start_s) % length
+        if s < s1:
+            return R, -S / 2 + s, 0.0, 1.0, 0.0
+        if s < s2:
+            phi = (s - s1) / R
+            c, n = math.cos(phi), math.sin(phi)
+            return R * c, S / 2 + R * n, -n, c, 1.0 / R
+        if s < s3:
+            return -R, S / 2 - (s - s2), 0.0, -1.0, 0.0
+        phi = math.pi + (s - s3) / R
+        c, n = math.cos(phi), math.sin(phi)
+        return R * c, -S / 2 + R * n, -n, c, 1.0 / R
+
+    return ClosedPath(length, evaluate, evaluate_one)

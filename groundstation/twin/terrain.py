@@ -73,16 +73,26 @@ class Terrain:
         i = int(np.clip(round((y + hy) / self.spec.spacing), 0, self._part.shape[0] - 1))
         return int(self._part[i, j])
 
-    def parts_under(self, x: float, y: float) -> set[int]:
-        """Parts owning a corner of the grid cell that contains (x, y) [m; inertial].
+    def parts_under(self, x: float, y: float, margin: float = 0.0) -> set[int]:
+        """Parts owning a corner of a grid cell that meets the square (x, y) ± ``margin``
+        [m; inertial] (``margin`` 0: the cell that contains (x, y)).
 
-        Revealing any of them changes the ground at (x, y); reveal a part only when no wheel
-        stands on it, or the sudden rise launches the vehicle."""
+        Revealing any of them changes the ground there; reveal a part only when no wheel
+        stands on it (a wheel's footprint reaches its radius from its centre), or the
+        wheel ends up inside the new ground (:meth:`groundstation.twin.world.World.reveal`
+        lifts the vehicle clear then)."""
         hx, hy = self.spec.half_extent
         nrow, ncol = self._part.shape
-        j = int(np.clip(np.floor((x + hx) / self.spec.spacing), 0, ncol - 2))
-        i = int(np.clip(np.floor((y + hy) / self.spec.spacing), 0, nrow - 2))
-        return {int(p) for p in self._part[i : i + 2, j : j + 2].reshape(-1)}
+        h = self.spec.spacing
+
+        def cells(u: float, half: float, n: int) -> tuple[int, int]:
+            lo = int(np.clip(np.floor((u - margin + half) / h), 0, n - 2))
+            hi = int(np.clip(np.floor((u + margin + half) / h), 0, n - 2))
+            return lo, hi
+
+        j0, j1 = cells(x, hx, ncol)
+        i0, i1 = cells(y, hy, nrow)
+        return {int(p) for p in self._part[i0 : i1 + 2, j0 : j1 + 2].reshape(-1)}
 
     def add_to(self, spec: mujoco.MjSpec, contact: Contact | None = None) -> None:
         """Add the height field ``terrain``, its geom ``terrain`` and a ``ground`` plane to a spec.

@@ -10,18 +10,22 @@ path curvature:
 - duty d = (C_m2·v_c/p + C_m3)/C_m1 − k_l1(p)·(s − s_ref) − k_l2(p)·(v − v_c/p),
   clamped to [0, d_max], with s − s_ref clamped to ±``arc_error_limit``,
   p = |cos θ_e / cos β / (1 − κ·z1)| (z1 the left deviation) and v_c the commanded path
-  speed, which ramps to v_ref at ``accel``; s_ref advances at v_c.
+  speed, which ramps to v_ref at ``accel``; s_ref advances at v_c; the target speed v_c/p
+  is divided by 1 + k_s·max(0, |e| − e_s) (``slow_down``), so a car thrown off the path
+  slows down until it regains it.
 
-Changes from lab §7: the curvature feedforward is the kinematic atan(W·κ) (W the wheelbase)
-instead of the bicycle-model term of the authors' code, because the tyres of the MuJoCo car
-hardly slip (friction 2.5, lab §4.1); and the heading error includes the slip angle of the
-chassis origin (which lies between the axles), without which the car settles 2.6 cm inside
-every curve of the paperclip. β is computed from the last steering command rather than
-measured, which halves the worst lateral error on rough terrain at 1 m/s.
+Changes from lab §7: that speed reduction (ours); the curvature feedforward is the kinematic
+atan(W·κ) (W the wheelbase) instead of the bicycle-model term of the authors' code, because
+the tyres of the MuJoCo car hardly slip (friction 2.5, lab §4.1); and the heading error
+includes the slip angle of the chassis origin (which lies between the axles), without which
+the car settles 2.6 cm inside every curve of the paperclip. β is computed from the last
+steering command rather than measured, which halves the worst lateral error on rough terrain
+at 1 m/s.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +37,20 @@ from groundstation.twin.world import CarState
 
 
 def _wrap_angle(a: float) -> float:
-    return float((a + np.pi) % (2 * np.pi) - np.pi)
+    return float((a + math.pi) % (2 * math.pi) - math.pi)
+
+
+def _clip(x: float, limit: float) -> float:
+    """``x`` clamped to ±``limit``, as a float."""
+    return float(min(max(x, -limit), limit))
+
+
+def _horner(coefficients: tuple[float, ...], x: float) -> float:
+    """The polynomial ``coefficients`` (highest power first, as ``numpy.polyval``) at ``x``."""
+    value = 0.0
+    for c in coefficients:
+        value = value * x + c
+    return value
 
 
 @dataclass(frozen=True)
@@ -58,6 +75,15 @@ class LpvGains:
     """Steering limit [rad]."""
     duty_max: float = 0.25
     """Duty limit [-]; the duty is never negative."""
+    slow_down: float = 40.0
+    """Speed reduction with the lateral error [1/m] (ours): the duty law aims at
+    v_c / p / (1 + slow_down·max(0, |e| − slow_down_from)), so a car thrown off the path by
+    bumps in a curve slows down and regains it (the reference keeps going; the arc-length
+    clamp bounds the catch-up afterwards). At 1 m/s on rough terrain (16 seeds, one lap
+    each) it brings the worst lateral error from 10.3 to 5.3 cm, the mean speed from 1.000 to
+    0.989 m/s; at 0.5 and 0.8 m/s it changes nothing measurable (2.8 and 4.7 cm)."""
+    slow_down_from: float = 0.04
+    """Lateral error below which the speed is not reduced [m] (flat ground stays below it)."""
     arc_error_limit: float = 0.05
     """Clamp of the arc-length error s − s_ref in the duty law [m] (ours: after the car has
     been held back, e.g. by a bump, it catches up by at most k_l1·0.05 duty, about 0.2 m/s,
@@ -164,45 +190,46 @@ class UgvController:
         self._s = proj.s
         z1 = proj.lateral_error
         e = -z1
-        v = max(state.speed, 1e-3)
-        path_heading = float(np.arctan2(proj.tangent[1], proj.tangent[0]))
+        speed = float(state.speed)
+        v = max(speed, 1e-3)
+        tx, ty = float(proj.tangent[0]), float(proj.tangent[1])
+        path_heading = math.atan2(ty, tx)
         # Slip angle of the chassis origin: midway between the axles it is atan(tan δ / 2)
         # even without tyre slip, so the course (heading + slip) must follow the tangent. The
         # kinematic value from the last command is used: a measured one is noisy on bumps.
-        slip = float(np.arctan(np.tan(self._steer) / 2))
+        slip = math.atan(math.tan(self._steer) / 2)
         theta_e = _wrap_angle(state.yaw + slip - path_heading)
         kappa = proj.curvature
 
-        self._integral = float(
-            np.clip(self._integral + e * dt, -g.integral_limit, g.integral_limit)
-        )
+        self._integral = _clip(self._integral + e * dt, g.integral_limit)
         rate = (e - self._e_prev) / dt
         self._e_prev = e
         self._e_rate = g.rate_smoothing * rate + (1 - g.rate_smoothing) * self._e_rate
         steer = (
-            np.arctan(self.car.wheelbase * kappa)
+            math.atan(self.car.wheelbase * kappa)
             - theta_e
-            + np.polyval(g.k1, v) * self._integral
-            + np.polyval(g.k2, v) * e
-            + np.polyval(g.k3, v) * self._e_rate
+            + _horner(g.k1, v) * self._integral
+            + _horner(g.k2, v) * e
+            + _horner(g.k3, v) * self._e_rate
         )
-        steer = float(np.clip(steer, -g.steer_max, g.steer_max))
+        steer = _clip(steer, g.steer_max)
         self._steer = steer
 
         self._v_cmd = min(self.speed, self._v_cmd + self.accel * dt)
         self._s_ref += self._v_cmd * dt
-        p = abs(np.cos(theta_e) / np.cos(slip) / (1 - kappa * z1))
-        p = float(np.clip(p, 0.5, 1.5))
-        ds = (proj.s - self._s_ref + self.path.length / 2) % self.path.length
-        ds = float(np.clip(ds - self.path.length / 2, -g.arc_error_limit, g.arc_error_limit))
+        p = abs(math.cos(theta_e) / math.cos(slip) / (1 - kappa * z1))
+        p = min(max(p, 0.5), 1.5)
+        length = self.path.length
+        ds = (proj.s - self._s_ref + length / 2) % length
+        ds = _clip(ds - length / 2, g.arc_error_limit)
         drive = self.car.drive
-        v_target = self._v_cmd / p
+        v_target = self._v_cmd / p / (1.0 + g.slow_down * max(0.0, abs(e) - g.slow_down_from))
         duty = (
             (drive.c_m2 * v_target + drive.c_m3) / drive.c_m1
-            - np.polyval(g.kl1, p) * ds
-            - np.polyval(g.kl2, p) * (state.speed - v_target)
+            - _horner(g.kl1, p) * ds
+            - _horner(g.kl2, p) * (speed - v_target)
         )
-        duty = float(np.clip(duty, 0.0, g.duty_max))
+        duty = min(max(duty, 0.0), g.duty_max)
         return UgvCommand(steer=steer, duty=duty, s=proj.s, lateral_error=z1)
 
     def reference_lead(self, position) -> float:

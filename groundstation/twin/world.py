@@ -16,6 +16,8 @@ The terrain's height field and geom are both named ``terrain``.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -82,8 +84,8 @@ class WorldConfig:
     contact: Contact = field(default_factory=Contact)
 
     def __post_init__(self) -> None:
-        if not 0 < self.timestep <= 0.005:
-            raise ConfigError(f"timestep must be in (0, 0.005] s, got {self.timestep!r}")
+        if not 0 < self.timestep <= 0.0125:
+            raise ConfigError(f"timestep must be in (0, 0.0125] s, got {self.timestep!r}")
         if self.drone_position is not None and len(self.drone_position) != 3:
             raise ConfigError(f"drone_position needs 3 values, got {self.drone_position!r}")
 
@@ -131,18 +133,44 @@ class World:
     config : WorldConfig
     terrain : Terrain or None
         Terrain of the scenario; ``None`` makes flat ground (a height field at 0).
+    edit : callable, optional
+        Called with the composed ``MjSpec`` before it is compiled (the twin's lighter
+        prediction model, :class:`~groundstation.twin.predictor.PredictionModel`).
     """
 
-    def __init__(self, config: WorldConfig | None = None, terrain: Terrain | None = None) -> None:
+    def __init__(
+        self,
+        config: WorldConfig | None = None,
+        terrain: Terrain | None = None,
+        edit: Callable[[mujoco.MjSpec], None] | None = None,
+    ) -> None:
         self.config = config or WorldConfig()
         self.terrain = terrain or Terrain(seed=None)
-        self.model = build_spec(self.config, self.terrain).compile()
+        spec = build_spec(self.config, self.terrain)
+        if edit is not None:
+            edit(spec)
+        self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.terrain.apply(self.model)
         self._wheels = [
             self.model.body(i).name
             for i in range(self.model.nbody)
             if self.model.body(i).name.startswith(UGV + "wheel_")
+        ]
+        model = self.model
+        self._chassis = model.body(UGV + "chassis").id
+        self._velocity = np.zeros(6)
+        self._steer_left = model.actuator(UGV + "steer_left").id
+        self._steer_right = model.actuator(UGV + "steer_right").id
+        self._throttle = model.actuator(UGV + "throttle").id
+        self._tyre_geoms = np.array(
+            [g for g in range(model.ngeom) if model.geom(g).name.startswith(UGV + "tyre_")]
+        )
+        self._ground_geoms = np.array([model.geom("terrain").id, model.geom("ground").id])
+        self._free_z = [  # the payload's free joint is missing in a twin that fixes it
+            int(model.jnt_qposadr[model.joint(name).id]) + 2
+            for name in (UGV + "free", LOAD + "free")
+            if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name) >= 0
         ]
         mujoco.mj_forward(self.model, self.data)
 
@@ -155,9 +183,76 @@ class World:
         """Advance ``n`` physics steps."""
         mujoco.mj_step(self.model, self.data, nstep=n)
 
-    def reveal(self, part: int) -> None:
-        """Reveal terrain part ``part`` now."""
+    def reveal(self, part: int) -> float:
+        """Reveal terrain part ``part`` now; return how far the vehicle was lifted [m].
+
+        New ground under a standing wheel would put the wheel inside the height field,
+        where MuJoCo pushes it out along the normals of the field's prisms: the car sticks
+        (a few cm in 5 s) or is launched. So when a wheel stands on ``part`` the vehicle and
+        its payload are lifted straight up until no wheel is inside the ground
+        (:meth:`lift_clear`), and they drop the last millimetres onto it."""
+        under = int(part) in self.parts_under_wheels()
         self.terrain.reveal(part, self.model)
+        return self.lift_clear() if under else 0.0
+
+    def parts_under_wheels(self) -> set[int]:
+        """Terrain parts whose nodes shape the ground under some wheel's footprint."""
+        margin = max(self.config.car.wheel_radius, self.config.trailer.wheel_radius)
+        under: set[int] = set()
+        for x, y, _ in self.wheel_positions():
+            under |= self.terrain.parts_under(x, y, margin)
+        return under
+
+    def terrain_penetration(self) -> float:
+        """Deepest penetration of a tyre into the ground now [m] (0 if none touches).
+
+        Runs ``mj_forward`` (derived quantities only)."""
+        mujoco.mj_forward(self.model, self.data)
+        contact = self.data.contact[: self.data.ncon]
+        if len(contact) == 0:
+            return 0.0
+        g1, g2 = contact.geom1, contact.geom2
+        tyre = self._tyre_geoms
+        mask = (np.isin(g1, tyre) & np.isin(g2, self._ground_geoms)) | (
+            np.isin(g2, tyre) & np.isin(g1, self._ground_geoms)
+        )
+        return float(max(0.0, -contact.dist[mask].min())) if mask.any() else 0.0
+
+    def lift_clear(self, tolerance: float = 0.003, rounds: int = 20) -> float:
+        """Raise the vehicle and its payload until no tyre is deeper than ``tolerance`` in
+        the ground [m]; return the total lift [m].
+
+        A contact's depth is measured along its normal, so each round lifts by the depth
+        over cos 45° (facets are far less steep) and looks again. Velocities are kept; the
+        lift is the smallest that clears every wheel, so the highest wheel drops at most a
+        few millimetres."""
+        total = 0.0
+        for _ in range(rounds):
+            depth = self.terrain_penetration()
+            if depth <= tolerance:
+                break
+            lift = depth * np.sqrt(2.0)
+            for adr in self._free_z:
+                self.data.qpos[adr] += lift
+            total += lift
+        else:
+            raise ConfigError(f"could not lift the vehicle clear of the ground ({total:.3f} m)")
+        # Let it down again to the least clearance: a bisection on the last lift.
+        low, high = total - lift if total else 0.0, total
+        if total:
+            for _ in range(8):
+                mid = 0.5 * (low + high)
+                for adr in self._free_z:
+                    self.data.qpos[adr] += mid - high
+                if self.terrain_penetration() <= tolerance:
+                    high = mid
+                else:
+                    for adr in self._free_z:
+                        self.data.qpos[adr] += high - mid
+                    low = mid
+            total = high
+        mujoco.mj_forward(self.model, self.data)
+        return total
 
     def body_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """Position [m; inertial] and quaternion (w, x, y, z) of body ``name``."""
@@ -175,24 +270,28 @@ class World:
 
     def car_state(self) -> CarState:
         """Pose and velocity of the car's chassis."""
-        pos, quat = self.body_pose(UGV + "chassis")
-        lin, ang = self.body_velocity(UGV + "chassis")
-        yaw = quat_yaw(quat)
-        c, s = np.cos(yaw), np.sin(yaw)
+        chassis = self._chassis
+        pos = self.data.xpos[chassis].copy()
+        vel = self._velocity
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, chassis, vel, 0)
+        yaw = quat_yaw(self.data.xquat[chassis])
+        c, s = math.cos(yaw), math.sin(yaw)
+        vx, vy = float(vel[3]), float(vel[4])
         return CarState(
             position=pos,
             yaw=yaw,
-            speed=float(c * lin[0] + s * lin[1]),
-            lateral_speed=float(-s * lin[0] + c * lin[1]),
-            yaw_rate=float(ang[2]),
+            speed=c * vx + s * vy,
+            lateral_speed=-s * vx + c * vy,
+            yaw_rate=float(vel[2]),
         )
 
     def set_ugv_command(self, steer: float, duty: float) -> None:
         """Command the car: bicycle steering angle [rad] (split by Ackermann) and duty [-]."""
         left, right = ackermann(steer, self.config.car)
-        self.data.actuator(UGV + "steer_left").ctrl[0] = left
-        self.data.actuator(UGV + "steer_right").ctrl[0] = right
-        self.data.actuator(UGV + "throttle").ctrl[0] = duty
+        ctrl = self.data.ctrl
+        ctrl[self._steer_left] = left
+        ctrl[self._steer_right] = right
+        ctrl[self._throttle] = duty
 
     def set_probe(self, position, velocity) -> None:
         """Place the hook probe's frame origin (the rod end) and set its velocity.
@@ -264,9 +363,7 @@ class TerrainRevealer:
         order = self._order if self._order is not None else range(terrain.n_parts)
         if world.time < self._next_time:
             return None
-        under: set[int] = set()
-        for x, y, _ in world.wheel_positions():
-            under |= terrain.parts_under(x, y)
+        under = world.parts_under_wheels()
         for part in order:
             if part not in terrain.revealed and part not in under:
                 world.reveal(part)
