@@ -63,6 +63,11 @@ from groundstation.twin.world import UGV, WorldConfig
 # -- planning -----------------------------------------------------------------------------
 
 
+COLD_FALLBACK_LEAD_S = 8.0
+"""A replan of a plan that has not started yet, failed with this much time left before its
+start, is planned again cold (a cold plan takes a few seconds here)."""
+
+
 class PipelineError(HookgraspError, RuntimeError):
     """A planning job could not be run (bad request; solver failures are outcomes, not errors)."""
 
@@ -292,6 +297,10 @@ class PipelineWorker:
             plan = self.planner.plan(forecast, initial)
         else:
             plan = self.planner.replan(previous, elapsed, forecast, initial, job.iterations)
+            if not plan.success and elapsed == 0 and job.start_time - time.monotonic() > (
+                COLD_FALLBACK_LEAD_S
+            ):  # not flown yet and time for a cold plan: the forecast moved too far to follow
+                plan = self.planner.plan(forecast, initial)
         timings["plan"] = time.perf_counter() - started
         base = dict(plan_id=job.plan_id, start_time=job.start_time, forecast=forecast)
         if not plan.success:

@@ -72,7 +72,8 @@ POSE_LOG_PERIOD = 0.02
 MOCAP_WAIT_S = 5.0
 """Longest wait, after connecting, for the mocap to track drone and rod [s]."""
 REFINE_LEAD_S = 10.0
-"""A replan with more time than this before its switch iterates to convergence."""
+"""A replan with more time than this before its switch may take 20 SQP iterations, one with
+less 8 (about 0.1 s each here; the planner stops as soon as it has converged)."""
 
 
 class Station:
@@ -212,18 +213,20 @@ class Station:
             xi[8] = self.options.mission.drone_start.yaw_rad
         else:
             xi = drone_state(self.tracks[names.drone], self.rod)
+        car, trailer = self.tracks[names.ugv], self.tracks[names.trailer]
+        payload = self.tracks[names.payload]
         return PlanJob(
             plan_id=plan_id,
             start_time=start_time,
-            measured_at=time.monotonic(),
-            car=self.tracks[names.ugv],
-            trailer=self.tracks[names.trailer],
-            payload=self.tracks[names.payload],
+            measured_at=min(car.time, trailer.time, payload.time),  # the mocap's exposure
+            car=car,
+            trailer=trailer,
+            payload=payload,
             hook_state=self.model.hook_state(xi),
             previous_plan_id=None if request is None else request.previous_plan_id,
             from_flight=request is not None and request.from_flight,
             revealed_parts=tuple(sorted(self.revealed)),
-            iterations=3 if start_time - time.monotonic() < REFINE_LEAD_S else 20,
+            iterations=8 if start_time - time.monotonic() < REFINE_LEAD_S else 20,
             dolly=self.tracks.get(names.dolly) if names.dolly else None,
         )
 
@@ -444,9 +447,10 @@ class Station:
             payload = self.tracks.get(self.options.bodies.payload)
             if payload is not None:
                 self._grasp_checked = active.plan_id
-                self.hook_error_at_grasp = float(np.linalg.norm(hook - ring_centre(payload)))
-                self.log.note(now, f"hook {100 * self.hook_error_at_grasp:.1f} cm from the "
-                                   f"payload's ring at the planned grasp")  # fmt: skip
+                cup = self.hook_cup()  # what the plan brings to the ring, not the rod end
+                self.hook_error_at_grasp = float(np.linalg.norm(cup - ring_centre(payload)))
+                self.log.note(now, f"hook's cup {100 * self.hook_error_at_grasp:.1f} cm from "
+                                   f"the payload's ring at the planned grasp")  # fmt: skip
         return error
 
     def _check_drift(self, now: float) -> None:

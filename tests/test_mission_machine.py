@@ -327,3 +327,22 @@ def test_a_first_plan_verified_early_is_refreshed_shortly_before_its_start():
     assert refresh.previous_plan_id == request.plan_id and refresh.from_flight
     assert refresh.start_time == pytest.approx(request.start_time)
     assert "refresh" in refresh.reason
+
+
+def test_tracking_refreshes_the_forecast_periodically_until_close_to_the_grasp():
+    timing = MissionTiming(
+        first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2,
+        track_refresh_s=2.0,
+    )  # fmt: skip
+    machine = MissionMachine(timing, START)
+    started = to_tracking(machine)
+    assert machine.handle(Tick(START), started + 1.9) == []
+    for at in (2.0, 4.0, 6.0):  # 2 s after the last request, each; failures keep plan 1
+        request = one(machine.handle(Tick(START), started + at), RequestPlan)
+        assert request.from_flight and request.previous_plan_id == 1
+        assert "fresh forecast" in machine.transitions[-1].reason
+        assert machine.handle(Tick(START), started + at + 0.1) == []
+        machine.handle(PlanReady(request.plan_id, False, "solver gave up"), started + at + 0.5)
+    # at 8 s a replan would switch in at 9.5 s, after the grasp (9 s) minus the 1 s cutoff
+    assert machine.handle(Tick(START), started + 8.0) == []
+    assert machine.counters.replans_requested == 3

@@ -179,7 +179,8 @@ class MissionSummary:
         Whether the mocap showed the payload on the hook, and when [s since the first plan's
         start].
     hook_error_at_grasp_m
-        Measured hook-to-ring distance at the flown plan's planned grasp time [m].
+        Measured distance of the hook's cup (the point the plan brings to the ring) from the
+        ring centre at the flown plan's planned grasp time [m].
     delivered, delivery_error_m
         Grasped and the payload's ring within 10 cm of the target when the plan ended;
         that distance [m].

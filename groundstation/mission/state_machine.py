@@ -77,6 +77,11 @@ class MissionTiming:
     refresh_lead_s
         The first plan is replanned from a fresh measurement this long before its start
         (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
+    track_refresh_s
+        While tracking towards the grasp, the plan is replanned from a fresh measurement at
+        least this often [s] (0: only on news and drift): the twin's forecast error grows
+        with its horizon (about 1 cm at 5 s, several at 15 s from mocap tracks), so the last
+        forecast before the grasp should be a short one.
     start_margin_s
         An upload must be verified at least this long before its start time [s], else the
         plan is late.
@@ -94,9 +99,10 @@ class MissionTiming:
     takeoff_timeout_s: float = 15.0
     start_tolerance_m: float = 0.1
     settle_s: float = 0.5
-    first_plan_lead_s: float = 60.0
+    first_plan_lead_s: float = 20.0
     replan_lead_s: float = 3.0
     refresh_lead_s: float = 10.0
+    track_refresh_s: float = 3.0
     start_margin_s: float = 0.3
     replan_cutoff_s: float = 1.0
     step_s: float = 0.05
@@ -105,7 +111,7 @@ class MissionTiming:
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if name == "refresh_lead_s" and value == 0:
+            if name in ("refresh_lead_s", "track_refresh_s") and value == 0:
                 continue
             if not 0 < value < math.inf:
                 raise ConfigError(f"MissionTiming.{name}: expected > 0, got {value!r}")
@@ -166,6 +172,8 @@ class MissionMachine:
         self._held_from: Phase | None = None
         self._first_attempts = 1
         self._refresh_due = False
+        self._last_request = -math.inf
+        """When the last plan was requested [s]."""
         self._replan_took = 0.0
         """Request to verified start of the last replan flown [s]; stretches the next lead."""
 
@@ -200,6 +208,7 @@ class MissionMachine:
         self, now: float, start_time: float, previous: int | None, from_flight: bool, reason: str
     ) -> list[Action]:
         self._plans += 1
+        self._last_request = now
         self._request = _Request(self._plans, start_time, previous, now)
         return [RequestPlan(self._plans, start_time, previous, from_flight, reason)]
 
@@ -304,6 +313,16 @@ class MissionMachine:
             return self._replan("refresh the forecast before the start", now)
         if self._replan_reason is not None and idle:
             return self._replan(self._replan_reason, now)
+        refresh = self.timing.track_refresh_s
+        if (
+            refresh > 0
+            and idle
+            and self.phase is Phase.TRACK
+            and active.grasp_at is not None
+            and now - max(self._last_request, active.start_time) >= refresh
+            and now + self.timing.replan_lead_s < active.grasp_at - self.timing.replan_cutoff_s
+        ):
+            return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
         return []
 
     def _hold(self, event: Event, now: float) -> list[Action]:
