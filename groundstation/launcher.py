@@ -27,6 +27,9 @@ from groundstation.mission.report import StationOptions
 from groundstation.mission_file import Mission
 from groundstation.station import run_mission
 
+SIM_WORKER_NICENESS = 10
+"""With --sim the planner's worker yields the cores to the simulated hardware, which must keep
+real time (on hardware the drone and the mocap do not share the station's cores)."""
 SIM_START_TIMEOUT_S = 60.0
 """Longest wait for ``sim_bridge`` to say it listens [s]."""
 
@@ -173,6 +176,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
                     radio_latency_s=args.radio_latency,
                     mocap_dropout_s=dropout_seconds(args),
                     seed=args.seed,
+                    worker_niceness=SIM_WORKER_NICENESS,
                     rerun=args.rerun,
                     status=_status_line,
                 )

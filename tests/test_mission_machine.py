@@ -344,5 +344,7 @@ def test_tracking_refreshes_the_forecast_periodically_until_close_to_the_grasp()
         assert machine.handle(Tick(START), started + at + 0.1) == []
         machine.handle(PlanReady(request.plan_id, False, "solver gave up"), started + at + 0.5)
     # at 8 s a replan would switch in at 9.5 s, after the grasp (9 s) minus the 1 s cutoff
-    assert machine.handle(Tick(START), started + 8.0) == []
+    for at in (8.0, 8.05, 8.1):
+        assert machine.handle(Tick(START), started + at) == []
     assert machine.counters.replans_requested == 3
+    assert not [t for t in machine.transitions if "too close" in t.reason]  # no note per tick

@@ -320,7 +320,7 @@ class MissionMachine:
             and self.phase is Phase.TRACK
             and active.grasp_at is not None
             and now - max(self._last_request, active.start_time) >= refresh
-            and now + self.timing.replan_lead_s < active.grasp_at - self.timing.replan_cutoff_s
+            and now + self._replan_lead() < active.grasp_at - self.timing.replan_cutoff_s
         ):
             return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
         return []
@@ -432,13 +432,16 @@ class MissionMachine:
             return []
         return self._replan(reason, now)
 
+    def _replan_lead(self) -> float:
+        """How long after its request a replan may switch in [s]: stretched by the last one."""
+        return max(self.timing.replan_lead_s, 1.25 * self._replan_took)
+
     def _replan(self, reason: str, now: float) -> list[Action]:
         """Request a replan from the plan flown at the switch time, if there is still time."""
         self._replan_reason = None
         active = self.active
         step = self.timing.step_s
-        lead = max(self.timing.replan_lead_s, 1.25 * self._replan_took)
-        earliest = max(now + lead, active.start_time)
+        earliest = max(now + self._replan_lead(), active.start_time)
         switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
         grasp = active.grasp_at
         if grasp is None or switch > grasp - self.timing.replan_cutoff_s:
