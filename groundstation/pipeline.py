@@ -18,7 +18,7 @@ import multiprocessing
 import os
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -191,6 +191,9 @@ class PlanJob:
     """SQP iterations of a replan (3: real-time iterations; more when there is time)."""
     dolly: BodyTrack | None = None
     """Tracked dolly, if the mocap has one; else estimated (:func:`dolly_from_drawbar`)."""
+    start_window_s: float = 0.0
+    """A cold plan may start up to this long after ``start_time`` [s]: see
+    :meth:`PipelineWorker.best_start`."""
 
 
 @dataclass(frozen=True)
@@ -245,6 +248,25 @@ class PipelineWorker:
         dolly = job.dolly or dolly_from_drawbar(job.car, job.trailer, self.hitch_local_m)
         return ugv_measurement(job.car, dolly, job.trailer, job.payload)
 
+    def best_start(self, job: PlanJob) -> float:
+        """When in [start, start + window] to start ``job``'s cold plan [s, station clock].
+
+        Phase 1 follows the payload's path T_d steps behind it (paper Sec. III-B), so at the
+        start its reference is where the payload was T_d steps earlier. Starting when that
+        point is nearest the drone (horizontally) makes the approach a gentle follow instead
+        of a dash across the arena after a payload that happens to be on the far side: the
+        paper's method leaves the start time to the mission, and a sprint of 2.5 m in the
+        first second is more than a tracking controller on a radio link should be asked.
+        """
+        lead = job.start_time - job.measured_at
+        delay = self.task.delay_steps * self.task.step_s
+        raw = self.predictor.predict(self._measurement(job), lead + job.start_window_s)
+        offsets = np.arange(0.0, job.start_window_s + 1e-9, self.task.step_s)
+        at = np.clip(lead + offsets - delay, 0.0, None)
+        points = np.column_stack([np.interp(at, raw.times, raw.position[:, j]) for j in (0, 1)])
+        distance = np.linalg.norm(points - np.asarray(job.hook_state)[0:2], axis=1)
+        return job.start_time + float(offsets[int(np.argmin(distance))])
+
     def feasibility(self, job: PlanJob) -> str | None:
         """Why ``job``'s cold plan cannot succeed, if that is plain before solving; else None.
 
@@ -287,6 +309,8 @@ class PipelineWorker:
                 initial = previous.states[shift, :KAPPA]
         duration = self.task.duration_s - elapsed * step
         started = time.perf_counter()
+        if previous is None and job.start_window_s > 0:
+            job = replace(job, start_time=self.best_start(job), start_window_s=0.0)
         forecast = forecast_payload(
             self.predictor, self._measurement(job), job.start_time - job.measured_at, duration,
             step,
@@ -297,8 +321,10 @@ class PipelineWorker:
             plan = self.planner.plan(forecast, initial)
         else:
             plan = self.planner.replan(previous, elapsed, forecast, initial, job.iterations)
-            if not plan.success and elapsed == 0 and job.start_time - time.monotonic() > (
-                COLD_FALLBACK_LEAD_S
+            if (
+                not plan.success
+                and elapsed == 0
+                and job.start_time - time.monotonic() > (COLD_FALLBACK_LEAD_S)
             ):  # not flown yet and time for a cold plan: the forecast moved too far to follow
                 plan = self.planner.plan(forecast, initial)
         timings["plan"] = time.perf_counter() - started

@@ -207,6 +207,7 @@ class Station:
         A cold plan starts from the hover at the start pose (where the take-off brings the
         drone); a replan from the measured state, or from the flown plan's own."""
         names = self.options.bodies
+        first = request is not None and request.previous_plan_id is None
         if request is None or request.previous_plan_id is None:
             xi = np.zeros(16)
             xi[0:3] = self.options.mission.drone_start.position_m
@@ -228,6 +229,7 @@ class Station:
             revealed_parts=tuple(sorted(self.revealed)),
             iterations=8 if start_time - time.monotonic() < REFINE_LEAD_S else 20,
             dolly=self.tracks.get(names.dolly) if names.dolly else None,
+            start_window_s=self.options.timing.start_window_s if first else 0.0,
         )
 
     async def _takeoff(self, action: sm.TakeOff) -> None:
@@ -252,6 +254,7 @@ class Station:
                 outcome.reason,
                 outcome.duration_s,
                 outcome.grasp_time_s,
+                outcome.start_time,
             )
         )
 

@@ -348,3 +348,26 @@ def test_tracking_refreshes_the_forecast_periodically_until_close_to_the_grasp()
         assert machine.handle(Tick(START), started + at) == []
     assert machine.counters.replans_requested == 3
     assert not [t for t in machine.transitions if "too close" in t.reason]  # no note per tick
+
+
+def test_a_first_plan_may_start_later_than_asked_never_earlier():
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    machine.handle(Tick(START), 2.0)
+    request = one(machine.handle(Tick(START), 2.3), RequestPlan)
+    later = request.start_time + 4.0
+    one(machine.handle(PlanReady(request.plan_id, True, "ok", DURATION, GRASP, later), 3.0),
+        Upload)  # fmt: skip
+    start = one(machine.handle(Uploaded(request.plan_id, 0, True), 3.5), Start)
+    assert start.at_time == later
+    assert any("later than asked" in t.reason for t in machine.transitions)
+    machine = MissionMachine(TIMING, START)
+    machine.handle(Connected(), 0.0)
+    machine.handle(PreflightChecked(()), 0.0)
+    machine.handle(Tick(START), 2.0)
+    request = one(machine.handle(Tick(START), 2.3), RequestPlan)
+    earlier = request.start_time - 1.0
+    machine.handle(PlanReady(request.plan_id, True, "ok", DURATION, GRASP, earlier), 3.0)
+    start = one(machine.handle(Uploaded(request.plan_id, 0, True), 3.5), Start)
+    assert start.at_time == request.start_time

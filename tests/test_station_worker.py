@@ -61,3 +61,30 @@ def test_the_forecast_is_resampled_onto_the_plans_grid():
     between = forecast_payload(predictor, truth, 0.525, 1.0, 0.05)
     expected = 0.5 * (raw.position[10] + raw.position[11])
     assert between.position[0] == pytest.approx(expected, abs=1e-9)
+
+
+def test_a_cold_plan_starts_when_the_payload_comes_near_the_drone():
+    """best_start: within the window, the moment the Phase 1 reference's first point (the
+    payload T_d steps earlier) is nearest the drone, checked against a direct forecast."""
+    mission = default_mission()
+    worker = PipelineWorker(mission, compile_functions=False)
+    scenario = Scenario.from_mission(mission)
+    scenario.drive(1.0)
+    truth = measure(scenario.world, scenario.controller)
+    hook = scenario.drone_start_hook_state(worker.model)
+    job = PlanJob(1, 103.0, 100.0, track(truth.car, 100.0), track(truth.trailer, 100.0),
+                  track(truth.payload, 100.0), hook, start_window_s=16.0)  # fmt: skip
+    chosen = worker.best_start(job)
+    assert 103.0 <= chosen <= 119.0
+    delay = worker.task.delay_steps * worker.task.step_s
+    raw = worker.predictor.predict(worker._measurement(job), 20.0)
+
+    def distance(start: float) -> float:
+        t = start - 100.0 - delay
+        xy = [np.interp(t, raw.times, raw.position[:, j]) for j in (0, 1)]
+        return float(np.linalg.norm(np.array(xy) - hook[0:2]))
+
+    others = [distance(103.0 + s) for s in np.arange(0.0, 16.0, 0.25)]
+    print(f"\nstart {chosen - 103.0:.2f} s later: {distance(chosen):.3f} m from the drone "
+          f"(asked-for start {distance(103.0):.3f} m, farthest {max(others):.3f} m)")
+    assert distance(chosen) <= min(others) + 0.02

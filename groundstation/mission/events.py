@@ -59,6 +59,8 @@ class PlanReady:
     duration_s: float = math.nan
     grasp_time_s: float | None = None
     """Planned grasp [s, plan time]."""
+    start_time: float | None = None
+    """When the plan starts, if the pipeline chose a later start than asked [s]."""
 
 
 @dataclass(frozen=True)

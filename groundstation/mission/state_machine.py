@@ -77,6 +77,10 @@ class MissionTiming:
     refresh_lead_s
         The first plan is replanned from a fresh measurement this long before its start
         (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
+    start_window_s
+        The first plan may start up to this much later than asked [s], when the payload
+        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`;
+        16 s is a lap of the paperclip at 0.5 m/s); 0: start when asked.
     track_refresh_s
         While tracking towards the grasp, the plan is replanned from a fresh measurement at
         least this often [s] (0: only on news and drift): the twin's forecast error grows
@@ -102,6 +106,7 @@ class MissionTiming:
     first_plan_lead_s: float = 20.0
     replan_lead_s: float = 3.0
     refresh_lead_s: float = 10.0
+    start_window_s: float = 16.0
     track_refresh_s: float = 3.0
     start_margin_s: float = 0.3
     replan_cutoff_s: float = 1.0
@@ -111,7 +116,7 @@ class MissionTiming:
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if name in ("refresh_lead_s", "track_refresh_s") and value == 0:
+            if name in ("refresh_lead_s", "track_refresh_s", "start_window_s") and value == 0:
                 continue
             if not 0 < value < math.inf:
                 raise ConfigError(f"MissionTiming.{name}: expected > 0, got {value!r}")
@@ -302,6 +307,7 @@ class MissionMachine:
             )
         active = self.active
         if self.phase is Phase.WAIT_START and active is not None and now >= active.start_time:
+            self._refresh_due = False  # started: the periodic refresh takes over
             self._go(now, Phase.TRACK, f"plan {active.plan_id} started at the agreed time")
         if self.phase in (Phase.TRACK, Phase.CARRY) and now >= active.end_time:
             if self.grasped_at is not None:
@@ -349,6 +355,11 @@ class MissionMachine:
             request.ready = event
             if not event.success:
                 return self._rejected(request, f"plan {event.plan_id} failed: {event.reason}", now)
+            if first and event.start_time is not None and event.start_time > request.start_time:
+                later = event.start_time - request.start_time
+                self._note(now, f"plan {event.plan_id} starts {later:.2f} s later than asked, "
+                                "when the payload comes near the drone")  # fmt: skip
+                request.start_time = event.start_time
             if not usable:
                 return self._rejected(
                     request, f"plan {event.plan_id} ready while {self.phase}", now
