@@ -486,8 +486,10 @@ class Station:
         payload = self.tracks.get(self.options.bodies.payload)
         if payload is None or self.machine.grasped_at is None:
             return
+        # The plan holds the hook's rod end at the target (r_L,f, paper Sec. III-B); the
+        # payload hangs below it (about 10 cm for the ring), so it is judged across the ground.
         target = np.asarray(self.options.mission.target.position_m)
-        self.delivery_error = float(np.linalg.norm(ring_centre(payload) - target))
+        self.delivery_error = float(np.linalg.norm(ring_centre(payload)[:2] - target[:2]))
 
     def status_line(self, now: float, error: float | None) -> str:
         """One line: time, phase, hook tracking error, link and mocap health."""

@@ -182,8 +182,9 @@ class MissionSummary:
         Measured distance of the hook's cup (the point the plan brings to the ring) from the
         ring centre at the flown plan's planned grasp time [m].
     delivered, delivery_error_m
-        Grasped and the payload's ring within 10 cm of the target when the plan ended;
-        that distance [m].
+        Grasped and the payload's ring within 10 cm of the target's x, y when the plan
+        ended (the plan holds the hook at the target; the payload hangs below it); that
+        horizontal distance [m].
     timings
         Per stage: predict, plan, lqr, encode, upload.
     replans, replans_flown, max_replan_s
@@ -266,7 +267,7 @@ class MissionSummary:
             f"grasped      {grasp}",
             f"hook error   {metres(self.hook_error_at_grasp_m)} at the planned grasp",
             f"delivered    {'yes' if self.delivered else 'no'} "
-            f"({metres(self.delivery_error_m)} from the target)",
+            f"({metres(self.delivery_error_m)} from the target, across the ground)",
             f"replans      {self.replans} requested, {self.replans_flown} flown"
             + ("" if self.max_replan_s is None else f", longest {self.max_replan_s:.2f} s"),
             "timings      stage     count     min  median     max [s]",
