@@ -33,7 +33,7 @@ def test_all_well_is_nominal():
 @pytest.mark.parametrize(
     "changes, action, words",
     [
-        (dict(last_mocap=9.85), SafetyAction.HOLD, "mocap dropout"),
+        (dict(last_mocap=9.7), SafetyAction.HOLD, "mocap dropout"),
         (dict(last_mocap=9.4), SafetyAction.LAND, "mocap lost"),
         (dict(last_mocap=None), SafetyAction.LAND, "no drone pose"),
         (dict(link_lost=True), SafetyAction.LAND, "link lost"),
@@ -55,19 +55,19 @@ def test_on_the_ground_only_the_link_counts():
 
 
 def test_the_worst_verdict_wins():
-    verdict = assess(LIMITS, inputs(last_mocap=9.85, drone_position=np.array([3.5, 0, 1])))
+    verdict = assess(LIMITS, inputs(last_mocap=9.7, drone_position=np.array([3.5, 0, 1])))
     assert verdict.action is SafetyAction.EMERGENCY_STOP
 
 
 def test_the_monitor_reports_changes_clears_a_hold_and_latches_a_landing():
     monitor = SafetyMonitor(LIMITS)
     assert monitor.update(inputs()) is None
-    assert monitor.update(inputs(last_mocap=9.85)).action is SafetyAction.HOLD
-    assert monitor.update(inputs(last_mocap=9.8)) is None  # still holding
+    assert monitor.update(inputs(last_mocap=9.7)).action is SafetyAction.HOLD
+    assert monitor.update(inputs(last_mocap=9.65)) is None  # still holding
     assert monitor.update(inputs()).action is SafetyAction.NOMINAL
     assert monitor.update(inputs(last_mocap=9.0)).action is SafetyAction.LAND
     assert monitor.update(inputs()) is None  # latched
-    assert monitor.update(inputs(last_mocap=9.85)) is None
+    assert monitor.update(inputs(last_mocap=9.7)) is None
     stop = monitor.update(inputs(drone_position=np.array([3.5, 0, 1])))
     assert stop.action is SafetyAction.EMERGENCY_STOP
 

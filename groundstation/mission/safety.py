@@ -44,7 +44,9 @@ class SafetyLimits:
     Attributes
     ----------
     mocap_hold_s, mocap_land_s
-        Time without a valid drone pose before holding, and before landing [s].
+        Time without a valid drone pose before holding, and before landing [s]. The hold
+        waits 0.25 s (30 frames at 120 Hz): shorter gaps come from a busy machine, not from
+        lost tracking, and the drone's own watchdog only acts after 0.5 s.
     max_tracking_error_m
         Largest drone position error from the flown reference [m].
     geofence_min_m, geofence_max_m
@@ -53,7 +55,7 @@ class SafetyLimits:
         Distance outside the box beyond which the motors are stopped [m].
     """
 
-    mocap_hold_s: float = 0.1
+    mocap_hold_s: float = 0.25
     mocap_land_s: float = 0.5
     max_tracking_error_m: float = 0.5
     geofence_min_m: tuple[float, float, float] = (-2.5, -2.5, -0.1)
