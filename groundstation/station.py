@@ -589,9 +589,13 @@ async def run_mission(options: StationOptions) -> MissionSummary:
     station = Station(options, log)
     live = None
     if options.rerun:
+        from logs.errors import ViewerError
         from logs.rerun_view import LiveReview
 
-        live = LiveReview(options.log_path)
+        try:
+            live = LiveReview(options.log_path)
+        except ViewerError as error:  # the flight does not need the viewer
+            logger.warning("%s; flying without the live view (review the log later)", error)
     try:
         await station.run()
     finally:

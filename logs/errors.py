@@ -19,3 +19,7 @@ class LogWriteError(LogError, OSError):
 
 class LogReadError(LogError, ValueError):
     """A file is not a readable flight log (not MCAP, or no complete chunk to recover)."""
+
+
+class ViewerError(LogError, RuntimeError):
+    """No Rerun viewer could be started (none installed, or nowhere to show it)."""

@@ -29,6 +29,8 @@ is ``world`` are drawn (others are skipped with a warning): the station logs in 
 """
 
 import logging
+import os
+import sys
 import threading
 from collections import defaultdict
 from pathlib import Path
@@ -38,7 +40,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from logs import schemas
-from logs.errors import LogReadError
+from logs.errors import LogReadError, ViewerError
 from logs.reader import FlightLogReader, LoggedMessage, open_log
 from logs.records import Topic
 
@@ -343,6 +345,27 @@ def log_review(log: FlightLogReader, recording: rr.RecordingStream) -> None:
     _Review(log, recording).run()
 
 
+def _spawn(recording: rr.RecordingStream, blueprint=None) -> None:
+    """Start a Rerun viewer for ``recording``; the viewer installed beside this Python counts.
+
+    Raises
+    ------
+    ViewerError
+        If no viewer can be started (none installed, or no display to show it on).
+    """
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise ViewerError("no display to show a Rerun viewer on (write a recording with --save)")
+    here = str(Path(sys.executable).parent)
+    if here not in os.environ.get("PATH", "").split(os.pathsep):
+        os.environ["PATH"] = here + os.pathsep + os.environ.get("PATH", "")
+    try:
+        recording.spawn(default_blueprint=blueprint)
+    except RuntimeError as error:
+        raise ViewerError(f"cannot start the Rerun viewer: {str(error).splitlines()[0]}") from None
+
+
 def spawn_review(mcap_path: str | Path) -> None:
     """Open a Rerun viewer on the review of ``mcap_path`` with its layout.
 
@@ -353,9 +376,12 @@ def spawn_review(mcap_path: str | Path) -> None:
     """
     log = open_log(mcap_path)
     recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
-    recording.spawn(default_blueprint=review_blueprint(log))
+    _spawn(recording, review_blueprint(log))
     log_review(log, recording)
-    recording.flush()
+    try:
+        recording.flush()
+    except RuntimeError as error:
+        raise ViewerError(f"the Rerun viewer did not take the recording: {error}") from None
 
 
 def follow_review(
@@ -419,7 +445,7 @@ class LiveReview:
     def __init__(self, mcap_path: str | Path, period_s: float = 1.0) -> None:
         path = Path(mcap_path)
         self.recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"live:{path.name}")
-        self.recording.spawn()
+        _spawn(self.recording)
         self._stop = threading.Event()
         self._thread = threading.Thread(
             target=follow_review, args=(path, self.recording, self._stop, period_s), daemon=True
@@ -429,7 +455,10 @@ class LiveReview:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(30.0)
-        self.recording.flush()
+        try:
+            self.recording.flush()
+        except RuntimeError as error:  # the viewer went away; the log itself is complete
+            logger.warning("live review: %s", error)
 
 
 def save_review(mcap_path: str | Path, rrd_path: str | Path) -> Path:

@@ -144,3 +144,14 @@ def test_the_live_review_follows_a_log_while_it_is_written(tmp_path):
     assert sent == [41]  # 40 poses and the writer's closing statistics
     stats = rerun_cli("rrd", "stats", str(rrd))
     assert "/world/drone" in stats and "/world/payload" in stats
+
+
+def test_without_a_display_the_viewer_is_refused_with_a_clear_error(flight_log, monkeypatch):
+    from logs.errors import ViewerError
+    from logs.rerun_view import spawn_review
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    with pytest.raises(ViewerError, match="no display"):
+        spawn_review(flight_log)
