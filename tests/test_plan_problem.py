@@ -1,5 +1,7 @@
 """The grasping problem (paper Sec. III-B/C): grasp conditions, window, references."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from plan_fixtures import hook_start, short_task, straight_forecast
@@ -104,6 +106,21 @@ def test_references_follow_the_three_phases():
     k = lo + 3  # phase 2: the payload itself, at the grasp velocity
     np.testing.assert_allclose(problem.state_reference[k, 0:3], forecast.position[k] - cup_offset)
     np.testing.assert_allclose(problem.state_reference[k, 3:6], problem.grasp_velocity[k])
+    # until the grasp (κ = 1) the cup waits behind the loop along the approach (+x here)
+    assert task.phase2_standoff_m > 0.03  # clear of the loop: the J reaches 30 mm ahead
+    np.testing.assert_allclose(problem.approach_offset[k], [-task.phase2_standoff_m, 0, 0])
+    outside = np.r_[0:lo, hi : problem.horizon]  # in phase 2 alone
+    np.testing.assert_array_equal(problem.approach_offset[outside], 0.0)
+    paper = build_problem(replace(task, phase2_standoff_m=0.0), forecast, hook_start())
+    np.testing.assert_array_equal(paper.approach_offset, 0.0)
+    np.testing.assert_array_equal(paper.state_reference, problem.state_reference)
+    # a rising grasp velocity moves the grasp condition only, not Phase 2's cost
+    lifted = build_problem(replace(task, grasp_lift_speed_m_s=0.2), forecast, hook_start())
+    np.testing.assert_allclose(
+        lifted.grasp_velocity - problem.grasp_velocity,
+        np.tile([0, 0, 0.2], (len(lifted.grasp_velocity), 1)),
+    )
+    np.testing.assert_array_equal(lifted.state_reference, problem.state_reference)
     np.testing.assert_allclose(problem.state_reference[hi, 0:3], task.target_position_m)
     hook, payload = problem.params.hook.hook_mass, task.payload_mass_kg
     g = problem.params.gravity
@@ -116,6 +133,8 @@ def test_references_follow_the_three_phases():
     [
         ({"window_s": (8.5, 9.0)}, "T_g_hi < T_f"),  # refused by the task itself
         ({"window_s": (0.01, 2.0)}, "on the grid"),  # opens before the first step
+        ({"phase2_standoff_m": -0.01}, "phase2_standoff_m must be non-negative"),
+        ({"grasp_lift_speed_m_s": -0.1}, "grasp_lift_speed_m_s must be non-negative"),
     ],
 )
 def test_malformed_tasks_are_refused(changes, message):

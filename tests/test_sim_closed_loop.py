@@ -59,7 +59,8 @@ def fly_mission(name: str, inertia_scale: float = 1.0, seed: int = 0) -> dict:
     start = runner.time
     firmware.on_start(0, flight.bundle, start)
     assert not firmware.refused
-    taus, errors, lifted, contact, rings, cups = [], [], [], None, [], []
+    taus, errors, lifted, contact, rings, cups, frames = [], [], [], None, [], [], []
+    touching = None
     model, data = scenario.world.model, scenario.world.data
     hook_geoms = {g for g in range(model.ngeom) if model.geom(g).name.startswith("drone/hook")}
     load_geoms = {g for g in range(model.ngeom) if model.geom(g).name.startswith(LOAD)}
@@ -72,9 +73,15 @@ def fly_mission(name: str, inertia_scale: float = 1.0, seed: int = 0) -> dict:
         lifted.append(runner.grasp.lifted and runner.grasp.with_hook)
         rings.append(data.site(LOAD + "ring_centre").xpos.copy())
         cups.append(runner.hook_cup())
+        frames.append(data.site(LOAD + "ring_centre").xmat.reshape(3, 3).copy())
         if contact is None:
             pairs = {(int(c.geom1), int(c.geom2)) for c in data.contact[: data.ncon]}
-            if any({a, b} & hook_geoms and {a, b} & load_geoms for a, b in pairs):
+            touching = [
+                (model.geom(a).name, model.geom(b).name)
+                for a, b in pairs
+                if {a, b} & hook_geoms and {a, b} & load_geoms
+            ]
+            if touching:
                 contact = tau
     taus, errors = np.array(taus), np.array(errors)
     t_g = reference.grasp_time
@@ -106,6 +113,15 @@ def fly_mission(name: str, inertia_scale: float = 1.0, seed: int = 0) -> dict:
             ).max()
         ),
         "plan_message": flight.plan.message,
+        "first_contact_geoms": touching,
+        "trace": {
+            "time": taus,
+            "cup": np.array(cups),
+            "ring": np.array(rings),
+            "ring_frame": np.array(frames),
+            "reference": reference,
+            "flight": flight,
+        },
     }
     print(
         f"\n{name} (inertia × {inertia_scale}): hook error at the planned grasp "
@@ -131,67 +147,85 @@ def check_tracking(result: dict) -> None:
 
 def check(result: dict) -> None:
     assert result["grasp_error"] < HOOK_RADIUS
+    # the hook meets the payload at the planned grasp, not on the way (flight 2 touched the
+    # loop's post 2 s early while the plan's Phase 2 sat on the payload, see
+    # GraspTask.phase2_standoff_m)
+    assert result["first_contact"] is not None
+    assert result["first_contact"] >= result["planned_grasp"] - 0.2
     assert result["detected"]
     assert result["detected_time"] >= result["planned_grasp"] - 0.2
     assert result["carried_s"] > 0.5
     assert result["target_distance_after"] < 0.3 * result["target_distance_before"]
 
 
-@pytest.fixture(scope="module")
-def flight_3():
-    return fly_mission("flight_3")
+MISSIONS = ("flight_1", "flight_2", "flight_3", "rough_terrain")
+"""Every shipped mission; the rough terrain is revealed in advance here."""
+
+_flights: dict = {}
+
+
+def flown(name: str, inertia_scale: float = 1.0) -> dict:
+    """``fly_mission`` once per mission and inertia, shared by the tests of this module."""
+    key = (name, inertia_scale)
+    if key not in _flights:
+        _flights[key] = fly_mission(name, inertia_scale)
+    return _flights[key]
 
 
 @pytest.mark.slow
-def test_flight_3_tracks_the_plan_until_the_hook_touches_the_payload(
-    flight_3,
-):
-    check_tracking(flight_3)
+@pytest.mark.parametrize("name", MISSIONS)
+def test_the_firmware_tracks_the_plan_until_the_hook_touches_the_payload(name):
+    """Measured (2 ms step, seed 0, nominal inertia), the worst hook error from 2.5 s to the
+    first hook-payload contact and in its last second: flight_1 2.2 / 1.3 mm, flight_2
+    3.6 / 2.3 mm, flight_3 6.3 / 2.7 mm, rough_terrain 3.1 / 3.1 mm."""
+    check_tracking(flown(name))
 
 
-@pytest.mark.slow
-def test_flight_3_grasps_physically_and_carries_the_payload_to_the_target(flight_3):
-    check(flight_3)
+FLIGHT_1_SLIDES_OUT = pytest.mark.xfail(
+    strict=True,
+    reason="the hook enters flight 1's loop along its axis 1 mm from the plan (contact at "
+    "8.17 s for 8.15 s), but is not lifting it: the plan takes the payload as attached at "
+    "the grasp node and at once moves the hook 13 mm sideways and down toward the target; "
+    "the J slides out of the loop sideways (24 mm off its centre at 8.5 s) and the payload "
+    "stays on the trailer (0.70 m from the target). Marginal: at J x 1.2, and with the "
+    "paper's Phase 2 reference at nominal inertia, plans 1-2 mm apart, it is lifted. A "
+    "rising grasp velocity (GraspTask.grasp_lift_speed_m_s = 0.2) lifts it at every inertia "
+    "but makes flight 2's plan dive under the loop, its J hitting the shell at 4.94 s.",
+)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "name",
+    ("name", "scale"),
     [
-        pytest.param(
-            "flight_1",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="the payload faces backwards (135°), so eq. (9)'s side branch brings the "
-                "hook in along the payload's y axis; the twin's loop can only be threaded along "
-                "its x axis: the hook touches it 0.1 s early and misses by 27 mm",
-            ),
-        ),
-        pytest.param(
-            "flight_2",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="the J touches the payload at 5.3 s while following it through the "
-                "window, 2 s before the planned grasp; the loop is caught anyway at 8.0 s and "
-                "carried to 4 cm of the target, but the hook is 30 mm off its plan at 7.35 s",
-            ),
-        ),
-        pytest.param(
-            "rough_terrain",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="on the revealed rough terrain the forecast puts the ring 9 cm from where "
-                "it is at the planned grasp; the hook (15 mm from its plan) never touches it",
-            ),
-        ),
+        pytest.param("flight_1", 1.0, marks=FLIGHT_1_SLIDES_OUT),
+        pytest.param("flight_1", 0.8, marks=FLIGHT_1_SLIDES_OUT),
+        ("flight_1", 1.2),
+        ("flight_2", 1.0),
+        ("flight_2", 0.8),
+        ("flight_2", 1.2),
+        ("flight_3", 1.0),
+        ("flight_3", 0.8),
+        ("flight_3", 1.2),
+        ("rough_terrain", 1.0),
+        ("rough_terrain", 0.8),
+        ("rough_terrain", 1.2),
     ],
 )
-def test_the_other_missions_grasp(name):
-    check(fly_mission(name))
+def test_the_hook_grasps_physically_and_carries_the_payload_to_the_target(name, scale):
+    """J_x, J_y × scale; at 0.8, J_z × 0.8 as well (J_x + J_y ≥ J_z must hold).
 
+    Measured (hook error at the planned grasp; first hook-payload contact; grasp detected;
+    payload with the hook; payload to target, start → end), scales 1.0 / 0.8 / 1.2:
 
-@pytest.mark.slow
-@pytest.mark.parametrize("scale", [0.8, 1.2])
-def test_flight_3_with_inertia_mismatch_grasps(scale):
-    """J_x, J_y × scale; at 0.8, J_z × 0.8 as well (J_x + J_y ≥ J_z must hold)."""
-    check(fly_mission("flight_3", inertia_scale=scale))
+    - flight_1 (grasp at 8.15 s): 1.1 / 1.0 / 1.2 mm; contact 8.17 s; detected only at 1.2
+      (9.08 s, 5.09 s carried, 0.54 → 0.01 m), else not (0.54 → 0.70 m): see the xfail;
+    - flight_2 (7.35 s): 0.3 / 0.5 / 0.3 mm; contact 7.364 s; detected 8.01 s; 5.49 s
+      carried; 0.41 → 0.01 m. With the paper's Phase 2 reference (phase2_standoff_m = 0) the
+      J touched the loop's post at 5.31 s and was 30 mm off at the grasp;
+    - flight_3 (7.10 s): 1.9 / 1.9 / 1.9 mm; contact 7.118 s; detected 7.72 s; 5.48 s;
+      0.41 → 0.01 m;
+    - rough_terrain (10.50 s): 2.1 / 2.5 / 1.6 mm; contact 10.55 s; detected 10.84 s;
+      5.63 s; 1.23 → 0.01 m.
+    """
+    check(flown(name, scale))

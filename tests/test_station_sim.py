@@ -45,8 +45,13 @@ def fly_sim(tmp_path, *arguments: str, mission: str | None = None, timing=None):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="on the revealed rough terrain the station's forecast is 0.5-1.5 m off; the hook "
-    "misses and the safety monitor lands on tracking error (see the note of issue 3)",
+    reason="fails two ways in two runs while the twin's terrain handling is being reworked: "
+    "(1) the station's forecast on the revealed rough terrain is 0.2-0.75 m off (75 cm at "
+    "the plan's start, 50 cm near the grasp, too close to replan); the hook, within 1.2 cm "
+    "of its plan from 3 s to 11 s into it, misses (51 cm at the planned grasp) and the "
+    "safety monitor lands on tracking error 0.5 m; (2) while waiting for the plan's start "
+    "the drone is found at (2.51, 1.26, 0.26) m, 1 cm outside the geofence, and lands "
+    "(see the note of issue 3)",
 )
 def test_the_rough_terrain_mission_flies_end_to_end(tmp_path):
     summary = fly_sim(tmp_path, "--natnet-rate", "120")
@@ -61,12 +66,10 @@ def test_the_rough_terrain_mission_flies_end_to_end(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="flight 1's payload faces backwards (135°): eq. (9)'s side branch brings the hook "
-    "in along the payload's y axis, and the twin's loop can only be threaded along x",
-)
 def test_a_flat_floor_mission_flies_end_to_end(tmp_path):
+    """Flight 1 (payload facing backwards, grasped along the loop's axis). Measured in two
+    runs: plan 2 (refreshed before the start) grasped, seen at 10.44 / 10.43 s, hook 1.1 /
+    0.6 cm from its plan at the planned grasp, delivered 0.6 / 1.6 cm from the target."""
     summary = fly_sim(tmp_path, "--natnet-rate", "120", mission="flight_1")
     print("\n" + summary.report())
     assert summary.timings["plan"].count >= 1

@@ -85,6 +85,8 @@ def test_a_cold_plan_starts_when_the_payload_comes_near_the_drone():
         return float(np.linalg.norm(np.array(xy) - hook[0:2]))
 
     others = [distance(103.0 + s) for s in np.arange(0.0, 16.0, 0.25)]
-    print(f"\nstart {chosen - 103.0:.2f} s later: {distance(chosen):.3f} m from the drone "
-          f"(asked-for start {distance(103.0):.3f} m, farthest {max(others):.3f} m)")
+    print(
+        f"\nstart {chosen - 103.0:.2f} s later: {distance(chosen):.3f} m from the drone "
+        f"(asked-for start {distance(103.0):.3f} m, farthest {max(others):.3f} m)"
+    )
     assert distance(chosen) <= min(others) + 0.02

@@ -63,6 +63,9 @@ class GraspTask:
         Bounds on roll and pitch, and on α and β [rad].
     hook_cup_m
         The hook's cup relative to the rod end (see the field).
+    phase2_standoff_m
+        How far behind the payload, along the approach heading ψ_r, Phase 2 references the
+        cup (see the field); 0 is the paper's reference, the cup on the payload.
     max_speed_m_s, max_body_rate_rad_s, max_rod_rate_rad_s, max_yaw_rad
         Bounds on |ṙ_L|, |ω|, |α̇|, |β̇| and |ψ|. Every variable is bounded: besides being
         safe, finite bounds keep HPIPM's interior point well conditioned (with infinite
@@ -93,6 +96,51 @@ class GraspTask:
     """Where the hook's cup sits relative to the rod end [m, hook frame: x forward with the
     drone, z up along the rod]. The grasp conditions bring the cup, not the rod end, to the
     payload's loop: the rod end is the model's point mass, the cup is what enters the loop."""
+    phase2_standoff_m: float = 0.06
+    """Until the grasp, Phase 2's reference puts the cup this far behind the payload's loop
+    along the approach heading ψ_r (eq. 9: the hook's relative velocity points along ψ_r)
+    [m]; after the grasp it is the paper's again. 0 gives the paper's ξ̃_r^2 throughout, the
+    cup on the payload for the whole window.
+
+    Why not the paper's: its reference is on the payload from T_g_lo on, while the grasp
+    node the planner chooses is often late in the window (the grasp velocity v_r is faster
+    than the payload, so the hook comes from behind). The cost then pulls the hook through
+    the payload before the grasp: on flight 2 the planned cup crossed the payload 48 mm
+    below the loop's centre at 5.3 s, where the loop's post is, and flew a 20 cm loop around
+    it to come back for the grasp at 7.35 s; in MuJoCo the hook's bar caught the post there
+    and was dragged along, 30 mm off its plan at the grasp. Behind the loop by more than the
+    J's reach ahead of its cup (23 mm to the tip's front, plus the tip's and the ring tube's
+    radii: 30 mm) the hook waits clear of the payload, and the complementarity constraint
+    alone brings it on at the grasp node, from behind, along ψ_r; 60 mm leaves 30 mm for
+    tracking errors. The grasp conditions (12)–(14) are unchanged; only the cost's
+    attraction point moves, and only while κ = 1 (before the grasp: see
+    :attr:`GraspProblem.approach_offset`), so that after it, with the loop in the cup, the
+    cost does not pull the hook back out of the loop. (On the shipped missions the grasp
+    node is 0–7 nodes before the window's end and those few post-grasp nodes change the
+    plan by well under a millimetre either way; the gating is for the principle.)
+
+    Measured in MuJoCo (``tests/test_sim_closed_loop.py``): flight 2's hook then meets the
+    loop first at 7.364 s for a grasp planned at 7.35 s, 0.3 mm off its plan (30 mm with
+    the paper's reference), and carries it to 1 cm of the target; rough terrain's first
+    contact moves from 8.13 s (2.4 s early) to 10.55 s for a grasp at 10.50 s."""
+    grasp_lift_speed_m_s: float = 0.0
+    """Upward component added to eq. (9)'s grasp velocity v_r in the grasp conditions [m/s]
+    (Phase 2's cost keeps the paper's v_r); 0, the default, is the paper's.
+
+    Why it exists: the plan takes the payload as attached at the grasp node, but the loop is
+    only held once its top bar sits in the cup, 25 mm above where the cup is at the grasp
+    (the loop's inner radius 22 mm plus the bar's 3 mm). With the paper's horizontal v_r,
+    flight 1's plan rises 6 mm after the grasp and at once moves the hook 13 mm sideways
+    and down toward the target; in MuJoCo the J slides sideways out of the loop and leaves
+    the payload on the trailer (at nominal and 0.8 × inertia; at 1.2 × it holds).
+    Arriving while rising at 0.2 m/s, the plan lifts the hook 35–45 mm in the 0.3 s after
+    the grasp, the loop is in the cup 0.15 s after contact, and flight 1 is grasped and
+    delivered at all three inertias (0.7–0.9 mm at the grasp, 8.05 s; measured with the
+    lift in Phase 2's velocity reference too, nominal re-checked without). Why it is not the
+    default: with it flight 2's plan dives, 16–19 cm below the loop from 4.5 s to 5.5 s
+    (the grasp at 7.25 s), and the J's tip hits the payload's shell at 4.94 s; it still
+    grasps it, but 3–16 mm off its plan. Either needs a clearance constraint between the
+    hook and the payload before the grasp, which the OCP does not have."""
     tolerance: GraspTolerance = field(default_factory=GraspTolerance)
 
     def __post_init__(self) -> None:
@@ -109,6 +157,14 @@ class GraspTask:
         for name in ("zeta", "step_s", "slack_max", "payload_mass_kg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if not self.grasp_lift_speed_m_s >= 0:
+            raise ConfigError(
+                f"grasp_lift_speed_m_s must be non-negative, got {self.grasp_lift_speed_m_s!r}"
+            )
+        if not self.phase2_standoff_m >= 0:
+            raise ConfigError(
+                f"phase2_standoff_m must be non-negative, got {self.phase2_standoff_m!r}"
+            )
 
     @classmethod
     def from_mission(cls, mission: Mission) -> "GraspTask":
@@ -160,11 +216,19 @@ class GraspProblem:
     initial_state, initial_kappa
         ξ̃(0) (16) [hook form] and κ(0).
     state_reference
-        (N, 16) ξ̃_r^i(k) of the phase node k belongs to.
+        (N, 16) ξ̃_r^i(k) of the phase node k belongs to, as in the paper.
+    approach_offset
+        (N, 3) added to the position reference while κ = 1, i.e. up to the grasp node:
+        −``phase2_standoff_m`` along ψ_r on Phase 2 nodes, zero elsewhere. The stage cost's
+        position reference is state_reference[k, 0:3] + κ_k·approach_offset[k]; κ is the
+        paper's own grasp indicator (eq. 13), which already switches the load mass (15f),
+        so the problem needs no knowledge of the grasp node and stays smooth once ε is
+        pinned.
     input_reference
         (N, 4) u_r(k) = [(m + m_L) g, 0, 0, 0] with m_L of that phase.
     grasp_position, grasp_velocity, grasp_yaw
-        (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9).
+        (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9); v_r with the
+        task's upward ``grasp_lift_speed_m_s`` added.
     terminal_state
         ξ̃_d,f (16): hook at rest at the target, level, rod hanging.
     """
@@ -178,6 +242,7 @@ class GraspProblem:
     initial_state: np.ndarray
     initial_kappa: float
     state_reference: np.ndarray
+    approach_offset: np.ndarray
     input_reference: np.ndarray
     grasp_position: np.ndarray
     grasp_velocity: np.ndarray
@@ -233,15 +298,16 @@ def build_problem(
     x0 = as_array("initial_state", initial_state, (16,))
     grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, task.approach)
     position = _hold_last(forecast.position[: active + 1], horizon + 1)
-    grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
+    paper_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
+    # the grasp condition may rise (see grasp_lift_speed_m_s); Phase 2's cost keeps eq. (9)
+    grasp_velocity = paper_velocity + np.array([0.0, 0.0, task.grasp_lift_speed_m_s])
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
 
     # The references of phases 1 and 2 are for the rod end: where, hanging, it puts the cup
     # on the payload's loop (the paper's hook point is the cup itself).
     forward, _, up = task.hook_cup_m
-    rod_end = position - np.column_stack(
-        [forward * np.cos(grasp_yaw), forward * np.sin(grasp_yaw), np.full(len(grasp_yaw), up)]
-    )
+    heading = np.column_stack([np.cos(grasp_yaw), np.sin(grasp_yaw), np.zeros(len(grasp_yaw))])
+    rod_end = position - forward * heading - [0.0, 0.0, up]
     reference = np.zeros((horizon, 16))
     nodes = np.arange(horizon)
     delayed = np.clip(nodes - task.delay_steps, 0, None)
@@ -250,11 +316,15 @@ def build_problem(
     reference[phase1, 0:3] = rod_end[delayed[phase1]]
     reference[phase1, 8] = grasp_yaw[delayed[phase1]]
     reference[phase2, 0:3] = rod_end[nodes[phase2]]
-    reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
+    reference[phase2, 3:6] = paper_velocity[nodes[phase2]]
     reference[phase2, 8] = grasp_yaw[nodes[phase2]]
     target_yaw = _unwrap_near(np.array([task.target_yaw_rad]), grasp_yaw[hi])[0]
     reference[phase3, 0:3] = task.target_position_m
     reference[phase3, 8] = target_yaw
+
+    # until the grasp, Phase 2 waits behind the loop along ψ_r (see phase2_standoff_m)
+    approach_offset = np.zeros((horizon, 3))
+    approach_offset[phase2] = -task.phase2_standoff_m * heading[nodes[phase2]]
 
     hook = params.hook.hook_mass
     input_reference = np.zeros((horizon, 4))
@@ -274,6 +344,7 @@ def build_problem(
         initial_state=x0,
         initial_kappa=1.0,
         state_reference=reference,
+        approach_offset=approach_offset,
         input_reference=input_reference,
         grasp_position=position,
         grasp_velocity=grasp_velocity,

@@ -326,7 +326,7 @@ class SqpSolver:
         line_search: bool = True,
         convexify: bool = False,
     ) -> SqpResult:
-        """Iterate from ``w0`` with per-stage parameters ``p`` (N, 48).
+        """Iterate from ``w0`` with per-stage parameters ``p`` (N, N_PARAM).
 
         Converged means the largest constraint violation is below ``tolerance`` and the
         objective changed by less than ``tolerance`` relative over the last iteration. With

@@ -43,10 +43,12 @@ NZ = NX + NU
 KAPPA = 16
 EPSILON = 4
 N_GRASP_ROWS = 7
-N_PARAM = 48
+N_PARAM = 51
 """Per-stage parameters: ξ̃_ref (16), u_ref (4), r_p (3), v_r (3), ψ_r (1), the diagonals of
-W_Q (16) and W_R (4), and m_load (1). Weights and payload mass are parameters rather than
-constants so that one compiled stage serves every mission flown with the same drone."""
+W_Q (16) and W_R (4), m_load (1), and the approach offset (3) that moves the position
+reference while κ = 1 (``GraspProblem.approach_offset``). Weights and payload mass are
+parameters rather than constants so that one compiled stage serves every mission flown with
+the same drone."""
 
 
 @dataclass(frozen=True)
@@ -122,7 +124,7 @@ class Transcription:
         return np.concatenate([np.hstack([states[:-1], inputs]).ravel(), states[-1]])
 
     def parameters(self, problem: GraspProblem) -> np.ndarray:
-        """The per-stage parameters (N, 48) of ``problem``."""
+        """The per-stage parameters (N, 51) of ``problem``."""
         self._check_fits(problem)
         n, task = self.horizon, problem.task
         p = np.zeros((n, N_PARAM))
@@ -134,6 +136,7 @@ class Transcription:
         p[:, 27:43] = task.state_weights
         p[:, 43:47] = task.input_weights
         p[:, 47] = task.payload_mass_kg
+        p[:, 48:51] = problem.approach_offset
         return p
 
     def bounds(self, problem: GraspProblem, grasp_node: int | None = None):
@@ -196,7 +199,9 @@ def _stage_functions(
     xi_next = rk4(model.hook_dynamics, task.step_s)(x[:16], u[:4], load_mass)
     step = ca.Function("stage_step", [z, p], [ca.vertcat(xi_next, x[KAPPA] - u[EPSILON])])
 
-    x_ref, u_ref = p[0:16], p[16:20]
+    # the position reference moves by the approach offset until the grasp (κ = 1 there)
+    x_ref = ca.vertcat(p[0:3] + x[KAPPA] * p[48:51], p[3:16])
+    u_ref = p[16:20]
     weights_q, weights_r = p[27:43], p[43:47]
     cost = ca.dot(weights_q, (x[:16] - x_ref) ** 2) + ca.dot(weights_r, (u[:4] - u_ref) ** 2)
 
