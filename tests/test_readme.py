@@ -44,8 +44,10 @@ def _job_of(command: str) -> list[str]:
 def check_mission_run(result: subprocess.CompletedProcess, directory: Path) -> None:
     """The simulated mission ran to a safe end: a summary, a readable log with its plan.
 
-    Exit status 1 means it ended without a grasp (the rough-terrain default does not grasp
-    yet, see the README); anything else is a failure of the run itself.
+    Exit status 1 means it ended without a grasp (which a loaded machine can cause: the
+    simulated hardware must keep real time); anything else is a failure of the run itself.
+    That the default grasps and delivers is asserted by the slow end-to-end tests of
+    ``tests/test_station_sim.py``.
     """
     from logs import Topic, open_log
 

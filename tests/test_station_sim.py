@@ -9,7 +9,7 @@ import asyncio
 
 import pytest
 
-from groundstation.launcher import sim_bridge
+from groundstation.launcher import SIM_WORKER_NICENESS, sim_bridge
 from groundstation.mission.report import StationOptions
 from groundstation.mission.state_machine import MissionTiming
 from groundstation.mission_file import default_mission, load_mission, shipped_missions
@@ -17,21 +17,29 @@ from groundstation.station import run_mission
 from logs import Topic, open_log
 
 
-def fly_sim(tmp_path, *arguments: str, mission: str | None = None, timing=None):
-    """Fly ``mission`` (a shipped name; default: the default mission) against sim_bridge."""
+def fly_sim(
+    tmp_path, *arguments: str, mission: str | None = None, timing=None, link: str = "crazyflie"
+):
+    """Fly ``mission`` (a shipped name; default: the default mission) against sim_bridge,
+    through cflib (``link="crazyflie"``) or pymavlink (``link="mavlink"``)."""
     extra = () if mission is None else ("--mission", mission)
-    with sim_bridge(*arguments, *extra) as (crazyflie, natnet, news):
+    with sim_bridge(*arguments, *extra, link=link) as (drone, natnet, news):
+        if link == "mavlink":
+            uri, link_options = f"udpout://127.0.0.1:{drone}", {"upload_rate": 250.0}
+        else:
+            uri, link_options = f"udp://127.0.0.1:{drone}", {"cache_dir": tmp_path,
+                                                             "upload_rate": 450.0}  # fmt: skip
         options = StationOptions(
             mission=default_mission()
             if mission is None
             else load_mission(shipped_missions()[mission]),
-            drone_uri=f"udp://127.0.0.1:{crazyflie}",
+            drone_uri=uri,
             log_path=tmp_path / "flight.mcap",
             natnet_command_port=natnet,
             news_address=("127.0.0.1", news),
-            link_options={"cache_dir": tmp_path, "upload_rate": 450.0},
-            timing=timing
-            or MissionTiming(first_plan_lead_s=90.0, replan_lead_s=6.0, refresh_lead_s=20.0),
+            link_options=link_options,
+            timing=timing or MissionTiming(),
+            worker_niceness=SIM_WORKER_NICENESS,
             status=lambda line: print(line, flush=True),
         )
 
@@ -43,16 +51,6 @@ def fly_sim(tmp_path, *arguments: str, mission: str | None = None, timing=None):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="fails two ways in two runs while the twin's terrain handling is being reworked: "
-    "(1) the station's forecast on the revealed rough terrain is 0.2-0.75 m off (75 cm at "
-    "the plan's start, 50 cm near the grasp, too close to replan); the hook, within 1.2 cm "
-    "of its plan from 3 s to 11 s into it, misses (51 cm at the planned grasp) and the "
-    "safety monitor lands on tracking error 0.5 m; (2) while waiting for the plan's start "
-    "the drone is found at (2.51, 1.26, 0.26) m, 1 cm outside the geofence, and lands "
-    "(see the note of issue 3)",
-)
 def test_the_rough_terrain_mission_flies_end_to_end(tmp_path):
     summary = fly_sim(tmp_path, "--natnet-rate", "120")
     print("\n" + summary.report())
@@ -63,6 +61,27 @@ def test_the_rough_terrain_mission_flies_end_to_end(tmp_path):
     assert any(a.name.startswith("bundle_") for a in log.attachments())
     assert summary.timings["plan"].count >= 1
     assert summary.grasped, summary.outcome
+    assert summary.delivered, summary.delivery_error_m
+
+
+@pytest.mark.slow
+def test_the_rough_terrain_mission_flies_end_to_end_over_mavlink(tmp_path):
+    summary = fly_sim(tmp_path, "--natnet-rate", "120", link="mavlink")
+    print("\n" + summary.report())
+    assert any(a.name.startswith("bundle_") for a in open_log(summary.log_path).attachments())
+    assert summary.grasped, summary.outcome
+    assert summary.delivered, summary.delivery_error_m
+
+
+@pytest.mark.slow
+def test_the_rough_terrain_mission_flies_through_5_percent_loss_and_20_ms(tmp_path):
+    summary = fly_sim(
+        tmp_path, "--natnet-rate", "120", "--radio-loss", "0.05", "--radio-latency", "0.02",
+        "--radio-seed", "3", "--radio-clean-connect",
+    )  # fmt: skip
+    print("\n" + summary.report())
+    assert summary.grasped, summary.outcome
+    assert summary.delivered, summary.delivery_error_m
 
 
 @pytest.mark.slow
