@@ -156,11 +156,16 @@ def _mission(args: argparse.Namespace) -> int:
 
 
 def _analyze(args: argparse.Namespace) -> int:
+    from groundstation.mission_file import shipped_missions
     from groundstation.robust.analysis import AnalysisSettings
     from groundstation.robust.batch import paper_cases, run_batch
     from groundstation.robust.montecarlo import MonteCarloOptions
 
-    mission = _load(args)
+    if args.mission is None and getattr(args, "config", None) is None:
+        # the paper's batch flies the paperclip flight (Sec. VI-B), not the default mission
+        mission = load_mission(shipped_missions()["flight_1"])
+    else:
+        mission = _load(args)
     cases = paper_cases(speeds=args.speeds)[: args.cases]
     started = time.monotonic()
     # 16 adversarial flights (the δ box's corners, both signs of the worst-case η_0 and d)

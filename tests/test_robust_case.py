@@ -101,13 +101,32 @@ def test_bound_covers_the_nonlinear_monte_carlo():
 
 
 @pytest.mark.slow
-def test_sdp_with_fifty_points_on_the_realistic_case():
-    model, reference, schedule = case()
-    result = analyze_reference(
-        model, reference, schedule, AnalysisSettings(route=Route.SDP, monte_carlo=None)
+def test_sdp_route_at_the_papers_lft_size_against_the_riccati_route():
+    """The gridded SDP on the quadrotor at a size it can solve here: the paper's LFT (joint
+    friction of the paper, channels (3, 3, 2), no reference forcing: 32 extended states)
+    and N = 5 points (minutes with Clarabel; N = 50 on the default 45-state LFT does not
+    finish in hours). At so coarse a grid the SDP's own value and the Riccati check of its
+    multiplier on the whole interval may differ either way (here 18.4 and 11.9 cm; on
+    flight_1 3.5 and 8.4 cm), and the Riccati route's own search is no worse than that
+    check."""
+    model = HookedQuadrotor()
+    paper = HookedQuadrotor(
+        replace(model.params, hook=replace(model.params.hook, friction_model=JointFriction.PAPER))
     )
+    plan = feasible_plan(model, duration=3.0, grasp_time=1.5)
+    reference = reference_from_plan(
+        paper, plan.times, plan.hook_states, plan.inputs, plan.load_masses
+    )
+    schedule = solve_lqr(reference, Linearization(paper)).schedule
+    settings = AnalysisSettings(
+        route=Route.SDP, points=5, reference_forcing=False, monte_carlo=None
+    )
+    sdp = analyze_reference(paper, reference, schedule, settings)
+    riccati = analyze_reference(paper, reference, schedule, replace(settings, route=Route.RICCATI))
     print(
-        f"\nSDP(N=50): rho* = {100 * result.grid_radius:.3f} cm at the grid points; Riccati "
-        f"check with its multiplier {100 * result.radius:.3f} cm; {result.bound_time:.0f} s"
+        f"\nSDP(N=5): rho* = {100 * sdp.grid_radius:.3f} cm at the grid points; Riccati "
+        f"check with its multiplier {100 * sdp.radius:.3f} cm ({sdp.bound_time:.0f} s); "
+        f"Riccati route {100 * riccati.radius:.3f} cm ({riccati.bound_time:.0f} s)"
     )
-    assert result.radius == pytest.approx(result.grid_radius, rel=0.2)
+    assert sdp.channel_sizes == (3, 3, 2)
+    assert riccati.radius <= sdp.radius * (1 + 1e-3)

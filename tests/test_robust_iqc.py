@@ -16,8 +16,9 @@ from scipy.integrate import solve_ivp
 
 from groundstation.robust.iqc import AnalysisError, Multiplier, extended_system, initial_set_bound
 from groundstation.robust.lft import UncertainClosedLoop
-from groundstation.robust.riccati import nominal_gain, riccati_radius
+from groundstation.robust.riccati import integrate_storage, nominal_gain, riccati_radius
 from groundstation.robust.sdp import sdp_radius
+from groundstation.robust.sweep import GridRiccati
 
 HORIZON = 2.0
 BETA = 0.1
@@ -183,3 +184,71 @@ def test_multiplier_refuses_a_wrong_structure():
         Multiplier(1.0, (np.eye(2),), (np.eye(2),))
     with pytest.raises(AnalysisError):
         Multiplier(0.0, (np.eye(2),), (np.zeros((2, 2)),))
+
+
+def test_the_fast_sweep_matches_the_adaptive_integration_and_its_gradient():
+    system = extended_system(oscillator(), 1.0, BETA)
+    tuned = riccati_radius(system, ELLIPSOID, False, knots=3, iterations=10)
+    multiplier, weight = tuned.multiplier, 1.2 * tuned.disturbance_term  # off the boundary
+    assert multiplier.weight_times is not None
+    grid = GridRiccati(system, ELLIPSOID, False)
+    profile = multiplier.time_weight(grid.fine_times)
+    found = grid.sweep(multiplier, weight, gradient=True, profile=profile)
+    storage = integrate_storage(system, multiplier, weight, rtol=1e-10)
+    exact = initial_set_bound(storage[:2, :2], ELLIPSOID, False)[0]
+    assert found.initial_term == pytest.approx(exact, rel=1e-4)
+    # the envelope gradient against central differences: one entry of X, γ_d, one knot
+    h = 1e-5
+    bump = np.zeros((2, 2))
+    bump[0, 1] = bump[1, 0] = 1.0
+    shifted = [
+        replace(multiplier, scalings=(multiplier.scalings[0] + sign * h * bump,))
+        for sign in (1, -1)
+    ]
+    values = [grid.sweep(m, weight, profile=profile).initial_term for m in shifted]
+    assert (values[0] - values[1]) / (2 * h) == pytest.approx(
+        found.outer[0, 1] + found.outer[1, 0] - found.outer[2, 3] - found.outer[3, 2], rel=1e-3
+    )
+    values = [grid.sweep(multiplier, weight + s * h, profile=profile).initial_term for s in (1, -1)]
+    assert (values[0] - values[1]) / (2 * h) == pytest.approx(-found.disturbance_energy, rel=1e-3)
+    values = [
+        grid.sweep(multiplier, weight, profile=profile * (1 + s * h * (grid.fine_times < 0.5)))
+        for s in (1, -1)
+    ]
+    change = np.sum(found.profile_gradient * profile * (grid.fine_times < 0.5))
+    assert (values[0].initial_term - values[1].initial_term) / (2 * h) == pytest.approx(
+        change, rel=1e-3
+    )
+
+
+def test_time_weighted_multipliers_stay_sound_and_a_warm_start_is_cheaper():
+    plant = oscillator()
+    worst = max(exact_radius(plant, d) for d in np.linspace(-1.0, 1.0, 21))
+    system = extended_system(plant, 1.0, BETA)
+    constant = riccati_radius(system, ELLIPSOID, False, knots=1)
+    weighted = riccati_radius(system, ELLIPSOID, False, knots=6)
+    warm = riccati_radius(system, ELLIPSOID, False, knots=6, start=weighted.search_point)
+    print(
+        f"\nexact worst {worst:.5f} m; constant M {constant.radius:.5f} m "
+        f"({constant.riccati_solves} solves); weighted {weighted.radius:.5f} m "
+        f"({weighted.riccati_solves}); warm-started {warm.radius:.5f} m "
+        f"({warm.riccati_solves})"
+    )
+    assert constant.multiplier.weight_times is None
+    assert weighted.multiplier.weight_times is not None
+    for result in (constant, weighted, warm):
+        assert result.radius >= worst
+    assert weighted.radius <= constant.radius * 1.01
+    assert warm.radius <= weighted.radius * 1.01
+    assert warm.riccati_solves < weighted.riccati_solves
+
+
+def test_a_time_weight_needs_knots_and_logs_together():
+    x, y = (np.eye(2),), (np.zeros((2, 2)),)
+    with pytest.raises(AnalysisError):
+        Multiplier(1.0, x, y, np.array([0.0, 1.0]), None)
+    with pytest.raises(AnalysisError):
+        Multiplier(1.0, x, y, np.array([1.0, 0.0]), np.array([0.0, 0.0]))
+    weighted = Multiplier(1.0, x, y, np.array([0.0, 1.0]), np.array([-1.0, 0.0]))
+    assert weighted.time_weight([-1.0, 0.5, 2.0]) == pytest.approx(np.exp([-1.0, -0.5, 0.0]))
+    assert Multiplier(1.0, x, y).time_weight([0.3]) == pytest.approx([1.0])

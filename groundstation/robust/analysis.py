@@ -47,8 +47,14 @@ class AnalysisSettings:
     route: Route = Route.RICCATI
     points: int = 50
     """N of the SDP route."""
-    iterations: int = 40
+    iterations: int = 150
     """BFGS iterations of the Riccati route's multiplier search."""
+    budget: int = 150
+    """Most Riccati sweeps of that search."""
+    tolerance: float = 3e-4
+    """The search ends after three BFGS steps that each gain less than this fraction."""
+    knots: int = 10
+    """Knots of the multiplier's time weight w(t) (< 2: the paper's constant M)."""
     reference_forcing: bool = True
     """Keep the forcing δ g(t) of the reference in the LFT (see :mod:`.lft`)."""
     monte_carlo: MonteCarloOptions | None = field(default_factory=MonteCarloOptions)
@@ -78,6 +84,8 @@ class CaseAnalysis:
     grasp_time: float
     """t_g [s, plan time]."""
     channel_sizes: tuple[int, ...]
+    search_point: np.ndarray | None = field(default=None, repr=False)
+    """Where the Riccati route's multiplier search ended, to warm-start a similar case."""
 
     @property
     def monte_carlo_worst(self) -> float | None:
@@ -96,8 +104,12 @@ def analyze_reference(
     reference: Reference,
     schedule: GainSchedule,
     settings: AnalysisSettings | None = None,
+    start: np.ndarray | None = None,
 ) -> CaseAnalysis:
     """ρ* at the grasp time of ``reference`` flown with ``schedule``, and its Monte-Carlo check.
+
+    ``start`` is the ``search_point`` of a similar case (the batch passes its previous
+    case's), where the multiplier search begins if the Riccati equation is finite there.
 
     Raises
     ------
@@ -122,7 +134,14 @@ def analyze_reference(
         )
     else:
         bound = riccati_radius(
-            system, ellipsoid, settings.reference_forcing, iterations=settings.iterations
+            system,
+            ellipsoid,
+            settings.reference_forcing,
+            iterations=settings.iterations,
+            knots=settings.knots,
+            budget=settings.budget,
+            start=start,
+            tolerance=settings.tolerance,
         )
     bound_time = time.perf_counter() - started
     flights = None
@@ -143,4 +162,5 @@ def analyze_reference(
         bound_time=bound_time,
         grasp_time=float(reference.grasp_time),
         channel_sizes=plant.channel_sizes,
+        search_point=bound.search_point,
     )

@@ -6,12 +6,19 @@ for 2 s, its payload forecast, :class:`~groundstation.plan.planner.GraspPlanner`
 is solved along the plan, and :func:`~.analysis.analyze_reference` gives ρ* and the
 Monte-Carlo worst. Cases run in worker processes; a callback reports each finished case.
 
+Within a process the planner (its transcription and compiled functions) is built once per
+task, which all 48 cases share (speed and start enter only the forecast and the initial
+state), and each case's multiplier search starts where the previous case's ended. BLAS
+runs single-threaded in the cases: the analysis makes many small matrix products, which a
+multi-threaded BLAS on a shared two-core machine made 3 to 7 times slower.
+
 The paper's figure of the 16 start positions is not reproducible here; we put them evenly
 on an ellipse round the paperclip (semi-axes 1.6 m along x and 2.2 m along y, centred on
 it, 1.1 m above the floor), which keeps every start 0.7–0.8 m outside the track.
 """
 
 import concurrent.futures
+import ctypes
 import json
 import logging
 import statistics
@@ -26,6 +33,7 @@ from groundstation.control.reference import reference_from_plan
 from groundstation.errors import HookgraspError
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
+from groundstation.pipeline import load_masses
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask
 from groundstation.robust.analysis import AnalysisSettings, analyze_reference
@@ -99,6 +107,8 @@ class CaseResult:
     case_time_s: float
     """Wall time of the whole case [s]."""
     error: str | None = None
+    monte_carlo_time_s: float = 0.0
+    """Wall time of the Monte-Carlo flights [s]."""
 
     @property
     def ratio(self) -> float | None:
@@ -107,9 +117,52 @@ class CaseResult:
         return self.monte_carlo_m / self.radius_m
 
 
+_PLANNERS: dict[str, GraspPlanner] = {}
+"""Planners built in this process, by task (one serves every case of a batch)."""
+_WARM_START: dict[str, np.ndarray] = {}
+"""The last multiplier search point of this process."""
+
+
+def single_threaded_blas() -> bool:
+    """Limit the OpenBLAS libraries loaded in this process to one thread (best effort;
+    True if one was found). See the module docstring."""
+    found = False
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = {line.split()[-1] for line in maps if "openblas" in line.lower()}
+    except OSError:
+        return False
+    for path in sorted(paths):
+        try:
+            library = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in (
+            "scipy_openblas_set_num_threads64_",
+            "scipy_openblas_set_num_threads",
+            "openblas_set_num_threads64_",
+            "openblas_set_num_threads",
+        ):
+            setter = getattr(library, name, None)
+            if setter is not None:
+                setter(1)
+                found = True
+                break
+    return found
+
+
+def _planner(task: GraspTask, model: HookedQuadrotor) -> GraspPlanner:
+    key = repr((task, model.params))
+    planner = _PLANNERS.get(key)
+    if planner is None:
+        planner = _PLANNERS[key] = GraspPlanner(task, model.params)
+    return planner
+
+
 def analyze_case(base: Mission, case: BatchCase, settings: AnalysisSettings) -> CaseResult:
     """Plan, solve the LQR and analyze one case; planner or analysis failures become
     ``error`` (the batch goes on)."""
+    single_threaded_blas()
     started = time.perf_counter()
     mission = case.mission(base)
     model = HookedQuadrotor()
@@ -118,26 +171,27 @@ def analyze_case(base: Mission, case: BatchCase, settings: AnalysisSettings) -> 
         scenario = Scenario.from_mission(mission)
         scenario.drive(2.0)
         forecast = scenario.forecast(task.duration_s)
-        plan = GraspPlanner(task, model.params).plan(
-            forecast, scenario.drone_start_hook_state(model)
-        )
+        plan = _planner(task, model).plan(forecast, scenario.drone_start_hook_state(model))
         if not plan.success:
             raise HookgraspError(f"planner: {plan.status.name}: {plan.message}")
-        kappa = plan.states[:-1, 16]
-        masses = np.array(
-            [model.params.load_mass(float(k), mission.payload.mass_kg) for k in kappa]
-        )
+        # κ rounded as the station does: the solver leaves it within its tolerance of 0 or 1,
+        # and the reference needs m_L to switch exactly once
+        masses = load_masses(plan, model, mission.payload.mass_kg)
         reference = reference_from_plan(
             model, plan.times, plan.states[:, :16], plan.inputs[:, :4], masses
         )
         weights = LqrWeights.from_controller_spec(mission.controller)
         schedule = solve_lqr(reference, Linearization(model), weights).schedule
         plan_time = time.perf_counter() - started
-        result = analyze_reference(model, reference, schedule, settings)
+        result = analyze_reference(
+            model, reference, schedule, settings, start=_WARM_START.get("last")
+        )
     except HookgraspError as error:
         elapsed = time.perf_counter() - started
         log.warning("case %d failed: %s", case.index, error)
         return CaseResult(case, None, None, None, elapsed, 0.0, elapsed, str(error))
+    if result.search_point is not None:
+        _WARM_START["last"] = result.search_point
     return CaseResult(
         case=case,
         radius_m=result.radius,
@@ -146,6 +200,7 @@ def analyze_case(base: Mission, case: BatchCase, settings: AnalysisSettings) -> 
         plan_time_s=plan_time,
         bound_time_s=result.bound_time,
         case_time_s=time.perf_counter() - started,
+        monte_carlo_time_s=0.0 if result.monte_carlo is None else result.monte_carlo.solve_time,
     )
 
 
@@ -180,7 +235,8 @@ class BatchResult:
         """A text table, one row per case, and the summary against the hook radius."""
         head = (
             f"{'case':>4} {'v [m/s]':>7} {'start [m]':>20} {'t_g [s]':>7} {'rho* [cm]':>9} "
-            f"{'MC [cm]':>8} {'MC/rho':>6} {'bound [s]':>9} {'case [s]':>8}"
+            f"{'MC [cm]':>8} {'MC/rho':>6} {'plan [s]':>8} {'bound [s]':>9} {'MC [s]':>6} "
+            f"{'case [s]':>8}"
         )
         lines = [head, "-" * len(head)]
         for c in self.cases:
@@ -194,8 +250,8 @@ class BatchResult:
             ratio = "" if c.ratio is None else f"{c.ratio:6.3f}"
             lines.append(
                 f"{c.case.index:>4} {c.case.speed_m_s:>7.2f} {start:>20} {c.grasp_time_s:>7.2f} "
-                f"{100 * c.radius_m:>9.3f} {mc:>8} {ratio:>6} {c.bound_time_s:>9.1f} "
-                f"{c.case_time_s:>8.1f}"
+                f"{100 * c.radius_m:>9.3f} {mc:>8} {ratio:>6} {c.plan_time_s:>8.1f} "
+                f"{c.bound_time_s:>9.1f} {c.monte_carlo_time_s:>6.1f} {c.case_time_s:>8.1f}"
             )
         rho = self.rho_max_m
         if rho is not None:
@@ -207,6 +263,12 @@ class BatchResult:
             )
         if self.mc_max_m is not None:
             lines.append(f"max Monte-Carlo hook error = {100 * self.mc_max_m:.3f} cm")
+        ratios = [c.ratio for c in self.solved if c.ratio is not None]
+        if ratios:
+            lines.append(
+                f"MC/rho*: max {max(ratios):.3f}, median {statistics.median(ratios):.3f}; "
+                f"median case {self.median_case_s:.1f} s, wall {self.wall_time_s:.0f} s"
+            )
         return "\n".join(lines)
 
     def to_json(self) -> str:
@@ -222,7 +284,9 @@ class BatchResult:
                         "rho_m": c.radius_m,
                         "mc_m": c.monte_carlo_m,
                         "ratio": c.ratio,
+                        "plan_time_s": c.plan_time_s,
                         "bound_time_s": c.bound_time_s,
+                        "monte_carlo_time_s": c.monte_carlo_time_s,
                         "case_time_s": c.case_time_s,
                         "error": c.error,
                     }

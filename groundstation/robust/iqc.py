@@ -6,7 +6,12 @@ p_i and on q_i with zero initial state, and the multiplier is
     M^i = [[X_i, Y_i], [Y_iᵀ, −X_i]],   X_i = X_iᵀ ⪰ 0,  Y_i = −Y_iᵀ   (2 n_i × 2 n_i, eq. 20).
 
 With q_i = δ_i p_i and |δ_i| ≤ 1 constant, z^q_i = δ_i z^p_i, so at every instant
-z_iᵀ M^i z_i = (1 − δ_i²) z^pᵀ X_i z^p ≥ 0: a hard IQC (eq. 19) on any horizon.
+z_iᵀ M^i z_i = (1 − δ_i²) z^pᵀ X_i z^p ≥ 0: a hard IQC (eq. 19) on any horizon. Because this
+holds pointwise in time, it holds as well for w(t) M with any weight w(t) > 0 (the paper's
+IQC allows a time-varying M(t), eq. 19; its parametrization, eq. 20, takes M constant). The
+Riccati route uses such a weight: log w piecewise linear on a few knots
+(:meth:`Multiplier.time_weight`), which lets the multiplier charge little for the large
+early transient of the initial error and more near the grasp.
 
 The extended system (Seiler et al. 2019, Fig. 1 right) has the state
 x = [x_G, x_ψp, x_ψq] (the filter states of p and q, channel by channel), the input
@@ -46,10 +51,22 @@ class Multiplier:
     """X_i (2 n_i, 2 n_i), symmetric ⪰ 0, in the order [p_i, ψ p_i]."""
     skews: tuple[np.ndarray, ...] = field(repr=False)
     """Y_i (2 n_i, 2 n_i), skew-symmetric."""
+    weight_times: np.ndarray | None = field(default=None, repr=False)
+    """Knots t_k [s] of the time weight w(t) (None: w ≡ 1), increasing."""
+    weight_logs: np.ndarray | None = field(default=None, repr=False)
+    """log w(t_k) at the knots; log w is linear between knots and constant outside."""
 
     def __post_init__(self) -> None:
         if not self.pole > 0:
             raise AnalysisError(f"pole: λ must be > 0 1/s, got {self.pole}")
+        if (self.weight_times is None) != (self.weight_logs is None):
+            raise AnalysisError("weight_times and weight_logs: give both or neither")
+        if self.weight_times is not None:
+            knots, logs = np.asarray(self.weight_times), np.asarray(self.weight_logs)
+            if knots.ndim != 1 or knots.shape != logs.shape or knots.size < 1:
+                raise ShapeError("weight_times and weight_logs must be 1-D of one length")
+            if np.any(np.diff(knots) <= 0) or not np.all(np.isfinite(logs)):
+                raise AnalysisError("weight knots must increase and the logs be finite")
         if len(self.scalings) != len(self.skews):
             raise AnalysisError("scalings and skews: need one of each per channel")
         for i, (x, y) in enumerate(zip(self.scalings, self.skews, strict=True)):
@@ -64,6 +81,13 @@ class Multiplier:
     @property
     def channel_sizes(self) -> tuple[int, ...]:
         return tuple(x.shape[0] // 2 for x in self.scalings)
+
+    def time_weight(self, t) -> np.ndarray:
+        """w(t) > 0 of the multiplier w(t) M at times ``t`` [s] (ones without a weight)."""
+        t = np.asarray(t, dtype=float)
+        if self.weight_times is None:
+            return np.ones_like(t)
+        return np.exp(np.interp(t, self.weight_times, self.weight_logs))
 
     @classmethod
     def diagonal(
@@ -94,7 +118,11 @@ class Multiplier:
         scale = max((float(np.abs(x).max()) for x in self.scalings), default=0.0)
         bump = relative * max(scale, 1e-300)
         return Multiplier(
-            self.pole, tuple(x + bump * np.eye(x.shape[0]) for x in self.scalings), self.skews
+            self.pole,
+            tuple(x + bump * np.eye(x.shape[0]) for x in self.scalings),
+            self.skews,
+            self.weight_times,
+            self.weight_logs,
         )
 
     def matrix(self) -> np.ndarray:

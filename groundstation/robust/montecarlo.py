@@ -102,14 +102,14 @@ def adversarial_direction(
         phi = y.reshape(n, n)  # Φ(T, t)ᵀ columns, backwards
         return (a.T @ phi).ravel()
 
-    transition = solve_ivp(rate, (0.0, span), np.eye(n).ravel(), rtol=1e-9, atol=1e-12)
+    transition = solve_ivp(rate, (0.0, span), np.eye(n).ravel(), rtol=1e-7, atol=1e-10)
     phi_t = transition.y[:, -1].reshape(n, n)  # Φ(T, t_0)ᵀ
     inverse = np.linalg.inv(ellipsoid)
     image = c @ phi_t.T[:, :N_STATE] @ inverse @ phi_t[:N_STATE, :] @ c.T
-    gramian = c @ controllability_gramian(plant) @ c.T
+    gramian = c @ controllability_gramian(plant, rtol=1e-7) @ c.T
     combined = np.real(sqrtm(image)) + disturbance_bound * np.real(sqrtm(gramian))
     v = np.linalg.eigh(0.5 * (combined + combined.T))[1][:, -1]
-    adjoint = solve_ivp(rate, (0.0, span), c.T @ v, rtol=1e-9, atol=1e-12, dense_output=True)
+    adjoint = solve_ivp(rate, (0.0, span), c.T @ v, rtol=1e-8, atol=1e-11, dense_output=True)
     lam = adjoint.sol(np.clip(end - ticks, 0.0, span)).T
     shape = np.array([plant.sample(t)[2][:, 0] @ x for t, x in zip(ticks, lam, strict=True)])
     step = ticks[1] - ticks[0]

@@ -1,20 +1,30 @@
 """The Riccati route to the robust L2-to-Euclidean bound (Seiler et al. 2019, Sec. 4).
 
-For a fixed multiplier M and disturbance weight γ_d the least storage that satisfies the
-dissipation inequality of :mod:`.iqc` on the whole interval (not only at grid points) solves
-the indefinite Riccati differential equation, backwards from P(T) = C_eᵀC_e:
+For a fixed multiplier w(t) M (see :mod:`.iqc`; w ≡ 1 is the paper's constant M) and a
+disturbance weight γ_d the least storage that satisfies the dissipation inequality of
+:mod:`.iqc` on the whole interval (not only at grid points) solves the indefinite Riccati
+differential equation, backwards from P(T) = C_eᵀC_e:
 
     −Ṗ = AᵀP + PA + Q + (PB + S) R⁻¹ (PB + S)ᵀ,
-    Q = C_zᵀMC_z,  S = C_zᵀMD_z,  R = diag(0, γ_d I) − D_zᵀMD_z ≻ 0.
+    Q = w C_zᵀMC_z,  S = w C_zᵀMD_z,  R = diag(0, γ_d I) − w D_zᵀMD_z ≻ 0.
 
-γ_d is feasible iff P stays finite on [t_0, T]; then ‖e(T)‖² ≤ γ_0(P(t_0)) + γ_d ‖d̂‖². The
-bound is convex in (M, γ_d) (a partial minimum over P of the convex SDP). For a given M it
-is minimized over γ_d (bisection for the least feasible γ_d, then a 1-D search); without one,
-over every multiplier of eq. (20) and γ_d together by BFGS, with the exact gradient from the
-worst-case trajectory (:class:`_Bound`), starting from the best scalar D-scaling. Whatever
-the search finds, the returned ρ* is certified by one more integration at the final
-tolerance: any (M, γ_d) with a finite P gives a valid bound, so the search only decides
-how tight it is.
+γ_d is feasible iff P stays finite on [t_0, T]; then ‖e(T)‖² ≤ γ_0(P(t_0)) + γ_d ‖d̂‖². For a
+given M the bound is minimized over γ_d (bisection for the least feasible γ_d, then a 1-D
+search). Without one, the multiplier is searched (:func:`_tune`): a scan of scalar
+D-scalings, then BFGS over a per-direction family (:class:`_DirectionFamily`: for every
+direction of every channel a 2 × 2 block of X_i on [p, ψp] and the skew entry of Y_i
+between them, a log-piecewise-linear time weight w(t), and γ_d), in log coordinates so that
+directions whose gains differ by orders of magnitude are searched alike. The search runs
+on the fast fixed-step sweep of :mod:`.sweep` with the envelope gradient; whatever it finds,
+the returned ρ* is certified by one adaptive RK45 integration at ``rtol``: any (M, w, γ_d)
+with a finite P gives a valid bound, so the search only decides how tight it is.
+
+Measured on flight_1 (start (1.6, 0, 1.1), 0.6 m/s, 45 extended states): the earlier
+search (BFGS over Cholesky factors of the full X_i from one scalar D-scaling, constant M,
+RK45 throughout) stopped at ρ* = 4.1 cm after 384 integrations and 140 s; the same
+per-direction family without the time weight reached 2.3 cm, with it 1.1 cm, against
+0.88 cm for the worst Monte-Carlo flight and 0.885 cm for the exact worst case of the
+linearized loop over the corners of the δ box.
 """
 
 import logging
@@ -32,11 +42,15 @@ from groundstation.robust.iqc import (
     initial_set_bound,
 )
 from groundstation.robust.lft import UncertainClosedLoop
+from groundstation.robust.sweep import GridRiccati, Sweep
 
 log = logging.getLogger(__name__)
 
 ESCAPE_LEVEL = 1e9
 """‖P‖ beyond which the Riccati solution is taken to have escaped (in output unit²)."""
+
+WEIGHT_KNOTS = 10
+"""Knots of the time weight w(t) of the tuned multiplier, evenly over [t_0, T]."""
 
 
 @dataclass(frozen=True)
@@ -51,16 +65,19 @@ class RiccatiResult:
     """γ_d [output unit²], the weight of ‖d/β‖²."""
     multiplier: Multiplier
     riccati_solves: int
-    """How many Riccati integrations were run."""
+    """How many Riccati integrations (sweeps and adaptive ones) were run."""
     solve_time: float
     """Wall time [s]."""
+    search_point: np.ndarray | None = None
+    """Where the multiplier search ended ([log s, θ] of :class:`_DirectionFamily`), to
+    warm-start the search of a similar case (None for a given multiplier)."""
 
 
 class _Coefficients:
-    """A, B, Q = C_zᵀMC_z and S = C_zᵀMD_z on the grid for one M, linear in between, and
-    R⁻¹ (constant). Q and S are formed at the samples, so between samples they are the
-    chords of the quadratic C_z(t)ᵀMC_z(t), a difference of O(h²) that the 10 ms grid keeps
-    far below the linearization's own error."""
+    """A, B, C_z on the grid, linear in between, and from them Q = w C_zᵀMC_z,
+    S = w C_zᵀMD_z and R⁻¹ at any time, for one multiplier w(t) M and γ_d (the same
+    interpolation as the sweep of :mod:`.sweep`: Q is the quadratic form of the
+    interpolated C_z, not a chord)."""
 
     def __init__(self, system: ExtendedSystem, multiplier: Multiplier, weight: float) -> None:
         m = multiplier.matrix()
@@ -68,42 +85,35 @@ class _Coefficients:
         r = -d_z.T @ m @ d_z
         r[-1, -1] += weight
         try:
-            factor = np.linalg.inv(np.linalg.cholesky(r))
+            self.factor = np.linalg.inv(np.linalg.cholesky(r))
         except np.linalg.LinAlgError as error:
             raise AnalysisError("R = diag(0, γ_d) − D_zᵀMD_z is not positive definite") from error
-        self.r_inverse = factor.T @ factor
-        c_z = system.filter_output
-        c_t = np.swapaxes(c_z, 1, 2)
-        q = (c_t @ m) @ c_z
-        s = c_t @ (m @ d_z)
-        self.nx, self.nw = q.shape[1], s.shape[2]
-        self.block = np.concatenate([system.state_matrix, system.input_matrix, q, s], axis=2)
-        self.c_z, self.d_z = c_z, d_z
+        self.m, self.md = m, m @ d_z
+        self.multiplier = multiplier
+        self.nx, self.nw = system.state_size, d_z.shape[1]
+        self.block = np.concatenate(
+            [system.state_matrix, system.input_matrix, np.swapaxes(system.filter_output, 1, 2)],
+            axis=2,
+        )
+        self.d_z = d_z
         self.start = float(system.times[0])
         self.step = float(system.times[1] - system.times[0])
         self.last = system.times.size - 2
 
-    def _index(self, t: float) -> tuple[int, float]:
+    def at(self, t: float):
+        """(A, B, Q, S, R⁻¹) at time t [s], clamped to the grid."""
         x = (t - self.start) / self.step
         i = min(max(int(x), 0), self.last)
-        return i, min(max(x - i, 0.0), 1.0)
-
-    def at(self, t: float):
-        """(A, B, Q, S) at time t [s], clamped to the grid."""
-        i, w = self._index(t)
+        w = min(max(x - i, 0.0), 1.0)
         block = (1 - w) * self.block[i] + w * self.block[i + 1]
         nx, nw = self.nx, self.nw
-        return (
-            block[:, :nx],
-            block[:, nx : nx + nw],
-            block[:, nx + nw : 2 * nx + nw],
-            block[:, 2 * nx + nw :],
-        )
-
-    def filter_output(self, t: float) -> np.ndarray:
-        """C_z at time t [s]."""
-        i, w = self._index(t)
-        return (1 - w) * self.c_z[i] + w * self.c_z[i + 1]
+        a, b, c_t = block[:, :nx], block[:, nx : nx + nw], block[:, nx + nw :]
+        weight = float(self.multiplier.time_weight(t))
+        q = weight * (c_t @ self.m @ c_t.T)
+        s = weight * (c_t @ self.md)
+        scaled = self.factor.copy()
+        scaled[: nw - 1] /= np.sqrt(weight)
+        return a, b, q, s, scaled.T @ scaled
 
 
 def integrate_storage(
@@ -111,36 +121,29 @@ def integrate_storage(
     multiplier: Multiplier,
     disturbance_weight: float,
     rtol: float = 1e-6,
-    dense: bool = False,
 ):
-    """P(t_0) of the Riccati equation (module docstring), or None if it escapes.
+    """P(t_0) of the Riccati equation (module docstring) by adaptive RK45, or None if P
+    escapes (‖P‖ beyond :data:`ESCAPE_LEVEL`) before t_0.
 
     Parameters
     ----------
     system
         The extended system (uniform grid).
     multiplier
-        M, whose direct blocks of X_i must be positive definite (R ≻ 0).
+        M (with its time weight, if any), whose direct blocks of X_i must be positive
+        definite (R ≻ 0).
     disturbance_weight
         γ_d > 0 [output unit²].
     rtol
-        Relative tolerance of the adaptive RK45 integration (absolute 1e-9).
-    dense
-        Also return the coefficients and the continuous solution t ↦ P(t).
-
-    Returns
-    -------
-    P(t_0) (n_x, n_x), or (P(t_0), coefficients, t ↦ P(t)) with ``dense``; None if P
-    escapes (‖P‖ beyond :data:`ESCAPE_LEVEL`) before t_0.
+        Relative tolerance of the integration (absolute 1e-9).
     """
     coefficients = _Coefficients(system, multiplier, disturbance_weight)
-    r_inverse = coefficients.r_inverse
     nx = system.state_size
     end = float(system.times[-1])
 
     def rate(s: float, flat: np.ndarray) -> np.ndarray:
         p = flat.reshape(nx, nx)
-        a, b, q, cross = coefficients.at(end - s)
+        a, b, q, cross, r_inverse = coefficients.at(end - s)
         pa = p @ a
         coupling = p @ b + cross
         return (pa + pa.T + q + coupling @ r_inverse @ coupling.T).ravel()
@@ -159,83 +162,55 @@ def integrate_storage(
             rtol=rtol,
             atol=1e-9,
             events=escape,
-            dense_output=dense,
         )
     if solution.status != 0 or not np.all(np.isfinite(solution.y[:, -1])):
         return None
     p = solution.y[:, -1].reshape(nx, nx)
-    p = 0.5 * (p + p.T)
-    if not dense:
-        return p
-
-    def storage(t: float) -> np.ndarray:
-        return solution.sol(min(max(end - t, 0.0), span)).reshape(nx, nx)
-
-    return p, coefficients, storage
+    return 0.5 * (p + p.T)
 
 
 class _Bound:
-    """γ_0 + γ_d and its gradient for a multiplier and γ_d, counting the Riccati solves.
-
-    The gradient follows from the envelope theorem along the worst case: with x*(t) the
-    trajectory of ẋ = A x + B w*, w* = R⁻¹(PB + S)ᵀx from the maximizing initial state,
-    z* = C_z x* + D_z w* and d* its disturbance part,
-    ∂(γ_0)/∂M = ∫ z* z*ᵀ dt (paired with ∂M) and ∂(γ_0)/∂γ_d = −∫ d*² dt.
-    """
+    """γ_0 (and its gradient) for a multiplier and γ_d by the fast sweep of :mod:`.sweep`."""
 
     def __init__(
-        self, system: ExtendedSystem, ellipsoid: np.ndarray, forcing: bool, rtol: float = 1e-6
+        self, system: ExtendedSystem, ellipsoid: np.ndarray, forcing: bool, substeps: int = 1
     ) -> None:
         self.system, self.ellipsoid, self.forcing = system, ellipsoid, forcing
-        self.rtol = rtol
-        self.solves = 0
+        self.grid = GridRiccati(system, ellipsoid, forcing, substeps)
+        self.times = self.grid.fine_times
 
-    def _initial(self, p: np.ndarray) -> tuple[float, np.ndarray]:
-        n = self.system.plant_size
-        return initial_set_bound(p[:n, :n], self.ellipsoid, self.forcing)
+    @property
+    def solves(self) -> int:
+        return self.grid.solves
+
+    def _profile(self, multiplier: Multiplier) -> np.ndarray | None:
+        if multiplier.weight_times is None:
+            return None
+        return multiplier.time_weight(self.times)
 
     def initial_term(self, multiplier: Multiplier, weight: float) -> float:
         """γ_0 for this M and γ_d (inf if the Riccati equation escapes)."""
-        self.solves += 1
-        p = integrate_storage(self.system, multiplier, weight, self.rtol)
-        return np.inf if p is None else self._initial(p)[0]
+        try:
+            found = self.grid.sweep(multiplier, weight, profile=self._profile(multiplier))
+        except AnalysisError:
+            return np.inf
+        return np.inf if found is None else found.initial_term
 
-    def with_gradient(self, multiplier: Multiplier, weight: float):
-        """(γ_0, ∫z*z*ᵀ dt, ∫d*² dt), or None if the Riccati equation escapes."""
-        self.solves += 1
-        system = self.system
-        solved = integrate_storage(system, multiplier, weight, self.rtol, dense=True)
-        if solved is None:
+    def with_gradient(self, multiplier: Multiplier, weight: float) -> Sweep | None:
+        """The sweep with ∫z*z*ᵀ, ∫d*² and the time weight's gradient, or None."""
+        try:
+            return self.grid.sweep(
+                multiplier, weight, gradient=True, profile=self._profile(multiplier)
+            )
+        except AnalysisError:
             return None
-        p0, coefficients, storage = solved
-        gamma_0, eta_0 = self._initial(p0)
-        nx, nz = system.state_size, system.filter_output.shape[1]
-        x0 = np.zeros(nx + nz * nz + 1)
-        x0[: eta_0.size] = eta_0
-        if self.forcing:
-            x0[eta_0.size] = 1.0
-        d_z, r_inverse = coefficients.d_z, coefficients.r_inverse
-
-        def rate(t: float, y: np.ndarray) -> np.ndarray:
-            x = y[:nx]
-            a, b, _, cross = coefficients.at(t)
-            w = r_inverse @ ((storage(t) @ b + cross).T @ x)
-            z = coefficients.filter_output(t) @ x + d_z @ w
-            return np.concatenate([a @ x + b @ w, np.outer(z, z).ravel(), [w[-1] ** 2]])
-
-        times = system.times
-        path = solve_ivp(rate, (times[0], times[-1]), x0, rtol=self.rtol, atol=1e-9)
-        if path.status != 0:
-            return None
-        end = path.y[:, -1]
-        return gamma_0, end[nx:-1].reshape(nz, nz), float(end[-1])
 
     def best_weight(self, multiplier: Multiplier, start: float = 1.0) -> tuple[float, float]:
         """(γ_0, γ_d) minimizing γ_0 + γ_d for this multiplier (γ_0 = inf if none works)."""
         high = start
         while not np.isfinite(self.initial_term(multiplier, high)):
             high *= 10.0
-            if high > 1e12:
+            if high > 1e12 * max(start, 1.0):
                 return np.inf, np.inf
         low_feasible = high
         while low_feasible > 1e-12 and np.isfinite(
@@ -263,80 +238,142 @@ class _Bound:
         return self.initial_term(multiplier, weight), weight
 
 
-class _Family:
-    """θ ↦ (M, γ_d): X_i = s L_i L_iᵀ (L_i lower triangular), Y_i = s (U_i − U_iᵀ)
-    (U_i strictly upper), γ_d = exp(θ_last); s a fixed scale [output unit²]. This is every
-    multiplier of eq. (20)."""
+class _DirectionFamily:
+    """θ ↦ (w(t) M, γ_d) with, for direction j of channel i (local index k, size n_i),
 
-    def __init__(self, pole: float, sizes: tuple[int, ...], scale: float) -> None:
-        self.pole, self.sizes, self.scale = pole, sizes, scale
-        self.lower = [np.tril_indices(2 * n) for n in sizes]
-        self.upper = [np.triu_indices(2 * n, 1) for n in sizes]
-        self.size = (
-            sum(len(lo[0]) + len(up[0]) for lo, up in zip(self.lower, self.upper, strict=True)) + 1
+        X_i[(k, n_i + k), (k, n_i + k)] = s L_j L_jᵀ,
+        L_j = [[e^{a_j}, 0], [e^{a_j} l_j, e^{b_j}]]  (l_j: ``tilt``),
+        Y_i[k, n_i + k] = −Y_i[n_i + k, k] = s e^{2 a_j} y_j,
+
+    all other entries zero (so X_i ⪰ 0 and Y_i skew: a sub-family of eq. 20), the time weight
+    log w(t) piecewise linear through (t_k, c_k) with the last c fixed at 0, and
+    γ_d = exp(θ_last). θ = [a, b, l, y, c_0 … c_{K−2}, log γ_d]."""
+
+    def __init__(self, pole: float, sizes: tuple[int, ...], scale: float, knots) -> None:
+        self.pole, self.sizes, self.scale = pole, tuple(sizes), scale
+        self.count = int(sum(sizes))
+        self.knots = None if knots is None or len(knots) < 2 else np.asarray(knots, float)
+        self.free_knots = 0 if self.knots is None else self.knots.size - 1
+        self.size = 4 * self.count + self.free_knots + 1
+        self.channel = np.repeat(np.arange(len(sizes)), sizes).astype(int)
+        self.local = np.concatenate([np.arange(n) for n in sizes]).astype(int)
+        offsets = np.concatenate([[0], np.cumsum([2 * n for n in sizes])[:-1]]).astype(int)
+        # rows of z (order of :func:`~.iqc.extended_system`) of p_j and ψp_j; q rows at +2 n_q
+        self.p_row = offsets[self.channel] + self.local
+        self.f_row = self.p_row + np.asarray(sizes, int)[self.channel]
+
+    def start(self, filtered: float, weight: float) -> np.ndarray:
+        nq = self.count
+        return np.concatenate(
+            [
+                np.zeros(nq),
+                np.full(nq, 0.5 * np.log(filtered)),
+                np.zeros(2 * nq),
+                np.zeros(self.free_knots),
+                [np.log(weight)],
+            ]
         )
 
-    def start(self, direct: float, filtered: float, weight: float) -> np.ndarray:
-        theta = []
-        for n, lo, up in zip(self.sizes, self.lower, self.upper, strict=True):
-            factor = np.diag(np.r_[np.full(n, np.sqrt(direct)), np.full(n, np.sqrt(filtered))])
-            theta += [factor[lo], np.zeros(len(up[0]))]
-        return np.concatenate([*theta, [np.log(weight)]])
-
-    def _split(self, theta: np.ndarray):
-        at, factors, uppers = 0, [], []
-        for n, lo, up in zip(self.sizes, self.lower, self.upper, strict=True):
-            factor, upper = np.zeros((2 * n, 2 * n)), np.zeros((2 * n, 2 * n))
-            factor[lo] = theta[at : at + len(lo[0])]
-            at += len(lo[0])
-            upper[up] = theta[at : at + len(up[0])]
-            at += len(up[0])
-            factors.append(factor)
-            uppers.append(upper)
-        return factors, uppers
+    def feasible(self, theta: np.ndarray) -> bool:
+        """θ within the range where the exponentials stay finite."""
+        nq = self.count
+        return bool(
+            np.all(np.isfinite(theta))
+            and np.abs(theta[: 2 * nq]).max(initial=0.0) < 30
+            and np.abs(theta[4 * nq :]).max() < 50
+        )
 
     def multiplier(self, theta: np.ndarray) -> tuple[Multiplier, float]:
-        factors, uppers = self._split(theta)
-        scalings = tuple(self.scale * f @ f.T for f in factors)
-        skews = tuple(self.scale * (u - u.T) for u in uppers)
-        return Multiplier(self.pole, scalings, skews), float(np.exp(theta[-1]))
+        nq, s = self.count, self.scale
+        a, b, tilt, y = (theta[k * nq : (k + 1) * nq] for k in range(4))
+        scalings = [np.zeros((2 * n, 2 * n)) for n in self.sizes]
+        skews = [np.zeros((2 * n, 2 * n)) for n in self.sizes]
+        ea, eb = np.exp(2 * a), np.exp(2 * b)
+        for j in range(nq):
+            x, sk, k = scalings[self.channel[j]], skews[self.channel[j]], self.local[j]
+            f = k + self.sizes[self.channel[j]]
+            x[k, k] = s * ea[j]
+            x[k, f] = x[f, k] = s * ea[j] * tilt[j]
+            x[f, f] = s * (ea[j] * tilt[j] ** 2 + eb[j])
+            sk[k, f], sk[f, k] = s * ea[j] * y[j], -s * ea[j] * y[j]
+        times = logs = None
+        if self.knots is not None:
+            times = self.knots
+            logs = np.concatenate([theta[4 * nq : 4 * nq + self.free_knots], [0.0]])
+        multiplier = Multiplier(self.pole, tuple(scalings), tuple(skews), times, logs)
+        return multiplier, float(np.exp(theta[-1]))
 
-    def gradient(self, theta: np.ndarray, outer: np.ndarray, disturbance: float) -> np.ndarray:
-        """∂(γ_0 + γ_d)/∂θ from ∫z*z*ᵀ and ∫d*² (see :class:`_Bound`)."""
-        factors, _ = self._split(theta)
-        nq = sum(self.sizes)
-        grads, row = [], 0
-        for n, factor, lo, up in zip(self.sizes, factors, self.lower, self.upper, strict=True):
-            p = slice(row, row + 2 * n)
-            q = slice(2 * nq + row, 2 * nq + row + 2 * n)
-            g_x = outer[p, p] - outer[q, q]
-            g_y = 2 * outer[p, q]
-            grads += [(2 * self.scale * g_x @ factor)[lo], (self.scale * (g_y - g_y.T))[up]]
-            row += 2 * n
-        weight = float(np.exp(theta[-1]))
-        return np.concatenate([*grads, [weight * (1.0 - disturbance)]])
+    def gradient(self, theta: np.ndarray, found: Sweep, fine_times: np.ndarray) -> np.ndarray:
+        """∂(γ_0 + γ_d)/∂θ from the sweep's envelope gradient."""
+        nq, s = self.count, self.scale
+        a, b, tilt, y = (theta[k * nq : (k + 1) * nq] for k in range(4))
+        g = found.outer
+        p, f, p2, f2 = self.p_row, self.f_row, self.p_row + 2 * nq, self.f_row + 2 * nq
+        # ∂/∂ of the entries x_d, x_c, x_f of X (with −X on the q rows) and of y
+        g_d = g[p, p] - g[p2, p2]
+        g_f = g[f, f] - g[f2, f2]
+        g_c = 2 * (g[p, f] - g[p2, f2])
+        g_y = 2 * (g[p, f2] - g[f, p2])
+        ea, eb = np.exp(2 * a), np.exp(2 * b)
+        parts = [
+            2 * s * ea * (g_d + g_c * tilt + g_f * tilt**2 + g_y * y),
+            2 * s * eb * g_f,
+            s * ea * (g_c + 2 * g_f * tilt),
+            s * ea * g_y,
+        ]
+        if self.knots is not None:
+            logs = np.concatenate([theta[4 * nq : 4 * nq + self.free_knots], [0.0]])
+            weight = np.exp(np.interp(fine_times, self.knots, logs))
+            hats = np.array(
+                [
+                    np.interp(fine_times, self.knots, np.eye(self.knots.size)[k])
+                    for k in range(self.free_knots)
+                ]
+            ).reshape(self.free_knots, -1)
+            parts.append(hats @ (found.profile_gradient * weight))
+        gamma_d = float(np.exp(theta[-1]))
+        parts.append([gamma_d * (1.0 - found.disturbance_energy)])
+        return np.concatenate(parts)
 
 
-def _bfgs(evaluate, theta: np.ndarray, iterations: int, tolerance: float):
+def _bfgs(evaluate, theta: np.ndarray, iterations: int, tolerance: float, budget: int):
     """Minimize with BFGS and a backtracking (Armijo) line search that treats an escaping
-    Riccati equation (value None) as a failed step."""
-    value, gradient = evaluate(theta)
-    inverse = np.diag(0.1 / (np.abs(gradient) + 1e-3 * np.abs(gradient).max() + 1e-300))
-    stalls = 0
+    Riccati equation (value None) as a failed step; a failed line search restarts from a
+    diagonal inverse Hessian once, a second in a row ends the search, and so do three
+    steps in a row that gain less than ``tolerance`` (relative) or ``budget`` evaluations."""
+    first = evaluate(theta)
+    if first is None:
+        raise AnalysisError("the multiplier search starts where the Riccati equation escapes")
+    value, gradient = first
+    evaluations = 1
+
+    def fresh(g: np.ndarray) -> np.ndarray:
+        return np.diag(0.1 / (np.abs(g) + 1e-3 * np.abs(g).max() + 1e-300))
+
+    inverse = fresh(gradient)
+    stalls = failures = 0
     for _ in range(iterations):
         direction = -inverse @ gradient
         slope = float(gradient @ direction)
         if slope >= 0:
-            inverse = np.eye(theta.size) * (0.1 / max(np.linalg.norm(gradient), 1e-12))
-            direction, slope = -inverse @ gradient, -0.1 * np.linalg.norm(gradient)
-        step = 1.0
-        while step > 1e-6:
+            inverse = fresh(gradient)
+            direction = -inverse @ gradient
+            slope = float(gradient @ direction)
+        step, trial = 1.0, None
+        while step > 1e-8 and evaluations < budget:
             trial = evaluate(theta + step * direction)
+            evaluations += 1
             if trial is not None and trial[0] <= value + 1e-4 * step * slope:
                 break
-            step /= 2.0
-        else:
-            break
+            step *= 0.3 if trial is None else 0.5
+            trial = None
+        if trial is None:
+            failures += 1
+            if failures >= 2 or evaluations >= budget:
+                break
+            inverse = fresh(gradient)
+            continue
+        failures = 0
         s = step * direction
         y = trial[1] - gradient
         if s @ y > 1e-12 * np.linalg.norm(s) * np.linalg.norm(y):
@@ -346,7 +383,7 @@ def _bfgs(evaluate, theta: np.ndarray, iterations: int, tolerance: float):
         stalls = stalls + 1 if value - trial[0] < tolerance * value else 0
         theta, value, gradient = theta + s, trial[0], trial[1]
         log.debug("BFGS: bound %.6g, step %.3g", value, step)
-        if stalls >= 3:
+        if stalls >= 3 or evaluations >= budget:
             break
     return theta, value
 
@@ -357,9 +394,13 @@ def riccati_radius(
     reference_forcing: bool,
     output_scale: float = 100.0,
     multiplier: Multiplier | None = None,
-    iterations: int = 40,
-    tuning_rtol: float = 1e-4,
+    iterations: int = 150,
     rtol: float = 1e-6,
+    knots: int = WEIGHT_KNOTS,
+    budget: int | None = None,
+    start: np.ndarray | None = None,
+    substeps: int = 1,
+    tolerance: float = 1e-4,
 ) -> RiccatiResult:
     """ρ* by the Riccati route: for the given multiplier, or the best one found.
 
@@ -376,14 +417,26 @@ def riccati_radius(
     multiplier
         A fixed M (for instance the SDP's, made definite by
         :meth:`~.iqc.Multiplier.regularized`): only γ_d is searched. If None, M is searched
-        over all X_i ⪰ 0 and skew Y_i of eq. (20) together with γ_d by BFGS with the exact
-        gradient of :class:`_Bound`, from the best D-scaling X_i = x I on the direct part.
+        (module docstring).
     iterations
         BFGS iterations.
-    tuning_rtol, rtol
-        Relative tolerances of the Riccati integration while searching, and for the
-        certificate: the bound returned is γ_0 of the final (M, γ_d) integrated at ``rtol``
-        (γ_d raised by 10 % steps if the coarse search left it at the escape boundary).
+    rtol
+        Relative tolerance of the certifying RK45 integration: the bound returned is γ_0 of
+        the final (M, γ_d) integrated at ``rtol`` (γ_d raised by 10 % steps if the search
+        left it at the escape boundary).
+    knots
+        Knots of the time weight w(t) of the searched multiplier (< 2: constant M, the
+        paper's).
+    budget
+        Most sweeps of the BFGS search (default 2 × ``iterations``).
+    start
+        The ``search_point`` of an earlier result on a similar system (the same channels
+        and knots), to start the search from; ignored if the Riccati equation escapes there.
+    substeps
+        RK4 steps per grid interval of the search's sweeps (:class:`~.sweep.GridRiccati`).
+    tolerance
+        The search ends after three BFGS steps in a row that lower the bound by less than
+        this fraction each.
 
     Raises
     ------
@@ -392,19 +445,31 @@ def riccati_radius(
     """
     started = time.perf_counter()
     ellipsoid = np.asarray(ellipsoid, dtype=float)
-    search = _Bound(system, ellipsoid, reference_forcing, tuning_rtol)
+    search = _Bound(system, ellipsoid, reference_forcing, substeps)
+    point = None
     if multiplier is not None:
         best = multiplier.regularized()
         _, gamma_d = search.best_weight(best)
     else:
-        best, gamma_d = _tune(system, search, iterations)
-    certificate = _Bound(system, ellipsoid, reference_forcing, rtol)
-    gamma_0 = certificate.initial_term(best, gamma_d)
+        best, gamma_d, point = _tune(
+            system,
+            search,
+            iterations,
+            knots,
+            2 * iterations if budget is None else budget,
+            None if start is None else np.asarray(start, dtype=float),
+            tolerance,
+        )
+    certified = 0
+    gamma_0 = np.inf
     for _ in range(20):
-        if np.isfinite(gamma_0):
+        certified += 1
+        p = integrate_storage(system, best, gamma_d, rtol)
+        if p is not None:
+            n = system.plant_size
+            gamma_0 = initial_set_bound(p[:n, :n], ellipsoid, reference_forcing)[0]
             break
         gamma_d *= 1.1
-        gamma_0 = certificate.initial_term(best, gamma_d)
     else:
         raise AnalysisError("the Riccati equation escapes for every disturbance weight")
     result = RiccatiResult(
@@ -412,7 +477,8 @@ def riccati_radius(
         initial_term=float(gamma_0),
         disturbance_term=float(gamma_d),
         multiplier=best,
-        riccati_solves=search.solves + certificate.solves,
+        riccati_solves=search.solves + certified,
+        search_point=point,
         solve_time=time.perf_counter() - started,
     )
     log.info(
@@ -424,38 +490,91 @@ def riccati_radius(
     return result
 
 
-def _tune(system: ExtendedSystem, bound: _Bound, iterations: int):
-    """The best multiplier: a scan of D-scalings, then BFGS over the whole family."""
-    scale = float(np.linalg.eigvalsh(system.terminal)[-1])
+START_RAMP = -5.0
+"""log w(t_0) of the time weight at the start of a cold search (log w rises linearly to 0 at
+T): the weights found on flight_1 start near e^{-5}."""
+
+
+def _tune(
+    system: ExtendedSystem,
+    bound: _Bound,
+    iterations: int,
+    knots: int,
+    budget: int,
+    start: np.ndarray | None = None,
+    tolerance: float = 1e-4,
+):
+    """The best multiplier (M, γ_d, search point): BFGS over :class:`_DirectionFamily` from
+    ``start`` (a search point of an earlier case: [log s, θ]) if it is feasible here, else
+    from the best of a scan of scalar D-scalings."""
     sizes = system.channel_sizes
-    large = 1e3 * scale
-    scan = []
-    for exponent in range(-3, 5):
-        x = scale * 10.0**exponent
-        candidate = Multiplier.diagonal(system.pole, sizes, np.full(len(sizes), x))
-        scan.append((bound.initial_term(candidate, large), x))
-    value, direct = min(scan)
-    if not np.isfinite(value):
-        raise AnalysisError("no D-scaling keeps the Riccati solution finite")
-    family = _Family(system.pole, sizes, direct)
-    start = Multiplier.diagonal(
-        system.pole, sizes, np.full(len(sizes), direct), np.full(len(sizes), 1e-3 * direct)
-    )
-    _, weight = bound.best_weight(start, large)
+    times = system.times
+    knot_times = np.linspace(times[0], times[-1], knots) if knots > 1 else None
+    ramp = None if knot_times is None else START_RAMP * (1 - np.linspace(0, 1, knots))
+    fine = bound.times
 
-    def evaluate(theta: np.ndarray):
-        multiplier, gamma_d = family.multiplier(theta)
-        try:
-            found = bound.with_gradient(multiplier, gamma_d)
-        except AnalysisError:
-            return None
-        if found is None:
-            return None
-        gamma_0, outer, disturbance = found
-        return gamma_0 + gamma_d, family.gradient(theta, outer, disturbance)
+    memo: dict[tuple[int, bytes], object] = {}
 
-    theta, _ = _bfgs(evaluate, family.start(1.0, 1e-3, weight), iterations, 1e-4)
-    return family.multiplier(theta)
+    def evaluator(family: _DirectionFamily):
+        def evaluate(theta: np.ndarray):
+            key = (id(family), theta.tobytes())
+            if key in memo:  # the warm start's check is the search's first point
+                return memo[key]
+            memo.clear()
+            value = None
+            if family.feasible(theta):
+                multiplier, gamma_d = family.multiplier(theta)
+                found = bound.with_gradient(multiplier, gamma_d)
+                if found is not None:
+                    value = found.initial_term + gamma_d, family.gradient(theta, found, fine)
+            memo[key] = value
+            return value
+
+        return evaluate
+
+    family = theta = None
+    if start is not None:
+        family = _DirectionFamily(system.pole, sizes, float(np.exp(start[0])), knot_times)
+        if start.size == family.size + 1:
+            # the search ends near the escape boundary of its own case: allow a larger γ_d
+            for raise_by in (0.0, np.log(2.0), np.log(8.0)):
+                candidate = np.asarray(start[1:], dtype=float).copy()
+                candidate[-1] += raise_by
+                if evaluator(family)(candidate) is not None:
+                    theta = candidate
+                    log.debug("multiplier search warm-started (γ_d × %.0f)", np.exp(raise_by))
+                    break
+    if theta is None:
+        scale = float(np.linalg.eigvalsh(system.terminal)[-1])
+        scan = []
+        for logs in (ramp, None if ramp is None else np.zeros(knots)):
+            for exponent in range(-3, 4):
+                x = scale * 10.0**exponent
+                diagonal = Multiplier.diagonal(
+                    system.pole, sizes, np.full(len(sizes), x), np.full(len(sizes), 1e-3 * x)
+                )
+                candidate = Multiplier(
+                    system.pole,
+                    diagonal.scalings,
+                    diagonal.skews,
+                    None if logs is None else knot_times,
+                    logs,
+                )
+                for weight in (scale, 10 * scale, 100 * scale):
+                    value = bound.initial_term(candidate, weight)
+                    scan.append((value + weight, x, weight, 0 if logs is ramp else 1))
+            if np.isfinite(min(scan)[0]):
+                break  # the ramped weight works: no need to scan the flat one
+        value, direct, weight, flat = min(scan)
+        if not np.isfinite(value):
+            raise AnalysisError("no D-scaling keeps the Riccati solution finite")
+        family = _DirectionFamily(system.pole, sizes, direct, knot_times)
+        theta = family.start(1e-3, weight)
+        if ramp is not None and not flat:
+            theta[4 * family.count : 4 * family.count + family.free_knots] = ramp[:-1]
+    theta, _ = _bfgs(evaluator(family), theta, iterations, tolerance, budget)
+    multiplier, gamma_d = family.multiplier(theta)
+    return multiplier, gamma_d, np.concatenate([[np.log(family.scale)], theta])
 
 
 def nominal_gain(plant: UncertainClosedLoop, rtol: float = 1e-8) -> float:

@@ -9,7 +9,16 @@ This certifies the inequality at the grid points only; between them it may fail,
 from a coarse grid can lie below the true bound. :func:`~.riccati.riccati_radius` with the
 SDP's multiplier checks it on the whole interval (as LTVTools' ``tvwcgain`` does).
 Solved with Clarabel through cvxpy (no licence-bound solver). Sizes: n_x = n + 2 n_q states,
-LMIs of n_x + n_q + 1; with the quadrotor's n_q = 14 this is minutes for N = 50.
+LMIs of n_x + n_q + 1. Measured on flight_1 with the paper's LFT (friction of the paper,
+n_q = 8, no reference forcing: 32 states, LMIs of 41): cvxpy compiles in under a second and
+Clarabel takes the rest, about 1 s per interior-point iteration already at N = 3 (98 s, 86
+iterations) and 338 s at N = 5, and N = 10 had not finished after 19 minutes (the dense
+blocks of the PSD cones couple through the P_k); SCS did N = 5 in 59 s but only to its
+tolerance (X_i ⪰ 0 to 1e-9 failed: the multiplier is projected, see :func:`_psd_part`).
+The default LFT (n_q = 14, 45 states, LMIs of 60) did not finish N = 10 in 25 minutes.
+Coarse grids are loose as well: P piecewise linear on N − 1 pieces is a small family (N = 3:
+7.1 cm, N = 5: 3.5 cm on that case, against 0.89 cm for the time-weighted Riccati route),
+and the N = 5 multiplier checked by the Riccati equation gives 8.4 cm.
 """
 
 import time
@@ -39,6 +48,13 @@ class SdpResult:
     """N, the grid points."""
     solve_time: float
     """Wall time of building and solving [s]."""
+
+
+def _psd_part(x: np.ndarray) -> np.ndarray:
+    """The nearest PSD matrix to sym(x): a first-order solver (SCS) leaves X_i ⪰ 0 only to
+    its tolerance, and the Riccati check needs a valid multiplier (it certifies any)."""
+    values, vectors = np.linalg.eigh(0.5 * (x + x.T))
+    return (vectors * np.maximum(values, 0.0)) @ vectors.T
 
 
 def _multiplier_variables(sizes: tuple[int, ...]):
@@ -144,7 +160,7 @@ def sdp_radius(
     if nq:
         multiplier = Multiplier(
             system.pole,
-            tuple(0.5 * (x.value + x.value.T) for x in scalings),
+            tuple(_psd_part(x.value) for x in scalings),
             tuple(0.5 * (y.value - y.value.T) for y in skews),
         )
     gamma_0, gamma_d = float(initial.value), float(disturbance.value)
