@@ -59,6 +59,15 @@ def test_plan_solves_a_shipped_mission_and_writes_its_figure(tmp_path, capsys):
 
 
 @pytest.mark.slow
+def test_bench_station_prints_pose_out_latency_at_360_hz(capsys):
+    assert main(["bench", "station", "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert results["rate_hz"] == 360.0
+    assert 0 < results["p50_ms"] <= results["p99_ms"]
+    assert results["frames"] > 0
+
+
+@pytest.mark.slow
 def test_bench_plan_prints_the_figures_the_issue_names(capsys):
     assert main(["bench", "plan", "--runs", "1", "--json"]) == 0
     results = json.loads(capsys.readouterr().out)
