@@ -268,10 +268,12 @@ class PipelineWorker:
         return job.start_time + float(offsets[int(np.argmin(distance))])
 
     def feasibility(self, job: PlanJob) -> str | None:
-        """Why ``job``'s cold plan cannot succeed, if that is plain before solving; else None.
+        """Why ``job``'s cold plan cannot succeed, else None.
 
         Forecasts the payload and checks the task against it (flying space, reach in the
-        grasp window: :func:`groundstation.plan.planner.unreachable`); no solve.
+        grasp window: :func:`groundstation.plan.planner.unreachable`), then solves it once
+        (a few seconds): a window too early for the dynamics passes the reach test but has
+        no plan, and the drone should not take off for it.
         """
         step = self.task.step_s
         forecast = forecast_payload(
@@ -281,11 +283,16 @@ class PipelineWorker:
             self.task.duration_s,
             step,
         )
+        initial = np.asarray(job.hook_state, dtype=float)
         try:
-            problem = self.planner.problem(forecast, np.asarray(job.hook_state, dtype=float))
+            problem = self.planner.problem(forecast, initial)
         except ConfigError as error:
             return str(error)
-        return unreachable(problem)
+        reason = unreachable(problem)
+        if reason is None:
+            plan = self.planner.plan(forecast, initial)
+            reason = None if plan.success else f"no plan: {plan.message}"
+        return reason
 
     def run(self, job: PlanJob) -> PlanOutcome:
         """Predict, plan, compute gains and encode ``job``; solver failures are outcomes."""

@@ -82,10 +82,10 @@ def radio_cut(radio: RadioModel):
     return fault
 
 
-async def fly(tmp_path, make_fault, timing: MissionTiming):
+async def fly(tmp_path, make_fault, timing: MissionTiming, mission=None):
     firmware = MocapEchoFirmware()
     radio = RadioModel.create()
-    mission = default_mission()
+    mission = mission or default_mission()
     scene = ScriptedScene(firmware, mission.drone_start.position_m, make_fault(radio))
     async with FakeCrazyflie(firmware, radio, port=0) as fake:
         config = FakeNatNetConfig(bodies=BODIES, command_port=0, rate=240.0)
@@ -151,3 +151,19 @@ def test_bad_options_are_refused(tmp_path, uri):
 
     with pytest.raises(ConfigError, match="drone_uri"):
         StationOptions(default_mission(), uri, tmp_path / "x.mcap")
+
+
+def test_an_infeasible_mission_is_refused_before_take_off_with_its_reason(tmp_path):
+    """A grasp window 0.3–0.5 s after the start: no drone reaches the payload that soon."""
+    from dataclasses import replace
+
+    mission = default_mission()
+    mission = replace(mission, grasp=replace(mission.grasp, window_s=(0.3, 0.5)))
+    summary, firmware = asyncio.run(
+        fly(tmp_path, lambda radio: lambda scene, since, poses: poses, MissionTiming(), mission)
+    )
+    print("\n" + summary.report())
+    assert "before take-off" in summary.outcome and "infeasible" in summary.outcome
+    assert "takeoff" not in [c.kind for c in firmware.commands]
+    assert phases(summary)[-1] is Phase.DONE
+    assert any("infeasible" in r for r in event_reasons(summary.log_path))
