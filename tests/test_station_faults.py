@@ -82,7 +82,9 @@ def radio_cut(radio: RadioModel):
     return fault
 
 
-async def fly(tmp_path, make_fault, timing: MissionTiming, mission=None):
+async def fly(tmp_path, make_fault, timing: MissionTiming, mission=None, interrupt_s=None):
+    """Fly against the fakes; with ``interrupt_s``, cancel the run (Ctrl-C) that long after
+    the take-off command and return no summary."""
     firmware = MocapEchoFirmware()
     radio = RadioModel.create()
     mission = mission or default_mission()
@@ -99,7 +101,17 @@ async def fly(tmp_path, make_fault, timing: MissionTiming, mission=None):
                 timing=timing,
             )
             async with asyncio.timeout(90):
-                summary = await run_mission(options)
+                if interrupt_s is None:
+                    summary = await run_mission(options)
+                else:
+                    run = asyncio.create_task(run_mission(options))
+                    while scene.takeoff_at is None:
+                        await asyncio.sleep(0.05)
+                    await asyncio.sleep(interrupt_s)
+                    run.cancel()
+                    with pytest.raises(asyncio.CancelledError):
+                        await run
+                    summary = None
     return summary, firmware
 
 
@@ -167,3 +179,15 @@ def test_an_infeasible_mission_is_refused_before_take_off_with_its_reason(tmp_pa
     assert "takeoff" not in [c.kind for c in firmware.commands]
     assert phases(summary)[-1] is Phase.DONE
     assert any("infeasible" in r for r in event_reasons(summary.log_path))
+
+
+def test_ctrl_c_lands_the_drone_and_closes_the_log(tmp_path):
+    _, firmware = asyncio.run(
+        fly(tmp_path, lambda radio: lambda scene, since, poses: poses, MissionTiming(),
+            interrupt_s=1.0)
+    )  # fmt: skip
+    kinds = [c.kind for c in firmware.commands]
+    assert kinds.index("takeoff") < kinds.index("land")
+    log = open_log(tmp_path / "flight.mcap")
+    assert not log.recovered  # closed properly: summary and footer written
+    assert any("landing" in r for r in event_reasons(log.path))
