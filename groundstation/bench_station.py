@@ -25,7 +25,7 @@ import numpy as np
 
 from drivers.link import open_link
 from drivers.natnet import NatNetClient
-from groundstation.launcher import sim_bridge
+from groundstation.launcher import sim_bridge, sim_link
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.report import StationOptions
 from groundstation.mission_file import Mission, default_mission, mission_to_toml
@@ -62,11 +62,13 @@ async def _measure(mission: Mission, rate_hz: float, duration_s: float, scratch:
     mission_file.write_text(mission_to_toml(mission))
     with sim_bridge("--mission", str(mission_file), "--natnet-rate", f"{rate_hz:g}") as ports:
         crazyflie, natnet, _ = ports
+        uri, link_options = sim_link("crazyflie", crazyflie)
         options = StationOptions(
             mission=mission,
-            drone_uri=f"udp://127.0.0.1:{crazyflie}",
+            drone_uri=uri,
             log_path=scratch / "bench.mcap",
             natnet_command_port=natnet,
+            link_options=link_options,
         )
         log = StationLog.open(options.log_path, {})
         station = Station(options, log)

@@ -88,11 +88,28 @@ def mavlink_port(url: str) -> int:
     return int(match[1] or 0)
 
 
+def sim_link(link: str, port: int, signing_key=None) -> tuple[str, dict]:
+    """The URI and link options that reach ``sim_bridge``'s fake drone on ``port``."""
+    if link == "mavlink":
+        options = {"upload_rate": 250.0}
+        if signing_key is not None:
+            options["signing_key"] = signing_key
+        return f"udpout://127.0.0.1:{port}", options
+    return f"udp://127.0.0.1:{port}", {"upload_rate": 450.0}
+
+
+def _dropouts(args) -> list[str]:
+    """The ``--mocap-dropout`` spans as ``START_S:DURATION_S`` texts."""
+    return [
+        dropout if isinstance(dropout, str) else f"{dropout[0]}:{dropout[1]}"
+        for dropout in getattr(args, "mocap_dropout", None) or ()
+    ]
+
+
 def sim_arguments(args) -> list[str]:
     """The ``sim_bridge`` options the ``mission --sim`` command line asks for."""
     extra = ["--radio-clean-connect"]
-    for dropout in getattr(args, "mocap_dropout", None) or ():
-        text = dropout if isinstance(dropout, str) else f"{dropout[0]}:{dropout[1]}"
+    for text in _dropouts(args):
         extra += ["--mocap-dropout", text]
     key = getattr(args, "signing_key", None)
     if key is not None:
@@ -103,8 +120,7 @@ def sim_arguments(args) -> list[str]:
 def dropout_seconds(args) -> float:
     """Total length of the ``--mocap-dropout`` spans [s] (for the station's record)."""
     total = 0.0
-    for dropout in getattr(args, "mocap_dropout", None) or ():
-        text = dropout if isinstance(dropout, str) else f"{dropout[0]}:{dropout[1]}"
+    for text in _dropouts(args):
         try:
             total += float(text.partition(":")[2])
         except ValueError:
@@ -158,14 +174,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
                 mavlink_port=mavlink_port(args.mavlink) if args.mavlink else None,
             ) as ports:  # fmt: skip
                 drone, natnet, news = ports
-                if link == "mavlink":
-                    uri = f"udpout://127.0.0.1:{drone}"
-                    link_options = {"upload_rate": 250.0}
-                    if getattr(args, "signing_key", None) is not None:
-                        link_options["signing_key"] = args.signing_key
-                else:
-                    uri = f"udp://127.0.0.1:{drone}"
-                    link_options = {"upload_rate": 450.0}
+                uri, link_options = sim_link(link, drone, getattr(args, "signing_key", None))
                 options = StationOptions(
                     mission=mission,
                     drone_uri=uri,

@@ -9,7 +9,7 @@ import asyncio
 
 import pytest
 
-from groundstation.launcher import SIM_WORKER_NICENESS, sim_bridge
+from groundstation.launcher import SIM_WORKER_NICENESS, sim_bridge, sim_link
 from groundstation.mission.report import StationOptions
 from groundstation.mission.state_machine import MissionTiming
 from groundstation.mission_file import default_mission, load_mission, shipped_missions
@@ -24,11 +24,9 @@ def fly_sim(
     through cflib (``link="crazyflie"``) or pymavlink (``link="mavlink"``)."""
     extra = () if mission is None else ("--mission", mission)
     with sim_bridge(*arguments, *extra, link=link) as (drone, natnet, news):
-        if link == "mavlink":
-            uri, link_options = f"udpout://127.0.0.1:{drone}", {"upload_rate": 250.0}
-        else:
-            uri, link_options = f"udp://127.0.0.1:{drone}", {"cache_dir": tmp_path,
-                                                             "upload_rate": 450.0}  # fmt: skip
+        uri, link_options = sim_link(link, drone)
+        if link == "crazyflie":
+            link_options["cache_dir"] = tmp_path
         options = StationOptions(
             mission=default_mission()
             if mission is None
