@@ -11,7 +11,7 @@ from groundstation.mission_file import parse_mission, shipped_missions
 from groundstation.model.params import ActuatorLimits, AerialManipulator
 from groundstation.plan.forecast import grasp_targets, wrap_angle
 from groundstation.plan.problem import GraspTask, build_problem, torque_limits
-from groundstation.plan.transcription import transcribe
+from groundstation.plan.transcription import KAPPA, NX, NZ, transcribe
 
 
 @pytest.mark.parametrize(
@@ -114,18 +114,20 @@ def test_references_follow_the_three_phases():
     paper = build_problem(replace(task, phase2_standoff_m=0.0), forecast, hook_start())
     np.testing.assert_array_equal(paper.approach_offset, 0.0)
     np.testing.assert_array_equal(paper.state_reference, problem.state_reference)
-    # a rising grasp velocity moves the grasp condition only, not Phase 2's cost
-    lifted = build_problem(replace(task, grasp_lift_speed_m_s=0.2), forecast, hook_start())
-    np.testing.assert_allclose(
-        lifted.grasp_velocity - problem.grasp_velocity,
-        np.tile([0, 0, 0.2], (len(lifted.grasp_velocity), 1)),
-    )
-    np.testing.assert_array_equal(lifted.state_reference, problem.state_reference)
     np.testing.assert_allclose(problem.state_reference[hi, 0:3], task.target_position_m)
     hook, payload = problem.params.hook.hook_mass, task.payload_mass_kg
     g = problem.params.gravity
-    assert problem.input_reference[0, 0] == pytest.approx((0.605 + hook) * g)
-    assert problem.input_reference[-1, 0] == pytest.approx((0.605 + hook + payload) * g)
+    # u_r without the payload on every node: the stage adds its weight through κ
+    np.testing.assert_allclose(problem.input_reference[:, 0], (0.605 + hook) * g)
+    transcription = transcribe(task, problem.params)
+    stage, p = transcription.stages.cost, transcription.parameters(problem)[hi]
+    z = np.zeros(NZ)
+    z[:16] = problem.state_reference[hi]
+    for kappa, thrust in ((1.0, (0.605 + hook) * g), (0.0, (0.605 + hook + payload) * g)):
+        z[KAPPA], z[NX] = kappa, thrust  # hovering with what is carried costs nothing
+        assert float(stage(z, p)) == pytest.approx(0.0, abs=1e-9)
+        z[NX] = thrust + 0.1
+        assert float(stage(z, p)) == pytest.approx(task.input_weights[0] * 0.01)
 
 
 @pytest.mark.parametrize(
@@ -134,7 +136,6 @@ def test_references_follow_the_three_phases():
         ({"window_s": (8.5, 9.0)}, "T_g_hi < T_f"),  # refused by the task itself
         ({"window_s": (0.01, 2.0)}, "on the grid"),  # opens before the first step
         ({"phase2_standoff_m": -0.01}, "phase2_standoff_m must be non-negative"),
-        ({"grasp_lift_speed_m_s": -0.1}, "grasp_lift_speed_m_s must be non-negative"),
     ],
 )
 def test_malformed_tasks_are_refused(changes, message):

@@ -176,30 +176,17 @@ def flown(name: str, inertia_scale: float = 1.0) -> dict:
 @pytest.mark.parametrize("name", MISSIONS)
 def test_the_firmware_tracks_the_plan_until_the_hook_touches_the_payload(name):
     """Measured (2 ms step, seed 0, nominal inertia), the worst hook error from 2.5 s to the
-    first hook-payload contact and in its last second: flight_1 2.2 / 1.3 mm, flight_2
-    3.6 / 2.3 mm, flight_3 6.3 / 2.7 mm, rough_terrain 3.1 / 3.1 mm."""
+    first hook-payload contact and in its last second: flight_1 2.4 / 2.1 mm, flight_2
+    3.7 / 2.4 mm, flight_3 6.1 / 3.5 mm, rough_terrain 2.5 / 1.7 mm."""
     check_tracking(flown(name))
-
-
-FLIGHT_1_SLIDES_OUT = pytest.mark.xfail(
-    strict=True,
-    reason="the hook enters flight 1's loop along its axis 1 mm from the plan (contact at "
-    "8.17 s for 8.15 s), but is not lifting it: the plan takes the payload as attached at "
-    "the grasp node and at once moves the hook 13 mm sideways and down toward the target; "
-    "the J slides out of the loop sideways (24 mm off its centre at 8.5 s) and the payload "
-    "stays on the trailer (0.70 m from the target). Marginal: at J x 1.2, and with the "
-    "paper's Phase 2 reference at nominal inertia, plans 1-2 mm apart, it is lifted. A "
-    "rising grasp velocity (GraspTask.grasp_lift_speed_m_s = 0.2) lifts it at every inertia "
-    "but makes flight 2's plan dive under the loop, its J hitting the shell at 4.94 s.",
-)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("name", "scale"),
     [
-        pytest.param("flight_1", 1.0, marks=FLIGHT_1_SLIDES_OUT),
-        pytest.param("flight_1", 0.8, marks=FLIGHT_1_SLIDES_OUT),
+        ("flight_1", 1.0),
+        ("flight_1", 0.8),
         ("flight_1", 1.2),
         ("flight_2", 1.0),
         ("flight_2", 0.8),
@@ -218,14 +205,17 @@ def test_the_hook_grasps_physically_and_carries_the_payload_to_the_target(name, 
     Measured (hook error at the planned grasp; first hook-payload contact; grasp detected;
     payload with the hook; payload to target, start → end), scales 1.0 / 0.8 / 1.2:
 
-    - flight_1 (grasp at 8.15 s): 1.1 / 1.0 / 1.2 mm; contact 8.17 s; detected only at 1.2
-      (9.08 s, 5.09 s carried, 0.54 → 0.01 m), else not (0.54 → 0.70 m): see the xfail;
-    - flight_2 (7.35 s): 0.3 / 0.5 / 0.3 mm; contact 7.364 s; detected 8.01 s; 5.49 s
+    - flight_1 (grasp at 6.10 s): 0.9 / 1.0 / 0.9 mm; contact 6.118 s; detected 6.50 s;
+      7.68 s carried; 0.54 → 0.02 m. When the plan's thrust reference was the unloaded
+      hover up to the window's end, the plan grasped at 8.15 s and turned to the target at
+      once: the J slid sideways out of the ring, the payload stayed on the trailer at 1.0
+      and 0.8 (see ``GraspProblem.input_reference``);
+    - flight_2 (6.65 s): 1.9 / 1.9 / 2.0 mm; contact 6.664 s; detected 7.23 s; 6.37 s
       carried; 0.41 → 0.01 m. With the paper's Phase 2 reference (phase2_standoff_m = 0) the
-      J touched the loop's post at 5.31 s and was 30 mm off at the grasp;
-    - flight_3 (7.10 s): 1.9 / 1.9 / 1.9 mm; contact 7.118 s; detected 7.72 s; 5.48 s;
-      0.41 → 0.01 m;
-    - rough_terrain (10.50 s): 2.1 / 2.5 / 1.6 mm; contact 10.55 s; detected 10.84 s;
-      5.63 s; 1.23 → 0.01 m.
+      J touched the loop's post 2 s before the grasp and was 30 mm off at it;
+    - flight_3 (4.55 s): 3.3 / 3.7 / 3.1 mm; contact 4.572 s; detected 4.96 s; 7.66 s;
+      0.41 → 0.00 m;
+    - rough_terrain (7.50 s): 1.3 / 1.4 / 1.2 mm; contact 7.544 s; detected 8.64 s; 7.86 s;
+      1.23 → 0.01 m.
     """
     check(flown(name, scale))

@@ -103,7 +103,7 @@ class GraspTask:
     cup on the payload for the whole window.
 
     Why not the paper's: its reference is on the payload from T_g_lo on, while the grasp
-    node the planner chooses is often late in the window (the grasp velocity v_r is faster
+    node the planner chooses may lie late in the window (the grasp velocity v_r is faster
     than the payload, so the hook comes from behind). The cost then pulls the hook through
     the payload before the grasp: on flight 2 the planned cup crossed the payload 48 mm
     below the loop's centre at 5.3 s, where the loop's post is, and flew a 20 cm loop around
@@ -115,32 +115,13 @@ class GraspTask:
     tracking errors. The grasp conditions (12)–(14) are unchanged; only the cost's
     attraction point moves, and only while κ = 1 (before the grasp: see
     :attr:`GraspProblem.approach_offset`), so that after it, with the loop in the cup, the
-    cost does not pull the hook back out of the loop. (On the shipped missions the grasp
-    node is 0–7 nodes before the window's end and those few post-grasp nodes change the
-    plan by well under a millimetre either way; the gating is for the principle.)
+    cost does not pull the hook back out of the loop: after the grasp Phase 2 follows the
+    loop's path, which lifts the bar into the cup.
 
-    Measured in MuJoCo (``tests/test_sim_closed_loop.py``): flight 2's hook then meets the
-    loop first at 7.364 s for a grasp planned at 7.35 s, 0.3 mm off its plan (30 mm with
-    the paper's reference), and carries it to 1 cm of the target; rough terrain's first
-    contact moves from 8.13 s (2.4 s early) to 10.55 s for a grasp at 10.50 s."""
-    grasp_lift_speed_m_s: float = 0.0
-    """Upward component added to eq. (9)'s grasp velocity v_r in the grasp conditions [m/s]
-    (Phase 2's cost keeps the paper's v_r); 0, the default, is the paper's.
-
-    Why it exists: the plan takes the payload as attached at the grasp node, but the loop is
-    only held once its top bar sits in the cup, 25 mm above where the cup is at the grasp
-    (the loop's inner radius 22 mm plus the bar's 3 mm). With the paper's horizontal v_r,
-    flight 1's plan rises 6 mm after the grasp and at once moves the hook 13 mm sideways
-    and down toward the target; in MuJoCo the J slides sideways out of the loop and leaves
-    the payload on the trailer (at nominal and 0.8 × inertia; at 1.2 × it holds).
-    Arriving while rising at 0.2 m/s, the plan lifts the hook 35–45 mm in the 0.3 s after
-    the grasp, the loop is in the cup 0.15 s after contact, and flight 1 is grasped and
-    delivered at all three inertias (0.7–0.9 mm at the grasp, 8.05 s; measured with the
-    lift in Phase 2's velocity reference too, nominal re-checked without). Why it is not the
-    default: with it flight 2's plan dives, 16–19 cm below the loop from 4.5 s to 5.5 s
-    (the grasp at 7.25 s), and the J's tip hits the payload's shell at 4.94 s; it still
-    grasps it, but 3–16 mm off its plan. Either needs a clearance constraint between the
-    hook and the payload before the grasp, which the OCP does not have."""
+    Measured in MuJoCo (``tests/test_sim_closed_loop.py``), when grasps still came late in
+    the window: flight 2's hook met the loop first at 7.364 s for a grasp planned at 7.35 s,
+    0.3 mm off its plan (30 mm with the paper's reference); rough terrain's first contact
+    moved from 8.13 s (2.4 s early) to 10.55 s for a grasp at 10.50 s."""
     tolerance: GraspTolerance = field(default_factory=GraspTolerance)
 
     def __post_init__(self) -> None:
@@ -157,10 +138,6 @@ class GraspTask:
         for name in ("zeta", "step_s", "slack_max", "payload_mass_kg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if not self.grasp_lift_speed_m_s >= 0:
-            raise ConfigError(
-                f"grasp_lift_speed_m_s must be non-negative, got {self.grasp_lift_speed_m_s!r}"
-            )
         if not self.phase2_standoff_m >= 0:
             raise ConfigError(
                 f"phase2_standoff_m must be non-negative, got {self.phase2_standoff_m!r}"
@@ -225,10 +202,21 @@ class GraspProblem:
         so the problem needs no knowledge of the grasp node and stays smooth once ε is
         pinned.
     input_reference
-        (N, 4) u_r(k) = [(m + m_L) g, 0, 0, 0] with m_L of that phase.
+        (N, 4) [(m + m_hook) g, 0, 0, 0]: u_r without the payload. The stage cost adds the
+        payload's weight to the thrust reference through κ (u_r = (m + m_L) g with m_L of
+        eq. 15f), so that u_r is the hover thrust of what is carried at that node.
+
+        Why not per phase (the unloaded hover in phases 1-2, the loaded one in Phase 3): the
+        grasp node is the plan's own choice, and every Phase 2 node after it then cost
+        W_R·(m_load g)² ≈ 19 for nothing but carrying, so the plan grasped as late as the
+        window allowed (flight 1 at 8.15 s of [5.5, 8.5] s) and turned to the target at
+        once, before the loop's bar was in the cup: the J slid out of the ring sideways
+        and the payload stayed on the trailer (flight 1 at nominal and 0.8 × inertia, in
+        MuJoCo). With u_r following the mass, carrying costs what it should, the plan
+        grasps where tracking the payload is cheapest (flight 1 at 6.10 s) and follows the
+        loop's path until the window's end, which lifts it.
     grasp_position, grasp_velocity, grasp_yaw
-        (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9); v_r with the
-        task's upward ``grasp_lift_speed_m_s`` added.
+        (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9).
     terminal_state
         ξ̃_d,f (16): hook at rest at the target, level, rod hanging.
     """
@@ -298,9 +286,7 @@ def build_problem(
     x0 = as_array("initial_state", initial_state, (16,))
     grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, task.approach)
     position = _hold_last(forecast.position[: active + 1], horizon + 1)
-    paper_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
-    # the grasp condition may rise (see grasp_lift_speed_m_s); Phase 2's cost keeps eq. (9)
-    grasp_velocity = paper_velocity + np.array([0.0, 0.0, task.grasp_lift_speed_m_s])
+    grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
 
     # The references of phases 1 and 2 are for the rod end: where, hanging, it puts the cup
@@ -316,7 +302,7 @@ def build_problem(
     reference[phase1, 0:3] = rod_end[delayed[phase1]]
     reference[phase1, 8] = grasp_yaw[delayed[phase1]]
     reference[phase2, 0:3] = rod_end[nodes[phase2]]
-    reference[phase2, 3:6] = paper_velocity[nodes[phase2]]
+    reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
     reference[phase2, 8] = grasp_yaw[nodes[phase2]]
     target_yaw = _unwrap_near(np.array([task.target_yaw_rad]), grasp_yaw[hi])[0]
     reference[phase3, 0:3] = task.target_position_m
@@ -329,7 +315,6 @@ def build_problem(
     hook = params.hook.hook_mass
     input_reference = np.zeros((horizon, 4))
     input_reference[:, 0] = params.hover_thrust(hook)
-    input_reference[phase3, 0] = params.hover_thrust(hook + task.payload_mass_kg)
 
     terminal = np.zeros(16)
     terminal[0:3] = task.target_position_m

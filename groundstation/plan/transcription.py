@@ -201,7 +201,8 @@ def _stage_functions(
 
     # the position reference moves by the approach offset until the grasp (κ = 1 there)
     x_ref = ca.vertcat(p[0:3] + x[KAPPA] * p[48:51], p[3:16])
-    u_ref = p[16:20]
+    # u_r is the hover thrust of what is carried: the payload's weight once κ = 0
+    u_ref = ca.vertcat(p[16] + (1 - x[KAPPA]) * p[47] * params.gravity, p[17:20])
     weights_q, weights_r = p[27:43], p[43:47]
     cost = ca.dot(weights_q, (x[:16] - x_ref) ** 2) + ca.dot(weights_r, (u[:4] - u_ref) ** 2)
 
