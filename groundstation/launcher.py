@@ -18,7 +18,7 @@ import socket
 import subprocess
 import sys
 import tempfile
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from drivers.errors import DriverError
@@ -46,12 +46,34 @@ def free_udp_ports(count: int) -> list[int]:
             s.close()
 
 
+@dataclass
+class SimBridge:
+    """A running ``sim_bridge`` process: its ports and, once it stopped, how it kept time.
+
+    Unpacks as (drone port, natnet port, news port).
+    """
+
+    drone_port: int
+    natnet_port: int
+    news_port: int
+    worst_lag_s: float | None = None
+    """How far its world fell behind real time at worst [s]; None until it stopped and said."""
+
+    def __iter__(self):
+        return iter((self.drone_port, self.natnet_port, self.news_port))
+
+
+WORLD_LAG = re.compile(r"worst lag behind real time ([0-9.]+) s")
+"""sim_bridge's last line, see ``sim_bridge.__main__.serve``."""
+
+
 @contextlib.contextmanager
 def sim_bridge(*arguments: str, link: str = "crazyflie", mavlink_port: int | None = None):
     """``python -m sim_bridge ARGUMENTS`` on free loopback ports, as a process.
 
     ``link`` is ``crazyflie`` or ``mavlink`` (then on ``mavlink_port``, a free one if None
-    or 0). Yields (drone port, natnet port, news port); the process is ended on exit.
+    or 0). Yields a :class:`SimBridge`; the process is ended on exit, and its world's worst
+    lag behind real time is read from its last line.
     """
     if link not in ("crazyflie", "mavlink"):
         raise HookgraspError(f"sim_bridge: unknown link {link!r}")
@@ -66,18 +88,22 @@ def sim_bridge(*arguments: str, link: str = "crazyflie", mavlink_port: int | Non
         "--log-level", "WARNING", *arguments,
     ]  # fmt: skip
     process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    bridge = SimBridge(drone, ports[1], ports[2])
     try:
         line = process.stdout.readline()
         if not line.startswith("sim_bridge:"):
             raise HookgraspError(f"sim_bridge did not start (it said {line.strip()!r})")
         print(line.strip(), file=sys.stderr)
-        yield drone, ports[1], ports[2]
+        yield bridge
     finally:
         process.terminate()
         try:
-            process.wait(10)
+            said, _ = process.communicate(timeout=10)
         except subprocess.TimeoutExpired:
             process.kill()
+            said, _ = process.communicate()
+        lag = WORLD_LAG.search(said or "")
+        bridge.worst_lag_s = float(lag.group(1)) if lag else None
 
 
 def mavlink_port(url: str) -> int:
@@ -190,6 +216,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
                     status=_status_line,
                 )
                 options = replace(options, link_options=link_options)
-                return asyncio.run(run_mission(options))
+                summary = asyncio.run(run_mission(options))
+            return replace(summary, sim_world_lag_s=ports.worst_lag_s)
     except DriverError as error:
         raise HookgraspError(f"link: {error}") from error

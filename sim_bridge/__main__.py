@@ -51,8 +51,6 @@ from sim_bridge.radio import MAVLINK_PACKET_SIZE, add_radio_arguments, radio_fro
 from sim_bridge.terrain_news import TerrainNewsServer
 from sim_bridge.world_runner import RIGID_BODIES, ImuNoise, WorldRunner, scenario_with_drone
 
-logger = logging.getLogger("sim_bridge")
-
 
 def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
@@ -186,7 +184,12 @@ async def serve(args: argparse.Namespace) -> None:
         stop.set()
         await world  # re-raises a failure of the world
         stopped.cancel()
-    logger.info("shut down at world time %.3f s", runner.time)
+    # the launcher reads this line: a world that fell behind real time is reported to the user
+    print(
+        f"sim_bridge: stopped at world time {runner.time:.3f} s; "
+        f"worst lag behind real time {runner.worst_lag_s:.3f} s",
+        flush=True,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -191,6 +191,8 @@ class WorldRunner:
         self._in_flight: list[_Delayed] = []
         self._velocity = self.world.body_velocity(DRONE + "body")[0]
         self._acceleration = np.zeros(3)
+        self.worst_lag_s = 0.0
+        """How far world time fell behind real time × speed at worst in :meth:`run` [s]."""
 
     @property
     def time(self) -> float:
@@ -325,8 +327,11 @@ class WorldRunner:
     async def run(self, speed: float = 1.0, stop: asyncio.Event | None = None) -> None:
         """Step in real time × ``speed`` on the running loop until ``stop`` is set.
 
-        When the physics cannot keep up, world time falls behind and the lag is logged once
-        per second; the loop sleeps at least 1 ms per round, so it never starves I/O.
+        When the physics cannot keep up, world time falls behind: the lag is logged once per
+        second and its worst is kept in :attr:`worst_lag_s`, which ``sim_bridge`` reports when
+        it stops (a lagging world is not the hardware it stands for: the station sees slow
+        poses and a slow drone). The loop sleeps at least 1 ms per round, so it never
+        starves I/O.
         """
         if not speed > 0:
             raise ConfigError(f"speed: must be > 0, got {speed}")
@@ -340,6 +345,7 @@ class WorldRunner:
             while self.time < target and loop.time() < budget:
                 self.step()
             lag = target - self.time
+            self.worst_lag_s = max(self.worst_lag_s, lag)
             if lag > 0.05 and loop.time() - warned > 1.0:
                 logger.warning("world %.3f s behind real time × %g", lag, speed)
                 warned = loop.time()

@@ -122,19 +122,22 @@ def test_mission_without_sim_or_drone_is_a_clear_error(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_mission_sim_grasps_the_payload_through_the_real_drivers(tmp_path):
-    """The main job: sim_bridge as a process, cflib, NatNet, the station; a flat mission."""
-    log = tmp_path / "flight.mcap"
-    mission = str(shipped_missions()["flight_3"])
+def test_the_main_job_grasps_the_payload_through_the_real_drivers(tmp_path):
+    """The README's first command, ``groundstation mission --sim`` on its embedded default
+    (rough terrain): sim_bridge as a process, cflib, NatNet, the station. Slow: about a
+    minute, and it needs a machine quiet enough for the world to keep real time (under a load
+    of 5 on 2 cores its world fell 0.19 s behind and the grasp was missed)."""
     result = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "mission", "--sim", mission, "--log",
-         str(log), "--json"],
+        [sys.executable, "-m", "groundstation.cli", "mission", "--sim", "--json"],
         capture_output=True, text=True, timeout=900, cwd=tmp_path,
     )  # fmt: skip
     summary = json.loads(result.stdout)
+    print(f"\nmain job: {summary['outcome']}; sim world lag {summary['sim_world_lag_s']} s")
     assert summary["grasped"], result.stderr[-2000:]
+    assert summary["delivered"]
     assert result.returncode == 0
-    assert log.stat().st_size > 10_000
+    assert summary["sim_world_lag_s"] is not None  # sim_bridge said how it kept time
+    assert (tmp_path / "flight.mcap").stat().st_size > 10_000
 
 
 @pytest.mark.slow

@@ -167,6 +167,11 @@ class StageTiming:
         return cls(len(samples), min(samples), statistics.median(samples), max(samples))
 
 
+SIM_LAG_WARNING_S = 0.05
+"""A simulated world further behind real time than this is reported as a warning [s]: one
+NatNet frame at 120 Hz is 8 ms, the station holds after 0.25 s without a pose."""
+
+
 @dataclass(frozen=True)
 class MissionSummary:
     """How a run went.
@@ -195,6 +200,10 @@ class MissionSummary:
         The MCAP file and the messages its writer dropped.
     faults
         The fault knobs of the run.
+    sim_world_lag_s
+        With ``--sim``: how far the simulated world fell behind real time at worst [s]
+        (None on hardware). Past :data:`SIM_LAG_WARNING_S` the run did not see the hardware
+        the simulation stands for, and the report says so.
     """
 
     outcome: str
@@ -211,6 +220,7 @@ class MissionSummary:
     log_path: Path
     log_dropped: int
     faults: dict[str, float]
+    sim_world_lag_s: float | None = None
 
     def as_dict(self) -> dict:
         """The summary as plain JSON types (the CLI's ``--json``)."""
@@ -237,6 +247,7 @@ class MissionSummary:
             "log": str(self.log_path),
             "log_dropped": self.log_dropped,
             "faults": dict(self.faults),
+            "sim_world_lag_s": self.sim_world_lag_s,
         }  # fmt: skip
 
     def to_json(self) -> str:
@@ -281,6 +292,15 @@ class MissionSummary:
         lines += [f"  {line}" for line in describe(list(self.transitions))]
         faults = ", ".join(f"{k} {v:g}" for k, v in self.faults.items() if v)
         lines.append(f"faults       {faults or 'none'}")
+        if self.sim_world_lag_s is not None:
+            lag = self.sim_world_lag_s
+            lines.append(
+                f"simulation   the world kept real time (worst lag {1e3 * lag:.0f} ms)"
+                if lag <= SIM_LAG_WARNING_S
+                else f"simulation   WARNING: the world fell up to {lag:.2f} s behind real time "
+                "(machine too busy): poses and the drone were slower than hardware, so this "
+                "run's timing says little about a real flight"
+            )
         dropped = f" ({self.log_dropped} messages dropped)" if self.log_dropped else ""
         lines.append(f"log          {self.log_path}{dropped}")
         return "\n".join(lines)

@@ -1,0 +1,41 @@
+"""The mission summary: what it tells a person and what its JSON holds."""
+
+import json
+from pathlib import Path
+
+from groundstation.mission.report import SIM_LAG_WARNING_S, MissionSummary, StageTiming
+
+
+def summary(**changes) -> MissionSummary:
+    fields = dict(
+        outcome="done",
+        grasped=True,
+        grasp_time_s=7.5,
+        hook_error_at_grasp_m=0.004,
+        delivered=True,
+        delivery_error_m=0.01,
+        timings={"plan": StageTiming.of([0.5, 0.7])},
+        replans=2,
+        replans_flown=1,
+        max_replan_s=0.8,
+        transitions=(),
+        log_path=Path("flight.mcap"),
+        log_dropped=0,
+        faults={"radio_loss": 0.0},
+    )
+    return MissionSummary(**{**fields, **changes})
+
+
+def test_a_world_that_fell_behind_real_time_is_a_warning_in_the_report_and_the_json():
+    behind = summary(sim_world_lag_s=0.42)
+    assert "WARNING: the world fell up to 0.42 s behind real time" in behind.report()
+    assert json.loads(behind.to_json())["sim_world_lag_s"] == 0.42
+    kept = summary(sim_world_lag_s=SIM_LAG_WARNING_S / 2)
+    assert "the world kept real time (worst lag 25 ms)" in kept.report()
+    assert "WARNING" not in kept.report()
+
+
+def test_on_hardware_the_report_says_nothing_about_a_simulation():
+    hardware = summary()
+    assert "simulation" not in hardware.report()
+    assert json.loads(hardware.to_json())["sim_world_lag_s"] is None
