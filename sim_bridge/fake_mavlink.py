@@ -3,7 +3,7 @@
 It listens like an autopilot's UDP port (the station connects with ``udpout://host:port``)
 and answers whoever sent the last datagram. Every datagram is parsed by pymavlink's own
 MAVLink 2 codec (one datagram holds whole frames; a partial frame left at its end is
-dropped). The vehicle hands a :class:`~sim_bridge.fake_crazyflie.Firmware`, the same plug-in
+dropped). The vehicle hands a :class:`~sim_bridge.firmware_interface.Firmware`, the same plug-in
 the fake Crazyflie drives, only decoded things in the world frame (conventions in
 :mod:`drivers.mavlink.protocol`), and turns the firmware's log values into telemetry.
 
@@ -73,7 +73,7 @@ from drivers.mavlink.protocol import (
     world_to_ned,
 )
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
-from sim_bridge.fake_crazyflie import DroneCommand, Firmware, MocapEchoFirmware, start_verdict
+from sim_bridge.firmware_interface import DroneCommand, Firmware, MocapEchoFirmware, start_verdict
 from sim_bridge.radio import (
     MAVLINK_PACKET_SIZE,
     RadioModel,

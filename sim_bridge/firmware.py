@@ -1,6 +1,6 @@
 """The fake drone firmware: estimator, 500 Hz tracking controller, plan slots and failsafes.
 
-It implements :class:`~sim_bridge.fake_crazyflie.Firmware` (the fake radio end calls
+It implements :class:`~sim_bridge.firmware_interface.Firmware` (the fake radio end calls
 ``on_pose``, ``on_command``, ``on_start``, ``on_param``, ``log_values``) and is driven by the
 world (:mod:`sim_bridge.world_runner`), which feeds the IMU with :meth:`DroneFirmware.imu`
 and asks for the input with :meth:`DroneFirmware.tick` every controller period. The same

@@ -37,7 +37,7 @@ def in_dropout(dropouts: Sequence[Dropout], time: float) -> bool:
 
 
 class PoseDropout:
-    """A :class:`~sim_bridge.fake_crazyflie.Firmware` in front of another that loses poses.
+    """A :class:`~sim_bridge.firmware_interface.Firmware` in front of another that loses poses.
 
     Every call is passed on, except ``on_pose`` while ``clock()`` [s] lies in a dropout; those
     are counted in ``counters["pose_dropout"]``.

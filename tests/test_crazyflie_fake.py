@@ -26,7 +26,8 @@ from drivers.crazyflie.commands import (
     encode_command,
 )
 from drivers.protocol.chunking import CRTP_FRAMING, ChunkSender, Status, decode_packet
-from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC, FakeCrazyflie, MocapEchoFirmware
+from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC, FakeCrazyflie
+from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.radio import RadioConfig, RadioModel
 
 TIMEOUT = 10.0

@@ -20,7 +20,8 @@ from drivers.errors import InputError, LinkError
 from drivers.link import open_link
 from drivers.protocol.bundle import decode_bundle
 from drivers.protocol.chunking import Status
-from sim_bridge.fake_crazyflie import FakeCrazyflie, MocapEchoFirmware
+from sim_bridge.fake_crazyflie import FakeCrazyflie
+from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.radio import RadioConfig, RadioModel
 
 

@@ -11,8 +11,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from drivers.errors import ProtocolError
 from drivers.mavlink.protocol import ROD_POSE_PAYLOAD_TYPE
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, Ack, decode_packet
-from sim_bridge.fake_crazyflie import MocapEchoFirmware
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
+from sim_bridge.firmware_interface import MocapEchoFirmware
 
 CODEC = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 

@@ -21,8 +21,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from drivers.errors import InputError, LinkError
 from drivers.link import open_link
 from drivers.mavlink.link import MavlinkLink
-from sim_bridge.fake_crazyflie import MocapEchoFirmware
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
+from sim_bridge.firmware_interface import MocapEchoFirmware
 
 KEY = bytes(range(100, 132))
 FAST = dict(connect_timeout=3.0, command_timeout=0.3, command_attempts=2)

@@ -21,8 +21,8 @@ from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import AerialManipulator
 from groundstation.twin.world import LOAD
-from sim_bridge.fake_crazyflie import DroneCommand
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode
+from sim_bridge.firmware_interface import DroneCommand
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
 
 HOOK_RADIUS = 0.023

@@ -17,8 +17,8 @@ from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.twin.bodies import RotorLimits
 from groundstation.twin.parts_quadrotor import allocation_matrix
-from sim_bridge.fake_crazyflie import DroneCommand
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize
+from sim_bridge.firmware_interface import DroneCommand
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
 
 MODEL = HookedQuadrotor()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sim_bridge.__main__ import parse_arguments
-from sim_bridge.fake_crazyflie import MocapEchoFirmware
+from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.mocap_dropout import PoseDropout, in_dropout, parse_dropout
 
 

@@ -17,8 +17,8 @@ from groundstation.control.onboard import wrap_angle
 from groundstation.control.reference import reference_from_plan
 from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
-from sim_bridge.fake_crazyflie import DroneCommand
 from sim_bridge.firmware import DroneFirmware, Mode
+from sim_bridge.firmware_interface import DroneCommand
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
 
 BOUNDS = {

@@ -1,6 +1,6 @@
 """The station against the fakes on loopback: real drivers, real cflib, a scripted world.
 
-The drone is :class:`~sim_bridge.fake_crazyflie.MocapEchoFirmware` behind the fake radio;
+The drone is :class:`~sim_bridge.firmware_interface.MocapEchoFirmware` behind the fake radio;
 the motion capture is the fake NatNet server playing a scripted scene: the drone hovering at
 the mission's start pose with the rod hanging, the UGV, trailer and payload standing where
 the mission starts them. The scene reacts to the firmware: it descends once a land command
@@ -20,7 +20,8 @@ from groundstation.scenario import Scenario
 from groundstation.station import run_mission
 from groundstation.twin.predictor import measure
 from logs import Topic, open_log
-from sim_bridge.fake_crazyflie import FakeCrazyflie, MocapEchoFirmware
+from sim_bridge.fake_crazyflie import FakeCrazyflie
+from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.natnet_server import FakeNatNetConfig, FakeNatNetServer
 from sim_bridge.radio import RadioModel
 

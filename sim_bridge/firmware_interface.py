@@ -1,0 +1,166 @@
+"""What every radio fake hands the drone's firmware, and a firmware that only echoes the mocap.
+
+The fake Crazyflie (:mod:`sim_bridge.fake_crazyflie`) and the fake MAVLink vehicle
+(:mod:`sim_bridge.fake_mavlink`) decode their wire protocols into the same few calls of a
+:class:`Firmware`: poses, commands, a verified plan to start, parameters, and the log values
+they send back. :class:`~sim_bridge.firmware.DroneFirmware` is the MuJoCo-backed one;
+:class:`MocapEchoFirmware` is the stand-in of the link tests, whose state estimate is the
+latest pose.
+"""
+
+import zlib
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import ClassVar, Literal, Protocol
+
+import numpy as np
+
+from drivers.crazyflie.commands import StartStatus, StartVerdict
+from drivers.errors import ProtocolError
+from drivers.protocol.bundle import Bundle, decode_bundle
+from drivers.protocol.chunking import ChunkReceiver
+
+Body = Literal["drone", "rod"]
+CommandKind = Literal["takeoff", "land", "stop", "arm", "disarm", "emergency_stop"]
+
+
+@dataclass(frozen=True)
+class DroneCommand:
+    """A decoded high-level or supervisor command."""
+
+    kind: CommandKind
+    height: float = 0.0
+    """Target height of take-off and land [m, world z]."""
+    duration: float = 0.0
+    """Time to reach it [s]."""
+    yaw: float | None = None
+    """Target yaw [rad]; None keeps the current one."""
+
+
+class Firmware(Protocol):
+    """The firmware behind the fake; every time is the drone clock [s since boot].
+
+    The fake calls these on its event loop. A firmware that runs its own 500 Hz task on the
+    same loop reads :meth:`~sim_bridge.fake_crazyflie.FakeCrazyflie.drone_time` and, for a link
+    watchdog, :attr:`~sim_bridge.fake_crazyflie.FakeCrazyflie.last_packet`.
+    """
+
+    def on_pose(
+        self, body: Body, position: np.ndarray, quaternion: np.ndarray | None, time: float
+    ) -> None:
+        """External pose: position (3,) [m, world], quaternion (4,) x, y, z, w, or None."""
+
+    def on_command(self, command: DroneCommand, time: float) -> None:
+        """A high-level or supervisor command arrived."""
+
+    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> StartVerdict | None:
+        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock].
+
+        Returns the firmware's verdict, which goes back to the station in the START reply;
+        None counts as accepted.
+        """
+
+    def on_param(self, name: str, value: float) -> None:
+        """Parameter ``group.name`` was set to ``value``."""
+
+    def log_values(self, time: float) -> Mapping[str, float]:
+        """Current log variables (``group.name`` → value); missing ones log as 0."""
+
+
+def _quaternion_to_rpy(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
+
+
+class MocapEchoFirmware:
+    """A firmware without controller or physics: its state estimate is the latest pose.
+
+    Velocity is the finite difference of the last two drone poses; hook angles α, β invert
+    the rod direction q = [−cos α sin β, sin α, −cos α cos β] of the rod's body −z axis.
+    Commands, started plans and parameters are kept for inspection.
+    """
+
+    STATES: ClassVar[dict[str, int]] = {
+        "takeoff": 2,
+        "land": 4,
+        "stop": 5,
+        "emergency_stop": 5,
+        "arm": 1,
+        "disarm": 0,
+    }
+    """``mission.state`` after each command (0 idle, 3 running a plan)."""
+
+    def __init__(self) -> None:
+        self.position = np.zeros(3)
+        self.velocity = np.zeros(3)
+        self.attitude = np.zeros(3)
+        self.hook_angles = (0.0, 0.0)
+        self.state = 0
+        self.slot = 0
+        self.plan_id = 0
+        self.poses: Counter[str] = Counter()
+        self.commands: list[DroneCommand] = []
+        self.started: list[tuple[int, Bundle, float]] = []
+        self.params: dict[str, float] = {}
+        self._pose_time: float | None = None
+
+    def on_pose(self, body, position, quaternion, time) -> None:
+        self.poses[body] += 1
+        if body == "rod" and quaternion is not None:
+            x, y, z, w = quaternion
+            down = -np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+            self.hook_angles = (
+                float(np.arcsin(np.clip(down[1], -1, 1))),
+                float(np.arctan2(-down[0], -down[2])),
+            )
+        elif body == "drone":
+            if self._pose_time is not None and time > self._pose_time:
+                self.velocity = (position - self.position) / (time - self._pose_time)
+            self.position, self._pose_time = np.array(position, dtype=float), time
+            if quaternion is not None:
+                self.attitude = _quaternion_to_rpy(quaternion)
+
+    def on_command(self, command, time) -> None:
+        self.commands.append(command)
+        self.state = self.STATES[command.kind]
+
+    def on_start(self, slot, bundle, start_time) -> None:
+        self.started.append((slot, bundle, start_time))
+        self.state, self.slot, self.plan_id = 3, slot, bundle.plan_id
+
+    def on_param(self, name, value) -> None:
+        self.params[name] = value
+
+    def log_values(self, time) -> Mapping[str, float]:
+        names = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
+        values = np.concatenate([self.position, self.velocity, self.attitude])
+        out = {f"stateEstimate.{n}": float(v) for n, v in zip(names, values, strict=True)}
+        out |= {"hook.alpha": self.hook_angles[0], "hook.beta": self.hook_angles[1]}
+        out |= {"pm.vbat": 3.9, "mission.state": self.state, "mission.slot": self.slot}
+        return out | {"mission.plan_id": self.plan_id}
+
+
+def start_verdict(
+    receiver: ChunkReceiver, firmware: Firmware, slot: int, crc: int, start_time_us: int
+) -> StartVerdict:
+    """The radio end's answer to a start of ``slot`` (both fakes): the slot must hold a
+    verified blob with CRC-32 ``crc`` that decodes as a bundle, and the firmware must accept
+    it; an accepted slot is protected from uploads until a stop."""
+    blob = receiver.verified(slot)
+    if blob is None:
+        return StartVerdict(StartStatus.NOT_VERIFIED, "upload not verified")
+    if zlib.crc32(blob) != crc:
+        return StartVerdict(StartStatus.CRC_DIFFERS, f"slot holds crc {zlib.crc32(blob):08x}")
+    try:
+        bundle = decode_bundle(blob)
+    except ProtocolError:
+        return StartVerdict(StartStatus.INVALID_BUNDLE, "bytes are no bundle")
+    verdict = firmware.on_start(slot, bundle, start_time_us * 1e-6)
+    verdict = verdict or StartVerdict(StartStatus.ACCEPTED)
+    if verdict.accepted:
+        receiver.protect(slot)
+    return verdict
