@@ -7,6 +7,7 @@ station does. Every wait has a timeout, and the process is killed if anything ha
 import asyncio
 import json
 import os
+import re
 import selectors
 import signal
 import socket
@@ -111,7 +112,11 @@ def test_the_process_serves_cflib_and_natnet_and_stops_cleanly_on_sigterm(sim_pr
 
     process.send_signal(signal.SIGTERM)
     assert process.wait(15.0) == 0
-    assert "shut down at world time" in process.stderr.read()
+    # its last word, which the launcher reads: how far the world fell behind real time
+    assert re.search(
+        r"stopped at world time [0-9.]+ s; worst lag behind real time [0-9.]+ s",
+        process.stdout.read(),
+    )
 
 
 def test_a_station_streaming_poses_takes_off_and_the_pose_loss_failsafe_lands(
