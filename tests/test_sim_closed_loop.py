@@ -177,7 +177,7 @@ def flown(name: str, inertia_scale: float = 1.0) -> dict:
 def test_the_firmware_tracks_the_plan_until_the_hook_touches_the_payload(name):
     """Measured (2 ms step, seed 0, nominal inertia), the worst hook error from 2.5 s to the
     first hook-payload contact and in its last second: flight_1 2.4 / 2.1 mm, flight_2
-    3.7 / 2.4 mm, flight_3 6.1 / 3.5 mm, rough_terrain 2.5 / 1.7 mm."""
+    3.7 / 2.4 mm, flight_3 6.1 / 3.5 mm, rough_terrain 2.6 / 1.9 mm."""
     check_tracking(flown(name))
 
 
@@ -215,7 +215,7 @@ def test_the_hook_grasps_physically_and_carries_the_payload_to_the_target(name, 
       J touched the loop's post 2 s before the grasp and was 30 mm off at it;
     - flight_3 (4.55 s): 3.3 / 3.7 / 3.1 mm; contact 4.572 s; detected 4.96 s; 7.66 s;
       0.41 → 0.00 m;
-    - rough_terrain (7.50 s): 1.3 / 1.4 / 1.2 mm; contact 7.544 s; detected 8.64 s; 7.86 s;
+    - rough_terrain (8.70 s): 1.7 / 1.7 / 1.8 mm; contact 8.74 s; detected 9.10 s; 7.45 s;
       1.23 → 0.01 m.
     """
     check(flown(name, scale))

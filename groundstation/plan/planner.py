@@ -4,18 +4,25 @@ The OCP (15) is a mathematical program with complementarity constraints. An SQP 
 keep a grasp where its initial guess has one (at a node with ε = 0 and e ≠ 0 the linearized
 complementarity freezes ε), so the planner chooses the node itself: with the grasp pinned at
 a node the problem is smooth and the exact-Hessian SQP converges in a handful of iterations.
-The objective J(k) over the grasp nodes k is searched: a few SQP iterations at each of
-:data:`COARSE_CANDIDATES` nodes spread over the window rank them; then successive parabolic
-interpolation around the best (the vertex through it and its solved neighbours, else its
-neighbour), each node solved to the ranking tolerance and warm-started from the nearest
-solved one, until both neighbours of the best are worse; the winner alone is solved to full
-accuracy. On the four shipped tasks that is 7-9 node solves and 28-56 SQP iterations (it
-was about 11 solves and 90-120 iterations with a fixed coarse-to-fine halving). The result
-is a solution of the same transcription IPOPT solves, with ε one-hot at the best node.
 
-A replan (paper Sec. III-C, end) shifts the previous plan and its multipliers by the steps
-flown, takes the measured state as the new start, keeps the grasp node, and runs real-time
-iterations (one QP each) until its residuals are below :data:`REPLAN_TOLERANCE`.
+The objective J(k) over the grasp nodes k is searched with predictions rather than solves
+(:meth:`~groundstation.plan.sqp.SqpSolver.predict`: one Riccati recursion from a solved
+node's solution, 5-7 ms, against 50-100 ms for a solve). The first node, the window's
+centre, is solved from the initial guess; from the solution at the current node the
+objective is predicted at its neighbours; if one is lower, the next node is the vertex of
+the parabola through the three (a Newton step on the node) when that lies within
+:data:`NEWTON_REACH`, else the lowest prediction found going that way in doubling strides;
+that node is solved warm from the current one and becomes current if it is better. The
+search ends at a node whose neighbours are both predicted (or solved) worse, which is then
+solved to full accuracy. On the rough-terrain task that is 3 node solves and 14 predictions
+(it was 5-8 solves of 4-8 iterations each with a coarse ranking and successive parabolic
+interpolation over solved nodes). The result is a solution of the same transcription IPOPT
+solves, with ε one-hot at the chosen node.
+
+A replan (paper Sec. III-C, end) shifts the previous plan, its multipliers and its Hessian
+blocks by the steps flown, takes the measured state as the new start, keeps the grasp node,
+and runs real-time iterations (one QP each, the first on the shifted Hessian) until its
+residuals are below :data:`REPLAN_TOLERANCE`. The QP then covers the remaining horizon only.
 """
 
 import logging
@@ -41,21 +48,19 @@ from groundstation.plan.transcription import EPSILON, KAPPA, Transcription, tran
 
 log = logging.getLogger(__name__)
 
-COARSE_CANDIDATES = 4
-"""Grasp nodes tried evenly over the window before the search narrows."""
-COARSE_ITERATIONS = 3
-"""SQP iterations of a coarse candidate: enough to rank nodes 15 steps apart (its J is then
-within about 2 % of the converged one, while they differ by 10 % or more)."""
-COARSE_CONVEXIFY = True
-"""Whether coarse candidates use clipped Hessian blocks from the start."""
-COARSE_VIOLATION = 0.05
-"""Largest violation of a coarse candidate whose objective may rank it."""
+FIRST_NODES = (0.5, 0.25, 0.75, 0.0, 1.0)
+"""Where in the window the first solve, from the initial guess, pins the grasp (as a
+fraction of the window); the next is tried only if it does not converge."""
+NEWTON_REACH = 2
+"""Farthest a Newton step on the node (the parabola through a node and its neighbours) is
+trusted; beyond it, J over the nodes was not parabolic enough (from the window's centre on
+rough terrain its vertex was 3 nodes away, the minimum 18)."""
 RANKING_TOLERANCE = 1e-5
 """SQP tolerance of the solves that only rank grasp nodes (relative change of J and largest
 violation). Neighbouring nodes near the optimum differ by about 1e-3 in J, so this ranks
 them; the winner alone is then solved to :data:`FINAL_TOLERANCE`."""
-RANKING_ITERATIONS = 8
-"""SQP iterations allowed to a ranking solve."""
+RANKING_ITERATIONS = 12
+"""SQP iterations allowed to a ranking solve (they took 2-5 on the shipped tasks)."""
 FINAL_TOLERANCE = 1e-7
 """SQP tolerance of the winner's solve: its residuals end well below the 1e-6 that "solved"
 asks for, and its objective moved by less than 1e-7 relative in its last step."""
@@ -64,12 +69,17 @@ RANKING_VIOLATION = 1e-3
 REPLAN_ITERATIONS = 3
 """Real-time iterations a replan may take (one QP each)."""
 REPLAN_TOLERANCE = 1e-7
-"""A replan stops iterating once its residuals are below this (and J has settled)."""
-SHIFT_MULTIPLIERS = True
-"""Shift the previous plan's multipliers with its trajectory (they are per stage too)."""
-WARM_DISTANCE = 6
-"""A node is warm-started from the nearest solved node at most this many nodes away (its
-trajectory moved by the shift of ε); farther ones start from the initial guess."""
+"""A replan stops iterating once its residuals are below this ..."""
+REPLAN_REUSE_STEP = 0.3
+"""A replan's Hessian reuse (:data:`~groundstation.plan.sqp.REUSE_STEP`): its first
+iteration runs on the previous plan's Hessian blocks, shifted; with this its second does
+too (after a 3 cm, 5 cm/s perturbation on rough terrain the first step was 0.1 and the
+replan's iterates the same to 3e-12 as with the Hessian evaluated there, 6 ms sooner)."""
+REPLAN_SETTLED = 1e-4
+"""... and its last step changed J by less than this, relative. (After a 3 cm, 5 cm/s
+perturbation on rough terrain the second step left residuals of 3e-10 and changed J by
+1e-5 relative, the third by 1e-8: the second is solved by the "solved" standard, which asks
+for residuals below 1e-6 and J within 0.5 % of IPOPT's.)"""
 
 
 class GraspPlanner:
@@ -106,47 +116,31 @@ class GraspPlanner:
         reason = unreachable(problem)
         if reason:
             return failed_plan(problem, PlanStatus.INFEASIBLE, reason)
-        solved: dict[int, tuple[float, object]] = {}
         lo, hi = problem.window
-        timings = {"coarse": 0.0, "refine": 0.0, "final": 0.0}
+        timings = {}
         phase_started = time.perf_counter()
-        candidates = np.unique(np.linspace(lo, hi, COARSE_CANDIDATES).round().astype(int))
-        for node in candidates:  # a rough ranking: a few iterations each
-            solved[int(node)] = self._pinned(
-                problem,
-                int(node),
-                None,
-                max_iter=COARSE_ITERATIONS,
-                violation=COARSE_VIOLATION,
-                convexify=COARSE_CONVEXIFY,
-            )
-        timings["coarse"] = time.perf_counter() - phase_started
+        node, result = self._first_solve(problem)
+        timings["first"] = time.perf_counter() - phase_started
         phase_started = time.perf_counter()
-        while True:  # successive parabolic interpolation over the nodes
-            best = min(solved, key=lambda k: solved[k][0])
-            if np.isfinite(solved[best][0]) and not solved[best][1].converged:
-                # a rough candidate leads: finish it before trusting its objective
-                score, result = self._pinned(problem, best, solved[best][1], reuse=True)
-                solved[best] = (score if result.converged else np.inf, result)
-                continue
-            node = _next_node(solved, lo, hi)
-            if node is None:
+        solved = {} if result is None else {node: result}
+        predictions = 0
+        while result is not None:
+            target, probed = self._predicted_minimum(problem, node, result, solved)
+            predictions += probed
+            if target == node:
                 break
-            near = _nearest(solved, node)
-            warm = solved[near][1] if abs(near - node) <= WARM_DISTANCE else None
-            solved[node] = self._pinned(problem, node, warm)
-        timings["refine"] = time.perf_counter() - phase_started
+            solved[target] = self._pinned(problem, target, result)
+            if _score(solved[target]) < _score(result):
+                node, result = target, solved[target]
+        timings["search"] = time.perf_counter() - phase_started
         phase_started = time.perf_counter()
-        best = min(solved, key=lambda k: solved[k][0])
-        if np.isfinite(solved[best][0]):
-            solved[best] = self._pinned(
-                problem, best, solved[best][1], tolerance=FINAL_TOLERANCE, max_iter=30, reuse=True
+        if result is not None:
+            result = self._pinned(
+                problem, node, result, tolerance=FINAL_TOLERANCE, max_iter=30, reuse=True
             )
         timings["final"] = time.perf_counter() - phase_started
-        best = min(solved, key=lambda k: solved[k][0])
-        objective, result = solved[best]
         elapsed = time.perf_counter() - started
-        if not np.isfinite(objective) or not result.converged:
+        if result is None or not result.converged:
             return failed_plan(
                 problem,
                 PlanStatus.NOT_CONVERGED,
@@ -165,10 +159,79 @@ class GraspPlanner:
                 "qp": sum(r.qp_time_s for r in self._results),
                 "evaluation": sum(r.eval_time_s for r in self._results),
                 "node_solves": float(len(solved)),
+                "predictions": float(predictions),
                 "qp_interior_iterations": float(sum(r.qp_iterations for r in self._results)),
             },
         )
-        return replace(plan, lam_g=result.lam_g)
+        return replace(plan, lam_g=result.lam_g, hessian=result.hessian)
+
+    def _first_solve(self, problem: GraspProblem):
+        """(node, result) of the first converged solve from the initial guess: at the
+        window's centre, else at the other :data:`FIRST_NODES`; (None, None) if none
+        converges."""
+        lo, hi = problem.window
+        for fraction in FIRST_NODES:
+            node = round(lo + fraction * (hi - lo))
+            result = self._pinned(problem, node, None)
+            if np.isfinite(_score(result)):
+                return node, result
+        return None, None
+
+    def _predicted_minimum(self, problem, node: int, result, solved: dict) -> tuple[int, int]:
+        """(the node where the predicted objective is least, predictions made).
+
+        Predictions (:meth:`SqpSolver.predict`) from ``result``, the solution at ``node``,
+        relative to the prediction at ``node`` itself; solved nodes count with their own
+        objective. If neither neighbour of ``node`` is lower, ``node`` is returned (a local
+        minimum over the nodes). Otherwise, if the parabola through ``node`` and its
+        neighbours has its vertex within :data:`NEWTON_REACH` nodes, that vertex is
+        returned; if not, the search goes the lower neighbour's way in doubling strides
+        until the prediction rises or the window ends, and predicts the vertex of the
+        parabola through the last three nodes.
+        """
+        lo, hi = problem.window
+        tr = self.transcription
+        params = tr.parameters(problem)
+        made = []
+
+        def predict(k: int) -> float:
+            made.append(k)
+            return self.sqp.predict(result, params, *tr.bounds(problem, k), k)
+
+        base, values = predict(node), {node: _score(result)}
+
+        def value(k: int) -> float:
+            if k not in values:
+                values[k] = _score(solved[k]) if k in solved else values[node] + predict(k) - base
+            return values[k]
+
+        neighbours = [k for k in (node - 1, node + 1) if lo <= k <= hi]
+        lower = [k for k in neighbours if value(k) < values[node]]
+        if not lower:
+            return node, len(made)
+        direction = min(lower, key=value) - node
+        near = None
+        if len(neighbours) == 2:
+            trio = (node - 1, node, node + 1)
+            near = _vertex(*trio, *(value(k) for k in trio))
+        if near is not None and abs(near - node) <= NEWTON_REACH:
+            target = int(np.clip(round(near), lo, hi))
+            if target != node and target not in solved:
+                return target, len(made)
+        else:
+            path, stride = [node, node + direction], 2
+            while path[-1] not in (lo, hi):
+                path.append(int(np.clip(node + direction * stride, lo, hi)))
+                if value(path[-1]) >= value(path[-2]):
+                    break
+                stride *= 2
+            if len(path) >= 3:
+                a, b, c = path[-3:]
+                vertex = _vertex(a, b, c, value(a), value(b), value(c))
+                if vertex is not None:
+                    value(int(np.clip(round(vertex), min(a, c), max(a, c))))
+        candidates = [k for k in values if k == node or k not in solved]
+        return min(candidates, key=values.get), len(made)
 
     def _pinned(
         self,
@@ -178,35 +241,33 @@ class GraspPlanner:
         tolerance: float = RANKING_TOLERANCE,
         max_iter: int = RANKING_ITERATIONS,
         reuse: bool = False,
-        violation: float = RANKING_VIOLATION,
-        convexify: bool = False,
     ):
-        """(score, result) of the problem with the grasp pinned at ``node``.
+        """The SQP's result with the grasp pinned at ``node``.
 
-        The score is the objective where the solution is nearly feasible (a ranking of
-        unconverged solves), else infinite. ``warm`` is a result to start from (its grasp is
-        moved to ``node``; with ``reuse`` it is at ``node`` already and is continued).
+        ``warm`` is a result to start from (its grasp is moved to ``node``; with ``reuse``
+        it is at ``node`` already and is continued), None for the initial guess.
         """
         tr = self.transcription
         if warm is None:
-            guess, lam = initial_guess(problem, tr, node), None
+            guess, lam, hessian = initial_guess(problem, tr, node), None, None
         elif reuse:
-            guess, lam = warm.w, warm.lam_g
+            guess, lam, hessian = warm.w, warm.lam_g, warm.hessian
         else:
-            guess, lam = _move_grasp(tr, warm.w, node, problem.initial_kappa), warm.lam_g
+            guess = _move_grasp(tr, warm.w, node, problem.initial_kappa)
+            lam, hessian = warm.lam_g, warm.hessian
         lbw, ubw = tr.bounds(problem, node)
         result = self.sqp.solve(
             guess,
             tr.parameters(problem),
             lbw,
             ubw,
-            lam,
+            node,
+            lam_g0=lam,
             max_iter=max_iter,
             tolerance=tolerance,
-            convexify=convexify,
+            hessian=hessian,
         )
         self._results.append(result)
-        objective = result.objective if result.max_violation < violation else np.inf
         log.debug(
             "grasp node %d: %s, J = %.6g, violation %.1e",
             node,
@@ -214,7 +275,7 @@ class GraspPlanner:
             result.objective,
             result.max_violation,
         )
-        return objective, result
+        return result
 
     # -- replanning ---------------------------------------------------------------------
 
@@ -253,19 +314,26 @@ class GraspPlanner:
         guess = _shifted(tr, problem, previous, shift)
         guess = _move_grasp(tr, guess, node, problem.initial_kappa)
         lbw, ubw = tr.bounds(problem, node)
-        lam = getattr(previous, "lam_g", None)
-        if lam is not None and SHIFT_MULTIPLIERS:
-            lam = self.sqp.shifted_multipliers(lam, shift)
+        # the previous plan's multipliers and Hessian blocks, moved with their stages
+        lam = (
+            None if previous.lam_g is None else self.sqp.shifted_multipliers(previous.lam_g, shift)
+        )
+        hessian = None if previous.hessian is None else previous.hessian[shift:]
         prepared = time.perf_counter()
         result = self.sqp.solve(
             guess,
             tr.parameters(problem),
             lbw,
             ubw,
-            lam,
+            node,
+            active=problem.active_horizon,
+            lam_g0=lam,
             max_iter=iterations,
             tolerance=REPLAN_TOLERANCE,
+            objective_tolerance=REPLAN_SETTLED,
             line_search=False,
+            hessian=hessian,
+            reuse_step=REPLAN_REUSE_STEP,
         )
         solved = time.perf_counter()
         plan = judge(
@@ -283,7 +351,7 @@ class GraspPlanner:
                 "qp_interior_iterations": float(result.qp_iterations),
             },
         )
-        plan = replace(plan, lam_g=result.lam_g)
+        plan = replace(plan, lam_g=result.lam_g, hessian=result.hessian)
         plan.timings["judge"] = time.perf_counter() - solved
         return replace(plan, solve_time_s=time.perf_counter() - started)
 
@@ -351,47 +419,21 @@ def unreachable(problem: GraspProblem) -> str | None:
     return None
 
 
-def _next_node(solved: dict, lo: int, hi: int) -> int | None:
-    """The next grasp node to solve, or None when the best one's neighbours are both worse.
+def _score(result) -> float:
+    """A solve's objective where it may rank its grasp node (nearly feasible), else ∞."""
+    return result.objective if result.max_violation < RANKING_VIOLATION else np.inf
 
-    J over the grasp nodes is smooth and usually unimodal near its minimum: the vertex of
-    the parabola through the best node and its nearest solved neighbours on either side is
-    tried (rounded to a node not solved yet); where that gives nothing new, the unsolved
-    neighbour of the best node on the vertex's side, then the other one.
-    """
-    finite = {k: v[0] for k, v in solved.items() if np.isfinite(v[0])}
-    if not finite:
+
+def _vertex(a: int, b: int, c: int, fa: float, fb: float, fc: float) -> float | None:
+    """The vertex of the parabola through (a, fa), (b, fb), (c, fc) if it opens upward,
+    else None."""
+    if not np.all(np.isfinite([fa, fb, fc])):
         return None
-    best = min(finite, key=finite.get)
-    neighbours = [k for k in (best - 1, best + 1) if lo <= k <= hi and k not in solved]
-    if not neighbours:
+    curvature = ((fc - fb) / (c - b) - (fb - fa) / (b - a)) / (c - a)
+    if curvature <= 0:
         return None
-    left = max((k for k in finite if k < best), default=None)
-    right = min((k for k in finite if k > best), default=None)
-    vertex = None
-    if left is not None and right is not None:
-        a, b, c = left, best, right
-        fa, fb, fc = finite[a], finite[b], finite[c]
-        denominator = (b - a) * (fb - fc) - (b - c) * (fb - fa)
-        if denominator != 0:
-            numerator = (b - a) ** 2 * (fb - fc) - (b - c) ** 2 * (fb - fa)
-            vertex = b - 0.5 * numerator / denominator
-            candidate = int(np.clip(round(vertex), a + 1, c - 1))
-            if candidate not in solved and lo <= candidate <= hi:
-                return candidate
-    elif left is not None or right is not None:
-        # the best node is the last solved one on its side: look beyond it, toward the edge
-        vertex = best + (1 if left is not None else -1)
-    side = 1 if vertex is not None and vertex > best else -1
-    for k in (best + side, best - side):
-        if k in neighbours:
-            return k
-    return None
-
-
-def _nearest(solved: dict, node: int) -> int:
-    finite = [k for k in solved if np.isfinite(solved[k][0])] or list(solved)
-    return min(finite, key=lambda k: abs(k - node))
+    slope = (fc - fb) / (c - b) - curvature * (c - b)  # the derivative at b
+    return b - slope / (2 * curvature)
 
 
 def _move_grasp(tr: Transcription, w: np.ndarray, node: int, kappa0: float) -> np.ndarray:

@@ -61,6 +61,8 @@ class Plan:
     timings: dict[str, float] = field(default_factory=dict)
     lam_g: np.ndarray | None = None
     """Constraint multipliers, to warm-start the next solve."""
+    hessian: np.ndarray | None = None
+    """The SQP's last Hessian blocks (per stage), to warm-start the next solve."""
 
     @property
     def success(self) -> bool:

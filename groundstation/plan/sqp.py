@@ -1,94 +1,98 @@
-"""Sequential quadratic programming on HPIPM, stage-structured, for the transcribed OCP.
+"""Sequential quadratic programming on HPIPM for the OCP with its grasp node pinned.
 
 Written here rather than taken from CasADi's ``sqpmethod`` because this problem needs what
-that solver does not offer together: the Lagrangian Hessian evaluated stage by stage (22×22
-blocks, not the whole NLP's), convexified only when a QP fails, warm starts of primal and
-dual iterates between solves, a penalty that needs no multipliers, and single real-time
-iterations. (``sqpmethod`` with ``eigen-clip`` stopped after one iteration here and with
-``regularize`` crawled: 100 iterations without converging on an 8 s task.)
+that solver does not offer together: the Lagrangian Hessian evaluated stage by stage,
+convexified only when a QP fails, warm (hot) starts of the QPs, a penalty that needs no
+multipliers, single real-time iterations, and predictions of other grasp nodes
+(:meth:`SqpSolver.predict`). (``sqpmethod`` with ``eigen-clip`` stopped after one iteration
+here and with ``regularize`` crawled: 100 iterations without converging on an 8 s task.)
 
-The QPs are solved by HPIPM through ``casadi.conic`` with the OCP structure given (N, nx,
-nu, ng per stage: HPIPM runs its Riccati recursion on the 22×22 stage blocks, no dense
-condensing). What its time depends on, measured on the rough-terrain task (N = 330):
+The QP is posed on the free variables of the pinned problem (:mod:`~groundstation.plan.pinned`:
+ξ̃ and u, the grasp rows at the node alone). Against the QP of the whole transcription (22
+variables and 7 rows per stage, κ's weakly active bounds) that took 8-10 interior-point
+iterations instead of 13-16, and 2.5 ms per iteration instead of 3.3, on the rough-terrain
+task (N = 330). The QPs go to HPIPM (:mod:`~groundstation.plan.hpipm`), which runs its
+Riccati recursion on the stage blocks (no condensing). What made the exact Hessian usable
+there (measured on the same task; before, a third of the exact QPs failed and the solves
+fell back to clipped blocks, converging linearly in 20-30 iterations instead of 5-7):
 
-- κ's bounds. With the grasp pinned, κ is 1 before the grasp node and 0 after it, on one of
-  its bounds at every node, and those bounds are weakly active (zero slack, zero
-  multiplier): 18-32 interior-point iterations per QP. They are redundant there (the κ rows
-  fix κ exactly), so the QP gets room for κ's step (the iterate is still clipped to
-  [0, 1]): 7-15 iterations. The κ multipliers are then unique up to a constant, which
-  does not enter the Hessian.
-- the mode. With κ freed, "speed" takes 8 iterations where "robust" takes 7-9 but often
-  fails on the exact Hessian (45 iterations, then every later QP is clipped); the
-  multipliers of the two agree except in that null space. A QP with clipped blocks is
-  tried in "robust" first ("speed" failed on a third of them, 16-55 iterations lost).
-- the floor: about 10 ms per call (CasADi's copies into HPIPM's structures and HPIPM's
-  set-up) plus 2.3-3 ms per interior-point iteration, so 25-35 ms for a typical QP of 8
-  iterations on an idle core. Its tolerances (1e-5 to 1e-8), mu0 (0.1 to 100), warm start
-  and predictor-corrector settings did not lower that (measured; speed's defaults were
-  best). The linearization (stage functions, Jacobian and Hessian blocks) costs 8-10 ms.
-
-Inputs and outputs go through preallocated numpy buffers (:class:`_InPlace`), not ``DM``:
-converting the 160k-nonzero Hessian and Jacobian cost more than evaluating them.
+- the classical Riccati recursion (``ric_alg=0``): the square-root one factorizes every
+  stage's full block and fails where the exact Hessian is indefinite although the QP is
+  convex on its constraints' null space (the stage blocks are indefinite, the grasp rows
+  and the terminal state make the reduced Hessian positive definite);
+- a terminal state whose QP bounds are 1e-10 apart, not equal (:data:`FIXED_STATE_ROOM`);
+- hot starts (:data:`HOT_START`) and Hessian reuse (:data:`REUSE_STEP`) near convergence.
 """
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
-from groundstation.plan.compile import compiled
-from groundstation.plan.transcription import (
-    EPSILON,
-    KAPPA,
-    N_GRASP_ROWS,
-    N_PARAM,
-    NX,
-    NZ,
-    Transcription,
+from groundstation.plan.hpipm import OcpQp
+from groundstation.plan.pinned import (
+    NV,
+    NXI,
+    Linearization,
+    Pinned,
+    PinnedStages,
+    linearize,
+    merit_terms,
+    stage_steps,
 )
+from groundstation.plan.transcription import N_GRASP_ROWS, Transcription
 
 log = logging.getLogger(__name__)
 
 MERIT_MEMORY = 4
 """Iterations the non-monotone line search looks back."""
-
-QP_MODE = "speed"
-"""HPIPM's mode (see :class:`SqpSolver`)."""
-QP_SETTINGS = {
-    "speed": {"mode": "speed"},
-    "speed_mu1": {"mode": "speed", "mu0": 1.0},
-    "robust": {"mode": "robust"},
-    "balance": {"mode": "balance"},
-    "speed_abs": {"mode": "speed_abs"},
-}
-"""HPIPM settings by name: a mode, and "speed_mu1", speed with the initial barrier at 1
-instead of 10 (slower in general, 15 iterations instead of 9, but it solved QPs near an
-SQP solution where "speed" stopped at its minimal step)."""
-EXACT_QP_RETRIES = ()
-"""Settings tried on the exact Hessian after ``qp_mode`` failed, before clipping. None by
-default: a retry with "speed_mu1" cost 0-26 % more interior-point iterations on the shipped
-tasks and saved no SQP iteration."""
-STICKY_CLIP = True
-"""Once a QP needed clipped blocks, keep clipping for the rest of the solve."""
-CLIPPED_QP_MODES = ("robust", "speed")
-"""HPIPM's modes tried in turn on a QP with clipped blocks."""
-QP_INPUTS = ("h", "g", "a", "lba", "uba", "lbx", "ubx")
-"""The conic's inputs set on every solve, in this order."""
-
-EXACT_QP_ITERATIONS = 20
-"""Interior-point iterations allowed to a QP with the unmodified Hessian. A convex one takes
-7-15 in "speed" mode here; one that is not convex on the constraints' null space never
-finishes, so it is cut short and the rest of the solve uses clipped blocks (slower to
-converge, but safe). 20 instead of 45 saved 3-12 % of the interior-point iterations on the
-shipped tasks and changed no SQP iteration."""
+COST_SCALE = 0.5
+"""The QP's cost is handed to HPIPM times this (its multipliers come back divided by it).
+HPIPM's settings are relative to the cost's scale; ½ is what CasADi's interface passes, and
+the iteration counts here were measured with it."""
+EXACT_QP = ("speed", {"iter_max": 20, "ric_alg": 0})
+"""HPIPM's mode and settings for a QP with the exact Hessian: 8-10 iterations from HPIPM's
+own start. One that is not convex fails (in 2-4 iterations, or 20) and is solved again
+with clipped blocks."""
+CLIPPED_QPS = (("robust", {"iter_max": 100}), ("speed", {"iter_max": 100}))
+"""HPIPM's modes tried in turn on a QP with clipped blocks ("speed" failed on some of them
+where "robust" did not)."""
+REUSE_STEP = 0.05
+"""An iteration reuses the last evaluated Hessian blocks (at an earlier iterate, with the
+multipliers there) while the steps since then add up to less than this (in their largest
+component, SI units): it then evaluates first derivatives only, 2 ms instead of 7 at
+N = 330. Measured: the same iterations as with the Hessian evaluated every time on the
+rough-terrain and short tasks (0.3 cost the short task two more iterations: a Hessian from
+0.1 away made its convergence linear)."""
+HOT_START = True
+"""Start a QP from the last solution of its shape (HPIPM's ``warm_start=3``: its
+multipliers and slacks, a zero step) when the iterate is where that solution's full step
+led. The slacks of the box constraints are then exact and the rest nearly so: near
+convergence the QP is solved in 1-3 interior-point iterations instead of 8-9 (measured on
+the rough-terrain task; the SQP's iterates were the same). If that fails the QP is solved
+from HPIPM's own start."""
+FIXED_STATE_ROOM = 1e-10
+"""How far the QP's bounds of the fixed terminal state are set apart. With equal bounds
+HPIPM's interior point stopped at its minimal step on QPs that were convex (10-20
+iterations lost, and a clipped Hessian after); 1e-11 apart it solved them in 9. The step
+then moves the terminal state by at most this, which the next iterate's clipping to the
+bounds turns into a shooting gap of that size."""
+PROBE_PENALTY = 1e6
+"""Weight of the penalties that hold a prediction's grasp rows, terminal state and active
+bounds (:meth:`SqpSolver.predict`): they are then met to about 1e-6."""
+PROBE_QP = ("speed", {"iter_max": 5, "ric_alg": 0})
+"""HPIPM's settings for a prediction's QP (it has no inequality: HPIPM returns after one
+Riccati recursion)."""
+QP_CACHE = 8
+"""QP shapes (active horizon, grasp node) kept built (each holds HPIPM's workspace)."""
 
 
 @dataclass(frozen=True)
 class SqpResult:
     w: np.ndarray
     lam_g: np.ndarray
+    """Multipliers in the solver's own layout (:meth:`SqpSolver.shifted_multipliers`)."""
     objective: float
     iterations: int
     converged: bool
@@ -99,70 +103,15 @@ class SqpResult:
     message: str
     qp_iterations: int = 0
     """Interior-point iterations of all its QPs."""
-
-
-@dataclass
-class _Linearization:
-    f: float
-    grad: np.ndarray
-    g: np.ndarray
-    jac: np.ndarray
-    """Nonzeros of the constraint Jacobian, in the QP's sparsity order."""
-    hessian_blocks: np.ndarray
-    """(N, NZ, NZ) stage blocks of the Lagrangian's Hessian (a view into the buffers)."""
-
-
-class _InPlace:
-    """A CasADi function evaluated on preallocated numpy arrays (``Function.buffer``).
-
-    Every input and output is a flat array of its nonzeros, column-major as CasADi stores
-    them; an evaluation writes the outputs in place. This skips the conversion of inputs and
-    outputs to and from ``DM``, which cost more than the evaluation itself here (13 ms
-    against 9 ms per linearization at N = 330; 45 ms to build the QP's matrices).
-
-    ``rebind``: bind a new buffer for every evaluation. A conic's buffer (CasADi 3.8) writes
-    its outputs on the first evaluation only; a new one costs under a millisecond.
-    """
-
-    def __init__(self, function: ca.Function, rebind: bool = False) -> None:
-        self.function = function
-        self.rebind = rebind
-        self.inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
-        self.outputs = [np.zeros(function.nnz_out(i)) for i in range(function.n_out())]
-        self._bind()
-
-    def _bind(self) -> None:
-        self._buffer, self._trigger = self.function.buffer()
-        for i, array in enumerate(self.inputs):
-            self._buffer.set_arg(i, memoryview(array))
-        for i, array in enumerate(self.outputs):
-            self._buffer.set_res(i, memoryview(array))
-
-    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
-        """Evaluate with the first inputs set to ``inputs`` (the rest keep their values)."""
-        for array, value in zip(self.inputs, inputs, strict=False):
-            array[:] = np.ravel(value)
-        return self.evaluate()
-
-    def set_input(self, index: int, value: np.ndarray) -> None:
-        self.inputs[index][:] = np.ravel(value)
-
-    def evaluate(self) -> list[np.ndarray]:
-        if self.rebind:
-            self._bind()
-        self._trigger()
-        return self.outputs
-
-    def stats(self) -> dict:
-        """The statistics of the last evaluation (a conic's iterations and status)."""
-        return self._buffer.stats()
+    hessian: np.ndarray | None = field(default=None, repr=False)
+    """The Lagrangian's stage blocks at the last linearization (see :meth:`SqpSolver.predict`)."""
 
 
 class SqpSolver:
     """Exact-Hessian SQP with an ℓ1 merit line search, or real-time iterations (full steps).
 
-    Built once per transcription; every solve takes its own parameters and bounds, so the
-    same solver serves every fixed grasp node and every replan of a mission.
+    Built once per transcription; every solve takes its own parameters, bounds, grasp node
+    and active horizon, so the same solver serves every grasp node and every replan.
     """
 
     def __init__(
@@ -170,149 +119,55 @@ class SqpSolver:
         transcription: Transcription,
         regularization: float = 1e-6,
         compile_functions: bool = True,
-        qp_mode: str = QP_MODE,
-        widen_kappa: bool = True,
     ) -> None:
-        self.transcription = tr = transcription
+        self.transcription = transcription
         self.regularization = regularization
-        self.widen_kappa = widen_kappa
-        n, rows = tr.horizon, tr.grasp_nodes
-        z, p = ca.SX.sym("z", NZ), ca.SX.sym("p", N_PARAM)
-        lam_gap, lam_rows = ca.SX.sym("lam_gap", NX), ca.SX.sym("lam_rows", N_GRASP_ROWS)
-        step, cost, grasp = (tr.stages.step(z, p), tr.stages.cost(z, p), tr.stages.grasp_rows(z, p))
-        lagrangian = cost + ca.dot(lam_gap, step) + ca.dot(lam_rows, grasp)
-        outputs = [
-            step,
-            grasp,
-            cost,
-            ca.gradient(cost, z),
-            ca.jacobian(step, z),
-            ca.jacobian(grasp, z),
-            ca.hessian(lagrangian, z)[0],
-        ]
-        derivatives = ca.Function(
-            "sqp_stage_derivatives",
-            [z, p, lam_gap, lam_rows],
-            [ca.densify(v) for v in outputs],
-        )
-        values = ca.Function(
-            "sqp_stage_values", [z, p], [ca.densify(v) for v in (step, grasp, cost)]
-        )
-        self._derivatives = _InPlace(compiled(derivatives, compile_functions).map(n))
-        self._values = _InPlace(compiled(values, compile_functions).map(n))
-        self._jacobian_layout = _JacobianLayout(n, rows)
-        self._hessian_sparsity = _block_diagonal_sparsity(n)
+        self.slack_max = transcription.slack_max
+        self.stages = PinnedStages(transcription, compile_functions)
+        self._qps: dict[tuple[int, int], OcpQp] = {}
+        self._probes: dict[int, OcpQp] = {}
+        self._hot: dict[tuple[int, int], np.ndarray] = {}
+        """The iterate each QP shape's last solution leads to in a full step."""
         self.last_qp_iterations: int | None = None
         self.trace: list[tuple[bool, int, float]] = []
-        """(convexified, interior-point iterations, seconds) of every QP since cleared."""
-        self._kappa_columns = np.append(np.arange(n) * NZ + KAPPA, n * NZ + KAPPA)
-        self._hessian_values = np.zeros(self._hessian_sparsity.nnz())
-        self._hessian_values[n * NZ * NZ :] = np.eye(NX).ravel() * regularization
-        clipped = CLIPPED_QP_MODES
-        exact = (qp_mode, *(m for m in EXACT_QP_RETRIES if m != qp_mode))
-        self._attempts = {
-            False: [*((False, mode) for mode in exact), *((True, mode) for mode in clipped)],
-            True: [(True, mode) for mode in clipped],
-        }
-        """QPs tried in turn, (convexified, HPIPM mode), before and after a first clip."""
-        self._qp = {
-            (convexify, mode): _InPlace(
-                ca.conic(
-                    "sqp_qp",
-                    "hpipm",
-                    {"h": self._hessian_sparsity, "a": self._jacobian_layout.sparsity},
-                    {
-                        "N": n,
-                        "nx": [NX] * (n + 1),
-                        "nu": [NZ - NX] * n + [0],
-                        "ng": tr.constraints_per_stage,
-                        "error_on_fail": False,
-                        "print_time": False,
-                        "hpipm": {
-                            "iter_max": 100 if convexify else EXACT_QP_ITERATIONS,
-                            **QP_SETTINGS[mode],
-                        },
-                    },
-                ),
-                rebind=True,
+        """(convexified, interior-point iterations, seconds in HPIPM) of every QP."""
+
+    def multipliers(self, lam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(gap multipliers (N, 16), grasp-row multipliers (7,)) of a flat ``lam``."""
+        n = self.transcription.horizon
+        if lam is None:
+            return np.zeros((n, NXI)), np.zeros(N_GRASP_ROWS)
+        return lam[: n * NXI].reshape(n, NXI).copy(), lam[n * NXI :].copy()
+
+    def shifted_multipliers(self, lam: np.ndarray, shift: int) -> np.ndarray:
+        """Multipliers of a solution started ``shift`` stages later: the gaps' move with
+        their stages (the tail's are zero), the grasp rows' with the grasp node."""
+        gaps, rows = self.multipliers(lam)
+        shifted = np.zeros_like(gaps)
+        shifted[: len(gaps) - shift] = gaps[shift:]
+        return np.concatenate([shifted.ravel(), rows])
+
+    def _pin(self, p, lbw, ubw, node: int, active: int | None) -> Pinned:
+        active = self.transcription.horizon if active is None else active
+        return Pinned.of(np.ascontiguousarray(p, dtype=float), lbw, ubw, node, active)
+
+    def _qp(self, active: int, node: int, bounded: bool = True) -> OcpQp:
+        """The QP shape of a pinned problem (with bounds), or of its predictions (without
+        bounds or grasp rows), built once."""
+        cache, key = (self._qps, (active, node)) if bounded else (self._probes, active)
+        if key not in cache:
+            if len(cache) >= QP_CACHE:
+                cache.pop(next(iter(cache)))
+            stages = np.arange(active + 1)
+            cache[key] = OcpQp(
+                nx=np.where(stages == 0, 0, NXI),
+                nu=np.where(stages < active, NV, 0),
+                ng=np.where(stages == node, N_GRASP_ROWS, 0) if bounded else 0 * stages,
+                bounded=bounded,
             )
-            for convexify, mode in {*self._attempts[False], *self._attempts[True]}
-        }
-        self._qp_inputs = [ca.conic_in().index(name) for name in QP_INPUTS]
-        self._qp_outputs = [ca.conic_out().index(name) for name in ("x", "lam_a")]
+        return cache[key]
 
-    def shifted_multipliers(self, lam_g: np.ndarray, shift: int) -> np.ndarray:
-        """Constraint multipliers of a solution started ``shift`` stages later."""
-        return self._jacobian_layout.shifted_multipliers(lam_g, shift)
-
-    # -- evaluation -------------------------------------------------------------------
-
-    def _stages(self, w: np.ndarray) -> np.ndarray:
-        """The stage vectors z_k of w, flat: (N, NZ) row-major is NZ × N column-major."""
-        n = self.transcription.horizon
-        return w[: n * NZ]
-
-    def _constraints(self, step: np.ndarray, grasp: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """g(w), interleaved: gap_k = F(z_k) − x_{k+1}, then the grasp rows of node k.
-
-        ``step`` is (N, NX) and ``grasp`` (N, 7), one row per stage.
-        """
-        tr = self.transcription
-        n, rows = tr.horizon, tr.grasp_nodes
-        stages = w[: n * NZ].reshape(n, NZ)
-        next_states = np.vstack([stages[1:, :NX], w[n * NZ :]])
-        gaps = step - next_states
-        head = np.hstack([gaps[:rows], grasp[:rows]]).ravel()
-        return np.concatenate([head, gaps[rows:].ravel()])
-
-    def _objective_and_constraints(self, w: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
-        n = self.transcription.horizon
-        step, grasp, cost = self._values(self._stages(w), p)
-        return float(cost.sum()), self._constraints(
-            step.reshape(n, NX), grasp.reshape(n, N_GRASP_ROWS), w
-        )
-
-    def _merit_terms(self, w: np.ndarray, p: np.ndarray) -> tuple[float, float]:
-        """(f, ‖c‖₁) at w: the objective and the ℓ1 norm of constraint violation."""
-        f, g = self._objective_and_constraints(w, p)
-        return f, float(np.sum(_violations(g, *self.transcription.constraint_bounds)))
-
-    def _linearize(self, w: np.ndarray, p: np.ndarray, lam: np.ndarray) -> _Linearization:
-        n = self.transcription.horizon
-        lam_gap, lam_rows = self._jacobian_layout.split_multipliers(lam)
-        step, grasp, cost, grad, jac_step, jac_grasp, hess = self._derivatives(
-            self._stages(w), p, lam_gap, lam_rows
-        )
-        g = self._constraints(step.reshape(n, NX), grasp.reshape(n, N_GRASP_ROWS), w)
-        jac = self._jacobian_layout.values(jac_step, jac_grasp)
-        gradient = np.concatenate([grad, np.zeros(NX)])
-        # column-major NZ × NZ blocks, stage after stage; symmetric, so read as row-major
-        blocks = hess.reshape(n, NZ, NZ)
-        return _Linearization(float(cost.sum()), gradient, g, jac, blocks)
-
-    def _hessian(
-        self, blocks: np.ndarray, free: np.ndarray, clip: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The QP Hessian's nonzeros from stage blocks: regularized, or eigenvalue-clipped.
-
-        Rows and columns of variables fixed by their bounds (lbw = ubw) are cleared first
-        (``free`` is the (N, NZ, NZ) mask of the rest): their step is zero, so this changes
-        no QP solution, but their cross terms (ε with the state, through the
-        complementarity rows) would make the blocks indefinite.
-        """
-        n = self.transcription.horizon
-        blocks = blocks * free
-        if clip:
-            blocks = 0.5 * (blocks + blocks.transpose(0, 2, 1))
-            values, vectors = np.linalg.eigh(blocks)
-            values = np.maximum(values, self.regularization)
-            blocks = np.einsum("kij,kj,klj->kil", vectors, values, vectors)
-        else:
-            blocks.reshape(n, NZ * NZ)[:, :: NZ + 1] += self.regularization
-        self._hessian_values[: n * NZ * NZ] = blocks.ravel()
-        return self._hessian_values, blocks
-
-    # -- iteration --------------------------------------------------------------------
+    # -- iteration ------------------------------------------------------------------------
 
     def solve(
         self,
@@ -320,53 +175,69 @@ class SqpSolver:
         p: np.ndarray,
         lbw: np.ndarray,
         ubw: np.ndarray,
+        node: int,
+        active: int | None = None,
         lam_g0: np.ndarray | None = None,
         max_iter: int = 30,
         tolerance: float = 1e-8,
+        objective_tolerance: float | None = None,
         line_search: bool = True,
-        convexify: bool = False,
+        hessian: np.ndarray | None = None,
+        reuse_step: float = REUSE_STEP,
     ) -> SqpResult:
-        """Iterate from ``w0`` with per-stage parameters ``p`` (N, N_PARAM).
+        """Iterate from ``w0`` with per-stage parameters ``p`` (N, N_PARAM), the grasp
+        pinned at ``node`` and the stages from ``active`` on (default N) fixed by the bounds.
 
         Converged means the largest constraint violation is below ``tolerance`` and the
-        objective changed by less than ``tolerance`` relative over the last iteration. With
-        ``line_search=False`` every step is taken in full (a real-time iteration). With
-        ``convexify`` the Hessian's blocks are eigenvalue-clipped from the first iteration.
+        last step changed the objective by less than ``objective_tolerance`` (default
+        ``tolerance``) relative. With ``line_search=False`` every step is taken in full (a
+        real-time iteration). ``hessian``: stage blocks (an earlier result's, of the same
+        active horizon) that the first iteration uses instead of evaluating its own;
+        ``reuse_step``: see :data:`REUSE_STEP`.
         """
-        tr = self.transcription
-        lbg, ubg = tr.constraint_bounds
-        params = np.ascontiguousarray(p, dtype=float)
-        w = np.clip(np.asarray(w0, dtype=float), lbw, ubw)
-        lam = np.zeros(len(lbg)) if lam_g0 is None else np.asarray(lam_g0, dtype=float)
+        pin = self._pin(p, lbw, ubw, node, active)
+        w = pin.vector(w0, lbw, ubw)
+        objective_tolerance = tolerance if objective_tolerance is None else objective_tolerance
+        lam_gaps, lam_rows = self.multipliers(lam_g0)
         penalty, merits = 10.0, []
         qp_time = eval_time = 0.0
-        step_norm, message, converged, previous_f = np.inf, "maximum iterations", False, None
-        iteration = 0
+        step_norm, message, converged = np.inf, "maximum iterations", False
+        f = max_violation = np.inf
+        iteration, lin, moved = 0, None, 0.0
         first_qp = len(self.trace)
         for iteration in range(1, max_iter + 1):
             started = time.perf_counter()
-            lin = self._linearize(w, params, lam)
+            if lin is None:
+                reuse = hessian if hessian is not None and len(hessian) == pin.active else None
+            else:
+                reuse = lin.stage_hessian if moved < reuse_step else None
+            moved = moved if reuse is not None else 0.0
+            lin = linearize(self.stages, w, pin, lam_gaps, lam_rows, hessian=reuse)
             eval_time += time.perf_counter() - started
-            violation = float(np.max(_violations(lin.g, lbg, ubg), initial=0.0))
-            if (
-                previous_f is not None
-                and violation < tolerance
-                and abs(lin.f - previous_f) <= tolerance * max(1.0, abs(lin.f))
-            ):
-                converged, message = True, f"converged in {iteration - 1} iterations"
-                break
+            infeasibility, violation = lin.violations(self.slack_max)
+            f, max_violation = lin.f, violation
             started = time.perf_counter()
-            step, lam_qp, blocks, clipped = self._solve_qp(lin, w, lbw, ubw, lbg, ubg, convexify)
-            convexify = convexify or (clipped and STICKY_CLIP)
+            solution = self._solve_qp(lin, w, pin)
             qp_time += time.perf_counter() - started
-            if step is None:
+            if solution is None:
                 message = "QP failed even with a convexified Hessian"
                 break
+            step, gaps_qp, rows_qp, clipped = solution
             step_norm = float(np.max(np.abs(step)))
-            alpha = 1.0
             if line_search:
-                penalty = _updated_penalty(penalty, step, lin, blocks, lbg, ubg)
-                alpha = self._line_search(w, step, params, lin, penalty, merits)
+                z = stage_steps(step)
+                curvature = (
+                    _curvature(z, clipped)
+                    if clipped is not None
+                    else lin.curvature(z, pin.node, self.regularization)
+                )
+                penalty = _updated_penalty(penalty, z, lin, curvature, infeasibility)
+                alpha, w, (f, _, max_violation) = self._line_search(
+                    w, step, pin, lin, penalty, infeasibility, merits
+                )
+            else:
+                alpha, w = 1.0, pin.stepped(w, step, 1.0)
+                f, _, max_violation = merit_terms(self.stages, w, pin, self.slack_max)
             log.debug(
                 "sqp %2d: f %.8g, violation %.2e, |step| %.2e, alpha %.3g, qp iterations %s",
                 iteration,
@@ -376,168 +247,185 @@ class SqpSolver:
                 alpha,
                 self.last_qp_iterations,
             )
-            previous_f = lin.f
-            w = np.clip(w + alpha * step, lbw, ubw)
-            lam = lam + alpha * (lam_qp - lam)
-        f, g = self._objective_and_constraints(w, params)
+            moved += alpha * step_norm
+            if HOT_START and alpha == 1.0 and clipped is None:
+                self._hot[pin.active, pin.node] = w
+            m = pin.active
+            lam_gaps[:m] += alpha * (gaps_qp - lam_gaps[:m])
+            lam_rows += alpha * (rows_qp - lam_rows)
+            if max_violation < tolerance and abs(f - lin.f) <= objective_tolerance * max(
+                1.0, abs(f)
+            ):
+                converged, message = True, f"converged in {iteration} iterations"
+                break
         return SqpResult(
             w=w,
-            lam_g=lam,
+            lam_g=np.concatenate([lam_gaps.ravel(), lam_rows]),
             objective=f,
             iterations=iteration,
             converged=converged,
-            max_violation=float(np.max(_violations(g, lbg, ubg), initial=0.0)),
+            max_violation=max_violation,
             step_norm=step_norm,
             qp_time_s=qp_time,
             eval_time_s=eval_time,
             message=message,
             qp_iterations=sum(int(its or 0) for _, its, _ in self.trace[first_qp:]),
+            hessian=None if lin is None else lin.stage_hessian,
         )
 
-    def _solve_qp(self, lin, w, lbw, ubw, lbg, ubg, convexify: bool):
-        """The SQP step, the new multipliers, the Hessian blocks used and whether they were
-        convexified; if the exact Hessian's QP fails, its blocks are clipped and it is solved
-        again. None for the step if even that fails."""
-        n = self.transcription.horizon
-        fixed = (lbw == ubw)[: n * NZ].reshape(n, NZ)
-        free = ~fixed[:, :, None] & ~fixed[:, None, :]
-        lbx, ubx = lbw - w, ubw - w
-        if self.widen_kappa and np.all(fixed[:, NX + EPSILON]):
-            # With every ε fixed (a pinned grasp), κ follows from the linear κ rows exactly
-            # and sits on one of its bounds at every node. Those bounds are then redundant
-            # but weakly active (zero slack and zero multiplier), which slows the interior
-            # point (18-32 iterations instead of 7-15 here): give κ's step room; the
-            # iterate is still clipped to [0, 1].
-            widened = self._kappa_columns[lbw[self._kappa_columns] < ubw[self._kappa_columns]]
-            lbx[widened], ubx[widened] = -1.0, 1.0
-        hessians = {}
-        for clip, mode in self._attempts[convexify]:
-            if clip not in hessians:
-                hessians[clip] = self._hessian(lin.hessian_blocks, free, clip)
-            hess, blocks = hessians[clip]
-            qp = self._qp[clip, mode]
-            started = time.perf_counter()
-            values = (hess, lin.grad, lin.jac, lbg - lin.g, ubg - lin.g, lbx, ubx)
-            for index, value in zip(self._qp_inputs, values, strict=True):
-                qp.set_input(index, value)
-            outputs = qp.evaluate()
-            x, lam_a = (outputs[index] for index in self._qp_outputs)
-            stats = qp.stats()
-            self.last_qp_iterations = stats.get("iter_count")
-            self.trace.append((clip, self.last_qp_iterations, time.perf_counter() - started))
-            if stats.get("success", False) and np.all(np.isfinite(x)):
-                return x.copy(), lam_a.copy(), blocks.copy(), clip
-            log.debug("QP failed (%s), clip=%s, mode %s", stats.get("return_status"), clip, mode)
-        return None, None, None, True
-
-    def _line_search(self, w, step, params, lin, penalty, history: list[float]) -> float:
-        """Backtracking on the ℓ1 merit f + ρ‖c‖₁, non-monotone over recent iterations.
+    def _line_search(self, w, step, pin, lin, penalty, infeasibility, history: list[float]):
+        """Backtracking on the ℓ1 merit f + ρ‖c‖₁, non-monotone over recent iterations:
+        (α, the new iterate, its merit terms).
 
         A step is accepted if it lowers the merit below the largest of the last few merits
         (a watchdog against the Maratos effect, which otherwise halves full steps).
         """
-        lbg, ubg = self.transcription.constraint_bounds
-        infeasibility = float(np.sum(_violations(lin.g, lbg, ubg)))
         merit = lin.f + penalty * infeasibility
         reference = max([merit, *history[-MERIT_MEMORY:]])
         history.append(merit)
-        slope = float(lin.grad @ step) - penalty * infeasibility
-        alpha = 1.0
-        for _ in range(12):
-            f_new, infeasibility_new = self._merit_terms(w + alpha * step, params)
-            if f_new + penalty * infeasibility_new <= reference + 1e-4 * alpha * min(slope, 0.0):
-                return alpha
-            alpha *= 0.5
-        return alpha
+        slope = float(np.sum(lin.grad * stage_steps(step))) - penalty * infeasibility
+        for alpha in 0.5 ** np.arange(12):
+            trial = pin.stepped(w, step, alpha)
+            terms = merit_terms(self.stages, trial, pin, self.slack_max)
+            if terms[0] + penalty * terms[1] <= reference + 1e-4 * alpha * min(slope, 0.0):
+                break
+        return float(alpha), trial, terms
+
+    # -- QPs ------------------------------------------------------------------------------
+
+    def _fill(self, qp: OcpQp, lin: Linearization, w, pin: Pinned) -> None:
+        """The QP's dynamics, gradient and bounds at w (the Hessian is set apart)."""
+        m, s = pin.active, COST_SCALE
+        qp.A[:m] = lin.jac[:, :NXI, :]
+        qp.B[:m] = lin.jac[:, NXI:, :]
+        qp.b[:m] = lin.gaps
+        qp.q[:m], qp.r[:m] = s * lin.grad[:, :NXI], s * lin.grad[:, NXI:]
+        qp.q[m] = 0.0
+        if qp.bounded:
+            xi, u = pin.stages(w)
+            qp.lbx[1:] = pin.lower[1:, :NXI] - xi[1:]
+            qp.ubx[1:] = pin.upper[1:, :NXI] - xi[1:]
+            qp.lbx[m] -= FIXED_STATE_ROOM  # the terminal state: see FIXED_STATE_ROOM
+            qp.ubx[m] += FIXED_STATE_ROOM
+            qp.lbu[:m] = pin.lower[:m, NXI:] - u
+            qp.ubu[:m] = pin.upper[:m, NXI:] - u
+
+    def _set_hessian(self, qp: OcpQp, blocks: np.ndarray, m: int, extra_diagonal=0.0) -> None:
+        """Q, S, R of the stage blocks (M, 20, 20), times the cost scale, with
+        ``extra_diagonal`` (the regularization) added; Q_M = δ·I."""
+        s, delta = COST_SCALE, extra_diagonal
+        qp.Q[:m] = s * blocks[:, :NXI, :NXI]
+        qp.S[:m] = s * blocks[:, :NXI, NXI:]
+        qp.R[:m] = s * blocks[:, NXI:, NXI:]
+        if delta:
+            qp.Q[:m].reshape(m, NXI * NXI)[:, :: NXI + 1] += s * delta
+            qp.R[:m].reshape(m, NV * NV)[:, :: NV + 1] += s * delta
+        qp.Q[m] = s * self.regularization * np.eye(NXI)
+
+    def _solve_qp(self, lin: Linearization, w, pin: Pinned):
+        """(step (M, 20) whose row k is [Δξ̃_{k+1}, Δu_k], gap multipliers (M, 16),
+        grasp-row multipliers (7,), the clipped blocks or None for the exact Hessian);
+        if the exact Hessian's QP fails, its blocks are clipped and it is solved again.
+        None if even that fails."""
+        m, g, s = pin.active, pin.node, COST_SCALE
+        qp = self._qp(m, g)
+        hot_from = self._hot.pop((m, g), None)
+        hot = hot_from is not None and np.array_equal(hot_from, w)
+        self._fill(qp, lin, w, pin)
+        qp.C[g] = lin.grasp_jac
+        qp.lg[g] = -self.slack_max - lin.rows
+        qp.ug[g] = self.slack_max - lin.rows
+        attempts = [(False, *EXACT_QP), *((True, *a) for a in CLIPPED_QPS)]
+        clipped = None
+        for clip, mode, settings in attempts:
+            if not clip:
+                self._set_hessian(qp, lin.stage_hessian, m, self.regularization)
+                qp.Q[g] += s * lin.grasp_hessian
+            elif clipped is None:
+                clipped = _clipped(lin.hessian(g), self.regularization)
+                self._set_hessian(qp, clipped, m)
+            started = time.perf_counter()
+            solved = False
+            if not clip and hot:
+                qp.keep_duals()
+                solved = qp.solve(mode, **settings, warm_start=3)
+            if not solved:
+                solved = qp.solve(mode, **settings)
+            self.last_qp_iterations = qp.iterations
+            self.trace.append((clip, qp.iterations, time.perf_counter() - started))
+            step = np.hstack([qp.x[1:], qp.u[:m]])
+            if solved and np.all(np.isfinite(step)):
+                rows = (qp.lam_ug[g] - qp.lam_lg[g]) / s
+                return step, qp.pi[:m] / s, rows, clipped if clip else None
+            log.debug("QP failed (%s), clip=%s, mode %s", qp.message, clip, mode)
+        return None
+
+    def predict(
+        self,
+        result: SqpResult,
+        p: np.ndarray,
+        lbw: np.ndarray,
+        ubw: np.ndarray,
+        node: int,
+        active: int | None = None,
+    ) -> float:
+        """The objective a solve with the grasp at ``node`` would reach from ``result``'s
+        solution, to second order: the value of one QP's model, solved without inequality
+        constraints (one Riccati recursion, 2.5 ms instead of 20-25 for an interior point).
+
+        That QP keeps the bounds active at the solution (at their values) and takes the grasp
+        rows and the terminal state as exact penalties (:data:`PROBE_PENALTY`); its Hessian is
+        the result's own (only the first derivatives are evaluated at the moved point). Its
+        bias (the band ±ν_max of the grasp rows and the dropped bounds: 0.05 of J = 207 on
+        the rough-terrain task) is about the same at every node, so compare predictions
+        with each other, the result's own node included, not with the result's objective.
+        With the result's node converged, a prediction one node away was within 2e-3 of the
+        solved objective there (neighbours differed by 8e-3 and 2e-2), five nodes away within
+        0.05. Infinite if the QP fails.
+        """
+        pin = self._pin(p, lbw, ubw, node, active)
+        w = pin.vector(result.w, lbw, ubw)
+        lam_gaps, lam_rows = self.multipliers(result.lam_g)
+        lin = linearize(self.stages, w, pin, lam_gaps, lam_rows, hessian=result.hessian)
+        m, s, rho = pin.active, COST_SCALE, PROBE_PENALTY
+        qp = self._qp(m, node, bounded=False)
+        self._fill(qp, lin, w, pin)
+        self._set_hessian(qp, lin.stage_hessian, m, self.regularization)
+        jac = lin.grasp_jac.T
+        target = np.clip(lin.rows, -self.slack_max, self.slack_max)
+        qp.Q[node] += s * (lin.grasp_hessian + rho * jac.T @ jac)
+        qp.q[node] += s * rho * jac.T @ (lin.rows - target)
+        stage, index = pin.at_bounds(w)
+        qp.Q[stage[index < NXI], index[index < NXI], index[index < NXI]] += s * rho
+        inputs = index >= NXI
+        qp.R[stage[inputs], index[inputs] - NXI, index[inputs] - NXI] += s * rho
+        qp.Q[m] = s * rho * np.eye(NXI)
+        started = time.perf_counter()
+        solved = qp.solve(PROBE_QP[0], **PROBE_QP[1])
+        self.trace.append((False, qp.iterations, time.perf_counter() - started))
+        if not solved:
+            return np.inf
+        z = stage_steps(np.hstack([qp.x[1:], qp.u[:m]]))
+        curvature = lin.curvature(z, node, self.regularization)
+        return float(lin.f + np.sum(lin.grad * z) + 0.5 * curvature)
 
 
-class _JacobianLayout:
-    """Where each stage block lands in the interleaved constraint Jacobian, computed once.
-
-    The stage Jacobians come as CasADi writes a mapped function's outputs: column-major
-    NX × (NZ·N) for the gaps and 7 × (NZ·N) for the grasp rows.
-    """
-
-    def __init__(self, horizon: int, grasp_nodes: int) -> None:
-        self.horizon, self.grasp_nodes = horizon, grasp_nodes
-        rows, cols, sources = [], [], []
-        n_step = horizon * NX * NZ
-        n_grasp = horizon * N_GRASP_ROWS * NZ
-        r_step, c_step = np.meshgrid(np.arange(NX), np.arange(NZ), indexing="ij")
-        r_grasp, c_grasp = np.meshgrid(np.arange(N_GRASP_ROWS), np.arange(NZ), indexing="ij")
-        row = 0
-        for k in range(horizon):
-            rows += [row + r_step.ravel(), np.arange(row, row + NX)]
-            cols += [k * NZ + c_step.ravel(), np.arange((k + 1) * NZ, (k + 1) * NZ + NX)]
-            sources += [
-                (k * NZ + c_step.ravel()) * NX + r_step.ravel(),
-                n_step + n_grasp + np.arange(k * NX, (k + 1) * NX),
-            ]
-            row += NX
-            if k < grasp_nodes:
-                rows.append(row + r_grasp.ravel())
-                cols.append(k * NZ + c_grasp.ravel())
-                sources.append(n_step + (k * NZ + c_grasp.ravel()) * N_GRASP_ROWS + r_grasp.ravel())
-                row += N_GRASP_ROWS
-        rows, cols, sources = (np.concatenate(a) for a in (rows, cols, sources))
-        order = np.lexsort((rows, cols))  # column-major, as CasADi stores nonzeros
-        self.order = sources[order]
-        self.sparsity = ca.Sparsity.triplet(
-            row, horizon * NZ + NX, rows[order].tolist(), cols[order].tolist()
-        )
-        self._minus_ones = -np.ones(horizon * NX)
-
-    def values(self, jac_step: np.ndarray, jac_grasp: np.ndarray) -> np.ndarray:
-        """The Jacobian's nonzeros in :attr:`sparsity`'s order."""
-        return np.concatenate([jac_step, jac_grasp, self._minus_ones])[self.order]
-
-    def matrix(self, jac_step: np.ndarray, jac_grasp: np.ndarray) -> ca.DM:
-        return ca.DM(self.sparsity, self.values(jac_step, jac_grasp))
-
-    def split_multipliers(self, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per-stage multipliers (N, NX) of the gaps and (N, 7) of the grasp rows."""
-        n, rows = self.horizon, self.grasp_nodes
-        head = lam[: rows * (NX + N_GRASP_ROWS)].reshape(rows, NX + N_GRASP_ROWS)
-        tail = lam[rows * (NX + N_GRASP_ROWS) :].reshape(n - rows, NX)
-        lam_rows = np.zeros((n, N_GRASP_ROWS))
-        lam_rows[:rows] = head[:, NX:]
-        return np.vstack([head[:, :NX], tail]), lam_rows
-
-    def join_multipliers(self, lam_gap: np.ndarray, lam_rows: np.ndarray) -> np.ndarray:
-        """The inverse of :meth:`split_multipliers`."""
-        rows = self.grasp_nodes
-        head = np.hstack([lam_gap[:rows], lam_rows[:rows]]).ravel()
-        return np.concatenate([head, lam_gap[rows:].ravel()])
-
-    def shifted_multipliers(self, lam: np.ndarray, shift: int) -> np.ndarray:
-        """Multipliers of a solution started ``shift`` stages later; the tail's are zero."""
-        lam_gap, lam_rows = self.split_multipliers(lam)
-        gap, rows = np.zeros_like(lam_gap), np.zeros_like(lam_rows)
-        gap[: self.horizon - shift] = lam_gap[shift:]
-        rows[: self.horizon - shift] = lam_rows[shift:]
-        return self.join_multipliers(gap, rows)
+def _clipped(blocks: np.ndarray, floor: float) -> np.ndarray:
+    """The stage blocks with their eigenvalues raised to ``floor``."""
+    values, vectors = np.linalg.eigh(0.5 * (blocks + blocks.transpose(0, 2, 1)))
+    return (vectors * np.maximum(values, floor)[:, None, :]) @ vectors.transpose(0, 2, 1)
 
 
-def _updated_penalty(penalty, step, lin, blocks, lbg, ubg) -> float:
+def _curvature(z: np.ndarray, blocks: np.ndarray) -> float:
+    return float(np.einsum("ki,kij,kj->", z, blocks, z))
+
+
+def _updated_penalty(penalty, z, lin: Linearization, curvature: float, infeasibility) -> float:
     """Raise ρ so the step descends on the ℓ1 merit (Nocedal & Wright, eq. 18.36).
 
     Needs no multipliers, so a step taken with a convexified Hessian is judged alike.
     """
-    infeasibility = float(np.sum(_violations(lin.g, lbg, ubg)))
     if infeasibility <= 0.0:
         return penalty
-    n = len(blocks)
-    z = step[: n * NZ].reshape(n, NZ)
-    curvature = float(np.einsum("ki,kij,kj->", z, blocks, z))
-    needed = (float(lin.grad @ step) + 0.5 * max(curvature, 0.0)) / (0.9 * infeasibility)
+    needed = (float(np.sum(lin.grad * z)) + 0.5 * max(curvature, 0.0)) / (0.9 * infeasibility)
     return max(penalty, 1.1 * needed)
-
-
-def _violations(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> np.ndarray:
-    return np.maximum(g - ubg, lbg - g).clip(min=0.0)
-
-
-def _block_diagonal_sparsity(horizon: int) -> ca.Sparsity:
-    """Dense NZ blocks per stage, then the terminal NX block."""
-    sizes = [NZ] * horizon + [NX]
-    return ca.diagcat(*[ca.DM.ones(s, s) for s in sizes]).sparsity()

@@ -1,0 +1,84 @@
+"""The SQP's pieces: HPIPM's direct interface, hot starts, Hessian reuse, node predictions."""
+
+import numpy as np
+import pytest
+from plan_fixtures import hook_start, short_task, straight_forecast
+
+from groundstation.plan import sqp
+from groundstation.plan.hpipm import OcpQp
+from groundstation.plan.planner import GraspPlanner
+from groundstation.plan.solve import initial_guess
+
+
+def test_hpipm_solves_a_small_ocp_qp_and_reports_multipliers_as_casadi_does():
+    """min ½Σ(x² + u²) over x_{k+1} = x_k + u_k + 1 from x_0 fixed (nx_0 = 0), u ≥ −0.3 on
+    stage 1: its solution, and λ with L = f + Σλ_kᵀ(x_k + u_k + 1 − x_{k+1}) stationary."""
+    n = 3
+    qp = OcpQp(nx=[0, 1, 1, 1], nu=[1, 1, 1, 0], ng=[0, 0, 0, 0])
+    qp.A[:n] = 1.0
+    qp.B[:n] = 1.0
+    qp.b[:n] = 1.0
+    qp.Q[:] = 1.0
+    qp.R[:] = 1.0
+    qp.lbx[:], qp.ubx[:] = -10.0, 10.0
+    qp.lbu[:], qp.ubu[:] = -10.0, 10.0
+    qp.lbu[1] = -0.3
+    assert qp.solve("speed", ric_alg=0)
+    x, u, lam = qp.x[1:, 0], qp.u[:n, 0], qp.pi[:n, 0]
+    np.testing.assert_allclose(x, [1 + u[0], x[0] + u[1] + 1, x[1] + u[2] + 1], atol=1e-8)
+    assert u[1] == pytest.approx(-0.3, abs=1e-6)  # the bound is active
+    # stationarity in the free variables: u_0, x_1, u_2, x_2, x_3 (u_1 is at its bound)
+    np.testing.assert_allclose(u[0] + lam[0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(x[0] + lam[1] - lam[0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(u[2] + lam[2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(x[1] + lam[2] - lam[1], 0.0, atol=1e-6)
+    np.testing.assert_allclose(x[2] - lam[2], 0.0, atol=1e-6)
+    assert u[1] + lam[1] > 0  # the lower bound's multiplier holds u_1 up
+
+
+@pytest.fixture(scope="module")
+def planner() -> GraspPlanner:
+    return GraspPlanner(short_task())
+
+
+@pytest.fixture(scope="module")
+def problem(planner):
+    return planner.problem(straight_forecast(8.0), hook_start())
+
+
+def _solve(planner, problem, node, **options):
+    tr = planner.transcription
+    lbw, ubw = tr.bounds(problem, node)
+    guess = options.pop("guess", None)
+    guess = initial_guess(problem, tr, node) if guess is None else guess
+    return planner.sqp.solve(guess, tr.parameters(problem), lbw, ubw, node, **options)
+
+
+def test_hot_starts_and_hessian_reuse_change_no_iterate(planner, problem, monkeypatch):
+    node = sum(problem.window) // 2
+    fast = _solve(planner, problem, node, tolerance=1e-8)
+    monkeypatch.setattr(sqp, "HOT_START", False)
+    monkeypatch.setattr(sqp, "REUSE_STEP", 0.0)
+    plain = _solve(planner, problem, node, tolerance=1e-8)
+    assert fast.converged and plain.converged
+    assert fast.iterations == plain.iterations
+    assert fast.qp_iterations < plain.qp_iterations
+    assert fast.objective == pytest.approx(plain.objective, rel=1e-9)
+    np.testing.assert_allclose(fast.w, plain.w, atol=1e-6)
+
+
+def test_predictions_rank_the_neighbours_as_their_solves_do(planner, problem):
+    """Differences of predictions one node away match the solved objectives' differences."""
+    tr = planner.transcription
+    params = tr.parameters(problem)
+    node = sum(problem.window) // 2
+    base = _solve(planner, problem, node, tolerance=1e-9)
+    predicted = {
+        k: planner.sqp.predict(base, params, *tr.bounds(problem, k), k)
+        for k in (node - 1, node, node + 1)
+    }
+    for k in (node - 1, node + 1):
+        moved = _solve(planner, problem, k, guess=base.w, lam_g0=base.lam_g, tolerance=1e-9)
+        solved_difference = moved.objective - base.objective
+        predicted_difference = predicted[k] - predicted[node]
+        assert abs(predicted_difference - solved_difference) < 0.2 * abs(solved_difference)
