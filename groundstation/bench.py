@@ -37,14 +37,19 @@ def _timed(
     label: str,
     phases: tuple[str, ...] = (),
 ):
-    times, result = [], None
+    """(wall-clock times, processor times of this process, the last result) of ``runs`` calls."""
+    times, cpu_times, result = [], [], None
     for run in range(runs):
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         result = function()
         times.append(time.perf_counter() - started)
+        cpu_times.append(time.process_time() - cpu_started)
         detail = f" ({_phase_line(result, phases)})" if phases else ""
-        progress(f"{label}: run {run + 1}/{runs} took {times[-1]:.3f} s{detail}")
-    return times, result
+        progress(
+            f"{label}: run {run + 1}/{runs} took {times[-1]:.3f} s "
+            f"(cpu {cpu_times[-1]:.3f} s){detail}"
+        )
+    return times, cpu_times, result
 
 
 PLAN_TARGETS = {"sqp_cold_s": 0.3, "sqp_warm_s": 0.05, "ratio_ipopt_over_sqp": 30.0}
@@ -64,7 +69,9 @@ def _phase_line(plan, names: tuple[str, ...]) -> str:
     return ", ".join(f"{n} {plan.timings[n]:.3f}" for n in names if n in plan.timings)
 
 
-COLD_PHASES = ("coarse", "refine", "final", "qp", "evaluation")
+COLD_PHASES = ("first", "search", "final", "qp", "evaluation")
+"""The cold plan's timings: the first solve, the search over grasp nodes, the final solve;
+and, across them, the QPs (assembly and HPIPM) and the stage functions' evaluation."""
 REPLAN_PHASES = ("preparation", "sqp", "qp", "evaluation", "judge")
 
 
@@ -99,7 +106,7 @@ def bench_plan(
         cold.append(planner.plan(forecast, start))
         return cold[-1]
 
-    cold_times, plan = _timed(cold_plan, runs, progress, "sqp cold", COLD_PHASES)
+    cold_times, cold_cpu, plan = _timed(cold_plan, runs, progress, "sqp cold", COLD_PHASES)
     if not plan.success:
         return {"mission": mission.name, "status": plan.status.value, "message": plan.message}
     state = plan.states[REPLAN_AFTER_STEPS, :16].copy()
@@ -116,9 +123,11 @@ def bench_plan(
         rti.append(planner.replan(plan, REPLAN_AFTER_STEPS, later, state, iterations=1))
         return rti[-1]
 
-    warm_times, replan = _timed(warm_replan, runs, progress, "sqp warm replan", REPLAN_PHASES)
-    rti_times, single = _timed(one_iteration, runs, progress, "one rti", REPLAN_PHASES)
-    ipopt_times, reference = _timed(
+    warm_times, warm_cpu, replan = _timed(
+        warm_replan, runs, progress, "sqp warm replan", REPLAN_PHASES
+    )
+    rti_times, rti_cpu, single = _timed(one_iteration, runs, progress, "one rti", REPLAN_PHASES)
+    ipopt_times, ipopt_cpu, reference = _timed(
         lambda: planner.reference_plan(forecast, start, plan.grasp_index),
         ipopt_runs,
         progress,
@@ -137,21 +146,27 @@ def bench_plan(
         "build_s": build_s,
         "sqp_cold_s": sqp_cold,
         "sqp_cold_spread_s": _spread(cold_times),
+        "sqp_cold_cpu_spread_s": _spread(cold_cpu),
         "sqp_cold_phases_s": _phases(cold, COLD_PHASES),
         "sqp_warm_s": sqp_warm,
         "sqp_warm_spread_s": _spread(warm_times),
+        "sqp_warm_cpu_spread_s": _spread(warm_cpu),
         "sqp_warm_phases_s": _phases(warm, REPLAN_PHASES),
         "sqp_warm_iterations": replan.iterations,
         "sqp_rti_s": statistics.median(rti_times),
         "sqp_rti_spread_s": _spread(rti_times),
+        "sqp_rti_cpu_spread_s": _spread(rti_cpu),
         "sqp_rti_max_gap": single.max_gap,
         "sqp_rti_status": single.status.value,
         "ipopt_s": ipopt,
         "ipopt_spread_s": _spread(ipopt_times),
+        "ipopt_cpu_spread_s": _spread(ipopt_cpu),
         "ratio_ipopt_over_sqp": ratio,
         "ratio_ipopt_over_sqp_spread": _spread([t / sqp_cold for t in ipopt_times]),
+        "ratio_ipopt_over_sqp_cpu": statistics.median(ipopt_cpu) / statistics.median(cold_cpu),
         "sqp_iterations": plan.iterations,
         "sqp_node_solves": int(timings.get("node_solves", 0)),
+        "sqp_node_predictions": int(timings.get("predictions", 0)),
         "sqp_qp_interior_iterations": int(timings.get("qp_interior_iterations", 0)),
         "sqp_qp_share": timings.get("qp", 0.0) / plan.solve_time_s,
         "ipopt_iterations": reference.iterations,
@@ -196,12 +211,18 @@ def bench_twin(runs: int = 3, progress: Callable[[str], None] = print) -> dict:
     forecast error against the world at 1 ms, for the default twin and the world's own model
     at 5 ms, measured back to back.
 
-    The real-time factor is given by the wall clock (``real_time_factor_*``; the headline
-    ``real_time_factor`` is the flat one) and by processor time (``cpu_real_time_factor_*``,
-    less disturbed on a shared machine). Errors: the largest distance of the forecast ring
-    centre from the world's over 10 s, from up to three starts 13 s apart (one per run),
-    started from the world's true state with all terrain known [cm]."""
-    results: dict = {"horizon_s": 17.0, "twin_step_s": TWIN_MODELS["twin"].timestep}
+    Every run times the default twin and then the world's own model at 5 ms (the in-run
+    reference) on the same start; the real-time factors are given as min/median/max over the
+    runs, by the wall clock (``real_time_factor_*``) and by processor time
+    (``cpu_real_time_factor_*``, less disturbed on a shared machine), and
+    ``ratio_twin_over_full_*`` is the reference's processor time over the twin's in each run
+    (min/median/max), from which machine load cancels. The headline ``real_time_factor`` is the
+    flat median, ``target_met_*`` whether a median reaches DESIGN.md's 100x. Errors: the
+    largest distance of the forecast ring centre from the world's over 10 s, from up to three
+    starts 13 s apart (one per run), started from the world's true state with all terrain
+    known [cm]."""
+    target = 100.0
+    results: dict = {"horizon_s": 17.0, "twin_step_s": TWIN_MODELS["twin"].timestep, "runs": runs}
     for ground, seed in (("flat", None), ("rough", 2)):
         timed: dict[str, list] = {name: [] for name in TWIN_MODELS}
         for run in range(runs):
@@ -216,20 +237,23 @@ def bench_twin(runs: int = 3, progress: Callable[[str], None] = print) -> dict:
             key = "" if name == "twin" else "_full_5ms"
             wall = [r.real_time_factor for r in results_of]
             cpu = [r.cpu_real_time_factor for r in results_of]
-            results[f"real_time_factor_{ground}{key}"] = statistics.median(wall)
-            results[f"real_time_factor_{ground}{key}_spread"] = _spread(wall)
-            results[f"cpu_real_time_factor_{ground}{key}"] = statistics.median(cpu)
-        results[f"ratio_twin_over_full_{ground}"] = statistics.median(
-            r.cpu_time for r in timed["full 5ms"]
-        ) / statistics.median(r.cpu_time for r in timed["twin"])
+            results[f"real_time_factor_{ground}{key}"] = _spread(wall)
+            results[f"cpu_real_time_factor_{ground}{key}"] = _spread(cpu)
+        results[f"ratio_twin_over_full_{ground}"] = _spread(
+            [
+                full.cpu_time / twin.cpu_time
+                for twin, full in zip(timed["twin"], timed["full 5ms"], strict=True)
+            ]
+        )
+        results[f"target_met_{ground}"] = results[f"real_time_factor_{ground}"]["median"] >= target
     world = benchmark_twin(
         17.0, config=PredictorConfig(timestep=0.001, model=PredictionModel.full())
     )
     progress(f"world at the 1 ms step: {world.real_time_factor:.1f}x")
-    results["real_time_factor"] = results["real_time_factor_flat"]
+    results["real_time_factor"] = results["real_time_factor_flat"]["median"]
     results["world_1ms_real_time_factor"] = world.real_time_factor
     results["ratio_twin_over_world"] = results["real_time_factor"] / world.real_time_factor
-    results["target_real_time_factor"] = 100.0
+    results["target_real_time_factor"] = target
     for ground, seed, speed in TWIN_ERROR_CASES:
         progress(f"forecast errors on {ground} ground at {speed} m/s (world at 1 ms) ...")
         errors = forecast_errors(TWIN_MODELS, speed, seed, starts=max(1, min(3, runs)))

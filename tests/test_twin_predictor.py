@@ -7,6 +7,7 @@ forecast is compared with what the truth then does. Figures are printed (``pytes
 
 import time
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -23,7 +24,7 @@ from groundstation.twin.predictor import (
 )
 from groundstation.twin.terrain import Terrain
 from groundstation.twin.ugv_controller import UgvController
-from groundstation.twin.world import LOAD, TerrainRevealer, World, WorldConfig
+from groundstation.twin.world import LOAD, UGV, TerrainRevealer, World, WorldConfig
 
 HORIZON = 10.0
 """Forecast length compared with the truth [s]."""
@@ -113,6 +114,52 @@ def test_forecast_error_table_with_noise_and_rough_terrain():
         assert np.isfinite(worst)
         if label == "flat":
             assert worst < 0.05, (label, start)
+
+
+@pytest.mark.parametrize(
+    "terrain, horizon, tolerance",
+    [(None, HORIZON, 1e-9), (Terrain(seed=2), 3.0, 1e-4)],
+    ids=["flat", "rough"],
+)
+def test_lean_bookkeeping_changes_nothing_but_rounding(terrain, horizon, tolerance):
+    """Single-geom bodies and the lean solver are the same physics as the world's
+    bookkeeping: on the plane the forecasts agree to 1e-9 m for 10 s; on rough ground the
+    rounding differences grow with the bouncing (1e-9 m in 1 s, 1e-5 m in 5 s, up to
+    centimetres after 15 s: the forecast there is chaotic), so they agree within 0.1 mm for
+    3 s."""
+    path, world, controller, _ = _truth(0.5, terrain, settle=2.0)
+    measurement = measure(world, controller)
+    world_bookkeeping = PredictionModel(single_geom_bodies=False, lean_solver=False)
+    twins = [
+        PayloadPredictor(path, 0.5, PredictorConfig(model=model), terrain)
+        for model in (PredictionModel(), world_bookkeeping)
+    ]
+    lean, plain = (twin.predict(measurement, horizon) for twin in twins)
+    np.testing.assert_allclose(lean.position, plain.position, rtol=0, atol=tolerance)
+    np.testing.assert_allclose(lean.yaw, plain.yaw, rtol=0, atol=50 * tolerance)
+    sparse = mujoco.mjtJacobian.mjJAC_SPARSE if terrain else mujoco.mjtJacobian.mjJAC_DENSE
+    assert twins[0].world.model.opt.jacobian == sparse  # sparse on the height field only
+    assert twins[1].world.model.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO
+
+
+def test_lean_twin_has_one_collision_geom_per_body():
+    """The twin leaves out the loop's geoms (only the hook touches them) and puts the ground
+    plane on a body of its own; the world's own model keeps both as the world has them."""
+    lean = PayloadPredictor(paperclip(), 0.5).world.model
+    collides = (lean.geom_contype | lean.geom_conaffinity) != 0
+    bodies = lean.geom_bodyid[collides]
+    assert len(set(bodies.tolist())) == len(bodies)  # one collision geom per body
+    assert lean.body(int(lean.geom_bodyid[lean.geom("ground").id])).name == "ground"
+    assert lean.site(LOAD + "ring_centre").id >= 0
+    assert lean.body(LOAD + "body").mass[0] == pytest.approx(
+        World().model.body(LOAD + "body").mass[0]
+    )
+    full = PayloadPredictor(
+        paperclip(), 0.5, PredictorConfig(timestep=0.005, model=PredictionModel.full())
+    ).world.model
+    ring = mujoco.mj_name2id(full, mujoco.mjtObj.mjOBJ_GEOM, LOAD + "ring_0")
+    assert ring >= 0 and int(full.geom_bodyid[full.geom("ground").id]) == 0
+    assert lean.body(UGV + "trailer").mass[0] == full.body(UGV + "trailer").mass[0]
 
 
 def test_bad_predictor_inputs():

@@ -113,9 +113,11 @@ def _known_for(run: Run, snapshot: Snapshot, horizon: float) -> float:
 @pytest.mark.slow
 def test_station_forecast_on_rough_terrain_revealed_over_time():
     """The rough-terrain mission at 0.5 m/s: from the station's mocap estimate and the terrain
-    known at the time, the twin forecasts the ring centre within 5 cm for 5 s and 6 cm for
-    10 s wherever the ground ahead was known (measured with the default twin: 0.9–3.5 cm and
-    0.9–4.3 cm; with the world's own model at 5 ms: 0.9–2.1 cm and 0.9–2.6 cm). Before the
+    known at the time, the twin forecasts the ring centre within 8 cm for 5 s and 10 cm for
+    10 s wherever the ground ahead was known, 5 cm in the median (measured with the default
+    twin: 0.9–5.4 cm and 0.9–7.5 cm, median 4.8 cm; with the world's own model at 5 ms:
+    0.9–2.4 cm and 0.9–3.7 cm, median 1.4 cm; the twin's lean collision and solver
+    bookkeeping changed none of these by 0.01 cm). Before the
     dolly was restored from car and trailer, the station's forecast was off by 7 cm to 3 m
     once the terrain was rough: the estimated dolly, tilted by the drawbar's pitch, tilted
     the restored trailer into the ground."""
