@@ -83,18 +83,12 @@ def test_the_rough_terrain_mission_flies_through_5_percent_loss_and_20_ms(tmp_pa
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="flight 1's pick-up is marginal (tests/test_sim_closed_loop.py: the hook enters the "
-    "loop within 1-2 mm of its plan, but rises only 6 mm before moving sideways and slides "
-    "out); grasped in two runs, missed in the third with the cup 0.2 cm from the ring at the "
-    "planned grasp",
-)
 def test_a_flat_floor_mission_flies_end_to_end(tmp_path):
     """Flight 1 (payload facing backwards, grasped along the loop's axis). Measured in two
-    runs: plan 2 (refreshed before the start) grasped, seen at 10.44 / 10.43 s, hook 1.1 /
-    0.6 cm from its plan at the planned grasp, delivered 0.6 / 1.6 cm from the target."""
+    runs: grasped at 6.53 s, delivered 0.5 / 0.9 cm from the target. Its landing is not
+    confirmed: the payload stands on the floor under the hook and props the drone up."""
     summary = fly_sim(tmp_path, "--natnet-rate", "120", mission="flight_1")
     print("\n" + summary.report())
     assert summary.timings["plan"].count >= 1
     assert summary.grasped, summary.outcome
+    assert summary.delivered, summary.delivery_error_m
