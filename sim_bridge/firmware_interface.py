@@ -20,6 +20,7 @@ from drivers.crazyflie.commands import StartStatus, StartVerdict
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle
 from drivers.protocol.chunking import ChunkReceiver
+from groundstation.mission.estimate import quaternion_to_rpy
 
 Body = Literal["drone", "rod"]
 CommandKind = Literal["takeoff", "land", "stop", "arm", "disarm", "emergency_stop"]
@@ -68,14 +69,6 @@ class Firmware(Protocol):
         """Current log variables (``group.name`` → value); missing ones log as 0."""
 
 
-def _quaternion_to_rpy(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
 class MocapEchoFirmware:
     """A firmware without controller or physics: its state estimate is the latest pose.
 
@@ -122,7 +115,7 @@ class MocapEchoFirmware:
                 self.velocity = (position - self.position) / (time - self._pose_time)
             self.position, self._pose_time = np.array(position, dtype=float), time
             if quaternion is not None:
-                self.attitude = _quaternion_to_rpy(quaternion)
+                self.attitude = quaternion_to_rpy(quaternion)
 
     def on_command(self, command, time) -> None:
         self.commands.append(command)
