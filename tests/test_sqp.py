@@ -74,7 +74,7 @@ def test_predictions_rank_the_neighbours_as_their_solves_do(planner, problem):
     node = sum(problem.window) // 2
     base = _solve(planner, problem, node, tolerance=1e-9)
     predicted = {
-        k: planner.sqp.predict(base, params, *tr.bounds(problem, k), k)
+        k: planner.sqp.predict(base, params, *tr.bounds(problem, k), k).objective
         for k in (node - 1, node, node + 1)
     }
     for k in (node - 1, node + 1):
@@ -82,3 +82,31 @@ def test_predictions_rank_the_neighbours_as_their_solves_do(planner, problem):
         solved_difference = moved.objective - base.objective
         predicted_difference = predicted[k] - predicted[node]
         assert abs(predicted_difference - solved_difference) < 0.2 * abs(solved_difference)
+
+
+def test_predictions_share_the_results_derivatives_and_their_steps_start_the_solve(
+    planner, problem
+):
+    """Predictions from one result reuse its first derivatives and Hessian blocks: the same
+    as evaluated afresh. The prediction's step is a start at the predicted node from which
+    the solve there converges to the same point in no more SQP iterations, and fewer
+    interior-point ones, than from the result with its grasp moved (on this short task; on
+    rough terrain 2 SQP iterations instead of 3-4)."""
+    tr = planner.transcription
+    params = tr.parameters(problem)
+    node = sum(problem.window) // 2
+    base = _solve(planner, problem, node, tolerance=1e-9)
+    target = node + 2
+    for k in (node, node + 1, target):
+        shared = planner.sqp.predict(base, params, *tr.bounds(problem, k), k)
+    planner.sqp._probed = None  # evaluated afresh
+    fresh = planner.sqp.predict(base, params, *tr.bounds(problem, target), target)
+    assert shared.objective == pytest.approx(fresh.objective, rel=1e-12)
+    np.testing.assert_allclose(shared.w, fresh.w, atol=1e-12)
+    options = {"lam_g0": base.lam_g, "hessian": base.hessian, "tolerance": 1e-9}
+    moved = _solve(planner, problem, target, guess=base.w, **options)
+    started = _solve(planner, problem, target, guess=shared.w, **options)
+    assert moved.converged and started.converged
+    assert started.iterations <= moved.iterations
+    assert started.qp_iterations < moved.qp_iterations
+    assert started.objective == pytest.approx(moved.objective, rel=1e-8)

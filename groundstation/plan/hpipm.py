@@ -32,6 +32,7 @@ MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 """HPIPM's ``hpipm_mode``: its presets of the interior point's settings."""
 STATUS = {0: "success", 1: "maximum iterations", 2: "minimum step length", 3: "NaN"}
 
+
 def _load() -> ctypes.CDLL:
     """CasADi's ``libhpipm.so``. The calls below follow the HPIPM that CasADi 3.8 bundles
     (pyproject pins casadi below 3.9): ctypes cannot check a C signature, so another HPIPM

@@ -216,7 +216,7 @@ class Linearization:
 
     def curvature(self, z: np.ndarray, node: int, regularization: float) -> float:
         """zᵀ(H + δI)z for stage steps z (M, 20), H the blocks of :meth:`hessian`."""
-        stage = np.einsum("ki,kij,kj->", z, self.stage_hessian, z)
+        stage = np.sum(np.matmul(self.stage_hessian, z[:, :, None])[:, :, 0] * z)
         grasp = z[node, :NXI] @ self.grasp_hessian @ z[node, :NXI]
         return float(stage + grasp + regularization * np.sum(z * z))
 
@@ -225,9 +225,11 @@ class Linearization:
         return _violations(self.gaps, self.rows, slack_max)
 
 
-def linearize(stages: PinnedStages, w, pin: Pinned, lam_gaps, lam_rows, hessian=None):
+def linearize(stages: PinnedStages, w, pin: Pinned, lam_gaps, lam_rows, hessian=None, first=None):
     """The :class:`Linearization` at w; with ``hessian`` (the stage blocks of an earlier
-    one) only first derivatives are evaluated."""
+    one) only first derivatives are evaluated, and with ``first`` as well (F, l, ∇l, ∂F/∂z
+    of w's stages with ``pin``'s parameters, as :attr:`PinnedStages.first_order` gives them)
+    only the grasp rows."""
     n, m = pin.horizon, pin.active
     xi = w[pin.xi]
     vectors = pin.stage_vectors(w)
@@ -237,8 +239,11 @@ def linearize(stages: PinnedStages, w, pin: Pinned, lam_gaps, lam_rows, hessian=
         step, cost, grad, jac, hess = stages.derivatives(vectors, pin.params, multipliers)
         hessian = hess.reshape(n, NR, NR)[:m].copy()
         hessian[0, :NXI, :] = hessian[0, :, :NXI] = 0.0  # ξ̃_0 is fixed
-    else:
+    elif first is None:
         step, cost, grad, jac = stages.first_order(vectors, pin.params)
+    else:
+        step, cost, grad, jac = first  # the caller's own arrays: no copies needed
+    own = np.asarray if first is not None else np.copy
     rows, grasp_jac, grasp_hess = stages.grasp(
         xi[pin.node], pin.params[pin.node], pin.kappa0, lam_rows
     )
@@ -246,8 +251,8 @@ def linearize(stages: PinnedStages, w, pin: Pinned, lam_gaps, lam_rows, hessian=
         f=float(cost[:m].sum()),
         gaps=step.reshape(n, NXI)[:m] - xi[1:],
         rows=rows.copy(),
-        grad=grad.reshape(n, NR)[:m].copy(),
-        jac=jac.reshape(n, NR, NXI)[:m].copy(),
+        grad=own(grad.reshape(n, NR)[:m]),
+        jac=own(jac.reshape(n, NR, NXI)[:m]),
         grasp_jac=grasp_jac.reshape(NXI, N_GRASP_ROWS).copy(),
         grasp_hessian=grasp_hess.reshape(NXI, NXI).copy(),
         stage_hessian=hessian,

@@ -7,17 +7,21 @@ a node the problem is smooth and the exact-Hessian SQP converges in a handful of
 
 The objective J(k) over the grasp nodes k is searched with predictions rather than solves
 (:meth:`~groundstation.plan.sqp.SqpSolver.predict`: one Riccati recursion from a solved
-node's solution, 5-7 ms, against 50-100 ms for a solve). The first node, the window's
+node's solution, 3-4 ms, against 25-90 ms for a solve). The first node, the window's
 centre, is solved from the initial guess; from the solution at the current node the
 objective is predicted at its neighbours; if one is lower, the next node is the vertex of
 the parabola through the three (a Newton step on the node) when that lies within
 :data:`NEWTON_REACH`, else the lowest prediction found going that way in doubling strides;
-that node is solved warm from the current one and becomes current if it is better. The
-search ends at a node whose neighbours are both predicted (or solved) worse, which is then
-solved to full accuracy. On the rough-terrain task that is 3 node solves and 14 predictions
-(it was 5-8 solves of 4-8 iterations each with a coarse ranking and successive parabolic
-interpolation over solved nodes). The result is a solution of the same transcription IPOPT
-solves, with ε one-hot at the chosen node.
+that node is solved from where its prediction's step led (with the current node's
+multipliers) and becomes current if it is better. The search ends at a node whose
+neighbours are both predicted (or solved) worse, which is then solved to full accuracy
+unless it is already. On the rough-terrain task that is 3 node solves of 4, 2 and 2
+iterations and 16 predictions (started from the current node's solution with the grasp
+moved instead, the moved solves took 4 and 3 iterations, and their first QPs 10
+interior-point iterations instead of 8; before the predictions, 5-8 solves of 4-8
+iterations each with a coarse ranking and successive parabolic interpolation over solved
+nodes). The result is a solution of the same transcription IPOPT solves, with ε one-hot at
+the chosen node.
 
 A replan (paper Sec. III-C, end) shifts the previous plan, its multipliers and its Hessian
 blocks by the steps flown, takes the measured state as the new start, keeps the grasp node,
@@ -58,12 +62,21 @@ rough terrain its vertex was 3 nodes away, the minimum 18)."""
 RANKING_TOLERANCE = 1e-5
 """SQP tolerance of the solves that only rank grasp nodes (relative change of J and largest
 violation). Neighbouring nodes near the optimum differ by about 1e-3 in J, so this ranks
-them; the winner alone is then solved to :data:`FINAL_TOLERANCE`."""
+them; the winner alone is then solved to :data:`FINAL_TOLERANCE` (if it is not already)."""
 RANKING_ITERATIONS = 12
 """SQP iterations allowed to a ranking solve (they took 2-5 on the shipped tasks)."""
 FINAL_TOLERANCE = 1e-7
 """SQP tolerance of the winner's solve: its residuals end well below the 1e-6 that "solved"
-asks for, and its objective moved by less than 1e-7 relative in its last step."""
+asks for, and its objective moved by less than 1e-7 relative in its last step. A winner
+whose ranking solve already left residuals below this is kept as it is (on rough terrain
+they were 1e-8, and continuing moved J by 2e-7 relative, in one more iteration)."""
+FAR_TOLERANCE = 1e-3
+"""SQP tolerance of the first solve, from the initial guess, far from the optimum: its
+solution serves to predict from, and ranks against nodes whose J differs by percents (on
+rough terrain 1e-5 took one iteration more and the predictions from it chose the same
+nodes). The nodes a march reaches are solved to :data:`RANKING_TOLERANCE` all the same: on
+flight 1 the J of one solved to this, 0.03 off, sent a Newton step the wrong way, and the
+search took 5 node solves instead of 3."""
 RANKING_VIOLATION = 1e-3
 """Largest constraint violation of a solve whose objective may rank its grasp node."""
 REPLAN_ITERATIONS = 3
@@ -99,6 +112,8 @@ class GraspPlanner:
         self.build_time_s = time.perf_counter() - started
         self._ipopt: IpoptSolver | None = None
         self._results: list = []
+        self._bounds: tuple = (None, {})
+        """(a problem, the bounds of each grasp node asked for in it)."""
 
     def problem(self, forecast, initial_state, elapsed_steps: int = 0) -> GraspProblem:
         return build_problem(self.task, forecast, initial_state, self.params, elapsed_steps)
@@ -120,21 +135,23 @@ class GraspPlanner:
         timings = {}
         phase_started = time.perf_counter()
         node, result = self._first_solve(problem)
+        first_node = node  # solved to FAR_TOLERANCE only
         timings["first"] = time.perf_counter() - phase_started
         phase_started = time.perf_counter()
         solved = {} if result is None else {node: result}
         predictions = 0
         while result is not None:
-            target, probed = self._predicted_minimum(problem, node, result, solved)
+            target, probed, start = self._predicted_minimum(problem, node, result, solved)
             predictions += probed
             if target == node:
                 break
-            solved[target] = self._pinned(problem, target, result)
+            solved[target] = self._pinned(problem, target, result, start=start)
             if _score(solved[target]) < _score(result):
                 node, result = target, solved[target]
         timings["search"] = time.perf_counter() - phase_started
         phase_started = time.perf_counter()
-        if result is not None:
+        # a winner of the search solved to residuals below FINAL_TOLERANCE is kept as it is
+        if result is not None and (node == first_node or result.max_violation >= FINAL_TOLERANCE):
             result = self._pinned(
                 problem, node, result, tolerance=FINAL_TOLERANCE, max_iter=30, reuse=True
             )
@@ -172,13 +189,14 @@ class GraspPlanner:
         lo, hi = problem.window
         for fraction in FIRST_NODES:
             node = round(lo + fraction * (hi - lo))
-            result = self._pinned(problem, node, None)
+            result = self._pinned(problem, node, None, tolerance=FAR_TOLERANCE)
             if np.isfinite(_score(result)):
                 return node, result
         return None, None
 
-    def _predicted_minimum(self, problem, node: int, result, solved: dict) -> tuple[int, int]:
-        """(the node where the predicted objective is least, predictions made).
+    def _predicted_minimum(self, problem, node: int, result, solved: dict):
+        """(the node where the predicted objective is least, predictions made, the iterate
+        its prediction's step reached or None).
 
         Predictions (:meth:`SqpSolver.predict`) from ``result``, the solution at ``node``,
         relative to the prediction at ``node`` itself; solved nodes count with their own
@@ -192,11 +210,11 @@ class GraspPlanner:
         lo, hi = problem.window
         tr = self.transcription
         params = tr.parameters(problem)
-        made = []
+        made = {}
 
         def predict(k: int) -> float:
-            made.append(k)
-            return self.sqp.predict(result, params, *tr.bounds(problem, k), k)
+            made[k] = self.sqp.predict(result, params, *self._node_bounds(problem, k), k)
+            return made[k].objective
 
         base, values = predict(node), {node: _score(result)}
 
@@ -208,7 +226,7 @@ class GraspPlanner:
         neighbours = [k for k in (node - 1, node + 1) if lo <= k <= hi]
         lower = [k for k in neighbours if value(k) < values[node]]
         if not lower:
-            return node, len(made)
+            return node, len(made), None
         direction = min(lower, key=value) - node
         near = None
         if len(neighbours) == 2:
@@ -217,7 +235,8 @@ class GraspPlanner:
         if near is not None and abs(near - node) <= NEWTON_REACH:
             target = int(np.clip(round(near), lo, hi))
             if target != node and target not in solved:
-                return target, len(made)
+                value(target)  # its prediction's step: the solve's start
+                return target, len(made), made[target].w
         else:
             path, stride = [node, node + direction], 2
             while path[-1] not in (lo, hi):
@@ -231,7 +250,8 @@ class GraspPlanner:
                 if vertex is not None:
                     value(int(np.clip(round(vertex), min(a, c), max(a, c))))
         candidates = [k for k in values if k == node or k not in solved]
-        return min(candidates, key=values.get), len(made)
+        target = min(candidates, key=values.get)
+        return target, len(made), made[target].w if target in made else None
 
     def _pinned(
         self,
@@ -241,11 +261,13 @@ class GraspPlanner:
         tolerance: float = RANKING_TOLERANCE,
         max_iter: int = RANKING_ITERATIONS,
         reuse: bool = False,
+        start: np.ndarray | None = None,
     ):
         """The SQP's result with the grasp pinned at ``node``.
 
-        ``warm`` is a result to start from (its grasp is moved to ``node``; with ``reuse``
-        it is at ``node`` already and is continued), None for the initial guess.
+        ``warm`` is a result to start from (its grasp is moved to ``node``, or its iterate
+        replaced by ``start``, one with the grasp at ``node``; with ``reuse`` it is at
+        ``node`` already and is continued), None for the initial guess.
         """
         tr = self.transcription
         if warm is None:
@@ -253,9 +275,9 @@ class GraspPlanner:
         elif reuse:
             guess, lam, hessian = warm.w, warm.lam_g, warm.hessian
         else:
-            guess = _move_grasp(tr, warm.w, node, problem.initial_kappa)
+            guess = _move_grasp(tr, warm.w, node, problem.initial_kappa) if start is None else start
             lam, hessian = warm.lam_g, warm.hessian
-        lbw, ubw = tr.bounds(problem, node)
+        lbw, ubw = self._node_bounds(problem, node)
         result = self.sqp.solve(
             guess,
             tr.parameters(problem),
@@ -276,6 +298,16 @@ class GraspPlanner:
             result.max_violation,
         )
         return result
+
+    def _node_bounds(self, problem: GraspProblem, node: int):
+        """(lbw, ubw) with the grasp pinned at ``node``, built once per problem (a plan asks
+        for them about 20 times, 0.25 ms each)."""
+        if self._bounds[0] is not problem:
+            self._bounds = (problem, {})
+        known = self._bounds[1]
+        if node not in known:
+            known[node] = self.transcription.bounds(problem, node)
+        return known[node]
 
     # -- replanning ---------------------------------------------------------------------
 

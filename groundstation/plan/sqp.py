@@ -89,6 +89,15 @@ QP_CACHE = 8
 
 
 @dataclass(frozen=True)
+class Prediction:
+    objective: float
+    """The objective predicted (see :meth:`SqpSolver.predict`), ∞ if the QP failed."""
+    w: np.ndarray | None
+    """The iterate the prediction's step reaches, with the grasp at the predicted node: a
+    start for the solve there (None if the QP failed)."""
+
+
+@dataclass(frozen=True)
 class SqpResult:
     w: np.ndarray
     lam_g: np.ndarray
@@ -128,6 +137,9 @@ class SqpSolver:
         self._probes: dict[int, OcpQp] = {}
         self._hot: dict[tuple[int, int], np.ndarray] = {}
         """The iterate each QP shape's last solution leads to in a full step."""
+        self._probed: tuple | None = None
+        """(result, prediction QP, parameters, first derivatives with κ = κ_0 and with κ = 0)
+        of the last result predictions were made from."""
         self.last_qp_iterations: int | None = None
         self.trace: list[tuple[bool, int, float]] = []
         """(convexified, interior-point iterations, seconds in HPIPM) of every QP."""
@@ -314,9 +326,9 @@ class SqpSolver:
         """Q, S, R of the stage blocks (M, 20, 20), times the cost scale, with
         ``extra_diagonal`` (the regularization) added; Q_M = δ·I."""
         s, delta = COST_SCALE, extra_diagonal
-        qp.Q[:m] = s * blocks[:, :NXI, :NXI]
-        qp.S[:m] = s * blocks[:, :NXI, NXI:]
-        qp.R[:m] = s * blocks[:, NXI:, NXI:]
+        np.multiply(blocks[:, :NXI, :NXI], s, out=qp.Q[:m])
+        np.multiply(blocks[:, :NXI, NXI:], s, out=qp.S[:m])
+        np.multiply(blocks[:, NXI:, NXI:], s, out=qp.R[:m])
         if delta:
             qp.Q[:m].reshape(m, NXI * NXI)[:, :: NXI + 1] += s * delta
             qp.R[:m].reshape(m, NV * NV)[:, :: NV + 1] += s * delta
@@ -368,10 +380,11 @@ class SqpSolver:
         ubw: np.ndarray,
         node: int,
         active: int | None = None,
-    ) -> float:
+    ) -> Prediction:
         """The objective a solve with the grasp at ``node`` would reach from ``result``'s
         solution, to second order: the value of one QP's model, solved without inequality
-        constraints (one Riccati recursion, 2.5 ms instead of 20-25 for an interior point).
+        constraints (one Riccati recursion, 2.5 ms instead of 20-25 for an interior point),
+        and where that QP's step leads.
 
         That QP keeps the bounds active at the solution (at their values) and takes the grasp
         rows and the terminal state as exact penalties (:data:`PROBE_PENALTY`); its Hessian is
@@ -382,32 +395,69 @@ class SqpSolver:
         With the result's node converged, a prediction one node away was within 2e-3 of the
         solved objective there (neighbours differed by 8e-3 and 2e-2), five nodes away within
         0.05. Infinite if the QP fails.
+
+        Moving the grasp changes κ alone, so the first derivatives of the result's stages
+        are evaluated once per result, with either mass, and its Hessian blocks are set
+        once; each prediction picks its stages' derivatives from those and adds its grasp
+        rows' part (2 ms of evaluation and 0.5 ms of assembly saved per prediction at
+        N = 330: 2.7 ms each instead of 3.5, 2 of them in HPIPM). The returned iterate, the
+        result's with that QP's step and the grasp moved, started the solves at the
+        predicted nodes on rough terrain with a violation of 4e-3-2e-2 instead of 5-30.
         """
         pin = self._pin(p, lbw, ubw, node, active)
         w = pin.vector(result.w, lbw, ubw)
         lam_gaps, lam_rows = self.multipliers(result.lam_g)
-        lin = linearize(self.stages, w, pin, lam_gaps, lam_rows, hessian=result.hessian)
         m, s, rho = pin.active, COST_SCALE, PROBE_PENALTY
         qp = self._qp(m, node, bounded=False)
+        first = self._probe_base(result, pin, w, qp)
+        lin = linearize(self.stages, w, pin, lam_gaps, lam_rows, result.hessian, first)
         self._fill(qp, lin, w, pin)
-        self._set_hessian(qp, lin.stage_hessian, m, self.regularization)
         jac = lin.grasp_jac.T
         target = np.clip(lin.rows, -self.slack_max, self.slack_max)
+        held = qp.Q[node].copy()
         qp.Q[node] += s * (lin.grasp_hessian + rho * jac.T @ jac)
         qp.q[node] += s * rho * jac.T @ (lin.rows - target)
-        stage, index = pin.at_bounds(w)
-        qp.Q[stage[index < NXI], index[index < NXI], index[index < NXI]] += s * rho
-        inputs = index >= NXI
-        qp.R[stage[inputs], index[inputs] - NXI, index[inputs] - NXI] += s * rho
-        qp.Q[m] = s * rho * np.eye(NXI)
         started = time.perf_counter()
         solved = qp.solve(PROBE_QP[0], **PROBE_QP[1])
         self.trace.append((False, qp.iterations, time.perf_counter() - started))
+        qp.Q[node] = held
         if not solved:
-            return np.inf
-        z = stage_steps(np.hstack([qp.x[1:], qp.u[:m]]))
+            return Prediction(np.inf, None)
+        step = np.hstack([qp.x[1:], qp.u[:m]])
+        z = stage_steps(step)
         curvature = lin.curvature(z, node, self.regularization)
-        return float(lin.f + np.sum(lin.grad * z) + 0.5 * curvature)
+        objective = float(lin.f + np.sum(lin.grad * z) + 0.5 * curvature)
+        return Prediction(objective, pin.stepped(w, step, 1.0))
+
+    def _probe_base(self, result: SqpResult, pin: Pinned, w, qp: OcpQp) -> tuple:
+        """The first-order outputs at ``w``'s stages with ``pin``'s κ; the prediction QP's
+        Hessian blocks of ``result``, with the penalties of the bounds active at ``w`` and
+        of the terminal state, are set when ``result`` is new (see :meth:`predict`)."""
+        params = pin.params[:, :-1]
+        probed = self._probed
+        if (
+            probed is None
+            or probed[0] is not result
+            or probed[1] is not qp
+            or not np.array_equal(probed[2], params)
+        ):
+            n, m, vectors = pin.horizon, pin.active, pin.stage_vectors(w)
+            masses = []
+            for kappa in (pin.kappa0, 0.0):
+                varied = pin.params.copy()
+                varied[:m, -1] = kappa
+                outputs = self.stages.first_order(vectors, varied)
+                masses.append([o.reshape(n, -1).copy() for o in outputs])
+            probed = self._probed = (result, qp, params.copy(), *masses)
+            s, rho = COST_SCALE, PROBE_PENALTY
+            self._set_hessian(qp, result.hessian, m, self.regularization)
+            stage, index = pin.at_bounds(w)
+            qp.Q[stage[index < NXI], index[index < NXI], index[index < NXI]] += s * rho
+            inputs = index >= NXI
+            qp.R[stage[inputs], index[inputs] - NXI, index[inputs] - NXI] += s * rho
+            qp.Q[m] = s * rho * np.eye(NXI)
+        cut = pin.node + 1  # κ = κ_0 on the stages up to the node, 0 after it
+        return tuple(np.concatenate([a[:cut], b[cut:]]) for a, b in zip(*probed[3:], strict=True))
 
 
 def _clipped(blocks: np.ndarray, floor: float) -> np.ndarray:
@@ -417,7 +467,7 @@ def _clipped(blocks: np.ndarray, floor: float) -> np.ndarray:
 
 
 def _curvature(z: np.ndarray, blocks: np.ndarray) -> float:
-    return float(np.einsum("ki,kij,kj->", z, blocks, z))
+    return float(np.sum(np.matmul(blocks, z[:, :, None])[:, :, 0] * z))
 
 
 def _updated_penalty(penalty, z, lin: Linearization, curvature: float, infeasibility) -> float:
