@@ -23,7 +23,9 @@ def readme_commands() -> list[str]:
 
 def test_readme_opens_with_two_commands():
     text = (ROOT / "README.md").read_text()
-    assert text.index("```bash") < 40, "the commands must come first"
+    title, sentence, rest = text.split("\n\n", 2)
+    assert title.startswith("# ") and sentence.endswith("."), "a title, one sentence"
+    assert rest.startswith("```bash"), "then the commands"
     commands = readme_commands()
     assert len(commands) == 2
     assert all(command.startswith("python3 -m venv .venv") for command in commands)

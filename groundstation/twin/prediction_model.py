@@ -23,32 +23,14 @@ import mujoco
 import numpy as np
 
 from groundstation.errors import ConfigError
-from groundstation.twin.bodies import Collision
+from groundstation.twin.bodies import Collision, Contact
 from groundstation.twin.parts_ugv import payload_part
+from groundstation.twin.terrain import add_ground_plane
 from groundstation.twin.world import LOAD, UGV, WorldConfig
 
 TYRES = ("sphere", "cylinder")
 PAYLOADS = ("fixed", "free")
 CONES = ("elliptic", "pyramidal")
-
-_PLANE_FIELDS = (
-    "type",
-    "pos",
-    "quat",
-    "size",
-    "contype",
-    "conaffinity",
-    "condim",
-    "friction",
-    "solref",
-    "solimp",
-    "solmix",
-    "priority",
-    "margin",
-    "gap",
-    "rgba",
-)
-"""What the ground plane keeps when it moves onto a body of its own."""
 
 
 @dataclass(frozen=True)
@@ -165,7 +147,7 @@ class PredictionModel:
                 spec.attach(part, prefix=LOAD, frame=frame)
             if self.single_geom_bodies:
                 _drop_loop_geoms(spec)
-                _ground_on_its_own_body(spec)
+                _ground_on_its_own_body(spec, world.contact)
 
         return edit
 
@@ -177,11 +159,8 @@ def _drop_loop_geoms(spec: mujoco.MjSpec) -> None:
             spec.delete(geom)
 
 
-def _ground_on_its_own_body(spec: mujoco.MjSpec) -> None:
+def _ground_on_its_own_body(spec: mujoco.MjSpec, contact: Contact) -> None:
     """Move the ground plane from the world body, which keeps the height field, onto a
     static body ``ground`` of its own (same pose, shape and contact parameters)."""
-    plane = spec.geom("ground")
-    kept = {name: getattr(plane, name) for name in _PLANE_FIELDS}
-    kept = {name: v.copy() if isinstance(v, np.ndarray) else v for name, v in kept.items()}
-    spec.delete(plane)
-    spec.worldbody.add_body(name="ground").add_geom(name="ground", **kept)
+    spec.delete(spec.geom("ground"))
+    add_ground_plane(spec.worldbody.add_body(name="ground"), contact)

@@ -121,20 +121,7 @@ class Terrain:
             solimp=contact.solimp,
             rgba=[0.45, 0.4, 0.35, 1],
         )
-        # Flat ground beyond the field, a little below its zero level so that the two never
-        # both touch a wheel on the field.
-        spec.worldbody.add_geom(
-            name="ground",
-            type=mujoco.mjtGeom.mjGEOM_PLANE,
-            pos=[0, 0, -0.005],
-            size=[0, 0, 1],
-            contype=int(Collision.TERRAIN),
-            conaffinity=int(Collision.WHEEL | Collision.PAYLOAD | Collision.HOOK | Collision.DRONE),
-            condim=3,
-            friction=contact.ground_friction,
-            solimp=contact.solimp,
-            rgba=[0.3, 0.35, 0.3, 1],
-        )
+        add_ground_plane(spec.worldbody, contact)
 
     def apply(self, model: mujoco.MjModel, name: str = "terrain") -> None:
         """Write the revealed heights into ``model.hfield_data`` of height field ``name``."""
@@ -155,3 +142,20 @@ class Terrain:
         self._revealed.add(int(part))
         if model is not None:
             self.apply(model)
+
+
+def add_ground_plane(parent: mujoco.MjsBody, contact: Contact) -> None:
+    """Add the flat ground beyond the height field, a little below its zero level so that the
+    two never both touch a wheel on the field, as geom ``ground`` of body ``parent``."""
+    parent.add_geom(
+        name="ground",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        pos=[0, 0, -0.005],
+        size=[0, 0, 1],
+        contype=int(Collision.TERRAIN),
+        conaffinity=int(Collision.WHEEL | Collision.PAYLOAD | Collision.HOOK | Collision.DRONE),
+        condim=3,
+        friction=contact.ground_friction,
+        solimp=contact.solimp,
+        rgba=[0.3, 0.35, 0.3, 1],
+    )
