@@ -25,7 +25,9 @@ MAVLink implemented:
   (battery) once a second.
 
 With a signing key every message out is signed, and every incoming message that is unsigned
-or wrongly signed (bad signature, replayed or stale timestamp) is refused, except
+or wrongly signed (bad signature, replayed or stale timestamp), of any message id, is refused
+(:class:`~drivers.mavlink.signing.SigningCodec`: a refused frame moves no timestamp and does
+not count as heard from the station), except
 ``RADIO_STATUS`` as ArduPilot does: it is dropped without an answer, as a real autopilot
 drops it, and counted by message name in :attr:`FakeMavlinkVehicle.refused`.
 
@@ -72,6 +74,7 @@ from drivers.mavlink.protocol import (
     start_refusal_text,
     world_to_ned,
 )
+from drivers.mavlink.signing import SigningCodec
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
 from sim_bridge.firmware_interface import DroneCommand, Firmware, MocapEchoFirmware, start_verdict
 from sim_bridge.radio import (
@@ -164,7 +167,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         """Vehicle-clock time [s] of the last accepted message (for link watchdogs)."""
         self.armed = False
         self._rng = np.random.default_rng(seed)
-        self._mav = mavlink.MAVLink(self, srcSystem=system, srcComponent=component)
+        self._mav = SigningCodec(self, srcSystem=system, srcComponent=component)
         self._mav.robust_parsing = True
         if signing_key is not None:
             if len(signing_key) != 32:
@@ -356,12 +359,14 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             status = self._start(p)
             return (_ACCEPTED if status is StartStatus.ACCEPTED else _DENIED), int(status)
         if message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                return mavlink.MAV_RESULT_DENIED, 0
             if p[0] == 1:
                 self.armed = True
                 self._firmware_command(DroneCommand("arm"))
             elif p[0] == 0:
                 self.armed = False
-                stop = round(p[1]) == FORCE_DISARM
+                stop = p[1] == FORCE_DISARM
                 if stop:
                     self.receiver.protect(None)  # motors off: no slot is flying any more
                     self._starts.clear()

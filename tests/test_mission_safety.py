@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
-from groundstation.mission.news import NewsError, TerrainNews, decode_news, encode_news
+from groundstation.mission.news import MAX_PART, NewsError, TerrainNews, decode_news, encode_news
 from groundstation.mission.safety import (
     SafetyAction,
     SafetyInputs,
@@ -81,7 +81,7 @@ def test_limits_are_validated():
         SafetyLimits(max_tracking_error_m=0)
 
 
-@given(st.integers(0, 10_000), st.floats(0, 1e6, allow_nan=False))
+@given(st.integers(0, MAX_PART), st.floats(0, 1e6, allow_nan=False))
 def test_news_round_trips(part, time_s):
     news = TerrainNews(part, time_s)
     assert decode_news(encode_news(news)) == news

@@ -176,14 +176,14 @@ def test_untracked_body_has_its_flag_cleared():
     assert not any(f.bodies["payload2"].tracking_valid for f in frames)
 
 
-def test_survives_garbage_from_the_server_address_and_from_elsewhere():
-    sent = {"local": 0, "foreign": 0}
+def test_survives_garbage_from_the_server_and_from_elsewhere():
+    sent = {"server": 0, "foreign": 0}
 
-    async def spray(targets, stop: asyncio.Event):
+    async def spray(server, targets, stop: asyncio.Event):
         rng = random.Random(1)
-        local = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        other_port = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         foreign = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        local.bind((LOCAL, 0))
+        other_port.bind((LOCAL, 0))  # the server's address, not one of its ports
         foreign.bind(("127.0.0.2", 0))  # the loopback /8: a different source address
         valid = pack_frame(
             FrameOfData(10**6, (RigidBodyData(1, (9.0, 9.0, 9.0), (0.0, 0.0, 0.0, 1.0)),)),
@@ -198,20 +198,22 @@ def test_survives_garbage_from_the_server_address_and_from_elsewhere():
                     cut = rng.randrange(5, len(valid))
                     truncated = pack_message(MessageId.FRAMEOFDATA, valid[4:cut])
                     for datagram in (bytes(junk), truncated):
-                        local.sendto(datagram, target)
-                        sent["local"] += 1
-                    foreign.sendto(valid, target)  # a well-formed frame from a stranger
-                    sent["foreign"] += 1
+                        server._data.sendto(datagram, target)  # from the stream's own port
+                        sent["server"] += 1
+                    for sock in (foreign, other_port):  # a well-formed frame from strangers
+                        sock.sendto(valid, target)
+                        sent["foreign"] += 1
                 await asyncio.sleep(0.002)
         finally:
-            local.close()
+            other_port.close()
             foreign.close()
 
     async def scenario():
-        async with connected(server_config(), world) as (_server, client):
+        async with connected(server_config(), world) as (server, client):
+            await collect(client, 0.1)  # the stream's port is known from its first frame
             command = client._command.get_extra_info("sockname")[:2]
             stop = asyncio.Event()
-            sprayer = asyncio.create_task(spray([client.data_address, command], stop))
+            sprayer = asyncio.create_task(spray(server, [client.data_address, command], stop))
             frames = await collect(client, 2.0)
             stop.set()
             await sprayer
@@ -222,10 +224,10 @@ def test_survives_garbage_from_the_server_address_and_from_elsewhere():
     stats = client.statistics()
     check_poses(frames)
     assert len(frames) > 300
-    assert sent["local"] > 500
-    assert stats.malformed == sent["local"]
+    assert sent["server"] > 500
+    assert stats.malformed == sent["server"]
     assert stats.foreign == sent["foreign"]
-    assert stats.stale == 0
+    assert stats.stale == 0 and stats.held == 0
 
 
 def test_lost_frames_are_counted():

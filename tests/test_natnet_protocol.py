@@ -58,7 +58,7 @@ def frames(draw) -> FrameOfData:
         ),
         timecode=draw(u32),
         timecode_sub=draw(u32),
-        timestamp=draw(st.floats(allow_nan=False)),
+        timestamp=draw(st.floats(allow_nan=False, allow_infinity=False)),
         stamp_mid_exposure=draw(u64),
         stamp_data_received=draw(u64),
         stamp_transmit=draw(u64),

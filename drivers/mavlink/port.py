@@ -7,7 +7,9 @@ and hands every batch of messages to ``deliver``, then sends what was queued: a 
 messages, and a one-slot-per-key mailbox (newest wins) for streamed poses. Nothing here
 blocks its caller: :meth:`Port.send` and :meth:`Port.send_latest` only queue and wake.
 
-The codec is ``pymavlink.dialects.v20.common`` made explicitly, never mavutil's global
+The codec is ``pymavlink.dialects.v20.common`` made explicitly (as
+:class:`~drivers.mavlink.signing.SigningCodec`, whose signature check holds where
+pymavlink's does not), never mavutil's global
 dialect (MAVLink 1 unless ``MAVLINK20`` is set, and it switches codecs on the first byte,
 losing the signing set-up); mavutil provides only the transports (``udpin``, ``udpout``,
 ``tcp``).
@@ -24,9 +26,9 @@ from collections import deque
 from collections.abc import Callable
 
 from pymavlink import mavutil
-from pymavlink.dialects.v20 import common
 
 from drivers.mavlink.protocol import signing_timestamp
+from drivers.mavlink.signing import SigningCodec
 
 logger = logging.getLogger(__name__)
 
@@ -74,7 +76,7 @@ class Port(threading.Thread):
         self.connection = mavutil.mavlink_connection(
             device, source_system=system, source_component=component, autoreconnect=False
         )
-        self.mav = common.MAVLink(self.connection, srcSystem=system, srcComponent=component)
+        self.mav = SigningCodec(self.connection, srcSystem=system, srcComponent=component)
         self.mav.robust_parsing = True
         self.connection.mav = self.mav
         if signing_key is not None:

@@ -1,10 +1,14 @@
 """Pure pieces of the MAVLink link: telemetry assembled from messages.
 
-It takes decoded pymavlink messages and returns values; no I/O, no threads. The vehicle clock
+It takes decoded pymavlink messages and returns values; no I/O, no threads. A message that
+carries a NaN or infinite number is not taken: it leaves every value as it was and makes no
+sample (counted in :attr:`TelemetryAssembler.refused`), so one bad message cannot spoil the
+samples after it. The vehicle clock
 moved to :mod:`drivers.clock` (both links fit it the same way); it is still importable here.
 """
 
 import math
+from collections import Counter
 
 import numpy as np
 
@@ -23,6 +27,22 @@ NO_BATTERY = 0xFFFF
 """``SYS_STATUS.voltage_battery`` when the vehicle does not know [mV]."""
 
 
+_NUMBERS = {
+    "NAMED_VALUE_FLOAT": ("value",),
+    "NAMED_VALUE_INT": ("value",),
+    "ATTITUDE": ("roll", "pitch", "yaw"),
+    "LOCAL_POSITION_NED": ("x", "y", "z", "vx", "vy", "vz"),
+}
+"""The numbers of each message that must be finite for the message to be taken."""
+
+
+def _finite(message, fields: tuple[str, ...]) -> bool:
+    try:
+        return all(math.isfinite(getattr(message, name)) for name in fields)
+    except (AttributeError, TypeError, OverflowError):
+        return False
+
+
 class TelemetryAssembler:
     """Keeps the latest of each telemetry message; each ``LOCAL_POSITION_NED`` makes a sample.
 
@@ -32,11 +52,17 @@ class TelemetryAssembler:
 
     def __init__(self) -> None:
         self.values: dict[str, float] = {}
+        self.refused: Counter[str] = Counter()
+        """Messages not taken for a non-finite number, by message type."""
 
     def take(self, message, received: float) -> Telemetry | None:
         """Note ``message``, received at ``received`` [s, station]; a sample if one is complete."""
         kind = message.get_type()
         values = self.values
+        fields = _NUMBERS.get(kind)
+        if fields is not None and not _finite(message, fields):
+            self.refused[kind] += 1
+            return None
         if kind in ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT"):
             values[message.name] = float(message.value)
         elif kind == "ATTITUDE":

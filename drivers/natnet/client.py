@@ -7,10 +7,16 @@ rigid bodies' names and ids), and in unicast mode a KEEPALIVE every
 :attr:`NatNetConfig.data_port`, joined to the multicast group in multicast mode) or, as the
 SDK's own sample allows in unicast mode, on the command socket; both are read.
 
-Only datagrams whose source address is the server's are read; others are counted as
-``foreign`` and dropped unread. Datagrams from the server that do not parse are counted as
-``malformed`` and dropped. Frames whose number is not above the last one are ``stale``;
-gaps in frame numbers are counted as ``lost``.
+Only datagrams from the server's address are read, and of those only replies from its
+command port and frames from the port it streams from (:class:`~.guard.SourceGuard`);
+others are counted as ``foreign`` and dropped unread. A MODELDEF is taken only in reply to
+the client's own request, or pushed from the stream's port; others are ``unsolicited``.
+Datagrams from the server that do not parse, NaN and infinite numbers included, are counted
+as ``malformed`` and dropped. Frame numbers are judged by :class:`~.guard.FrameSequence`:
+a repeat or a reordered frame is ``stale``, gaps are ``lost``, and a frame numbered far from
+the last is ``held`` until the next frame confirms it, so no single frame can withhold the
+ones after it. A tracked body whose quaternion is far from unit length is delivered as
+untracked (``non_rotation``).
 
 Times: every frame carries its arrival on the station clock (``time.monotonic`` unless
 another clock is injected) and its camera mid-exposure mapped onto that clock through the
@@ -30,13 +36,14 @@ import math
 import socket
 import time
 from collections import deque
-from collections.abc import AsyncIterator, Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import AsyncIterator, Callable
 from typing import TypeVar
 
 from drivers.errors import InputError, LinkError, ProtocolError
 from drivers.natnet.clock import ClockMap
 from drivers.natnet.config import NatNetConfig
+from drivers.natnet.guard import FrameSequence, Source, SourceGuard, Verdict
+from drivers.natnet.records import MocapFrame, NatNetStatistics, RigidBodyPose
 from drivers.protocol.natnet import (
     FrameOfData,
     MessageId,
@@ -53,111 +60,13 @@ from drivers.protocol.natnet import (
 logger = logging.getLogger(__name__)
 T = TypeVar("T")
 
-_RESTART_FRAMES = 1000
-"""A frame number this far below the last one means the server restarted its counter."""
+__all__ = ["MocapFrame", "NatNetClient", "NatNetStatistics", "RigidBodyPose"]
+
+_ROTATION_NORM = (0.9, 1.1)
+"""Length a tracked body's quaternion must have to be delivered as tracked."""
 _KNOWN_IDS = frozenset(int(m) for m in MessageId)
 _MODEL_REFRESH_INTERVAL = 1.0
 """Shortest time between two automatic model-definition requests [s]."""
-
-
-@dataclass(frozen=True)
-class RigidBodyPose:
-    """One named rigid body of a frame.
-
-    Attributes
-    ----------
-    name, id
-        The body's streaming name and id (from the model definitions).
-    position
-        x, y, z [m, mocap world frame].
-    quaternion_xyzw
-        Orientation qx, qy, qz, qw (scalar last, as on the wire).
-    mean_error
-        Mean marker error [m].
-    tracking_valid
-        False when the server did not track the body in this frame.
-    """
-
-    name: str
-    id: int
-    position: tuple[float, float, float]
-    quaternion_xyzw: tuple[float, float, float, float]
-    mean_error: float
-    tracking_valid: bool
-
-
-@dataclass(frozen=True, eq=False)
-class MocapFrame:
-    """A frame as the station sees it.
-
-    Attributes
-    ----------
-    frame_number
-        The server's frame counter.
-    bodies
-        Rigid bodies by name; bodies whose id has no name yet are left out.
-    server_time
-        The frame's timestamp [s, server clock].
-    exposure_time
-        Camera mid-exposure [s, station clock]; the best time of the poses.
-    receive_time
-        Arrival of the datagram [s, station clock].
-    latency
-        ``receive_time − exposure_time`` [s]: cameras, server and network.
-    server_latency
-        Transmit − mid-exposure from the server's own stamps [s].
-    """
-
-    frame_number: int
-    bodies: Mapping[str, RigidBodyPose]
-    server_time: float
-    exposure_time: float
-    receive_time: float
-    latency: float
-    server_latency: float
-
-
-@dataclass(frozen=True)
-class NatNetStatistics:
-    """Counters since connecting, and rates and latencies over the recent frames.
-
-    Attributes
-    ----------
-    frames
-        Frames accepted.
-    lost
-        Frame numbers skipped (gaps).
-    stale
-        Frames dropped for a number not above the last one (repeats, out of order).
-    overflow
-        Frames discarded because an iterator's queue was full.
-    malformed
-        Datagrams from the server that did not parse.
-    foreign
-        Datagrams from other addresses, dropped unread.
-    unknown_bodies
-        Rigid-body records whose id had no name.
-    rate
-        Frames per second over the last second [Hz].
-    latency_mean, latency_max
-        Exposure → arrival over the last ``clock_window`` frames [s].
-    """
-
-    frames: int
-    lost: int
-    stale: int
-    overflow: int
-    malformed: int
-    foreign: int
-    unknown_bodies: int
-    rate: float
-    latency_mean: float
-    latency_max: float
-
-    @property
-    def dropped(self) -> int:
-        """Frames that did not reach an iterator: lost, stale or overflowed."""
-        return self.lost + self.stale + self.overflow
 
 
 def _bound_socket(address: tuple[str, int], *, reuse: bool = False) -> socket.socket:
@@ -210,13 +119,15 @@ class NatNetClient:
         self._models = ModelDefinitions()
         self._names: dict[int, str] = {}
         self._clock_map: ClockMap | None = None
-        self._last_frame: int | None = None
+        self._sequence = FrameSequence()
+        self._guard: SourceGuard | None = None
         self._last_refresh = -math.inf
         self._ready = False
         self._closed = False
         self._counts = dict.fromkeys(
-            ("frames", "lost", "stale", "overflow", "malformed", "foreign", "unknown_bodies"), 0
+            ("frames", "overflow", "malformed", "foreign", "unknown_bodies", "unsolicited"), 0
         )
+        self._counts["non_rotation"] = 0
         self._arrivals: deque[float] = deque(maxlen=4096)
         self._latencies: deque[float] = deque(maxlen=config.clock_window)
 
@@ -243,6 +154,7 @@ class NatNetClient:
         except OSError as error:
             raise LinkError(f"NatNet server {config.server_address!r}: {error}") from error
         self._server = infos[0][4][:2]
+        self._guard = SourceGuard(self._server)
         try:
             self._command = await self._endpoint(self._command_socket())
             await self._endpoint(self._data_socket())
@@ -453,8 +365,12 @@ class NatNetClient:
         span = recent[-1] - recent[0] if len(recent) > 2 else 0.0
         rate = (len(recent) - 1) / span if span > 0 else 0.0
         latencies = self._latencies
+        sequence = self._sequence
         return NatNetStatistics(
             **self._counts,
+            lost=sequence.lost,
+            stale=sequence.stale,
+            held=sequence.held,
             rate=rate,
             latency_mean=sum(latencies) / len(latencies) if latencies else math.nan,
             latency_max=max(latencies) if latencies else math.nan,
@@ -462,7 +378,10 @@ class NatNetClient:
 
     def _on_datagram(self, data: bytes, addr: tuple) -> None:
         receive_time = self._clock()
-        if self._server is None or addr[0] != self._server[0]:
+        guard = self._guard
+        is_frame = len(data) >= 2 and int.from_bytes(data[:2], "little") == MessageId.FRAMEOFDATA
+        source = Source.FOREIGN if guard is None else guard.classify(addr, is_frame, receive_time)
+        if source is Source.FOREIGN:
             self._counts["foreign"] += 1
             return
         try:
@@ -471,11 +390,14 @@ class NatNetClient:
                 if self._ready:  # frames before the handshake ends have no names yet
                     frame = parse_frame(payload, self._server_info.natnet_version)
                     self._on_frame(frame, receive_time)
-            elif message_id in self._replies:
+            elif message_id in self._replies and source is Source.COMMAND:
                 future = self._replies[message_id]
                 if not future.done():
                     future.set_result(payload)
-            elif message_id == MessageId.MODELDEF and self._server_info is not None:
+            elif message_id == MessageId.MODELDEF:
+                if source is not Source.STREAM or self._server_info is None:
+                    self._counts["unsolicited"] += 1
+                    return
                 self._set_models(parse_model_definitions(payload, self._server_info.natnet_version))
             elif message_id not in _KNOWN_IDS:
                 raise ProtocolError(f"unknown NatNet message id {message_id}")
@@ -484,15 +406,11 @@ class NatNetClient:
             logger.debug("NatNet datagram from %s dropped: %s", addr, error)
 
     def _on_frame(self, frame: FrameOfData, receive_time: float) -> None:
-        last = self._last_frame
-        if last is not None and frame.frame_number <= last:
-            if last - frame.frame_number < _RESTART_FRAMES:
-                self._counts["stale"] += 1
-                return
-            logger.info("NatNet frame numbers restarted (%d after %d)", frame.frame_number, last)
-        elif last is not None:
-            self._counts["lost"] += frame.frame_number - last - 1
-        self._last_frame = frame.frame_number
+        restarts = self._sequence.restarts
+        if self._sequence.admit(frame.frame_number) is not Verdict.ACCEPT:
+            return
+        if self._sequence.restarts != restarts:
+            logger.info("NatNet frame numbers jumped to %d", frame.frame_number)
         exposure_time, server_latency = receive_time, math.nan
         if self._clock_map is not None and frame.stamp_transmit:
             self._clock_map.update(frame.stamp_transmit, receive_time)
@@ -506,13 +424,12 @@ class NatNetClient:
             if name is None:
                 self._counts["unknown_bodies"] += 1
                 continue
+            tracked = body.tracking_valid
+            if tracked and not _is_rotation(body.quaternion_xyzw):
+                self._counts["non_rotation"] += 1
+                tracked = False
             bodies[name] = RigidBodyPose(
-                name,
-                body.id,
-                body.position,
-                body.quaternion_xyzw,
-                body.mean_error,
-                body.tracking_valid,
+                name, body.id, body.position, body.quaternion_xyzw, body.mean_error, tracked
             )
         if (len(bodies) < len(frame.rigid_bodies) or frame.models_changed) and (
             receive_time - self._last_refresh >= _MODEL_REFRESH_INTERVAL and not self._closed
@@ -536,3 +453,8 @@ class NatNetClient:
                 queue.get_nowait()
                 self._counts["overflow"] += 1
             queue.put_nowait(mocap)
+
+
+def _is_rotation(quaternion: tuple[float, ...]) -> bool:
+    low, high = _ROTATION_NORM
+    return low**2 <= sum(q * q for q in quaternion) <= high**2

@@ -25,7 +25,9 @@ qx, qy, qz, qw (the quaternion in **x, y, z, w** order, as on the wire; every fi
 says ``_xyzw``), float32 mean marker error [m], int16 flags with bit 0 = tracking valid.
 
 Parsers check every count against the bytes left, every string for its NUL and UTF-8, and
-every 4.1 size prefix against what it announces; any violation is a :class:`ProtocolError`.
+every 4.1 size prefix against what it announces, and every float for finiteness (a NaN or
+infinite pose, marker or timestamp refuses the whole message); any violation is a
+:class:`ProtocolError`, and no other exception leaves a parser.
 Frame sections the station does not use (skeletons, assets, labelled markers, force plates,
 devices) are checked for length and skipped; packing writes them empty. Trailing bytes after
 a frame's last field are ignored (NatNet 2's end-of-data tag).
@@ -242,7 +244,7 @@ def parse_frame(payload: bytes, version: NatNetVersion) -> FrameOfData:
     _read_section(reader, version, "labelled markers", 26, lambda r: r.take(_LABELED_MARKER_SIZE))
     _read_section(reader, version, "force plates", 8, _skip_channels)
     _read_section(reader, version, "devices", 8, _skip_channels)
-    timecode, timecode_sub, timestamp = reader.unpack(_SUFFIX_TIMECODE)
+    timecode, timecode_sub, timestamp = reader.finite(_SUFFIX_TIMECODE, "timestamp")
     exposure, received, transmit = reader.unpack(_SUFFIX_STAMPS)
     precision = reader.unpack(_SUFFIX_PRECISION) if version.major >= 4 else (0, 0)
     (flags,) = reader.unpack(_I16)
@@ -280,14 +282,14 @@ def _pack_rigid_body(body: RigidBodyData) -> bytes:
 
 
 def _read_rigid_body(reader: _Reader) -> RigidBodyData:
-    body_id, x, y, z, qx, qy, qz, qw, error, flags = reader.unpack(_RIGID_BODY)
+    body_id, x, y, z, qx, qy, qz, qw, error, flags = reader.finite(_RIGID_BODY, "rigid body")
     return RigidBodyData(body_id, (x, y, z), (qx, qy, qz, qw), error, bool(flags & 1))
 
 
 def _read_marker_set(reader: _Reader) -> MarkerSetData:
     name = reader.cstring("marker set name")
     count = _read_count(reader, "marker count", 12)
-    return MarkerSetData(name, tuple(reader.unpack(_VEC3) for _ in range(count)))
+    return MarkerSetData(name, tuple(reader.finite(_VEC3, "marker") for _ in range(count)))
 
 
 def _skip_skeleton(reader: _Reader) -> None:

@@ -4,6 +4,7 @@ Part of :mod:`drivers.protocol.natnet` (import from there; the layout of every m
 described in that module's docstring); :mod:`.natnet_models` and the frame code build on it.
 """
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -56,17 +57,29 @@ _LABELED_MARKER_SIZE = 26
 
 
 class _Reader(Reader):
-    """The shared byte cursor, plus NUL-terminated UTF-8 strings."""
+    """The shared byte cursor, plus NUL-terminated UTF-8 strings and finite floats."""
 
     def cstring(self, what: str) -> str:
         """The next NUL-terminated string (the NUL is consumed); truncation if none."""
-        raw = bytearray()
-        while (byte := self.take(1)) != b"\0":
-            raw += byte
+        end = self._data.find(b"\0", self.position)
+        if end < 0:
+            raise ProtocolError(
+                f"NatNet {what}: no NUL terminator after offset {self.position} "
+                f"({self.remaining} bytes left)"
+            )
+        raw = self.take(end - self.position)
+        self.take(1)
         try:
             return raw.decode("utf-8")
         except UnicodeDecodeError as error:
             raise ProtocolError(f"NatNet {what} is not UTF-8: {error}") from None
+
+    def finite(self, layout: struct.Struct, what: str) -> tuple:
+        """The next fields of ``layout``; :class:`ProtocolError` if a float is NaN or ±inf."""
+        values = self.unpack(layout)
+        if not all(math.isfinite(v) for v in values if isinstance(v, float)):
+            raise ProtocolError(f"NatNet {what}: non-finite number in {values}")
+        return values
 
 
 @dataclass(frozen=True, order=True)

@@ -189,9 +189,9 @@ def _read_dataset(reader: _Reader, kind: int, version: NatNetVersion) -> Dataset
 
 def _read_rigid_body_description(reader: _Reader, version: NatNetVersion) -> RigidBodyDescription:
     name = reader.cstring("rigid body name")
-    body_id, parent_id, *offset = reader.unpack(_RB_DESCRIPTION)
+    body_id, parent_id, *offset = reader.finite(_RB_DESCRIPTION, "rigid body offset")
     count = _read_count(reader, "marker count", 16 + (version.major >= 4))
-    offsets = [reader.unpack(_VEC3) for _ in range(count)]
+    offsets = [reader.finite(_VEC3, "marker offset") for _ in range(count)]
     labels = [reader.unpack(_I32)[0] for _ in range(count)]
     names = [reader.cstring("marker name") if version.major >= 4 else "" for _ in labels]
     markers = tuple(

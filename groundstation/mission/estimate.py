@@ -7,6 +7,11 @@ same way. From the tracks: :func:`drone_state` gives ξ (eq. 1), :func:`ugv_meas
 twin's input (with :func:`dolly_from_drawbar` when the dolly is not tracked), and
 :func:`grasp_step` decides from the mocap alone whether the payload hangs on the hook.
 Quaternions are x, y, z, w (as NatNet sends them) unless said otherwise.
+
+The trackers never take a non-finite number in: a frame whose position, orientation or time
+is NaN or infinite, or whose quaternion is not near unit length, leaves the track as it was
+(and with no track yet raises :class:`~groundstation.errors.ModelDomainError`), so one bad
+frame cannot poison the frames after it.
 """
 
 import math
@@ -15,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.control.onboard import rod_angles, rod_direction_from_quaternion
-from groundstation.errors import ConfigError
+from groundstation.errors import ConfigError, ModelDomainError
 from groundstation.twin.bodies import Payload
 from groundstation.twin.predictor import BodyMeasurement, UgvMeasurement
 
@@ -93,6 +98,38 @@ def _rotation_vector(q: np.ndarray) -> np.ndarray:
     return q[:3] / sine * 2.0 * math.atan2(sine, q[3])
 
 
+_QUATERNION_NORM = (0.5, 2.0)
+"""A measured quaternion's length must lie in this range to be taken as a rotation."""
+
+
+def _pose_fault(position, quaternion_xyzw, time_s) -> str | None:
+    """Why a measured pose cannot enter a track, or None if it can."""
+    try:
+        time_s = float(time_s)
+        q = np.asarray(quaternion_xyzw, dtype=float)
+        z = np.zeros(3) if position is None else np.asarray(position, dtype=float)
+    except (TypeError, ValueError):
+        return "not numbers"
+    if z.shape != (3,) or q.shape != (4,):
+        return f"position {z.shape} and quaternion {q.shape}, expected (3,) and (4,)"
+    if not (math.isfinite(time_s) and np.all(np.isfinite(z)) and np.all(np.isfinite(q))):
+        return "a non-finite number"
+    low, high = _QUATERNION_NORM
+    if not low <= float(np.linalg.norm(q)) <= high:
+        return f"a quaternion of length {float(np.linalg.norm(q)):.3g}"
+    return None
+
+
+def _keep(previous, fault: str, what: str):
+    if previous is None:
+        raise ModelDomainError(f"{what}: cannot start a track from a pose with {fault}")
+    return previous
+
+
+def _finite_track(track) -> bool:
+    return all(np.all(np.isfinite(value)) for value in vars(track).values() if value is not None)
+
+
 def track_body(
     previous: BodyTrack | None,
     position,
@@ -103,8 +140,14 @@ def track_body(
     """The track after one more frame: α-β filter on position, low-pass on angular velocity.
 
     A first frame, a frame more than ``config.max_gap_s`` after the last, or one not later
-    than it (re)starts the track at rest.
+    than it (re)starts the track at rest. A pose that cannot be measured (module docstring)
+    returns ``previous`` unchanged.
     """
+    fault = _pose_fault(position, quaternion_xyzw, time_s)
+    if fault is not None:
+        return _keep(previous, fault, "track_body")
+    if previous is not None and not _finite_track(previous):
+        previous = None
     z = np.asarray(position, dtype=float)
     q = np.asarray(quaternion_xyzw, dtype=float)
     q = q / np.linalg.norm(q)
@@ -136,7 +179,15 @@ class RodTrack:
 def track_rod(
     previous: RodTrack | None, quaternion_xyzw, time_s: float, config: TrackingFilter
 ) -> RodTrack:
-    """The rod track after one more frame of the rod's orientation (x, y, z, w)."""
+    """The rod track after one more frame of the rod's orientation (x, y, z, w).
+
+    An orientation that cannot be measured (module docstring) returns ``previous`` unchanged.
+    """
+    fault = _pose_fault(None, quaternion_xyzw, time_s)
+    if fault is not None:
+        return _keep(previous, fault, "track_rod")
+    if previous is not None and not _finite_track(previous):
+        previous = None
     angles = rod_angles(rod_direction_from_quaternion(quaternion_xyzw, "xyzw"))
     if previous is None or not 0 < time_s - previous.time <= config.max_gap_s:
         return RodTrack(time_s, angles, np.zeros(2))

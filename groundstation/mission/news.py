@@ -12,7 +12,9 @@ and receives one object per revealed part, those revealed before first::
 The station needs ``part`` (the :class:`groundstation.twin.terrain.Terrain` index) and
 ``time`` (world time of the reveal [s]); the node heights are the twin's own terrain's,
 drawn from the mission's seed, and are checked for form only. Anything else raises
-:class:`NewsError`; the station counts and drops it.
+:class:`NewsError`, and nothing else escapes the decoder: not JSON's ``NaN`` or
+``Infinity``, nor numbers that overflow a float, nor integers of more digits than Python
+parses; the station counts and drops the datagram.
 """
 
 import asyncio
@@ -31,6 +33,9 @@ SUBSCRIBE = b'{"type":"subscribe"}'
 UNSUBSCRIBE = b'{"type":"unsubscribe"}'
 RENEW_PERIOD_S = 2.0
 """The subscription is renewed this often [s]."""
+MAX_PART = 4095
+"""Highest part index accepted: a terrain has a few dozen parts, and the station keeps a set of
+the parts it was told of, which hostile news must not grow without bound."""
 
 logger = logging.getLogger(__name__)
 
@@ -47,12 +52,32 @@ class TerrainNews:
     time_s: float
 
     def __post_init__(self) -> None:
-        if isinstance(self.part, bool) or not isinstance(self.part, int) or self.part < 0:
-            raise NewsError(f"part: expected an index >= 0, got {self.part!r}")
-        if isinstance(self.time_s, bool) or not isinstance(self.time_s, int | float):
-            raise NewsError(f"time: expected a number, got {self.time_s!r}")
-        if not math.isfinite(self.time_s) or self.time_s < 0:
-            raise NewsError(f"time: expected a finite time >= 0, got {self.time_s!r}")
+        part = self.part
+        if isinstance(part, bool) or not isinstance(part, int) or not 0 <= part <= MAX_PART:
+            raise NewsError(f"part: expected an index 0…{MAX_PART}, got {_show(part)}")
+        if not _finite(self.time_s) or self.time_s < 0:
+            raise NewsError(f"time: expected a finite time >= 0, got {_show(self.time_s)}")
+
+
+def _finite(value: object) -> bool:
+    """True for an int or float (not a bool) that is a finite float."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int beyond the range of a float
+        return False
+
+
+def _show(value: object) -> str:
+    """A short description of ``value`` for an error message (no huge int is converted)."""
+    if isinstance(value, int) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    return f"{value!r:.40}"
+
+
+def _refuse_constant(name: str) -> float:
+    raise NewsError(f"not a finite number: {name}")
 
 
 def encode_news(news: TerrainNews) -> bytes:
@@ -70,8 +95,8 @@ def _check_nodes(nodes: object) -> None:
         row, column, height = node
         if not all(isinstance(v, int) and not isinstance(v, bool) for v in (row, column)):
             raise NewsError(f"nodes: row and column must be integers, got {node!r:.40}")
-        if isinstance(height, bool) or not isinstance(height, int | float):
-            raise NewsError(f"nodes: height must be a number, got {node!r:.40}")
+        if not _finite(height):
+            raise NewsError(f"nodes: height must be a finite number, got {node!r:.40}")
 
 
 def decode_news(data: bytes) -> TerrainNews:
@@ -79,8 +104,10 @@ def decode_news(data: bytes) -> TerrainNews:
     if not isinstance(data, bytes | bytearray) or len(data) > MAX_DATAGRAM:
         raise NewsError(f"expected at most {MAX_DATAGRAM} bytes of JSON")
     try:
-        message = json.loads(bytes(data).decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as error:
+        message = json.loads(bytes(data).decode("utf-8"), parse_constant=_refuse_constant)
+    except NewsError:
+        raise
+    except (ValueError, RecursionError) as error:  # UTF-8, JSON, and int digit limit errors
         raise NewsError(f"not UTF-8 JSON: {error}") from None
     if not isinstance(message, dict) or message.get("type") != "terrain":
         raise NewsError('expected a JSON object with "type": "terrain"')

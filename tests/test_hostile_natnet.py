@@ -1,0 +1,242 @@
+"""Hostile NatNet input (issue 14): forged sources and frame numbers, NaN poses.
+
+The socket cases run the real client against the fake server on loopback; a forger that
+can spoof the stream's source port is played by sending through the server's own data
+transport. Nothing here asserts a duration.
+"""
+
+import math
+import socket
+import struct
+
+import numpy as np
+import pytest
+from test_natnet_client import LOCAL, collect, connected, run, server_config, world
+
+from drivers.errors import ProtocolError
+from drivers.natnet.guard import (
+    MAX_JUMP,
+    REORDER_WINDOW,
+    FrameSequence,
+    Source,
+    SourceGuard,
+    Verdict,
+)
+from drivers.protocol.natnet import (
+    FrameOfData,
+    ModelDefinitions,
+    NatNetVersion,
+    RigidBodyData,
+    RigidBodyDescription,
+    pack_frame,
+    pack_model_definitions,
+    parse_frame,
+    split_message,
+)
+from groundstation.errors import ModelDomainError
+from groundstation.mission.estimate import TrackingFilter, track_body, track_rod
+
+V41 = NatNetVersion(4, 1)
+BAD = [math.nan, math.inf, -math.inf]
+
+
+def frame_bytes(number: int, position=(1.0, 2.0, 3.0), quaternion=(0, 0, 0, 1), error=0.0) -> bytes:
+    body = RigidBodyData(1, position, quaternion, error)
+    return pack_frame(FrameOfData(number, (body,)), V41)
+
+
+# -- the decoder ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("bad", BAD)
+@pytest.mark.parametrize("field", range(8))
+def test_a_non_finite_pose_number_refuses_the_frame(bad, field):
+    values = [1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+    values[field] = bad
+    raw = frame_bytes(7, tuple(values[:3]), tuple(values[3:7]), values[7])
+    with pytest.raises(ProtocolError, match="non-finite"):
+        parse_frame(split_message(raw)[1], V41)
+
+
+@pytest.mark.parametrize("bad", BAD)
+def test_a_non_finite_timestamp_refuses_the_frame(bad):
+    _, payload = split_message(frame_bytes(7))
+    at = len(payload) - 2 - 8 - 24 - 8  # flags, precision, stamps, then the double
+    payload = payload[:at] + struct.pack("<d", bad) + payload[at + 8 :]
+    with pytest.raises(ProtocolError, match="non-finite"):
+        parse_frame(payload, V41)
+
+
+def test_an_unterminated_string_is_truncation_not_a_crash():
+    payload = struct.pack("<ii", 0, 1) + struct.pack("<i", 100) + b"x" * 60_000
+    with pytest.raises(ProtocolError, match="NUL"):
+        parse_frame(payload, V41)
+
+
+# -- frame numbers ---------------------------------------------------------------------------
+
+
+def test_one_forged_frame_far_ahead_withholds_no_real_frame():
+    sequence = FrameSequence()
+    assert sequence.admit(1000) is Verdict.ACCEPT
+    assert sequence.admit(1000 + 360) is Verdict.HELD
+    verdicts = [sequence.admit(n) for n in range(1001, 1301)]
+    assert verdicts == [Verdict.ACCEPT] * 300
+    assert (sequence.held, sequence.stale, sequence.lost) == (1, 0, 0)
+
+
+def test_two_forged_frames_cost_at_most_two_real_ones():
+    sequence = FrameSequence()
+    sequence.admit(1000)
+    assert [sequence.admit(n) for n in (5000, 5001)] == [Verdict.HELD, Verdict.ACCEPT]
+    verdicts = [sequence.admit(n) for n in range(1001, 1101)]
+    assert verdicts[:2] == [Verdict.HELD, Verdict.ACCEPT]
+    assert set(verdicts[2:]) == {Verdict.ACCEPT}
+
+
+def test_a_restarted_counter_or_a_long_gap_costs_one_frame():
+    for after in (0, 1000 + MAX_JUMP + 1):
+        sequence = FrameSequence()
+        sequence.admit(1000)
+        assert sequence.admit(after) is Verdict.HELD
+        assert sequence.admit(after + 1) is Verdict.ACCEPT
+        assert sequence.admit(after + 2) is Verdict.ACCEPT
+        assert sequence.restarts == 1
+
+
+def test_repeats_and_small_reordering_are_stale_gaps_are_lost():
+    sequence = FrameSequence()
+    verdicts = [sequence.admit(n) for n in (10, 12, 11, 12, 12 - REORDER_WINDOW, 20)]
+    assert verdicts == [Verdict.ACCEPT, Verdict.ACCEPT] + [Verdict.STALE] * 3 + [Verdict.ACCEPT]
+    assert sequence.lost == 1 + 7
+
+
+# -- sources -----------------------------------------------------------------------------------
+
+
+def test_sources_by_address_and_port():
+    guard = SourceGuard(("10.0.0.5", 1510))
+    assert guard.classify(("10.0.0.6", 1510), False, 0.0) is Source.FOREIGN
+    assert guard.classify(("10.0.0.5", 1510), False, 0.0) is Source.COMMAND
+    assert guard.classify(("10.0.0.5", 40000), False, 0.0) is Source.FOREIGN  # no stream yet
+    assert guard.classify(("10.0.0.5", 40000), True, 0.0) is Source.STREAM  # learnt
+    assert guard.classify(("10.0.0.5", 40000), False, 0.1) is Source.STREAM
+    assert guard.classify(("10.0.0.5", 40001), True, 0.2) is Source.FOREIGN  # stream alive
+    assert guard.classify(("10.0.0.5", 40001), True, 1.0) is Source.STREAM  # after silence
+    assert guard.classify(("10.0.0.5", 40000), True, 1.1) is Source.FOREIGN
+
+
+# -- over sockets --------------------------------------------------------------------------
+
+
+def swapped_models(server) -> bytes:
+    bodies = server.models.rigid_bodies
+    names = [b.name for b in bodies]
+    names[0], names[1] = names[1], names[0]
+    swapped = ModelDefinitions(
+        tuple(RigidBodyDescription(n, b.id) for n, b in zip(names, bodies, strict=True))
+    )
+    return pack_model_definitions(swapped, server.config.natnet_version)
+
+
+def test_unsolicited_model_definitions_relabel_nothing():
+    async def scenario():
+        async with connected(server_config(), world) as (server, client):
+            await collect(client, 0.1)
+            names = dict(client.rigid_bodies)
+            forged = swapped_models(server)
+            stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            stranger.bind((LOCAL, 0))
+            command = client._command.get_extra_info("sockname")[:2]
+            for target in (client.data_address, command):
+                stranger.sendto(forged, target)  # the server's address, another port
+                server._command.sendto(forged, target)  # its command port, unasked
+            stranger.close()
+            frames = await collect(client, 0.3)
+            return names, client, frames
+
+    names, client, frames = run(scenario())
+    assert client.rigid_bodies == names
+    stats = client.statistics()
+    assert stats.foreign == 2 and stats.unsolicited == 2
+    for frame in frames:
+        assert frame.bodies["bb3"].id == names["bb3"]
+
+
+def test_a_forged_far_ahead_frame_from_the_stream_port_withholds_nothing():
+    async def scenario():
+        async with connected(server_config(), world) as (server, client):
+            first = (await collect(client, 0.1))[-1].frame_number
+            server._data.sendto(frame_bytes(first + 360, (9.0, 9.0, 9.0)), client.data_address)
+            frames = await collect(client, 0.5)
+            return client, frames
+
+    client, frames = run(scenario())
+    assert len(frames) > 100
+    assert all(f.bodies["bb3"].position != (9.0, 9.0, 9.0) for f in frames if "bb3" in f.bodies)
+    assert client.statistics().held == 1
+
+
+def test_a_nan_frame_is_malformed_and_the_frames_after_it_are_delivered():
+    async def scenario():
+        async with connected(server_config(), world) as (server, client):
+            first = (await collect(client, 0.1))[-1].frame_number
+            nan_frame = frame_bytes(first + 1, (math.nan, 0.0, 0.0))
+            server._data.sendto(nan_frame, client.data_address)
+            frames = await collect(client, 0.5)
+            return client, frames
+
+    client, frames = run(scenario())
+    assert client.statistics().malformed == 1
+    assert len(frames) > 100
+    assert all(math.isfinite(v) for f in frames for b in f.bodies.values() for v in b.position)
+
+
+def test_a_tracked_body_with_a_zero_quaternion_is_delivered_untracked():
+    async def scenario():
+        async with connected(server_config(), world) as (server, client):
+            first = (await collect(client, 0.1))[-1].frame_number
+            zero = frame_bytes(first + 1, quaternion=(0.0, 0.0, 0.0, 0.0))
+            server._data.sendto(zero, client.data_address)
+            async for frame in client.frames():
+                if frame.frame_number == first + 1:
+                    return client, frame
+            return client, None
+
+    client, frame = run(scenario())
+    assert frame is not None and not frame.bodies["bb3"].tracking_valid
+    assert client.statistics().non_rotation == 1
+
+
+# -- the trackers ----------------------------------------------------------------------------
+
+FILTER = TrackingFilter()
+
+
+@pytest.mark.parametrize("bad", BAD)
+def test_one_bad_rod_frame_does_not_poison_the_frames_after_it(bad):
+    q = np.array([0.1, 0.2, 0.0, 1.0]) / np.linalg.norm([0.1, 0.2, 0.0, 1.0])
+    rod = track_rod(None, q, 0.0, FILTER)
+    rod = track_rod(rod, [bad, 0, 0, 1], 1 / 240, FILTER)
+    for k in range(2, 301):
+        rod = track_rod(rod, q, k / 240, FILTER)
+        assert np.all(np.isfinite(rod.angles)) and np.all(np.isfinite(rod.rates))
+    assert rod.time == 300 / 240
+
+
+@pytest.mark.parametrize(
+    "position, quaternion, t",
+    [
+        ([math.nan, 0, 0], [0, 0, 0, 1], 0.01),
+        ([0, 0, 0], [0, math.inf, 0, 1], 0.01),
+        ([0, 0, 0], [0, 0, 0, 0], 0.01),
+        ([0, 0, 0], [0, 0, 0, 1], math.nan),
+    ],
+)
+def test_a_bad_body_frame_leaves_the_track_as_it_was(position, quaternion, t):
+    track = track_body(None, [1, 2, 3], [0, 0, 0, 1], 0.0, FILTER)
+    assert track_body(track, position, quaternion, t, FILTER) is track
+    with pytest.raises(ModelDomainError):
+        track_body(None, position, quaternion, t, FILTER)
+    later = track_body(track, [1, 2, 3], [0, 0, 0, 1], 0.02, FILTER)
+    assert np.all(np.isfinite(later.velocity))
