@@ -1,11 +1,19 @@
 """Reading flight logs back: decoded messages by topic, metadata and attachments.
 
-A finished file (summary and footer written by ``close``) is read through the mcap library's
-seeking reader and its index. A file whose writer died (SIGKILL, power cut) has no summary;
-it is recovered by walking its records from the start up to the last one that is complete
-on disk: every chunk up to there is decompressed and checked against its CRC, and a torn
-record at the end is left out whole (a conservative form of what ``mcap recover`` does).
-What was still in the writer's open chunk or queue is lost (see :mod:`logs.writer`).
+Every file is first walked record by record from the start, and every CRC the format has is
+checked: each chunk's (after decompression), each attachment's, the data section's and the
+summary's. A finished file (summary and footer written by ``close``) must pass whole: any
+damaged record, bad CRC or torn end is a :class:`~logs.errors.LogReadError` that names the
+byte offset of the record; its messages are then read through the mcap library's seeking
+reader and its index. A file whose writer died (SIGKILL, power cut) has no footer; it is
+recovered from the same walk, up to the last record that is complete and sound on disk (a
+torn or damaged record and everything after it are left out, a conservative form of what
+``mcap recover`` does), and :attr:`FlightLogReader.lost_bytes` says how much of the file
+that left unread. What was still in the writer's open chunk or queue is lost (see
+:mod:`logs.writer`).
+
+Whatever the bytes, the reader raises :class:`~logs.errors.LogReadError` (or ``OSError`` if
+the file cannot be read), never the libraries' own exceptions.
 
 Messages are decoded with mcap-protobuf-support's ``DecoderFactory`` from the schemas
 embedded in the file, so a reader needs nothing but the file.
@@ -14,6 +22,7 @@ embedded in the file, so a reader needs nothing but the file.
 import io
 import logging
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,8 +32,8 @@ import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
 from logs.errors import LogReadError
@@ -32,9 +41,25 @@ from logs.errors import LogReadError
 logger = logging.getLogger(__name__)
 
 MAGIC = b"\x89MCAP0\r\n"
-_DAMAGED = (McapError, ValueError, struct.error, zstandard.ZstdError, RuntimeError)
-"""What reading a damaged record raises (lz4 raises RuntimeError)."""
+_DAMAGED = (
+    McapError,
+    DecodeError,
+    ValueError,  # UnicodeDecodeError among them
+    struct.error,
+    zstandard.ZstdError,
+    RuntimeError,  # lz4
+    KeyError,
+    IndexError,
+    TypeError,
+    AttributeError,
+    OverflowError,
+    EOFError,
+    MemoryError,
+)
+"""What the mcap, protobuf and compression libraries raise on damaged bytes."""
 _RECORD_HEADER = struct.Struct("<BQ")
+_FOOTER_CRC_AT = 1 + 8 + 8 + 8
+"""Bytes of a footer record before its summary CRC: opcode, length, two offsets."""
 
 
 @dataclass(frozen=True)
@@ -85,43 +110,90 @@ class _Recovered:
     attachments: list[Attachment]
 
 
-def _complete_prefix(data: bytes) -> int:
-    """Length of the longest prefix of ``data`` made of magic plus whole records [bytes]."""
-    position = len(MAGIC)
-    while position + _RECORD_HEADER.size <= len(data):
-        opcode, length = _RECORD_HEADER.unpack_from(data, position)
-        end = position + _RECORD_HEADER.size + length
-        if opcode == 0 or end > len(data):
-            break
-        position = end
-    return position
+@dataclass
+class _Walk:
+    """What a walk over a file's records found, and where it stopped [bytes]."""
+
+    found: _Recovered
+    end: int
+    finished: bool
+    damage: str | None
+    data_end: bool = False
+    """A DataEnd record was passed: the writer was closing the file."""
+    torn: bool = False
+    """The walk stopped at the file's end or at a record that runs past it."""
 
 
-def _recover(path: Path) -> _Recovered:
-    """Read every whole, CRC-checked record of an unfinished file."""
-    data = path.read_bytes()
-    found = _Recovered({}, {}, [], [], [])
-    reader = StreamReader(io.BytesIO(data[: _complete_prefix(data)]), validate_crcs=True)
+def _record_bytes(data: bytes, position: int) -> tuple[int, bytes] | None:
+    """The opcode and bytes of the whole record at ``position``, None if torn or absent."""
+    if position + _RECORD_HEADER.size > len(data):
+        return None
+    opcode, length = _RECORD_HEADER.unpack_from(data, position)
+    end = position + _RECORD_HEADER.size + length
+    if opcode == 0 or end > len(data):
+        return None
+    return opcode, data[position:end]
+
+
+def _parse(raw: bytes, data: bytes, position: int) -> list:
+    """The records of one top-level record ``raw`` at ``position``, every CRC checked."""
+    reader = StreamReader(io.BytesIO(raw), skip_magic=True, emit_chunks=True)
     records = reader.records
+    try:
+        record = next(records)
+    except (StopIteration, EndOfFile) as exc:
+        raise McapError("record shorter than its header says") from exc
+    if isinstance(record, Chunk):
+        return breakup_chunk(record, validate_crc=True)
+    if isinstance(record, Attachment):  # its CRC (of the record after the header) ends it
+        crc = int.from_bytes(raw[-4:], "little")
+        if crc and crc != zlib.crc32(raw[_RECORD_HEADER.size : -4]):
+            raise McapError(f"attachment {record.name!r}: CRC mismatch")
+    crc = record.data_section_crc if isinstance(record, DataEnd) else 0
+    if crc and crc != zlib.crc32(data[:position]):
+        raise McapError("data section CRC mismatch")
+    if isinstance(record, Footer) and record.summary_crc:
+        start = record.summary_start or position
+        if record.summary_crc != zlib.crc32(data[start : position + _FOOTER_CRC_AT]):
+            raise McapError("summary CRC mismatch")
+    return [record]
+
+
+def _walk(data: bytes, keep_messages: bool) -> _Walk:
+    """Every whole, CRC-checked record of ``data`` from the start, up to the first fault."""
+    found = _Recovered({}, {}, [], [], [])
+    position = len(MAGIC)
+    data_end = False
     while True:
+        record = _record_bytes(data, position)
+        if record is None:
+            fault = "no record" if position == len(data) else "a torn record"
+            return _Walk(found, position, False, f"{fault} at offset {position}", data_end, True)
+        opcode, raw = record
         try:
-            record = next(records)
-        except (StopIteration, EndOfFile):
-            break
+            records = _parse(raw, data, position)
         except _DAMAGED as exc:
-            logger.warning("%s: damaged record after the readable part: %s", path, exc)
-            break
-        if isinstance(record, Schema):
-            found.schemas[record.id] = record
-        elif isinstance(record, Channel):
-            found.channels[record.id] = record
-        elif isinstance(record, Message):
-            found.messages.append(record)
-        elif isinstance(record, Metadata):
-            found.metadata.append(record)
-        elif isinstance(record, Attachment):
-            found.attachments.append(record)
-    return found
+            damage = f"record of opcode 0x{opcode:02x} at offset {position} is damaged: {exc}"
+            return _Walk(found, position, False, damage, data_end)
+        position += len(raw)
+        for item in records:
+            data_end |= isinstance(item, DataEnd)
+            if isinstance(item, Schema):
+                found.schemas[item.id] = item
+            elif isinstance(item, Channel):
+                found.channels[item.id] = item
+            elif isinstance(item, Message) and keep_messages:
+                found.messages.append(item)
+            elif isinstance(item, Metadata):
+                found.metadata.append(item)
+            elif isinstance(item, Attachment):
+                found.attachments.append(item)
+            elif isinstance(item, Footer):
+                if data[position:] != MAGIC:
+                    trailing = f"{len(data) - position} bytes after the footer at {position}"
+                    damage = f"expected the closing magic: {trailing}"
+                    return _Walk(found, position, False, damage, data_end)
+                return _Walk(found, len(data), True, None, data_end)
 
 
 class FlightLogReader:
@@ -137,35 +209,37 @@ class FlightLogReader:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        with path.open("rb") as stream:
-            head = stream.read(len(MAGIC))
-            if head != MAGIC:
-                raise LogReadError(f"{path}: not an MCAP file (magic {head!r})")
-            stream.seek(-len(MAGIC), io.SEEK_END)
-            finished = stream.read(len(MAGIC)) == MAGIC and path.stat().st_size > 2 * len(MAGIC)
+        data = path.read_bytes()
+        if data[: len(MAGIC)] != MAGIC:
+            raise LogReadError(f"{path}: not an MCAP file (magic {data[: len(MAGIC)]!r})")
+        closed = len(data) > 2 * len(MAGIC) and data.endswith(MAGIC)
+        walk = _walk(data, keep_messages=not closed)
+        if not walk.finished and (closed or (walk.data_end and not walk.torn)):
+            raise LogReadError(f"{path}: corrupted: {walk.damage}")
+        self._found = walk.found
         self._recovery: _Recovered | None = None
-        if finished:
-            try:
-                with path.open("rb") as stream:
-                    finished = make_reader(stream).get_summary() is not None
-            except _DAMAGED:
-                finished = False
-        if not finished:
-            self._recovery = _recover(path)
+        self.lost_bytes = 0
+        """Bytes at the end of an unfinished file that could not be read (0 if finished)."""
+        if not walk.finished:
+            self.lost_bytes = len(data) - walk.end
+            logger.warning(
+                "%s: unfinished log read up to offset %d; %d bytes after it lost (%s)",
+                path,
+                walk.end,
+                self.lost_bytes,
+                walk.damage,
+            )
+            self._recovery = walk.found
         self.recovered = self._recovery is not None
 
     def _channels(self) -> tuple[dict[int, Schema], dict[int, Channel]]:
-        if self._recovery is not None:
-            return self._recovery.schemas, self._recovery.channels
-        with self.path.open("rb") as stream:
-            summary = make_reader(stream).get_summary()
-        return summary.schemas, summary.channels
+        return self._found.schemas, self._found.channels
 
     def topics(self) -> dict[str, str]:
         """Every topic in the file and its schema name."""
         schemas, channels = self._channels()
         return {
-            channel.topic: schemas[channel.schema_id].name if channel.schema_id else ""
+            channel.topic: schemas[channel.schema_id].name if channel.schema_id in schemas else ""
             for channel in channels.values()
         }
 
@@ -209,7 +283,7 @@ class FlightLogReader:
                     topics=None if wanted is None else sorted(wanted), log_time_order=False
                 ):
                     yield _logged(schema, channel, message, decoded)
-            except (McapError, DecodeError) as exc:
+            except _DAMAGED as exc:
                 raise LogReadError(f"{self.path}: {exc}") from exc
 
     def _recovered_messages(self, wanted: set[str] | None) -> Iterator[LoggedMessage]:
@@ -227,33 +301,25 @@ class FlightLogReader:
             if decoder is None:
                 try:
                     decoder = factory.decoder_for(channel.message_encoding, schema)
-                except McapError as exc:
+                except _DAMAGED as exc:
                     raise LogReadError(f"{self.path}: {channel.topic}: {exc}") from exc
                 if decoder is None:
                     raise LogReadError(f"{self.path}: {channel.topic}: no protobuf schema")
                 decoders[channel.id] = decoder
             try:
                 decoded = decoder(message.data)
-            except DecodeError as exc:
+            except _DAMAGED as exc:
                 raise LogReadError(f"{self.path}: {channel.topic}: {exc}") from exc
             yield _logged(schema, channel, message, decoded)
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (a later record of the same name wins)."""
-        if self._recovery is not None:
-            records = self._recovery.metadata
-        else:
-            with self.path.open("rb") as stream:
-                records = list(make_reader(stream).iter_metadata())
+        records = self._found.metadata
         return {record.name: dict(record.metadata) for record in records}
 
     def attachments(self) -> list[LoggedAttachment]:
         """Attachments in file order."""
-        if self._recovery is not None:
-            records = self._recovery.attachments
-        else:
-            with self.path.open("rb") as stream:
-                records = list(make_reader(stream).iter_attachments())
+        records = self._found.attachments
         return [
             LoggedAttachment(a.name, a.media_type, a.log_time, a.create_time, bytes(a.data))
             for a in records
