@@ -354,6 +354,39 @@ def test_weights_default_to_the_paper_and_come_from_the_mission():
         LqrWeights(state=(1.0,) * 15)
 
 
+def test_the_casadi_route_computes_what_the_numpy_route_does(reference, linearization, solution):
+    """The per-tick CasADi function (compiled, run by mapaccum in power-of-two chunks) against
+    the batched numpy discretization and the Python recursion: equal to 1e-12 of the largest
+    entry (rounding; measured ~2e-15), on every tick and in the schedule."""
+    assert solution.implementation == "casadi"
+    started = time.perf_counter()
+    numpy = solve_lqr(reference, linearization, period=PERIOD, implementation="numpy")
+    print(
+        f"\nnumpy route {time.perf_counter() - started:.2f} s, casadi {solution.solve_time:.2f} s"
+    )
+    assert numpy.implementation == "numpy"
+    assert np.array_equal(solution.tick_times, numpy.tick_times)
+    assert np.array_equal(solution.schedule.times, numpy.schedule.times)
+    for name in ("tick_gains", "cost_to_go"):
+        ours, theirs = getattr(solution, name), getattr(numpy, name)
+        error = np.abs(ours - theirs).max() / np.abs(theirs).max()
+        print(f"{name}: largest difference {error:.1e} of the largest entry")
+        assert error < 1e-12
+    gains = numpy.schedule.gains
+    assert np.abs(solution.schedule.gains - gains).max() < 1e-12 * np.abs(gains).max()
+
+
+def test_an_unconverged_series_falls_back_to_the_numpy_route(reference, linearization):
+    """At a 20 ms period ‖A δ/2‖ is ten times larger: seven Taylor terms do not reach 1e-16,
+    so the CasADi route hands over and the result is the numpy route's, bit for bit."""
+    coarse = solve_lqr(reference, linearization, period=0.02)
+    assert coarse.implementation == "numpy"
+    numpy = solve_lqr(reference, linearization, period=0.02, implementation="numpy")
+    assert np.array_equal(coarse.tick_gains, numpy.tick_gains)
+    with pytest.raises(ControlError, match="implementation"):
+        solve_lqr(reference, linearization, implementation="fortran")
+
+
 def test_discretization_matches_van_loan(reference, linearization):
     """ZOH by series and the interval cost by Simpson against Van Loan's exact exponential."""
     weights = LqrWeights()

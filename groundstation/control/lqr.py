@@ -33,20 +33,43 @@ stay bounded (B_d K ≤ 1 there).
 The result is a :class:`GainSchedule`: K sampled on a uniform grid per segment, the grasp
 time repeated (left limit, then right limit), and one interpolation rule
 (:meth:`GainSchedule.gain`), the one the firmware uses.
+
+Two implementations compute the same numbers (to rounding, ~1e-14 of max|K|): ``"casadi"``
+(the default), one CasADi function per tick from the reference to K_j and P_j, compiled to C
+and run over a whole segment by ``mapaccum`` (:mod:`.riccati`, ~0.1 s for 8250 ticks); and
+``"numpy"``, the Jacobians by a mapped CasADi call, the discretization batched in numpy
+(:func:`.riccati.discretize`) and the recursion in a Python loop over the ticks (~0.6 s),
+kept as the reference the tests and ``bench replan`` compare against and as the fallback when the
+CasADi route's Taylor series did not converge.
 """
 
+import functools
+import logging
 import math
 import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm, lapack
 
 from groundstation.checks import as_array
 from groundstation.control.reference import ControlError, Reference
+from groundstation.control.riccati import (
+    TAYLOR_TOLERANCE,
+    TickRecursion,
+    discretize,  # noqa: F401 (part of this module's interface)
+    numpy_route,
+    pack,
+    tick_function,
+    unpack,
+)
 from groundstation.errors import ShapeError
 from groundstation.model.dynamics import N_INPUT, N_STATE, HookedQuadrotor
+from groundstation.plan.compile import compiled
+
+log = logging.getLogger(__name__)
+IMPLEMENTATIONS = ("casadi", "numpy")
+"""The two routes of :func:`solve_lqr` (module docstring)."""
 
 PAPER_STATE_WEIGHTS = (10, 10, 10, 1, 1, 10, 0.1, 0.1, 0.1, 1, 1, 1, 0.1, 0.1, 0.1, 0.1)
 """Diagonal of 𝒲_Q = 𝒲_F = diag(10 I3, I2, 10, 0.1 I3, I3, 0.1 I4) (paper Sec. VI-A)."""
@@ -107,10 +130,15 @@ class Linearization:
     ----------
     model
         The model whose ``drone_dynamics`` is linearized (the nominal one for the LQR).
+    compile_functions
+        Compile the per-tick function of :func:`solve_lqr`'s CasADi route to C (cached on
+        disk: :func:`groundstation.plan.compile.compiled`); else it runs interpreted.
     """
 
-    def __init__(self, model: HookedQuadrotor) -> None:
+    def __init__(self, model: HookedQuadrotor, compile_functions: bool = True) -> None:
         self.model = model
+        self.compile_functions = compile_functions
+        self._maps: dict[int, ca.Function] = {}
         xi = ca.SX.sym("xi", N_STATE)
         u = ca.SX.sym("u", N_INPUT)
         load_mass = ca.SX.sym("m_L")
@@ -144,13 +172,19 @@ class Linearization:
     ) -> tuple[np.ndarray, np.ndarray]:
         """A (T, 16, 16) and B (T, 16, 4) along the reference at plan times (T,) [s]."""
         t = np.asarray(times, dtype=float)
-        mapped = self._function.map(t.size)
-        a, b = mapped(
+        if t.size not in self._maps:
+            self._maps[t.size] = self._function.map(t.size)
+        a, b = self._maps[t.size](
             reference.state(t, segment).T,
             reference.input(t, segment).T,
             np.asarray(reference.load_mass(t, segment))[None, :],
         )
         return self._unpack(a, 0, t.size), self._unpack(b, 1, t.size)
+
+    @functools.cached_property
+    def recursion(self) -> TickRecursion:
+        """The per-tick function of :func:`solve_lqr`'s CasADi route, built on first use."""
+        return TickRecursion(compiled(tick_function(self.model), self.compile_functions))
 
     def _unpack(self, mapped, output: int, count: int) -> np.ndarray:
         """(count, rows, cols) from a mapped sparse output: block k's nonzeros are contiguous
@@ -258,64 +292,19 @@ class LqrSolution:
     tick_gains: np.ndarray = field(repr=False)
     """K_j (J, 4, 16), the optimal gain held over [τ_j, τ_j + δ); at a segment's end the
     gain of its last interval (the left limit)."""
-    cost_to_go: np.ndarray = field(repr=False)
-    """P_j (J, 16, 16), symmetric and ≥ 0; P at the segment's end is the one carried over."""
+    packed_cost_to_go: np.ndarray = field(repr=False)
+    """The upper triangles of P_j, (J, 136), column by column (:func:`.riccati.pack`)."""
     period: float
     """δ, the controller period the problem was discretized with [s]."""
     solve_time: float
     """Wall time of linearization, discretization, recursion and sampling [s]."""
+    implementation: str = "casadi"
+    """The route that computed it (module docstring)."""
 
-
-def _expm_batch(z: np.ndarray) -> np.ndarray:
-    """exp(Z) of a stack of small matrices (…, n, n) by its Taylor series.
-
-    For the ZOH blocks here the series converges fast (‖A δ‖ is a few hundredths); if it has
-    not converged to 1e-16 after 30 terms, scipy's scaling-and-squaring is used instead.
-    """
-    total = np.broadcast_to(np.eye(z.shape[-1]), z.shape) + z
-    term = z
-    for k in range(2, 31):
-        term = term @ z / k
-        total = total + term
-        if np.abs(term).max() <= 1e-16 * np.abs(total).max():
-            return total
-    return expm(z)
-
-
-def discretize(
-    a: np.ndarray, b: np.ndarray, weights: LqrWeights, step: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The sampled-data problem of intervals of ``step`` seconds, batched over the first axis.
-
-    Parameters
-    ----------
-    a, b
-        A (n, 16, 16) and B (n, 16, 4) of the continuous system, frozen over each interval.
-    weights
-        𝒲_Q and 𝒲_R (per second).
-    step
-        Interval length δ [s], the input held over it.
-
-    Returns
-    -------
-    A_d (n, 16, 16), B_d (n, 16, 4) by zero-order hold, and the interval's cost matrix
-    [Q_d N_d; N_dᵀ R_d] (n, 20, 20) = ∫₀^δ Φ(s)ᵀ diag(𝒲_Q, 𝒲_R) Φ(s) ds by Simpson's rule with
-    Φ(δ/2) from the series and Φ(δ) = Φ(δ/2)².
-    """
-    count = a.shape[0]
-    size = N_STATE + N_INPUT
-    augmented = np.zeros((count, size, size))
-    augmented[:, :N_STATE, :N_STATE] = a
-    augmented[:, :N_STATE, N_STATE:] = b
-    half = _expm_batch(augmented * (step / 2))
-    full = half @ half
-    weight = np.zeros((size, size))
-    weight[:N_STATE, :N_STATE] = weights.Q
-    weight[N_STATE:, N_STATE:] = weights.R
-    tr = np.swapaxes
-    cost = step / 6 * (weight + 4 * tr(half, 1, 2) @ weight @ half + tr(full, 1, 2) @ weight @ full)
-    cost = 0.5 * (cost + tr(cost, 1, 2))
-    return full[:, :N_STATE, :N_STATE], full[:, :N_STATE, N_STATE:], cost
+    @functools.cached_property
+    def cost_to_go(self) -> np.ndarray:
+        """P_j (J, 16, 16), symmetric and ≥ 0; P at the segment's end is the one carried over."""
+        return unpack(self.packed_cost_to_go)
 
 
 def _interpolate(grid: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
@@ -325,12 +314,41 @@ def _interpolate(grid: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.
     return (1 - w) * values[i] + w * values[i + 1]
 
 
+def _casadi_route(
+    reference: Reference, linearization: Linearization, weights: LqrWeights, grids: list
+) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """As :func:`.riccati.numpy_route` by :mod:`.riccati`'s per-tick function; None if
+    its Taylor series had not converged on some tick (then the numpy route applies)."""
+    p = pack(weights.F)
+    segments: list[tuple[np.ndarray, np.ndarray]] = []
+    for s in reversed(range(len(grids))):
+        grid = grids[s]
+        midpoints = 0.5 * (grid[:-1] + grid[1:])
+        packed, gains, checks = linearization.recursion.run(
+            p,
+            reference.state(midpoints, s),
+            reference.input(midpoints, s),
+            reference.segments[s].load_mass,
+            float(grid[1] - grid[0]),
+            np.asarray(weights.state),
+            np.asarray(weights.input),
+        )
+        if not np.all(checks[:, 1] <= TAYLOR_TOLERANCE):
+            return None
+        if not (np.all(checks[:, 0] > 0) and np.all(np.isfinite(packed))):
+            raise ControlError("R_d + B_dᵀ P B_d is not positive definite (Cholesky pivot ≤ 0)")
+        segments.insert(0, (np.concatenate([gains, gains[-1:]]), np.vstack([packed, p])))
+        p = packed[0]
+    return segments
+
+
 def solve_lqr(
     reference: Reference,
     linearization: Linearization,
     weights: LqrWeights | None = None,
     period: float = 0.002,
     sample_step: float = 0.025,
+    implementation: str = "casadi",
 ) -> LqrSolution:
     """Solve eq. (17) along ``reference`` for a controller of ``period``, and sample K(t).
 
@@ -348,6 +366,9 @@ def solve_lqr(
         intervals are its ticks.
     sample_step
         Largest spacing of the gain schedule's samples inside a segment [s].
+    implementation
+        ``"casadi"`` or ``"numpy"`` (module docstring); the same result to rounding. The
+        CasADi route hands over to the numpy one where its series has not converged.
 
     Returns
     -------
@@ -357,53 +378,40 @@ def solve_lqr(
     Raises
     ------
     ControlError
-        If ``period`` or ``sample_step`` is not positive, or a Riccati step is singular.
+        If ``period`` or ``sample_step`` is not positive, ``implementation`` unknown, or a
+        Riccati step is singular.
     """
     weights = weights or LqrWeights()
     if not period > 0 or not sample_step > 0:
         raise ControlError(f"period, sample_step: must be > 0 s, got {period}, {sample_step}")
+    if implementation not in IMPLEMENTATIONS:
+        raise ControlError(
+            f"implementation: expected one of {IMPLEMENTATIONS}, got {implementation!r}"
+        )
     started = time.perf_counter()
     grids = [segment_grid(seg.start, seg.end, period) for seg in reference.segments]
-    models = []
-    for s, grid in enumerate(grids):
-        a, b = linearization.along_many(reference, 0.5 * (grid[:-1] + grid[1:]), s)
-        models.append(discretize(a, b, weights, float(grid[1] - grid[0])))
-    p = weights.F
-    segment_gains: list[np.ndarray] = []
-    segment_costs: list[np.ndarray] = []
-    for a_d, b_d, cost in reversed(models):
-        q_d, n_d = cost[:, :N_STATE, :N_STATE], cost[:, :N_STATE, N_STATE:]
-        r_d = cost[:, N_STATE:, N_STATE:]
-        intervals = a_d.shape[0]
-        k_s = np.empty((intervals + 1, N_INPUT, N_STATE))
-        p_s = np.empty((intervals + 1, N_STATE, N_STATE))
-        p_s[intervals] = p
-        for j in reversed(range(intervals)):
-            a, b = a_d[j], b_d[j]
-            pb = p @ b
-            coupling = pb.T @ a + n_d[j].T  # B_dᵀ P A_d + N_dᵀ, (4, 16)
-            _, k_s[j], info = lapack.dposv(r_d[j] + b.T @ pb, coupling)
-            if info != 0:
-                raise ControlError(f"R_d + B_dᵀ P B_d is not positive definite (LAPACK {info})")
-            p = q_d[j] + a.T @ (p @ a) - coupling.T @ k_s[j]
-            p = 0.5 * (p + p.T)
-            p_s[j] = p
-        k_s[intervals] = k_s[intervals - 1]
-        segment_gains.insert(0, k_s)
-        segment_costs.insert(0, p_s)
+    segments = None
+    if implementation == "casadi":
+        segments = _casadi_route(reference, linearization, weights, grids)
+        if segments is None:
+            log.debug("the per-tick Taylor series did not converge; solving with numpy")
+            implementation = "numpy"
+    if segments is None:
+        segments = numpy_route(reference, linearization, weights, grids)
     samples = [segment_grid(grid[0], grid[-1], sample_step) for grid in grids]
     schedule = GainSchedule(
         np.concatenate(samples),
         np.concatenate(
-            [_interpolate(g, k, t) for g, k, t in zip(grids, segment_gains, samples, strict=True)]
+            [_interpolate(g, k, t) for g, (k, _), t in zip(grids, segments, samples, strict=True)]
         ),
         reference.grasp_time,
     )
     return LqrSolution(
         schedule=schedule,
         tick_times=np.concatenate(grids),
-        tick_gains=np.concatenate(segment_gains),
-        cost_to_go=np.concatenate(segment_costs),
+        tick_gains=np.concatenate([k for k, _ in segments]),
+        packed_cost_to_go=np.concatenate([p for _, p in segments]),
         period=period,
         solve_time=time.perf_counter() - started,
+        implementation=implementation,
     )
