@@ -164,3 +164,59 @@ def test_reference_ceilings_bound_position_and_hook_angle_errors():
     assert error[0] <= REFERENCE_CEILINGS[0] and error[12] <= REFERENCE_CEILINGS[12]
     loose = compress_reference(times, states, inputs, [0.0, 10.0], 5e-2, ceilings=None)
     assert compression_error(loose, times, np.hstack([states, inputs])).per_channel[0] > 2e-4
+
+
+def _plan_like_samples():
+    """A reference (702 × 20, a break at the grasp) and a gain schedule (662 × 4 × 16, a jump
+    at the grasp and a fast run in the last half second), in arithmetic only (no libm), so
+    the same bytes come out on every machine with the same LAPACK."""
+    end, grasp = 16.5, 8.15
+    before, after = np.linspace(0.0, grasp, 351), np.linspace(grasp, end, 351)
+    k = np.arange(1, 21)[None, :]
+
+    def curve(t, shift):
+        x = t[:, None] / end
+        return (k * x * (1 - x) + shift) / (1 + (k * (x - 0.3)) ** 2) + 0.01 * k * x**3
+
+    reference = np.vstack([curve(before, 0.0), curve(after, 0.05)])
+    gain_times = np.concatenate([np.linspace(0, grasp, 327), np.linspace(grasp, end, 335)])
+    g = np.arange(64).reshape(4, 16) / 64.0 - 0.5
+    tail = g[None] / (1 + ((end - gain_times[:, None, None]) / 0.12) ** 4)
+    gains = g[None] * (1 + 0.1 * gain_times[:, None, None] / end) + tail
+    gains += (gain_times >= grasp)[:, None, None] * 0.05 * g[None]
+    gains[326] -= 0.05 * g  # the left limit at the grasp: the pre-grasp curve
+    times = np.concatenate([before, after])
+    return times, reference, gain_times, gains, (0.0, grasp, end)
+
+
+def test_the_bytes_are_those_of_the_per_channel_fit():
+    """The fit sums all channels in one bincount per basis function, solves with LAPACK's
+    banded Cholesky directly and searches each segment once; the encoded reference and gain
+    splines of this input are byte for byte those of the per-channel implementation before
+    that change (digest recorded from it), and meet their tolerances."""
+    import hashlib
+
+    from drivers.protocol.spline import encode_spline
+
+    times, reference, gain_times, gains, breaks = _plan_like_samples()
+    spline = compress_reference(times, reference[:, :16], reference[:, 16:], breaks, 1e-2)
+    gain_spline = compress_gains(gain_times, gains, breaks, 2e-2)
+    data = encode_spline(spline) + encode_spline(gain_spline)
+    assert (len(encode_spline(spline)), len(encode_spline(gain_spline))) == (1353, 2353)
+    expected = "317b513bd7c7c7f3ec295b2e2dae4c4bc37aec02f7e43f2b7f03951bf460a8f0"
+    assert hashlib.sha256(data).hexdigest() == expected
+    error = gain_compression_error(gain_spline, gain_times, gains)
+    assert error.max_abs <= 2e-2 * np.abs(gains).max()
+
+
+def test_the_banded_fit_is_the_least_squares_solution():
+    from drivers.protocol.gains import _design, _fit_segment
+
+    times, reference, *_ = _plan_like_samples()
+    t, v = times[:351], reference[:351]
+    for pieces in (1, 7, 60, 200):
+        coefficients, error = _fit_segment(t, v, 0.0, t[-1], pieces, 3)
+        dense = np.linalg.lstsq(_design(t, 0.0, t[-1], pieces, 3), v, rcond=None)[0]
+        assert np.abs(coefficients - dense).max() < 1e-9 * np.abs(dense).max()
+        fitted = _design(t, 0.0, t[-1], pieces, 3) @ coefficients
+        assert error == pytest.approx(np.abs(fitted - v).max(axis=0), rel=1e-9, abs=1e-15)

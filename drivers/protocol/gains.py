@@ -31,7 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solveh_banded
+from scipy.linalg import lapack
 
 from drivers.errors import InputError
 from drivers.protocol.bundle import GAIN_CHANNELS, INPUT_COUNT, STATE_COUNT
@@ -137,26 +137,27 @@ def _fit_segment(times, values, start, end, pieces, degree) -> tuple[np.ndarray,
     """Coefficients (pieces + degree, C) and the fit's max error per channel (C,).
 
     Least squares by the normal equations, which are banded (each sample touches d + 1
-    coefficients), with a banded Cholesky factorization: O(M d²), not a dense SVD. A basis
-    function without samples (too many pieces for the samples) makes them singular; then
-    the dense minimum-norm solution is used.
+    coefficients), with a banded Cholesky factorization (LAPACK ``dpbsv``): O(M d²), not a
+    dense SVD. Each right-hand side is summed over all channels in one ``bincount`` (bins
+    coefficient × channel), in the samples' order. A basis function without samples (too
+    many pieces for the samples) makes the equations singular; then the dense minimum-norm
+    solution is used.
     """
     piece, weights = _basis(times, start, end, pieces, degree)
     size = pieces + degree
+    channels = values.shape[1]
     bands = np.zeros((degree + 1, size))
-    rhs = np.zeros((size, values.shape[1]))
-    for a in range(degree + 1):
-        index = piece + a
-        for c in range(values.shape[1]):
-            rhs[:, c] += np.bincount(index, weights[:, a] * values[:, c], minlength=size)
+    rhs = np.zeros(size * channels)
+    lanes = np.arange(channels)
+    for a in range(degree + 1):  # all channels in one bincount: bin (coefficient, channel)
+        bins = ((piece + a) * channels)[:, None] + lanes
+        rhs += np.bincount(bins.ravel(), (weights[:, a : a + 1] * values).ravel(), size * channels)
         for b in range(a, degree + 1):  # upper form: bands[d − (b − a), column]
             column = np.bincount(piece + b, weights[:, a] * weights[:, b], minlength=size)
             bands[degree - (b - a)] += column
-    try:
-        coefficients = solveh_banded(bands, rhs, check_finite=False)
-    except np.linalg.LinAlgError:
-        coefficients = None
-    if coefficients is None or not np.all(np.isfinite(coefficients)):
+    rhs = rhs.reshape(size, channels)
+    _, coefficients, info = lapack.dpbsv(bands, rhs)
+    if info != 0 or not np.all(np.isfinite(coefficients)):
         coefficients = np.linalg.lstsq(_design(times, start, end, pieces, degree), values)[0]
     fitted = sum(weights[:, a : a + 1] * coefficients[piece + a] for a in range(degree + 1))
     return coefficients, np.abs(fitted - values).max(axis=0)
@@ -182,6 +183,33 @@ def _smallest_pieces(times, values, start, end, degree, tolerance, limit) -> int
         else:
             low = middle
     return high
+
+
+class _PieceCounts:
+    """:func:`_smallest_pieces` of the segments of one :func:`fit_spline` call, each once.
+
+    The knot placement searches every segment it considers; the final fit searches those it
+    kept again, with the same targets: those are looked up (the samples of a segment are a
+    contiguous run, so its first and last index, span, limit and targets name it).
+    """
+
+    def __init__(self, t: np.ndarray, v: np.ndarray, varying: np.ndarray, degree: int) -> None:
+        self.t, self.values, self.varying, self.degree = t, v[:, varying], varying, degree
+        self._found: dict[tuple, int] = {}
+
+    def __call__(self, index, start: float, end: float, targets, limit: int) -> int:
+        key = (int(index[0]), int(index[-1]), float(start), float(end), limit, targets.tobytes())
+        if key not in self._found:
+            self._found[key] = _smallest_pieces(
+                self.t[index],
+                self.values[index],
+                start,
+                end,
+                self.degree,
+                targets[self.varying],
+                limit,
+            )
+        return self._found[key]
 
 
 def _quantize(
@@ -214,17 +242,14 @@ def _split_time(times: np.ndarray) -> float | None:
     return None
 
 
-def _placed_breaks(t, v, b, degree, targets, varying, cap) -> np.ndarray:
+def _placed_breaks(t, b, degree, targets, counts: _PieceCounts, cap) -> np.ndarray:
     """``b`` with breaks added where halving a segment saves bytes (module docstring)."""
-    if not np.any(varying):
+    if not np.any(counts.varying):
         return b
-    channels = int(np.count_nonzero(varying))
+    channels = int(np.count_nonzero(counts.varying))
 
     def pieces(index: np.ndarray, start: float, end: float) -> int:
-        limit = max(1, min(cap, index.size - degree))
-        return _smallest_pieces(
-            t[index], v[index][:, varying], start, end, degree, targets[varying], limit
-        )
+        return counts(index, start, end, targets, max(1, min(cap, index.size - degree)))
 
     def place(index: np.ndarray, start: float, end: float, count: int, depth: int):
         """(bytes, interior breaks) of the cheapest halving of this segment, ``depth`` deep."""
@@ -299,11 +324,12 @@ def fit_spline(
         raise InputError(f"max_pieces: expected 1 … {MAX_PIECES}, got {max_pieces}")
     cap = MAX_PIECES if max_pieces is None else max_pieces
     constant = np.ptp(v, axis=0) <= tol
+    counts = _PieceCounts(t, v, ~constant, degree)
     if place_knots:
-        b = _placed_breaks(t, v, b, degree, _MARGINS[0] * tol, ~constant, cap)
+        b = _placed_breaks(t, b, degree, _MARGINS[0] * tol, counts, cap)
     spline = None
     for margin in _MARGINS:  # leave room for the quantization error, tighten if it was not
-        spline = _fit_quantized(t, v, b, degree, margin * tol, constant, cap, tol)
+        spline = _fit_quantized(t, v, b, degree, margin * tol, counts, cap, tol)
         if np.all(compression_error(spline, t, v).per_channel <= tol):
             break
     return spline
@@ -312,20 +338,18 @@ def fit_spline(
 _MARGINS = (0.95, 0.8, 0.5, 0.2)
 
 
-def _fit_quantized(t, v, b, degree, targets, constant, cap, tolerance) -> Spline:
+def _fit_quantized(t, v, b, degree, targets, counts: _PieceCounts, cap, tolerance) -> Spline:
     """Fit every segment to ``targets`` (C,) on the non-constant channels, then quantize.
 
     Each channel gets int8 codes if that keeps it within ``tolerance`` (C,), else int16.
     """
-    varying = ~constant
+    constant = ~counts.varying
     pieces, blocks = [], []
     for s, index in enumerate(segment_samples(t, b)):
         limit = max(1, min(cap, index.size - degree))
         count = 1
         if index.size:
-            count = _smallest_pieces(
-                t[index], v[index][:, varying], b[s], b[s + 1], degree, targets[varying], limit
-            )
+            count = counts(index, b[s], b[s + 1], targets, limit)
         pieces.append(count)
         if index.size:
             blocks.append(_fit_segment(t[index], v[index], b[s], b[s + 1], count, degree)[0])
