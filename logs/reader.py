@@ -32,7 +32,19 @@ import zstandard
 from google.protobuf.message import DecodeError
 from mcap.exceptions import EndOfFile, McapError
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Message, Metadata, Schema
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Message,
+    Metadata,
+    MetadataIndex,
+    Schema,
+)
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -58,6 +70,7 @@ _DAMAGED = (
 )
 """What the mcap, protobuf and compression libraries raise on damaged bytes."""
 _RECORD_HEADER = struct.Struct("<BQ")
+_CHUNK_OPCODE = 0x06
 _FOOTER_CRC_AT = 1 + 8 + 8 + 8
 """Bytes of a footer record before its summary CRC: opcode, length, two offsets."""
 
@@ -159,11 +172,37 @@ def _parse(raw: bytes, data: bytes, position: int) -> list:
     return [record]
 
 
+def _index_fault(seen: dict[int, tuple[type, str]], indexes: list) -> str | None:
+    """Where the summary's indexes (CRC-checked) and the records found disagree, or None.
+
+    The data section's record headers have no CRC of their own (the data-section CRC covers
+    them only if the writer computed it); a damaged opcode would make a reader skip a chunk,
+    an attachment or a metadata record, which this cross-check catches.
+    """
+    expected = {}
+    for index in indexes:
+        if isinstance(index, ChunkIndex):
+            expected[index.chunk_start_offset] = (Chunk, "")
+        elif isinstance(index, AttachmentIndex):
+            expected[index.offset] = (Attachment, index.name)
+        elif isinstance(index, MetadataIndex):
+            expected[index.offset] = (Metadata, index.name)
+    for offset in sorted(expected.keys() ^ seen.keys()):
+        kind = (expected.get(offset) or seen[offset])[0].__name__
+        return f"{kind} at offset {offset} is not where the summary's index says"
+    for offset, entry in expected.items():
+        if seen[offset] != entry:
+            return f"record at offset {offset} does not match the summary's index"
+    return None
+
+
 def _walk(data: bytes, keep_messages: bool) -> _Walk:
     """Every whole, CRC-checked record of ``data`` from the start, up to the first fault."""
     found = _Recovered({}, {}, [], [], [])
     position = len(MAGIC)
     data_end = False
+    seen: dict[int, tuple[type, str]] = {}
+    indexes: list = []
     while True:
         record = _record_bytes(data, position)
         if record is None:
@@ -175,7 +214,14 @@ def _walk(data: bytes, keep_messages: bool) -> _Walk:
         except _DAMAGED as exc:
             damage = f"record of opcode 0x{opcode:02x} at offset {position} is damaged: {exc}"
             return _Walk(found, position, False, damage, data_end)
-        position += len(raw)
+        first = records[0] if records else None
+        if opcode == _CHUNK_OPCODE:
+            seen[position] = (Chunk, "")
+        elif isinstance(first, Attachment | Metadata):
+            seen[position] = (type(first), first.name)
+        elif isinstance(first, ChunkIndex | AttachmentIndex | MetadataIndex):
+            indexes.append(first)
+        start, position = position, position + len(raw)
         for item in records:
             data_end |= isinstance(item, DataEnd)
             if isinstance(item, Schema):
@@ -193,6 +239,9 @@ def _walk(data: bytes, keep_messages: bool) -> _Walk:
                     trailing = f"{len(data) - position} bytes after the footer at {position}"
                     damage = f"expected the closing magic: {trailing}"
                     return _Walk(found, position, False, damage, data_end)
+                fault = _index_fault(seen, indexes)
+                if fault is not None:
+                    return _Walk(found, start, False, fault, data_end)
                 return _Walk(found, len(data), True, None, data_end)
 
 

@@ -48,6 +48,11 @@ def read(data: bytes) -> tuple[list, dict, list] | LogReadError:
             return error
 
 
+@functools.cache
+def _truth(original: bytes):
+    return read(original)
+
+
 def _xyz(message):
     position = message.pose.position
     return position.x, position.y, position.z
@@ -63,7 +68,7 @@ def check_damaged(original: bytes, damaged: bytes) -> str:
     """The outcome of reading ``damaged``: "same", "refused", "prefix", or "metadata" (a
     changed metadata record, which only the data-section CRC protects, when the writer
     wrote none); fails otherwise."""
-    truth = read(original)
+    truth = _truth(original)
     seen = read(damaged)
     if isinstance(seen, LogReadError):
         return "refused"
