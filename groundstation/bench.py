@@ -266,15 +266,24 @@ def bench_twin(runs: int = 3, progress: Callable[[str], None] = print) -> dict:
     return results
 
 
-def format_table(results: dict) -> str:
-    """Aligned ``name  value`` lines, spreads as min/median/max."""
+def format_table(results: dict, indent: str = "") -> str:
+    """Aligned ``name  value`` lines; a spread as its values joined by "/" with their names
+    (min/median/max, or min/median/p95/max); a table of spreads indented under its name."""
     lines = []
     for name, value in results.items():
+        if isinstance(value, dict) and any(isinstance(v, dict) for v in value.values()):
+            lines.append(f"{indent}{name}")
+            lines.append(format_table(value, indent + "  "))
+            continue
         if isinstance(value, dict):
-            value = " / ".join(f"{v:.4g}" for v in value.values()) + "  (min/median/max)"
+            numbers = all(isinstance(v, (int, float)) for v in value.values())
+            if numbers and value:
+                value = " / ".join(f"{v:.4g}" for v in value.values()) + (f"  ({'/'.join(value)})")
         elif isinstance(value, float):
             value = f"{value:.4g}"
-        lines.append(f"{name:28s} {value}")
+        elif isinstance(value, list) and all(isinstance(v, float) for v in value):
+            value = " ".join(f"{v:.3g}" for v in value)
+        lines.append(f"{indent}{name:{28 - len(indent)}s} {value}")
     return "\n".join(lines)
 
 

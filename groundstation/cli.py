@@ -134,6 +134,10 @@ def _bench(args: argparse.Namespace) -> int:
         from groundstation.bench_uplink import run_bench_uplink
 
         results = run_bench_uplink(_load(args), runs=args.runs, progress=progress)
+    elif args.what == "replan":
+        from groundstation.bench_replan import bench_replan
+
+        results = bench_replan(_load(args), replans=args.replans, progress=progress)
     else:
         results = bench_twin(runs=args.runs, progress=progress)
     print(json.dumps(jsonable(results), indent=2) if args.json else format_table(results))
@@ -272,14 +276,15 @@ def build_parser() -> argparse.ArgumentParser:
             "plan: cold SQP, warm replan and IPOPT on the same transcription of a mission "
             "(default: rough terrain); station: mocap frame in to poses out at 360 Hz "
             "against python -m sim_bridge; twin: the forecast's real-time factor against "
-            "the 1 ms world."
+            "the 1 ms world; uplink: a plan's bundle through the radio model; replan: a cold "
+            "plan, then replans from perturbed measurements through the station's worker, "
+            "per stage (predict, plan, lqr, encode, upload) and their sum, the reaction time."
         ),
     )
-    bench.add_argument("what", choices=["plan", "station", "twin", "uplink"])
-    bench.add_argument(
-        "mission", nargs="?", type=Path, help="mission TOML file (plan and station only)"
-    )
+    bench.add_argument("what", choices=["plan", "station", "twin", "uplink", "replan"])
+    bench.add_argument("mission", nargs="?", type=Path, help="mission TOML file (not for twin)")
     bench.add_argument("--runs", type=int, default=3, help="repetitions of each timing")
+    bench.add_argument("--replans", type=int, default=12, help="replan: how many replans")
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(run=_bench)
 

@@ -114,8 +114,14 @@ def control_stage(
     plan: Plan,
     payload_mass_kg: float,
     rate_hz: float,
+    implementation: str = "casadi",
 ) -> tuple[Reference, GainSchedule]:
-    """The reference ξ*(t), u*(t) and the LTV-LQR gain schedule K(t) of ``plan`` (Sec. IV)."""
+    """The reference ξ*(t), u*(t) and the LTV-LQR gain schedule K(t) of ``plan`` (Sec. IV).
+
+    ``payload_mass_kg`` [kg] sets m_L after the grasp, ``rate_hz`` [Hz] the controller's
+    ticks the problem is discretized on; ``implementation`` is :func:`solve_lqr`'s route
+    (the same gains to rounding; ``"numpy"`` is the slower reference).
+    """
     reference = reference_from_plan(
         model,
         plan.times,
@@ -123,7 +129,9 @@ def control_stage(
         plan.inputs[:, :EPSILON],
         load_masses(plan, model, payload_mass_kg),
     )
-    solution = solve_lqr(reference, linearization, weights, period=1.0 / rate_hz)
+    solution = solve_lqr(
+        reference, linearization, weights, period=1.0 / rate_hz, implementation=implementation
+    )
     return reference, solution.schedule
 
 

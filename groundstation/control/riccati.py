@@ -185,13 +185,19 @@ def tick_function(model: HookedQuadrotor) -> ca.Function:
     )
 
 
+PREPARED_CHUNKS = 11
+"""A :class:`TickRecursion` builds chunks of 1, 2, 4 … 1024 ticks (building one costs time in
+proportion to its ticks: all eleven ~0.05 s, up to 8192 ~0.6 s) and runs a segment as
+1024-tick chunks and the binary expansion of the rest."""
+
+
 class TickRecursion:
     """The backward recursion over the ticks of one segment by ``mapaccum`` of
     :func:`tick_function`, for any tick count.
 
     A ``mapaccum`` of N steps costs milliseconds to build and the count changes with every
-    replan, so a count is run as a chain of the power-of-two chunks of its binary expansion,
-    each built once and kept. Each chunk reads and writes numpy arrays in place through
+    replan, so a count is run as a chain of power-of-two chunks (:data:`PREPARED_CHUNKS`),
+    built once and kept. Each chunk reads and writes numpy arrays in place through
     ``Function.buffer`` (as :class:`groundstation.plan.pinned.InPlace` does): converting the
     outputs through ``DM`` cost more than the recursion.
 
@@ -199,11 +205,16 @@ class TickRecursion:
     ----------
     function
         :func:`tick_function`, compiled or not.
+    prepared
+        Chunks of 1, 2, 4 … 2^(prepared − 1) ticks are built now, so that no solve pays for
+        building one.
     """
 
-    def __init__(self, function: ca.Function) -> None:
+    def __init__(self, function: ca.Function, prepared: int = PREPARED_CHUNKS) -> None:
         self.function = function
         self._chunks: dict[int, tuple] = {}
+        for bit in range(prepared):
+            self._chunk(1 << bit)
 
     def _chunk(self, count: int) -> tuple:
         """(function, buffer, trigger) of the ``mapaccum`` of ``count`` ticks."""
@@ -253,11 +264,12 @@ class TickRecursion:
             np.tile(np.asarray(input_weights, dtype=float), (count, 1)),
         ]
         results = [np.empty((count, PACKED)), np.empty((count, 64)), np.empty((count, 2))]
+        largest = 1 << (PREPARED_CHUNKS - 1)
+        whole, rest = divmod(count, largest)
+        bits = reversed(range(PREPARED_CHUNKS - 1))
+        chunks = [largest] * whole + [1 << b for b in bits if rest & (1 << b)]
         p, done = np.array(p_end, dtype=float), 0
-        for bit in reversed(range(count.bit_length())):
-            chunk = 1 << bit
-            if not count & chunk:
-                continue
+        for chunk in chunks:
             rows = slice(done, done + chunk)
             _, buffer, trigger = self._chunk(chunk)
             for i, array in enumerate([p, *(a[rows] for a in arguments)]):
