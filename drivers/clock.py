@@ -17,6 +17,18 @@ import numpy as np
 
 from drivers.errors import LinkError
 
+
+def station_time() -> float:
+    """The station clock [s]: the running event loop's clock.
+
+    That is :func:`time.monotonic` on asyncio's own loops, and the simulated clock on the
+    lockstep mission's loop (:mod:`groundstation.campaign.simulated_loop`); call it on the
+    loop's thread only (driver threads stamp with :func:`time.monotonic`, the same clock in
+    real time).
+    """
+    return asyncio.get_running_loop().time()
+
+
 Exchange = Callable[[], Awaitable[tuple[float, float, float] | None]]
 """One clock exchange: (sent, received) [s, station clock] and the drone's reading [s, drone
 clock], or None if the drone did not answer."""

@@ -8,14 +8,14 @@ Every link (Crazyflie on cflib, MAVLink on pymavlink) offers the same asyncio sh
         report = await link.upload(bundle_bytes, slot=0)
         await link.arm()
         await link.takeoff(1.0, duration=2.0)
-        await link.start(0, at_time=time.monotonic() + 1.0)
+        await link.start(0, at_time=station_time() + 1.0)
         link.send_pose("drone", position, quaternion)   # newest wins, never blocks
         async for sample in link.telemetry():
             ...
         await link.land()
 
 Commands are awaitables that raise :class:`~drivers.errors.LinkError` with a reason; streams
-are async iterators; times are the station clock, :func:`time.monotonic` [s].
+are async iterators; times are the station clock, :func:`drivers.clock.station_time` [s].
 Quaternions are x, y, z, w everywhere.
 """
 
@@ -140,6 +140,12 @@ class DroneLink(abc.ABC):
     def send_pose(self, name: PoseName, position: np.ndarray, quaternion: np.ndarray) -> None:
         """Queue an external pose (3,) [m, world] and (4,) x, y, z, w; never blocks; newest wins."""
 
+    def send_shift(self, plan_id: int, shift: np.ndarray, unloaded: bool = False) -> bool:
+        """Queue a correction of the flying plan ``plan_id``: its reference moved by ``shift``
+        (3,) [m, world], and with ``unloaded`` the payload not on the hook; never blocks;
+        newest wins. Returns False where the link cannot carry it (then nothing is sent)."""
+        return False
+
     @abc.abstractmethod
     def telemetry(self) -> AsyncIterator[Telemetry]:
         """Telemetry samples as they arrive, until the link closes."""
@@ -162,6 +168,12 @@ def _crazyflie(uri: str, **options) -> Awaitable[DroneLink]:
     return CrazyflieLink.connect(uri, **options)
 
 
+def _crtp_datagrams(uri: str, **options) -> Awaitable[DroneLink]:
+    from drivers.crazyflie.datagram_link import DatagramCrtpLink
+
+    return DatagramCrtpLink.connect(uri, **options)
+
+
 def _mavlink(uri: str, **options) -> Awaitable[DroneLink]:
     from drivers.mavlink.link import MavlinkLink
 
@@ -171,6 +183,7 @@ def _mavlink(uri: str, **options) -> Awaitable[DroneLink]:
 LINKS: dict[str, LinkFactory] = {
     "radio": _crazyflie,
     "udp": _crazyflie,
+    "crtp-udp": _crtp_datagrams,  # CRTP datagrams on the event loop, no cflib (lockstep)
     # MAVLink: pymavlink's plain "udp:" would clash with cflib's "udp://", hence "udpin://".
     "udpout": _mavlink,
     "udpin": _mavlink,

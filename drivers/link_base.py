@@ -15,12 +15,11 @@ import asyncio
 import contextlib
 import logging
 import math
-import time
 from collections.abc import AsyncIterator, Callable
 
 import numpy as np
 
-from drivers.clock import VehicleClock
+from drivers.clock import VehicleClock, station_time
 from drivers.errors import InputError, LinkError
 from drivers.link import DroneLink, LinkStatistics, Telemetry
 from drivers.upload import SlotUploads
@@ -96,14 +95,14 @@ class LossWatch:
         silence: str,
         logger: logging.Logger,
     ) -> None:
-        """Check five times per ``timeout`` forever; ``last_heard()`` is a time.monotonic [s].
+        """Check five times per ``timeout`` forever; ``last_heard()`` is a station time [s].
 
         ``name`` (the link's URI) and ``silence`` ("nothing heard") go into ``logger``'s
         messages.
         """
         while True:
             await asyncio.sleep(timeout / 5)
-            silent = time.monotonic() - last_heard() > timeout
+            silent = station_time() - last_heard() > timeout
             if silent and not self.lost:
                 self.losses += 1
                 logger.warning("%s: link lost (%s for %.2f s)", name, silence, timeout)
@@ -134,7 +133,7 @@ class LinkBase(DroneLink):
         self._connected = False
         self._closed = False
         self._loss = LossWatch()
-        self._last_rx = time.monotonic()
+        self._last_rx = station_time()
         """When the drone was last heard [s, station clock]."""
         self._received = 0
         self._latency = math.nan
@@ -172,7 +171,7 @@ class LinkBase(DroneLink):
         return self._streams.subscribe(buffer, lambda: self._connected and not self._closed)
 
     def statistics(self) -> LinkStatistics:
-        now = time.monotonic()
+        now = station_time()
         packets_sent, poses_sent, poses_superseded = self._sent()
         return LinkStatistics(
             uri=self.uri,

@@ -14,9 +14,9 @@ app-channel CRTP packet, MAVLink in a ``TUNNEL`` message) and hands the drone's 
 
 import asyncio
 import math
-import time
 from collections.abc import Callable
 
+from drivers.clock import station_time
 from drivers.errors import InputError, LinkError
 from drivers.link import UploadReport
 from drivers.protocol.chunking import ChunkSender, Framing, SenderState
@@ -126,7 +126,7 @@ class SlotUploads:
         loop = asyncio.get_running_loop()
         period = self.period
         allowance = self.rate * period
-        credit, started = 0.0, time.monotonic()
+        credit, started = 0.0, station_time()
         deadline = loop.time()
         try:
             async with asyncio.timeout(self.timeout):
@@ -137,7 +137,7 @@ class SlotUploads:
                             f"{self.name}: {self.peer} refused the upload to slot {slot}: "
                             f"{sender.failure.name}"
                         )
-                    waited = time.monotonic() - started
+                    waited = station_time() - started
                     if sender.state is SenderState.BEGINNING and waited > self.answer_within:
                         raise LinkError(
                             f"{self.name}: {self.peer} did not answer the upload to slot {slot} "
@@ -145,7 +145,7 @@ class SlotUploads:
                         )
                     credit = min(credit + allowance, 2 * allowance)
                     budget = int(credit) if room is None else min(int(credit), room())
-                    for raw in sender.poll(time.monotonic(), budget):
+                    for raw in sender.poll(station_time(), budget):
                         transmit(raw)
                         credit -= 1
                     deadline = max(deadline + period, loop.time())
@@ -164,7 +164,7 @@ class SlotUploads:
             sender.crc,
             sender.packets_sent,
             sender.chunks_resent,
-            time.monotonic() - started,
+            station_time() - started,
         )
         self.last = report
         return report

@@ -148,15 +148,35 @@ def _mission(args: argparse.Namespace) -> int:
     from groundstation.launcher import fly
 
     mission = _load(args)
-    print(
-        f"mission {mission.name}: {'simulated (sim_bridge)' if args.sim else 'hardware'}, "
-        f"log {args.log}",
-        file=sys.stderr,
-    )
+    if args.lockstep and not args.sim:
+        raise HookgraspError("--lockstep needs --sim")
+    kind = "hardware"
+    if args.sim:
+        kind = "simulated in lockstep" if args.lockstep else "simulated (sim_bridge)"
+    print(f"mission {mission.name}: {kind}, log {args.log}", file=sys.stderr)
     summary = fly(args, mission, args.mission or args.config)
     print(file=sys.stderr)
     print(summary.to_json() if args.json else summary.report())
     return 0 if summary.grasped else 1
+
+
+def _campaign(args: argparse.Namespace) -> int:
+    from groundstation.bench import jsonable
+    from groundstation.campaign.run import run_campaign
+    from groundstation.campaign.spec import load_campaign, seeds_campaign
+
+    if (args.spec is None) == (args.mission is None):
+        raise HookgraspError("give a campaign file or --mission NAME (with --seeds N)")
+    if args.spec is not None:
+        spec = load_campaign(args.spec)
+    else:
+        spec = seeds_campaign(args.mission, args.seeds, args.first_seed)
+    result = run_campaign(
+        spec, args.out, executor=args.executor, workers=args.workers, address=args.address,
+        progress_stream=sys.stderr,
+    )  # fmt: skip
+    print(json.dumps(jsonable(result.as_dict()), indent=2) if args.json else result.report())
+    return 0
 
 
 def _analyze(args: argparse.Namespace) -> int:
@@ -328,6 +348,33 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument(
         "--seed", type=int, default=0, help="--sim: seed of the fake radio and the IMU noise"
     )
+    mission.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="--sim: one process on one simulated clock (deterministic, faster than real time)",
+    )
+    mission.add_argument(
+        "--mocap-rate", type=float, default=120.0, help="--lockstep: NatNet frames per second"
+    )
+    mission.add_argument(
+        "--truth-inertia-scale",
+        type=float,
+        default=1.0,
+        help="--lockstep: the world's drone inertia over the nominal (model mismatch)",
+    )
+    mission.add_argument(
+        "--truth-friction-scale",
+        type=float,
+        default=1.0,
+        help="--lockstep: the world's rod-joint friction over the nominal (model mismatch)",
+    )
+    mission.add_argument(
+        "--charge",
+        choices=("model", "measured"),
+        default="model",
+        help="--lockstep: station computation charged by the latency model (deterministic) or "
+        "as measured here (default: model)",
+    )
     mission.add_argument("--rerun", action="store_true", help="show the flight live in Rerun")
     mission.add_argument("--json", action="store_true", help="print the summary as JSON")
     mission.set_defaults(run=_mission)
@@ -377,6 +424,31 @@ def build_parser() -> argparse.ArgumentParser:
     review.add_argument("log", type=Path, help="MCAP flight log")
     review.add_argument("--save", type=Path, help="write the recording here instead")
     review.set_defaults(run=_review)
+
+    campaign = commands.add_parser(
+        "campaign",
+        help="many seeded lockstep missions over mission fields and faults: success rates",
+        description=(
+            "Fly every run of a campaign file (groundstation.campaign.spec), or --mission NAME "
+            "--seeds N, in lockstep on this machine's cores or a Ray cluster; write runs.csv, "
+            "summary.json and success.png, and print success rates with 95 % intervals, "
+            "causes and the command that replays each failure."
+        ),
+    )
+    campaign.add_argument("spec", nargs="?", type=Path, help="campaign TOML file")
+    campaign.add_argument("--mission", help="instead of a file: a shipped mission or file")
+    campaign.add_argument("--seeds", type=int, default=10, help="with --mission (default: 10)")
+    campaign.add_argument("--first-seed", type=int, default=0, help="(default: 0)")
+    campaign.add_argument(
+        "--executor", choices=("local", "ray"), default="local", help="(default: local)"
+    )
+    campaign.add_argument("--address", help="--executor ray: the cluster's HOST:PORT")
+    campaign.add_argument("--workers", type=int, help="processes (default: the cores here)")
+    campaign.add_argument(
+        "--out", type=Path, default=Path("campaign"), help="results directory (default: campaign)"
+    )
+    campaign.add_argument("--json", action="store_true", help="print one JSON object")
+    campaign.set_defaults(run=_campaign)
     return parser
 
 

@@ -8,7 +8,8 @@ on PORT instead (0 or no port: a free one), signed with ``--signing-key FILE`` i
 ``--mocap-dropout START_S:DURATION_S`` (repeatable) loses tracking in that span of the
 simulation (the fake NatNet server and the drone's pose stream both stop). The radio's loss
 starts once the station's link is up (``--radio-clean-connect`` of ``sim_bridge``).
-This module never imports ``sim_bridge``; it runs it.
+This module never imports ``sim_bridge``, it runs it, but for ``--sim --lockstep``, whose
+one process holds the fake hardware too (:mod:`groundstation.campaign.lockstep`).
 """
 
 import asyncio
@@ -181,9 +182,16 @@ def _status_line(line: str) -> None:
 
 def fly(args, mission: Mission, mission_file: Path | None):
     """Run one mission; return its summary. Errors of links and setup become HookgraspError."""
+    lockstep_only = {"--mocap-rate": 120.0, "--truth-inertia-scale": 1.0,
+                     "--truth-friction-scale": 1.0, "--charge": "model"}  # fmt: skip
+    for flag, default in lockstep_only.items():
+        if getattr(args, flag[2:].replace("-", "_"), default) != default and not args.lockstep:
+            raise HookgraspError(f"{flag} needs --sim --lockstep")
     try:
         if not args.sim:
             return asyncio.run(run_mission(mission_options(args, mission, mission_file)))
+        if args.lockstep:
+            return fly_lockstep(args, mission)
         with tempfile.TemporaryDirectory() as scratch:
             if mission_file is None:  # the embedded default: hand sim_bridge the same file
                 mission_file = Path(scratch) / "mission.toml"
@@ -220,3 +228,25 @@ def fly(args, mission: Mission, mission_file: Path | None):
             return replace(summary, sim_world_lag_s=ports.worst_lag_s)
     except DriverError as error:
         raise HookgraspError(f"link: {error}") from error
+
+
+def fly_lockstep(args, mission: Mission):
+    """``mission --sim --lockstep``: the run of :mod:`groundstation.campaign.lockstep`."""
+    from groundstation.campaign.lockstep import LockstepRun, run_lockstep
+
+    if args.mavlink or getattr(args, "signing_key", None) or args.rerun:
+        raise HookgraspError("--lockstep flies the Crazyflie link without a viewer: "
+                             "leave out --mavlink, --signing-key and --rerun")  # fmt: skip
+    dropout_seconds(args)  # refuses a malformed span
+    dropouts = tuple(tuple(float(v) for v in text.split(":")) for text in _dropouts(args))
+    run = LockstepRun(
+        seed=args.seed,
+        radio_loss=args.radio_loss,
+        radio_latency_s=args.radio_latency,
+        mocap_dropouts=dropouts,
+        natnet_rate_hz=args.mocap_rate,
+        inertia_scale=args.truth_inertia_scale,
+        friction_scale=args.truth_friction_scale,
+        charge=args.charge,
+    )
+    return run_lockstep(mission, args.log, run)

@@ -202,6 +202,9 @@ class PlanJob:
     start_window_s: float = 0.0
     """A cold plan may start up to this long after ``start_time`` [s]: see
     :meth:`PipelineWorker.best_start`."""
+    requested_at: float = -math.inf
+    """When the station asked [s]; a failed replan is planned again cold only with time left
+    (``COLD_FALLBACK_LEAD_S``) between this and its start."""
 
 
 @dataclass(frozen=True)
@@ -339,7 +342,7 @@ class PipelineWorker:
             if (
                 not plan.success
                 and elapsed == 0
-                and job.start_time - time.monotonic() > (COLD_FALLBACK_LEAD_S)
+                and job.start_time - job.requested_at > COLD_FALLBACK_LEAD_S
             ):  # not flown yet and time for a cold plan: the forecast moved too far to follow
                 plan = self.planner.plan(forecast, initial)
         timings["plan"] = time.perf_counter() - started
@@ -448,6 +451,7 @@ __all__ = [
     "grasp_step",
     "hook_cup_position",
     "hook_position",
+    "in_process_worker",
     "init_worker",
     "quaternion_to_rpy",
     "ring_centre",
@@ -497,6 +501,18 @@ def start_worker(
     with _single_threaded_numerics():  # the process is spawned inside the first submit
         built = executor.submit(warm_up)
     return executor, built
+
+
+def in_process_worker(mission: Mission, compile_functions: bool = True) -> tuple[None, Future]:
+    """The worker of :func:`start_worker` built in this process (the lockstep mission's).
+
+    ``None`` as the executor runs the jobs on the event loop's executor, which the lockstep
+    loop runs on the spot (:mod:`groundstation.campaign.simulated_loop`); the future is done.
+    """
+    init_worker(mission, compile_functions)
+    built: Future = Future()
+    built.set_result(warm_up())
+    return None, built
 
 
 def stop_worker(executor: ProcessPoolExecutor | None) -> None:

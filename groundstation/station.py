@@ -26,8 +26,8 @@ import collections
 import contextlib
 import logging
 import math
-import time
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
@@ -36,6 +36,7 @@ from drivers.errors import DriverError, LinkError
 from drivers.link import DroneLink, Telemetry, open_link
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
 from groundstation import __version__
+from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
 from groundstation.mission.estimate import quaternion_to_rpy, rotation
 from groundstation.mission.logbook import StationLog
@@ -65,6 +66,10 @@ from groundstation.plan.problem import GraspTask
 
 logger = logging.getLogger(__name__)
 
+WorkerFactory = Callable[..., tuple[ProcessPoolExecutor | None, Future]]
+"""(mission, compile_functions[, niceness]) → the planning worker's executor and the future
+of its build time (:func:`~groundstation.pipeline.start_worker`)."""
+
 SUPERVISE_PERIOD = 0.05
 """Period of the supervising task [s]."""
 POSE_LOG_PERIOD = 0.02
@@ -79,9 +84,12 @@ less 8 (about 0.1 s each here; the planner stops as soon as it has converged).""
 class Station:
     """One run of the mission (use :func:`run_mission`)."""
 
-    def __init__(self, options: StationOptions, log: StationLog) -> None:
+    def __init__(
+        self, options: StationOptions, log: StationLog, worker: WorkerFactory = start_worker
+    ) -> None:
         self.options = options
         self.log = log
+        self._start_worker = worker
         self.model = HookedQuadrotor()
         self.machine = sm.MissionMachine(options.timing, options.mission.drone_start.position_m)
         self.monitor = SafetyMonitor(options.safety_limits())
@@ -98,7 +106,9 @@ class Station:
         self.hook_error_at_grasp: float | None = None
         self.delivery_error: float | None = None
         self.first_start: float | None = None
-        self.t0 = time.monotonic()
+        self.clock = asyncio.get_running_loop().time
+        """The station clock [s] (:func:`drivers.clock.station_time`)."""
+        self.t0 = self.clock()
         self._done = asyncio.Event()
         self.link: DroneLink | None = None
         self._executor: ProcessPoolExecutor | None = None
@@ -109,6 +119,9 @@ class Station:
         self._landed_since: float | None = None
         self._last_drift = -math.inf
         self._grasp_checked: int | None = None
+        self._last_shift = -math.inf
+        self._shift = (0, np.zeros(3), False)
+        """(plan id, shift [m], unloaded) last sent."""
         self._news_bad = 0
         self.pose_latency: collections.deque[float] = collections.deque(maxlen=4096)
         """Frame received → drone and rod poses handed to the link, newest last [s]."""
@@ -117,7 +130,7 @@ class Station:
 
     def feed(self, event: sm.Event) -> None:
         """Give ``event`` to the state machine now and carry out what it asks."""
-        now = time.monotonic()
+        now = self.clock()
         seen = len(self.machine.transitions)
         actions = self.machine.handle(event, now)
         for transition in self.machine.transitions[seen:]:
@@ -158,7 +171,7 @@ class Station:
             self.feed(sm.Failure("the planning worker process died"))
         except (DriverError, OSError) as error:
             if self.machine.phase in (sm.Phase.LAND, sm.Phase.DONE):
-                self.log.note(time.monotonic(), f"command failed while landing: {error}")
+                self.log.note(self.clock(), f"command failed while landing: {error}")
             else:
                 self.feed(sm.Failure(str(error)))
 
@@ -194,7 +207,7 @@ class Station:
         """The checks of :meth:`preflight_problems`, then the task against a forecast."""
         problems = list(self.preflight_problems())
         if not problems:
-            job = self._job(0, time.monotonic() + self.options.timing.first_plan_lead_s)
+            job = self._job(0, self.clock() + self.options.timing.first_plan_lead_s)
             loop = asyncio.get_running_loop()
             reason = await loop.run_in_executor(self._executor, check_job, job)
             if reason:
@@ -227,9 +240,10 @@ class Station:
             previous_plan_id=None if request is None else request.previous_plan_id,
             from_flight=request is not None and request.from_flight,
             revealed_parts=tuple(sorted(self.revealed)),
-            iterations=8 if start_time - time.monotonic() < REFINE_LEAD_S else 20,
+            iterations=8 if start_time - self.clock() < REFINE_LEAD_S else 20,
             dolly=self.tracks.get(names.dolly) if names.dolly else None,
             start_window_s=self.options.timing.start_window_s if first else 0.0,
+            requested_at=self.clock(),
         )
 
     async def _takeoff(self, action: sm.TakeOff) -> None:
@@ -243,9 +257,9 @@ class Station:
             self.feed(sm.PlanReady(action.plan_id, False, f"no state estimate: {error!r}"))
             return
         loop = asyncio.get_running_loop()
-        started = time.monotonic()
+        started = self.clock()
         outcome: PlanOutcome = await loop.run_in_executor(self._executor, run_job, job)
-        self.log.outcome(outcome, time.monotonic() - started)
+        self.log.outcome(outcome, self.clock() - started, self.clock())
         self.outcomes[outcome.plan_id] = outcome
         self.feed(
             sm.PlanReady(
@@ -266,7 +280,7 @@ class Station:
             self.feed(sm.Uploaded(action.plan_id, action.slot, False, str(error)))
             return
         self.uploads.append(report.duration)
-        self.log.upload(outcome, action.slot, report)
+        self.log.upload(outcome, action.slot, report, self.clock())
         self.feed(sm.Uploaded(action.plan_id, action.slot, True))
 
     async def _start(self, action: sm.Start) -> None:
@@ -319,8 +333,9 @@ class Station:
             self.link.send_pose("drone", np.asarray(drone.position), np.asarray(
                 drone.quaternion_xyzw))  # fmt: skip
             self.link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
-            self.pose_latency.append(time.monotonic() - frame.receive_time)
+            self.pose_latency.append(self.clock() - frame.receive_time)
         self._watch_grasp(frame.receive_time)
+        self._guide(frame.receive_time)
 
     def _log_pose(self, name: str, position, quaternion, t: float) -> None:
         if t - self._last_logged.get(name, -math.inf) < POSE_LOG_PERIOD:
@@ -364,6 +379,43 @@ class Station:
         if self.grasp.grasped_at is not None and self.machine.grasped_at is None:
             self.feed(sm.GraspDetected(self.grasp.grasped_at))
 
+    def _guide(self, now: float) -> None:
+        """Terminal guidance and the missed grasp (:mod:`groundstation.mission.guidance`)."""
+        settings = self.options.guidance
+        active = self.machine.active
+        if (
+            now - self._last_shift < settings.period_s
+            or self.machine.phase not in (sm.Phase.TRACK, sm.Phase.CARRY)
+            or active is None
+            or active.grasp_time_s is None
+            or now < active.start_time
+            or active.plan_id not in self.outcomes
+        ):
+            return
+        tau, grasp = now - active.start_time, active.grasp_time_s
+        grasped = self.machine.grasped_at is not None
+        payload = self.tracks.get(self.options.bodies.payload)
+        if self.machine.missed_at is None and payload is not None and self.rod is not None:
+            reach = np.linalg.norm(self.hook_cup() - ring_centre(payload))
+            far = bool(reach > self.options.grasp.capture_distance_m)
+            if guidance.grasp_missed(tau, grasp, grasped, far, settings):
+                self.feed(sm.GraspMissed(now))
+        missed = self.machine.missed_at is not None
+        plan_id, shift, _ = self._shift
+        if plan_id != active.plan_id:
+            shift = np.zeros(3)
+        forecast = self.outcomes[active.plan_id].forecast
+        if guidance.in_window(tau, grasp, settings) and not grasped and payload is not None:
+            ring = ring_centre(payload)
+            shift = guidance.reference_shift(forecast, tau, grasp, ring, payload.velocity,
+                                             settings)  # fmt: skip
+        elif not missed:
+            return
+        if self.link.send_shift(active.plan_id, shift, missed):
+            self._last_shift = now
+            self._shift = (active.plan_id, shift, missed)
+            self.log.shift(active.plan_id, shift, missed, now)
+
     # -- telemetry, news ------------------------------------------------------------------
 
     async def telemetry_in(self) -> None:
@@ -383,7 +435,7 @@ class Station:
     def _count_bad_news(self, error: NewsError) -> None:
         self._news_bad += 1
         if self._news_bad == 1 or self._news_bad % 100 == 0:
-            self.log.note(time.monotonic(), f"{self._news_bad} bad news datagrams dropped "
+            self.log.note(self.clock(), f"{self._news_bad} bad news datagrams dropped "
                                             f"(last: {error})", "warning")  # fmt: skip
 
     # -- supervision ----------------------------------------------------------------------
@@ -393,7 +445,7 @@ class Station:
         deadline = loop.time()
         ticks = 0
         while not self._done.is_set():
-            now = time.monotonic()
+            now = self.clock()
             drone = self.tracks.get(self.options.bodies.drone)
             position = None if drone is None else drone.position
             error = self._tracking_error(now)
@@ -457,9 +509,16 @@ class Station:
         return error
 
     def _check_drift(self, now: float) -> None:
+        """Replan when the payload left the flying plan's forecast; not while a replan is on
+        its way (it answers a newer measurement than that forecast, and it will fly)."""
         flown = self._active(now)
         payload = self.tracks.get(self.options.bodies.payload)
-        if flown is None or payload is None or self.machine.grasped_at is not None:
+        if (
+            flown is None
+            or payload is None
+            or self.machine.grasped_at is not None
+            or self.machine.replanning
+        ):
             return
         outcome, tau = flown
         forecast = outcome.forecast
@@ -509,14 +568,17 @@ class Station:
     async def run(self) -> None:
         options = self.options
         natnet = natnet_config(options)
-        self._executor, built = start_worker(
-            options.mission, options.compile_functions, options.worker_niceness
-        )
+        if self._start_worker is start_worker:
+            self._executor, built = start_worker(
+                options.mission, options.compile_functions, options.worker_niceness
+            )
+        else:
+            self._executor, built = self._start_worker(options.mission, options.compile_functions)
         try:
             warming = asyncio.wrap_future(built)
             async with (
                 open_link(options.drone_uri, **options.link_options) as link,
-                NatNetClient(natnet) as mocap,
+                NatNetClient(natnet, clock=self.clock) as mocap,
             ):
                 self.link = link
                 try:
@@ -536,7 +598,7 @@ class Station:
                 loops.append(tasks.create_task(self.news_in(self.options.news_address)))
             try:
                 build = await warming
-                self.log.note(time.monotonic(), f"planner built in the worker in {build:.1f} s")
+                self.log.note(self.clock(), f"planner built in the worker in {build:.1f} s")
                 async with asyncio.timeout(MOCAP_WAIT_S):
                     while self.options.bodies.drone not in self.tracks or self.rod is None:
                         await asyncio.sleep(0.02)
@@ -558,7 +620,7 @@ class Station:
         if phase in (sm.Phase.CONNECT, sm.Phase.PREFLIGHT) or self.link is None:
             return
         if phase is not sm.Phase.DONE:
-            self.log.note(time.monotonic(), f"station stopping in {phase}: landing", "warning")
+            self.log.note(self.clock(), f"station stopping in {phase}: landing", "warning")
         with contextlib.suppress(DriverError, TimeoutError):
             async with asyncio.timeout(2.0):
                 await self.link.land()
@@ -577,16 +639,23 @@ def natnet_config(options: StationOptions) -> NatNetConfig:
     )
 
 
-async def run_mission(options: StationOptions) -> MissionSummary:
+async def run_mission(
+    options: StationOptions, worker: WorkerFactory = start_worker, log_epoch_ns: int | None = None
+) -> MissionSummary:
     """Fly ``options.mission`` through the real drivers and return how it went.
+
+    ``worker`` builds the planning worker (a process of its own by default;
+    :func:`~groundstation.pipeline.in_process_worker` for the lockstep mission), and
+    ``log_epoch_ns`` is the log's wall-clock time of station time 0 [ns] (None: the system's).
 
     Raises
     ------
     drivers.errors.LinkError
         If the drone or the motion capture cannot be reached (nothing has flown).
     """
-    log = StationLog.open(options.log_path, options.log_metadata(__version__))
-    station = Station(options, log)
+    clock = asyncio.get_running_loop().time
+    log = StationLog.open(options.log_path, options.log_metadata(__version__), log_epoch_ns, clock)
+    station = Station(options, log, worker)
     live = None
     if options.rerun:
         from logs.errors import ViewerError

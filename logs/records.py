@@ -87,7 +87,9 @@ class Topic(StrEnum):
     Poses (``foxglove.PoseInFrame``, world frame): drone, hook, UGV, trailer, payload. ``TF``
     carries ``foxglove.FrameTransform``, ``SCENE`` ``foxglove.SceneUpdate``. Scalars:
     ``ROD_ANGLES`` with ``alpha`` and ``beta`` [rad] (and their rates [rad/s] if wanted),
-    ``TRACKING_ERROR`` with named errors [m]. The rest carry our own messages, one type each.
+    ``TRACKING_ERROR`` with named errors [m], ``GUIDANCE`` with the reference shift sent to
+    the drone (``shift_x_m`` …, ``plan_id``, ``unloaded``). The rest carry our own messages,
+    one type each.
     """
 
     POSE_DRONE = "/pose/drone"
@@ -99,6 +101,7 @@ class Topic(StrEnum):
     SCENE = "/scene"
     ROD_ANGLES = "/rod_angles"
     TRACKING_ERROR = "/tracking_error"
+    GUIDANCE = "/guidance"
     FORECAST = "/forecast"
     PLAN = "/plan"
     GAINS = "/gains"

@@ -34,22 +34,14 @@ cleanly (sockets closed, exit status 0).
 
 import argparse
 import asyncio
-import contextlib
 import logging
 import signal
 import sys
 
 from groundstation.mission_file import default_mission, load_mission, shipped_missions
-from groundstation.mission_schema import TerrainKind
-from groundstation.twin.world import TerrainRevealer
-from sim_bridge.fake_crazyflie import FakeCrazyflie
-from sim_bridge.fake_mavlink import FakeMavlinkVehicle
-from sim_bridge.firmware import DroneFirmware, FirmwareConfig
-from sim_bridge.mocap_dropout import PoseDropout, parse_dropout
-from sim_bridge.natnet_server import FakeNatNetConfig, FakeNatNetServer
-from sim_bridge.radio import MAVLINK_PACKET_SIZE, add_radio_arguments, radio_from_arguments
-from sim_bridge.terrain_news import TerrainNewsServer
-from sim_bridge.world_runner import RIGID_BODIES, ImuNoise, WorldRunner, scenario_with_drone
+from sim_bridge.hardware import fake_hardware
+from sim_bridge.mocap_dropout import parse_dropout
+from sim_bridge.radio import add_radio_arguments
 
 
 def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
@@ -112,72 +104,19 @@ def mission_of(name: str | None):
 
 
 async def serve(args: argparse.Namespace) -> None:
-    mission = mission_of(args.mission)
-    scenario = scenario_with_drone(mission, args.timestep)
-    rod = scenario.world.config.hook.length
-    arena = mission.arena
-    firmware = DroneFirmware(
-        config=FirmwareConfig(
-            geofence_min=arena.min_m, geofence_max=(*arena.max_m[:2], arena.max_m[2] + rod)
-        )
-    )
-    revealer = None
-    if mission.terrain.kind is not TerrainKind.FLAT:
-        revealer = TerrainRevealer(interval=mission.terrain.min_reveal_interval_s)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
-    size = MAVLINK_PACKET_SIZE if args.link == "mavlink" else None
-    radio = radio_from_arguments(args) if size is None else radio_from_arguments(args, size)
-    dropouts = tuple(args.mocap_dropout)
-    async with contextlib.AsyncExitStack() as stack:
-        if args.link == "mavlink":
-            fake = FakeMavlinkVehicle(
-                firmware,
-                host=args.host,
-                port=args.mavlink_port,
-                signing_key=args.signing_key,
-                telemetry_rate=args.mavlink_telemetry_rate,
-                radio=radio,
-            )
-        else:
-            fake = FakeCrazyflie(firmware, radio, host=args.host, port=args.port)
-        await stack.enter_async_context(fake)
-        if dropouts:
-            fake.firmware = PoseDropout(firmware, dropouts, fake.drone_time, fake.counters)
-        firmware.link_time = lambda: fake.last_packet
-        runner = WorldRunner(
-            scenario,
-            firmware,
-            imu=ImuNoise(),
-            revealer=revealer,
-            clock_offset=fake.drone_time() - scenario.world.time,
-            seed=args.seed,
-        )
-        natnet = await stack.enter_async_context(
-            FakeNatNetServer(
-                FakeNatNetConfig(
-                    bodies=tuple(RIGID_BODIES),
-                    rate=args.natnet_rate,
-                    address=args.host,
-                    command_port=args.natnet_port,
-                    dropouts=dropouts,
-                ),
-                runner.poses,
-            )
-        )
-        news = await stack.enter_async_context(
-            TerrainNewsServer(scenario.terrain, host=args.host, port=args.news_port)
-        )
-        runner.reveal_listeners.append(news.reveal)
-        natnet_host, natnet_port = natnet.command_address
-        news_host, news_port = news.address
+    async with fake_hardware(args, mission_of(args.mission)) as hardware:
+        natnet_host, natnet_port = hardware.natnet.command_address
+        news_host, news_port = hardware.news.address
         print(
-            f"sim_bridge: mission {mission.name}; {args.link} {fake.uri}; "
+            f"sim_bridge: mission {hardware.mission.name}; {args.link} {hardware.fake.uri}; "
             f"natnet {natnet_host}:{natnet_port}; terrain news {news_host}:{news_port}",
             flush=True,
         )
+        runner = hardware.runner
         world = loop.create_task(runner.run(args.speed, stop))
         stopped = loop.create_task(stop.wait())
         await asyncio.wait({world, stopped}, return_when=asyncio.FIRST_COMPLETED)

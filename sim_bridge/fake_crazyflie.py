@@ -10,7 +10,7 @@ CRTP implemented (protocols §1):
   (channel 1), null packets answered with a null packet (cflib's UDP scan);
 - PLATFORM: protocol version (channel 1); the app channel (channel 2) carrying the chunked
   bundle upload into two slots (:class:`~drivers.protocol.chunking.ChunkReceiver`) and the
-  mission commands of :mod:`drivers.crazyflie.commands` (clock, start);
+  mission commands of :mod:`drivers.crazyflie.commands` (clock, start, shift);
   (the app channel rather than memory writes: see :mod:`drivers.crazyflie.link`); a START
   is refused unless its slot holds a verified blob with the named CRC that decodes as a bundle
   and the firmware accepts the plan (:meth:`Firmware.on_start`'s verdict: status and reason
@@ -43,6 +43,7 @@ from typing import ClassVar
 import numpy as np
 
 from drivers.crazyflie.commands import (
+    ShiftCommand,
     StartReply,
     StartRequest,
     StartVerdict,
@@ -279,6 +280,11 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
             self.counters["malformed"] += self.receiver.malformed - before
             return replies
         request = decode_command(data, from_drone=False)
+        if isinstance(request, ShiftCommand):
+            self.counters["shift"] += 1
+            shift = np.array(request.shift, dtype=float)
+            self.firmware.on_shift(request.plan_id, shift, request.unloaded, self.drone_time())
+            return []
         if isinstance(request, TimeRequest):
             stamp = round(self.drone_time() * 1e6)
             return [encode_command(TimeReply(request.seq, stamp))]

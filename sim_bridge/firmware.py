@@ -20,6 +20,13 @@ LAND      4   descend at ``landing_speed`` with the drone states fed back only (
 LANDED    5   motors off after touchdown (or after a stop / emergency stop)
 ========  ==  ===============================================================================
 
+Shifts: the station's SHIFT (:class:`~drivers.crazyflie.commands.ShiftCommand`) names the
+flying plan and moves its reference positions by up to ``shift_limit`` per axis; the applied
+shift follows the asked one through a critically damped second-order filter (its rate goes
+into the reference velocity), and carries over a plan switch, decaying to zero unless the
+station asks again for the new plan. "No payload" drops the payload's weight from the
+feed-forward thrust from the plan's switch time on (a missed grasp), and from the hover after.
+
 Plans: two slots. :meth:`DroneFirmware.on_start` (called by the radio end once the slot's
 upload verified with the named CRC and decoded) or :meth:`DroneFirmware.start_blob` (the
 same checks for a caller without a radio) stores the plan; it is refused if it starts in the
@@ -118,6 +125,13 @@ class FirmwareConfig:
     constant, 30 ms); the reference state ξ*(t) and K(t) are read at t."""
     rotors: RotorLimits = field(default_factory=RotorLimits)
     """Thrust range of each rotor, for the mixer's saturation priorities."""
+    shift_limit: float = 0.15
+    """Largest reference shift the station may ask for, per axis [m]."""
+    shift_bandwidth: float = 6.0
+    """Natural frequency of the critically damped filter that moves the applied shift to
+    the asked one [rad/s] (the shift's rate is added to the reference velocity)."""
+    shift_speed_limit: float = 0.3
+    """Fastest the applied shift moves [m/s]."""
 
 
 @dataclass
@@ -227,6 +241,11 @@ class DroneFirmware:
         self._hover_until = np.inf
         self._gains: dict[tuple[float, float], np.ndarray] = {}
         self._bottom: deque[tuple[float, float]] = deque()
+        self.shift = np.zeros(3)
+        """The reference shift applied now [m, world]."""
+        self._shift_rate = np.zeros(3)
+        self._shift_target = np.zeros(3)
+        self._unloaded = False
 
     # -- Firmware protocol ----------------------------------------------------------------
 
@@ -277,6 +296,16 @@ class DroneFirmware:
 
     def on_param(self, name: str, value: float) -> None:
         self.params[name] = value
+
+    def on_shift(self, plan_id: int, shift, unloaded: bool, time: float) -> None:
+        """The station's shift of the flying plan ``plan_id`` (module docstring); ignored
+        for any other plan."""
+        active = self._active
+        if self.mode is not Mode.PLAN or active is None or active.bundle.plan_id != plan_id:
+            return
+        limit = self.config.shift_limit
+        self._shift_target = np.clip(np.asarray(shift, dtype=float), -limit, limit)
+        self._unloaded = self._unloaded or bool(unloaded)
 
     def log_values(self, time) -> Mapping[str, float]:
         xi = self.estimator.state()
@@ -401,6 +430,8 @@ class DroneFirmware:
         pending = self._pending
         if pending is not None and time >= pending.start_time:
             self._pending, self._active = None, pending
+            self._shift_target = np.zeros(3)  # the applied shift decays unless asked again
+            self._unloaded = False
             self._controller = OnboardController(
                 self._source(pending.bundle), self.limits, self.config.rate_hz
             )
@@ -411,20 +442,48 @@ class DroneFirmware:
         """The bundle's reference and gains, the feed-forward read ``feedforward_lead`` ahead."""
         lead = self.config.feedforward_lead
 
+        gravity = self.model.params.gravity
+        before = bundle.load_mass_before
+
         def reference(t: float) -> tuple[np.ndarray, np.ndarray]:
             xi, u = reference_at(bundle, t)
-            return xi, (u if lead == 0 else reference_at(bundle, t + lead)[1])
+            u = u if lead == 0 else reference_at(bundle, t + lead)[1]
+            xi = xi.copy()
+            xi[0:3] += self.shift
+            xi[3:6] += self._shift_rate
+            if self._unloaded:  # the payload is not on the hook: do not carry its weight
+                u = u.copy()
+                u[0] -= (load_mass_at(bundle, min(t + lead, bundle.duration)) - before) * gravity
+            return xi, u
 
         return TrackingSource(reference, TrackingSource.from_bundle(bundle).gains)
+
+    def _slew_shift(self) -> None:
+        """One period of the shift's filter (module docstring), semi-implicit Euler."""
+        c = self.config
+        w, dt = c.shift_bandwidth, 1.0 / c.rate_hz
+        acceleration = w * w * (self._shift_target - self.shift) - 2 * w * self._shift_rate
+        rate = self._shift_rate + dt * acceleration
+        speed = float(np.linalg.norm(rate))
+        if speed > c.shift_speed_limit:
+            rate *= c.shift_speed_limit / speed
+        self._shift_rate = rate
+        self.shift = self.shift + dt * rate
 
     def _fly_plan(self, time: float, xi: np.ndarray) -> np.ndarray:
         active = self._active
         plan_time = time - active.start_time
         bundle = active.bundle
+        self._slew_shift()
         self.load_mass = load_mass_at(bundle, min(plan_time, bundle.duration))
+        if self._unloaded:
+            self.load_mass = bundle.load_mass_before
         if plan_time >= bundle.duration:
             end, _ = reference_at(bundle, bundle.duration)
+            end = end.copy()
+            end[0:3] += self.shift
             self._active = None
+            self.shift, self._shift_rate, self._shift_target = (np.zeros(3) for _ in range(3))
             self._hold(end, np.inf)
             return self._hover(time, xi)
         return self._controller.command(plan_time, xi)

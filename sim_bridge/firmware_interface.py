@@ -65,6 +65,11 @@ class Firmware(Protocol):
     def on_param(self, name: str, value: float) -> None:
         """Parameter ``group.name`` was set to ``value``."""
 
+    def on_shift(self, plan_id: int, shift: np.ndarray, unloaded: bool, time: float) -> None:
+        """The station's correction of plan ``plan_id``: reference positions moved by
+        ``shift`` (3,) [m, world]; ``unloaded``: no payload on the hook
+        (:class:`~drivers.crazyflie.commands.ShiftCommand`)."""
+
     def log_values(self, time: float) -> Mapping[str, float]:
         """Current log variables (``group.name`` → value); missing ones log as 0."""
 
@@ -99,6 +104,7 @@ class MocapEchoFirmware:
         self.commands: list[DroneCommand] = []
         self.started: list[tuple[int, Bundle, float]] = []
         self.params: dict[str, float] = {}
+        self.shifts: list[tuple[int, np.ndarray, bool]] = []
         self._pose_time: float | None = None
 
     def on_pose(self, body, position, quaternion, time) -> None:
@@ -127,6 +133,9 @@ class MocapEchoFirmware:
 
     def on_param(self, name, value) -> None:
         self.params[name] = value
+
+    def on_shift(self, plan_id, shift, unloaded, time) -> None:
+        self.shifts.append((plan_id, np.asarray(shift, dtype=float), unloaded))
 
     def log_values(self, time) -> Mapping[str, float]:
         names = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")

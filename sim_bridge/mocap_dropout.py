@@ -70,5 +70,8 @@ class PoseDropout:
     def on_param(self, name: str, value: float) -> None:
         self.inner.on_param(name, value)
 
+    def on_shift(self, plan_id, shift, unloaded, time) -> None:
+        self.inner.on_shift(plan_id, shift, unloaded, time)
+
     def log_values(self, time) -> Mapping[str, float]:
         return self.inner.log_values(time)

@@ -172,6 +172,9 @@ class FakeNatNetServer:
         Poses by name at a time since :attr:`epoch` [s].
     clock
         The server clock [s]; ``time.monotonic`` by default.
+    wall_clock
+        Wall-clock time [s since the Unix epoch] for the frames' precision timestamp;
+        ``time.time`` by default.
     """
 
     def __init__(
@@ -180,10 +183,12 @@ class FakeNatNetServer:
         pose_source: PoseSource,
         *,
         clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
     ) -> None:
         self.config = config
         self._pose_source = pose_source
         self._clock = clock
+        self._wall_clock = wall_clock
         self._rng = random.Random(config.seed)
         self.models = ModelDefinitions(
             tuple(RigidBodyDescription(name, i + 1) for i, name in enumerate(config.bodies))
@@ -355,7 +360,7 @@ class FakeNatNetServer:
                     tracking_valid=tracked,
                 )
             )
-        wall = time.time() - (self._clock() - exposure)
+        wall = self._wall_clock() - (self._clock() - exposure)
         frame = FrameOfData(
             frame_number=number,
             rigid_bodies=tuple(bodies),

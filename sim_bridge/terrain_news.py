@@ -24,6 +24,7 @@ import asyncio
 import json
 import logging
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -65,6 +66,8 @@ class TerrainNewsServer(asyncio.DatagramProtocol):
         Where to listen (port 0: the OS chooses; see :attr:`address`).
     client_timeout
         Silence after which a subscriber is dropped [s].
+    clock
+        The server clock [s] (the running loop's in :mod:`sim_bridge.hardware`).
     """
 
     def __init__(
@@ -73,6 +76,7 @@ class TerrainNewsServer(asyncio.DatagramProtocol):
         host: str = "127.0.0.1",
         port: int = 19870,
         client_timeout: float = 10.0,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.terrain = terrain
         self.host, self.port = host, port
@@ -82,6 +86,7 @@ class TerrainNewsServer(asyncio.DatagramProtocol):
         self._clients: dict[tuple, float] = {}
         self._news: list[bytes] = []
         self._transport: asyncio.DatagramTransport | None = None
+        self._clock = clock
 
     async def __aenter__(self) -> "TerrainNewsServer":
         loop = asyncio.get_running_loop()
@@ -100,7 +105,7 @@ class TerrainNewsServer(asyncio.DatagramProtocol):
 
     @property
     def clients(self) -> tuple[tuple, ...]:
-        now = time.monotonic()
+        now = self._clock()
         return tuple(a for a, seen in self._clients.items() if now - seen < self.client_timeout)
 
     def connection_made(self, transport) -> None:
@@ -120,7 +125,7 @@ class TerrainNewsServer(asyncio.DatagramProtocol):
             self.malformed += 1
             return
         new = addr not in self.clients
-        self._clients[addr] = time.monotonic()
+        self._clients[addr] = self._clock()
         if new:
             for message in self._news:
                 self._send(message, addr)

@@ -16,6 +16,7 @@ def test_only_finished_subcommands_are_listed():
     assert sorted(commands.choices) == [
         "analyze",
         "bench",
+        "campaign",
         "check",
         "lap",
         "mission",

@@ -200,3 +200,33 @@ def test_leaving_the_geofence_lands_the_drone():
     assert firmware.failsafe == "geofence"
     assert firmware.mode is Mode.LANDED
     assert highest < 1.65
+
+
+def test_a_shift_of_the_flying_plan_moves_its_reference_smoothly(hover_bundle):
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.2)
+    plan_id = hover_bundle.plan_id
+    firmware.on_shift(plan_id + 1, np.array([0.05, 0.0, 0.0]), False, 0.2)  # another plan
+    run(firmware, 0.2, 0.3)
+    assert firmware.shift == pytest.approx(np.zeros(3))
+    firmware.on_shift(plan_id, np.array([0.05, -0.5, 0.0]), False, 0.3)  # y beyond the limit
+    run(firmware, 0.3, 0.32)
+    assert 0 < firmware.shift[0] < 0.01  # it starts moving, not jumping
+    run(firmware, 0.32, 1.6)
+    limit = firmware.config.shift_limit
+    assert firmware.shift == pytest.approx([0.05, -limit, 0.0], abs=2e-3)
+    xi_ref, _ = firmware._controller.source.reference(1.0)
+    assert xi_ref[0] == pytest.approx(firmware.shift[0], abs=1e-6)  # the hover plan is at x = 0
+
+
+def test_no_payload_takes_its_weight_out_of_the_feed_forward_after_the_switch(hover_bundle):
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.2)
+    reference = firmware._controller.source.reference
+    early, loaded = reference(0.5)[1][0], reference(1.5)[1][0]
+    firmware.on_shift(hover_bundle.plan_id, np.zeros(3), True, 0.2)
+    weight = (hover_bundle.load_mass_after - hover_bundle.load_mass_before) * 9.81
+    assert loaded - reference(1.5)[1][0] == pytest.approx(weight, abs=1e-9)
+    assert reference(0.5)[1][0] == early  # before the switch the payload was never carried

@@ -44,14 +44,15 @@ def test_every_station_record_is_read_back(tmp_path):
         log.pose(name, bodies, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0), now)
     log.rod(RodTrack(now, np.array([0.1, -0.2]), np.array([0.0, 0.5])), now)
     log.tracking(0.03, np.array([0.01, 0.02, 0.0]), now)
+    log.shift(3, np.array([0.01, -0.02, 0.0]), False, now)
     statistics = LinkStatistics(
         "udp://127.0.0.1:1", True, False, 0, 0.01, 12.0, float("nan"), 10, 9, 5, 1, 0,
         0.0, 0.0, None,
     )  # fmt: skip
     log.link(statistics, now)
-    log.outcome(outcome(), 0.4)
-    log.outcome(outcome(4, success=False), 0.3)
-    log.upload(outcome(), 1, UploadReport(1, 2, 10, 123, 4, 0, 0.05))
+    log.outcome(outcome(), 0.4, 10.0)
+    log.outcome(outcome(4, success=False), 0.3, 10.5)
+    log.upload(outcome(), 1, UploadReport(1, 2, 10, 123, 4, 0, 0.05), 11.0)
     log.close()
     assert sum(log.dropped.values()) == 0
 
@@ -60,6 +61,8 @@ def test_every_station_record_is_read_back(tmp_path):
     for topic in Topic:
         if topic is not Topic.SCENE:
             assert topic in topics, topic
+    (shift,) = reader.messages([Topic.GUIDANCE])
+    assert {v.name: v.value for v in shift.message.values}["shift_y_m"] == -0.02
     events = [m.message.reason for m in reader.messages([Topic.EVENTS])]
     assert "grasp seen" in events and "replan kept out" in events
     assert any("plan 4 failed" in e for e in events)

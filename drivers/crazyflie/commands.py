@@ -15,6 +15,14 @@ Layout (little-endian)::
                             start time (u64 µs, drone clock)      15 bytes
            drone → station: 0xA2, seq, status (u8), reason (UTF-8, ≤ 27 bytes)
                                                                   3 … 30 bytes
+    SHIFT  station → drone: 0xA3, seq, plan id (u32), shift x, y, z (3 × f32 [m]),
+                            flags (u8: bit 0 "no payload on the hook")       19 bytes
+
+SHIFT is the station's correction of the plan flying now, too small and too late for a new
+bundle: the reference positions move by the shift (slewed onboard, the slew rate added to
+the reference velocity), and with "no payload" set the feed-forward drops the payload's
+weight after the planned grasp (a missed grasp). It is not answered: the station sends it
+again and again, the newest wins, and a plan id other than the flying plan's is ignored.
 
 The drone clock counts from the drone's boot. START names the slot and the CRC-32 of the
 whole uploaded blob; the drone refuses (``StartStatus``) a slot whose upload is not complete
@@ -26,6 +34,7 @@ with the status and the text.
 """
 
 import enum
+import math
 import struct
 from dataclasses import dataclass
 
@@ -35,6 +44,8 @@ COMMAND_NIBBLE = 0xA
 CHUNKING_NIBBLE = 0x1
 TIME = 0xA1
 START = 0xA2
+SHIFT = 0xA3
+_SHIFT = struct.Struct("<BBIfffB")
 _TIME_REPLY = struct.Struct("<BBQ")
 _START = struct.Struct("<BBBIQ")
 _START_REPLY = struct.Struct("<BBB")
@@ -113,7 +124,18 @@ class StartReply:
     reason: str = ""
 
 
-Command = TimeRequest | TimeReply | StartRequest | StartReply
+@dataclass(frozen=True)
+class ShiftCommand:
+    """Move the flying plan ``plan_id``'s reference by ``shift`` (3,) [m, world]; with
+    ``unloaded`` the payload is not on the hook (module docstring)."""
+
+    seq: int
+    plan_id: int
+    shift: tuple[float, float, float]
+    unloaded: bool = False
+
+
+Command = TimeRequest | TimeReply | StartRequest | StartReply | ShiftCommand
 
 
 def is_command(raw: bytes) -> bool:
@@ -130,6 +152,11 @@ def encode_command(command: Command) -> bytes:
             return _TIME_REPLY.pack(TIME, command.seq, command.drone_time_us)
         if isinstance(command, StartRequest):
             return _START.pack(START, command.seq, command.slot, command.crc, command.start_time_us)
+        if isinstance(command, ShiftCommand):
+            if not all(math.isfinite(v) for v in command.shift):
+                raise ValueError("shift not finite")
+            flags = 1 if command.unloaded else 0
+            return _SHIFT.pack(SHIFT, command.seq, command.plan_id, *command.shift, flags)
         if isinstance(command, StartReply):
             text = command.reason.encode()
             if len(text) > REASON_SIZE:
@@ -156,6 +183,11 @@ def decode_command(raw: bytes, *, from_drone: bool) -> Command:
         if slot not in (0, 1):
             raise ProtocolError(f"start: slot {slot}, expected 0 or 1")
         return StartRequest(seq, slot, crc, start)
+    if kind == SHIFT and not from_drone and size == _SHIFT.size:
+        _, seq, plan_id, x, y, z, flags = _SHIFT.unpack(raw)
+        if not all(math.isfinite(v) for v in (x, y, z)) or flags > 1:
+            raise ProtocolError(f"shift: not finite or unknown flags {flags}")
+        return ShiftCommand(seq, plan_id, (x, y, z), bool(flags))
     if kind == START and from_drone and _START_REPLY.size <= size <= 30:
         _, seq, status = _START_REPLY.unpack(raw[: _START_REPLY.size])
         if status not in StartStatus._value2member_map_:

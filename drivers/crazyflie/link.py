@@ -28,10 +28,8 @@ radio can stall; the connect has a timeout and is retried.
 """
 
 import asyncio
-import contextlib
 import logging
 import math
-import struct
 import tempfile
 import time
 from pathlib import Path
@@ -40,37 +38,25 @@ import cflib.crtp
 import numpy as np
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
-from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
+from cflib.crtp.crtpstack import CRTPPacket
 
-from drivers.clock import keep_synchronised, quickest_exchange
-from drivers.crazyflie.commands import (
-    CHUNKING_NIBBLE,
-    StartRequest,
-    StartStatus,
-    TimeRequest,
-    decode_command,
-    encode_command,
-    is_command,
-)
-from drivers.crazyflie.sender import SendThread, app_packet, crtp_packet
-from drivers.errors import InputError, LinkError, ProtocolError, StartRefusedError
-from drivers.link import PoseName, Telemetry, UploadReport
-from drivers.link_base import LinkBase, check_pose
+from drivers.clock import keep_synchronised
+from drivers.crazyflie.app_link import CrtpAppLink
+from drivers.crazyflie.sender import SendThread
+from drivers.errors import InputError, LinkError
+from drivers.link import PoseName, Telemetry
 from drivers.protocol.chunking import CRTP_FRAMING
 from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
 
-APP_PORT_ROD_CHANNEL = 1
-HL_STOP, HL_TAKEOFF, HL_LAND = 3, 7, 8
-SUPERVISOR_ARM = 1
 POSE_BLOCK = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z")
 POSE_BLOCK += ("stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz")
 STATE_BLOCK = ("stateEstimate.roll", "stateEstimate.pitch", "stateEstimate.yaw")
 STATE_BLOCK += ("hook.alpha", "hook.beta", "pm.vbat", "mission.state", "mission.slot")
 
 
-class CrazyflieLink(LinkBase):
+class CrazyflieLink(CrtpAppLink):
     """A connected Crazyflie; make one with :meth:`connect` (or :func:`drivers.link.open_link`)."""
 
     def __init__(self, uri: str, cf: Crazyflie, options: dict) -> None:
@@ -82,13 +68,11 @@ class CrazyflieLink(LinkBase):
             timeout=options["upload_timeout"],
             resend_after=options["resend_after"],
         )
-        super().__init__(uri, uploads)
+        super().__init__(uri, uploads, options["resend_after"], options["command_timeout"])
         self._cf = cf
         self._options = options
         self._sender = SendThread(cf.send_packet)
         self._connected_future: asyncio.Future | None = None
-        self._seq = 0
-        self._pending: dict[tuple[int, int], asyncio.Future] = {}
         self._state_values: dict[str, float] = {}
         self._stamp = (0, 0)
         cf.connected.add_callback(lambda uri: self._post(self._on_connected, None))
@@ -234,133 +218,6 @@ class CrazyflieLink(LinkBase):
             )
             config.start()
 
-    def _fail_pending(self, error: LinkError) -> None:
-        for future in self._pending.values():
-            if not future.done():
-                future.set_exception(error)
-
-    # -- request / reply on the app channel ---------------------------------------------
-
-    def _on_app(self, data: bytes, received: float) -> None:
-        if data and data[0] >> 4 == CHUNKING_NIBBLE:
-            self._uploads.handle(data, received)
-            return
-        if not is_command(data):
-            return
-        try:
-            reply = decode_command(data, from_drone=True)
-        except ProtocolError:
-            logger.debug("%s: malformed command reply %s", self.uri, data.hex())
-            return
-        future = self._pending.get((data[0], reply.seq))
-        if future is not None and not future.done():
-            future.set_result((reply, received))
-
-    async def _request(self, request: TimeRequest | StartRequest, timeout: float):
-        """Send ``request`` until its reply arrives; (reply, time received) or LinkError."""
-        self._check_open()
-        raw = encode_command(request)
-        key = (raw[0], request.seq)
-        future = self._pending[key] = self._loop.create_future()
-        try:
-            async with asyncio.timeout(timeout):
-                while True:
-                    self._sender.put(app_packet(raw))
-                    with contextlib.suppress(TimeoutError):
-                        async with asyncio.timeout(self._options["resend_after"]):
-                            return await asyncio.shield(future)
-        except TimeoutError:
-            raise LinkError(
-                f"{self.uri}: no answer to {type(request).__name__} within {timeout} s"
-            ) from None
-        finally:
-            del self._pending[key]
-
-    def _next_seq(self) -> int:
-        self._seq = (self._seq + 1) % 256
-        return self._seq
-
-    async def _sync_clock(self, samples: int = 3) -> None:
-        """Exchange clocks ``samples`` times; keep the one with the shortest round trip."""
-
-        async def exchange():
-            sent = time.monotonic()
-            with contextlib.suppress(LinkError):
-                reply, received = await self._request(TimeRequest(self._next_seq()), 0.3)
-                return sent, received, reply.drone_time_us * 1e-6
-            return None
-
-        best = await quickest_exchange(exchange, samples)
-        if best is None:
-            raise LinkError(f"{self.uri}: no answer to the clock exchange")
-        self._clock.add(*best[1:])
-
-    # -- DroneLink ----------------------------------------------------------------------
-
-    async def upload(self, bundle: bytes, slot: int) -> UploadReport:
-        return await self._uploads.upload(
-            bundle,
-            slot,
-            lambda raw: self._sender.put(app_packet(raw)),
-            check_open=self._check_open,
-            room=self._sender.room,
-        )
-
-    async def start(self, slot: int, at_time: float) -> None:
-        if slot not in self._uploads.crc:
-            raise LinkError(f"{self.uri}: nothing was uploaded to slot {slot} on this link")
-        start_us = max(0, round(self._clock.to_vehicle(at_time) * 1e6))
-        request = StartRequest(self._next_seq(), slot, self._uploads.crc[slot], start_us)
-        reply, _ = await self._request(request, self._options["command_timeout"])
-        if reply.status is not StartStatus.ACCEPTED:
-            detail = f" ({reply.reason})" if reply.reason else ""
-            raise StartRefusedError(
-                f"{self.uri}: drone refused to start slot {slot}: {reply.status.name}{detail}",
-                reply.status,
-                reply.reason,
-            )
-
-    async def _repeat(self, packet: CRTPPacket, times: int = 3) -> None:
-        self._check_open()
-        for _ in range(times):
-            self._sender.put(packet)
-            await asyncio.sleep(0.02)
-
-    async def arm(self, armed: bool = True) -> None:
-        """Send the supervisor's arming request (three times: no reply is awaited)."""
-        data = bytes([SUPERVISOR_ARM, bool(armed)])
-        await self._repeat(crtp_packet(CRTPPort.SUPERVISOR, 1, data))
-
-    async def takeoff(self, height: float, duration: float) -> None:
-        """Send the high-level take-off to ``height`` [m] over ``duration`` [s], keeping yaw."""
-        if not (math.isfinite(height) and duration > 0):
-            raise InputError(f"takeoff: height {height!r} m and duration {duration!r} s > 0")
-        data = struct.pack("<BBff?f", HL_TAKEOFF, 0, height, 0.0, True, duration)
-        await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, data))
-
-    async def land(self, duration: float = 3.0) -> None:
-        """Send the high-level land to z = 0 over ``duration`` [s] (three times: no reply)."""
-        data = struct.pack("<BBff?f", HL_LAND, 0, 0.0, 0.0, True, duration)
-        await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, data))
-
-    async def stop(self) -> None:
-        """Send the high-level stop, which turns the motors off (three times: no reply)."""
-        await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, bytes([HL_STOP, 0])))
-
-    def send_pose(self, name: PoseName, position, quaternion) -> None:
-        position, quaternion = check_pose(position, quaternion)
-        if name == "drone":
-            data = struct.pack("<B7f", 8, *position, *quaternion)
-            packet = crtp_packet(CRTPPort.LOCALIZATION, 1, data)
-        elif name == "rod":
-            packet = crtp_packet(
-                1, APP_PORT_ROD_CHANNEL, struct.pack("<7f", *position, *quaternion)
-            )
-        else:
-            raise InputError(f"pose name: expected 'drone' or 'rod', got {name!r}")
-        if not self._closed:
-            self._sender.put_pose(name, packet)
-
     def _on_log(self, block: str, stamp: int, data: dict) -> None:
         previous, wraps = self._stamp
         wraps += stamp < previous - (1 << 23)
@@ -385,6 +242,15 @@ class CrazyflieLink(LinkBase):
             slot=int(values.get("mission.slot", -1)),
         )
         self._streams.publish(sample)
+
+    def _put(self, packet: CRTPPacket) -> None:
+        self._sender.put(packet)
+
+    def _put_pose(self, name: PoseName, packet: CRTPPacket) -> None:
+        self._sender.put_pose(name, packet)
+
+    def _room(self) -> int:
+        return self._sender.room()
 
     def _sent(self) -> tuple[int, int, int]:
         return self._sender.sent, self._sender.poses_sent, self._sender.superseded

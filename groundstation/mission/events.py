@@ -98,6 +98,13 @@ class GraspDetected:
 
 
 @dataclass(frozen=True)
+class GraspMissed:
+    """No grasp seen in the mocap some time after the planned one, seen at ``time`` [s]."""
+
+    time: float
+
+
+@dataclass(frozen=True)
 class Landed:
     """The drone is down."""
 
@@ -132,6 +139,7 @@ Event = (
     | StartAcknowledged
     | WorldChanged
     | GraspDetected
+    | GraspMissed
     | Landed
     | Safety
     | Failure
@@ -228,6 +236,9 @@ class FlownPlan:
     start_time: float
     duration_s: float
     grasp_time_s: float | None
+    requested_at: float = math.nan
+    """When the station asked for this plan [s, station clock]: for a replan, when the
+    deviation it answers was measured."""
 
     @property
     def end_time(self) -> float:

@@ -1,13 +1,13 @@
 """The station's side of the flight log: its data turned into :mod:`logs` records.
 
 Every call returns at once (the :class:`logs.FlightLog` writer never blocks and counts what
-it drops). Station times are :func:`time.monotonic` [s]; the log's are wall-clock
-nanoseconds, mapped by the offset taken when the log was opened.
+it drops). Station times are :func:`drivers.clock.station_time` [s]; the log's are wall-clock
+nanoseconds, mapped by the offset taken when the log was opened (or given: the lockstep log).
 """
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -39,13 +39,29 @@ POSE_TOPICS = {
 class StationLog:
     """A :class:`logs.FlightLog` with the station's vocabulary."""
 
-    def __init__(self, log: FlightLog) -> None:
+    def __init__(
+        self,
+        log: FlightLog,
+        epoch_ns: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.flight_log = log
-        self._offset_ns = time.time_ns() - time.monotonic_ns()
+        self._clock = clock
+        self._offset_ns = time.time_ns() - time.monotonic_ns() if epoch_ns is None else epoch_ns
+        """Wall-clock time of station time 0 [ns]."""
 
     @classmethod
-    def open(cls, path: Path, metadata: Mapping[str, Mapping[str, str]]) -> "StationLog":
-        return cls(FlightLog.open(path, metadata))
+    def open(
+        cls,
+        path: Path,
+        metadata: Mapping[str, Mapping[str, str]],
+        epoch_ns: int | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> "StationLog":
+        """Open the log at ``path``; ``epoch_ns`` is the wall-clock time of station time 0
+        [ns] (None: the system's, for a station on :func:`time.monotonic`), ``clock`` the
+        station clock that stamps each message's receipt (``log_time``)."""
+        return cls(FlightLog.open(path, metadata), epoch_ns, clock)
 
     @property
     def dropped(self) -> dict[str, int]:
@@ -55,18 +71,28 @@ class StationLog:
         """Station time [s] → the log's wall-clock time [ns]."""
         return max(0, round(station_time * 1e9) + self._offset_ns)
 
+    def received(self) -> int:
+        """The log time of a message handed over now [ns]."""
+        return self.ns(self._clock())
+
     def close(self) -> None:
         self.flight_log.close()
 
     def transition(self, t: Transition) -> None:
         self.flight_log.log_event(
             Topic.EVENTS, self.ns(t.time), str(t.from_phase), str(t.to_phase), t.reason,
-            EventLevel(t.level),
+            EventLevel(t.level), log_time_ns=self.received(),
         )  # fmt: skip
 
     def note(self, now: float, text: str, level: str = "info") -> None:
         self.flight_log.log_event(
-            Topic.EVENTS, self.ns(now), "station", "station", text, EventLevel(level)
+            Topic.EVENTS,
+            self.ns(now),
+            "station",
+            "station",
+            text,
+            EventLevel(level),
+            log_time_ns=self.received(),
         )
 
     def pose(self, name: str, bodies, position, quaternion, t: float) -> None:
@@ -77,20 +103,43 @@ class StationLog:
         position = [float(v) for v in position]
         quaternion = [float(v) for v in quaternion]
         if role is None:
-            self.flight_log.log_transform(Topic.TF, self.ns(t), "world", name, position, quaternion)
+            self.flight_log.log_transform(
+                Topic.TF,
+                self.ns(t),
+                "world",
+                name,
+                position,
+                quaternion,
+                log_time_ns=self.received(),
+            )
         else:
-            self.flight_log.log_pose(POSE_TOPICS[role], self.ns(t), position, quaternion)
+            self.flight_log.log_pose(
+                POSE_TOPICS[role], self.ns(t), position, quaternion, log_time_ns=self.received()
+            )
 
     def rod(self, rod: RodTrack, t: float) -> None:
         alpha, beta = rod.angles
         alpha_rate, beta_rate = rod.rates
         values = {"alpha": alpha, "beta": beta, "alpha_rate": alpha_rate, "beta_rate": beta_rate}
-        self.flight_log.log_scalars(Topic.ROD_ANGLES, self.ns(t), values)
+        self.flight_log.log_scalars(
+            Topic.ROD_ANGLES, self.ns(t), values, log_time_ns=self.received()
+        )
 
     def tracking(self, error: float, vector: np.ndarray, now: float) -> None:
         x, y, z = vector
         values = {"hook_m": error, "hook_x_m": x, "hook_y_m": y, "hook_z_m": z}
-        self.flight_log.log_scalars(Topic.TRACKING_ERROR, self.ns(now), values)
+        self.flight_log.log_scalars(
+            Topic.TRACKING_ERROR, self.ns(now), values, log_time_ns=self.received()
+        )
+
+    def shift(self, plan_id: int, shift: np.ndarray, unloaded: bool, now: float) -> None:
+        """A reference shift sent to the drone (terminal guidance, or a missed grasp)."""
+        x, y, z = (float(v) for v in shift)
+        values = {"shift_x_m": x, "shift_y_m": y, "shift_z_m": z, "plan_id": float(plan_id),
+                  "unloaded": float(unloaded)}  # fmt: skip
+        self.flight_log.log_scalars(
+            Topic.GUIDANCE, self.ns(now), values, log_time_ns=self.received()
+        )
 
     def link(self, s: LinkStatistics, now: float) -> None:
         stats = LinkStats(
@@ -101,22 +150,29 @@ class StationLog:
             latency_s=s.latency / 1000.0,
             link_quality=s.link_quality / 100.0,
         )
-        self.flight_log.log_link(Topic.LINK, self.ns(now), stats)
+        self.flight_log.log_link(Topic.LINK, self.ns(now), stats, log_time_ns=self.received())
 
     def timing(self, name: str, seconds: float, now: float) -> None:
-        self.flight_log.log_timing(Topic.TIMING, self.ns(now), name, float(seconds))
+        self.flight_log.log_timing(
+            Topic.TIMING, self.ns(now), name, float(seconds), log_time_ns=self.received()
+        )
 
-    def outcome(self, outcome: PlanOutcome, wall_s: float) -> None:
-        """The timings of a pipeline run, its forecast, and its plan and gains if it has one."""
-        now = self.ns(time.monotonic())
+    def outcome(self, outcome: PlanOutcome, wall_s: float, now_s: float) -> None:
+        """The timings of a pipeline run, its forecast, and its plan and gains if it has one,
+        at station time ``now_s`` [s]."""
+        now = self.ns(now_s)
         for stage, seconds in outcome.timings.items():
-            self.flight_log.log_timing(Topic.TIMING, now, stage, seconds)
-        self.flight_log.log_timing(Topic.TIMING, now, "pipeline", wall_s)
+            self.flight_log.log_timing(
+                Topic.TIMING, now, stage, seconds, log_time_ns=self.received()
+            )
+        self.flight_log.log_timing(
+            Topic.TIMING, now, "pipeline", wall_s, log_time_ns=self.received()
+        )
         verdict = "ready" if outcome.success else "failed"
         self.flight_log.log_event(
             Topic.EVENTS, now, "worker", "worker",
             f"plan {outcome.plan_id} {verdict} in {wall_s:.2f} s: {outcome.reason}",
-            EventLevel.INFO if outcome.success else EventLevel.WARNING,
+            EventLevel.INFO if outcome.success else EventLevel.WARNING, log_time_ns=self.received(),
         )  # fmt: skip
         forecast = outcome.forecast
         if forecast is not None:
@@ -126,7 +182,7 @@ class StationLog:
                 PayloadForecastLog(
                     outcome.plan_id, "world", forecast.times, forecast.position,
                     forecast.velocity, forecast.yaw, forecast.velocity_angle,
-                ),
+                ), log_time_ns=self.received(),
             )  # fmt: skip
         if not outcome.success:
             return
@@ -154,14 +210,16 @@ class StationLog:
                 constraint_violation=float(solver["max_gap"]),
             ),
         )
-        self.flight_log.log_plan(Topic.PLAN, now, plan)
+        self.flight_log.log_plan(Topic.PLAN, now, plan, log_time_ns=self.received())
         gains = GainScheduleLog(outcome.plan_id, outcome.gain_times, outcome.gains)
-        self.flight_log.log_gains(Topic.GAINS, now, gains)
+        self.flight_log.log_gains(Topic.GAINS, now, gains, log_time_ns=self.received())
 
-    def upload(self, outcome: PlanOutcome, slot: int, report: UploadReport) -> None:
-        now = self.ns(time.monotonic())
-        self.flight_log.log_timing(Topic.TIMING, now, "upload", report.duration)
+    def upload(self, outcome: PlanOutcome, slot: int, report: UploadReport, now_s: float) -> None:
+        now = self.ns(now_s)
+        self.flight_log.log_timing(
+            Topic.TIMING, now, "upload", report.duration, log_time_ns=self.received()
+        )
         self.flight_log.log_bundle(
             Topic.BUNDLE, now, outcome.plan_id, slot, outcome.start_time, outcome.duration_s,
-            outcome.bundle,
+            outcome.bundle, log_time_ns=self.received(),
         )  # fmt: skip

@@ -8,8 +8,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from drivers.link import LINKS
 from groundstation.errors import ConfigError
+from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.safety import SafetyLimits
 from groundstation.mission.state_machine import MissionTiming, Transition, describe
 from groundstation.mission_file import Mission, mission_to_toml
@@ -72,6 +75,8 @@ class StationOptions:
         Rate of external poses sent to the drone [Hz].
     drift_threshold_m
         Payload distance from its forecast that asks for a replan [m].
+    guidance
+        Terminal guidance before the grasp and the missed-grasp test.
     landed_height_m
         The drone counts as landed when its hook is below this height and the drone nearly
         still [m, world z] (the hook touches the ground first).
@@ -106,6 +111,7 @@ class StationOptions:
     grasp: GraspCriteria = field(default_factory=GraspCriteria)
     pose_rate_hz: float = 100.0
     drift_threshold_m: float = 0.05
+    guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
     landed_height_m: float = 0.15
     link_options: Mapping[str, object] = field(default_factory=dict)
     compile_functions: bool = True
@@ -194,6 +200,11 @@ class MissionSummary:
         Per stage: predict, plan, lqr, encode, upload.
     replans, replans_flown, max_replan_s
         Replans requested, those switched in, and the longest replan (predict → encode) [s].
+    reaction_p50_s, reaction_p95_s
+        Over the replans flown: from the deviation measured (the replan's request) to the
+        corrected reference flying onboard (its switch) [s]; None without one.
+    landed
+        The landing was confirmed (drone down and still), not given up on after a timeout.
     transitions
         Every transition, with reason.
     log_path, log_dropped
@@ -202,8 +213,18 @@ class MissionSummary:
         The fault knobs of the run.
     sim_world_lag_s
         With ``--sim``: how far the simulated world fell behind real time at worst [s]
-        (None on hardware). Past :data:`SIM_LAG_WARNING_S` the run did not see the hardware
-        the simulation stands for, and the report says so.
+        (None on hardware; 0 in lockstep). Past :data:`SIM_LAG_WARNING_S` the run did not see
+        the hardware the simulation stands for, and the report says so.
+    clock
+        How time was kept: real time, or lockstep and how computation was charged.
+    log_digest
+        Lockstep: SHA-256 of the log's messages
+        (:func:`groundstation.campaign.lockstep.log_digest`).
+    simulated_s
+        Lockstep: the simulated time the run took [s].
+    speedup_over_real_time, wall_s
+        Lockstep: simulated time over wall-clock time, and the wall-clock time [s] (the only
+        fields that differ between two lockstep runs of the same seed).
     """
 
     outcome: str
@@ -220,7 +241,15 @@ class MissionSummary:
     log_path: Path
     log_dropped: int
     faults: dict[str, float]
+    landed: bool = False
+    reaction_p50_s: float | None = None
+    reaction_p95_s: float | None = None
     sim_world_lag_s: float | None = None
+    clock: str = "real time"
+    log_digest: str | None = None
+    simulated_s: float | None = None
+    speedup_over_real_time: float | None = None
+    wall_s: float | None = None
 
     def as_dict(self) -> dict:
         """The summary as plain JSON types (the CLI's ``--json``)."""
@@ -231,9 +260,12 @@ class MissionSummary:
             "delivered": self.delivered,
             "hook_error_at_grasp_m": self.hook_error_at_grasp_m,
             "delivery_error_m": self.delivery_error_m,
+            "landed": self.landed,
             "replans": self.replans,
             "replans_flown": self.replans_flown,
             "max_replan_s": self.max_replan_s,
+            "reaction_p50_s": self.reaction_p50_s,
+            "reaction_p95_s": self.reaction_p95_s,
             "timings": {
                 name: {"count": t.count, "min_s": t.min_s, "median_s": t.median_s,
                        "max_s": t.max_s}
@@ -248,6 +280,11 @@ class MissionSummary:
             "log_dropped": self.log_dropped,
             "faults": dict(self.faults),
             "sim_world_lag_s": self.sim_world_lag_s,
+            "clock": self.clock,
+            "log_digest": self.log_digest,
+            "simulated_s": self.simulated_s,
+            "speedup_over_real_time": self.speedup_over_real_time,
+            "wall_s": self.wall_s,
         }  # fmt: skip
 
     def to_json(self) -> str:
@@ -279,8 +316,14 @@ class MissionSummary:
             f"hook error   {metres(self.hook_error_at_grasp_m)} at the planned grasp",
             f"delivered    {'yes' if self.delivered else 'no'} "
             f"({metres(self.delivery_error_m)} from the target, across the ground)",
+            f"landed       {'yes' if self.landed else 'not confirmed'}",
             f"replans      {self.replans} requested, {self.replans_flown} flown"
-            + ("" if self.max_replan_s is None else f", longest {self.max_replan_s:.2f} s"),
+            + ("" if self.max_replan_s is None else f", longest {self.max_replan_s:.2f} s")
+            + (
+                ""
+                if self.reaction_p95_s is None
+                else f"; reaction p50 {self.reaction_p50_s:.2f} s, p95 {self.reaction_p95_s:.2f} s"
+            ),
             "timings      stage     count     min  median     max [s]",
         ]
         for name, t in self.timings.items():
@@ -300,6 +343,11 @@ class MissionSummary:
                 else f"simulation   WARNING: the world fell up to {lag:.2f} s behind real time "
                 "(machine too busy): poses and the drone were slower than hardware, so this "
                 "run's timing says little about a real flight"
+            )
+        if self.speedup_over_real_time is not None:
+            lines.append(
+                f"clock        {self.clock}; {self.speedup_over_real_time:.1f}× real time "
+                f"({self.wall_s:.1f} s)"
             )
         dropped = f" ({self.log_dropped} messages dropped)" if self.log_dropped else ""
         lines.append(f"log          {self.log_path}{dropped}")
@@ -326,6 +374,8 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         and station.delivery_error is not None
         and station.delivery_error <= DELIVERY_TOLERANCE_M
     )
+    reactions = machine.counters.reactions_s
+    p50, p95 = (float(v) for v in np.percentile(reactions, [50, 95])) if reactions else (None,) * 2
     return MissionSummary(
         outcome=machine.outcome or str(machine.phase),
         grasped=machine.grasped_at is not None,
@@ -341,4 +391,7 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         log_path=station.options.log_path,
         log_dropped=sum(station.log.dropped.values()),
         faults=faults,
+        landed=machine.landed,
+        reaction_p50_s=p50,
+        reaction_p95_s=p95,
     )

@@ -16,7 +16,7 @@ Times are the station clock [s]. Plan times start at each plan's ``start_time``.
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from groundstation.mission.events import (
     Finish,
     FlownPlan,
     GraspDetected,
+    GraspMissed,
     Interrupted,
     Land,
     Landed,
@@ -104,12 +105,12 @@ class MissionTiming:
     start_tolerance_m: float = 0.1
     settle_s: float = 0.5
     first_plan_lead_s: float = 20.0
-    replan_lead_s: float = 3.0
+    replan_lead_s: float = 1.2
     refresh_lead_s: float = 10.0
     start_window_s: float = 16.0
-    track_refresh_s: float = 3.0
-    start_margin_s: float = 0.3
-    replan_cutoff_s: float = 1.0
+    track_refresh_s: float = 2.0
+    start_margin_s: float = 0.2
+    replan_cutoff_s: float = 0.6
     step_s: float = 0.05
     land_timeout_s: float = 8.0
     max_hold_s: float = 3.0
@@ -149,6 +150,9 @@ class MissionCounters:
     replans_failed: int = 0
     replans_late: int = 0
     replans_skipped: int = 0
+    reactions_s: list[float] = field(default_factory=list)
+    """Per replan flown that was asked for while a plan flew: from its request (the
+    deviation measured) to its reference flying onboard (the switch) [s]."""
 
 
 class MissionMachine:
@@ -169,6 +173,10 @@ class MissionMachine:
         """An accepted replan waiting for its switch time."""
         self.grasped_at: float | None = None
         self.outcome: str | None = None
+        self.landed = False
+        """True once the landing was confirmed (the drone down and still)."""
+        self.missed_at: float | None = None
+        """When a missed grasp was seen [s], or None."""
         self._request: _Request | None = None
         self._replan_reason: str | None = None
         self._plans = 0
@@ -187,6 +195,11 @@ class MissionMachine:
     @property
     def done(self) -> bool:
         return self.phase is Phase.DONE
+
+    @property
+    def replanning(self) -> bool:
+        """A replan is being made, uploaded, or waits for its switch."""
+        return self._request is not None or self.next is not None
 
     def _go(self, now: float, phase: Phase, reason: str, level: str = "info") -> None:
         self.transitions.append(Transition(now, self.phase, phase, reason, level))
@@ -231,6 +244,7 @@ class MissionMachine:
             return self._land(now, f"failure: {event.reason}", "error")
         if isinstance(event, Landed):
             if self.phase is Phase.LAND:
+                self.landed = True
                 return self._finish(now, self.outcome or "landed")
             return []
         if isinstance(event, GraspDetected) and self.grasped_at is None:
@@ -239,6 +253,11 @@ class MissionMachine:
                 self._go(now, Phase.CARRY, f"grasp seen in the mocap at {event.time:.2f} s")
             else:
                 self._note(now, f"grasp seen in the mocap at {event.time:.2f} s")
+            return []
+        if isinstance(event, GraspMissed) and self.grasped_at is None:
+            self.missed_at = event.time
+            self._note(now, "grasp missed: the payload is not on the hook; the drone is told "
+                            "to carry none", "warning")  # fmt: skip
             return []
         if isinstance(event, PlanReady | Uploaded | StartAcknowledged):
             return self._pipeline(event, now)
@@ -300,6 +319,8 @@ class MissionMachine:
         if self.next is not None and now >= self.next.start_time:
             old, self.active, self.next = self.active, self.next, None
             self.counters.replans_flown += 1
+            if self.active.requested_at >= old.start_time:  # asked while the old plan flew
+                self.counters.reactions_s.append(now - self.active.requested_at)
             self._note(
                 now,
                 f"switched from plan {old.plan_id} to plan {self.active.plan_id} "
@@ -386,7 +407,12 @@ class MissionMachine:
             return self._rejected(request, f"drone refused to start: {event.reason}", now)
         ready = request.ready
         flown = FlownPlan(
-            event.plan_id, event.slot, request.start_time, ready.duration_s, ready.grasp_time_s
+            event.plan_id,
+            event.slot,
+            request.start_time,
+            ready.duration_s,
+            ready.grasp_time_s,
+            request.requested_at,
         )
         self._request = None
         if not first:
@@ -506,6 +532,7 @@ __all__ = [
     "Finish",
     "FlownPlan",
     "GraspDetected",
+    "GraspMissed",
     "Interrupted",
     "Land",
     "Landed",

@@ -13,6 +13,8 @@ x = −half_x + j·spacing, y = −half_y + i·spacing (MuJoCo's layout: rows al
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -86,8 +88,8 @@ class Terrain:
         h = self.spec.spacing
 
         def cells(u: float, half: float, n: int) -> tuple[int, int]:
-            lo = int(np.clip(np.floor((u - margin + half) / h), 0, n - 2))
-            hi = int(np.clip(np.floor((u + margin + half) / h), 0, n - 2))
+            lo = min(max(math.floor((u - margin + half) / h), 0), n - 2)
+            hi = min(max(math.floor((u + margin + half) / h), 0), n - 2)
             return lo, hi
 
         j0, j1 = cells(x, hx, ncol)

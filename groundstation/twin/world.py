@@ -361,7 +361,7 @@ class TerrainRevealer:
         """Reveal the next part if it is due and clear of the wheels; return it or ``None``."""
         terrain = world.terrain
         order = self._order if self._order is not None else range(terrain.n_parts)
-        if world.time < self._next_time:
+        if world.time < self._next_time or len(terrain.revealed) == terrain.n_parts:
             return None
         under = world.parts_under_wheels()
         for part in order:

@@ -1,0 +1,151 @@
+"""How long the station's worker jobs take, charged to the lockstep mission's clock.
+
+The lockstep loop runs a worker job on the spot and delivers its result after the simulated
+time this module charges (:mod:`groundstation.campaign.simulated_loop`), so a plan switches
+in when it would have on the machine the model describes. Two ways, said in the summary:
+
+- ``model`` (the default, deterministic): :class:`LatencyModel`, linear in what the job did
+  (forecast horizon, SQP iterations, plan nodes), its coefficients calibrated on this
+  project's 2-core machine against ``groundstation bench`` (:meth:`LatencyModel.fit` refits
+  them from measured runs);
+- ``measured``: the wall-clock time each stage took here and now; realistic for this
+  machine, but two runs differ by its noise.
+
+The outcome's per-stage ``timings`` and its solver's ``solve_time_s`` become the charged ones
+(the measured ones are kept by the :class:`Charger`), so the summary and the log report the
+simulated machine throughout.
+"""
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from groundstation.errors import ConfigError
+from groundstation.pipeline import PlanJob, PlanOutcome, check_job, run_job
+
+CHARGES = ("model", "measured")
+STAGES = ("predict", "plan", "lqr", "encode")
+
+
+@dataclass(frozen=True)
+class LatencyModel:
+    """Seconds per stage of a worker job, linear in what the job did.
+
+    Attributes
+    ----------
+    twin_real_time_factor
+        Forecast seconds per second of computation (``bench twin``, rough terrain).
+    predict_fixed_s
+        Set-up of a forecast (state restore, resampling) [s].
+    plan_fixed_s, plan_per_iteration_s
+        A plan's set-up and each SQP iteration's cost (``bench plan``) [s].
+    lqr_per_node_s, encode_per_node_s
+        Gains (linearization, Riccati) and the bundle (spline fits, packing) per plan node [s].
+    check_s
+        The preflight's feasibility check (one cold plan) [s].
+    """
+
+    twin_real_time_factor: float = 100.0
+    predict_fixed_s: float = 0.01
+    plan_fixed_s: float = 0.01
+    plan_per_iteration_s: float = 0.022
+    lqr_per_node_s: float = 4.0e-4
+    encode_per_node_s: float = 3.6e-4
+    check_s: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not 0 <= value < math.inf or (name == "twin_real_time_factor" and value == 0):
+                raise ConfigError(f"LatencyModel.{name}: expected finite ≥ 0, got {value!r}")
+
+    def stages(self, job: PlanJob, outcome: PlanOutcome) -> dict[str, float]:
+        """The charged seconds of each stage ``outcome`` went through."""
+        charged: dict[str, float] = {}
+        if outcome.forecast is not None:
+            horizon = float(outcome.forecast.times[-1]) + job.start_time - job.measured_at
+            charged["predict"] = self.predict_fixed_s + horizon / self.twin_real_time_factor
+        if "plan" in outcome.timings:
+            iterations = outcome.solver.get("iterations", job.iterations)
+            charged["plan"] = self.plan_fixed_s + self.plan_per_iteration_s * iterations
+        if outcome.success and outcome.times is not None:
+            nodes = len(outcome.times) - 1
+            charged["lqr"] = self.lqr_per_node_s * nodes
+            charged["encode"] = self.encode_per_node_s * nodes
+        return charged
+
+    @classmethod
+    def fit(cls, samples: list[tuple[PlanJob, PlanOutcome]]) -> "LatencyModel":
+        """The model whose per-unit costs best fit the measured ``timings`` of ``samples``
+        (least squares per stage; the fixed parts of plan and predict kept)."""
+        base = cls()
+
+        def ratio(stage: str, unit: Callable[[PlanJob, PlanOutcome], float]) -> float | None:
+            pairs = [(unit(j, o), o.timings[stage]) for j, o in samples if stage in o.timings]
+            pairs = [(u, t) for u, t in pairs if u > 0]
+            if not pairs:
+                return None
+            units, times = np.array(pairs).T
+            return float(units @ times / (units @ units))
+
+        def horizon(job, outcome):
+            if outcome.forecast is None:
+                return 0.0
+            return float(outcome.forecast.times[-1]) + job.start_time - job.measured_at
+
+        def nodes(job, outcome):
+            return 0.0 if outcome.times is None else len(outcome.times) - 1.0
+
+        per_second = ratio("predict", horizon)
+        per_iteration = ratio("plan", lambda j, o: o.solver.get("iterations", j.iterations))
+        lqr = ratio("lqr", nodes)
+        encode = ratio("encode", nodes)
+        return replace(
+            base,
+            twin_real_time_factor=base.twin_real_time_factor if not per_second else 1 / per_second,
+            plan_per_iteration_s=per_iteration or base.plan_per_iteration_s,
+            lqr_per_node_s=lqr or base.lqr_per_node_s,
+            encode_per_node_s=encode or base.encode_per_node_s,
+        )
+
+
+@dataclass
+class Charger:
+    """The lockstep loop's ``charge``: simulated seconds of each worker call, and the result
+    with the charged stage timings (module docstring).
+
+    Attributes
+    ----------
+    charge
+        ``model`` or ``measured``.
+    samples
+        Every (job, outcome as measured) of the run, for :meth:`LatencyModel.fit`.
+    """
+
+    model: LatencyModel = field(default_factory=LatencyModel)
+    charge: str = "model"
+    samples: list[tuple[PlanJob, PlanOutcome]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.charge not in CHARGES:
+            raise ConfigError(f"charge: expected one of {CHARGES}, got {self.charge!r}")
+
+    def __call__(self, function: Callable, args: tuple, result: object) -> tuple[float, object]:
+        if function is run_job:
+            job, outcome = args[0], result
+            self.samples.append((job, outcome))
+            if self.charge == "measured":
+                return sum(outcome.timings.values()), outcome
+            charged = self.model.stages(job, outcome)
+            solver = dict(outcome.solver)
+            if "solve_time_s" in solver:
+                solver["solve_time_s"] = charged["plan"]
+            return sum(charged.values()), replace(outcome, timings=charged, solver=solver)
+        if function is check_job:
+            return self.model.check_s, result
+        return 0.0, result
+
+    def measured(self) -> dict[str, float]:
+        """Total measured seconds per stage over the run (what this machine took)."""
+        return {s: sum(o.timings.get(s, 0.0) for _, o in self.samples) for s in STAGES}

@@ -1,0 +1,253 @@
+"""Run a campaign's lockstep missions on this machine's cores or on a Ray cluster.
+
+Each run (:class:`~groundstation.campaign.spec.RunSpec`) is one
+:func:`~groundstation.campaign.lockstep.run_lockstep` in a worker process: its mission file
+and log go to the campaign's directory, and it comes back as one :class:`RunRow`, with the
+exact command that replays it. Lockstep runs are deterministic, so the executor changes
+nothing but the wall-clock time: ``local`` (a process pool of ``workers``, the default) and
+``ray`` (the same function as a Ray task, on a cluster at ``address`` or a local instance).
+"""
+
+import json
+import math
+import multiprocessing
+import os
+import re
+import resource
+import shlex
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from groundstation.campaign.spec import RunSpec
+from groundstation.errors import ConfigError, HookgraspError
+from groundstation.mission_file import mission_to_toml
+
+EXECUTORS = ("local", "ray")
+
+CAUSES = (
+    ("refused", r"refused before take-off|ended before take-off"),
+    ("no plan", r"no plan to fly|plan \d+ failed|no grasp node"),
+    ("missed the grasp", r"ended without a grasp"),
+    ("tracking alarm", r"tracking error"),
+    ("link lost", r"link lost|link is closed|connection lost"),
+    ("mocap lost", r"without a drone pose|mocap"),
+    ("geofence", r"geofence"),
+    ("hold timeout", r"held for longer"),
+    ("take-off", r"not at the start pose"),
+)
+"""Cause of a run that did not succeed, by the first pattern its outcome matches."""
+
+
+@dataclass(frozen=True)
+class RunRow:
+    """One run's result: its parameters, what happened and how to replay it."""
+
+    run: int
+    seed: int
+    values: str
+    """The varied campaign values, as JSON."""
+    success: bool
+    """Grasped, delivered and the landing confirmed."""
+    handled: bool
+    """Not a success, but refused before take-off with a reason (a handled mission)."""
+    grasped: bool
+    delivered: bool
+    landed: bool
+    cause: str
+    """``success``, or the cause of :data:`CAUSES` (``other`` if none matches)."""
+    outcome: str
+    hook_error_at_grasp_m: float | None
+    delivery_error_m: float | None
+    reaction_p50_s: float | None
+    reaction_p95_s: float | None
+    """None: nothing measured (no grasp, no delivery, no replan flown)."""
+    replans: int
+    simulated_s: float | None
+    wall_s: float | None
+    speedup_over_real_time: float | None
+    max_rss_mb: float
+    """Peak resident memory of the worker process so far [MB]."""
+    log: str
+    replay: str
+    """The command that flies this run again, in lockstep."""
+
+
+def cause_of(outcome: str, success: bool, grasped: bool) -> str:
+    """The cause of a run that was not a success (:data:`CAUSES`)."""
+    if success:
+        return "success"
+    for cause, pattern in CAUSES:
+        if re.search(pattern, outcome):
+            return cause
+    if grasped:
+        return "not delivered" if "delivered" not in outcome else "landing not confirmed"
+    return "other"
+
+
+def replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
+    """The ``groundstation mission --sim --lockstep`` command of ``run``."""
+    faults = run.run
+    words = ["groundstation", "mission", str(mission_file), "--sim", "--lockstep"]
+    words += ["--seed", str(run.seed), "--log", str(log)]
+    words += ["--radio-loss", repr(faults.radio_loss)]  # repr: the exact float again
+    words += ["--radio-latency", repr(faults.radio_latency_s)]
+    words += ["--mocap-rate", repr(faults.natnet_rate_hz)]
+    for start, duration in faults.mocap_dropouts:
+        words += ["--mocap-dropout", f"{start!r}:{duration!r}"]
+    if faults.inertia_scale != 1.0:
+        words += ["--truth-inertia-scale", repr(faults.inertia_scale)]
+    if faults.friction_scale != 1.0:
+        words += ["--truth-friction-scale", repr(faults.friction_scale)]
+    return shlex.join(words)
+
+
+def run_one(run: RunSpec, directory: str) -> RunRow:
+    """Fly ``run`` in lockstep with its files under ``directory`` (a worker's task)."""
+    import logging
+
+    from groundstation.campaign.lockstep import run_lockstep
+
+    logging.getLogger().setLevel(logging.ERROR)  # a worker's log lines would bury the bar
+    folder = Path(directory)
+    (folder / "missions").mkdir(parents=True, exist_ok=True)
+    (folder / "logs").mkdir(parents=True, exist_ok=True)
+    mission_file = folder / "missions" / f"run_{run.index:05d}.toml"
+    mission_file.write_text(mission_to_toml(run.mission))
+    log = folder / "logs" / f"run_{run.index:05d}.mcap"
+    summary = run_lockstep(run.mission, log, run.run)
+    success = summary.grasped and summary.delivered and summary.landed
+    handled = summary.outcome.startswith("refused before take-off")
+    return RunRow(
+        run=run.index,
+        seed=run.seed,
+        values=json.dumps(run.values),
+        success=success,
+        handled=handled,
+        grasped=summary.grasped,
+        delivered=summary.delivered,
+        landed=summary.landed,
+        cause="refused" if handled else cause_of(summary.outcome, success, summary.grasped),
+        outcome=summary.outcome,
+        hook_error_at_grasp_m=summary.hook_error_at_grasp_m,
+        delivery_error_m=summary.delivery_error_m,
+        reaction_p50_s=summary.reaction_p50_s,
+        reaction_p95_s=summary.reaction_p95_s,
+        replans=summary.replans,
+        simulated_s=summary.simulated_s,
+        wall_s=summary.wall_s,
+        speedup_over_real_time=summary.speedup_over_real_time,
+        max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        log=str(log),
+        replay=replay_command(run, mission_file, log),
+    )
+
+
+def _failed_row(run: RunSpec, directory: str, error: BaseException) -> RunRow:
+    """A run whose worker raised: counted, with its error as the outcome."""
+    folder = Path(directory)
+    return RunRow(
+        run.index, run.seed, json.dumps(run.values), False, False, False, False, False,
+        "error", f"{type(error).__name__}: {error}", None, None, None, None, 0,
+        None, None, None, math.nan, "",
+        replay_command(run, folder / "missions" / f"run_{run.index:05d}.toml",
+                       folder / "logs" / f"run_{run.index:05d}.mcap"),
+    )  # fmt: skip
+
+
+def _single_threaded() -> None:
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+
+
+def _local(runs: list[RunSpec], directory: str, workers: int) -> Iterator[RunRow]:
+    _single_threaded()  # inherited by the spawned workers: one core each
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=context, max_tasks_per_child=20) as pool:
+        futures = {pool.submit(run_one, run, directory): run for run in runs}
+        for future in as_completed(futures):
+            error = future.exception()
+            yield (
+                future.result() if error is None else _failed_row(futures[future], directory, error)
+            )
+
+
+def _ray(
+    runs: list[RunSpec], directory: str, workers: int, address: str | None
+) -> Iterator[RunRow]:
+    try:
+        import ray
+    except ImportError:
+        raise HookgraspError(
+            "--executor ray needs Ray: pip install -c constraints.txt -e '.[cluster]'"
+        ) from None
+    _single_threaded()
+    started_here = not ray.is_initialized()
+    if started_here:
+        options = {"address": address} if address else {"num_cpus": workers}
+        ray.init(include_dashboard=False, log_to_driver=False, **options)
+    try:
+        task = ray.remote(num_cpus=1)(run_one)
+        pending = {task.remote(run, directory): run for run in runs}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for reference in done:
+                run = pending.pop(reference)
+                try:
+                    yield ray.get(reference)
+                except Exception as error:  # a task's failure is a counted run, not the end
+                    yield _failed_row(run, directory, error)
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+def execute(
+    runs: list[RunSpec],
+    directory: Path,
+    *,
+    executor: str = "local",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: Callable[[int, int, RunRow], None] | None = None,
+) -> tuple[list[RunRow], float]:
+    """Fly every run; return the rows in run order and the wall-clock time [s].
+
+    Parameters
+    ----------
+    executor
+        ``local`` (a process pool) or ``ray``.
+    workers
+        Processes (local) or CPUs of a local Ray instance; this machine's cores if None.
+    address
+        A Ray cluster's ``HOST:PORT``; a local instance if None.
+    progress
+        Called with (done, total, row) after each run.
+    """
+    if executor not in EXECUTORS:
+        raise ConfigError(f"executor: expected one of {EXECUTORS}, got {executor!r}")
+    if address is not None and executor != "ray":
+        raise ConfigError("--address needs --executor ray")
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise ConfigError(f"workers: expected ≥ 1, got {workers}")
+    directory.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    stream = (
+        _local(runs, str(directory), min(workers, len(runs) or 1))
+        if executor == "local"
+        else _ray(runs, str(directory), workers, address)
+    )
+    rows = []
+    for row in stream:
+        rows.append(row)
+        if progress is not None:
+            progress(len(rows), len(runs), row)
+    return sorted(rows, key=lambda row: row.run), time.perf_counter() - started
+
+
+def rows_as_dicts(rows: list[RunRow]) -> list[dict]:
+    """The rows as plain dicts (for CSV and JSON)."""
+    return [asdict(row) for row in rows]

@@ -1,0 +1,85 @@
+"""The lockstep mission: the whole station and fake hardware on one simulated clock.
+
+Same seed, same result: two processes (each with its own hash seed) fly the default mission
+with ``groundstation mission --sim --lockstep --seed N --json`` and print the same summary,
+field by field but the wall-clock ones, and the same log digest.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from groundstation.campaign.lockstep import log_digest
+from logs import Topic, open_log
+
+WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log")
+
+
+def lockstep_command(seed: int, log, *extra: str) -> list[str]:
+    return [
+        sys.executable, "-m", "groundstation.cli", "mission", "--sim", "--lockstep",
+        "--seed", str(seed), "--json", "--log", str(log), *extra,
+    ]  # fmt: skip
+
+
+def test_the_same_seed_flies_the_same_mission_in_two_processes(tmp_path):
+    processes = []
+    for name, hash_seed in (("a", "1"), ("b", "2")):
+        env = dict(os.environ, PYTHONHASHSEED=hash_seed)
+        processes.append(
+            subprocess.Popen(
+                lockstep_command(3, tmp_path / f"{name}.mcap"),
+                cwd=tmp_path,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
+    outputs = [process.communicate(timeout=900) for process in processes]
+    for process, (_, err) in zip(processes, outputs, strict=True):
+        assert process.returncode in (0, 1), err[-3000:]
+    first, second = (json.loads(out) for out, _ in outputs)
+    print(f"\nlockstep: {first['outcome']}; {first['speedup_over_real_time']:.2f}× real time")
+    assert first["log_digest"] == log_digest(tmp_path / "a.mcap")
+    for key in WALL_CLOCK_FIELDS:
+        first.pop(key), second.pop(key)
+    assert first == second
+    assert first["clock"].startswith("lockstep")
+    assert first["sim_world_lag_s"] == 0.0
+    assert first["transitions"][0]["to"] == "preflight"
+    # the station's own chain ran on the simulated clock: a plan went up and was started
+    topics = set(open_log(tmp_path / "a.mcap").topics())
+    assert {Topic.PLAN, Topic.BUNDLE, Topic.POSE_PAYLOAD} <= topics
+    assert any("verified in slot" in t["reason"] for t in first["transitions"])
+
+
+def test_lockstep_options_are_refused_without_lockstep(tmp_path, capsys):
+    from groundstation.cli import main
+
+    assert main(["mission", "--sim", "--truth-inertia-scale", "1.2", "--log",
+                 str(tmp_path / "f.mcap")]) == 2  # fmt: skip
+    assert "--truth-inertia-scale needs --sim --lockstep" in capsys.readouterr().err
+    assert main(["mission", "--lockstep", "--log", str(tmp_path / "f.mcap")]) == 2
+    assert "--lockstep needs --sim" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_model_mismatch_and_faults_reach_the_world(tmp_path):
+    """A lockstep run with every fault knob set flies to a safe end and records them."""
+    result = subprocess.run(
+        lockstep_command(
+            5, tmp_path / "f.mcap", "--radio-loss", "0.05", "--radio-latency", "0.01",
+            "--mocap-dropout", "20:0.2", "--mocap-rate", "100", "--truth-inertia-scale", "1.2",
+            "--truth-friction-scale", "0.5",
+        ),
+        cwd=tmp_path, capture_output=True, text=True, timeout=900,
+    )  # fmt: skip
+    assert result.returncode in (0, 1), result.stderr[-3000:]
+    summary = json.loads(result.stdout)
+    assert summary["faults"]["radio_loss"] == 0.05
+    assert summary["faults"]["mocap_dropout_s"] == 0.2
+    assert summary["outcome"]
