@@ -134,6 +134,10 @@ def _bench(args: argparse.Namespace) -> int:
         from groundstation.bench_uplink import run_bench_uplink
 
         results = run_bench_uplink(_load(args), runs=args.runs, progress=progress)
+    elif args.what == "campaign":
+        from groundstation.campaign.bench import bench_campaign
+
+        results = bench_campaign(runs=args.runs, progress=progress)
     elif args.what == "replan":
         from groundstation.bench_replan import bench_replan
 
@@ -301,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
             "per stage (predict, plan, lqr, encode, upload) and their sum, the reaction time."
         ),
     )
-    bench.add_argument("what", choices=["plan", "station", "twin", "uplink", "replan"])
+    bench.add_argument("what", choices=["plan", "station", "twin", "uplink", "replan", "campaign"])
     bench.add_argument("mission", nargs="?", type=Path, help="mission TOML file (not for twin)")
     bench.add_argument("--runs", type=int, default=3, help="repetitions of each timing")
     bench.add_argument("--replans", type=int, default=12, help="replan: how many replans")
@@ -367,6 +371,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=1.0,
         help="--lockstep: the world's rod-joint friction over the nominal (model mismatch)",
+    )
+    mission.add_argument(
+        "--guidance-window",
+        type=float,
+        default=2.0,
+        help="--lockstep: terminal guidance this long before the grasp [s] (0: none)",
     )
     mission.add_argument(
         "--charge",

@@ -183,7 +183,8 @@ def _status_line(line: str) -> None:
 def fly(args, mission: Mission, mission_file: Path | None):
     """Run one mission; return its summary. Errors of links and setup become HookgraspError."""
     lockstep_only = {"--mocap-rate": 120.0, "--truth-inertia-scale": 1.0,
-                     "--truth-friction-scale": 1.0, "--charge": "model"}  # fmt: skip
+                     "--truth-friction-scale": 1.0, "--charge": "model",
+                     "--guidance-window": 2.0}  # fmt: skip
     for flag, default in lockstep_only.items():
         if getattr(args, flag[2:].replace("-", "_"), default) != default and not args.lockstep:
             raise HookgraspError(f"{flag} needs --sim --lockstep")
@@ -247,6 +248,7 @@ def fly_lockstep(args, mission: Mission):
         natnet_rate_hz=args.mocap_rate,
         inertia_scale=args.truth_inertia_scale,
         friction_scale=args.truth_friction_scale,
+        guidance_window_s=args.guidance_window,
         charge=args.charge,
     )
     return run_lockstep(mission, args.log, run)

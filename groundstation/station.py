@@ -407,8 +407,9 @@ class Station:
         forecast = self.outcomes[active.plan_id].forecast
         if guidance.in_window(tau, grasp, settings) and not grasped and payload is not None:
             ring = ring_centre(payload)
-            shift = guidance.reference_shift(forecast, tau, grasp, ring, payload.velocity,
-                                             settings)  # fmt: skip
+            raw = guidance.reference_shift(forecast, tau, grasp, ring, payload.velocity,
+                                           settings)  # fmt: skip
+            shift = guidance.smoothed(shift, raw, now - self._last_shift, settings)
         elif not missed:
             return
         if self.link.send_shift(active.plan_id, shift, missed):

@@ -31,7 +31,7 @@ def test_a_grid_and_a_sample_expand_into_seeded_runs_the_same_way_twice():
         )
     )
     runs = spec.expand()
-    assert [r.seed for r in runs] == [7, 8, 9, 10]
+    assert [r.seed for r in runs] == [7, 8, 7, 8]  # each grid point flies the same seeds
     assert [r.mission.ugv.speed_m_s for r in runs] == [0.3, 0.3, 1.0, 1.0]
     for run in runs:
         assert 0.05 <= run.mission.payload.mass_kg <= 0.2
@@ -40,7 +40,8 @@ def test_a_grid_and_a_sample_expand_into_seeded_runs_the_same_way_twice():
         assert 0.8 <= run.run.inertia_scale <= 1.2
         assert run.run.truth().quadrotor.inertia_x == pytest.approx(1.5e-3 * run.run.inertia_scale)
     assert [r.values for r in spec.expand()] == [r.values for r in runs]
-    assert len({r.mission.payload.mass_kg for r in runs}) == 4
+    assert len({r.mission.payload.mass_kg for r in runs}) == 2
+    assert runs[0].values["payload.mass_kg"] == runs[2].values["payload.mass_kg"]
 
 
 @pytest.mark.parametrize(

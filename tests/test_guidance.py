@@ -29,7 +29,7 @@ def test_the_shift_is_the_loop_deviation_now_plus_its_drift_to_the_grasp():
     ring = np.array([0.5 * 8.0 + 0.02, -0.01, 0.2])  # 2 cm ahead, 1 cm aside at t = 8 s
     velocity = np.array([0.5, 0.02, 0.0])  # drifting aside at 2 cm/s
     shift = reference_shift(forecast, 8.0, 9.0, ring, velocity, SETTINGS)
-    assert shift == pytest.approx([0.02, -0.01 + 0.5 * 0.02 * 1.0, 0.0])
+    assert shift == pytest.approx([0.02, -0.01 + 0.5 * 0.02 * 0.3, 0.0])  # horizon 0.3 s
     on_plan = reference_shift(forecast, 8.0, 9.0, [4.0, 0.0, 0.2], [0.5, 0, 0], SETTINGS)
     assert on_plan == pytest.approx(np.zeros(3))
 

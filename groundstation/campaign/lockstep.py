@@ -33,6 +33,7 @@ from pathlib import Path
 from groundstation.campaign.latency import Charger, LatencyModel
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
 from groundstation.errors import ConfigError
+from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.report import MissionSummary, StationOptions
 from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
@@ -62,6 +63,8 @@ class LockstepRun:
     inertia_scale, friction_scale
         The world's drone inertia and rod-joint friction over the nominal values that the
         planner and the firmware believe (model mismatch).
+    guidance_window_s
+        The station's terminal guidance before the grasp [s] (0: none).
     charge
         ``model`` (deterministic) or ``measured`` (:mod:`groundstation.campaign.latency`).
     latency
@@ -75,6 +78,7 @@ class LockstepRun:
     natnet_rate_hz: float = 120.0
     inertia_scale: float = 1.0
     friction_scale: float = 1.0
+    guidance_window_s: float = GuidanceSettings().window_s
     charge: str = "model"
     latency: LatencyModel = field(default_factory=LatencyModel)
 
@@ -107,6 +111,7 @@ class LockstepRun:
             "mocap_rate_hz": self.natnet_rate_hz,
             "inertia_scale": self.inertia_scale,
             "friction_scale": self.friction_scale,
+            "guidance_window_s": self.guidance_window_s,
         }
 
     def sim_bridge_arguments(self) -> list[str]:
@@ -173,6 +178,7 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
             mocap_dropout_s=sum(duration for _, duration in run.mocap_dropouts),
             seed=run.seed,
             link_options={"upload_rate": 450.0},
+            guidance=GuidanceSettings(window_s=run.guidance_window_s),
         )
         try:
             return await run_mission(options, _prebuilt_worker, WALL_EPOCH_S * 10**9)

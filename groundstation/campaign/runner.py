@@ -101,6 +101,7 @@ def replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
         words += ["--truth-inertia-scale", repr(faults.inertia_scale)]
     if faults.friction_scale != 1.0:
         words += ["--truth-friction-scale", repr(faults.friction_scale)]
+    words += ["--guidance-window", repr(faults.guidance_window_s)]
     return shlex.join(words)
 
 

@@ -6,7 +6,7 @@ and faults, read from a versioned TOML file.
     format_version = 1
     name = "rough class"
     mission = "rough_terrain"      # a shipped mission's name or a mission file
-    seed = 0                       # run k is seeded seed + k
+    seed = 0                       # the k-th run of every grid point is seeded seed + k
     runs = 100                     # runs per grid point (a random sample when [sample] is set)
 
     [grid]                         # every combination; each key's value is a list
@@ -26,7 +26,9 @@ mission parser for every run) or a fault of the simulated hardware:
 - ``faults.mocap_dropout`` [start, duration] [s], or a list of them;
 - ``faults.mocap_rate_hz`` (NatNet frames per second);
 - ``truth.inertia_scale``, ``truth.friction_scale``: the world's drone inertia and rod-joint
-  friction over the nominal values the planner and firmware believe (model mismatch).
+  friction over the nominal values the planner and firmware believe (model mismatch);
+- ``station.guidance_window_s``: the station's terminal guidance [s] (0: none), for
+  comparisons.
 
 A sampled value is ``{ uniform = [lo, hi] }`` (numbers or equal-length vectors),
 ``{ integers = [lo, hi] }`` (inclusive) or ``{ choice = [...] }``.
@@ -52,6 +54,7 @@ from groundstation.mission_file import (
 FORMAT_VERSION = 1
 FAULT_KEYS = ("radio_loss", "radio_latency_s", "mocap_dropout", "mocap_rate_hz")
 TRUTH_KEYS = ("inertia_scale", "friction_scale")
+STATION_KEYS = ("guidance_window_s",)
 SAMPLERS = ("uniform", "integers", "choice")
 
 
@@ -83,15 +86,16 @@ class CampaignSpec:
     sample: dict[str, dict]
 
     def expand(self) -> list[RunSpec]:
-        """Every run: each grid point × ``runs`` seeds, sampled values drawn per seed."""
+        """Every run: each grid point × ``runs`` seeds, sampled values drawn per seed; every
+        grid point flies the same seeds (so the same sampled missions: a paired comparison)."""
         keys = list(self.grid)
         points = list(itertools.product(*(self.grid[k] for k in keys))) or [()]
         document = _document(self.mission)
         specs = []
         for point in points:
-            for _ in range(self.runs):
+            for k in range(self.runs):
                 index = len(specs)
-                seed = self.seed + index
+                seed = self.seed + k
                 rng = np.random.default_rng(seed)
                 values = dict(zip(keys, point, strict=True))
                 values |= {key: _draw(key, how, rng) for key, how in self.sample.items()}
@@ -114,7 +118,7 @@ def _run(index: int, seed: int, document: dict, values: dict[str, object]) -> Ru
                 faults["mocap_dropouts"] = tuple((float(a), float(b)) for a, b in spans)
             else:
                 faults[name] = float(value)
-        elif section == "truth":
+        elif section in ("truth", "station"):
             faults[name] = float(value)
         else:
             document.setdefault(section, {})[name] = value
@@ -146,6 +150,8 @@ def _check_key(key: str) -> None:
         raise ConfigError(f"{key!r}: unknown fault; expected one of {', '.join(FAULT_KEYS)}")
     if section == "truth" and name not in TRUTH_KEYS:
         raise ConfigError(f"{key!r}: unknown mismatch; expected one of {', '.join(TRUTH_KEYS)}")
+    if section == "station" and name not in STATION_KEYS:
+        raise ConfigError(f"{key!r}: unknown station knob; expected {', '.join(STATION_KEYS)}")
 
 
 def _check_sampler(key: str, how: object) -> None:

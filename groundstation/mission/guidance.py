@@ -6,10 +6,12 @@ and upload take about a second), yet the payload may leave its forecast by centi
 last ``window_s`` before the planned grasp the station measures the payload's loop against
 the flying plan's own forecast and sends the drone a shift of its reference
 (:meth:`drivers.link.DroneLink.send_shift`): the loop's deviation now, plus its velocity
-deviation carried ``velocity_gain`` of the way to the grasp. At the planned grasp the last
-shift holds (the payload is on the hook, or it is not and :func:`grasp_missed` says so, and
-the drone is told to stop carrying a payload it does not hold). The firmware slews the shift
-smoothly (``shift_bandwidth`` of :class:`sim_bridge.firmware.FirmwareConfig`).
+deviation carried ``velocity_gain`` of the way over at most ``velocity_horizon_s``, low-passed
+with time constant ``smoothing_s`` (the payload rocks on the trailer over rough ground at a
+few hertz: that the hook cannot chase, only the slow part of the deviation). At the planned
+grasp the last shift holds (the payload is on the hook, or it is not and :func:`grasp_missed`
+says so, and the drone is told to stop carrying a payload it does not hold). The firmware
+slews the shift smoothly (``shift_bandwidth`` of :class:`sim_bridge.firmware.FirmwareConfig`).
 """
 
 import math
@@ -31,8 +33,11 @@ class GuidanceSettings:
         Guidance runs this long before the planned grasp [s]; 0 turns it off.
     period_s
         Least time between two shifts sent [s].
-    velocity_gain
-        Share of the loop's velocity deviation × time to the grasp added to the shift.
+    velocity_gain, velocity_horizon_s
+        Share of the loop's velocity deviation × time to the grasp (at most the horizon [s])
+        added to the shift.
+    smoothing_s
+        Time constant of the first-order low-pass on the shift [s].
     limit_m
         Largest shift per axis [m] (the firmware clips to its own limit too).
     miss_after_s
@@ -47,6 +52,8 @@ class GuidanceSettings:
     window_s: float = 2.0
     period_s: float = 0.02
     velocity_gain: float = 0.5
+    velocity_horizon_s: float = 0.3
+    smoothing_s: float = 0.25
     limit_m: float = 0.12
     miss_after_s: float = 0.3
     give_up_s: float = 2.5
@@ -79,9 +86,17 @@ def reference_shift(
 
     deviation = np.asarray(ring, float) - expected(forecast.position)
     drift = np.asarray(ring_velocity, float) - expected(forecast.velocity)
-    ahead = max(0.0, grasp_time - plan_time)
+    ahead = min(max(0.0, grasp_time - plan_time), settings.velocity_horizon_s)
     shift = deviation + settings.velocity_gain * drift * ahead
     return np.clip(shift, -settings.limit_m, settings.limit_m)
+
+
+def smoothed(previous: np.ndarray, new: np.ndarray, dt: float, settings: GuidanceSettings):
+    """One step of the first-order low-pass (time constant ``smoothing_s``) over ``dt`` [s]."""
+    if settings.smoothing_s == 0:
+        return np.asarray(new, float)
+    weight = 1.0 - math.exp(-max(dt, 0.0) / settings.smoothing_s)
+    return np.asarray(previous, float) + weight * (np.asarray(new, float) - previous)
 
 
 def in_window(plan_time: float, grasp_time: float, settings: GuidanceSettings) -> bool:
