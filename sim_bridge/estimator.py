@@ -23,6 +23,7 @@ All times are the drone clock [s]. Quaternions here are (w, x, y, z); mocap quat
 arrive as (x, y, z, w) and are converted at :meth:`StateEstimator.drone_pose`.
 """
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -66,10 +67,21 @@ class EstimatorGains:
             raise ConfigError("EstimatorGains.history: must exceed the latency")
 
 
+# These run several times per 500 Hz tick on 3- and 4-vectors: the components are taken as
+# Python floats (``tolist``) and the arithmetic written out, because numpy's per-call overhead
+# is far larger than the work here. The operations and their order are those of the numpy
+# versions (and ``math``'s functions are the same C library's), so the results are the same
+# to the bit; norms are ``sqrt(v.dot(v))``, exactly what ``np.linalg.norm`` computes.
+
+
+def _norm(v: np.ndarray) -> float:
+    return math.sqrt(v.dot(v))
+
+
 def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b of two (w, x, y, z) quaternions."""
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
+    w1, x1, y1, z1 = a.tolist() if isinstance(a, np.ndarray) else a
+    w2, x2, y2, z2 = b.tolist() if isinstance(b, np.ndarray) else b
     return np.array(
         [
             w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
@@ -82,7 +94,7 @@ def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def rotation_of(q: np.ndarray) -> np.ndarray:
     """Body-to-inertial rotation matrix of the unit quaternion q = (w, x, y, z)."""
-    w, x, y, z = q
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -94,18 +106,20 @@ def rotation_of(q: np.ndarray) -> np.ndarray:
 
 def euler_of(q: np.ndarray) -> np.ndarray:
     """(φ, θ, ψ) [rad] with R = R_z(ψ) R_y(θ) R_x(φ), the model's convention."""
-    w, x, y, z = q
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return np.array([roll, pitch, yaw])
 
 
 def _rotation_vector_to_quaternion(v: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(v))
+    angle = _norm(v)
+    x, y, z = v.tolist()
     if angle < 1e-12:
-        return np.array([1.0, *(0.5 * v)])
-    return np.array([np.cos(angle / 2), *(np.sin(angle / 2) * v / angle)])
+        return np.array([1.0, 0.5 * x, 0.5 * y, 0.5 * z])
+    s = math.sin(angle / 2)
+    return np.array([math.cos(angle / 2), s * x / angle, s * y / angle, s * z / angle])
 
 
 def _quaternion_to_rotation_vector(q: np.ndarray) -> np.ndarray:
@@ -162,7 +176,7 @@ class StateEstimator:
             self.velocity = self.velocity + dt * acceleration
             turn = _rotation_vector_to_quaternion(self.rate * dt)
             self.quaternion = quaternion_multiply(self.quaternion, turn)
-            self.quaternion /= np.linalg.norm(self.quaternion)
+            self.quaternion /= _norm(self.quaternion)
             self.rod = self.rod + dt * self.rod_rate
         self.time = time if self.time is None else max(time, self.time)
         self._history.append(

@@ -58,17 +58,16 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
-from scipy.linalg import solve_continuous_are
 
 from drivers.crazyflie.commands import StartStatus, StartVerdict, clip_reason
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle, load_mass_at, reference_at
-from groundstation.control.lqr import Linearization, LqrWeights
 from groundstation.control.onboard import OnboardController, TrackingSource, control_law
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.twin.bodies import RotorLimits
 from groundstation.twin.parts_quadrotor import allocation_matrix
 from sim_bridge.estimator import EstimatorGains, StateEstimator
+from sim_bridge.mixer import hover_gain, prioritize
 
 logger = logging.getLogger(__name__)
 
@@ -141,58 +140,6 @@ class _Slot:
     slot: int
 
 
-def hover_gain(
-    model: HookedQuadrotor, load_mass: float, yaw: float = 0.0, weights: LqrWeights | None = None
-) -> np.ndarray:
-    """Constant LQR gain K (4, 16) of the drone-form model linearized at hover with ``yaw``.
-
-    The continuous ARE with 𝒲_Q and 𝒲_R (the paper's weights by default).
-    """
-    weights = weights or LqrWeights()
-    xi = np.zeros(16)
-    xi[8] = yaw
-    u = np.array([model.params.hover_thrust(load_mass), 0.0, 0.0, 0.0])
-    a, b = Linearization(model).jacobians(xi, u, load_mass)
-    p = solve_continuous_are(a, b, weights.Q, weights.R)
-    return np.linalg.solve(weights.R, b.T @ p)
-
-
-def _largest_scale(base: np.ndarray, direction: np.ndarray, high: float) -> float:
-    """Largest s in [0, 1] with 0 ≤ base + s·direction ≤ high on every rotor (base inside)."""
-    scale = 1.0
-    for f0, d in zip(base, direction, strict=True):
-        if d > 0 and f0 + d > high:
-            scale = min(scale, (high - f0) / d)
-        elif d < 0 and f0 + d < 0:
-            scale = min(scale, -f0 / d)
-    return max(scale, 0.0)
-
-
-def prioritize(u: np.ndarray, allocation: np.ndarray, thrust_max: float) -> np.ndarray:
-    """The u = [F, τ] the rotors can produce, giving up yaw torque first, then roll and pitch.
-
-    The rotor thrusts f = A⁻¹u must lie in [0, ``thrust_max``]; a naive per-rotor clip of
-    an unreachable yaw torque would change the total thrust (with this frame's yaw
-    coefficient a 0.3 N m yaw demand asks for ±12 N of differential thrust). So: the
-    total thrust is clipped to [0, 4 f_max]; τ_z is scaled down until the rotors fit; if
-    F and τ_z = 0 alone do not fit, τ_x, τ_y are scaled likewise. Returns A f.
-    """
-    inverse = np.linalg.inv(allocation)
-    u = np.asarray(u, dtype=float).copy()
-    u[0] = min(max(u[0], 0.0), 4 * thrust_max)
-    wanted = inverse @ u
-    if np.all(wanted >= 0.0) and np.all(wanted <= thrust_max):
-        return u  # reachable as it is (yaw may be what keeps a rotor above zero)
-    thrust_only = inverse @ np.array([u[0], 0.0, 0.0, 0.0])
-    tilt = inverse @ np.array([0.0, u[1], u[2], 0.0])
-    s_tilt = _largest_scale(thrust_only, tilt, thrust_max)
-    base = thrust_only + s_tilt * tilt
-    yaw = inverse @ np.array([0.0, 0.0, 0.0, u[3]])
-    s_yaw = _largest_scale(base, yaw, thrust_max) if s_tilt == 1.0 else 0.0
-    f = np.clip(base + s_yaw * yaw, 0.0, thrust_max)
-    return allocation @ f
-
-
 class DroneFirmware:
     """The fake firmware (module docstring).
 
@@ -219,6 +166,7 @@ class DroneFirmware:
         self.estimator = StateEstimator(self.config.estimator)
         self.limits = self.model.params.limits
         self._allocation = allocation_matrix(self.model.params.quadrotor)
+        self._inverse = np.linalg.inv(self._allocation)
         self.mode = Mode.OFF
         self.failsafe: str | None = None
         """Why the failsafe fired ("pose", "link", "geofence"), or None."""
@@ -380,7 +328,7 @@ class DroneFirmware:
         else:
             u = np.zeros(4)
         if self.motors_on:
-            u = prioritize(u, self._allocation, self.config.rotors.thrust_max)
+            u = prioritize(u, self._allocation, self.config.rotors.thrust_max, self._inverse)
         self.input = u
         return u
 
@@ -407,10 +355,12 @@ class DroneFirmware:
             self._land()
 
     def _outside_fence(self, position: np.ndarray) -> bool:
+        # On Python floats (it runs every tick): the same sums and comparisons as numpy's.
         c = self.config
-        low = np.array(c.geofence_min[:2]) - c.geofence_margin
-        high = np.array(c.geofence_max) + c.geofence_margin
-        return bool(np.any(position[:2] < low) or np.any(position > high))
+        m = c.geofence_margin
+        x, y, z = position[0:3].tolist()
+        (lx, ly), (hx, hy, hz) = c.geofence_min[:2], c.geofence_max
+        return x < lx - m or y < ly - m or x > hx + m or y > hy + m or z > hz + m
 
     def _check_plan(self, bundle: Bundle, start_time: float) -> tuple[StartStatus, str] | None:
         """Why the plan cannot be flown (status, short reason), or None if it can."""

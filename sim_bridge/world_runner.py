@@ -144,6 +144,10 @@ class WorldRunner:
         Firmware clock minus world time [s] (the drone clock of the fake radio end).
     seed
         Seed of every noise here.
+
+    Between steps the world's state is the runner's: :meth:`step` reuses what the last one
+    computed (:meth:`_physics`), so anything else that moves the world's state must go
+    through the runner.
     """
 
     def __init__(
@@ -189,8 +193,12 @@ class WorldRunner:
         self._next_ugv = self.world.time
         self._next_pose = {"drone": self.world.time, "rod": self.world.time}
         self._in_flight: list[_Delayed] = []
+        self._body = model.body(DRONE + "body").id
+        self._vel6 = np.zeros(6)
         self._velocity = self.world.body_velocity(DRONE + "body")[0]
         self._acceleration = np.zeros(3)
+        self._fresh = False
+        """True when mj_step1 of the current state is all the next step needs (_physics)."""
         self.worst_lag_s = 0.0
         """How far world time fell behind real time × speed at worst in :meth:`run` [s]."""
 
@@ -245,13 +253,23 @@ class WorldRunner:
 
     # -- stepping ---------------------------------------------------------------------------
 
+    def _drone_velocity(self) -> np.ndarray:
+        """The drone body's (angular, linear) velocity (6,), as
+        :meth:`~groundstation.twin.world.World.body_velocity` reads it, into a buffer kept
+        here (that method looks the body up by name and allocates, at 500 Hz)."""
+        vel = self._vel6
+        mujoco.mj_objectVelocity(
+            self.world.model, self.world.data, mujoco.mjtObj.mjOBJ_BODY, self._body, vel, 0
+        )
+        return vel
+
     def _sense(self) -> None:
-        _, quat = self.world.body_pose(DRONE + "body")
-        rotation = rotation_of(quat)
-        _, omega = self.world.body_velocity(DRONE + "body")
-        gyro = rotation.T @ omega + self.imu.gyro * self.rng.standard_normal(3)
+        rotation = rotation_of(self.world.data.xquat[self._body])
+        omega = self._drone_velocity()[:3]
+        noise = self.rng.standard_normal(6)  # the same draws as two of 3 (gyro, accelerometer)
+        gyro = rotation.T @ omega + self.imu.gyro * noise[:3]
         force = rotation.T @ (self._acceleration - GRAVITY)
-        force += self.imu.accelerometer * self.rng.standard_normal(3)
+        force += self.imu.accelerometer * noise[3:]
         self.firmware.imu(gyro, force)
 
     def _feed_mocap(self, now: float) -> None:
@@ -305,17 +323,46 @@ class WorldRunner:
             self.released = self.firmware.motors_on and lift >= self._weight
         if not self.released:
             self._hold_on_stand()
-        world.step(self.substeps)
-        mujoco.mj_forward(world.model, world.data)
-        velocity = world.body_velocity(DRONE + "body")[0]
+        self._physics()
+        velocity = self._drone_velocity()[3:].copy()
         self._acceleration = (velocity - self._velocity) / self.period
         self._velocity = velocity
         self.detector.update()
         if self.revealer is not None and self.released:
             part = self.revealer(world)
             if part is not None:
+                self._fresh = False  # new ground: the contacts of mj_step1 are stale
                 for listener in self.reveal_listeners:
                     listener(part, world.time)
+
+    def _physics(self) -> None:
+        """The period's physics steps, leaving the position and velocity stages (poses,
+        velocities, contacts) computed for the new state.
+
+        MuJoCo's ``mj_step`` is ``mj_step1`` (position and velocity stages) then ``mj_step2``
+        (actuation, acceleration, constraints, integration), which does not change what
+        ``mj_step1`` computed. So after the drone left its stand the period ends with
+        ``mj_step1`` of the new state, which is what the next period reads and what its first
+        step needs: that step is ``mj_step2`` alone, and no ``mj_forward`` is run after the
+        steps (its acceleration stage would be recomputed with the new controls anyway).
+        Before the release (the stand moves the state between periods, and the release test
+        reads ``actuator_force``, an ``mj_step2`` quantity) and after a terrain reveal (new
+        contacts) the period runs whole ``mj_step``s and ``mj_forward`` as before.
+        """
+        model, data = self.world.model, self.world.data
+        if not self.released:
+            mujoco.mj_step(model, data, nstep=self.substeps)
+            mujoco.mj_forward(model, data)
+            self._fresh = False
+            return
+        if self._fresh:
+            mujoco.mj_step2(model, data)
+            if self.substeps > 1:
+                mujoco.mj_step(model, data, nstep=self.substeps - 1)
+        else:
+            mujoco.mj_step(model, data, nstep=self.substeps)
+        mujoco.mj_step1(model, data)
+        self._fresh = True
 
     def advance(self, seconds: float, until: Callable[[], bool] | None = None) -> None:
         """Step for ``seconds`` of world time, or until ``until()`` is true."""

@@ -24,6 +24,7 @@ drone's body), as in the model.
 """
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -31,9 +32,9 @@ from typing import Literal
 import numpy as np
 
 from drivers.protocol.bundle import Bundle, gains_at, reference_at
-from groundstation.checks import as_array
 from groundstation.control.lqr import GainSchedule
 from groundstation.control.reference import YAW, ControlError, Reference
+from groundstation.errors import ShapeError
 from groundstation.model.dynamics import N_INPUT, N_STATE
 from groundstation.model.params import ActuatorLimits
 
@@ -48,20 +49,40 @@ def wrap_angle(angle):
     return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
 
 
+def _checked(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
+    """:func:`~groundstation.checks.as_array`'s checks and messages, with the array methods
+    instead of numpy's module functions (whose wrappers cost more than the check at 500 Hz)."""
+    array = np.asarray(value, dtype=float)
+    if array.shape != shape:
+        raise ShapeError(f"{name}: expected {shape}, got {array.shape}")
+    if not np.isfinite(array).all():
+        raise ShapeError(f"{name}: contains NaN or infinity")
+    return array
+
+
+def _wrap_scalar(angle: float) -> float:
+    """:func:`wrap_angle` of one float: Python's float ``%`` is numpy's ``mod`` (fmod, then
+    the denominator's sign), so the result is the same to the bit, without the ufunc calls."""
+    return math.pi - (math.pi - angle) % (2 * math.pi)
+
+
 def tracking_error(xi, xi_ref) -> np.ndarray:
     """η = ξ − ξ* (16,) with the yaw entry wrapped to (−π, π] [SI units of each state]."""
-    error = as_array("xi", xi, (N_STATE,)) - as_array("xi_ref", xi_ref, (N_STATE,))
-    error[YAW] = wrap_angle(error[YAW])
+    error = _checked("xi", xi, (N_STATE,)) - _checked("xi_ref", xi_ref, (N_STATE,))
+    error[YAW] = _wrap_scalar(float(error[YAW]))
     return error
 
 
 def saturate(u, limits: ActuatorLimits) -> np.ndarray:
     """Clamp u = [F, τ] to the actuator limits; zero torques when the clamped F ≤ 0 [N, N m]."""
-    out = as_array("u", u, (N_INPUT,)).copy()
-    out[0] = min(max(out[0], limits.thrust_min), limits.thrust_max)
-    torque_max = np.asarray(limits.torque_max, dtype=float)
-    out[1:] = np.clip(out[1:], -torque_max, torque_max) if out[0] > 0 else 0.0
-    return out
+    thrust, *torques = _checked("u", u, (N_INPUT,)).tolist()
+    thrust = min(max(thrust, limits.thrust_min), limits.thrust_max)
+    if not thrust > 0:
+        return np.array([thrust, 0.0, 0.0, 0.0])
+    # min(max(.)) on floats is np.clip's result, NaN included (a NaN stays NaN).
+    return np.array(
+        [thrust] + [min(max(t, -m), m) for t, m in zip(torques, limits.torque_max, strict=True)]
+    )
 
 
 def control_law(xi, xi_ref, u_ref, gain, limits: ActuatorLimits) -> np.ndarray:
@@ -82,8 +103,8 @@ def control_law(xi, xi_ref, u_ref, gain, limits: ActuatorLimits) -> np.ndarray:
     -------
     The input to apply, (4,) [N, N m, body frame].
     """
-    k = as_array("gain", gain, (N_INPUT, N_STATE))
-    u = as_array("u_ref", u_ref, (N_INPUT,)) - k @ tracking_error(xi, xi_ref)
+    k = _checked("gain", gain, (N_INPUT, N_STATE))
+    u = _checked("u_ref", u_ref, (N_INPUT,)) - k @ tracking_error(xi, xi_ref)
     return saturate(u, limits)
 
 
@@ -149,7 +170,7 @@ def rod_direction_from_quaternion(quaternion, order: Literal["wxyz", "xyzw"]) ->
     order
         Component order; required, so every boundary states it (lab §16 pitfall 13).
     """
-    quat = as_array("quaternion", quaternion, (4,))
+    quat = _checked("quaternion", quaternion, (4,)).tolist()  # floats: the same arithmetic
     if order == "wxyz":
         w, x, y, z = quat
     elif order == "xyzw":
@@ -170,12 +191,12 @@ def rod_angles(direction) -> np.ndarray:
     α = asin(q_y) ∈ [−π/2, π/2], β = atan2(−q_x, −q_z) ∈ (−π, π]; the inverse of
     q = [−cos α sin β, sin α, −cos α cos β] for |α| < π/2.
     """
-    q = as_array("direction", direction, (3,))
-    norm = float(np.linalg.norm(q))
+    q = _checked("direction", direction, (3,))
+    norm = math.sqrt(q.dot(q))  # np.linalg.norm's value
     if not norm > 0:
         raise ControlError("direction: zero vector")
-    q = q / norm
-    return np.array([np.arcsin(np.clip(q[1], -1.0, 1.0)), np.arctan2(-q[0], -q[2])])
+    x, y, z = (q / norm).tolist()
+    return np.array([math.asin(min(max(y, -1.0), 1.0)), math.atan2(-x, -z)])
 
 
 def rod_angles_and_rates(direction_before, direction_now, interval: float) -> np.ndarray:

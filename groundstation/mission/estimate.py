@@ -75,10 +75,24 @@ class BodyTrack:
     angular_velocity: np.ndarray
 
 
+# The trackers run for every body of every mocap frame (hundreds of times a second), on 3-
+# and 4-vectors: components are taken as Python floats and norms as sqrt(v·v), which is
+# what np.linalg.norm computes, so the numbers are the same to the bit without numpy's
+# per-call overhead on tiny arrays.
+
+
+def _norm(v: np.ndarray) -> float:
+    return math.sqrt(v.dot(v))
+
+
+def _all_finite(v: np.ndarray) -> bool:
+    return bool(np.isfinite(v).all())
+
+
 def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of two x, y, z, w quaternions."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b
+    ax, ay, az, aw = a.tolist()
+    bx, by, bz, bw = b.tolist()
     return np.array(
         [
             aw * bx + ax * bw + ay * bz - az * by,
@@ -92,7 +106,7 @@ def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _rotation_vector(q: np.ndarray) -> np.ndarray:
     """Axis times angle [rad] of the x, y, z, w quaternion ``q`` (shortest way round)."""
     q = q if q[3] >= 0 else -q
-    sine = float(np.linalg.norm(q[:3]))
+    sine = _norm(q[:3])
     if sine < 1e-12:
         return 2.0 * q[:3]
     return q[:3] / sine * 2.0 * math.atan2(sine, q[3])
@@ -112,11 +126,12 @@ def _pose_fault(position, quaternion_xyzw, time_s) -> str | None:
         return "not numbers"
     if z.shape != (3,) or q.shape != (4,):
         return f"position {z.shape} and quaternion {q.shape}, expected (3,) and (4,)"
-    if not (math.isfinite(time_s) and np.all(np.isfinite(z)) and np.all(np.isfinite(q))):
+    if not (math.isfinite(time_s) and _all_finite(z) and _all_finite(q)):
         return "a non-finite number"
     low, high = _QUATERNION_NORM
-    if not low <= float(np.linalg.norm(q)) <= high:
-        return f"a quaternion of length {float(np.linalg.norm(q)):.3g}"
+    length = _norm(q)
+    if not low <= length <= high:
+        return f"a quaternion of length {length:.3g}"
     return None
 
 
@@ -127,7 +142,15 @@ def _keep(previous, fault: str, what: str):
 
 
 def _finite_track(track) -> bool:
-    return all(np.all(np.isfinite(value)) for value in vars(track).values() if value is not None)
+    for value in vars(track).values():
+        if value is None:
+            continue
+        if isinstance(value, float):
+            if not math.isfinite(value):
+                return False
+        elif not np.isfinite(value).all():
+            return False
+    return True
 
 
 def track_body(
@@ -150,7 +173,7 @@ def track_body(
         previous = None
     z = np.asarray(position, dtype=float)
     q = np.asarray(quaternion_xyzw, dtype=float)
-    q = q / np.linalg.norm(q)
+    q = q / _norm(q)
     if previous is None or not 0 < time_s - previous.time <= config.max_gap_s:
         return BodyTrack(time_s, z, np.zeros(3), q, np.zeros(3))
     dt = time_s - previous.time

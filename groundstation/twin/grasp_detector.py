@@ -15,6 +15,7 @@ no equality, no attach; the detector only reads positions and contacts.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,6 +71,12 @@ class GraspStatus:
     hook_distance: float
 
 
+def _length(v: np.ndarray) -> float:
+    """‖v‖ of a 3-vector: ``sqrt(v·v)``, the value ``np.linalg.norm`` computes, without its
+    wrapper's overhead."""
+    return math.sqrt(v.dot(v))
+
+
 class GraspDetector:
     """Watch a world and report when the payload has been grasped.
 
@@ -104,33 +111,42 @@ class GraspDetector:
 
     def _touches_plate(self) -> bool:
         d = self.world.data
-        for i in range(d.ncon):
-            g1, g2 = int(d.contact.geom1[i]), int(d.contact.geom2[i])
-            if self._plate in (g1, g2) and (g1 in self._load_geoms or g2 in self._load_geoms):
+        n = d.ncon
+        if n == 0:
+            return False
+        plate, load = self._plate, self._load_geoms
+        contacts = d.contact
+        for g1, g2 in zip(contacts.geom1[:n].tolist(), contacts.geom2[:n].tolist(), strict=True):
+            if (g1 == plate or g2 == plate) and (g1 in load or g2 in load):
                 return True
         return False
 
-    def _over_plate(self) -> bool:
+    def _shell_corners(self) -> np.ndarray:
+        """The payload shell's eight corners [m, inertial], (8, 3)."""
+        d = self.world.data
+        return d.geom_xpos[self._shell] + self._corners @ d.geom_xmat[self._shell].reshape(3, 3).T
+
+    def _over_plate(self, corners: np.ndarray | None = None) -> bool:
         """Whether any corner of the payload's shell lies over the plate's rectangle."""
         d = self.world.data
-        rot = d.geom_xmat[self._shell].reshape(3, 3)
-        corners = d.geom_xpos[self._shell] + self._corners @ rot.T
+        corners = self._shell_corners() if corners is None else corners
         plate_rot = d.geom_xmat[self._plate].reshape(3, 3)
         local = (corners - d.geom_xpos[self._plate]) @ plate_rot
         half = self.world.model.geom_size[self._plate]
-        inside = (np.abs(local[:, 0]) <= half[0]) & (np.abs(local[:, 1]) <= half[1])
-        return bool(np.any(inside))
+        return bool((np.abs(local[:, 0:2]) <= half[0:2]).all(axis=1).any())
 
-    def _lift_height(self) -> float:
+    def _lift_height(self, corners: np.ndarray | None = None) -> float:
         d = self.world.data
-        rot = d.geom_xmat[self._shell].reshape(3, 3)
-        corners = d.geom_xpos[self._shell] + self._corners @ rot.T
-        seat_rot = d.site_xmat[self._seat].reshape(3, 3)
-        normal = seat_rot[:, 2]
-        return float(np.min((corners - d.site_xpos[self._seat]) @ normal))
+        corners = self._shell_corners() if corners is None else corners
+        normal = d.site_xmat[self._seat].reshape(3, 3)[:, 2]
+        return float(((corners - d.site_xpos[self._seat]) @ normal).min())
 
     def update(self) -> GraspStatus:
-        """Read the world's current state; call after every step (or at a fixed rate)."""
+        """Read the world's current state; call after every step (or at a fixed rate).
+
+        Every test runs each time, so :attr:`status` is complete; the shell's corners are
+        computed once for the lift height and the plate test, and the 3-vector distances
+        are written out (``math.sqrt`` of the sum of squares, as ``np.linalg.norm``)."""
         d = self.world.data
         t = float(d.time)
         cup, ring = d.site_xpos[self._cup].copy(), d.site_xpos[self._ring].copy()
@@ -138,12 +154,13 @@ class GraspDetector:
             rel_speed = np.inf
         else:
             t0, cup0, ring0 = self._prev
-            rel_speed = float(np.linalg.norm((ring - ring0) - (cup - cup0)) / (t - t0))
+            rel_speed = _length((ring - ring0) - (cup - cup0)) / (t - t0)
         self._prev = (t, cup, ring)
         c = self.criteria
-        height = self._lift_height()
-        distance = float(np.linalg.norm(ring - cup))
-        clear = height >= c.clearance or not self._over_plate()
+        corners = self._shell_corners()
+        height = self._lift_height(corners)
+        distance = _length(ring - cup)
+        clear = height >= c.clearance or not self._over_plate(corners)
         lifted = clear and not self._touches_plate()
         with_hook = distance <= c.capture_distance and rel_speed <= c.speed_tolerance
         if lifted and with_hook:

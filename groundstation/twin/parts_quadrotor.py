@@ -23,6 +23,8 @@ at the rod end (L from the joint), where the hook head (:class:`~.bodies.HookHea
 
 from __future__ import annotations
 
+import functools
+
 import mujoco
 import numpy as np
 
@@ -53,6 +55,14 @@ def allocation_matrix(quad: Quadrotor) -> np.ndarray:
     return np.vstack([np.ones(4), p[:, 1], -p[:, 0], YAW_SIGNS * quad.yaw_torque_per_thrust])
 
 
+@functools.lru_cache(maxsize=8)
+def _allocation(quad: Quadrotor) -> np.ndarray:
+    """:func:`allocation_matrix`, built once per frame (read-only): :func:`mix` runs at 500 Hz."""
+    matrix = allocation_matrix(quad)
+    matrix.flags.writeable = False
+    return matrix
+
+
 def mix(u, quad: Quadrotor) -> np.ndarray:
     """Rotor thrusts [N] that produce u = [F, τ_x, τ_y, τ_z] exactly (the firmware's mixer).
 
@@ -74,7 +84,7 @@ def mix(u, quad: Quadrotor) -> np.ndarray:
     u = np.asarray(u, dtype=float)
     if u.shape[-1:] != (4,) or u.ndim > 2:
         raise ShapeError(f"u: expected (4,) or (n, 4), got {u.shape}")
-    return np.linalg.solve(allocation_matrix(quad), u.T).T
+    return np.linalg.solve(_allocation(quad), u.T).T
 
 
 def add_hook_head(
