@@ -142,15 +142,16 @@ def _keep(previous, fault: str, what: str):
 
 
 def _finite_track(track) -> bool:
+    arrays = []
     for value in vars(track).values():
         if value is None:
             continue
         if isinstance(value, float):
             if not math.isfinite(value):
                 return False
-        elif not np.isfinite(value).all():
-            return False
-    return True
+        else:
+            arrays.append(np.ravel(value))
+    return not arrays or _all_finite(np.concatenate(arrays))  # one test for all the arrays
 
 
 def track_body(
@@ -177,17 +178,27 @@ def track_body(
     if previous is None or not 0 < time_s - previous.time <= config.max_gap_s:
         return BodyTrack(time_s, z, np.zeros(3), q, np.zeros(3))
     dt = time_s - previous.time
-    predicted = previous.position + previous.velocity * dt
-    residual = z - predicted
-    velocity = previous.velocity + config.velocity_gain / dt * residual
+    # Per component on floats, the same operations in the same order as the array forms
+    # p + v dt, z − p̂, v + (β/dt) r, p̂ + α r and ω + g (ω_m − ω).
+    gain_v, gain_p, gain_w = config.velocity_gain / dt, config.position_gain, config.angular_gain
+    predicted, velocity, position = [], [], []
+    for p, v, m in zip(
+        previous.position.tolist(), previous.velocity.tolist(), z.tolist(), strict=True
+    ):
+        p_hat = p + v * dt
+        r = m - p_hat
+        predicted.append(p_hat)
+        velocity.append(v + gain_v * r)
+        position.append(p_hat + gain_p * r)
     if q @ previous.quaternion_xyzw < 0:
         q = -q
     inverse = previous.quaternion_xyzw * np.array([-1.0, -1.0, -1.0, 1.0])
-    measured_rate = _rotation_vector(_quat_multiply(q, inverse)) / dt
-    rate = previous.angular_velocity + config.angular_gain * (
-        measured_rate - previous.angular_velocity
-    )
-    return BodyTrack(time_s, predicted + config.position_gain * residual, velocity, q, rate)
+    measured = _rotation_vector(_quat_multiply(q, inverse)).tolist()
+    rate = [
+        w + gain_w * (m / dt - w)
+        for w, m in zip(previous.angular_velocity.tolist(), measured, strict=True)
+    ]
+    return BodyTrack(time_s, np.array(position), np.array(velocity), q, np.array(rate))
 
 
 @dataclass(frozen=True)
