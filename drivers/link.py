@@ -27,7 +27,7 @@ from typing import Literal
 
 import numpy as np
 
-from drivers.errors import InputError
+from drivers.errors import InputError, LinkError
 
 PoseName = Literal["drone", "rod"]
 """Which rigid body a streamed pose belongs to: the drone, or the hook's rod."""
@@ -139,6 +139,12 @@ class DroneLink(abc.ABC):
     @abc.abstractmethod
     def send_pose(self, name: PoseName, position: np.ndarray, quaternion: np.ndarray) -> None:
         """Queue an external pose (3,) [m, world] and (4,) x, y, z, w; never blocks; newest wins."""
+
+    async def goto(self, position: np.ndarray, yaw: float, duration: float) -> None:
+        """Fly straight to ``position`` (3,) [m, world] with ``yaw`` [rad] in ``duration`` [s]
+        from a hover (the high-level commander's go-to); :class:`LinkError` where the link
+        has none."""
+        raise LinkError(f"{type(self).__name__}: this link has no go-to")
 
     def send_shift(self, plan_id: int, shift: np.ndarray, unloaded: bool = False) -> bool:
         """Queue a correction of the flying plan ``plan_id``: its reference moved by ``shift``

@@ -41,6 +41,7 @@ from groundstation.mission import state_machine as sm
 from groundstation.mission.estimate import quaternion_to_rpy, rotation
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
+from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
 from groundstation.mission.safety import SafetyInputs, SafetyMonitor
 from groundstation.model.dynamics import HookedQuadrotor
@@ -151,8 +152,12 @@ class Station:
             self._command(self._upload(action))
         elif isinstance(action, sm.Start):
             self._command(self._start(action))
-        elif isinstance(action, sm.Land):
+        elif isinstance(action, sm.Release):
             self._measure_delivery()
+            self._command(self._release())
+        elif isinstance(action, sm.Land):
+            if self.delivery_error is None:  # measured once, where the carry plan ended
+                self._measure_delivery()
             self._command(self._land())
         elif isinstance(action, sm.EmergencyStop):
             self._command(self.link.stop())
@@ -295,6 +300,18 @@ class Station:
 
     async def _land(self) -> None:
         await self.link.land()
+
+    async def _release(self) -> None:
+        """Set the payload down at the target, back the hook out of its loop, move clear
+        (:func:`groundstation.mission.release.release_payload`); the machine hears how."""
+        try:
+            await release_payload(self, self.options.release)
+        except ReleaseError as error:
+            self.feed(sm.Released(False, str(error)))
+        except LinkError as error:
+            self.feed(sm.Released(False, f"link: {error}"))
+        else:
+            self.feed(sm.Released(True, "payload set down, hook backed out of the loop"))
 
     # -- mocap in, pose out ---------------------------------------------------------------
 

@@ -22,7 +22,7 @@ CRTP implemented (protocols §1):
 - LOCALIZATION: external pose (generic channel, ``EXT_POSE``), external position (channel 0),
   emergency stop; APP port channel 1: the rod pose, 7 float32 (lab §11), accepted at most
   every 16 ms as the AIMotionLab firmware does;
-- SETPOINT_HL: take-off, land, stop; SUPERVISOR: arm/disarm.
+- SETPOINT_HL: take-off, land, absolute go-to, stop; SUPERVISOR: arm/disarm.
 
 Not implemented (counted in ``counters["unhandled"]``): console, low-level and generic
 setpoints (counted only), trajectory memory and the high-level trajectory commands, go-to,
@@ -418,6 +418,11 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
         command = packet.data[0]
         if command == 3:
             self._command(DroneCommand("stop"))
+        elif command == 4 and len(packet.data) == 23:
+            _, relative, x, y, z, yaw, duration = struct.unpack("<B?fffff", packet.data[1:])
+            if relative or not all(np.isfinite((x, y, z, yaw, duration))) or duration <= 0:
+                return NotImplemented  # relative go-to is not implemented; bad numbers
+            self._command(DroneCommand("goto", z, duration, yaw, (x, y, z)))
         elif command in (7, 8) and len(packet.data) == 15:
             _, height, yaw, current, duration = struct.unpack("<Bff?f", packet.data[1:])
             kind = "takeoff" if command == 7 else "land"

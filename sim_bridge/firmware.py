@@ -44,8 +44,10 @@ Failsafes (protocols §1.11, but stricter than the stock firmware, as the issue 
   returning link does not resume the plan;
 - the estimate outside the geofence (with ``geofence_margin``) → land;
 - the thrust is cut only after touchdown (the set point reached the touchdown height and the
-  estimate is below it plus ``touchdown_tolerance``, or stopped descending for ``stall_time``:
-  the hook rests on higher ground), or on a stop / emergency stop command.
+  estimate is below it plus ``touchdown_tolerance``, or stopped descending for ``stall_time``
+  within ``stall_hold_above`` of it: the hook rests on higher ground), or on a stop /
+  emergency stop command; a stall higher up (the hook on the payload) hovers and descends
+  again, never cuts.
 
 Times are the drone clock [s since boot]; in the radio-less tests the world's time.
 """
@@ -115,6 +117,10 @@ class FirmwareConfig:
     in height for this long rests on its hook on higher ground: cut [s]."""
     stall_motion: float = 0.01
     """See ``stall_time`` [m]."""
+    stall_hold_above: float = 0.05
+    """A stall more than this above the touchdown height (the hook resting on something
+    high, e.g. the payload under it) does not cut the motors: the drone hovers for
+    ``failsafe_hover`` and descends again [m]."""
     rate_hz: float = 500.0
     """Controller and estimator rate [Hz] (lab §10.1)."""
     estimator: EstimatorGains = field(default_factory=EstimatorGains)
@@ -185,7 +191,10 @@ class DroneFirmware:
         self._controller: OnboardController | None = None
         self._setpoint = np.zeros(3)
         self._yaw = 0.0
-        self._climb: tuple[float, float, float, float] | None = None
+        self._move: tuple[float, np.ndarray, np.ndarray, float] | None = None
+        """(start [s], from, to (3,) [m], duration [s]) of the set point's straight move."""
+        self._flown_plan_id: int | None = None
+        """The plan last flown to its end (the hover after it is that plan's)."""
         self._hover_until = np.inf
         self._gains: dict[tuple[float, float], np.ndarray] = {}
         self._bottom: deque[tuple[float, float]] = deque()
@@ -214,9 +223,17 @@ class DroneFirmware:
             self.estimator.rod_pose(quaternion, stamp)
 
     def on_command(self, command, time) -> None:
-        """Take-off, land, stop, emergency stop; arm and disarm are accepted silently."""
+        """Take-off, go-to, land, stop, emergency stop; arm and disarm are accepted silently."""
         if command.kind == "takeoff":
             self.takeoff(command.height, command.duration, time, command.yaw)
+        elif command.kind == "goto":
+            if self.mode is Mode.HOVER and command.position is not None:
+                start = self._setpoint.copy()
+                target = np.asarray(command.position, dtype=float)
+                self._move = (time, start, target, max(float(command.duration), 1e-3))
+                self._yaw = self._yaw if command.yaw is None else float(command.yaw)
+            else:
+                logger.warning("go-to refused in mode %s", self.mode.name)
         elif command.kind == "land":
             if self.mode in (Mode.HOVER, Mode.PLAN):
                 self._land()
@@ -249,6 +266,9 @@ class DroneFirmware:
         """The station's shift of the flying plan ``plan_id`` (module docstring); ignored
         for any other plan."""
         active = self._active
+        if self.mode is Mode.HOVER and plan_id == self._flown_plan_id and unloaded:
+            self.load_mass = self.model.params.hook.hook_mass  # the payload was set down
+            return
         if self.mode is not Mode.PLAN or active is None or active.bundle.plan_id != plan_id:
             return
         limit = self.config.shift_limit
@@ -305,7 +325,8 @@ class DroneFirmware:
         xi = self.estimator.state()
         self._setpoint = xi[0:3].copy()
         self._yaw = float(xi[8]) if yaw is None else float(yaw)
-        self._climb = (time, float(xi[2]), float(height), max(float(duration), 1e-3))
+        target = np.array([xi[0], xi[1], float(height)])
+        self._move = (time, xi[0:3].copy(), target, max(float(duration), 1e-3))
         self._hover_until = np.inf
         self.mode = Mode.HOVER
 
@@ -434,13 +455,14 @@ class DroneFirmware:
             end[0:3] += self.shift
             self._active = None
             self.shift, self._shift_rate, self._shift_target = (np.zeros(3) for _ in range(3))
+            self._flown_plan_id = bundle.plan_id
             self._hold(end, np.inf)
             return self._hover(time, xi)
         return self._controller.command(plan_time, xi)
 
     def _hold(self, xi: np.ndarray, until: float) -> None:
         self._setpoint, self._yaw = xi[0:3].copy(), float(xi[8])
-        self._climb, self._hover_until, self.mode = None, until, Mode.HOVER
+        self._move, self._hover_until, self.mode = None, until, Mode.HOVER
 
     def _gain(self) -> np.ndarray:
         key = (round(self.load_mass, 6), round(float(np.mod(self._yaw, 2 * np.pi)), 2))
@@ -454,10 +476,10 @@ class DroneFirmware:
         return xi_ref, np.array([self.model.params.hover_thrust(self.load_mass), 0.0, 0.0, 0.0])
 
     def _hover(self, time: float, xi: np.ndarray) -> np.ndarray:
-        if self._climb is not None:
-            start, z0, z1, duration = self._climb
+        if self._move is not None:
+            start, origin, target, duration = self._move
             s = min(max((time - start) / duration, 0.0), 1.0)
-            self._setpoint[2] = z0 + s * (z1 - z0)
+            self._setpoint = origin + s * (target - origin)
         xi_ref, u_ref = self._hover_reference()
         return control_law(xi, xi_ref, u_ref, self._gain(), self.limits)
 
@@ -465,7 +487,7 @@ class DroneFirmware:
         xi = self.estimator.state()
         self._setpoint, self._yaw = xi[0:3].copy(), float(xi[8])
         self._pending = self._active = None
-        self._climb = None
+        self._move = None
         self._bottom.clear()
         self.mode = Mode.LAND
 
@@ -489,6 +511,11 @@ class DroneFirmware:
                 time - self._bottom[0][0] >= c.stall_time - 1e-9
                 and max(heights) - min(heights) < c.stall_motion
             )
+            if stalled and xi[2] > self.touchdown_height + c.stall_hold_above:
+                logger.warning("descent stalled %.2f m above touchdown: hovering, then again",
+                               xi[2] - self.touchdown_height)  # fmt: skip
+                self._hold(xi, time + c.failsafe_hover)  # never cut far above the ground
+                return self._hover(time, xi)
             if stalled or xi[2] <= self.touchdown_height + c.touchdown_tolerance:
                 logger.info("touchdown at %.3f s, z %.3f m", time, xi[2])
                 self._motors_off(Mode.LANDED)

@@ -23,7 +23,7 @@ from drivers.protocol.chunking import ChunkReceiver
 from groundstation.mission.estimate import quaternion_to_rpy
 
 Body = Literal["drone", "rod"]
-CommandKind = Literal["takeoff", "land", "stop", "arm", "disarm", "emergency_stop"]
+CommandKind = Literal["takeoff", "land", "goto", "stop", "arm", "disarm", "emergency_stop"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,8 @@ class DroneCommand:
     """Time to reach it [s]."""
     yaw: float | None = None
     """Target yaw [rad]; None keeps the current one."""
+    position: tuple[float, float, float] | None = None
+    """Go-to: the target position [m, world]."""
 
 
 class Firmware(Protocol):
@@ -84,6 +86,7 @@ class MocapEchoFirmware:
 
     STATES: ClassVar[dict[str, int]] = {
         "takeoff": 2,
+        "goto": 2,
         "land": 4,
         "stop": 5,
         "emergency_stop": 5,

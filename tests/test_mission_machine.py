@@ -13,6 +13,7 @@ from groundstation.mission.state_machine import (
     Failure,
     Finish,
     GraspDetected,
+    GraspMissed,
     Interrupted,
     Land,
     Landed,
@@ -21,6 +22,8 @@ from groundstation.mission.state_machine import (
     Phase,
     PlanReady,
     PreflightChecked,
+    Release,
+    Released,
     RequestPlan,
     RunPreflight,
     Safety,
@@ -80,14 +83,18 @@ def test_the_whole_mission_grasps_carries_and_lands():
     machine.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
     assert machine.phase is Phase.CARRY
     assert machine.handle(Tick(START), started + 10.0) == []
-    land = one(machine.handle(Tick(START), started + DURATION), Land)
-    assert "delivered" in land.reason and machine.phase is Phase.LAND
-    finish = one(machine.handle(Landed(), started + DURATION + 2), Finish)
-    assert "delivered" in finish.outcome and machine.done
+    one(machine.handle(Tick(START), started + DURATION), Release)
+    assert machine.phase is Phase.RELEASE
+    released = Released(True, "payload set down")
+    land = one(machine.handle(released, started + DURATION + 5), Land)
+    assert "delivered" in land.reason and "set down" in land.reason
+    assert machine.phase is Phase.LAND
+    finish = one(machine.handle(Landed(), started + DURATION + 7), Finish)
+    assert "delivered" in finish.outcome and machine.done and machine.landed
     phases = [t.to_phase for t in machine.transitions if t.to_phase != t.from_phase]
     assert phases == [
         Phase.PREFLIGHT, Phase.TAKEOFF, Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START,
-        Phase.TRACK, Phase.CARRY, Phase.LAND, Phase.DONE,
+        Phase.TRACK, Phase.CARRY, Phase.RELEASE, Phase.LAND, Phase.DONE,
     ]  # fmt: skip
     assert all(t.reason for t in machine.transitions)
     assert len(describe(machine.transitions)) == len(machine.transitions)
@@ -196,7 +203,8 @@ def test_a_plan_ending_without_a_grasp_lands_with_a_warning():
     land = one(machine.handle(Tick(START), started + DURATION), Land)
     assert "without a grasp" in land.reason
     assert machine.transitions[-1].level == "warning"
-    finish = one(machine.handle(Tick(START), started + DURATION + 9), Finish)
+    late = started + DURATION + TIMING.land_timeout_s + 1
+    finish = one(machine.handle(Tick(START), late), Finish)
     assert "not confirmed" in finish.outcome
 
 
@@ -371,3 +379,29 @@ def test_a_first_plan_may_start_later_than_asked_never_earlier():
     machine.handle(PlanReady(request.plan_id, True, "ok", DURATION, GRASP, earlier), 3.0)
     start = one(machine.handle(Uploaded(request.plan_id, 0, True), 3.5), Start)
     assert start.at_time == request.start_time
+
+
+def test_a_release_that_fails_or_takes_too_long_lands_anyway():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    machine.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
+    one(machine.handle(Tick(START), started + DURATION), Release)
+    land = one(
+        machine.handle(Released(False, "payload never rested"), started + DURATION + 1), Land
+    )
+    assert "release failed: payload never rested" in land.reason
+    other = MissionMachine(TIMING, START)
+    started = to_tracking(other)
+    other.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
+    one(other.handle(Tick(START), started + DURATION), Release)
+    late = started + DURATION + TIMING.release_timeout_s + 0.1
+    assert "release not done" in one(other.handle(Tick(START), late), Land).reason
+
+
+def test_a_missed_grasp_is_noted_and_the_plan_flown_out():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    assert machine.handle(GraspMissed(started + GRASP + 0.3), started + GRASP + 0.3) == []
+    assert machine.missed_at == started + GRASP + 0.3 and machine.phase is Phase.TRACK
+    land = one(machine.handle(Tick(START), started + DURATION), Land)
+    assert "without a grasp" in land.reason

@@ -45,7 +45,7 @@ from drivers.upload import SlotUploads
 logger = logging.getLogger(__name__)
 
 APP_PORT_ROD_CHANNEL = 1
-HL_STOP, HL_TAKEOFF, HL_LAND = 3, 7, 8
+HL_STOP, HL_GOTO, HL_TAKEOFF, HL_LAND = 3, 4, 7, 8
 SUPERVISOR_ARM = 1
 
 
@@ -187,6 +187,15 @@ class CrtpAppLink(LinkBase):
         if not (math.isfinite(height) and duration > 0):
             raise InputError(f"takeoff: height {height!r} m and duration {duration!r} s > 0")
         data = struct.pack("<BBff?f", HL_TAKEOFF, 0, height, 0.0, True, duration)
+        await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, data))
+
+    async def goto(self, position, yaw: float, duration: float) -> None:
+        """The high-level go-to, absolute, to ``position`` [m] and ``yaw`` [rad] in ``duration``
+        [s] (three times: no reply)."""
+        position = np.asarray(position, dtype=float)
+        if position.shape != (3,) or not np.all(np.isfinite(position)) or not duration > 0:
+            raise InputError(f"goto: position (3,) finite and duration > 0, got {position!r}")
+        data = struct.pack("<BBBfffff", HL_GOTO, 0, False, *position, yaw, duration)
         await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, data))
 
     async def land(self, duration: float = 3.0) -> None:

@@ -125,7 +125,7 @@ def plot_success(rows: list[RunRow], path: Path) -> list[str]:
             low, high = wilson_interval(k, n)
             centres.append(centre)
             rates.append(k / n)
-            errors.append((k / n - low, high - k / n))
+            errors.append((max(0.0, k / n - low), max(0.0, high - k / n)))
         axis.errorbar(centres, rates, yerr=np.array(errors).T, fmt="o-", capsize=3)
         axis.set_ylim(-0.05, 1.05)
         axis.set_xlabel(key)

@@ -22,6 +22,7 @@ class Phase(enum.StrEnum):
     WAIT_START = "wait_start"
     TRACK = "track"
     CARRY = "carry"
+    RELEASE = "release"
     HOLD = "hold"
     LAND = "land"
     DONE = "done"
@@ -105,6 +106,15 @@ class GraspMissed:
 
 
 @dataclass(frozen=True)
+class Released:
+    """The release at the target is over: the payload set down and the hook backed out of
+    its loop (``success``), or not, and why."""
+
+    success: bool
+    reason: str
+
+
+@dataclass(frozen=True)
 class Landed:
     """The drone is down."""
 
@@ -140,6 +150,7 @@ Event = (
     | WorldChanged
     | GraspDetected
     | GraspMissed
+    | Released
     | Landed
     | Safety
     | Failure
@@ -201,6 +212,11 @@ class Land:
 
 
 @dataclass(frozen=True)
+class Release:
+    """Set the payload down at the target, back the hook out of its loop, move clear."""
+
+
+@dataclass(frozen=True)
 class EmergencyStop:
     reason: str
 
@@ -212,7 +228,9 @@ class Finish:
     outcome: str
 
 
-Action = RunPreflight | TakeOff | RequestPlan | Upload | Start | Land | EmergencyStop | Finish
+Action = (
+    RunPreflight | TakeOff | RequestPlan | Upload | Start | Release | Land | EmergencyStop | Finish
+)
 
 
 @dataclass(frozen=True)

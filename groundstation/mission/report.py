@@ -13,6 +13,7 @@ import numpy as np
 from drivers.link import LINKS
 from groundstation.errors import ConfigError
 from groundstation.mission.guidance import GuidanceSettings
+from groundstation.mission.release import ReleaseSettings
 from groundstation.mission.safety import SafetyLimits
 from groundstation.mission.state_machine import MissionTiming, Transition, describe
 from groundstation.mission_file import Mission, mission_to_toml
@@ -77,6 +78,8 @@ class StationOptions:
         Payload distance from its forecast that asks for a replan [m].
     guidance
         Terminal guidance before the grasp and the missed-grasp test.
+    release
+        How the payload is set down at the target and the hook backed out.
     landed_height_m
         The drone counts as landed when its hook is below this height and the drone nearly
         still [m, world z] (the hook touches the ground first).
@@ -112,6 +115,7 @@ class StationOptions:
     pose_rate_hz: float = 100.0
     drift_threshold_m: float = 0.05
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
+    release: ReleaseSettings = field(default_factory=ReleaseSettings)
     landed_height_m: float = 0.15
     link_options: Mapping[str, object] = field(default_factory=dict)
     compile_functions: bool = True

@@ -37,6 +37,8 @@ from groundstation.mission.events import (
     Phase,
     PlanReady,
     PreflightChecked,
+    Release,
+    Released,
     RequestPlan,
     RunPreflight,
     Safety,
@@ -52,7 +54,15 @@ from groundstation.mission.events import (
 from groundstation.mission.safety import SafetyAction, SafetyVerdict
 
 FLYING = frozenset(
-    {Phase.TAKEOFF, Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START, Phase.TRACK, Phase.CARRY}
+    {
+        Phase.TAKEOFF,
+        Phase.PLAN,
+        Phase.UPLOAD,
+        Phase.WAIT_START,
+        Phase.TRACK,
+        Phase.CARRY,
+        Phase.RELEASE,
+    }
 )
 """Phases in which the drone is in the air and under the mission's control."""
 
@@ -94,6 +104,8 @@ class MissionTiming:
         No replan switches in later than this before the planned grasp [s].
     step_s
         The planner's grid; switch times lie on the active plan's grid [s].
+    release_timeout_s
+        Longest release at the target (set down, back out) before landing anyway [s].
     land_timeout_s
         Longest wait for the landing to be confirmed [s].
     max_hold_s
@@ -112,7 +124,8 @@ class MissionTiming:
     start_margin_s: float = 0.2
     replan_cutoff_s: float = 0.6
     step_s: float = 0.05
-    land_timeout_s: float = 8.0
+    release_timeout_s: float = 15.0
+    land_timeout_s: float = 12.0
     max_hold_s: float = 3.0
 
     def __post_init__(self) -> None:
@@ -259,6 +272,10 @@ class MissionMachine:
             self._note(now, "grasp missed: the payload is not on the hook; the drone is told "
                             "to carry none", "warning")  # fmt: skip
             return []
+        if isinstance(event, Released) and self.phase is Phase.RELEASE:
+            if event.success:
+                return self._land(now, f"{self.outcome}; {event.reason}")
+            return self._land(now, f"{self.outcome}; release failed: {event.reason}", "warning")
         if isinstance(event, PlanReady | Uploaded | StartAcknowledged):
             return self._pipeline(event, now)
         if isinstance(event, WorldChanged):
@@ -268,6 +285,7 @@ class MissionMachine:
             Phase.PREFLIGHT: self._preflight,
             Phase.TAKEOFF: self._takeoff,
             Phase.HOLD: self._hold,
+            Phase.RELEASE: self._releasing,
             Phase.LAND: self._landing,
         }.get(self.phase, self._flying)
         return handler(event, now)
@@ -332,7 +350,9 @@ class MissionMachine:
             self._go(now, Phase.TRACK, f"plan {active.plan_id} started at the agreed time")
         if self.phase in (Phase.TRACK, Phase.CARRY) and now >= active.end_time:
             if self.grasped_at is not None:
-                return self._land(now, f"plan {active.plan_id} flown with the payload: delivered")
+                self.outcome = f"plan {active.plan_id} flown with the payload: delivered"
+                self._go(now, Phase.RELEASE, "at the target: setting the payload down")
+                return [Release()]
             return self._land(now, f"plan {active.plan_id} ended without a grasp", "warning")
         idle = self._request is None and self.next is None
         if self._refresh_due and idle and active.start_time - now <= self.timing.refresh_lead_s:
@@ -355,6 +375,12 @@ class MissionMachine:
     def _hold(self, event: Event, now: float) -> list[Action]:
         if isinstance(event, Tick) and now - self._entered > self.timing.max_hold_s:
             return self._land(now, f"held for longer than {self.timing.max_hold_s} s", "error")
+        return []
+
+    def _releasing(self, event: Event, now: float) -> list[Action]:
+        if isinstance(event, Tick) and now - self._entered > self.timing.release_timeout_s:
+            reason = f"{self.outcome}; release not done in {self.timing.release_timeout_s} s"
+            return self._land(now, reason, "warning")
         return []
 
     def _landing(self, event: Event, now: float) -> list[Action]:
@@ -508,6 +534,8 @@ class MissionMachine:
             resume = self._held_from or Phase.TAKEOFF
             if self.active is not None and now >= self.active.start_time:
                 resume = Phase.CARRY if self.grasped_at is not None else Phase.TRACK
+            if self._held_from is Phase.RELEASE:
+                resume = Phase.RELEASE
             self._go(now, resume, f"safety: {verdict.reason} again")
             if resume in (Phase.PLAN, Phase.UPLOAD) and self._request is None:
                 self.phase = Phase.PLAN
@@ -542,6 +570,8 @@ __all__ = [
     "Phase",
     "PlanReady",
     "PreflightChecked",
+    "Release",
+    "Released",
     "RequestPlan",
     "RunPreflight",
     "Safety",
