@@ -40,6 +40,7 @@ from drivers.crazyflie.sender import app_packet, crtp_packet
 from drivers.errors import InputError, LinkError, ProtocolError, StartRefusedError
 from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
+from drivers.protocol.chunking import CRTP_FRAMING
 from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
@@ -56,20 +57,23 @@ class CrtpAppLink(LinkBase):
     ----------
     uri
         The link's URI.
-    uploads
-        The upload bookkeeping and pacing (CRTP framing).
-    resend_after
-        Resend time of unanswered commands [s], above the round trip.
-    command_timeout
-        Give a command up after this long [s].
+    options
+        ``upload_rate`` [packets/s], ``upload_timeout`` [s], ``resend_after`` (of unanswered
+        upload packets and commands, above the round trip [s]) and ``command_timeout`` [s].
     """
 
-    def __init__(
-        self, uri: str, uploads: SlotUploads, resend_after: float, command_timeout: float
-    ) -> None:
+    def __init__(self, uri: str, options: dict) -> None:
+        uploads = SlotUploads(
+            uri,
+            "drone",
+            CRTP_FRAMING,
+            rate=options["upload_rate"],
+            timeout=options["upload_timeout"],
+            resend_after=options["resend_after"],
+        )
         super().__init__(uri, uploads)
-        self._resend_after = resend_after
-        self._command_timeout = command_timeout
+        self._resend_after = options["resend_after"]
+        self._command_timeout = options["command_timeout"]
         self._seq = 0
         self._pending: dict[tuple[int, int], asyncio.Future] = {}
 

@@ -20,8 +20,6 @@ from drivers.clock import keep_synchronised, station_time
 from drivers.crazyflie.app_link import CrtpAppLink
 from drivers.errors import InputError, LinkError
 from drivers.link import PoseName
-from drivers.protocol.chunking import CRTP_FRAMING
-from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
 
@@ -53,15 +51,7 @@ class DatagramCrtpLink(CrtpAppLink):
     """A connected drone over CRTP datagrams; make one with :meth:`connect`."""
 
     def __init__(self, uri: str, options: dict) -> None:
-        uploads = SlotUploads(
-            uri,
-            "drone",
-            CRTP_FRAMING,
-            rate=options["upload_rate"],
-            timeout=options["upload_timeout"],
-            resend_after=options["resend_after"],
-        )
-        super().__init__(uri, uploads, options["resend_after"], options["command_timeout"])
+        super().__init__(uri, options)
         self._transport: asyncio.DatagramTransport | None = None
         self._packets_sent = 0
         self._poses_sent = 0

@@ -45,8 +45,6 @@ from drivers.crazyflie.app_link import CrtpAppLink
 from drivers.crazyflie.sender import SendThread
 from drivers.errors import InputError, LinkError
 from drivers.link import PoseName, Telemetry
-from drivers.protocol.chunking import CRTP_FRAMING
-from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
 
@@ -60,15 +58,7 @@ class CrazyflieLink(CrtpAppLink):
     """A connected Crazyflie; make one with :meth:`connect` (or :func:`drivers.link.open_link`)."""
 
     def __init__(self, uri: str, cf: Crazyflie, options: dict) -> None:
-        uploads = SlotUploads(
-            uri,
-            "drone",
-            CRTP_FRAMING,
-            rate=options["upload_rate"],
-            timeout=options["upload_timeout"],
-            resend_after=options["resend_after"],
-        )
-        super().__init__(uri, uploads, options["resend_after"], options["command_timeout"])
+        super().__init__(uri, options)
         self._cf = cf
         self._options = options
         self._sender = SendThread(cf.send_packet)
