@@ -375,8 +375,8 @@ def build_parser() -> argparse.ArgumentParser:
     mission.add_argument(
         "--guidance-window",
         type=float,
-        default=2.0,
-        help="--lockstep: terminal guidance this long before the grasp [s] (0: none)",
+        default=0.0,
+        help="--lockstep: terminal guidance this long before the grasp [s] (default 0: none)",
     )
     mission.add_argument(
         "--charge",

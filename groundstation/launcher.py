@@ -184,7 +184,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
     """Run one mission; return its summary. Errors of links and setup become HookgraspError."""
     lockstep_only = {"--mocap-rate": 120.0, "--truth-inertia-scale": 1.0,
                      "--truth-friction-scale": 1.0, "--charge": "model",
-                     "--guidance-window": 2.0}  # fmt: skip
+                     "--guidance-window": 0.0}  # fmt: skip
     for flag, default in lockstep_only.items():
         if getattr(args, flag[2:].replace("-", "_"), default) != default and not args.lockstep:
             raise HookgraspError(f"{flag} needs --sim --lockstep")

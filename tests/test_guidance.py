@@ -14,7 +14,7 @@ from groundstation.mission.guidance import (
 )
 from groundstation.plan.forecast import PayloadForecast
 
-SETTINGS = GuidanceSettings()
+SETTINGS = GuidanceSettings(window_s=2.0)  # on (off by default)
 
 
 def straight_forecast(speed=0.5, duration=10.0, step=0.05):

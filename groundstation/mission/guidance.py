@@ -30,7 +30,9 @@ class GuidanceSettings:
     Attributes
     ----------
     window_s
-        Guidance runs this long before the planned grasp [s]; 0 turns it off.
+        Guidance runs this long before the planned grasp [s]; 0 (the default) turns it off:
+        in a paired lockstep comparison on 10 rough terrains it grasped 2 of 10 with a 2 s
+        window against 8 of 10 without (the shift excites the rod's pendulum).
     period_s
         Least time between two shifts sent [s].
     velocity_gain, velocity_horizon_s
@@ -49,7 +51,7 @@ class GuidanceSettings:
         entered the loop).
     """
 
-    window_s: float = 2.0
+    window_s: float = 0.0
     period_s: float = 0.02
     velocity_gain: float = 0.5
     velocity_horizon_s: float = 0.3
