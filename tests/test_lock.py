@@ -1,6 +1,9 @@
 """The install lock: what is installed is what the tests passed with (``constraints.txt``)."""
 
+import importlib
+import importlib.util
 import re
+import sysconfig
 import tomllib
 from importlib import metadata
 from pathlib import Path
@@ -30,10 +33,19 @@ def locked() -> dict[str, Version]:
     return pins
 
 
+def installed() -> list[metadata.Distribution]:
+    """The distributions installed in this environment's site-packages (not what a library
+    puts on ``sys.path`` at run time, as Ray does with its bundled third-party packages)."""
+    paths = sorted({sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]})
+    return list(metadata.distributions(path=paths))
+
+
 def test_every_installed_distribution_is_the_locked_version():
+    if importlib.util.find_spec("ray") is not None:
+        importlib.import_module("ray")  # it puts its bundled packages on sys.path: not installs
     pins = locked()
     wrong = []
-    for dist in metadata.distributions():
+    for dist in installed():
         name = canonicalize_name(dist.metadata["Name"])
         if name in UNPINNED:
             continue
