@@ -26,7 +26,6 @@ from groundstation.errors import ConfigError
 from groundstation.pipeline import PlanJob, PlanOutcome, check_job, run_job
 
 CHARGES = ("model", "measured")
-STAGES = ("predict", "plan", "lqr", "encode")
 
 
 @dataclass(frozen=True)
@@ -78,7 +77,8 @@ class LatencyModel:
     @classmethod
     def fit(cls, samples: list[tuple[PlanJob, PlanOutcome]]) -> "LatencyModel":
         """The model whose per-unit costs best fit the measured ``timings`` of ``samples``
-        (least squares per stage; the fixed parts of plan and predict kept)."""
+        (per stage, least squares through the origin of its time on its unit: forecast
+        seconds, SQP iterations, plan nodes; the fixed parts of plan and predict kept)."""
         base = cls()
 
         def ratio(stage: str, unit: Callable[[PlanJob, PlanOutcome], float]) -> float | None:
@@ -120,7 +120,8 @@ class Charger:
     charge
         ``model`` or ``measured``.
     samples
-        Every (job, outcome as measured) of the run, for :meth:`LatencyModel.fit`.
+        Every (job, outcome as measured) of the run, for :meth:`LatencyModel.fit` (the
+        measured timings of a run, to calibrate the model on another machine).
     """
 
     model: LatencyModel = field(default_factory=LatencyModel)
@@ -145,7 +146,3 @@ class Charger:
         if function is check_job:
             return self.model.check_s, result
         return 0.0, result
-
-    def measured(self) -> dict[str, float]:
-        """Total measured seconds per stage over the run (what this machine took)."""
-        return {s: sum(o.timings.get(s, 0.0) for _, o in self.samples) for s in STAGES}
