@@ -451,7 +451,6 @@ __all__ = [
     "grasp_step",
     "hook_cup_position",
     "hook_position",
-    "in_process_worker",
     "init_worker",
     "quaternion_to_rpy",
     "ring_centre",
@@ -501,18 +500,6 @@ def start_worker(
     with _single_threaded_numerics():  # the process is spawned inside the first submit
         built = executor.submit(warm_up)
     return executor, built
-
-
-def in_process_worker(mission: Mission, compile_functions: bool = True) -> tuple[None, Future]:
-    """The worker of :func:`start_worker` built in this process (the lockstep mission's).
-
-    ``None`` as the executor runs the jobs on the event loop's executor, which the lockstep
-    loop runs on the spot (:mod:`groundstation.campaign.simulated_loop`); the future is done.
-    """
-    init_worker(mission, compile_functions)
-    built: Future = Future()
-    built.set_result(warm_up())
-    return None, built
 
 
 def stop_worker(executor: ProcessPoolExecutor | None) -> None:

@@ -1,6 +1,7 @@
 """The ground station: an asyncio shell around the pure core (DESIGN.md ``station.py``).
 
-One :class:`asyncio.TaskGroup` runs, on the station clock (:func:`time.monotonic`):
+One :class:`asyncio.TaskGroup` runs, on the station clock (the event loop's,
+:func:`drivers.clock.station_time`):
 
 - **mocap in**: NatNet frames → body trackers (:mod:`groundstation.mission.estimate`) → the drone's
   and the rod's poses straight out to the link (its one-slot mailbox: newest wins, never
@@ -663,7 +664,7 @@ async def run_mission(
     """Fly ``options.mission`` through the real drivers and return how it went.
 
     ``worker`` builds the planning worker (a process of its own by default;
-    :func:`~groundstation.pipeline.in_process_worker` for the lockstep mission), and
+    :mod:`groundstation.campaign.lockstep` builds it in its own process first), and
     ``log_epoch_ns`` is the log's wall-clock time of station time 0 [ns] (None: the system's).
 
     Raises
