@@ -1,15 +1,16 @@
 """``groundstation campaign``: expand a campaign, fly it, and write what it found.
 
-The directory gets ``runs.csv`` (one line per run), ``summary.json`` (the figures of
-:class:`CampaignResult`), ``success.png`` (success against each varied value), and each run's
-mission file and flight log under ``missions/`` and ``logs/``.
+The directory gets ``runs.jsonl`` (each run's row as soon as it is done, so an interrupted
+campaign keeps what it flew), ``runs.csv`` (one line per run, in run order), ``summary.json``
+(the figures of :class:`CampaignResult`), ``success.png`` (success against each varied value),
+and each run's mission file and flight log under ``missions/`` and ``logs/``.
 """
 
 import json
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from groundstation.campaign.report import plot_success, report_text, wilson_interval, write_csv
@@ -76,10 +77,23 @@ def run_campaign(
 ) -> CampaignResult:
     """Fly ``spec`` (module docstring); a progress bar on ``progress_stream`` if given."""
     runs = spec.expand()
-    progress = None if progress_stream is None else _progress_bar(progress_stream)
-    rows, wall = execute(
-        runs, directory, executor=executor, workers=workers, address=address, progress=progress
-    )
+    directory.mkdir(parents=True, exist_ok=True)
+    bar = None if progress_stream is None else _progress_bar(progress_stream)
+    journal = (directory / "runs.jsonl").open("w")
+
+    def progress(done: int, total: int, row: RunRow) -> None:
+        journal.write(json.dumps(asdict(row)) + "\n")
+        journal.flush()
+        if bar is not None:
+            bar(done, total, row)
+
+    try:
+        rows, wall = execute(
+            runs, directory, executor=executor, workers=workers, address=address,
+            progress=progress,
+        )  # fmt: skip
+    finally:
+        journal.close()
     result = CampaignResult(spec.name, rows, wall, executor, directory, list(spec.grid))
     write_csv(rows, directory / "runs.csv")
     (directory / "summary.json").write_text(json.dumps(result.as_dict(), indent=2))

@@ -166,7 +166,9 @@ def _single_threaded() -> None:
 def _local(runs: list[RunSpec], directory: str, workers: int) -> Iterator[RunRow]:
     _single_threaded()  # inherited by the spawned workers: one core each
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context, max_tasks_per_child=20) as pool:
+    # No max_tasks_per_child: on Python 3.11 the pool hung for good once both workers had
+    # run their share and were being replaced (40 of 60 runs done, no worker left).
+    with ProcessPoolExecutor(workers, mp_context=context) as pool:
         futures = {pool.submit(run_one, run, directory): run for run in runs}
         for future in as_completed(futures):
             error = future.exception()
