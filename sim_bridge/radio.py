@@ -11,10 +11,17 @@ to every CRTP packet in and out. What it models (protocols §1.2–1.3):
   1 / rate seconds, packets queue behind each other, and a packet that finds more than
   ``queue_limit`` packets waiting is dropped (counted as an overflow);
 - a latency with uniform jitter, first in, first out;
-- loss from a two-state Gilbert–Elliott chain stepped once per packet: in the good state a
-  packet is lost with ``loss_good``, in the bad state with ``loss_bad``; the chain moves
-  good → bad with ``p_good_to_bad`` and bad → good with ``p_bad_to_good``, so bursts last
-  1 / ``p_bad_to_good`` packets on average;
+- loss from a two-state Gilbert–Elliott chain that advances with time, in air slots of
+  1 / ``rate`` seconds, not once per packet (:class:`BurstChain`): it moves good → bad with
+  ``p_good_to_bad`` and bad → good with ``p_bad_to_good`` per slot, so a burst lasts
+  1 / ``p_bad_to_good`` slots (``mean_burst`` / ``rate`` seconds) on average whatever the
+  traffic; a packet sent in the bad state is lost with ``loss_bad``, in the good with
+  ``loss_good``. Real loss (interference, the nRF's retries running out) comes in bursts of
+  time: on a busy direction a burst takes several packets in a row, on a sparse one (10
+  packets/s) consecutive packets are nearly independent. The long-run loss fraction is
+  :attr:`RadioConfig.mean_loss` either way. The chain is sampled at the time a packet goes
+  on the air (when it leaves the rate cap's queue), and starts in the good state at the
+  first packet's; packets in the same slot share the state;
 - blackouts: every packet handed over inside a blackout window is lost.
 
 A fake may hold the impairment back until the station's link is up (``clean_connect``:
@@ -64,9 +71,9 @@ class RadioConfig:
     loss_bad: float = 0.0
     """Loss probability in the bad (burst) state."""
     p_good_to_bad: float = 0.0
-    """Per-packet probability of entering a burst."""
+    """Probability of entering a burst per air slot (1 / ``rate`` seconds)."""
     p_bad_to_good: float = 1.0
-    """Per-packet probability of leaving a burst (1 / mean burst length [packets])."""
+    """Probability of leaving a burst per air slot (1 / mean burst length [slots])."""
     max_size: int = MAX_PACKET_SIZE
     """Largest packet the radio carries [bytes]."""
 
@@ -86,10 +93,19 @@ class RadioConfig:
 
     @property
     def mean_loss(self) -> float:
-        """Long-run fraction of packets lost (stationary Gilbert–Elliott chain)."""
-        total = self.p_good_to_bad + self.p_bad_to_good
-        bad = 0.0 if total == 0 else self.p_good_to_bad / total
+        """Long-run fraction of packets lost (stationary Gilbert–Elliott chain).
+
+        The same at any traffic: a packet's slot is in the bad state with the stationary
+        probability however far apart the packets are.
+        """
+        bad = self.stationary_bad
         return (1 - bad) * self.loss_good + bad * self.loss_bad
+
+    @property
+    def stationary_bad(self) -> float:
+        """Long-run fraction of air slots in the bad state (0 if the chain never moves)."""
+        total = self.p_good_to_bad + self.p_bad_to_good
+        return 0.0 if total == 0 else self.p_good_to_bad / total
 
     def with_bursty_loss(
         self, mean_loss: float, mean_burst: float = 4.0, loss_bad: float = 1.0
@@ -101,7 +117,8 @@ class RadioConfig:
         mean_loss
             Long-run fraction of packets lost, in [0, ``loss_bad``).
         mean_burst
-            Mean burst length [packets], ≥ 1.
+            Mean burst length [air slots of 1 / ``rate`` s], ≥ 1 (4 slots at 500 packets/s
+            is 8 ms).
         loss_bad
             Loss probability inside a burst; the good state is loss-free.
         """
@@ -109,7 +126,7 @@ class RadioConfig:
         if not (0 <= mean_loss < loss_bad or mean_loss == 0) or not mean_burst >= 1:
             raise InputError(
                 f"mean_loss {mean_loss!r} must lie in [0, loss_bad) and mean_burst "
-                f"{mean_burst!r} be ≥ 1 packet"
+                f"{mean_burst!r} be ≥ 1 air slot"
             )
         bad = mean_loss / loss_bad
         leave = 1.0 / mean_burst
@@ -136,6 +153,62 @@ class ChannelCounters:
     """Lost inside a blackout window."""
 
 
+_SLOT_TOLERANCE = 1e-6
+"""Slots [fraction of one] by which a time may fall short of a boundary and count as on it.
+
+Queued packets go on the air exactly one slot apart, and rounding must not put one into
+its predecessor's slot."""
+
+
+@dataclass
+class BurstChain:
+    """The two-state Gilbert–Elliott chain of one direction, advanced in air slots.
+
+    The slots are 1 / ``rate`` seconds long, on a grid that starts at the first time the
+    chain is asked about, in the good state. Asked about a later time, the chain advances by
+    the whole slots elapsed since the last slot boundary (the remainder is kept: the
+    boundary moves by whole slots) and draws its new state from the n-step transition
+    probability; asked again within the same slot it answers the same state and draws
+    nothing.
+
+    Parameters
+    ----------
+    rng
+        The generator for the state draws (a channel shares its own).
+    """
+
+    rng: np.random.Generator
+    bad: bool = False
+    """The state in the slot last asked about."""
+    boundary: float | None = None
+    """Start of that slot [s, the caller's clock]; None before the first question."""
+
+    def bad_at(self, time: float, config: RadioConfig) -> bool:
+        """Whether the slot holding ``time`` [s] is in the bad state (advancing the chain)."""
+        if self.boundary is None:
+            self.boundary = time
+            return self.bad
+        slots = math.floor((time - self.boundary) * config.rate + _SLOT_TOLERANCE)
+        if slots <= 0:
+            return self.bad
+        self.boundary += slots / config.rate
+        self.bad = bool(self.rng.random() < self.bad_after(slots, config))
+        return self.bad
+
+    def bad_after(self, slots: int, config: RadioConfig) -> float:
+        """Probability of the bad state ``slots`` ≥ 0 slots on from the present state.
+
+        The textbook closed form of a two-state Markov chain's n-step transition:
+        π_bad + (s − π_bad)·(1 − p − q)^n, with s = 1 if bad now else 0, p = p_good_to_bad,
+        q = p_bad_to_good and π_bad = p / (p + q); with p + q = 0 the state never changes
+        (the formula gives s whatever π_bad is).
+        """
+        stationary = config.stationary_bad
+        now = 1.0 if self.bad else 0.0
+        decay = (1.0 - config.p_good_to_bad - config.p_bad_to_good) ** slots
+        return min(1.0, max(0.0, stationary + (now - stationary) * decay))
+
+
 @dataclass
 class RadioChannel:
     """One direction of the radio; pure apart from its seeded generator.
@@ -153,8 +226,11 @@ class RadioChannel:
     counters: ChannelCounters = field(default_factory=ChannelCounters)
     _air_free: float = -math.inf
     _last_arrival: float = -math.inf
-    _bad: bool = False
     _blackouts: list[tuple[float, float]] = field(default_factory=list)
+    _chain: BurstChain = field(init=False)
+
+    def __post_init__(self) -> None:
+        self._chain = BurstChain(self.rng)
 
     def configure(self, config: RadioConfig) -> None:
         """Use ``config`` from the next packet on."""
@@ -167,7 +243,12 @@ class RadioChannel:
         self._blackouts.append((start, start + duration))
 
     def transmit(self, size: int, now: float) -> float | None:
-        """Hand over ``size`` bytes at ``now`` [s]; returns the arrival time, or None if lost."""
+        """Hand over ``size`` bytes at ``now`` [s]; returns the arrival time, or None if lost.
+
+        Blackouts and the queue limit go by ``now``; the burst state by the time the packet
+        goes on the air (``now``, or later if it queues behind others), as that is when the
+        radio loses it.
+        """
         config, counters = self.config, self.counters
         if not 1 <= size <= config.max_size:
             raise InputError(f"size: expected 1 … {config.max_size} bytes, got {size}")
@@ -182,10 +263,8 @@ class RadioChannel:
             counters.overflowed += 1
             return None
         self._air_free = start + airtime
-        self._bad = bool(
-            self.rng.random() < (1 - config.p_bad_to_good if self._bad else config.p_good_to_bad)
-        )
-        if self.rng.random() < (config.loss_bad if self._bad else config.loss_good):
+        bad = self._chain.bad_at(start, config)
+        if self.rng.random() < (config.loss_bad if bad else config.loss_good):
             counters.lost += 1
             return None
         jitter = config.jitter * self.rng.random() if config.jitter else 0.0
@@ -242,7 +321,9 @@ def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--radio-latency", type=float, default=0.002, help="one-way latency [s]")
     group.add_argument("--radio-jitter", type=float, default=0.0, help="extra latency [s]")
     group.add_argument("--radio-loss", type=float, default=0.0, help="mean packet loss, 0 … 1")
-    group.add_argument("--radio-burst", type=float, default=4.0, help="mean burst [packets]")
+    group.add_argument(
+        "--radio-burst", type=float, default=4.0, help="mean burst [air slots of 1/rate s]"
+    )
     group.add_argument("--radio-seed", type=int, default=0, help="seed of loss and jitter")
     group.add_argument(
         "--radio-clean-connect",

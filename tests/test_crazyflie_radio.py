@@ -1,6 +1,7 @@
 """The radio model, the CRTP framing of the fake, and the mission-command wire format."""
 
 import errno
+import math
 import struct
 
 import numpy as np
@@ -28,31 +29,95 @@ from sim_bridge.crtp import (
     encode_crtp,
 )
 from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC
-from sim_bridge.radio import RadioConfig, RadioModel
+from sim_bridge.radio import BurstChain, RadioConfig, RadioModel
 
 U8 = st.integers(0, 255)
 
 
-def losses(channel, count: int) -> np.ndarray:
-    """Per packet, True if lost, for ``count`` packets handed over 10 ms apart."""
-    return np.array([channel.transmit(30, 0.01 * i) is None for i in range(count)])
+def losses(channel, count: int, gap: float = 0.01) -> np.ndarray:
+    """Per packet, True if lost, for ``count`` packets handed over ``gap`` [s] apart."""
+    return np.array([channel.transmit(30, gap * i) is None for i in range(count)])
 
 
-def test_bursty_loss_has_the_configured_mean_and_burst_length():
-    config = RadioConfig().with_bursty_loss(0.10, mean_burst=4.0)
-    lost = losses(RadioModel.create(config, seed=1).uplink, 100_000)
+def runs_of_losses(lost: np.ndarray) -> np.ndarray:
+    """The lengths of the runs of consecutive lost packets."""
     edges = np.diff(np.concatenate([[0], lost.astype(int), [0]]))
-    bursts = np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
-    assert config.mean_loss == pytest.approx(0.10)
-    assert lost.mean() == pytest.approx(0.10, abs=0.01)
-    assert bursts.mean() == pytest.approx(4.0, rel=0.1)
+    return np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)
+
+
+BURSTY = RadioConfig(rate=500.0).with_bursty_loss(0.05, mean_burst=4.0)
+"""5 % loss in bursts of 4 air slots (8 ms) on average, loss-free between them."""
+
+
+@pytest.mark.parametrize(("gap", "count"), [(1 / 500, 100_000), (1 / 10, 20_000)])
+def test_the_long_run_loss_is_the_configured_mean_at_any_traffic(gap, count):
+    lost = losses(RadioModel.create(BURSTY, seed=3).uplink, count, gap)
+    assert BURSTY.mean_loss == pytest.approx(0.05)
+    # the standard error of a mean of a two-state chain's samples, ρ their lag-one correlation
+    rho = (1 - BURSTY.p_good_to_bad - BURSTY.p_bad_to_good) ** round(gap * BURSTY.rate)
+    error = math.sqrt(0.05 * 0.95 / count * (1 + rho) / (1 - rho))
+    assert lost.mean() == pytest.approx(0.05, abs=5 * error)
+
+
+def test_a_burst_lasts_its_mean_in_air_slots_on_a_busy_direction():
+    lost = losses(RadioModel.create(BURSTY, seed=5).uplink, 100_000, 1 / 500)
+    durations = runs_of_losses(lost) / 500  # [s]: one packet per 2 ms slot
+    # burst lengths are geometric: standard deviation sqrt(1 - q) / q slots
+    q = BURSTY.p_bad_to_good
+    error = math.sqrt(1 - q) / q / 500 / math.sqrt(len(durations))
+    assert durations.mean() == pytest.approx(4 / 500, abs=5 * error)
+
+
+def test_consecutive_losses_are_nearly_independent_on_a_sparse_direction():
+    """At 10 packets/s the chain forgets its state between packets (50 slots)."""
+    lost = losses(RadioModel.create(BURSTY, seed=7).uplink, 20_000, 1 / 10)
+    assert runs_of_losses(lost).max() <= 4  # at 5 % independent loss, a run of 5: p ≈ 0.006
+    after_a_loss = lost[1:][lost[:-1]]
+    assert after_a_loss.mean() == pytest.approx(0.05, abs=0.03)  # per packet chain: 0.75
+
+
+def test_the_chain_advances_by_whole_slots_and_keeps_the_remainder():
+    """A chain that flips every slot, so the state tells how many slots have passed."""
+    flip = RadioConfig(rate=100.0, loss_bad=1.0, p_good_to_bad=1.0, p_bad_to_good=1.0)
+    channel = RadioModel.create(flip, seed=0).uplink
+    # on the air at 0 (slot 0, good), 15 ms (slot 1, bad), 30 ms (slot 3: 1.5 slots after
+    # the packet before, but 2 after its slot's start)
+    assert [channel.transmit(10, t) is None for t in (0.0, 0.015, 0.030)] == [False, True, True]
+    # queued packets go on the air in consecutive slots, whatever the float rounding
+    assert [channel.transmit(10, 0.045) is None for _ in range(6)] == [False, True] * 3
+
+
+def test_packets_in_the_same_slot_share_the_burst_state():
+    config = RadioConfig(rate=500.0, p_good_to_bad=0.5, p_bad_to_good=0.5)  # memoryless
+    chain = BurstChain(np.random.default_rng(2))
+    per_slot = []
+    for slot in range(200):
+        states = {chain.bad_at((slot + 0.1) / 500, config)}
+        before = chain.rng.bit_generator.state
+        states |= {chain.bad_at((slot + part) / 500, config) for part in (0.1, 0.5, 0.99)}
+        assert len(states) == 1 and chain.rng.bit_generator.state == before  # no extra step
+        per_slot.append(states.pop())
+    assert 60 < sum(per_slot) < 140  # the slots themselves do change state
+
+
+def test_a_chain_that_cannot_move_stays_good():
+    config = RadioConfig(loss_bad=1.0, p_good_to_bad=0.0, p_bad_to_good=0.0)
+    assert not losses(RadioModel.create(config, seed=1).uplink, 1000).any()
+    stuck = BurstChain(np.random.default_rng(0), bad=True)
+    assert stuck.bad_after(10**6, config) == 1.0
 
 
 def test_the_same_seed_gives_the_same_losses_and_directions_differ():
     config = RadioConfig(jitter=0.001).with_bursty_loss(0.2, mean_burst=3.0)
     first, second = RadioModel.create(config, seed=9), RadioModel.create(config, seed=9)
-    assert np.array_equal(losses(first.uplink, 2000), losses(second.uplink, 2000))
-    assert not np.array_equal(losses(first.downlink, 2000), losses(first.uplink, 2000))
+    times = np.cumsum(np.random.default_rng(0).exponential(0.003, 3000))
+
+    def pattern(channel) -> list[bool]:
+        return [channel.transmit(30, t) is None for t in times]
+
+    assert pattern(first.uplink) == pattern(second.uplink)
+    assert pattern(first.downlink) != pattern(second.uplink)
+    assert 0.1 < np.mean(pattern(RadioModel.create(config, seed=10).uplink)) < 0.3
 
 
 @settings(max_examples=50, deadline=None)
