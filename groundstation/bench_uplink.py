@@ -1,7 +1,7 @@
 """``groundstation bench uplink``: a real plan's bundle up through the radio model, with figures.
 
 The bundle is a real one: the mission's (default: rough terrain) payload forecast, the cold
-SQP plan, the LTV-LQR gains, encoded by :func:`groundstation.pipeline.bundle_stage` exactly
+SQP plan, the LTV-LQR gains, encoded by :func:`groundstation.bundling.bundle_stage` exactly
 as the station encodes it (with the horizon set to ``duration_s``, 17 s by default). Then,
 for each loss (0 % and 10 % bursty by default, mean burst 4 packets):
 
@@ -74,7 +74,7 @@ class PlannedBundle:
     reference_values: np.ndarray
     """ξ*, u* at the nodes (N, 20); the grasp node twice, left and right limit."""
     encode_s: float
-    """Wall time of :func:`~groundstation.pipeline.bundle_stage` (fit, quantize, encode) [s]."""
+    """Wall time of :func:`~groundstation.bundling.bundle_stage` (fit, quantize, encode) [s]."""
 
 
 def plan_bundle(
@@ -83,9 +83,10 @@ def plan_bundle(
     progress: Callable[[str], None] = print,
 ) -> PlannedBundle:
     """Plan ``mission`` (horizon ``duration_s``; None: the mission's) and encode its bundle."""
+    from groundstation.bundling import bundle_stage
     from groundstation.control.lqr import Linearization, LqrWeights
     from groundstation.model.dynamics import HookedQuadrotor
-    from groundstation.pipeline import bundle_stage, control_stage
+    from groundstation.pipeline import control_stage
     from groundstation.plan.planner import GraspPlanner
     from groundstation.plan.problem import GraspTask
     from groundstation.scenario import Scenario

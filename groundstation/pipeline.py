@@ -6,9 +6,10 @@ re-exported here: body and rod trackers, the state ξ, the twin's input, the gra
 Planning (in a worker, heavy): :func:`forecast_payload` (the twin, Sec. III-A, its forecast
 resampled to start exactly at the plan's start time), the cold plan or the
 shrinking-horizon replan (Sec. III-C) of :class:`~groundstation.plan.planner.GraspPlanner`,
-:func:`control_stage` (reference and LTV-LQR gains, Sec. IV) and :func:`bundle_stage` (the
-bytes that go up). :class:`PipelineWorker` holds the objects that are expensive to build
-(planner, twin, linearization) and the plans made so far; :func:`run_job` runs one
+:func:`control_stage` (reference and LTV-LQR gains, Sec. IV) and
+:func:`groundstation.bundling.plan_bundles` (the bytes that go up: a replan in two parts).
+:class:`PipelineWorker` holds the objects that are expensive to build (planner, twin,
+linearization) and the plans made so far; :func:`run_job` runs one
 :class:`PlanJob` on it in a worker process, each stage timed.
 """
 
@@ -22,8 +23,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from drivers.protocol.bundle import Bundle, encode_bundle
-from drivers.protocol.gains import compress_gains, compress_reference
+from groundstation.bundling import plan_bundles
 from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, solve_lqr
 from groundstation.control.reference import Reference, reference_from_plan
 from groundstation.errors import ConfigError, HookgraspError
@@ -135,48 +135,6 @@ def control_stage(
     return reference, solution.schedule
 
 
-def bundle_stage(
-    reference: Reference,
-    schedule: GainSchedule,
-    plan_id: int,
-    start_time: float,
-    samples_per_segment: int = 351,
-    reference_tolerance: float = 1e-2,
-    gain_tolerance: float = 2e-2,
-) -> tuple[Bundle, bytes]:
-    """The bundle flying ``reference`` with ``schedule`` from ``start_time`` [s, station].
-
-    The tolerances are the splines' relative fitting tolerances (:mod:`drivers.protocol.gains`).
-    On a 16.5 s plan 1e-2 and 2e-2 keep the reference within about 0.1 mm and K(t) within
-    about 3 % of its largest entry, at less than half the bytes of the drivers' defaults;
-    the upload time over the radio is what bounds how late a replan may be asked for.
-    """
-    times, states, inputs = [], [], []
-    for index, segment in enumerate(reference.segments):
-        t = np.linspace(segment.start, segment.end, samples_per_segment)
-        times.append(t)
-        states.append(reference.state(t, index))
-        inputs.append(reference.input(t, index))
-    t_g = reference.grasp_time
-    bundle = Bundle(
-        plan_id=plan_id,
-        start_time=float(start_time),
-        duration=reference.duration,
-        switch_time=reference.duration if t_g is None else t_g,
-        load_mass_before=float(reference.load_mass(0.0)),
-        load_mass_after=float(reference.load_mass(reference.end_time)),
-        reference=compress_reference(
-            np.concatenate(times),
-            np.vstack(states),
-            np.vstack(inputs),
-            reference.breaks,
-            relative_tolerance=reference_tolerance,
-        ),
-        gains=compress_gains(schedule.times, schedule.gains, schedule.breaks, gain_tolerance),
-    )
-    return bundle, encode_bundle(bundle)
-
-
 @dataclass(frozen=True)
 class PlanJob:
     """One request to the worker (station clock [s] throughout).
@@ -220,6 +178,11 @@ class PlanOutcome:
     duration_s: float = math.nan
     grasp_time_s: float | None = None
     bundle: bytes = b""
+    """The plan's bundle, or its head when it flies in two parts (:mod:`groundstation.bundling`)."""
+    tail: bytes = b""
+    """The rest of the plan from ``tail_offset_s`` on, or empty."""
+    tail_offset_s: float | None = None
+    """Where the tail starts [s, plan time], or None (one part)."""
     solver: dict = field(default_factory=dict)
     """iterations, solve_time_s, objective, max_gap, grasp position error [m]."""
     times: np.ndarray | None = None
@@ -357,7 +320,9 @@ class PipelineWorker:
         )
         timings["lqr"] = time.perf_counter() - started
         started = time.perf_counter()
-        _, data = bundle_stage(reference, schedule, job.plan_id, job.start_time)
+        parts = plan_bundles(
+            reference, schedule, job.plan_id, job.start_time, split=previous is not None
+        )
         timings["encode"] = time.perf_counter() - started
         self.plans[job.plan_id] = (plan, job.start_time)
         position_error, _, _ = plan.grasp_errors()
@@ -367,7 +332,9 @@ class PipelineWorker:
             timings=timings,
             duration_s=reference.duration,
             grasp_time_s=plan.grasp_time_s,
-            bundle=data,
+            bundle=parts.head,
+            tail=parts.tail,
+            tail_offset_s=parts.tail_offset_s,
             solver=dict(
                 iterations=plan.iterations,
                 solve_time_s=plan.solve_time_s,
@@ -442,7 +409,6 @@ __all__ = [
     "PlanOutcome",
     "RodTrack",
     "TrackingFilter",
-    "bundle_stage",
     "check_job",
     "control_stage",
     "dolly_from_drawbar",

@@ -275,29 +275,34 @@ class Station:
                 outcome.duration_s,
                 outcome.grasp_time_s,
                 outcome.start_time,
+                outcome.tail_offset_s,
             )
         )
 
     async def _upload(self, action: sm.Upload) -> None:
         outcome = self.outcomes[action.plan_id]
+        data = outcome.tail if action.tail else outcome.bundle
         try:
-            report = await self.link.upload(outcome.bundle, action.slot)
+            report = await self.link.upload(data, action.slot)
         except LinkError as error:
-            self.feed(sm.Uploaded(action.plan_id, action.slot, False, str(error)))
+            self.feed(sm.Uploaded(action.plan_id, action.slot, False, str(error), action.tail))
             return
-        self.uploads.append(report.duration)
-        self.log.upload(outcome, action.slot, report, self.clock())
-        self.feed(sm.Uploaded(action.plan_id, action.slot, True))
+        if not action.tail:  # the reaction waits on the head; a tail goes up while it flies
+            self.uploads.append(report.duration)
+        self.log.upload(outcome, action.slot, report, self.clock(), action.tail)
+        self.feed(sm.Uploaded(action.plan_id, action.slot, True, tail=action.tail))
 
     async def _start(self, action: sm.Start) -> None:
         try:
             await self.link.start(action.slot, action.at_time)
         except LinkError as error:
-            self.feed(sm.StartAcknowledged(action.plan_id, action.slot, False, str(error)))
+            self.feed(
+                sm.StartAcknowledged(action.plan_id, action.slot, False, str(error), action.tail)
+            )
             return
         if self.first_start is None:
             self.first_start = action.at_time
-        self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True))
+        self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True, tail=action.tail))
 
     async def _land(self) -> None:
         await self.link.land()

@@ -14,7 +14,8 @@ CRTP implemented (protocols §1):
   (the app channel rather than memory writes: see :mod:`drivers.crazyflie.link`); a START
   is refused unless its slot holds a verified blob with the named CRC that decodes as a bundle
   and the firmware accepts the plan (:meth:`Firmware.on_start`'s verdict: status and reason
-  go back in the reply); starting a slot protects it from uploads until a stop;
+  go back in the reply); the flying slot refuses uploads, and an upload into a slot that
+  waits for its start cancels that start (:func:`~sim_bridge.firmware_interface.feed_upload`);
 - LOGGING: TOC v2, reset, create/append (v2), delete, start, stop, periodic log data with
   the 24-bit millisecond timestamp;
 - PARAM: TOC v2, read, write (answered with the new value);
@@ -75,6 +76,7 @@ from sim_bridge.firmware_interface import (
     DroneCommand,
     Firmware,
     MocapEchoFirmware,
+    feed_upload,
     start_verdict,
 )
 from sim_bridge.radio import RadioModel, add_radio_arguments, radio_from_arguments
@@ -276,7 +278,7 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
     def _app(self, data: bytes) -> list[bytes]:
         if not is_command(data):
             before = self.receiver.malformed
-            replies = self.receiver.feed(data)
+            replies = feed_upload(self.receiver, self.firmware, data, self.drone_time())
             self.counters["malformed"] += self.receiver.malformed - before
             return replies
         request = decode_command(data, from_drone=False)
@@ -305,8 +307,6 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
 
     def _command(self, command: DroneCommand) -> None:
         self.counters["commands"] += 1
-        if command.kind in ("stop", "emergency_stop"):
-            self.receiver.protect(None)  # motors off: no slot is flying any more
         self.firmware.on_command(command, self.drone_time())
 
     def _toc(self, packet: CrtpPacket, entries: tuple[TocEntry, ...], *, log: bool):

@@ -76,7 +76,13 @@ from drivers.mavlink.protocol import (
 )
 from drivers.mavlink.signing import SigningCodec
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
-from sim_bridge.firmware_interface import DroneCommand, Firmware, MocapEchoFirmware, start_verdict
+from sim_bridge.firmware_interface import (
+    DroneCommand,
+    Firmware,
+    MocapEchoFirmware,
+    feed_upload,
+    start_verdict,
+)
 from sim_bridge.radio import (
     MAVLINK_PACKET_SIZE,
     RadioModel,
@@ -368,7 +374,6 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
                 self.armed = False
                 stop = p[1] == FORCE_DISARM
                 if stop:
-                    self.receiver.protect(None)  # motors off: no slot is flying any more
                     self._starts.clear()
                 self._firmware_command(DroneCommand("stop" if stop else "disarm"))
             else:
@@ -414,7 +419,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         if message.payload_type == TUNNEL_PAYLOAD_TYPE:
             self.counters["chunks"] += 1
             before = self.receiver.malformed
-            replies = self.receiver.feed(payload)
+            replies = feed_upload(self.receiver, self.firmware, payload, self.drone_time())
             self.counters["malformed"] += self.receiver.malformed - before
             target = (message.get_srcSystem(), message.get_srcComponent())
             for reply in replies:

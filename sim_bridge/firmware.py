@@ -24,8 +24,9 @@ Shifts: the station's SHIFT (:class:`~drivers.crazyflie.commands.ShiftCommand`) 
 flying plan and moves its reference positions by up to ``shift_limit`` per axis; the applied
 shift follows the asked one through a critically damped second-order filter (its rate goes
 into the reference velocity), and carries over a plan switch, decaying to zero unless the
-station asks again for the new plan. "No payload" drops the payload's weight from the
-feed-forward thrust from the plan's switch time on (a missed grasp), and from the hover after.
+station asks again for the new plan (a plan's tail, the same plan id, keeps it). "No
+payload" flies the hook alone's weight in the feed-forward thrust from the plan's switch
+time on (a missed grasp), through the plan's tail, and in the hover after.
 
 Plans: two slots. :meth:`DroneFirmware.on_start` (called by the radio end once the slot's
 upload verified with the named CRC and decoded) or :meth:`DroneFirmware.start_blob` (the
@@ -117,10 +118,11 @@ class FirmwareConfig:
     in height for this long rests on its hook on higher ground: cut [s]."""
     stall_motion: float = 0.01
     """See ``stall_time`` [m]."""
-    stall_hold_above: float = 0.05
+    stall_hold_above: float = 0.15
     """A stall more than this above the touchdown height (the hook resting on something
-    high, e.g. the payload under it) does not cut the motors: the drone hovers for
-    ``failsafe_hover`` and descends again [m]."""
+    high, e.g. the payload on its trailer, 0.2 m and more) does not cut the motors: the
+    drone hovers for ``failsafe_hover`` and descends again [m]. Below it the hook rests on
+    the ground's own bumps (rough terrain reaches 0.12 m) and the motors are cut."""
     rate_hz: float = 500.0
     """Controller and estimator rate [Hz] (lab §10.1)."""
     estimator: EstimatorGains = field(default_factory=EstimatorGains)
@@ -258,6 +260,16 @@ class DroneFirmware:
         self._slots[slot] = entry
         self._pending = entry
         return StartVerdict(StartStatus.ACCEPTED)
+
+    def flying_slot(self, time: float) -> int | None:
+        """The slot of the plan flying now (``time`` is the drone clock [s])."""
+        return None if self._active is None else self._active.slot
+
+    def cancel_start(self, slot: int) -> None:
+        """Forget the plan of ``slot`` waiting for its start (its slot is being written)."""
+        if self._pending is not None and self._pending.slot == slot:
+            logger.info("start of slot %d cancelled: an upload into it began", slot)
+            self._pending = None
 
     def on_param(self, name: str, value: float) -> None:
         self.params[name] = value
@@ -400,9 +412,13 @@ class DroneFirmware:
     def _switch_plans(self, time: float) -> None:
         pending = self._pending
         if pending is not None and time >= pending.start_time:
+            same_plan = (
+                self._active is not None and self._active.bundle.plan_id == pending.bundle.plan_id
+            )
             self._pending, self._active = None, pending
-            self._shift_target = np.zeros(3)  # the applied shift decays unless asked again
-            self._unloaded = False
+            if not same_plan:  # a plan's tail keeps what the station said of its head
+                self._shift_target = np.zeros(3)  # the applied shift decays unless asked again
+                self._unloaded = False
             self._controller = OnboardController(
                 self._source(pending.bundle), self.limits, self.config.rate_hz
             )
@@ -414,7 +430,7 @@ class DroneFirmware:
         lead = self.config.feedforward_lead
 
         gravity = self.model.params.gravity
-        before = bundle.load_mass_before
+        hook_alone = self.model.params.hook.hook_mass
 
         def reference(t: float) -> tuple[np.ndarray, np.ndarray]:
             xi, u = reference_at(bundle, t)
@@ -424,7 +440,9 @@ class DroneFirmware:
             xi[3:6] += self._shift_rate
             if self._unloaded:  # the payload is not on the hook: do not carry its weight
                 u = u.copy()
-                u[0] -= (load_mass_at(bundle, min(t + lead, bundle.duration)) - before) * gravity
+                u[0] -= (
+                    load_mass_at(bundle, min(t + lead, bundle.duration)) - hook_alone
+                ) * gravity
             return xi, u
 
         return TrackingSource(reference, TrackingSource.from_bundle(bundle).gains)
@@ -448,7 +466,7 @@ class DroneFirmware:
         self._slew_shift()
         self.load_mass = load_mass_at(bundle, min(plan_time, bundle.duration))
         if self._unloaded:
-            self.load_mass = bundle.load_mass_before
+            self.load_mass = self.model.params.hook.hook_mass
         if plan_time >= bundle.duration:
             end, _ = reference_at(bundle, bundle.duration)
             end = end.copy()

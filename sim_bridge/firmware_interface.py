@@ -19,7 +19,7 @@ import numpy as np
 from drivers.crazyflie.commands import StartStatus, StartVerdict
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle
-from drivers.protocol.chunking import ChunkReceiver
+from drivers.protocol.chunking import SLOTS, ChunkReceiver
 from groundstation.mission.estimate import quaternion_to_rpy
 
 Body = Literal["drone", "rod"]
@@ -63,6 +63,13 @@ class Firmware(Protocol):
         Returns the firmware's verdict, which goes back to the station in the START reply;
         None counts as accepted.
         """
+
+    def flying_slot(self, time: float) -> int | None:
+        """The slot whose plan flies at ``time`` [s, drone clock], or None."""
+
+    def cancel_start(self, slot: int) -> None:
+        """A plan started in ``slot`` that waits for its start time will not fly: an upload
+        into that slot has begun (:func:`feed_upload`)."""
 
     def on_param(self, name: str, value: float) -> None:
         """Parameter ``group.name`` was set to ``value``."""
@@ -109,6 +116,8 @@ class MocapEchoFirmware:
         self.params: dict[str, float] = {}
         self.shifts: list[tuple[int, np.ndarray, bool]] = []
         self._pose_time: float | None = None
+        self._starts: dict[int, float] = {}
+        """Slot → start time of the plans started (a slot flies from its start time)."""
 
     def on_pose(self, body, position, quaternion, time) -> None:
         self.poses[body] += 1
@@ -129,10 +138,20 @@ class MocapEchoFirmware:
     def on_command(self, command, time) -> None:
         self.commands.append(command)
         self.state = self.STATES[command.kind]
+        if command.kind in ("stop", "emergency_stop"):
+            self._starts.clear()  # motors off: nothing flies
 
     def on_start(self, slot, bundle, start_time) -> None:
         self.started.append((slot, bundle, start_time))
         self.state, self.slot, self.plan_id = 3, slot, bundle.plan_id
+        self._starts[slot] = start_time
+
+    def flying_slot(self, time: float) -> int | None:
+        begun = [(at, slot) for slot, at in self._starts.items() if at <= time]
+        return max(begun)[1] if begun else None
+
+    def cancel_start(self, slot: int) -> None:
+        self._starts.pop(slot, None)
 
     def on_param(self, name, value) -> None:
         self.params[name] = value
@@ -154,7 +173,7 @@ def start_verdict(
 ) -> StartVerdict:
     """The radio end's answer to a start of ``slot`` (both fakes): the slot must hold a
     verified blob with CRC-32 ``crc`` that decodes as a bundle, and the firmware must accept
-    it; an accepted slot is protected from uploads until a stop."""
+    it."""
     blob = receiver.verified(slot)
     if blob is None:
         return StartVerdict(StartStatus.NOT_VERIFIED, "upload not verified")
@@ -165,7 +184,21 @@ def start_verdict(
     except ProtocolError:
         return StartVerdict(StartStatus.INVALID_BUNDLE, "bytes are no bundle")
     verdict = firmware.on_start(slot, bundle, start_time_us * 1e-6)
-    verdict = verdict or StartVerdict(StartStatus.ACCEPTED)
-    if verdict.accepted:
-        receiver.protect(slot)
-    return verdict
+    return verdict or StartVerdict(StartStatus.ACCEPTED)
+
+
+def feed_upload(receiver: ChunkReceiver, firmware: Firmware, data: bytes, time: float):
+    """Upload packets into ``receiver`` under the slot rules of both fakes; the replies.
+
+    The slot whose plan flies at ``time`` [s, drone clock] refuses uploads (REFUSED). A slot
+    whose plan was started but waits for its start time may be written: the first packet of
+    a new transfer there cancels that start, so the drone never switches into a slot whose
+    bytes are changing (a replan that goes up before the flying plan's tail starts, in the
+    tail's slot).
+    """
+    receiver.protect(firmware.flying_slot(time))
+    replies = receiver.feed(data)
+    for slot in SLOTS:
+        if slot != firmware.flying_slot(time) and receiver.verified(slot) is None:
+            firmware.cancel_start(slot)
+    return replies

@@ -13,8 +13,8 @@ import numpy as np
 from scipy.linalg import solve_continuous_are
 
 from drivers.protocol.bundle import Bundle
+from groundstation.bundling import bundle_stage
 from groundstation.model.dynamics import HookedQuadrotor, rk4
-from groundstation.pipeline import bundle_stage
 
 STEP = 0.05
 PAYLOAD_MASS = 0.1

@@ -215,7 +215,7 @@ def test_the_flying_slot_refuses_uploads_and_the_other_takes_the_replan(bundle_b
             connect(fake, tmp_path) as link,
         ):
             await link.upload(bundle_bytes, slot=0)
-            await link.start(0, time.monotonic() + 1.0)
+            await link.start(0, time.monotonic())  # flies at once
             with pytest.raises(LinkError, match="REFUSED"):
                 await link.upload(bundle_bytes[::-1], slot=0)
             replan = await link.upload(bundle_bytes, slot=1)
@@ -225,6 +225,26 @@ def test_the_flying_slot_refuses_uploads_and_the_other_takes_the_replan(bundle_b
     replan, first, second = run(scenario)
     assert first == second == replan.crc == zlib.crc32(bundle_bytes)
     assert [slot for slot, _, _ in firmware.started] == [0, 1]
+
+
+def test_an_upload_into_a_slot_waiting_for_its_start_cancels_that_start(bundle_bytes, tmp_path):
+    firmware = MocapEchoFirmware()
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(firmware, port=0) as fake,
+            connect(fake, tmp_path) as link,
+        ):
+            await link.upload(bundle_bytes, slot=0)
+            await link.start(0, time.monotonic())
+            await link.upload(bundle_bytes, slot=1)
+            await link.start(1, time.monotonic() + 30.0)  # waits for its start
+            replacement = await link.upload(bundle_bytes[::-1], slot=1)
+            return replacement, fake.verified_crc(1), fake.drone_time()
+
+    replacement, crc, now = run(scenario)
+    assert crc == replacement.crc == zlib.crc32(bundle_bytes[::-1])
+    assert firmware.flying_slot(now + 60.0) == 0  # slot 1's start was cancelled
 
 
 def test_connecting_to_nothing_fails_with_a_link_error(tmp_path):

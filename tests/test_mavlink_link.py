@@ -349,7 +349,7 @@ def test_the_flying_slot_refuses_uploads_and_the_other_takes_the_replan(bundle_b
             open_link(fake.uri, **FAST) as link,
         ):
             await link.upload(bundle_bytes, slot=0)
-            await link.start(0, time.monotonic() + 0.5)
+            await link.start(0, time.monotonic())  # flies at once
             with pytest.raises(LinkError, match="REFUSED"):
                 await link.upload(bundle_bytes[::-1], slot=0)
             replan = await link.upload(bundle_bytes[:-1] + b"\x00", slot=1)

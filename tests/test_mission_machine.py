@@ -1,5 +1,7 @@
 """The mission state machine as pure transitions, driven by fake events."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -8,6 +10,9 @@ from hypothesis import strategies as st
 from groundstation.errors import ConfigError
 from groundstation.mission.safety import SafetyAction, SafetyVerdict
 from groundstation.mission.state_machine import (
+    FIRST_PLAN_ATTEMPTS,
+    FIRST_PLAN_RETRY_S,
+    TAIL_LEAD_S,
     Connected,
     EmergencyStop,
     Failure,
@@ -117,14 +122,23 @@ def test_take_off_that_never_settles_lands():
     assert "start pose" in land.reason
 
 
-def test_a_failed_first_plan_lands():
+def test_a_failed_first_plan_is_tried_again_later_then_lands():
     machine = MissionMachine(TIMING, START)
     machine.handle(Connected(), 0.0)
     machine.handle(PreflightChecked(()), 0.0)
     machine.handle(Tick(START), 1.0)
     request = one(machine.handle(Tick(START), 1.5), RequestPlan)
-    land = one(machine.handle(PlanReady(request.plan_id, False, "infeasible"), 3.0), Land)
-    assert "infeasible" in land.reason
+    now = 3.0
+    for _ in range(FIRST_PLAN_ATTEMPTS - 1):
+        again = one(
+            machine.handle(PlanReady(request.plan_id, False, "no grasp node"), now), RequestPlan
+        )
+        assert again.previous_plan_id is None and again.plan_id == request.plan_id + 1
+        assert again.start_time >= request.start_time + FIRST_PLAN_RETRY_S
+        assert machine.phase is Phase.PLAN
+        request, now = again, now + 2.0
+    land = one(machine.handle(PlanReady(request.plan_id, False, "infeasible"), now), Land)
+    assert "no plan to fly" in land.reason and "infeasible" in land.reason
 
 
 def test_a_late_first_plan_is_replanned_from_the_hover():
@@ -279,9 +293,11 @@ EVENTS = st.one_of(
     st.builds(PreflightChecked, st.sampled_from([(), ("bad",)])),
     st.builds(Tick, st.sampled_from([None, START, START + 1])),
     st.builds(PlanReady, st.integers(1, 4), st.booleans(), st.just("r"), st.just(DURATION),
-              st.just(GRASP)),
-    st.builds(Uploaded, st.integers(1, 4), st.integers(0, 1), st.booleans()),
-    st.builds(StartAcknowledged, st.integers(1, 4), st.integers(0, 1), st.booleans()),
+              st.just(GRASP), st.none(), st.sampled_from([None, 3.0])),
+    st.builds(Uploaded, st.integers(1, 4), st.integers(0, 1), st.booleans(), st.just(""),
+              st.booleans()),
+    st.builds(StartAcknowledged, st.integers(1, 4), st.integers(0, 1), st.booleans(),
+              st.just(""), st.booleans()),
     st.builds(WorldChanged, st.just("news")),
     st.builds(GraspDetected, st.floats(0, 100)),
     st.just(Landed()),
@@ -405,3 +421,77 @@ def test_a_missed_grasp_is_noted_and_the_plan_flown_out():
     assert machine.missed_at == started + GRASP + 0.3 and machine.phase is Phase.TRACK
     land = one(machine.handle(Tick(START), started + DURATION), Land)
     assert "without a grasp" in land.reason
+
+
+def _split_replan(machine: MissionMachine, at: float, offset: float = 6.0):
+    """A replan asked at ``at`` and flown in two parts (its tail from ``offset`` on)."""
+    replan = one(machine.handle(WorldChanged("payload drifted"), at), RequestPlan)
+    ready = PlanReady(replan.plan_id, True, "ok", DURATION - 3, 10.0, None, offset)
+    upload = one(machine.handle(ready, at + 0.4), Upload)
+    assert not upload.tail
+    start = one(machine.handle(Uploaded(replan.plan_id, upload.slot, True), at + 0.5), Start)
+    machine.handle(StartAcknowledged(replan.plan_id, upload.slot, True), at + 0.55)
+    return replan, start, start.at_time + offset
+
+
+def test_a_replan_in_two_parts_sends_its_tail_shortly_before_the_head_ends():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    replan, start, tail_at = _split_replan(machine, started + 1.0)
+    assert machine.handle(Tick(START), start.at_time) == []  # the head flies
+    assert machine.handle(Tick(START), tail_at - TAIL_LEAD_S - 0.01) == []
+    tail_upload = one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+    assert tail_upload.tail and tail_upload.slot == 0 and tail_upload.plan_id == replan.plan_id
+    assert machine.replanning  # the spare slot is the tail's: no replan meanwhile
+    assert machine.handle(WorldChanged("news"), tail_at - 1.4) == []
+    tail_start = one(
+        machine.handle(Uploaded(replan.plan_id, 0, True, tail=True), tail_at - 0.9), Start
+    )
+    assert tail_start.tail and tail_start.at_time == pytest.approx(tail_at)
+    machine.handle(StartAcknowledged(replan.plan_id, 0, True, tail=True), tail_at - 0.85)
+    assert machine.active.slot == 1  # the head still flies
+    actions = machine.handle(Tick(START), tail_at)
+    assert machine.active.plan_id == replan.plan_id and machine.active.slot == 0
+    assert any("flies its tail (slot 0)" in t.reason for t in machine.transitions)
+    assert one(actions, RequestPlan).reason == "news"  # the news waited for the tail
+    assert machine.phase is Phase.TRACK
+
+
+def test_a_tail_that_does_not_reach_the_drone_is_sent_again_then_lands():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    replan, _start, tail_at = _split_replan(machine, started + 1.0)
+    one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+    failed = Uploaded(replan.plan_id, 0, False, "chunk 3 unanswered", tail=True)
+    assert machine.handle(failed, tail_at - 0.9) == []
+    again = one(machine.handle(Tick(START), tail_at - 0.89), Upload)
+    assert again.tail
+    machine.handle(Uploaded(replan.plan_id, 0, False, "link down", tail=True), tail_at - 0.3)
+    one(machine.handle(Tick(START), tail_at - 0.29), Upload)
+    land = one(machine.handle(Tick(START), tail_at), Land)
+    assert "tail of plan 2 was not on board" in land.reason
+    assert machine.phase is Phase.LAND
+
+
+def test_a_replan_before_the_tail_is_due_replaces_the_plan_and_its_tail():
+    machine = MissionMachine(replace(TIMING, track_refresh_s=0.0), START)
+    started = to_tracking(machine)
+    _first, start, tail_at = _split_replan(machine, started + 1.0)
+    machine.handle(Tick(START), start.at_time)
+    second, second_start, second_tail = _split_replan(machine, start.at_time + 1.0)
+    assert second_start.at_time < tail_at - TAIL_LEAD_S
+    machine.handle(Tick(START), second_start.at_time)
+    assert machine.active.plan_id == second.plan_id
+    assert machine.handle(Tick(START), tail_at - TAIL_LEAD_S) == []  # the old tail is moot
+    upload = one(machine.handle(Tick(START), second_tail - TAIL_LEAD_S), Upload)
+    assert upload.tail and upload.plan_id == second.plan_id
+
+
+def test_a_replan_that_would_switch_after_the_tail_is_due_waits_for_it():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    _first, _start, tail_at = _split_replan(machine, started + 1.0)
+    late = tail_at - TAIL_LEAD_S - TIMING.replan_lead_s + 0.2
+    assert machine.handle(WorldChanged("news"), late) == []
+    assert not any("replanning" in t.reason and t.time == late for t in machine.transitions)
+    one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)

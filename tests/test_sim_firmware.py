@@ -10,7 +10,7 @@ from test_control_cases import hover_plan
 from test_sim_cases import make_bundle
 
 from drivers.crazyflie.commands import StartStatus
-from drivers.protocol.bundle import encode_bundle
+from drivers.protocol.bundle import encode_bundle, reference_at
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
 from groundstation.mission_file import load_mission, shipped_missions
@@ -230,3 +230,25 @@ def test_no_payload_takes_its_weight_out_of_the_feed_forward_after_the_switch(ho
     weight = (hover_bundle.load_mass_after - hover_bundle.load_mass_before) * 9.81
     assert loaded - reference(1.5)[1][0] == pytest.approx(weight, abs=1e-9)
     assert reference(0.5)[1][0] == early  # before the switch the payload was never carried
+
+
+def test_a_tail_of_the_same_plan_stays_unloaded_and_flies_the_hook_alone(hover_bundle):
+    """A plan flown in two parts: its tail, loaded throughout, keeps the head's "no payload"
+    and takes the payload's whole weight out of the feed-forward (not its own jump)."""
+    plan = hover_plan(MODEL, 2.0)
+    payload = 0.1
+    masses = plan.load_masses + payload
+    reference = reference_from_plan(MODEL, plan.times, plan.hook_states, plan.inputs, masses)
+    tail = make_bundle(reference, solve_lqr(reference, Linearization(MODEL)).schedule)
+    assert tail.plan_id == hover_bundle.plan_id
+    assert tail.load_mass_before == tail.load_mass_after > hover_bundle.load_mass_before
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.2)
+    firmware.on_shift(hover_bundle.plan_id, np.zeros(3), True, 0.2)
+    firmware.on_start(1, tail, 0.5)
+    run(firmware, 0.2, 0.7)
+    lead = firmware.config.feedforward_lead
+    thrust = firmware._controller.source.reference(0.1)[1][0]
+    assert reference_at(tail, 0.1 + lead)[1][0] - thrust == pytest.approx(payload * 9.81, rel=1e-6)
+    assert firmware.load_mass == pytest.approx(MODEL.params.hook.hook_mass)

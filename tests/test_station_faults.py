@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from groundstation.mission.report import StationOptions
-from groundstation.mission.state_machine import MissionTiming, Phase
+from groundstation.mission.state_machine import Phase
+from groundstation.mission.timing import MissionTiming
 from groundstation.mission_file import default_mission
 from groundstation.scenario import Scenario
 from groundstation.station import run_mission

@@ -52,7 +52,7 @@ def test_every_station_record_is_read_back(tmp_path):
     log.link(statistics, now)
     log.outcome(outcome(), 0.4, 10.0)
     log.outcome(outcome(4, success=False), 0.3, 10.5)
-    log.upload(outcome(), 1, UploadReport(1, 2, 10, 123, 4, 0, 0.05), 11.0)
+    log.upload(outcome(), 1, UploadReport(1, 2, 10, 123, 4, 0, 0.05), 11.0, tail=False)
     log.close()
     assert sum(log.dropped.values()) == 0
 

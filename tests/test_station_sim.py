@@ -11,7 +11,7 @@ import pytest
 
 from groundstation.launcher import SIM_WORKER_NICENESS, sim_bridge, sim_link
 from groundstation.mission.report import StationOptions
-from groundstation.mission.state_machine import MissionTiming
+from groundstation.mission.timing import MissionTiming
 from groundstation.mission_file import default_mission, load_mission, shipped_missions
 from groundstation.station import run_mission
 from logs import Topic, open_log

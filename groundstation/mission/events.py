@@ -62,6 +62,8 @@ class PlanReady:
     """Planned grasp [s, plan time]."""
     start_time: float | None = None
     """When the plan starts, if the pipeline chose a later start than asked [s]."""
+    tail_offset_s: float | None = None
+    """Where the plan's tail starts [s, plan time] when it flies in two parts, else None."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,8 @@ class Uploaded:
     slot: int
     success: bool
     reason: str = ""
+    tail: bool = False
+    """The upload was the plan's tail."""
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,8 @@ class StartAcknowledged:
     slot: int
     success: bool
     reason: str = ""
+    tail: bool = False
+    """The start was the plan's tail's."""
 
 
 @dataclass(frozen=True)
@@ -191,10 +197,12 @@ class RequestPlan:
 
 @dataclass(frozen=True)
 class Upload:
-    """Upload plan ``plan_id`` into ``slot`` and verify it; answer with :class:`Uploaded`."""
+    """Upload plan ``plan_id`` (its ``tail``, or its whole or head bundle) into ``slot`` and
+    verify it; answer with :class:`Uploaded`."""
 
     plan_id: int
     slot: int
+    tail: bool = False
 
 
 @dataclass(frozen=True)
@@ -204,6 +212,7 @@ class Start:
     plan_id: int
     slot: int
     at_time: float
+    tail: bool = False
 
 
 @dataclass(frozen=True)
@@ -257,6 +266,8 @@ class FlownPlan:
     requested_at: float = math.nan
     """When the station asked for this plan [s, station clock]: for a replan, when the
     deviation it answers was measured."""
+    tail_offset_s: float | None = None
+    """Where the plan's tail starts [s, plan time] (flown in two parts), else None."""
 
     @property
     def end_time(self) -> float:

@@ -214,12 +214,19 @@ class StationLog:
         gains = GainScheduleLog(outcome.plan_id, outcome.gain_times, outcome.gains)
         self.flight_log.log_gains(Topic.GAINS, now, gains, log_time_ns=self.received())
 
-    def upload(self, outcome: PlanOutcome, slot: int, report: UploadReport, now_s: float) -> None:
+    def upload(
+        self, outcome: PlanOutcome, slot: int, report: UploadReport, now_s: float, tail: bool
+    ) -> None:
+        """A verified upload: the plan's whole or head bundle, or (``tail``) its tail."""
         now = self.ns(now_s)
+        name = "upload_tail" if tail else "upload"
         self.flight_log.log_timing(
-            Topic.TIMING, now, "upload", report.duration, log_time_ns=self.received()
+            Topic.TIMING, now, name, report.duration, log_time_ns=self.received()
         )
+        offset = outcome.tail_offset_s if tail else 0.0
+        head = outcome.duration_s if outcome.tail_offset_s is None else outcome.tail_offset_s
+        duration = outcome.duration_s - offset if tail else head
         self.flight_log.log_bundle(
-            Topic.BUNDLE, now, outcome.plan_id, slot, outcome.start_time, outcome.duration_s,
-            outcome.bundle, log_time_ns=self.received(),
+            Topic.BUNDLE, now, outcome.plan_id, slot, outcome.start_time + offset, duration,
+            outcome.tail if tail else outcome.bundle, log_time_ns=self.received(),
         )  # fmt: skip

@@ -15,7 +15,8 @@ from groundstation.errors import ConfigError
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.release import ReleaseSettings
 from groundstation.mission.safety import SafetyLimits
-from groundstation.mission.state_machine import MissionTiming, Transition, describe
+from groundstation.mission.state_machine import Transition, describe
+from groundstation.mission.timing import MissionTiming
 from groundstation.mission_file import Mission, mission_to_toml
 from groundstation.pipeline import GraspCriteria, TrackingFilter
 
@@ -82,7 +83,8 @@ class StationOptions:
         How the payload is set down at the target and the hook backed out.
     landed_height_m
         The drone counts as landed when its hook is below this height and the drone nearly
-        still [m, world z] (the hook touches the ground first).
+        still [m, world z] (the hook touches the ground first, on rough terrain up to
+        0.12 m above the floor).
     link_options
         Extra options of the drone link's ``connect``.
     compile_functions
@@ -116,7 +118,7 @@ class StationOptions:
     drift_threshold_m: float = 0.05
     guidance: GuidanceSettings = field(default_factory=GuidanceSettings)
     release: ReleaseSettings = field(default_factory=ReleaseSettings)
-    landed_height_m: float = 0.15
+    landed_height_m: float = 0.25
     link_options: Mapping[str, object] = field(default_factory=dict)
     compile_functions: bool = True
     worker_niceness: int = 0

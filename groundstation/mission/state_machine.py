@@ -16,11 +16,10 @@ Times are the station clock [s]. Plan times start at each plan's ``start_time``.
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from groundstation.errors import ConfigError
 from groundstation.mission.events import (
     Action,
     Connected,
@@ -52,6 +51,7 @@ from groundstation.mission.events import (
     WorldChanged,
 )
 from groundstation.mission.safety import SafetyAction, SafetyVerdict
+from groundstation.mission.timing import MissionTiming
 
 FLYING = frozenset(
     {
@@ -67,80 +67,12 @@ FLYING = frozenset(
 """Phases in which the drone is in the air and under the mission's control."""
 
 
-@dataclass(frozen=True)
-class MissionTiming:
-    """The machine's clocks and tolerances.
-
-    Attributes
-    ----------
-    takeoff_height_m, takeoff_duration_s
-        The take-off command; the climb goes to the start pose's height.
-    takeoff_timeout_s
-        Longest wait to settle at the start pose before landing [s].
-    start_tolerance_m, settle_s
-        The drone is at the start pose once within this distance for this long [m, s].
-    first_plan_lead_s
-        The first plan starts this long after it is requested [s]: time to predict, plan,
-        compute gains, encode and upload (the paper's budget is 1.4 s on its hardware).
-    replan_lead_s
-        A replan switches in at least this long after it is requested [s]; longer if the
-        last replan took more than 80 % of it.
-    refresh_lead_s
-        The first plan is replanned from a fresh measurement this long before its start
-        (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
-    start_window_s
-        The first plan may start up to this much later than asked [s], when the payload
-        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`;
-        16 s is a lap of the paperclip at 0.5 m/s); 0: start when asked.
-    track_refresh_s
-        While tracking towards the grasp, the plan is replanned from a fresh measurement at
-        least this often [s] (0: only on news and drift): the twin's forecast error grows
-        with its horizon (about 1 cm at 5 s, several at 15 s from mocap tracks), so the last
-        forecast before the grasp should be a short one.
-    start_margin_s
-        An upload must be verified at least this long before its start time [s], else the
-        plan is late.
-    replan_cutoff_s
-        No replan switches in later than this before the planned grasp [s].
-    step_s
-        The planner's grid; switch times lie on the active plan's grid [s].
-    release_timeout_s
-        Longest release at the target (set down, back out) before landing anyway [s].
-    land_timeout_s
-        Longest wait for the landing to be confirmed [s].
-    max_hold_s
-        Longest hold before the mission lands [s].
-    """
-
-    takeoff_duration_s: float = 2.5
-    takeoff_timeout_s: float = 15.0
-    start_tolerance_m: float = 0.1
-    settle_s: float = 0.5
-    first_plan_lead_s: float = 20.0
-    replan_lead_s: float = 1.2
-    refresh_lead_s: float = 10.0
-    start_window_s: float = 16.0
-    track_refresh_s: float = 2.0
-    start_margin_s: float = 0.2
-    replan_cutoff_s: float = 0.6
-    step_s: float = 0.05
-    release_timeout_s: float = 15.0
-    land_timeout_s: float = 12.0
-    max_hold_s: float = 3.0
-
-    def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if name in ("refresh_lead_s", "track_refresh_s", "start_window_s") and value == 0:
-                continue
-            if not 0 < value < math.inf:
-                raise ConfigError(f"MissionTiming.{name}: expected > 0, got {value!r}")
-        if self.start_margin_s >= min(self.first_plan_lead_s, self.replan_lead_s):
-            raise ConfigError("MissionTiming: start_margin_s must be below both plan leads")
-        if 0 < self.refresh_lead_s < self.replan_lead_s:
-            raise ConfigError("MissionTiming: refresh_lead_s must be 0 or >= replan_lead_s")
-
-
 FIRST_PLAN_ATTEMPTS = 3
+TAIL_LEAD_S = 1.5
+"""A plan's tail goes up this long before its head ends [s] (its upload takes about 0.6 s;
+the rest is room to send it again)."""
+FIRST_PLAN_RETRY_S = 4.0
+"""A failed first plan is asked again this much later than its start [s]."""
 """Cold plans tried before the mission lands for want of one in time."""
 
 
@@ -152,6 +84,18 @@ class _Request:
     requested_at: float
     ready: PlanReady | None = None
     slot: int | None = None
+
+
+@dataclass
+class _Tail:
+    """The tail of the flying plan (:mod:`groundstation.bundling`): ``due`` to upload when
+    no replan uses the spare slot, ``uploading``, ``starting``, ``pending`` (on board, starts
+    at ``at``), or ``flying``."""
+
+    plan_id: int
+    slot: int
+    at: float
+    stage: str = "due"
 
 
 @dataclass
@@ -191,6 +135,7 @@ class MissionMachine:
         self.missed_at: float | None = None
         """When a missed grasp was seen [s], or None."""
         self._request: _Request | None = None
+        self._tail: _Tail | None = None
         self._replan_reason: str | None = None
         self._plans = 0
         self._entered = 0.0
@@ -211,8 +156,10 @@ class MissionMachine:
 
     @property
     def replanning(self) -> bool:
-        """A replan is being made, uploaded, or waits for its switch."""
-        return self._request is not None or self.next is not None
+        """A replan is being made, uploaded, or waits for its switch; or the flying plan's
+        tail is on its way up (it holds the spare slot)."""
+        tail_busy = self._tail is not None and self._tail.stage in ("uploading", "starting")
+        return self._request is not None or self.next is not None or tail_busy
 
     def _go(self, now: float, phase: Phase, reason: str, level: str = "info") -> None:
         self.transitions.append(Transition(now, self.phase, phase, reason, level))
@@ -276,6 +223,8 @@ class MissionMachine:
             if event.success:
                 return self._land(now, f"{self.outcome}; {event.reason}")
             return self._land(now, f"{self.outcome}; release failed: {event.reason}", "warning")
+        if isinstance(event, Uploaded | StartAcknowledged) and event.tail:
+            return self._tail_pipeline(event, now)
         if isinstance(event, PlanReady | Uploaded | StartAcknowledged):
             return self._pipeline(event, now)
         if isinstance(event, WorldChanged):
@@ -354,7 +303,10 @@ class MissionMachine:
                 self._go(now, Phase.RELEASE, "at the target: setting the payload down")
                 return [Release()]
             return self._land(now, f"plan {active.plan_id} ended without a grasp", "warning")
-        idle = self._request is None and self.next is None
+        tail_actions = self._tend_tail(now)
+        if tail_actions:
+            return tail_actions
+        idle = not self.replanning
         if self._refresh_due and idle and active.start_time - now <= self.timing.refresh_lead_s:
             self._refresh_due = False
             return self._replan("refresh the forecast before the start", now)
@@ -370,6 +322,54 @@ class MissionMachine:
             and now + self._replan_lead() < active.grasp_at - self.timing.replan_cutoff_s
         ):
             return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
+        return []
+
+    def _tend_tail(self, now: float) -> list[Action]:
+        """The flying plan's tail: uploaded into the spare slot ``TAIL_LEAD_S`` before the
+        head ends unless a replan takes over first (replans switch in before that, or wait
+        until the tail flies), started at the head's end, where it takes the head's place."""
+        active = self.active
+        if active is None or active.tail_offset_s is None or now < active.start_time:
+            return []
+        tail = self._tail
+        if tail is None or tail.plan_id != active.plan_id:
+            at = active.start_time + active.tail_offset_s
+            tail = self._tail = _Tail(active.plan_id, 1 - active.slot, at)
+        if now >= tail.at:
+            if tail.stage == "pending":
+                tail.stage = "flying"
+                self.active = replace(active, slot=tail.slot)
+                self._note(now, f"plan {tail.plan_id} flies its tail (slot {tail.slot})")
+            elif tail.stage != "flying":
+                reason = f"the tail of plan {tail.plan_id} was not on board at {tail.at:.2f} s"
+                return self._land(now, reason, "error")
+            return []
+        idle = self._request is None and self.next is None
+        if tail.stage == "due" and idle and now >= tail.at - TAIL_LEAD_S:
+            tail.stage = "uploading"
+            return [Upload(tail.plan_id, tail.slot, tail=True)]
+        return []
+
+    def _tail_pipeline(self, event: Uploaded | StartAcknowledged, now: float) -> list[Action]:
+        tail, active = self._tail, self.active
+        if tail is None or event.plan_id != tail.plan_id or active is None:
+            return []
+        if active.plan_id != tail.plan_id or self.phase not in FLYING:
+            return []
+        if isinstance(event, Uploaded):
+            if event.success and now + self.timing.start_margin_s < tail.at:
+                tail.stage = "starting"
+                return [Start(tail.plan_id, tail.slot, tail.at, tail=True)]
+            why = f"upload failed: {event.reason}" if not event.success else "verified too late"
+        elif event.success:
+            tail.stage = "pending"
+            self._note(now, f"tail of plan {tail.plan_id} verified in slot {tail.slot}, "
+                            f"starts at {tail.at:.2f} s")  # fmt: skip
+            return []
+        else:
+            why = f"the drone refused to start it: {event.reason}"
+        tail.stage = "due"  # again while there is time; a tail missing at its start lands
+        self._note(now, f"tail of plan {tail.plan_id}: {why}; sending it again", "warning")
         return []
 
     def _hold(self, event: Event, now: float) -> list[Action]:
@@ -439,6 +439,7 @@ class MissionMachine:
             ready.duration_s,
             ready.grasp_time_s,
             request.requested_at,
+            ready.tail_offset_s,
         )
         self._request = None
         if not first:
@@ -462,20 +463,25 @@ class MissionMachine:
         return []
 
     def _rejected(self, request: _Request, reason: str, now: float, late: bool = False):
-        """A plan that will not fly. A late first plan is made again with a lead 1.5 times
-        what it took (at most ``FIRST_PLAN_ATTEMPTS`` times); another failed first plan
-        lands; a replan is dropped and the current plan kept."""
+        """A plan that will not fly. A first plan is made again, at most
+        ``FIRST_PLAN_ATTEMPTS`` times in all: a late one with a lead 1.5 times what it took,
+        a failed one starting ``FIRST_PLAN_RETRY_S`` later (the payload elsewhere on its
+        path, the solver another problem); then the mission lands. A failed replan is
+        dropped and the current plan kept."""
         self._request = None
         if self.active is None:
             if self.phase not in (Phase.PLAN, Phase.UPLOAD):
                 return []
-            if late and self._first_attempts < FIRST_PLAN_ATTEMPTS:
+            if self._first_attempts < FIRST_PLAN_ATTEMPTS:
                 self._first_attempts += 1
                 lead = max(self.timing.first_plan_lead_s, 1.5 * (now - request.requested_at))
+                if not late:
+                    lead = max(lead, request.start_time + FIRST_PLAN_RETRY_S - now)
                 self._note(now, f"{reason}; planning again with a {lead:.1f} s lead", "warning")
                 if self.phase is Phase.UPLOAD:
-                    self._go(now, Phase.PLAN, f"plan {request.plan_id} was late")
-                return self._new_request(now, now + lead, None, False, "the last plan was late")
+                    self._go(now, Phase.PLAN, f"plan {request.plan_id} will not fly")
+                why = "the last plan was late" if late else "the last plan failed"
+                return self._new_request(now, now + lead, None, False, why)
             return self._land(now, f"no plan to fly: {reason}", "error")
         if late:
             self.counters.replans_late += 1
@@ -490,7 +496,7 @@ class MissionMachine:
             return []
         if self.phase not in (Phase.WAIT_START, Phase.TRACK):
             return []
-        if self._request is not None or self.next is not None:
+        if self.replanning:
             self._replan_reason = reason  # replan again once the current one is settled
             return []
         return self._replan(reason, now)
@@ -507,6 +513,15 @@ class MissionMachine:
         earliest = max(now + self._replan_lead(), active.start_time)
         switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
         grasp = active.grasp_at
+        tail = self._tail
+        if (
+            tail is not None
+            and tail.plan_id == active.plan_id
+            and tail.stage != "flying"
+            and switch > tail.at - TAIL_LEAD_S
+        ):  # the tail goes up into the spare slot first; the replan follows once it flies
+            self._replan_reason = reason
+            return []
         if grasp is None or switch > grasp - self.timing.replan_cutoff_s:
             self.counters.replans_skipped += 1
             self._note(now, f"{reason}: too close to the grasp to replan; keeping the plan")

@@ -1,0 +1,79 @@
+"""The mission's clocks and tolerances (:class:`MissionTiming`), read by the state machine."""
+
+import math
+from dataclasses import dataclass
+
+from groundstation.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class MissionTiming:
+    """The machine's clocks and tolerances.
+
+    Attributes
+    ----------
+    takeoff_height_m, takeoff_duration_s
+        The take-off command; the climb goes to the start pose's height.
+    takeoff_timeout_s
+        Longest wait to settle at the start pose before landing [s].
+    start_tolerance_m, settle_s
+        The drone is at the start pose once within this distance for this long [m, s].
+    first_plan_lead_s
+        The first plan starts this long after it is requested [s]: time to predict, plan,
+        compute gains, encode and upload (the paper's budget is 1.4 s on its hardware).
+    replan_lead_s
+        A replan switches in at least this long after it is requested [s]; longer if the
+        last replan took more than 80 % of it.
+    refresh_lead_s
+        The first plan is replanned from a fresh measurement this long before its start
+        (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
+    start_window_s
+        The first plan may start up to this much later than asked [s], when the payload
+        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`;
+        16 s is a lap of the paperclip at 0.5 m/s); 0: start when asked.
+    track_refresh_s
+        While tracking towards the grasp, the plan is replanned from a fresh measurement at
+        least this often [s] (0: only on news and drift): the twin's forecast error grows
+        with its horizon (about 1 cm at 5 s, several at 15 s from mocap tracks), so the last
+        forecast before the grasp should be a short one.
+    start_margin_s
+        An upload must be verified at least this long before its start time [s], else the
+        plan is late.
+    replan_cutoff_s
+        No replan switches in later than this before the planned grasp [s].
+    step_s
+        The planner's grid; switch times lie on the active plan's grid [s].
+    release_timeout_s
+        Longest release at the target (set down, back out) before landing anyway [s].
+    land_timeout_s
+        Longest wait for the landing to be confirmed [s].
+    max_hold_s
+        Longest hold before the mission lands [s].
+    """
+
+    takeoff_duration_s: float = 2.5
+    takeoff_timeout_s: float = 15.0
+    start_tolerance_m: float = 0.1
+    settle_s: float = 0.5
+    first_plan_lead_s: float = 20.0
+    replan_lead_s: float = 1.2
+    refresh_lead_s: float = 10.0
+    start_window_s: float = 16.0
+    track_refresh_s: float = 2.0
+    start_margin_s: float = 0.2
+    replan_cutoff_s: float = 0.6
+    step_s: float = 0.05
+    release_timeout_s: float = 15.0
+    land_timeout_s: float = 12.0
+    max_hold_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if name in ("refresh_lead_s", "track_refresh_s", "start_window_s") and value == 0:
+                continue
+            if not 0 < value < math.inf:
+                raise ConfigError(f"MissionTiming.{name}: expected > 0, got {value!r}")
+        if self.start_margin_s >= min(self.first_plan_lead_s, self.replan_lead_s):
+            raise ConfigError("MissionTiming: start_margin_s must be below both plan leads")
+        if 0 < self.refresh_lead_s < self.replan_lead_s:
+            raise ConfigError("MissionTiming: refresh_lead_s must be 0 or >= replan_lead_s")
