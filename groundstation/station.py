@@ -41,6 +41,7 @@ from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
 from groundstation.mission.estimate import quaternion_to_rpy, rotation
 from groundstation.mission.logbook import StationLog
+from groundstation.mission.miss import LoopMiss, MissRecorder
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
 from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
@@ -76,6 +77,9 @@ SUPERVISE_PERIOD = 0.05
 """Period of the supervising task [s]."""
 POSE_LOG_PERIOD = 0.02
 """Least time between two logged poses of a body [s]."""
+MISS_DELAY_S = 0.1
+"""The miss at the planned grasp is read this long after it [s]: the frames exposed around
+it have arrived by then."""
 MOCAP_WAIT_S = 5.0
 """Longest wait, after connecting, for the mocap to track drone and rod [s]."""
 REFINE_LEAD_S = 10.0
@@ -106,6 +110,9 @@ class Station:
         self.payload_rest_height: float | None = None
         self.payload_seat: np.ndarray | None = None
         self.hook_error_at_grasp: float | None = None
+        self.miss_at_grasp: LoopMiss | None = None
+        """The cup against the loop at the planned grasp, in the loop's frame."""
+        self._miss = MissRecorder()
         self.delivery_error: float | None = None
         self.first_start: float | None = None
         self.clock = asyncio.get_running_loop().time
@@ -358,7 +365,17 @@ class Station:
             self.link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
             self.pose_latency.append(self.clock() - frame.receive_time)
         self._watch_grasp(frame.receive_time)
+        self._record_miss(t)
         self._guide(frame.receive_time)
+
+    def _record_miss(self, t: float) -> None:
+        """Keep the frames around the planned grasp (:mod:`groundstation.mission.miss`)."""
+        active, payload = self.machine.active, self.tracks.get(self.options.bodies.payload)
+        grasp_at = None if active is None else active.grasp_at
+        if grasp_at is None or payload is None or abs(t - grasp_at) > self._miss.span_s:
+            return
+        turn = rotation(payload.quaternion_xyzw)
+        self._miss.add(t, self.hook_cup(), ring_centre(payload), turn)
 
     def _log_pose(self, name: str, position, quaternion, t: float) -> None:
         if t - self._last_logged.get(name, -math.inf) < POSE_LOG_PERIOD:
@@ -522,25 +539,29 @@ class Station:
         self.log.tracking(error, hook - planned, now)
         active = self.machine.active
         grasp_at = active.grasp_at
-        if grasp_at is not None and now >= grasp_at and self._grasp_checked is None:
-            payload = self.tracks.get(self.options.bodies.payload)
-            if payload is not None:
+        if grasp_at is not None and now >= grasp_at + MISS_DELAY_S and self._grasp_checked is None:
+            miss = self._miss.at(grasp_at)  # the cup, what the plan brings to the ring
+            if miss is not None:
                 self._grasp_checked = active.plan_id
-                cup = self.hook_cup()  # what the plan brings to the ring, not the rod end
-                self.hook_error_at_grasp = float(np.linalg.norm(cup - ring_centre(payload)))
-                self.log.note(now, f"hook's cup {100 * self.hook_error_at_grasp:.1f} cm from "
-                                   f"the payload's ring at the planned grasp")  # fmt: skip
+                self.miss_at_grasp, self.hook_error_at_grasp = miss, miss.distance
+                self.log.note(now, f"plan {active.plan_id}: hook's cup {100 * miss.distance:.1f} "
+                                   f"cm from the payload's ring at the planned grasp (along "
+                                   f"{100 * miss.along:+.1f}, across {100 * miss.across:+.1f}, "
+                                   f"up {100 * miss.up:+.1f} cm)")  # fmt: skip
         return error
 
     def _check_drift(self, now: float) -> None:
         """Replan when the payload left the flying plan's forecast; not while a replan is on
-        its way (it answers a newer measurement than that forecast, and it will fly)."""
+        its way (it answers a newer measurement than that forecast, and it will fly), nor
+        once the planned grasp has passed (grasped, missed, or being seen)."""
         flown = self._active(now)
         payload = self.tracks.get(self.options.bodies.payload)
+        grasp_at = None if self.machine.active is None else self.machine.active.grasp_at
         if (
             flown is None
             or payload is None
-            or self.machine.grasped_at is not None
+            or grasp_at is None
+            or now > grasp_at
             or self.machine.replanning
         ):
             return

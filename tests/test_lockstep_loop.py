@@ -125,3 +125,24 @@ def test_binding_an_address_twice_is_refused():
 
     with pytest.raises(LockstepError, match="already bound"):
         run(SimulatedClockLoop(), main())
+
+
+def test_an_endpoint_made_from_a_real_socket_holds_its_port_until_it_closes():
+    """The system may hand a freed port to the next socket bound to port 0 (the NatNet
+    client binds two that way); a closed real socket would then collide here."""
+    import socket
+
+    loop = SimulatedClockLoop()
+
+    async def main():
+        first = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        first.bind(("127.0.0.1", 0))
+        transport, _ = await asyncio.get_running_loop().create_datagram_endpoint(
+            asyncio.DatagramProtocol, sock=first
+        )
+        held = first.fileno() != -1
+        transport.close()
+        return held, first.fileno()
+
+    held, after = run(loop, main())
+    assert held and after == -1

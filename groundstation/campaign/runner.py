@@ -73,6 +73,11 @@ class RunRow:
     log: str
     replay: str
     """The command that flies this run again, in lockstep."""
+    miss_along_m: float | None = None
+    miss_across_m: float | None = None
+    miss_up_m: float | None = None
+    """The cup against the loop at the planned grasp, in the loop's frame [m]
+    (:class:`groundstation.mission.miss.LoopMiss`)."""
 
 
 def cause_of(outcome: str, success: bool, grasped: bool) -> str:
@@ -143,6 +148,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         log=str(log),
         replay=replay_command(run, mission_file, log),
+        **{f"miss_{k}_m": v for k, v in (summary.miss_at_grasp_m or {}).items()},
     )
 
 

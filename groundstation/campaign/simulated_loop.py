@@ -115,10 +115,11 @@ class SimulatedClockLoop(asyncio.SelectorEventLoop):
         self, protocol_factory, local_addr=None, remote_addr=None, *, sock=None, **_options
     ):
         if sock is not None:
-            local_addr = sock.getsockname()[:2]
-            sock.close()  # its address is all the simulated network needs of it
+            local_addr = sock.getsockname()[:2]  # its address is all the network needs of it
         protocol = protocol_factory()
         transport = self.network.bind(protocol, local_addr, remote_addr)
+        transport.socket = sock  # held open while the endpoint lives: the system would hand
+        # its port to the next socket bound to port 0, which then collides in this network
         protocol.connection_made(transport)  # before the endpoint is handed out, as asyncio's
         return transport, protocol
 
@@ -137,6 +138,8 @@ class SimulatedDatagramTransport(asyncio.DatagramTransport):
         self._protocol = protocol
         self.local = local
         self.remote = remote
+        self.socket = None
+        """The real socket whose address this endpoint took, if it was made from one."""
         self._closing = False
 
     def get_extra_info(self, name, default=None):
@@ -161,6 +164,8 @@ class SimulatedDatagramTransport(asyncio.DatagramTransport):
         if self._closing:
             return
         self._closing = True
+        if self.socket is not None:
+            self.socket.close()
         self._network.unbind(self)
         self._network.loop.call_soon(self._protocol.connection_lost, None)
 

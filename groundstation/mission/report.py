@@ -195,9 +195,11 @@ class MissionSummary:
     grasped, grasp_time_s
         Whether the mocap showed the payload on the hook, and when [s since the first plan's
         start].
-    hook_error_at_grasp_m
+    hook_error_at_grasp_m, miss_at_grasp_m
         Measured distance of the hook's cup (the point the plan brings to the ring) from the
-        ring centre at the flown plan's planned grasp time [m].
+        ring centre at the flown plan's planned grasp time [m], and that offset in the loop's
+        frame: along (through the loop), across, up [m]
+        (:class:`groundstation.mission.miss.LoopMiss`, interpolated between exposures).
     delivered, delivery_error_m
         Grasped and the payload's ring within 10 cm of the target's x, y when the plan
         ended (the plan holds the hook at the target; the payload hangs below it); that
@@ -256,6 +258,7 @@ class MissionSummary:
     simulated_s: float | None = None
     speedup_over_real_time: float | None = None
     wall_s: float | None = None
+    miss_at_grasp_m: dict[str, float] | None = None
 
     def as_dict(self) -> dict:
         """The summary as plain JSON types (the CLI's ``--json``)."""
@@ -265,6 +268,7 @@ class MissionSummary:
             "grasp_time_s": self.grasp_time_s,
             "delivered": self.delivered,
             "hook_error_at_grasp_m": self.hook_error_at_grasp_m,
+            "miss_at_grasp_m": self.miss_at_grasp_m,
             "delivery_error_m": self.delivery_error_m,
             "landed": self.landed,
             "replans": self.replans,
@@ -313,13 +317,16 @@ class MissionSummary:
         def metres(value: float | None) -> str:
             return "—" if value is None else f"{100 * value:.1f} cm"
 
+        miss, loop = self.miss_at_grasp_m, ""
+        if miss is not None:
+            loop = " (" + ", ".join(f"{k} {100 * v:+.1f}" for k, v in miss.items()) + " cm)"
         grasp = "no"
         if self.grasped:
             grasp = "yes" if self.grasp_time_s is None else f"yes, at {self.grasp_time_s:.2f} s"
         lines = [
             f"outcome      {self.outcome}",
             f"grasped      {grasp}",
-            f"hook error   {metres(self.hook_error_at_grasp_m)} at the planned grasp",
+            f"hook error   {metres(self.hook_error_at_grasp_m)} at the planned grasp{loop}",
             f"delivered    {'yes' if self.delivered else 'no'} "
             f"({metres(self.delivery_error_m)} from the target, across the ground)",
             f"landed       {'yes' if self.landed else 'not confirmed'}",
@@ -387,6 +394,7 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         grasped=machine.grasped_at is not None,
         grasp_time_s=grasp_time,
         hook_error_at_grasp_m=station.hook_error_at_grasp,
+        miss_at_grasp_m=None if station.miss_at_grasp is None else station.miss_at_grasp.as_dict(),
         delivered=delivered,
         delivery_error_m=station.delivery_error,
         timings=timings,
