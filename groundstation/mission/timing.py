@@ -40,7 +40,9 @@ class MissionTiming:
         An upload must be verified at least this long before its start time [s], else the
         plan is late.
     replan_cutoff_s
-        No replan switches in later than this before the planned grasp [s].
+        No replan switches in later than this before the planned grasp [s]: on the default
+        mission a replan switched in 0.85 s before it missed by 3.4 cm in 10 of 10 lockstep
+        seeds (the drone off its new plan by 2.5 cm at the grasp), one 1.2 s before grasped.
     step_s
         The planner's grid; switch times lie on the active plan's grid [s].
     release_timeout_s
@@ -61,7 +63,7 @@ class MissionTiming:
     start_window_s: float = 16.0
     track_refresh_s: float = 2.0
     start_margin_s: float = 0.2
-    replan_cutoff_s: float = 0.6
+    replan_cutoff_s: float = 1.0
     step_s: float = 0.05
     release_timeout_s: float = 15.0
     land_timeout_s: float = 12.0
