@@ -1,0 +1,209 @@
+"""The station's watch over the flying plan, on every mocap frame and supervising tick.
+
+The hook (rod end) and its cup from the drone and rod tracks; the grasp seen in the mocap and
+the missed grasp; the cup against the loop at the planned grasp
+(:mod:`groundstation.mission.miss`); terminal guidance's reference shifts
+(:mod:`groundstation.mission.guidance`); the hook's tracking error against its plan; the
+payload's drift from the flying plan's forecast; the landing; the delivery error. What it
+finds goes to the state machine as events, to the link as shifts and to the log.
+"""
+
+import math
+
+import numpy as np
+
+from groundstation.mission import guidance
+from groundstation.mission import state_machine as sm
+from groundstation.mission.estimate import (
+    BodyTrack,
+    GraspWatch,
+    grasp_step,
+    hook_cup_position,
+    hook_position,
+    quaternion_to_rpy,
+    ring_centre,
+    rotation,
+)
+from groundstation.mission.miss import LoopMiss, MissRecorder
+from groundstation.pipeline import PlanOutcome
+from groundstation.plan.problem import GraspTask
+
+MISS_DELAY_S = 0.1
+"""The miss at the planned grasp is read this long after it [s]: the frames exposed around
+it have arrived by then."""
+
+
+class PlanWatch:
+    """Mixed into :class:`groundstation.station.Station`, whose tracks, machine, plans,
+    options, link and log it reads; its own state is made by :meth:`_init_watch`."""
+
+    def _init_watch(self) -> None:
+        self.grasp = GraspWatch()
+        self.payload_rest_height: float | None = None
+        self.payload_seat: np.ndarray | None = None
+        self.hook_error_at_grasp: float | None = None
+        self.miss_at_grasp: LoopMiss | None = None
+        """The cup against the loop at the planned grasp, in the loop's frame."""
+        self._miss = MissRecorder()
+        self.delivery_error: float | None = None
+        self._landed_since: float | None = None
+        self._last_drift = -math.inf
+        self._grasp_checked: int | None = None
+        self._last_shift = -math.inf
+        self._shift = (0, np.zeros(3), False)
+        """(plan id, shift [m], unloaded) last sent."""
+
+    def hook(self) -> np.ndarray:
+        """The hook's position from the drone and rod tracks [m, world]."""
+        drone = self.tracks[self.options.bodies.drone]
+        return hook_position(drone.position, self.rod.angles, self.model.params.hook.length)
+
+    def hook_cup(self) -> np.ndarray:
+        """Where the hook's cup is (the point that enters the loop) [m, world]."""
+        drone = self.tracks[self.options.bodies.drone]
+        yaw = quaternion_to_rpy(drone.quaternion_xyzw)[2]
+        return hook_cup_position(self.hook(), self.rod.angles, yaw, GraspTask.hook_cup_m)
+
+    def _watch_grasp(self, now: float) -> None:
+        names = self.options.bodies
+        payload = self.tracks.get(names.payload)
+        if payload is None or self.rod is None:
+            return
+        trailer = self.tracks.get(names.trailer)
+        if self.payload_rest_height is None:
+            self.payload_rest_height = float(payload.position[2])
+            if trailer is not None:  # the payload's seat, in the trailer's frame
+                self.payload_seat = rotation(trailer.quaternion_xyzw).T @ (
+                    payload.position - trailer.position
+                )
+        seat = None
+        if trailer is not None and self.payload_seat is not None:
+            seat = trailer.position + rotation(trailer.quaternion_xyzw) @ self.payload_seat
+        drone = self.tracks[names.drone]
+        self.grasp = grasp_step(self.grasp, now, self.hook_cup(), drone.velocity, payload,
+                                self.payload_rest_height, self.options.grasp, seat)  # fmt: skip
+        if self.grasp.grasped_at is not None and self.machine.grasped_at is None:
+            self.feed(sm.GraspDetected(self.grasp.grasped_at))
+
+    def _record_miss(self, t: float) -> None:
+        """Keep the frames around the planned grasp (:mod:`groundstation.mission.miss`)."""
+        active, payload = self.machine.active, self.tracks.get(self.options.bodies.payload)
+        grasp_at = None if active is None else active.grasp_at
+        if grasp_at is None or payload is None or abs(t - grasp_at) > self._miss.span_s:
+            return
+        turn = rotation(payload.quaternion_xyzw)
+        self._miss.add(t, self.hook_cup(), ring_centre(payload), turn)
+
+    def _guide(self, now: float) -> None:
+        """Terminal guidance and the missed grasp (:mod:`groundstation.mission.guidance`)."""
+        settings = self.options.guidance
+        active = self.machine.active
+        if (
+            now - self._last_shift < settings.period_s
+            or self.machine.phase not in (sm.Phase.TRACK, sm.Phase.CARRY)
+            or active is None
+            or active.grasp_time_s is None
+            or now < active.start_time
+            or active.plan_id not in self.outcomes
+        ):
+            return
+        tau, grasp = now - active.start_time, active.grasp_time_s
+        grasped = self.machine.grasped_at is not None
+        payload = self.tracks.get(self.options.bodies.payload)
+        if self.machine.missed_at is None and payload is not None and self.rod is not None:
+            reach = np.linalg.norm(self.hook_cup() - ring_centre(payload))
+            far = bool(reach > self.options.grasp.capture_distance_m)
+            if guidance.grasp_missed(tau, grasp, grasped, far, settings):
+                self.feed(sm.GraspMissed(now))
+        missed = self.machine.missed_at is not None
+        plan_id, shift, _ = self._shift
+        if plan_id != active.plan_id:
+            shift = np.zeros(3)
+        forecast = self.outcomes[active.plan_id].forecast
+        if guidance.in_window(tau, grasp, settings) and not grasped and payload is not None:
+            ring = ring_centre(payload)
+            raw = guidance.reference_shift(forecast, tau, grasp, ring, payload.velocity,
+                                           settings)  # fmt: skip
+            shift = guidance.smoothed(shift, raw, now - self._last_shift, settings)
+        elif not missed:
+            return
+        if self.link.send_shift(active.plan_id, shift, missed):
+            self._last_shift = now
+            self._shift = (active.plan_id, shift, missed)
+            self.log.shift(active.plan_id, shift, missed, now)
+
+    def _active(self, now: float) -> tuple[PlanOutcome, float] | None:
+        active = self.machine.active
+        if active is None or now < active.start_time or active.plan_id not in self.outcomes:
+            return None
+        return self.outcomes[active.plan_id], now - active.start_time
+
+    def _tracking_error(self, now: float) -> float | None:
+        """Measured hook vs planned hook now [m]; logs it, and the error at the planned grasp."""
+        flown = self._active(now)
+        if flown is None or self.rod is None or self.machine.phase not in (
+            sm.Phase.TRACK, sm.Phase.CARRY, sm.Phase.HOLD
+        ):  # fmt: skip
+            return None
+        outcome, tau = flown
+        planned = np.array([np.interp(tau, outcome.times, c) for c in outcome.hook_path.T])
+        hook = self.hook()
+        error = float(np.linalg.norm(hook - planned))
+        self.log.tracking(error, hook - planned, now)
+        active = self.machine.active
+        grasp_at = active.grasp_at
+        if grasp_at is not None and now >= grasp_at + MISS_DELAY_S and self._grasp_checked is None:
+            miss = self._miss.at(grasp_at)  # the cup, what the plan brings to the ring
+            if miss is not None:
+                self._grasp_checked = active.plan_id
+                self.miss_at_grasp, self.hook_error_at_grasp = miss, miss.distance
+                self.log.note(now, f"plan {active.plan_id}: hook's cup {100 * miss.distance:.1f} "
+                                   f"cm from the payload's ring at the planned grasp (along "
+                                   f"{100 * miss.along:+.1f}, across {100 * miss.across:+.1f}, "
+                                   f"up {100 * miss.up:+.1f} cm)")  # fmt: skip
+        return error
+
+    def _check_drift(self, now: float) -> None:
+        """Replan when the payload left the flying plan's forecast; not while a replan is on
+        its way (it answers a newer measurement than that forecast, and it will fly), nor
+        once the planned grasp has passed (grasped, missed, or being seen)."""
+        flown = self._active(now)
+        payload = self.tracks.get(self.options.bodies.payload)
+        grasp_at = None if self.machine.active is None else self.machine.active.grasp_at
+        if (
+            flown is None
+            or payload is None
+            or grasp_at is None
+            or now > grasp_at
+            or self.machine.replanning
+        ):
+            return
+        outcome, tau = flown
+        forecast = outcome.forecast
+        expected = np.array([np.interp(tau, forecast.times, c) for c in forecast.position.T])
+        drift = float(np.linalg.norm(ring_centre(payload) - expected))
+        if drift > self.options.drift_threshold_m and now - self._last_drift > 2.0:
+            self._last_drift = now
+            self.feed(sm.WorldChanged(f"payload {100 * drift:.1f} cm from its forecast"))
+
+    def _check_landed(self, now: float, drone: BodyTrack | None) -> None:
+        if self.machine.phase is not sm.Phase.LAND or drone is None:
+            self._landed_since = None
+            return
+        down = self.rod is not None and self.hook()[2] < self.options.landed_height_m
+        still = np.linalg.norm(drone.velocity) < 0.1 and now - drone.time < 0.2
+        if not (down and still):
+            self._landed_since = None
+        elif self._landed_since is None:
+            self._landed_since = now
+        elif now - self._landed_since > 0.5:
+            self.feed(sm.Landed())
+
+    def _measure_delivery(self) -> None:
+        payload = self.tracks.get(self.options.bodies.payload)
+        if payload is None or self.machine.grasped_at is None:
+            return
+        # The plan holds the hook's rod end at the target (r_L,f, paper Sec. III-B); the
+        # payload hangs below it (about 10 cm for the ring), so it is judged across the ground.
+        target = np.asarray(self.options.mission.target.position_m)
+        self.delivery_error = float(np.linalg.norm(ring_centre(payload)[:2] - target[:2]))
