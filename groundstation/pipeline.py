@@ -52,7 +52,7 @@ from groundstation.plan.planner import GraspPlanner, unreachable
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan
 from groundstation.plan.transcription import EPSILON, KAPPA
-from groundstation.scenario import mission_path, mission_terrain
+from groundstation.scenario import mission_path, mission_payload, mission_terrain
 from groundstation.twin.predictor import (
     PayloadPredictor,
     PredictorConfig,
@@ -205,7 +205,11 @@ class PipelineWorker:
         self.model = HookedQuadrotor(self.planner.params)
         self.linearization = Linearization(self.model)
         self.weights = LqrWeights.from_controller_spec(mission.controller)
-        world = WorldConfig(payload_yaw=mission.ugv.payload_yaw_on_trailer_rad, timestep=0.005)
+        world = WorldConfig(
+            payload_yaw=mission.ugv.payload_yaw_on_trailer_rad,
+            payload=mission_payload(mission),
+            timestep=0.005,
+        )
         self.terrain = mission_terrain(mission)
         self.predictor = PayloadPredictor(
             mission_path(mission),

@@ -14,7 +14,7 @@ from groundstation.mission_file import Mission
 from groundstation.mission_schema import PathKind, TerrainKind
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.twin.bodies import TerrainSpec
+from groundstation.twin.bodies import Payload, TerrainSpec
 from groundstation.twin.path import ClosedPath, paperclip
 from groundstation.twin.predictor import PayloadPredictor, PredictorConfig, measure
 from groundstation.twin.terrain import Terrain
@@ -45,6 +45,12 @@ def mission_terrain(mission: Mission) -> Terrain:
     return Terrain(TerrainSpec(spacing=spec.grid_spacing_m, height_max=high), seed=spec.seed)
 
 
+def mission_payload(mission: Mission) -> Payload:
+    """The payload body of ``mission``'s world and twin: the mission's mass m_load, the
+    shipped geometry (the loop's capsules add 1.2 g)."""
+    return Payload(mass=mission.payload.mass_kg)
+
+
 @dataclass
 class Scenario:
     """The world of a mission, with the UGV driving and the twin that forecasts it."""
@@ -65,6 +71,7 @@ class Scenario:
             car_position=(float(start[0]), float(start[1])),
             car_yaw=float(path.heading(0.0)),
             payload_yaw=mission.ugv.payload_yaw_on_trailer_rad,
+            payload=mission_payload(mission),
             timestep=timestep,
         )
         world = World(config, terrain)

@@ -33,7 +33,7 @@ import numpy as np
 from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
-from groundstation.scenario import Scenario, mission_path, mission_terrain
+from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
 from groundstation.twin.grasp_detector import GraspDetector, GraspStatus
 from groundstation.twin.parts_quadrotor import mix
 from groundstation.twin.predictor import PayloadPredictor, PredictorConfig
@@ -104,6 +104,7 @@ def scenario_with_drone(
         car_position=(float(start[0]), float(start[1])),
         car_yaw=float(path.heading(0.0)),
         payload_yaw=mission.ugv.payload_yaw_on_trailer_rad,
+        payload=mission_payload(mission),
         drone_position=tuple(float(v) for v in mission.drone_start.position_m),
         timestep=timestep,
         quadrotor=truth.quadrotor,

@@ -24,6 +24,7 @@ from groundstation.mission.state_machine import (
     Landed,
     MissionMachine,
     MissionTiming,
+    PayloadDropped,
     Phase,
     PlanReady,
     PreflightChecked,
@@ -300,6 +301,7 @@ EVENTS = st.one_of(
               st.just(""), st.booleans()),
     st.builds(WorldChanged, st.just("news")),
     st.builds(GraspDetected, st.floats(0, 100)),
+    st.builds(PayloadDropped, st.floats(0, 100)),
     st.just(Landed()),
     st.builds(Safety, st.builds(SafetyVerdict, st.sampled_from(list(SafetyAction)), st.just("s"))),
     st.just(Interrupted()),
@@ -495,3 +497,15 @@ def test_a_replan_that_would_switch_after_the_tail_is_due_waits_for_it():
     assert machine.handle(WorldChanged("news"), late) == []
     assert not any("replanning" in t.reason and t.time == late for t in machine.transitions)
     one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+
+
+def test_a_payload_that_falls_off_the_hook_lands_the_drone():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    assert machine.handle(PayloadDropped(started + 1.0), started + 1.0) == []  # not carried yet
+    machine.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
+    assert machine.phase is Phase.CARRY
+    dropped = started + GRASP + 3.0
+    land = one(machine.handle(PayloadDropped(dropped), dropped), Land)
+    assert "fell off the hook" in land.reason and machine.dropped_at == dropped
+    assert machine.phase is Phase.LAND

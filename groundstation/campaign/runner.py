@@ -31,6 +31,7 @@ CAUSES = (
     ("refused", r"refused before take-off|ended before take-off"),
     ("no plan", r"no plan to fly|plan \d+ failed|no grasp node"),
     ("missed the grasp", r"ended without a grasp"),
+    ("payload dropped", r"fell off the hook"),
     ("tracking alarm", r"tracking error"),
     ("link lost", r"link lost|link is closed|connection lost"),
     ("mocap lost", r"without a drone pose|mocap"),

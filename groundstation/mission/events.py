@@ -112,6 +112,13 @@ class GraspMissed:
 
 
 @dataclass(frozen=True)
+class PayloadDropped:
+    """The payload, once on the hook, came off it while carried; seen at ``time`` [s]."""
+
+    time: float
+
+
+@dataclass(frozen=True)
 class Released:
     """The release at the target is over: the payload set down and the hook backed out of
     its loop (``success``), or not, and why."""

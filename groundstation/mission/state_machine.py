@@ -33,6 +33,7 @@ from groundstation.mission.events import (
     Interrupted,
     Land,
     Landed,
+    PayloadDropped,
     Phase,
     PlanReady,
     PreflightChecked,
@@ -134,6 +135,8 @@ class MissionMachine:
         """True once the landing was confirmed (the drone down and still)."""
         self.missed_at: float | None = None
         """When a missed grasp was seen [s], or None."""
+        self.dropped_at: float | None = None
+        """When the payload was seen to come off the hook while carried [s], or None."""
         self._request: _Request | None = None
         self._tail: _Tail | None = None
         self._replan_reason: str | None = None
@@ -219,6 +222,11 @@ class MissionMachine:
             self._note(now, "grasp missed: the payload is not on the hook; the drone is told "
                             "to carry none", "warning")  # fmt: skip
             return []
+        if isinstance(event, PayloadDropped) and self.phase is Phase.CARRY:
+            self.dropped_at = event.time
+            return self._land(
+                now, f"the payload fell off the hook at {event.time:.2f} s", "warning"
+            )
         if isinstance(event, Released) and self.phase is Phase.RELEASE:
             if event.success:
                 return self._land(now, f"{self.outcome}; {event.reason}")

@@ -33,6 +33,13 @@ MISS_DELAY_S = 0.1
 it have arrived by then."""
 
 
+DROP_DISTANCE_M = 0.15
+"""A carried payload whose loop is this far from the hook's cup is off the hook [m] (carried,
+the loop hangs in the cup)..."""
+DROP_HOLD_S = 0.3
+"""... once it stays off this long [s]; the drone is then told it carries nothing, and lands."""
+
+
 class PlanWatch:
     """Mixed into :class:`groundstation.station.Station`, whose tracks, machine, plans,
     options, link and log it reads; its own state is made by :meth:`_init_watch`."""
@@ -49,6 +56,7 @@ class PlanWatch:
         self._landed_since: float | None = None
         self._last_drift = -math.inf
         self._grasp_checked: int | None = None
+        self._off_hook_since: float | None = None
         self._last_shift = -math.inf
         self._shift = (0, np.zeros(3), False)
         """(plan id, shift [m], unloaded) last sent."""
@@ -115,6 +123,11 @@ class PlanWatch:
             far = bool(reach > self.options.grasp.capture_distance_m)
             if guidance.grasp_missed(tau, grasp, grasped, far, settings):
                 self.feed(sm.GraspMissed(now))
+        if grasped and payload is not None and self._payload_dropped(now, payload):
+            self.link.send_shift(active.plan_id, self._shift[1], True)  # before the landing
+            self.log.shift(active.plan_id, self._shift[1], True, now)
+            self.feed(sm.PayloadDropped(now))
+            return
         missed = self.machine.missed_at is not None
         plan_id, shift, _ = self._shift
         if plan_id != active.plan_id:
@@ -131,6 +144,18 @@ class PlanWatch:
             self._last_shift = now
             self._shift = (active.plan_id, shift, missed)
             self.log.shift(active.plan_id, shift, missed, now)
+
+    def _payload_dropped(self, now: float, payload: BodyTrack) -> bool:
+        """Whether the carried payload has been off the hook (its loop farther than
+        :data:`DROP_DISTANCE_M` from the cup) for :data:`DROP_HOLD_S`."""
+        if self.machine.phase is not sm.Phase.CARRY or self.rod is None:
+            return False
+        if np.linalg.norm(self.hook_cup() - ring_centre(payload)) <= DROP_DISTANCE_M:
+            self._off_hook_since = None
+            return False
+        if self._off_hook_since is None:
+            self._off_hook_since = now
+        return now - self._off_hook_since >= DROP_HOLD_S
 
     def _active(self, now: float) -> tuple[PlanOutcome, float] | None:
         active = self.machine.active
