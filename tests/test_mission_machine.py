@@ -12,6 +12,7 @@ from groundstation.mission.safety import SafetyAction, SafetyVerdict
 from groundstation.mission.state_machine import (
     FIRST_PLAN_ATTEMPTS,
     FIRST_PLAN_RETRY_S,
+    TAIL_GRACE_S,
     TAIL_LEAD_S,
     Connected,
     EmergencyStop,
@@ -470,7 +471,8 @@ def test_a_tail_that_does_not_reach_the_drone_is_sent_again_then_lands():
     assert again.tail
     machine.handle(Uploaded(replan.plan_id, 0, False, "link down", tail=True), tail_at - 0.3)
     one(machine.handle(Tick(START), tail_at - 0.29), Upload)
-    land = one(machine.handle(Tick(START), tail_at), Land)
+    assert machine.handle(Tick(START), tail_at) == []  # on its way: the drone holds, waits
+    land = one(machine.handle(Tick(START), tail_at + TAIL_GRACE_S), Land)
     assert "tail of plan 2 was not on board" in land.reason
     assert machine.phase is Phase.LAND
 
@@ -509,3 +511,16 @@ def test_a_payload_that_falls_off_the_hook_lands_the_drone():
     land = one(machine.handle(PayloadDropped(dropped), dropped), Land)
     assert "fell off the hook" in land.reason and machine.dropped_at == dropped
     assert machine.phase is Phase.LAND
+
+
+def test_a_tail_verified_just_after_the_head_ends_still_starts():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    replan, _start, tail_at = _split_replan(machine, started + 1.0)
+    one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+    assert machine.handle(Tick(START), tail_at + 0.1) == []  # slow upload, 10 % loss
+    late = one(machine.handle(Uploaded(replan.plan_id, 0, True, tail=True), tail_at + 0.2), Start)
+    assert late.tail and late.at_time == tail_at
+    machine.handle(StartAcknowledged(replan.plan_id, 0, True, tail=True), tail_at + 0.21)
+    machine.handle(Tick(START), tail_at + 0.25)
+    assert machine.active.slot == 0 and machine.phase is Phase.TRACK

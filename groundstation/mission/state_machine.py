@@ -69,9 +69,12 @@ FLYING = frozenset(
 
 
 FIRST_PLAN_ATTEMPTS = 3
-TAIL_LEAD_S = 1.5
-"""A plan's tail goes up this long before its head ends [s] (its upload takes about 0.6 s;
-the rest is room to send it again)."""
+TAIL_LEAD_S = 2.5
+"""A plan's tail goes up this long before its head ends [s] (its upload takes about 0.5 s,
+up to 1.5 s with 10 % radio loss; the rest is room to send it again)."""
+TAIL_GRACE_S = 0.5
+"""A tail still on its way when the head ends may start this much later [s]; the drone
+holds the head's last point meanwhile. Later than that the mission lands."""
 FIRST_PLAN_RETRY_S = 4.0
 """A failed first plan is asked again this much later than its start [s]."""
 """Cold plans tried before the mission lands for want of one in time."""
@@ -348,7 +351,9 @@ class MissionMachine:
                 tail.stage = "flying"
                 self.active = replace(active, slot=tail.slot)
                 self._note(now, f"plan {tail.plan_id} flies its tail (slot {tail.slot})")
-            elif tail.stage != "flying":
+            elif tail.stage != "flying" and (
+                tail.stage == "due" or now >= tail.at + TAIL_GRACE_S
+            ):  # meanwhile the drone holds the head's last point
                 reason = f"the tail of plan {tail.plan_id} was not on board at {tail.at:.2f} s"
                 return self._land(now, reason, "error")
             return []
@@ -365,7 +370,7 @@ class MissionMachine:
         if active.plan_id != tail.plan_id or self.phase not in FLYING:
             return []
         if isinstance(event, Uploaded):
-            if event.success and now + self.timing.start_margin_s < tail.at:
+            if event.success and now < tail.at + TAIL_GRACE_S:  # a late one starts at once
                 tail.stage = "starting"
                 return [Start(tail.plan_id, tail.slot, tail.at, tail=True)]
             why = f"upload failed: {event.reason}" if not event.success else "verified too late"
