@@ -122,7 +122,7 @@ def sim_link(link: str, port: int, signing_key=None) -> tuple[str, dict]:
         if signing_key is not None:
             options["signing_key"] = signing_key
         return f"udpout://127.0.0.1:{port}", options
-    return f"udp://127.0.0.1:{port}", {"upload_rate": 450.0}
+    return f"udp://127.0.0.1:{port}", {}
 
 
 def _dropouts(args) -> list[str]:

@@ -46,6 +46,12 @@ from drivers.upload import SlotUploads
 logger = logging.getLogger(__name__)
 
 APP_PORT_ROD_CHANNEL = 1
+UPLOAD_RATE = 350.0
+"""Upload packets per second: the radio carries about 500/s; the drone's and the rod's
+poses take 120 of them (60 Hz each) and must never queue behind the upload (at 450/s the
+poses reached the drone up to 68 ms old during each upload, the estimate strayed by up to
+3 cm and set the rod swinging: the hook 1.5 cm RMS off its plan before the grasp, against
+0.15 cm at 350/s, measured in lockstep)."""
 HL_STOP, HL_GOTO, HL_TAKEOFF, HL_LAND = 3, 4, 7, 8
 SUPERVISOR_ARM = 1
 

@@ -17,7 +17,7 @@ import logging
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
 from drivers.clock import keep_synchronised, station_time
-from drivers.crazyflie.app_link import CrtpAppLink
+from drivers.crazyflie.app_link import UPLOAD_RATE, CrtpAppLink
 from drivers.errors import InputError, LinkError
 from drivers.link import PoseName
 
@@ -64,7 +64,7 @@ class DatagramCrtpLink(CrtpAppLink):
         uri: str,
         *,
         loss_timeout: float = 0.5,
-        upload_rate: float = 400.0,
+        upload_rate: float = UPLOAD_RATE,
         resend_after: float = 0.1,
         command_timeout: float = 2.0,
         upload_timeout: float = 30.0,

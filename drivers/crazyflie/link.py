@@ -41,7 +41,7 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket
 
 from drivers.clock import keep_synchronised
-from drivers.crazyflie.app_link import CrtpAppLink
+from drivers.crazyflie.app_link import UPLOAD_RATE, CrtpAppLink
 from drivers.crazyflie.sender import SendThread
 from drivers.errors import InputError, LinkError
 from drivers.link import PoseName, Telemetry
@@ -86,7 +86,7 @@ class CrazyflieLink(CrtpAppLink):
         attempts: int = 3,
         loss_timeout: float = 0.5,
         log_period: float = 0.02,
-        upload_rate: float = 400.0,
+        upload_rate: float = UPLOAD_RATE,
         resend_after: float = 0.1,
         command_timeout: float = 2.0,
         upload_timeout: float = 30.0,
@@ -108,7 +108,7 @@ class CrazyflieLink(CrtpAppLink):
         log_period
             Period of the two telemetry log blocks [s], ≥ 0.01.
         upload_rate
-            Upload packets per second (stay below the radio's ≈500/s).
+            Upload packets per second (:data:`~drivers.crazyflie.app_link.UPLOAD_RATE`).
         resend_after
             Resend time of unanswered upload packets and commands [s], above the round trip.
         command_timeout, upload_timeout

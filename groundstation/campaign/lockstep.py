@@ -177,7 +177,6 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
             radio_latency_s=run.radio_latency_s,
             mocap_dropout_s=sum(duration for _, duration in run.mocap_dropouts),
             seed=run.seed,
-            link_options={"upload_rate": 450.0},
             guidance=GuidanceSettings(window_s=run.guidance_window_s),
         )
         try:
