@@ -13,7 +13,9 @@ single-threaded BLAS, the planner's functions compiled) and asked for
    and the drone measured off its plan by a seeded random 3 cm and 5 cm/s (the deviation a
    replan answers).
 
-Every bundle is then uploaded as ``bench uplink`` uploads one: the real
+Every replan's first bundle (its head, :mod:`groundstation.bundling`: what the reaction
+waits for) is then uploaded as a mission uploads it, at the link's
+:data:`~drivers.crazyflie.app_link.UPLOAD_RATE`: the real
 :class:`~drivers.crazyflie.link.CrazyflieLink` over ``udp://`` to
 ``python -m sim_bridge.fake_crazyflie`` behind the radio model (500 packets/s each way, no
 loss), until the fake has confirmed the bundle's CRC.
@@ -52,8 +54,6 @@ REPLAN_ITERATIONS = 8
 """SQP iterations of a replan: what the station asks for a replan starting soon."""
 DRONE_OFFSET_M, DRONE_OFFSET_MPS = 0.03, 0.05
 """How far the measured drone is off its plan at a replan: position [m], velocity [m/s]."""
-UPLOAD_RATE = 450.0
-"""Packets per second the link paces at (as ``bench uplink``)."""
 STAGES = ("predict", "plan", "lqr", "encode", "upload")
 
 
@@ -149,7 +149,7 @@ def _lqr_reference(mission: Mission, outcomes: list, progress) -> dict:
 async def _upload_all(uri: str, bundles: list[bytes], cache: Path) -> list:
     reports = []
     async with asyncio.timeout(60 + 30 * len(bundles)):
-        async with open_link(uri, upload_rate=UPLOAD_RATE, cache_dir=cache) as link:
+        async with open_link(uri, cache_dir=cache) as link:
             for index, data in enumerate(bundles):
                 reports.append(await link.upload(data, slot=index % 2))
     return reports
