@@ -121,7 +121,7 @@ def check_accounting(frames: list[MocapFrame], client: NatNetClient) -> None:
     assert stats.stale == 0 and stats.overflow == 0
 
 
-def test_reads_360_hz_with_correct_poses_and_sane_latency():
+def test_reads_360_hz_with_correct_poses_and_latency_no_less_than_stamped():
     async def scenario():
         async with connected(server_config(), world) as (server, client):
             assert set(client.rigid_bodies) == set(BODIES)
@@ -140,16 +140,17 @@ def test_reads_360_hz_with_correct_poses_and_sane_latency():
     stamped = frames[-1].server_time - frames[0].server_time
     assert span == pytest.approx(360 * stamped, rel=0.01, abs=2)
     assert len(frames) > 0.5 * span
-    assert 100 < stats.rate < 450
-    # Latency: never below what the server itself stamped (5 ms configured), bounded above.
+    assert stats.rate > 0  # its size is wall-clock (bench station measures it)
+    # Latency: never below what the server itself stamped (5 ms configured); how much above
+    # depends on the machine's load (bench station measures it).
     delay = server.config.camera_latency + server.config.processing_latency
     for frame in frames:
         assert frame.server_latency >= delay - 1e-6
-        assert frame.server_latency - 1e-6 <= frame.latency < 0.5
+        assert frame.server_latency - 1e-6 <= frame.latency
         # The server's clock is the station's, so the mapped exposure can be checked:
         true_exposure = server.epoch + frame.server_time
         assert -1e-6 <= frame.exposure_time - true_exposure < 0.05
-    assert delay <= stats.latency_mean <= stats.latency_max < 0.5
+    assert delay <= stats.latency_mean <= stats.latency_max
 
 
 @pytest.mark.parametrize(

@@ -88,7 +88,7 @@ def test_impossible_tasks_fail_with_a_reason(task_changes, start, reason):
     plan = planner.plan(straight_forecast(8.0), hook_start(start))
     assert plan.status is PlanStatus.INFEASIBLE
     assert reason in plan.message
-    assert plan.solve_time_s < 1.0 or plan.iterations == 0
+    assert plan.iterations == 0  # refused before any solve
 
 
 def test_window_reaching_the_end_is_refused_before_planning():

@@ -82,5 +82,8 @@ def test_log_times_follow_the_station_clock(tmp_path):
     log = StationLog.open(tmp_path / "t.mcap", {})
     now = time.monotonic()
     assert log.ns(now + 1.0) - log.ns(now) == pytest.approx(1e9, abs=1)
-    assert abs(log.ns(now) - time.time_ns()) < 1e8
+    log.close()
+    epoch = 1_800_000_000_000_000_000
+    log = StationLog.open(tmp_path / "e.mcap", {}, epoch_ns=epoch)
+    assert log.ns(2.5) == epoch + 2_500_000_000  # station time 0 is the given wall-clock time
     log.close()
