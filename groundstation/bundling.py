@@ -20,6 +20,7 @@ from drivers.protocol.bundle import Bundle, encode_bundle
 from drivers.protocol.gains import compress_gains, compress_reference
 from groundstation.control.lqr import GainSchedule
 from groundstation.control.reference import Reference
+from groundstation.errors import ConfigError
 
 HEAD_S = 6.0
 """Length of a replan's head [s]: room for the next replans to switch in before the tail
@@ -76,7 +77,7 @@ def bundle_stage(
     """
     begin, end = (reference.start_time, reference.end_time) if window is None else window
     if not reference.start_time - _EPS <= begin < end <= reference.end_time + _EPS:
-        raise ValueError(f"window {window!r} outside the plan's [{reference.start_time}, "
+        raise ConfigError(f"window {window!r} outside the plan's [{reference.start_time}, "
                          f"{reference.end_time}] s")  # fmt: skip
     times, states, inputs = [], [], []
     for index, segment in enumerate(reference.segments):

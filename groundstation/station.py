@@ -340,9 +340,7 @@ class Station(PlanWatch):
                 drone.quaternion_xyzw))  # fmt: skip
             self.link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
             self.pose_latency.append(self.clock() - frame.receive_time)
-        self._watch_grasp(frame.receive_time)
-        self._record_miss(t)
-        self._guide(frame.receive_time)
+        self._watch_frame(frame.receive_time, t)
 
     def _log_pose(self, name: str, position, quaternion, t: float) -> None:
         if t - self._last_logged.get(name, -math.inf) < POSE_LOG_PERIOD:

@@ -196,9 +196,10 @@ def feed_upload(receiver: ChunkReceiver, firmware: Firmware, data: bytes, time: 
     bytes are changing (a replan that goes up before the flying plan's tail starts, in the
     tail's slot).
     """
-    receiver.protect(firmware.flying_slot(time))
+    flying = firmware.flying_slot(time)
+    receiver.protect(flying)
     replies = receiver.feed(data)
     for slot in SLOTS:
-        if slot != firmware.flying_slot(time) and receiver.verified(slot) is None:
+        if slot != flying and receiver.verified(slot) is None:
             firmware.cancel_start(slot)
     return replies

@@ -437,10 +437,17 @@ def _split_replan(machine: MissionMachine, at: float, offset: float = 6.0):
     return replan, start, start.at_time + offset
 
 
-def test_a_replan_in_two_parts_sends_its_tail_shortly_before_the_head_ends():
-    machine = MissionMachine(TIMING, START)
+def _head_flying(timing: MissionTiming = TIMING):
+    """A machine tracking plan 1, with a replan in two parts verified: (machine, the replan,
+    its start, when its tail starts)."""
+    machine = MissionMachine(timing, START)
     started = to_tracking(machine)
     replan, start, tail_at = _split_replan(machine, started + 1.0)
+    return machine, replan, start, tail_at
+
+
+def test_a_replan_in_two_parts_sends_its_tail_shortly_before_the_head_ends():
+    machine, replan, start, tail_at = _head_flying()
     assert machine.handle(Tick(START), start.at_time) == []  # the head flies
     assert machine.handle(Tick(START), tail_at - TAIL_LEAD_S - 0.01) == []
     tail_upload = one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
@@ -461,9 +468,7 @@ def test_a_replan_in_two_parts_sends_its_tail_shortly_before_the_head_ends():
 
 
 def test_a_tail_that_does_not_reach_the_drone_is_sent_again_then_lands():
-    machine = MissionMachine(TIMING, START)
-    started = to_tracking(machine)
-    replan, _start, tail_at = _split_replan(machine, started + 1.0)
+    machine, replan, _start, tail_at = _head_flying()
     one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
     failed = Uploaded(replan.plan_id, 0, False, "chunk 3 unanswered", tail=True)
     assert machine.handle(failed, tail_at - 0.9) == []
@@ -478,9 +483,7 @@ def test_a_tail_that_does_not_reach_the_drone_is_sent_again_then_lands():
 
 
 def test_a_replan_before_the_tail_is_due_replaces_the_plan_and_its_tail():
-    machine = MissionMachine(replace(TIMING, track_refresh_s=0.0), START)
-    started = to_tracking(machine)
-    _first, start, tail_at = _split_replan(machine, started + 1.0)
+    machine, _first, start, tail_at = _head_flying(replace(TIMING, track_refresh_s=0.0))
     machine.handle(Tick(START), start.at_time)
     second, second_start, second_tail = _split_replan(machine, start.at_time + 1.0)
     assert second_start.at_time < tail_at - TAIL_LEAD_S
@@ -492,9 +495,7 @@ def test_a_replan_before_the_tail_is_due_replaces_the_plan_and_its_tail():
 
 
 def test_a_replan_that_would_switch_after_the_tail_is_due_waits_for_it():
-    machine = MissionMachine(TIMING, START)
-    started = to_tracking(machine)
-    _first, _start, tail_at = _split_replan(machine, started + 1.0)
+    machine, _first, _start, tail_at = _head_flying()
     late = tail_at - TAIL_LEAD_S - TIMING.replan_lead_s + 0.2
     assert machine.handle(WorldChanged("news"), late) == []
     assert not any("replanning" in t.reason and t.time == late for t in machine.transitions)
@@ -514,9 +515,7 @@ def test_a_payload_that_falls_off_the_hook_lands_the_drone():
 
 
 def test_a_tail_verified_just_after_the_head_ends_still_starts():
-    machine = MissionMachine(TIMING, START)
-    started = to_tracking(machine)
-    replan, _start, tail_at = _split_replan(machine, started + 1.0)
+    machine, replan, _start, tail_at = _head_flying()
     one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
     assert machine.handle(Tick(START), tail_at + 0.1) == []  # slow upload, 10 % loss
     late = one(machine.handle(Uploaded(replan.plan_id, 0, True, tail=True), tail_at + 0.2), Start)

@@ -72,11 +72,23 @@ class PlanWatch:
         yaw = quaternion_to_rpy(drone.quaternion_xyzw)[2]
         return hook_cup_position(self.hook(), self.rod.angles, yaw, GraspTask.hook_cup_m)
 
-    def _watch_grasp(self, now: float) -> None:
-        names = self.options.bodies
-        payload = self.tracks.get(names.payload)
+    def _watch_frame(self, now: float, exposed: float) -> None:
+        """One mocap frame, received at ``now`` and exposed at ``exposed`` [s]: the grasp, the
+        miss, a dropped payload, guidance; the hook's cup computed once for all four."""
+        payload = self.tracks.get(self.options.bodies.payload)
         if payload is None or self.rod is None:
             return
+        cup = self.hook_cup()
+        self._watch_grasp(now, cup, payload)
+        self._record_miss(exposed, cup, payload)
+        if self._payload_dropped(now, cup, payload):
+            self._send_shift(self._shift[1], True, now)  # carry nothing, before the landing
+            self.feed(sm.PayloadDropped(now))
+            return
+        self._guide(now, cup, payload)
+
+    def _watch_grasp(self, now: float, cup: np.ndarray, payload: BodyTrack) -> None:
+        names = self.options.bodies
         trailer = self.tracks.get(names.trailer)
         if self.payload_rest_height is None:
             self.payload_rest_height = float(payload.position[2])
@@ -88,21 +100,20 @@ class PlanWatch:
         if trailer is not None and self.payload_seat is not None:
             seat = trailer.position + rotation(trailer.quaternion_xyzw) @ self.payload_seat
         drone = self.tracks[names.drone]
-        self.grasp = grasp_step(self.grasp, now, self.hook_cup(), drone.velocity, payload,
+        self.grasp = grasp_step(self.grasp, now, cup, drone.velocity, payload,
                                 self.payload_rest_height, self.options.grasp, seat)  # fmt: skip
         if self.grasp.grasped_at is not None and self.machine.grasped_at is None:
             self.feed(sm.GraspDetected(self.grasp.grasped_at))
 
-    def _record_miss(self, t: float) -> None:
+    def _record_miss(self, t: float, cup: np.ndarray, payload: BodyTrack) -> None:
         """Keep the frames around the planned grasp (:mod:`groundstation.mission.miss`)."""
-        active, payload = self.machine.active, self.tracks.get(self.options.bodies.payload)
+        active = self.machine.active
         grasp_at = None if active is None else active.grasp_at
-        if grasp_at is None or payload is None or abs(t - grasp_at) > self._miss.span_s:
+        if grasp_at is None or abs(t - grasp_at) > self._miss.span_s:
             return
-        turn = rotation(payload.quaternion_xyzw)
-        self._miss.add(t, self.hook_cup(), ring_centre(payload), turn)
+        self._miss.add(t, cup, ring_centre(payload), rotation(payload.quaternion_xyzw))
 
-    def _guide(self, now: float) -> None:
+    def _guide(self, now: float, cup: np.ndarray, payload: BodyTrack) -> None:
         """Terminal guidance and the missed grasp (:mod:`groundstation.mission.guidance`)."""
         settings = self.options.guidance
         active = self.machine.active
@@ -117,40 +128,39 @@ class PlanWatch:
             return
         tau, grasp = now - active.start_time, active.grasp_time_s
         grasped = self.machine.grasped_at is not None
-        payload = self.tracks.get(self.options.bodies.payload)
-        if self.machine.missed_at is None and payload is not None and self.rod is not None:
-            reach = np.linalg.norm(self.hook_cup() - ring_centre(payload))
+        if self.machine.missed_at is None:
+            reach = np.linalg.norm(cup - ring_centre(payload))
             far = bool(reach > self.options.grasp.capture_distance_m)
             if guidance.grasp_missed(tau, grasp, grasped, far, settings):
                 self.feed(sm.GraspMissed(now))
-        if grasped and payload is not None and self._payload_dropped(now, payload):
-            self.link.send_shift(active.plan_id, self._shift[1], True)  # before the landing
-            self.log.shift(active.plan_id, self._shift[1], True, now)
-            self.feed(sm.PayloadDropped(now))
-            return
         missed = self.machine.missed_at is not None
         plan_id, shift, _ = self._shift
         if plan_id != active.plan_id:
             shift = np.zeros(3)
         forecast = self.outcomes[active.plan_id].forecast
-        if guidance.in_window(tau, grasp, settings) and not grasped and payload is not None:
+        if guidance.in_window(tau, grasp, settings) and not grasped:
             ring = ring_centre(payload)
             raw = guidance.reference_shift(forecast, tau, grasp, ring, payload.velocity,
                                            settings)  # fmt: skip
             shift = guidance.smoothed(shift, raw, now - self._last_shift, settings)
         elif not missed:
             return
-        if self.link.send_shift(active.plan_id, shift, missed):
-            self._last_shift = now
-            self._shift = (active.plan_id, shift, missed)
-            self.log.shift(active.plan_id, shift, missed, now)
+        self._send_shift(shift, missed, now)
 
-    def _payload_dropped(self, now: float, payload: BodyTrack) -> bool:
+    def _send_shift(self, shift: np.ndarray, unloaded: bool, now: float) -> None:
+        """A shift of the flying plan (and whether it carries nothing) to the drone, logged."""
+        plan_id = self.machine.active.plan_id
+        if self.link.send_shift(plan_id, shift, unloaded):
+            self._last_shift = now
+            self._shift = (plan_id, shift, unloaded)
+            self.log.shift(plan_id, shift, unloaded, now)
+
+    def _payload_dropped(self, now: float, cup: np.ndarray, payload: BodyTrack) -> bool:
         """Whether the carried payload has been off the hook (its loop farther than
         :data:`DROP_DISTANCE_M` from the cup) for :data:`DROP_HOLD_S`."""
-        if self.machine.phase is not sm.Phase.CARRY or self.rod is None:
+        if self.machine.phase is not sm.Phase.CARRY or self.machine.active is None:
             return False
-        if np.linalg.norm(self.hook_cup() - ring_centre(payload)) <= DROP_DISTANCE_M:
+        if np.linalg.norm(cup - ring_centre(payload)) <= DROP_DISTANCE_M:
             self._off_hook_since = None
             return False
         if self._off_hook_since is None:
