@@ -238,7 +238,8 @@ def _walk(data: bytes, keep_messages: bool) -> _Walk:
                 if data[position:] != MAGIC:
                     trailing = f"{len(data) - position} bytes after the footer at {position}"
                     damage = f"expected the closing magic: {trailing}"
-                    return _Walk(found, position, False, damage, data_end)
+                    cut = MAGIC.startswith(data[position:])  # the writer died while closing
+                    return _Walk(found, position, False, damage, data_end, cut)
                 fault = _index_fault(seen, indexes)
                 if fault is not None:
                     return _Walk(found, start, False, fault, data_end)

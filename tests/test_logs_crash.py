@@ -189,3 +189,12 @@ def test_a_full_disk_is_reported_at_close_not_hidden(tmp_path):
     recovered = open_log(tmp_path / "full.mcap")
     assert recovered.recovered
     assert list(recovered.messages(Topic.POSE_DRONE))  # what fit is still readable
+
+
+def test_a_file_cut_in_its_closing_magic_is_a_cut_file_not_a_corrupted_one():
+    """Found by the cut-file property above: the writer died after the footer, before or
+    inside the closing magic; every message is there."""
+    full, times = finished_file()
+    for end in range(len(full) - len(MAGIC), len(full)):
+        recovered, got = read_cut(full[:end])
+        assert recovered and tuple(got) == times, end
