@@ -9,7 +9,7 @@ from plan_fixtures import hook_start, short_task, straight_forecast
 from groundstation.errors import ConfigError
 from groundstation.mission_file import parse_mission, shipped_missions
 from groundstation.model.params import ActuatorLimits, AerialManipulator
-from groundstation.plan.forecast import grasp_targets, wrap_angle
+from groundstation.plan.forecast import approach_turn, grasp_targets, wrap_angle
 from groundstation.plan.problem import GraspTask, build_problem, torque_limits
 from groundstation.plan.transcription import KAPPA, NX, NZ, transcribe
 
@@ -32,7 +32,8 @@ from groundstation.plan.transcription import KAPPA, NX, NZ, transcribe
 )
 def test_grasp_conditions_of_both_branches(approach, payload_yaw, expected_yaw):
     forecast = straight_forecast(1.0, speed=0.6, yaw=payload_yaw)  # moving along +x
-    yaw, velocity = grasp_targets(forecast, zeta=0.5, approach=approach)
+    turn = approach_turn(forecast, slice(None), approach)
+    yaw, velocity = grasp_targets(forecast, zeta=0.5, turn=turn)
     np.testing.assert_allclose(wrap_angle(yaw - expected_yaw), 0.0, atol=1e-12)
     relative = velocity - forecast.velocity
     np.testing.assert_allclose(np.linalg.norm(relative, axis=1), 0.5 * 0.6)
@@ -45,9 +46,35 @@ def test_grasp_conditions_of_both_branches(approach, payload_yaw, expected_yaw):
         np.testing.assert_allclose(np.abs(along), 1.0, atol=1e-12)
 
 
+def test_one_branch_per_plan_when_the_payload_sways_across_ninety_degrees():
+    """A payload at about 90° on a swaying trailer: ψ̄_p crosses ±π/2 back and forth.
+
+    Eq. (9)'s branch is taken once, from the window's mean angle, so ψ_r follows the
+    payload's yaw without jumps, and the problem's references with it; a replan's ϑ given
+    in keeps the previous plan's branch even when the window's mean now picks the other.
+    """
+    task = short_task()
+    base = straight_forecast(task.duration_s, speed=0.6)
+    sway = 0.2 * np.sin(2 * np.pi * base.times / 0.7)
+    forecast = replace(base, yaw=-np.pi / 2 + 0.05 + sway)
+    angles = forecast.velocity_angle
+    assert np.any(np.abs(angles) > np.pi / 2) and np.any(np.abs(angles) < np.pi / 2)
+    problem = build_problem(task, forecast, hook_start())
+    assert problem.approach_turn == 0.0  # the mean, about −π/2 + 0.05, is within 90°
+    until_window_end = slice(0, problem.window[1])  # then the target's yaw
+    yaw = problem.state_reference[until_window_end, 8]
+    assert np.max(np.abs(np.diff(yaw))) < 0.5  # no jump of ϑ (π) between nodes
+    np.testing.assert_allclose(problem.grasp_yaw[: len(forecast.yaw)], forecast.yaw, atol=1e-12)
+    flipped = replace(base, yaw=forecast.yaw - 0.1)  # the mean is now beyond 90°
+    assert abs(approach_turn(flipped, slice(None))) == pytest.approx(np.pi)
+    kept = build_problem(task, flipped, hook_start(), turn=problem.approach_turn)
+    assert kept.approach_turn == 0.0
+    assert np.max(np.abs(np.diff(kept.state_reference[until_window_end, 8]))) < 0.5
+
+
 def test_unknown_approach_is_refused():
     with pytest.raises(ValueError, match="approach must be one of"):
-        grasp_targets(straight_forecast(1.0), zeta=0.5, approach="sideways")
+        approach_turn(straight_forecast(1.0), slice(None), approach="sideways")
     with pytest.raises(ConfigError, match="approach must be one of"):
         short_task(approach="sideways")
 

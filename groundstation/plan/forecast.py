@@ -81,22 +81,43 @@ APPROACHES = ("loop_axis", "paper")
 """How :func:`grasp_targets` treats eq. (9)'s second branch (see ``approach`` there)."""
 
 
+def approach_turn(forecast: PayloadForecast, span: slice, approach: str = "loop_axis") -> float:
+    """ϑ of eq. (9), one value for the whole plan [rad].
+
+    Eq. (9) chooses the branch per instant from ψ̄_p. With the payload's body x axis near 90°
+    from its velocity, ψ̄_p wanders across ±π/2 as the trailer sways, and a branch per
+    instant makes ψ_r jump by ϑ between neighbouring nodes (on a payload at −77° on the
+    trailer the references jumped by π back and forth over the window, and no replan of
+    that run converged). Either branch threads the loop, so the plan takes one: the one
+    the circular mean of ψ̄_p over ``span`` (the grasp window's samples) picks.
+    """
+    if approach not in APPROACHES:
+        raise ValueError(f"approach must be one of {APPROACHES}, got {approach!r}")
+    angle = forecast.velocity_angle[span]
+    mean = float(np.arctan2(np.mean(np.sin(angle)), np.mean(np.cos(angle))))
+    if abs(mean) <= np.pi / 2:
+        return 0.0
+    return float(np.sign(mean)) * (np.pi if approach == "loop_axis" else np.pi / 2)
+
+
 def grasp_targets(
-    forecast: PayloadForecast, zeta: float, approach: str = "loop_axis"
+    forecast: PayloadForecast, zeta: float, turn: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Target hook yaw ψ_r and velocity v_r of eq. (9) along the forecast.
+    """Target hook yaw ψ_r and velocity v_r of eq. (9) along the forecast, for ϑ = ``turn``.
 
-    When the payload's body x axis is within 90° of its velocity (|ψ̄_p| ≤ π/2) the hook
-    approaches along body x: ψ_r = ψ_p and v_r = v_p + ζ·R_z(ψ̄_p)·v_p, a relative velocity
-    ζ·|v_p| along body x. Otherwise ψ_r = ψ_p − ϑ and v_r = v_p + ζ·R_z(ψ̄_p − ϑ)·v_p with
+    With ϑ = 0 (the payload's body x axis within 90° of its velocity) the hook approaches
+    along body x: ψ_r = ψ_p and v_r = v_p + ζ·R_z(ψ̄_p)·v_p, a relative velocity ζ·|v_p|
+    along body x. Otherwise ψ_r = ψ_p − ϑ and v_r = v_p + ζ·R_z(ψ̄_p − ϑ)·v_p with
+    (:func:`approach_turn`)
 
-    - ``approach="paper"``: ϑ = sgn(ψ̄_p)·π/2 as printed, from the side, along the body y
+    - ``approach="paper"``: ϑ = ±π/2 as printed, from the side, along the body y
       axis nearer to the velocity;
-    - ``approach="loop_axis"`` (default): ϑ = sgn(ψ̄_p)·π, along the body x axis from the
+    - ``approach="loop_axis"`` (default): ϑ = ±π, along the body x axis from the
       payload's front: hook yaw ψ_p ∓ π and a relative velocity ζ·|v_p| along the payload's
       −x axis. The loop of the world's payload can be threaded along its body x axis only.
 
-    Either way the relative velocity points along the hook's heading ψ_r.
+    Either way the relative velocity points along the hook's heading ψ_r, and ψ_r is as
+    continuous as the forecast's yaw.
 
     Returns
     -------
@@ -104,12 +125,7 @@ def grasp_targets(
     """
     if not zeta > 0:
         raise ValueError(f"zeta must be positive, got {zeta!r}")
-    if approach not in APPROACHES:
-        raise ValueError(f"approach must be one of {APPROACHES}, got {approach!r}")
-    angle = forecast.velocity_angle
-    side = np.abs(angle) > np.pi / 2
-    turn = np.pi if approach == "loop_axis" else np.pi / 2
-    theta = np.where(side, np.sign(angle) * turn, 0.0)
-    yaw = forecast.yaw - theta
-    velocity = forecast.velocity + zeta * rotate_z(forecast.velocity, angle - theta)
+    yaw = forecast.yaw - turn
+    relative = rotate_z(forecast.velocity, forecast.velocity_angle - turn)
+    velocity = forecast.velocity + zeta * relative
     return yaw, velocity

@@ -115,8 +115,10 @@ class GraspPlanner:
         self._bounds: tuple = (None, {})
         """(a problem, the bounds of each grasp node asked for in it)."""
 
-    def problem(self, forecast, initial_state, elapsed_steps: int = 0) -> GraspProblem:
-        return build_problem(self.task, forecast, initial_state, self.params, elapsed_steps)
+    def problem(
+        self, forecast, initial_state, elapsed_steps: int = 0, turn: float | None = None
+    ) -> GraspProblem:
+        return build_problem(self.task, forecast, initial_state, self.params, elapsed_steps, turn)
 
     # -- cold solve ---------------------------------------------------------------------
 
@@ -330,7 +332,9 @@ class GraspPlanner:
         """
         started = time.perf_counter()
         try:
-            problem = self.problem(forecast, initial_state, elapsed_steps)
+            problem = self.problem(
+                forecast, initial_state, elapsed_steps, previous.problem.approach_turn
+            )
         except ConfigError as error:
             return failed_plan(previous.problem, PlanStatus.INFEASIBLE, str(error))
         shift = elapsed_steps - previous.problem.elapsed_steps

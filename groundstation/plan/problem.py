@@ -16,7 +16,7 @@ from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import rod_direction
 from groundstation.model.params import AerialManipulator
-from groundstation.plan.forecast import APPROACHES, PayloadForecast, grasp_targets
+from groundstation.plan.forecast import APPROACHES, PayloadForecast, approach_turn, grasp_targets
 from groundstation.twin.bodies import HookHead, RotorLimits
 from groundstation.twin.parts_quadrotor import allocation_matrix
 
@@ -217,6 +217,9 @@ class GraspProblem:
         loop's path until the window's end, which lifts it.
     grasp_position, grasp_velocity, grasp_yaw
         (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9).
+    approach_turn
+        ϑ of eq. (9) [rad], one for the plan (:func:`~groundstation.plan.forecast.approach_turn`);
+        a replan keeps its previous plan's.
     terminal_state
         ξ̃_d,f (16): hook at rest at the target, level, rod hanging.
     """
@@ -235,6 +238,7 @@ class GraspProblem:
     grasp_position: np.ndarray
     grasp_velocity: np.ndarray
     grasp_yaw: np.ndarray
+    approach_turn: float
     terminal_state: np.ndarray
 
     @property
@@ -254,6 +258,7 @@ def build_problem(
     initial_state,
     params: AerialManipulator | None = None,
     elapsed_steps: int = 0,
+    turn: float | None = None,
 ) -> GraspProblem:
     """Assemble the per-node data of the OCP (15); raise :class:`ConfigError` if malformed.
 
@@ -266,6 +271,8 @@ def build_problem(
         remaining duration.
     elapsed_steps
         N_rp for a replan (Sec. III-C): the window and duration shrink by that many steps.
+    turn
+        ϑ of eq. (9) [rad]; None chooses it from the forecast over the grasp window.
     """
     params = params or AerialManipulator()
     lo, hi, horizon = task.grid()
@@ -284,7 +291,9 @@ def build_problem(
             f"{len(forecast.times)} spaced {forecast.step:.4g} s"
         )
     x0 = as_array("initial_state", initial_state, (16,))
-    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, task.approach)
+    if turn is None:
+        turn = approach_turn(forecast, slice(lo, hi + 1), task.approach)
+    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, turn)
     position = _hold_last(forecast.position[: active + 1], horizon + 1)
     grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
@@ -334,6 +343,7 @@ def build_problem(
         grasp_position=position,
         grasp_velocity=grasp_velocity,
         grasp_yaw=grasp_yaw,
+        approach_turn=float(turn),
         terminal_state=terminal,
     )
 
