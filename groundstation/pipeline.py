@@ -211,8 +211,11 @@ class PipelineWorker:
             timestep=0.005,
         )
         self.terrain = mission_terrain(mission)
+        path = mission_path(mission)
+        self.lap_s = path.length / mission.ugv.speed_m_s
+        """One lap of the UGV's path at its speed [s]."""
         self.predictor = PayloadPredictor(
-            mission_path(mission),
+            path,
             mission.ugv.speed_m_s,
             PredictorConfig(world=world),
             self.terrain,
@@ -227,7 +230,8 @@ class PipelineWorker:
         return ugv_measurement(job.car, dolly, job.trailer, job.payload)
 
     def best_start(self, job: PlanJob) -> float:
-        """When in [start, start + window] to start ``job``'s cold plan [s, station clock].
+        """When in [start, start + window] to start ``job``'s cold plan [s, station clock];
+        the window is at most one lap (every point of the path comes by in one).
 
         Phase 1 follows the payload's path T_d steps behind it (paper Sec. III-B), so at the
         start its reference is where the payload was T_d steps earlier. Starting when that
@@ -238,8 +242,9 @@ class PipelineWorker:
         """
         lead = job.start_time - job.measured_at
         delay = self.task.delay_steps * self.task.step_s
-        raw = self.predictor.predict(self._measurement(job), lead + job.start_window_s)
-        offsets = np.arange(0.0, job.start_window_s + 1e-9, self.task.step_s)
+        window = min(job.start_window_s, self.lap_s)
+        raw = self.predictor.predict(self._measurement(job), lead + window)
+        offsets = np.arange(0.0, window + 1e-9, self.task.step_s)
         at = np.clip(lead + offsets - delay, 0.0, None)
         points = np.column_stack([np.interp(at, raw.times, raw.position[:, j]) for j in (0, 1)])
         distance = np.linalg.norm(points - np.asarray(job.hook_state)[0:2], axis=1)

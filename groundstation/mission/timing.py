@@ -20,7 +20,9 @@ class MissionTiming:
         The drone is at the start pose once within this distance for this long [m, s].
     first_plan_lead_s
         The first plan starts this long after it is requested [s]: time to predict, plan,
-        compute gains, encode and upload (the paper's budget is 1.4 s on its hardware).
+        compute gains, encode and upload (the paper's budget is 1.4 s on its hardware; a
+        real-time run here took 2.3 s on a quiet machine, a late plan is asked again with a
+        longer lead). The drone hovers meanwhile, so it is no longer than that.
     replan_lead_s
         A replan switches in at least this long after it is requested [s]; longer if the
         last replan took more than 80 % of it.
@@ -29,8 +31,9 @@ class MissionTiming:
         (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
     start_window_s
         The first plan may start up to this much later than asked [s], when the payload
-        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`;
-        16 s is a lap of the paperclip at 0.5 m/s); 0: start when asked.
+        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`),
+        and at most one lap of the UGV later (16 s is a lap of the paperclip at 0.5 m/s);
+        0: start when asked.
     track_refresh_s
         While tracking towards the grasp, the plan is replanned from a fresh measurement at
         least this often [s] (0: only on news and drift): the twin's forecast error grows
@@ -57,7 +60,7 @@ class MissionTiming:
     takeoff_timeout_s: float = 15.0
     start_tolerance_m: float = 0.1
     settle_s: float = 0.5
-    first_plan_lead_s: float = 20.0
+    first_plan_lead_s: float = 5.0
     replan_lead_s: float = 1.2
     refresh_lead_s: float = 10.0
     start_window_s: float = 16.0
