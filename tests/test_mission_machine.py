@@ -199,11 +199,33 @@ def test_a_failed_or_late_replan_keeps_the_current_plan():
     assert machine.active.plan_id == 1 and machine.phase is Phase.TRACK
     replan = one(machine.handle(WorldChanged("payload drifted 0.2 m"), started + 2), RequestPlan)
     machine.handle(PlanReady(replan.plan_id, True, "ok", DURATION, GRASP), started + 2.5)
-    assert machine.handle(Uploaded(replan.plan_id, 1, True), replan.start_time) == []
+    late = replan.start_time + TIMING.late_join_s
+    assert machine.handle(Uploaded(replan.plan_id, 1, True), late) == []
     assert machine.active.plan_id == 1 and machine.next is None
     assert machine.counters.replans_failed == 1 and machine.counters.replans_late == 1
     notes = [t for t in machine.transitions if t.level == "warning"]
     assert len(notes) == 2 and all("keeping plan 1" in t.reason for t in notes)
+
+
+def test_a_replan_verified_just_after_its_switch_time_joins_late():
+    """The drone flies a replan from its own clock when it arrives up to ``late_join_s``
+    after its switch time; later than that it is dropped and the current plan kept."""
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    replan = one(machine.handle(WorldChanged("payload drifted 0.06 m"), started + 1), RequestPlan)
+    machine.handle(PlanReady(replan.plan_id, True, "ok", DURATION, GRASP), started + 1.5)
+    joined = replan.start_time + 0.5 * TIMING.late_join_s
+    start = one(machine.handle(Uploaded(replan.plan_id, 1, True), joined), Start)
+    assert start.at_time == replan.start_time  # on its own clock: the switch is behind it
+    machine.handle(StartAcknowledged(replan.plan_id, 1, True), joined + 0.05)
+    machine.handle(Tick(START), joined + 0.06)
+    assert machine.active.plan_id == replan.plan_id and machine.counters.replans_late == 0
+    assert machine.counters.reactions_s == [pytest.approx(joined + 0.06 - (started + 1))]
+    again = one(machine.handle(WorldChanged("payload drifted 0.06 m"), joined + 1), RequestPlan)
+    machine.handle(PlanReady(again.plan_id, True, "ok", DURATION, GRASP), joined + 1.5)
+    too_late = again.start_time + TIMING.late_join_s
+    assert machine.handle(Uploaded(again.plan_id, 0, True), too_late) == []
+    assert machine.active.plan_id == replan.plan_id and machine.counters.replans_late == 1
 
 
 def test_no_replan_close_to_the_grasp():
@@ -375,6 +397,26 @@ def test_tracking_refreshes_the_forecast_periodically_until_close_to_the_grasp()
         assert machine.handle(Tick(START), started + at) == []
     assert machine.counters.replans_requested == 3
     assert not [t for t in machine.transitions if "too close" in t.reason]  # no note per tick
+
+
+def test_the_last_replan_before_the_grasp_comes_as_late_as_it_can_switch_in():
+    timing = MissionTiming(
+        first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2,
+        track_refresh_s=4.0,
+    )  # fmt: skip
+    machine = MissionMachine(timing, START)
+    started = to_tracking(machine)
+    periodic = one(machine.handle(Tick(START), started + 4.0), RequestPlan)
+    machine.handle(PlanReady(periodic.plan_id, False, "solver gave up"), started + 4.5)
+    # the next periodic one (8 s) would switch in after the grasp (9 s) minus the cutoff (1 s);
+    # the last one is asked for where it still switches in before that: 9 - 1 - 1.5 - 0.1
+    assert machine.handle(Tick(START), started + 6.3) == []
+    last = one(machine.handle(Tick(START), started + 6.45), RequestPlan)
+    assert "last forecast before the grasp" in machine.transitions[-1].reason
+    assert last.start_time <= started + GRASP - timing.replan_cutoff_s
+    machine.handle(PlanReady(last.plan_id, False, "solver gave up"), started + 6.9)
+    for at in (7.0, 7.5):
+        assert machine.handle(Tick(START), started + at) == []
 
 
 def test_a_first_plan_may_start_later_than_asked_never_earlier():

@@ -43,6 +43,9 @@ def test_the_firmware_verdict_names_geofence_and_expiry(bundle_bytes):
     late = firmware.on_start(1, bundle, 1.0)
     assert late.status is StartStatus.EXPIRED and "ends before now" in late.reason
     assert DroneFirmware().on_start(0, bundle, 1.0) == StartVerdict(StartStatus.ACCEPTED)
+    joining = DroneFirmware()
+    joining.tick(1.3)  # a replan verified after its switch time is joined on its own clock
+    assert joining.on_start(0, bundle, 1.0) == StartVerdict(StartStatus.ACCEPTED)
 
 
 @pytest.mark.parametrize("link", ["crazyflie", "mavlink"])

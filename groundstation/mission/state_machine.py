@@ -323,16 +323,25 @@ class MissionMachine:
             return self._replan("refresh the forecast before the start", now)
         if self._replan_reason is not None and idle:
             return self._replan(self._replan_reason, now)
-        refresh = self.timing.track_refresh_s
-        if (
-            refresh > 0
-            and idle
-            and self.phase is Phase.TRACK
-            and active.grasp_at is not None
-            and now - max(self._last_request, active.start_time) >= refresh
-            and now + self._replan_lead() < active.grasp_at - self.timing.replan_cutoff_s
-        ):
+        if idle and self.phase is Phase.TRACK and active.grasp_at is not None:
+            return self._refresh_forecast(now)
+        return []
+
+    def _refresh_forecast(self, now: float) -> list[Action]:
+        """While tracking towards the grasp, replan every ``track_refresh_s`` and once more
+        as late as a replan can still switch in (the last forecast is then as short as it
+        can be: on the class campaign the periodic one alone left it 4-5 s old at the grasp
+        in a third of the runs)."""
+        refresh, active = self.timing.track_refresh_s, self.active
+        latest = active.grasp_at - self.timing.replan_cutoff_s
+        if refresh == 0 or now + self._replan_lead() >= latest:
+            return []
+        last = max(self._last_request, active.start_time)
+        final = latest - self._replan_lead() - 2 * self.timing.step_s  # the switch: on the grid
+        if now - last >= refresh:
             return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
+        if now >= final and final - last >= refresh / 2:
+            return self._replan("the last forecast before the grasp", now)
         return []
 
     def _tend_tail(self, now: float) -> list[Action]:
@@ -405,6 +414,12 @@ class MissionMachine:
 
     # -- planning, uploads, starts ----------------------------------------------------------
 
+    def _too_late(self, request: _Request, first: bool, now: float) -> bool:
+        """Whether ``request`` can no longer be started: a first plan must be on board
+        ``start_margin_s`` before its start, a replan before ``late_join_s`` after it."""
+        join = 0.0 if first else self.timing.late_join_s
+        return now + self.timing.start_margin_s >= request.start_time + join
+
     def _pipeline(self, event: PlanReady | Uploaded | StartAcknowledged, now: float):
         request = self._request
         if request is None or event.plan_id != request.plan_id:
@@ -424,7 +439,7 @@ class MissionMachine:
                 return self._rejected(
                     request, f"plan {event.plan_id} ready while {self.phase}", now
                 )
-            if now + self.timing.start_margin_s >= request.start_time:
+            if self._too_late(request, first, now):
                 return self._rejected(
                     request, f"plan {event.plan_id} ready after its start time", now, late=True
                 )
@@ -437,7 +452,7 @@ class MissionMachine:
                 return self._rejected(request, f"upload failed: {event.reason}", now)
             if not usable:
                 return self._rejected(request, f"upload done while {self.phase}", now)
-            if now + self.timing.start_margin_s >= request.start_time:
+            if self._too_late(request, first, now):
                 return self._rejected(
                     request, f"plan {event.plan_id} verified too late to start", now, late=True
                 )

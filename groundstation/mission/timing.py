@@ -41,7 +41,12 @@ class MissionTiming:
         forecast before the grasp should be a short one.
     start_margin_s
         An upload must be verified at least this long before its start time [s], else the
-        plan is late.
+        plan is late ...
+    late_join_s
+        ... except a replan, which may still be started up to this long after its switch time
+        [s]: the drone then flies it from its own clock, where it has moved since the switch,
+        near the plan it replaces (both leave the same state at the switch). On the class
+        campaign a third of the replans were verified 0.05-0.2 s too late and dropped.
     replan_cutoff_s
         No replan switches in later than this before the planned grasp [s]: on the default
         mission a replan switched in 0.85 s before it missed by 3.4 cm in 10 of 10 lockstep
@@ -66,6 +71,7 @@ class MissionTiming:
     start_window_s: float = 16.0
     track_refresh_s: float = 2.0
     start_margin_s: float = 0.2
+    late_join_s: float = 0.4
     replan_cutoff_s: float = 1.0
     step_s: float = 0.05
     release_timeout_s: float = 15.0
