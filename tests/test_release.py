@@ -7,16 +7,22 @@ import numpy as np
 import pytest
 
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
+from groundstation.mission.estimate import ring_centre
 from groundstation.mission.events import FlownPlan
-from groundstation.mission.release import ReleaseError, ReleaseSettings, release_payload
+from groundstation.mission.release import (
+    FREE_M,
+    ReleaseError,
+    ReleaseSettings,
+    cup_below_centre,
+    release_payload,
+)
 from groundstation.mission.report import BodyNames
-from groundstation.plan.forecast import PayloadForecast
 
 
-def track(position):
+def track(position, yaw=0.0):
     return SimpleNamespace(
         position=np.array(position, float), velocity=np.zeros(3),
-        quaternion_xyzw=np.array([0.0, 0.0, 0.0, 1.0]),
+        quaternion_xyzw=np.array([0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]),
     )  # fmt: skip
 
 
@@ -41,24 +47,20 @@ class Drone:
 
 
 def stand_in(caught: bool):
-    times = np.arange(0.0, 16.55, 0.05)
-    states = np.zeros((len(times), 17))
-    states[:, 3] = 0.5  # the hook moves along +x at 0.5 m/s …
-    forecast = PayloadForecast(
-        times, np.zeros((len(times), 3)), np.tile([0.3, 0.0, 0.0], (len(times), 1)),
-        np.zeros(len(times)),
-    )  # … the payload at 0.3 m/s: the hook entered the loop along +x  # fmt: skip
+    """The carry ended at the target's yaw, 90°: the hook's bar points along +y, and the loop
+    on it (the payload's x axis) 10° from it; the cup hangs 1 cm beside the loop's centre."""
+    payload = track([1.01, 1.1, 0.2], yaw=np.pi / 2 + np.radians(10))
     station = SimpleNamespace(
         options=SimpleNamespace(bodies=BodyNames()),
-        tracks={"drone": track([1.0, 1.1, 0.8]), "payload": track([1.0, 1.1, 0.2])},
+        tracks={"drone": track([1.0, 1.1, 0.8], yaw=np.pi / 2), "payload": payload},
         machine=SimpleNamespace(active=FlownPlan(5, 1, 0.0, 16.5, 9.0)),
-        outcomes={5: SimpleNamespace(times=times, states=states, forecast=forecast)},
         clock=lambda: asyncio.get_running_loop().time(),
     )
     station.link = Drone(station, caught)
     hook_at_payload = lambda: station.tracks["payload"].position.copy()  # noqa: E731
     hook_under_drone = lambda: station.tracks["drone"].position - [0.0, 0.0, 0.4]  # noqa: E731
     station.hook = hook_at_payload if caught else hook_under_drone
+    station.hook_cup = lambda: station.tracks["drone"].position - [0.0, 0.0, 0.4]
     return station
 
 
@@ -71,14 +73,24 @@ def run(coroutine):
         loop.close()
 
 
-def test_the_payload_is_set_down_and_the_hook_backed_out_against_its_entry():
+def test_the_payload_is_set_down_and_the_hook_centred_and_backed_out_along_the_loop():
     station = stand_in(caught=False)
     settings = ReleaseSettings(descent_speed_m_s=1.0)
     run(release_payload(station, settings))
-    down, hold, away = station.link.gotos
+    down, _hold, centred, freed, away = station.link.gotos
     assert down[2] == pytest.approx(0.8 - settings.max_descent_m)
-    assert away[0] == pytest.approx(hold[0] - settings.back_out_m)  # back along −x
-    assert away[1] == pytest.approx(hold[1]) and away[2] == pytest.approx(hold[2])
+    payload = station.tracks["payload"]
+    ring = ring_centre(payload)
+    cup = centred - [0.0, 0.0, 0.4]
+    axis = np.array([np.cos(np.pi / 2 + np.radians(10)), np.sin(np.pi / 2 + np.radians(10))])
+    across = np.array([-axis[1], axis[0]])
+    assert (cup - ring)[:2] @ across == pytest.approx(0.0, abs=1e-12)  # on the loop's axis
+    assert cup[2] == pytest.approx(ring[2] - cup_below_centre())  # the J's middle on its centre
+    assert cup_below_centre() == pytest.approx(0.004)
+    np.testing.assert_allclose((freed - centred)[:2], -FREE_M * axis, atol=1e-12)  # tip at +y
+    back = away - freed
+    np.testing.assert_allclose(back[:2], -settings.back_out_m * axis, atol=1e-12)
+    assert back[2] == pytest.approx(0.0)
     assert station.link.shifts == [(5, True)]  # the drone no longer carries the payload
 
 

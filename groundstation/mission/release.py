@@ -8,9 +8,13 @@ the station, through the drone's high-level go-to (:meth:`drivers.link.DroneLink
    height above the payload has shrunk by ``slack_m``: the ring has left the hook's cup; or
    drone and payload stand still: the hook rests on the payload on the floor);
 2. tells the drone it carries no payload any more (``send_shift(..., unloaded=True)``);
-3. backs the hook out of the loop the way it came in (against the hook's motion relative to
-   the payload at the planned grasp, across the ground) by ``back_out_m`` and away; a
-   payload that follows is a hook caught in the loop.
+3. centres the hook's J in the loop, from the mocap's payload pose: the middle of the J's
+   height (bottom bar to tip top) on the loop's centre, across the loop's axis too, so that
+   the tip clears the loop's rim by as much above as the bar does below (about 0.9 cm);
+4. backs the hook out along the loop's axis (the payload's x axis, on the side of the hook's
+   −x: the tip is at the bar's front), first along the axis itself by :data:`FREE_M` (a
+   payload resting on uneven ground tilts it), then by ``back_out_m`` across the ground and
+   away. A payload that follows is a hook caught in the loop.
 
 Then the mission lands as usual, beside the payload. A step that does not happen in its
 time raises :class:`ReleaseError`; the mission then lands where it is.
@@ -23,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.errors import ConfigError, HookgraspError
-from groundstation.mission.estimate import quaternion_to_rpy
+from groundstation.mission.estimate import quaternion_to_rpy, ring_centre, rotation
+from groundstation.twin.bodies import HookHead
 
 
 class ReleaseError(HookgraspError, RuntimeError):
@@ -75,25 +80,33 @@ class ReleaseSettings:
 
 POLL_S = 0.05
 """How often the set-down checks the mocap [s]."""
+CENTRING_S = 0.5
+"""Time each go-to that centres the J in the loop takes, and twice that to settle [s] ..."""
+CENTRING_TOLERANCE_M = 0.003
+"""... until the cup is this near its place in the loop [m] ..."""
+CENTRING_MOVES = 4
+"""... in at most this many go-tos (the J leaning on the loop's rim moves less than asked)."""
 
 
-def entry_direction(station) -> np.ndarray:
-    """The hook's direction of travel through the loop at the planned grasp, across the
-    ground (unit (2,)), relative to the payload: from the flown plan and its forecast."""
-    active = station.machine.active
-    outcome = station.outcomes.get(active.plan_id) if active is not None else None
-    if outcome is None or outcome.states is None or active.grasp_time_s is None:
-        raise ReleaseError("no flown plan to back out along")
-    index = int(np.argmin(np.abs(outcome.times - active.grasp_time_s)))
-    forecast = outcome.forecast
-    payload_velocity = np.array(
-        [np.interp(active.grasp_time_s, forecast.times, c) for c in forecast.velocity.T]
-    )
-    relative = outcome.states[index, 3:5] - payload_velocity[:2]  # ξ̃: ṙ_L is 3:6
-    norm = float(np.linalg.norm(relative))
-    if norm < 1e-3:
-        raise ReleaseError("the plan met the payload at rest: no direction to back out along")
-    return relative / norm
+def cup_below_centre() -> float:
+    """How far below the loop's centre the cup goes to centre the J's height in it [m]:
+    the bar's axis half the tip's rise below the centre, the cup ``2·radius`` above the bar."""
+    head = HookHead()
+    return head.tip_rise / 2 - 2 * head.radius
+
+
+FREE_M = 0.08
+"""The first leg of the back-out runs along the loop's own axis, tilted with the payload
+where it rests on uneven ground, this far [m]: the bar's and the tip's length and a margin."""
+
+
+def back_out_direction(payload_quaternion_xyzw, yaw: float) -> np.ndarray:
+    """The loop's axis (unit (3,), world), on the side of the hook's −x."""
+    axis = rotation(payload_quaternion_xyzw)[:, 0]
+    if float(np.linalg.norm(axis[:2])) < 0.3:
+        raise ReleaseError("the payload lies on its side: its loop's axis is near vertical")
+    heading = np.array([math.cos(yaw), math.sin(yaw)])
+    return -axis if axis[:2] @ heading > 0 else axis
 
 
 async def release_payload(station, settings: ReleaseSettings) -> None:
@@ -104,7 +117,6 @@ async def release_payload(station, settings: ReleaseSettings) -> None:
         raise ReleaseError("the mocap does not track the drone and the payload")
     drone = tracks[names.drone]
     yaw = float(quaternion_to_rpy(drone.quaternion_xyzw)[2])
-    entry = entry_direction(station)
     start = drone.position.copy()
     gap = float(drone.position[2] - tracks[names.payload].position[2])
     depth = settings.max_descent_m
@@ -132,12 +144,17 @@ async def release_payload(station, settings: ReleaseSettings) -> None:
     active = station.machine.active
     station.link.send_shift(active.plan_id, np.zeros(3), True)
     await asyncio.sleep(0.5)
+    back = back_out_direction(tracks[names.payload].quaternion_xyzw, yaw)
+    centred = await _centre_in_loop(station, back, yaw)
     set_down = tracks[names.payload].position.copy()
-    away = here.copy()
-    away[:2] -= settings.back_out_m * entry
-    duration = settings.back_out_m / settings.back_out_speed_m_s
-    await station.link.goto(away, yaw, duration)
-    await asyncio.sleep(duration + 0.5)
+    freed = centred + FREE_M * back
+    across = back[:2] / np.linalg.norm(back[:2])
+    away = freed + settings.back_out_m * np.append(across, 0.0)
+    speed = settings.back_out_speed_m_s
+    await station.link.goto(freed, yaw, FREE_M / speed)
+    await asyncio.sleep(FREE_M / speed + 0.2)
+    await station.link.goto(away, yaw, settings.back_out_m / speed)
+    await asyncio.sleep(settings.back_out_m / speed + 0.5)
     payload = tracks[names.payload].position
     dragged = float(np.linalg.norm(payload[:2] - set_down[:2]))
     if dragged > settings.drag_m:
@@ -145,3 +162,20 @@ async def release_payload(station, settings: ReleaseSettings) -> None:
     clearance = float(np.linalg.norm(station.hook()[:2] - payload[:2]))
     if clearance < settings.clear_m:
         raise ReleaseError(f"the hook is still {clearance:.2f} m from the payload (caught)")
+
+
+async def _centre_in_loop(station, back: np.ndarray, yaw: float) -> np.ndarray:
+    """Move the drone until the cup is :func:`cup_below_centre` under the loop's centre and on
+    its axis (``back``), measured from the mocap after each go-to; return where it is."""
+    names, tracks = station.options.bodies, station.tracks
+    target = tracks[names.drone].position.copy()
+    for _ in range(CENTRING_MOVES):
+        place = ring_centre(tracks[names.payload]) - np.array([0.0, 0.0, cup_below_centre()])
+        miss = place - station.hook_cup()
+        miss -= (miss @ back) * back  # across the loop's axis only
+        if float(np.linalg.norm(miss)) < CENTRING_TOLERANCE_M:
+            break
+        target = target + miss
+        await station.link.goto(target, yaw, CENTRING_S)
+        await asyncio.sleep(3 * CENTRING_S)
+    return target
