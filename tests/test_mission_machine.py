@@ -379,10 +379,7 @@ def test_a_first_plan_verified_early_is_refreshed_shortly_before_its_start():
 
 
 def test_tracking_refreshes_the_forecast_periodically_until_close_to_the_grasp():
-    timing = MissionTiming(
-        first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2,
-        track_refresh_s=2.0,
-    )  # fmt: skip
+    timing = replace(TIMING, track_refresh_s=2.0)
     machine = MissionMachine(timing, START)
     started = to_tracking(machine)
     assert machine.handle(Tick(START), started + 1.9) == []
@@ -400,10 +397,7 @@ def test_tracking_refreshes_the_forecast_periodically_until_close_to_the_grasp()
 
 
 def test_the_last_replan_before_the_grasp_comes_as_late_as_it_can_switch_in():
-    timing = MissionTiming(
-        first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2,
-        track_refresh_s=4.0,
-    )  # fmt: skip
+    timing = replace(TIMING, track_refresh_s=4.0)
     machine = MissionMachine(timing, START)
     started = to_tracking(machine)
     periodic = one(machine.handle(Tick(START), started + 4.0), RequestPlan)
