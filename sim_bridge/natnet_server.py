@@ -73,7 +73,8 @@ class FakeNatNetConfig:
     bodies
         Rigid-body names, streamed with ids 1, 2, … in this order.
     rate
-        Frame rate [Hz], 120–360.
+        Frame rate [Hz], 100–360: OptiTrack's Flex 3 cameras run at 100 Hz, Prime ones up
+        to 360 Hz.
     address
         Local IPv4 address to bind (loopback by default).
     command_port
@@ -133,8 +134,8 @@ class FakeNatNetConfig:
             raise InputError(f"bodies: expected distinct names, got {self.bodies!r}")
         if not all(isinstance(n, str) and n and "\0" not in n for n in self.bodies):
             raise InputError(f"bodies: names must be non-empty strings, got {self.bodies!r}")
-        if not 120.0 <= self.rate <= 360.0:
-            raise InputError(f"rate: expected 120…360 Hz, got {self.rate!r}")
+        if not 100.0 <= self.rate <= 360.0:
+            raise InputError(f"rate: expected 100…360 Hz, got {self.rate!r}")
         if not 3 <= self.natnet_version.major <= 4:
             raise InputError(f"natnet_version: expected 3.x or 4.x, got {self.natnet_version}")
         if self.clock_frequency <= 0:
