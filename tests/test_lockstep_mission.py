@@ -13,6 +13,7 @@ import sys
 import pytest
 
 from groundstation.campaign.lockstep import log_digest
+from groundstation.mission_file import shipped_missions
 from logs import Topic, open_log
 
 WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log")
@@ -83,3 +84,25 @@ def test_model_mismatch_and_faults_reach_the_world(tmp_path):
     assert summary["faults"]["radio_loss"] == 0.05
     assert summary["faults"]["mocap_dropout_s"] == 0.2
     assert summary["outcome"]
+
+
+@pytest.mark.slow
+def test_replans_converge_for_a_payload_across_its_velocity(tmp_path):
+    """A payload at −77° on its trailer, the UGV at 0.95 m/s over the default rough terrain:
+    its body x axis sways across 90° from its velocity, and every replan must still converge
+    (with eq. 9's branch chosen per instant, 2 of 3 failed and the stale plan flew)."""
+    shipped = shipped_missions()["rough_terrain"].read_text()
+    text = shipped.replace("speed_m_s = 0.5", "speed_m_s = 0.95").replace(
+        "payload_yaw_on_trailer_rad = 0.0", "payload_yaw_on_trailer_rad = -1.34"
+    )
+    assert text != shipped
+    mission = tmp_path / "across.toml"
+    mission.write_text(text)
+    command = lockstep_command(5, tmp_path / "f.mcap")
+    command.insert(command.index("--sim"), str(mission))
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert result.returncode in (0, 1), result.stderr[-3000:]
+    summary = json.loads(result.stdout)
+    failed = [t["reason"] for t in summary["transitions"] if " failed: " in t["reason"]]
+    assert summary["replans"] >= 3 and not failed, failed
+    assert summary["replans_flown"] == summary["replans"]
