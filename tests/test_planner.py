@@ -1,5 +1,7 @@
 """The planner: one grasp in the window, SQP against IPOPT, infeasible tasks, replanning."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from plan_fixtures import circle_forecast, hook_start, short_task, straight_forecast
@@ -7,7 +9,7 @@ from plan_fixtures import circle_forecast, hook_start, short_task, straight_fore
 from groundstation.errors import ConfigError
 from groundstation.plan.forecast import wrap_angle
 from groundstation.plan.planner import GraspPlanner
-from groundstation.plan.solve import PlanStatus
+from groundstation.plan.solve import PlanStatus, judge
 from groundstation.plan.transcription import EPSILON, KAPPA
 
 
@@ -106,3 +108,20 @@ def test_replan_from_a_perturbed_state_keeps_the_grasp_in_the_window(planner, pl
     assert replanned.grasp_index == plan.grasp_index - elapsed
     np.testing.assert_allclose(replanned.states[0, :16], state)
     print(f"\nreplan: {replanned.iterations} iterations, {replanned.solve_time_s * 1e3:.0f} ms")
+
+
+def test_a_grasp_half_a_turn_off_the_loops_axis_is_not_a_plan(planner, plan):
+    """sin(ψ − ψ_r) vanishes at a half turn too: the plan, judged against a loop whose axis is
+    turned by π at every node, would pass with that row. The yaw row and the judge refuse it."""
+    turned = replace(plan.problem, grasp_yaw=plan.problem.grasp_yaw + np.pi)
+    tr = planner.transcription
+    w = tr.join(plan.states, plan.inputs)
+    assert judge(plan.problem, tr, w, 0, 0.0, "as solved").status is PlanStatus.SOLVED
+    judged = judge(turned, tr, w, 0, 0.0, "turned")
+    assert judged.status is PlanStatus.NOT_CONVERGED
+    k = plan.grasp_index
+    row = np.asarray(tr.stages.grasp_rows(np.append(plan.states[k], plan.inputs[k]),
+                                          tr.parameters(turned)[k])).ravel()[-1]  # fmt: skip
+    assert abs(row) == pytest.approx(
+        2 * plan.inputs[k, EPSILON] / plan.problem.task.tolerance.yaw_rad
+    )

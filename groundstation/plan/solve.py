@@ -175,6 +175,13 @@ def judge(
     elif grasp_index is None or not lo <= grasp_index <= hi:
         status = PlanStatus.NOT_CONVERGED
         message = f"{solver_message}; no grasp node with ε > 0.5 inside the window"
+    else:
+        heading = float(
+            np.angle(np.exp(1j * (states[grasp_index, 8] - problem.grasp_yaw[grasp_index])))
+        )
+        if abs(heading) > problem.task.tolerance.yaw_rad:  # its row allows far less: a half turn
+            status = PlanStatus.NOT_CONVERGED
+            message = f"{solver_message}; yaw {heading:+.3f} rad off the loop's axis at the grasp"
     return Plan(
         status=status,
         message=message,

@@ -7,8 +7,10 @@ of eqs. (12)–(14) in vector form,
 
     −ν_max ≤ ε_k · e_k,i / σ_i ≤ ν_max,   i = 1 … 7,
 
-with e_k = [r_cup − r_p, ṙ_L − v_r, sin(ψ − ψ_r)] the grasp errors (r_cup is the hook's cup,
-:func:`~groundstation.plan.problem.cup_position`, the point that must enter the loop) and σ
+with e_k = [r_cup − r_p, ṙ_L − v_r, 2·sin((ψ − ψ_r)/2)] the grasp errors (r_cup is the hook's
+cup, :func:`~groundstation.plan.problem.cup_position`, the point that must enter the loop; the
+yaw row is the paper's sin(ψ − ψ_r) to first order, but zero only at ψ = ψ_r, not also at a
+half turn) and σ
 their tolerances (:class:`~groundstation.plan.problem.GraspTolerance`). Outside the window ε_k
 is bounded to 0, which makes its rows vanish; they exist from node 0 so that a replan, whose
 window is earlier, has the same structure.
@@ -210,7 +212,7 @@ def _stage_functions(
     error = ca.vertcat(
         (cup_position(x, task.hook_cup_m) - p[20:23]) / tol.position_m,
         (x[3:6] - p[23:26]) / tol.velocity_m_s,
-        ca.sin(x[8] - p[26]) / tol.yaw_rad,
+        2 * ca.sin((x[8] - p[26]) / 2) / tol.yaw_rad,  # zero at ψ = ψ_r only (mod 2π)
     )
     return StageFunctions(
         step=step,
