@@ -169,8 +169,9 @@ async def _centre_in_loop(station, back: np.ndarray, yaw: float) -> np.ndarray:
     its axis (``back``), measured from the mocap after each go-to; return where it is."""
     names, tracks = station.options.bodies, station.tracks
     target = tracks[names.drone].position.copy()
+    below = np.array([0.0, 0.0, cup_below_centre()])
     for _ in range(CENTRING_MOVES):
-        place = ring_centre(tracks[names.payload]) - np.array([0.0, 0.0, cup_below_centre()])
+        place = ring_centre(tracks[names.payload]) - below
         miss = place - station.hook_cup()
         miss -= (miss @ back) * back  # across the loop's axis only
         if float(np.linalg.norm(miss)) < CENTRING_TOLERANCE_M:

@@ -7,7 +7,7 @@ what happened and whose ``message`` says why.
 import enum
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -175,14 +175,7 @@ def judge(
     elif grasp_index is None or not lo <= grasp_index <= hi:
         status = PlanStatus.NOT_CONVERGED
         message = f"{solver_message}; no grasp node with ε > 0.5 inside the window"
-    else:
-        heading = float(
-            np.angle(np.exp(1j * (states[grasp_index, 8] - problem.grasp_yaw[grasp_index])))
-        )
-        if abs(heading) > problem.task.tolerance.yaw_rad:  # its row allows far less: a half turn
-            status = PlanStatus.NOT_CONVERGED
-            message = f"{solver_message}; yaw {heading:+.3f} rad off the loop's axis at the grasp"
-    return Plan(
+    plan = Plan(
         status=status,
         message=message,
         problem=problem,
@@ -196,6 +189,12 @@ def judge(
         max_complementarity=comp,
         timings=timings or {},
     )
+    yaw_error = plan.grasp_errors()[2]
+    if status is PlanStatus.SOLVED and yaw_error > problem.task.tolerance.yaw_rad:
+        # its row allows far less than the tolerance: this is a half turn the row missed
+        message = f"{solver_message}; yaw {yaw_error:.3f} rad off the loop's axis at the grasp"
+        plan = replace(plan, status=PlanStatus.NOT_CONVERGED, message=message)
+    return plan
 
 
 class IpoptSolver:
