@@ -12,6 +12,7 @@ import numpy as np
 from groundstation import __version__
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.logging_setup import configure_logging
+from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission_file import Mission, default_mission, load_mission
 from groundstation.model.dynamics import HookedQuadrotor
 
@@ -373,10 +374,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="--lockstep: the world's rod-joint friction over the nominal (model mismatch)",
     )
     mission.add_argument(
+        "--truth-ugv-speed-scale",
+        type=float,
+        default=1.0,
+        help="--lockstep: the world's UGV speed over the mission's (model mismatch)",
+    )
+    mission.add_argument(
         "--guidance-window",
         type=float,
-        default=0.0,
-        help="--lockstep: terminal guidance this long before the grasp [s] (default 0: none)",
+        default=GuidanceSettings().window_s,
+        help="terminal guidance this long before the grasp [s] (0: none; default %(default)s)",
     )
     mission.add_argument(
         "--charge",

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from drivers.errors import DriverError
 from groundstation.errors import HookgraspError
+from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.report import StationOptions
 from groundstation.mission_file import Mission
 from groundstation.station import run_mission
@@ -173,6 +174,7 @@ def mission_options(args, mission: Mission, mission_file: Path | None) -> Statio
         rerun=args.rerun,
         status=_status_line,
         link_options={} if key is None or not args.mavlink else {"signing_key": key},
+        guidance=GuidanceSettings(window_s=args.guidance_window),
     )
 
 
@@ -183,8 +185,8 @@ def _status_line(line: str) -> None:
 def fly(args, mission: Mission, mission_file: Path | None):
     """Run one mission; return its summary. Errors of links and setup become HookgraspError."""
     lockstep_only = {"--mocap-rate": 120.0, "--truth-inertia-scale": 1.0,
-                     "--truth-friction-scale": 1.0, "--charge": "model",
-                     "--guidance-window": 0.0}  # fmt: skip
+                     "--truth-friction-scale": 1.0, "--truth-ugv-speed-scale": 1.0,
+                     "--charge": "model"}  # fmt: skip
     for flag, default in lockstep_only.items():
         if getattr(args, flag[2:].replace("-", "_"), default) != default and not args.lockstep:
             raise HookgraspError(f"{flag} needs --sim --lockstep")
@@ -223,6 +225,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
                     worker_niceness=SIM_WORKER_NICENESS,
                     rerun=args.rerun,
                     status=_status_line,
+                    guidance=GuidanceSettings(window_s=args.guidance_window),
                 )
                 options = replace(options, link_options=link_options)
                 summary = asyncio.run(run_mission(options))
@@ -248,6 +251,7 @@ def fly_lockstep(args, mission: Mission):
         natnet_rate_hz=args.mocap_rate,
         inertia_scale=args.truth_inertia_scale,
         friction_scale=args.truth_friction_scale,
+        ugv_speed_scale=args.truth_ugv_speed_scale,
         guidance_window_s=args.guidance_window,
         charge=args.charge,
     )

@@ -26,6 +26,7 @@ import numpy as np
 from groundstation.bundling import plan_bundles
 from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, solve_lqr
 from groundstation.control.reference import Reference, reference_from_plan
+from groundstation.control.shift_response import ShiftResponse, shift_response
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.mission.estimate import (
     BodyTrack,
@@ -174,7 +175,8 @@ class PlanOutcome:
     reason: str
     start_time: float
     timings: dict[str, float]
-    """Wall-clock time of each stage [s]: predict, plan, lqr, encode."""
+    """Wall-clock time of each stage [s]: predict, plan, lqr (the gains and their shift
+    response), encode."""
     duration_s: float = math.nan
     grasp_time_s: float | None = None
     bundle: bytes = b""
@@ -193,6 +195,9 @@ class PlanOutcome:
     forecast: PayloadForecast | None = None
     gain_times: np.ndarray | None = None
     gains: np.ndarray | None = None
+    shift_response: ShiftResponse | None = None
+    """How the hook at the grasp answers a reference shift (terminal guidance), or None
+    for a plan without a grasp."""
 
 
 class PipelineWorker:
@@ -225,7 +230,14 @@ class PipelineWorker:
         self.plans: dict[int, tuple[Plan, float]] = {}
         """Plans by id, with their start time [s, station clock]."""
 
-    def _measurement(self, job: PlanJob) -> UgvMeasurement:
+    def reveal(self, parts: tuple[int, ...]) -> None:
+        """Tell the twin's terrain the parts revealed so far (indices)."""
+        for part in parts:
+            if part not in self.terrain.revealed:
+                self.terrain.reveal(part)
+
+    def measurement(self, job) -> UgvMeasurement:
+        """The twin's initial state from a job's car, dolly (or drawbar), trailer and payload."""
         dolly = job.dolly or dolly_from_drawbar(job.car, job.trailer, self.hitch_local_m)
         return ugv_measurement(job.car, dolly, job.trailer, job.payload)
 
@@ -243,7 +255,7 @@ class PipelineWorker:
         lead = job.start_time - job.measured_at
         delay = self.task.delay_steps * self.task.step_s
         window = min(job.start_window_s, self.lap_s)
-        raw = self.predictor.predict(self._measurement(job), lead + window)
+        raw = self.predictor.predict(self.measurement(job), lead + window)
         offsets = np.arange(0.0, window + 1e-9, self.task.step_s)
         at = np.clip(lead + offsets - delay, 0.0, None)
         points = np.column_stack([np.interp(at, raw.times, raw.position[:, j]) for j in (0, 1)])
@@ -261,7 +273,7 @@ class PipelineWorker:
         step = self.task.step_s
         forecast = forecast_payload(
             self.predictor,
-            self._measurement(job),
+            self.measurement(job),
             job.start_time - job.measured_at,
             self.task.duration_s,
             step,
@@ -279,9 +291,7 @@ class PipelineWorker:
 
     def run(self, job: PlanJob) -> PlanOutcome:
         """Predict, plan, compute gains and encode ``job``; solver failures are outcomes."""
-        for part in job.revealed_parts:
-            if part not in self.terrain.revealed:
-                self.terrain.reveal(part)
+        self.reveal(job.revealed_parts)
         step = self.task.step_s
         timings: dict[str, float] = {}
         previous = None
@@ -302,7 +312,7 @@ class PipelineWorker:
         if previous is None and job.start_window_s > 0:
             job = replace(job, start_time=self.best_start(job), start_window_s=0.0)
         forecast = forecast_payload(
-            self.predictor, self._measurement(job), job.start_time - job.measured_at, duration,
+            self.predictor, self.measurement(job), job.start_time - job.measured_at, duration,
             step,
         )  # fmt: skip
         timings["predict"] = time.perf_counter() - started
@@ -327,6 +337,10 @@ class PipelineWorker:
         reference, schedule = control_stage(
             self.model, self.linearization, self.weights, plan, mass, rate
         )
+        response = None
+        if reference.grasp_time is not None:
+            cup_along_rod = -self.task.hook_cup_m[2]
+            response = shift_response(reference, schedule, self.linearization, cup_along_rod)
         timings["lqr"] = time.perf_counter() - started
         started = time.perf_counter()
         parts = plan_bundles(
@@ -358,6 +372,7 @@ class PipelineWorker:
             hook_path=plan.states[:, 0:3],
             gain_times=schedule.times,
             gains=schedule.gains,
+            shift_response=response,
             **base,
         )
 
@@ -379,12 +394,18 @@ def init_worker(mission: Mission, compile_functions: bool = True, niceness: int 
     _worker = PipelineWorker(mission, compile_functions)
 
 
-def run_job(job: PlanJob) -> PlanOutcome:
-    """Run ``job`` on this process's worker; failures come back as outcomes with a reason."""
+def this_worker() -> PipelineWorker:
+    """This process's worker (:func:`init_worker`)."""
     if _worker is None:
         raise PipelineError("init_worker was not called in this process")
+    return _worker
+
+
+def run_job(job: PlanJob) -> PlanOutcome:
+    """Run ``job`` on this process's worker; failures come back as outcomes with a reason."""
+    worker = this_worker()
     try:
-        return _worker.run(job)
+        return worker.run(job)
     except (HookgraspError, ValueError, ArithmeticError) as error:
         return PlanOutcome(
             job.plan_id, False, f"{type(error).__name__}: {error}", job.start_time, {}
@@ -393,19 +414,16 @@ def run_job(job: PlanJob) -> PlanOutcome:
 
 def check_job(job: PlanJob) -> str | None:
     """:meth:`PipelineWorker.feasibility` on this process's worker."""
-    if _worker is None:
-        raise PipelineError("init_worker was not called in this process")
+    worker = this_worker()
     try:
-        return _worker.feasibility(job)
+        return worker.feasibility(job)
     except (HookgraspError, ValueError, ArithmeticError) as error:
         return f"{type(error).__name__}: {error}"
 
 
 def warm_up() -> float:
     """Touch the worker so that it is built; returns the process's build time of the planner [s]."""
-    if _worker is None:
-        raise PipelineError("init_worker was not called in this process")
-    return _worker.planner.build_time_s
+    return this_worker().planner.build_time_s
 
 
 __all__ = [
@@ -433,6 +451,7 @@ __all__ = [
     "run_job",
     "start_worker",
     "stop_worker",
+    "this_worker",
     "track_body",
     "track_rod",
     "ugv_measurement",

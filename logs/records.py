@@ -88,8 +88,11 @@ class Topic(StrEnum):
     carries ``foxglove.FrameTransform``, ``SCENE`` ``foxglove.SceneUpdate``. Scalars:
     ``ROD_ANGLES`` with ``alpha`` and ``beta`` [rad] (and their rates [rad/s] if wanted),
     ``TRACKING_ERROR`` with named errors [m], ``GUIDANCE`` with the reference shift sent to
-    the drone (``shift_x_m`` …, ``plan_id``, ``unloaded``). The rest carry our own messages,
-    one type each.
+    the drone (``shift_x_m`` …, ``plan_id``, ``unloaded``). ``FORECAST`` carries each plan's
+    payload forecast (its id the plan's, times from the plan's start), ``LOOP_FORECAST`` the
+    fresh forecasts of terminal guidance (the id the flying plan's, published at the
+    measurement they start from, times from it). The rest carry our own messages, one type
+    each.
     """
 
     POSE_DRONE = "/pose/drone"
@@ -103,6 +106,7 @@ class Topic(StrEnum):
     TRACKING_ERROR = "/tracking_error"
     GUIDANCE = "/guidance"
     FORECAST = "/forecast"
+    LOOP_FORECAST = "/forecast/loop"
     PLAN = "/plan"
     GAINS = "/gains"
     EVENTS = "/events"

@@ -66,6 +66,7 @@ from drivers.crazyflie.commands import StartStatus, StartVerdict, clip_reason
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle, load_mass_at, reference_at
 from groundstation.control.onboard import OnboardController, TrackingSource, control_law
+from groundstation.control.shift_response import SHIFT_BANDWIDTH_RAD_S
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.twin.bodies import RotorLimits
 from groundstation.twin.parts_quadrotor import allocation_matrix
@@ -134,9 +135,10 @@ class FirmwareConfig:
     """Thrust range of each rotor, for the mixer's saturation priorities."""
     shift_limit: float = 0.15
     """Largest reference shift the station may ask for, per axis [m]."""
-    shift_bandwidth: float = 6.0
+    shift_bandwidth: float = SHIFT_BANDWIDTH_RAD_S
     """Natural frequency of the critically damped filter that moves the applied shift to
-    the asked one [rad/s] (the shift's rate is added to the reference velocity)."""
+    the asked one [rad/s] (the shift's rate is added to the reference velocity); the
+    station's guidance assumes this value (:mod:`groundstation.control.shift_response`)."""
     shift_speed_limit: float = 0.3
     """Fastest the applied shift moves [m/s]."""
 

@@ -2,12 +2,14 @@
 
 import json
 from dataclasses import asdict
+from importlib.resources import files
+from pathlib import Path
 
 import pytest
 
 from groundstation.campaign.report import rate_line, wilson_interval
 from groundstation.campaign.runner import cause_of, execute, replay_command
-from groundstation.campaign.spec import campaign_from_document, seeds_campaign
+from groundstation.campaign.spec import campaign_from_document, load_campaign, seeds_campaign
 from groundstation.errors import ConfigError
 
 
@@ -82,6 +84,7 @@ def test_the_replay_command_carries_every_knob(tmp_path):
             sample={
                 "faults.radio_loss": {"uniform": [0.0, 0.1]},
                 "truth.friction_scale": {"uniform": [0.5, 2.0]},
+                "truth.ugv_speed_scale": {"uniform": [0.95, 1.05]},
             }
         )
     )
@@ -89,7 +92,21 @@ def test_the_replay_command_carries_every_knob(tmp_path):
     command = replay_command(run, tmp_path / "m.toml", tmp_path / "l.mcap")
     assert f"--radio-loss {run.run.radio_loss!r}" in command
     assert f"--truth-friction-scale {run.run.friction_scale!r}" in command
+    assert f"--truth-ugv-speed-scale {run.run.ugv_speed_scale!r}" in command
     assert "--lockstep --seed 0" in command
+
+
+def test_the_shipped_campaigns_expand():
+    shipped = sorted((files("groundstation") / "scenarios" / "campaigns").iterdir())
+    assert len(shipped) >= 3
+    for path in shipped:
+        runs = load_campaign(Path(str(path))).expand()
+        assert runs, path.name
+    paired = load_campaign(Path(str(shipped[0].parent / "guidance_paired.toml"))).expand()
+    off = [r for r in paired if r.run.guidance_window_s == 0.0]
+    on = [r for r in paired if r.run.guidance_window_s > 0.0]
+    assert len(off) == len(on) == 24
+    assert [r.seed for r in off] == [r.seed for r in on]  # the same missions, paired
 
 
 def comparable(row) -> dict:

@@ -106,3 +106,44 @@ def test_replans_converge_for_a_payload_across_its_velocity(tmp_path):
     failed = [t["reason"] for t in summary["transitions"] if " failed: " in t["reason"]]
     assert summary["replans"] >= 3 and not failed, failed
     assert summary["replans_flown"] == summary["replans"]
+
+
+def class_run_15(tmp_path):
+    """Run 15 (seed 1015) of the mission-class campaign: the UGV at 0.72 m/s over terrain
+    16358, the payload at 51° on its trailer, the drone starting at (−1.2, −1.4, 0.9) m."""
+    shipped = shipped_missions()["rough_terrain"].read_text()
+    replacements = {
+        "speed_m_s = 0.5": "speed_m_s = 0.7249",
+        "payload_yaw_on_trailer_rad = 0.0": "payload_yaw_on_trailer_rad = 0.8878",
+        "mass_kg = 0.1\n": "mass_kg = 0.104\n",
+        "position_m = [1.0, 1.0, 1.1]": "position_m = [-1.2212, -1.4085, 0.9026]",
+        "seed = 0": "seed = 16358",
+    }
+    text = shipped
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    mission = tmp_path / "class_15.toml"
+    mission.write_text(text)
+    return mission
+
+
+@pytest.mark.slow
+def test_terminal_guidance_brings_the_cup_to_a_loop_that_left_its_forecast(tmp_path):
+    """The payload rocks off its last forecast by a few centimetres in the last two seconds:
+    flown on its plan alone the cup misses the loop; with terminal guidance it grasps."""
+    mission = class_run_15(tmp_path)
+    summaries = {}
+    for window in (0.0, 2.5):
+        command = lockstep_command(
+            15, tmp_path / f"g{window}.mcap", "--guidance-window", str(window)
+        )
+        command.insert(command.index("--sim"), str(mission))
+        result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=900)
+        assert result.returncode in (0, 1), result.stderr[-3000:]
+        summaries[window] = json.loads(result.stdout)
+    alone, guided = summaries[0.0], summaries[2.5]
+    print(f"\nplan alone: {alone['outcome']}; guided: {guided['outcome']}")
+    assert not alone["grasped"] and alone["hook_error_at_grasp_m"] > 0.02
+    assert guided["grasped"] and guided["delivered"] and guided["landed"]
+    assert guided["hook_error_at_grasp_m"] < 0.01

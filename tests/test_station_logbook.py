@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from drivers.link import LinkStatistics, UploadReport
+from groundstation.loop_forecast import LoopForecast
 from groundstation.mission.events import Phase, Transition
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.report import BodyNames
@@ -52,6 +53,8 @@ def test_every_station_record_is_read_back(tmp_path):
     log.link(statistics, now)
     log.outcome(outcome(), 0.4, 10.0)
     log.outcome(outcome(4, success=False), 0.3, 10.5)
+    log.loop_forecast(LoopForecast(3, now - 0.05, outcome().forecast))
+    log.loop_forecast(LoopForecast(3, now, None, "ValueError: no track"))  # nothing to log
     log.upload(outcome(), 1, UploadReport(1, 2, 10, 123, 4, 0, 0.05), 11.0, tail=False)
     log.close()
     assert sum(log.dropped.values()) == 0
@@ -61,6 +64,8 @@ def test_every_station_record_is_read_back(tmp_path):
     for topic in Topic:
         if topic is not Topic.SCENE:
             assert topic in topics, topic
+    (loop,) = reader.messages([Topic.LOOP_FORECAST])
+    assert loop.message.forecast_id == 3 and len(loop.message.time_s) == 11
     (shift,) = reader.messages([Topic.GUIDANCE])
     assert {v.name: v.value for v in shift.message.values}["shift_y_m"] == -0.02
     events = [m.message.reason for m in reader.messages([Topic.EVENTS])]

@@ -77,7 +77,7 @@ def test_a_cold_plan_starts_when_the_payload_comes_near_the_drone():
     chosen = worker.best_start(job)
     assert 103.0 <= chosen <= 119.0
     delay = worker.task.delay_steps * worker.task.step_s
-    raw = worker.predictor.predict(worker._measurement(job), 20.0)
+    raw = worker.predictor.predict(worker.measurement(job), 20.0)
 
     def distance(start: float) -> float:
         t = start - 100.0 - delay

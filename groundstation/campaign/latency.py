@@ -23,6 +23,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from groundstation.errors import ConfigError
+from groundstation.loop_forecast import run_loop_job
 from groundstation.pipeline import PlanJob, PlanOutcome, check_job, run_job
 
 CHARGES = ("model", "measured")
@@ -145,4 +146,7 @@ class Charger:
             return sum(charged.values()), replace(outcome, timings=charged, solver=solver)
         if function is check_job:
             return self.model.check_s, result
+        if function is run_loop_job:
+            horizon = args[0].until - args[0].measured_at
+            return self.model.predict_fixed_s + horizon / self.model.twin_real_time_factor, result
         return 0.0, result

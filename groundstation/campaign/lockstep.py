@@ -63,6 +63,9 @@ class LockstepRun:
     inertia_scale, friction_scale
         The world's drone inertia and rod-joint friction over the nominal values that the
         planner and the firmware believe (model mismatch).
+    ugv_speed_scale
+        The world's UGV speed over the mission's, which the twin forecasts with (model
+        mismatch: the payload runs ahead of or behind every forecast, more the older it is).
     guidance_window_s
         The station's terminal guidance before the grasp [s] (0: none).
     charge
@@ -78,6 +81,7 @@ class LockstepRun:
     natnet_rate_hz: float = 120.0
     inertia_scale: float = 1.0
     friction_scale: float = 1.0
+    ugv_speed_scale: float = 1.0
     guidance_window_s: float = GuidanceSettings().window_s
     charge: str = "model"
     latency: LatencyModel = field(default_factory=LatencyModel)
@@ -90,6 +94,8 @@ class LockstepRun:
         for name in ("inertia_scale", "friction_scale"):
             if not 0.1 <= getattr(self, name) <= 10:
                 raise ConfigError(f"{name}: expected in [0.1, 10], got {getattr(self, name)!r}")
+        if not 0.5 <= self.ugv_speed_scale <= 2:
+            raise ConfigError(f"ugv_speed_scale: expected [0.5, 2], got {self.ugv_speed_scale!r}")
         if not 0 < self.natnet_rate_hz <= 1000:
             raise ConfigError(f"natnet_rate_hz: expected (0, 1000], got {self.natnet_rate_hz!r}")
 
@@ -111,6 +117,7 @@ class LockstepRun:
             "mocap_rate_hz": self.natnet_rate_hz,
             "inertia_scale": self.inertia_scale,
             "friction_scale": self.friction_scale,
+            "ugv_speed_scale": self.ugv_speed_scale,
             "guidance_window_s": self.guidance_window_s,
         }
 
@@ -163,7 +170,9 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
     loop = asyncio.get_running_loop()
     args = parse_arguments(run.sim_bridge_arguments())
     wall = lambda: WALL_EPOCH_S + loop.time()  # noqa: E731
-    async with fake_hardware(args, mission, truth=run.truth(), wall_clock=wall) as hardware:
+    ugv = replace(mission.ugv, speed_m_s=mission.ugv.speed_m_s * run.ugv_speed_scale)
+    world_mission = replace(mission, ugv=ugv)  # what the world flies, not what the twin knows
+    async with fake_hardware(args, world_mission, truth=run.truth(), wall_clock=wall) as hardware:
         stop = asyncio.Event()
         world = asyncio.create_task(hardware.runner.run(1.0, stop))
         host, port = hardware.fake.address

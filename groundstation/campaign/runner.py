@@ -107,6 +107,8 @@ def replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
         words += ["--truth-inertia-scale", repr(faults.inertia_scale)]
     if faults.friction_scale != 1.0:
         words += ["--truth-friction-scale", repr(faults.friction_scale)]
+    if faults.ugv_speed_scale != 1.0:
+        words += ["--truth-ugv-speed-scale", repr(faults.ugv_speed_scale)]
     words += ["--guidance-window", repr(faults.guidance_window_s)]
     return shlex.join(words)
 

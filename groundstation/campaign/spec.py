@@ -27,6 +27,7 @@ mission parser for every run) or a fault of the simulated hardware:
 - ``faults.mocap_rate_hz`` (NatNet frames per second);
 - ``truth.inertia_scale``, ``truth.friction_scale``: the world's drone inertia and rod-joint
   friction over the nominal values the planner and firmware believe (model mismatch);
+  ``truth.ugv_speed_scale``: the world's UGV speed over the mission's, which the twin uses;
 - ``station.guidance_window_s``: the station's terminal guidance [s] (0: none), for
   comparisons.
 
@@ -53,7 +54,7 @@ from groundstation.mission_file import (
 
 FORMAT_VERSION = 1
 FAULT_KEYS = ("radio_loss", "radio_latency_s", "mocap_dropout", "mocap_rate_hz")
-TRUTH_KEYS = ("inertia_scale", "friction_scale")
+TRUTH_KEYS = ("inertia_scale", "friction_scale", "ugv_speed_scale")
 STATION_KEYS = ("guidance_window_s",)
 SAMPLERS = ("uniform", "integers", "choice")
 

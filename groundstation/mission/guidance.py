@@ -3,22 +3,30 @@
 No replan arrives in the last second or two before the grasp (predict, plan, gains, bundle
 and upload take about a second), yet the payload may leave its forecast by centimetres there
 (a bump, a terrain part revealed late), and a grasp is won or lost by about one. So in the
-last ``window_s`` before the planned grasp the station measures the payload's loop against
-the flying plan's own forecast and sends the drone a shift of its reference
-(:meth:`drivers.link.DroneLink.send_shift`): the loop's deviation now, plus its velocity
-deviation carried ``velocity_gain`` of the way over at most ``velocity_horizon_s``, low-passed
-with time constant ``smoothing_s`` (the payload rocks on the trailer over rough ground at a
-few hertz: that the hook cannot chase, only the slow part of the deviation). At the planned
-grasp the last shift holds (the payload is on the hook, or it is not and :func:`grasp_missed`
-says so, and the drone is told to stop carrying a payload it does not hold). The firmware
-slews the shift smoothly (``shift_bandwidth`` of :class:`sim_bridge.firmware.FirmwareConfig`).
+last ``window_s`` before the planned grasp the station has the twin forecast the loop again
+from the UGV's latest measured state, every ``forecast_period_s``
+(:mod:`groundstation.loop_forecast`), and takes where that puts the loop at the grasp against
+where the flying plan's own forecast put it (:func:`predicted_displacement`, low-passed with
+time constant ``smoothing_s``). It then asks the drone for
+the shift of its reference (:meth:`drivers.link.DroneLink.send_shift`) that moves the hook at
+the grasp by that much, through the plan's shift response M(τ)
+(:mod:`groundstation.control.shift_response`): each asked change Δa at τ moves the hook at the
+grasp by M(τ) Δa, the station keeps the sum of what it asked (``committed``) and asks the
+change that makes up what is still missing, along the directions in which the cup can still
+be moved (:func:`next_shift`). The hook hangs on a lightly damped pendulum, so M is far from
+the identity: up to ~1.7 about 1.3 s before the grasp, near zero horizontally in its last
+0.4 s, where no shift can move the cup any more and asking one would only swing the rod.
+At the planned grasp the last shift holds (the payload is on the hook, or it is not and
+:func:`grasp_missed` says so, and the drone is told to stop carrying a payload it does not
+hold).
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from groundstation.control.shift_response import ShiftResponse
 from groundstation.errors import ConfigError
 from groundstation.plan.forecast import PayloadForecast
 
@@ -30,18 +38,20 @@ class GuidanceSettings:
     Attributes
     ----------
     window_s
-        Guidance runs this long before the planned grasp [s]; 0 (the default) turns it off:
-        in a paired lockstep comparison on 10 rough terrains it grasped 2 of 10 with a 2 s
-        window against 8 of 10 without (the shift excites the rod's pendulum).
+        Guidance runs this long before the planned grasp [s]; 0 turns it off.
     period_s
         Least time between two shifts sent [s].
-    velocity_gain, velocity_horizon_s
-        Share of the loop's velocity deviation × time to the grasp (at most the horizon [s])
-        added to the shift.
+    forecast_period_s
+        Least time between two fresh forecasts of the loop asked of the worker [s] …
+    forecast_age_s
+        … and the oldest measurement one may start from to be used [s].
     smoothing_s
-        Time constant of the first-order low-pass on the shift [s].
+        Time constant of the first-order low-pass on the predicted displacement [s].
     limit_m
-        Largest shift per axis [m] (the firmware clips to its own limit too).
+        Largest displacement and shift per axis [m] (the firmware clips to its own limit too).
+    least_response
+        :func:`next_shift` asks no change along a direction where the cup answers a shift
+        by less than this [m/m] (a singular value of M): too late to move it there.
     miss_after_s
         A grasp not seen this long after the planned one, with the loop out of the hook's
         reach, is a miss [s]: the drone is told the payload is not on the hook …
@@ -51,12 +61,13 @@ class GuidanceSettings:
         entered the loop).
     """
 
-    window_s: float = 0.0
+    window_s: float = 2.5
     period_s: float = 0.02
-    velocity_gain: float = 0.5
-    velocity_horizon_s: float = 0.3
+    forecast_period_s: float = 0.1
+    forecast_age_s: float = 0.5
     smoothing_s: float = 0.25
     limit_m: float = 0.12
+    least_response: float = 0.5
     miss_after_s: float = 0.3
     give_up_s: float = 2.5
 
@@ -68,29 +79,61 @@ class GuidanceSettings:
             raise ConfigError("GuidanceSettings: period_s and miss_after_s must be > 0")
 
 
-def reference_shift(
-    forecast: PayloadForecast,
-    plan_time: float,
+def predicted_displacement(
+    loop: PayloadForecast,
+    measured_at: float,
+    plan_forecast: PayloadForecast,
+    plan_start: float,
     grasp_time: float,
-    ring: np.ndarray,
-    ring_velocity: np.ndarray,
     settings: GuidanceSettings,
 ) -> np.ndarray:
-    """The shift (3,) [m, world] of the flying plan at ``plan_time`` [s since its start].
+    """Where the fresh forecast ``loop`` (times from ``measured_at`` [s, station clock]) puts
+    the loop at the grasp against the plan's forecast (times from ``plan_start`` [s]), at the
+    planned grasp ``grasp_time`` [s since the plan's start]: (3,) [m, world], clipped to
+    ``limit_m`` per axis."""
+    at = plan_start + grasp_time - measured_at
+    predicted = np.array([np.interp(at, loop.times, c) for c in loop.position.T])
+    planned = np.array(
+        [np.interp(grasp_time, plan_forecast.times, c) for c in plan_forecast.position.T]
+    )
+    return np.clip(predicted - planned, -settings.limit_m, settings.limit_m)
 
-    ``forecast`` is the plan's payload forecast (its times from the plan's start), ``ring``
-    and ``ring_velocity`` the measured loop centre [m] and velocity [m/s] now, ``grasp_time``
-    the planned grasp [s since the plan's start].
-    """
 
-    def expected(values: np.ndarray) -> np.ndarray:
-        return np.array([np.interp(plan_time, forecast.times, c) for c in values.T])
+@dataclass(frozen=True)
+class GuidanceState:
+    """What the station has asked of one flying plan."""
 
-    deviation = np.asarray(ring, float) - expected(forecast.position)
-    drift = np.asarray(ring_velocity, float) - expected(forecast.velocity)
-    ahead = min(max(0.0, grasp_time - plan_time), settings.velocity_horizon_s)
-    shift = deviation + settings.velocity_gain * drift * ahead
-    return np.clip(shift, -settings.limit_m, settings.limit_m)
+    plan_id: int
+    asked: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """The shift asked last (3,) [m, world]."""
+    committed: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Σ M(τ_j) Δa_j: how far the shifts asked so far move the hook at the grasp (3,) [m]."""
+    goal: np.ndarray | None = None
+    """The low-passed predicted displacement (3,) [m], None before the first."""
+
+
+def next_shift(
+    state: GuidanceState,
+    response: ShiftResponse,
+    ahead: float,
+    displacement: np.ndarray,
+    dt: float,
+    settings: GuidanceSettings,
+) -> GuidanceState:
+    """The state after asking for the shift that moves the cup at the grasp, ``ahead`` [s]
+    from now, by the low-passed ``displacement`` (3,) [m] (module docstring); ``dt`` [s]
+    since the last ask. The change is Δa = M⁺ (goal − committed), M⁺ the pseudo-inverse
+    of M without its singular values below ``least_response``; the shift is clipped to
+    ``limit_m`` per axis."""
+    raw = np.asarray(displacement, float)
+    goal = raw if state.goal is None else smoothed(state.goal, raw, dt, settings)
+    m = response.at(ahead)
+    left, singular, right = np.linalg.svd(m)
+    strong = singular >= max(settings.least_response, 1e-9)
+    change = right[strong].T @ ((left[:, strong].T @ (goal - state.committed)) / singular[strong])
+    asked = np.clip(state.asked + change, -settings.limit_m, settings.limit_m)
+    committed = state.committed + m @ (asked - state.asked)
+    return GuidanceState(state.plan_id, asked, committed, goal)
 
 
 def smoothed(previous: np.ndarray, new: np.ndarray, dt: float, settings: GuidanceSettings):

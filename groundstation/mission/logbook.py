@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.link import LinkStatistics, UploadReport
+from groundstation.loop_forecast import LoopForecast
 from groundstation.mission.state_machine import Transition
 from groundstation.pipeline import PlanOutcome, RodTrack
 from logs import (
@@ -156,6 +157,20 @@ class StationLog:
         self.flight_log.log_timing(
             Topic.TIMING, self.ns(now), name, float(seconds), log_time_ns=self.received()
         )
+
+    def loop_forecast(self, result: LoopForecast) -> None:
+        """A fresh forecast of the loop for terminal guidance, at its measurement's time."""
+        forecast = result.forecast
+        if forecast is None:
+            return
+        self.flight_log.log_forecast(
+            Topic.LOOP_FORECAST,
+            self.ns(result.measured_at),
+            PayloadForecastLog(
+                result.plan_id, "world", forecast.times, forecast.position, forecast.velocity,
+                forecast.yaw, forecast.velocity_angle,
+            ), log_time_ns=self.received(),
+        )  # fmt: skip
 
     def outcome(self, outcome: PlanOutcome, wall_s: float, now_s: float) -> None:
         """The timings of a pipeline run, its forecast, and its plan and gains if it has one,

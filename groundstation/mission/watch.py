@@ -8,10 +8,12 @@ payload's drift from the flying plan's forecast; the landing; the delivery error
 finds goes to the state machine as events, to the link as shifts and to the log.
 """
 
+import asyncio
 import math
 
 import numpy as np
 
+from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
 from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
 from groundstation.mission.estimate import (
@@ -60,6 +62,12 @@ class PlanWatch:
         self._last_shift = -math.inf
         self._shift = (0, np.zeros(3), False)
         """(plan id, shift [m], unloaded) last sent."""
+        self._guidance = guidance.GuidanceState(0)
+        """What terminal guidance has asked of the flying plan."""
+        self._loop_forecast: LoopForecast | None = None
+        """The loop's latest fresh forecast (:mod:`groundstation.loop_forecast`)."""
+        self._loop_asked_at = -math.inf
+        self._loop_in_flight = False
 
     def hook(self) -> np.ndarray:
         """The hook's position from the drone and rod tracks [m, world]."""
@@ -137,23 +145,87 @@ class PlanWatch:
         plan_id, shift, _ = self._shift
         if plan_id != active.plan_id:
             shift = np.zeros(3)
-        forecast = self.outcomes[active.plan_id].forecast
-        if guidance.in_window(tau, grasp, settings) and not grasped:
-            ring = ring_centre(payload)
-            raw = guidance.reference_shift(forecast, tau, grasp, ring, payload.velocity,
-                                           settings)  # fmt: skip
-            shift = guidance.smoothed(shift, raw, now - self._last_shift, settings)
+        outcome = self.outcomes[active.plan_id]
+        asked = None
+        if (
+            guidance.in_window(tau, grasp, settings)
+            and not grasped
+            and outcome.shift_response is not None
+        ):
+            self._ask_loop_forecast(now, active)
+            fresh = self._loop_forecast
+            if (
+                fresh is None
+                or fresh.plan_id != active.plan_id
+                or fresh.forecast is None
+                or now - fresh.measured_at > settings.forecast_age_s
+            ):
+                return
+            state = self._guidance
+            if state.plan_id != active.plan_id:
+                state = guidance.GuidanceState(active.plan_id)
+            displacement = guidance.predicted_displacement(
+                fresh.forecast, fresh.measured_at, outcome.forecast, active.start_time, grasp,
+                settings,
+            )  # fmt: skip
+            asked = guidance.next_shift(
+                state, outcome.shift_response, grasp - tau, displacement,
+                now - self._last_shift, settings,
+            )  # fmt: skip
+            shift = asked.asked
         elif not missed:
             return
-        self._send_shift(shift, missed, now)
+        if self._send_shift(shift, missed, now) and asked is not None:
+            self._guidance = asked
 
-    def _send_shift(self, shift: np.ndarray, unloaded: bool, now: float) -> None:
-        """A shift of the flying plan (and whether it carries nothing) to the drone, logged."""
+    def _ask_loop_forecast(self, now: float, active) -> None:
+        """Ask the worker for the loop's fresh forecast to the flying plan's grasp, unless
+        one is on its way or the last was asked less than ``forecast_period_s`` ago."""
+        settings = self.options.guidance
+        if self._loop_in_flight or now - self._loop_asked_at < settings.forecast_period_s:
+            return
+        names = self.options.bodies
+        try:
+            car, trailer, payload = (
+                self.tracks[n] for n in (names.ugv, names.trailer, names.payload)
+            )
+        except KeyError:
+            return
+        job = LoopJob(
+            plan_id=active.plan_id,
+            measured_at=min(car.time, trailer.time, payload.time),  # the mocap's exposure
+            car=car,
+            trailer=trailer,
+            payload=payload,
+            dolly=self.tracks.get(names.dolly) if names.dolly else None,
+            revealed_parts=tuple(sorted(self.revealed)),
+            until=active.start_time + active.grasp_time_s + settings.period_s,
+        )
+        self._loop_asked_at, self._loop_in_flight = now, True
+        self._command(self._forecast_loop(job))
+
+    async def _forecast_loop(self, job: LoopJob) -> None:
+        try:
+            loop = asyncio.get_running_loop()
+            result = await loop.run_in_executor(self._executor, run_loop_job, job)
+        finally:
+            self._loop_in_flight = False
+        self._loop_forecast = result
+        if result.forecast is None:
+            reason = f"loop forecast for plan {job.plan_id} failed: {result.reason}"
+            self.log.note(self.clock(), reason, "warning")
+        self.log.loop_forecast(result)
+
+    def _send_shift(self, shift: np.ndarray, unloaded: bool, now: float) -> bool:
+        """A shift of the flying plan (and whether it carries nothing) to the drone, logged;
+        whether the link took it."""
         plan_id = self.machine.active.plan_id
-        if self.link.send_shift(plan_id, shift, unloaded):
-            self._last_shift = now
-            self._shift = (plan_id, shift, unloaded)
-            self.log.shift(plan_id, shift, unloaded, now)
+        if not self.link.send_shift(plan_id, shift, unloaded):
+            return False
+        self._last_shift = now
+        self._shift = (plan_id, shift, unloaded)
+        self.log.shift(plan_id, shift, unloaded, now)
+        return True
 
     def _payload_dropped(self, now: float, cup: np.ndarray, payload: BodyTrack) -> bool:
         """Whether the carried payload has been off the hook (its loop farther than
