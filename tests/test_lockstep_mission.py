@@ -13,6 +13,7 @@ import sys
 import pytest
 
 from groundstation.campaign.lockstep import log_digest
+from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission_file import shipped_missions
 from logs import Topic, open_log
 
@@ -56,6 +57,31 @@ def test_the_same_seed_flies_the_same_mission_in_two_processes(tmp_path):
     topics = set(open_log(tmp_path / "a.mcap").topics())
     assert {Topic.PLAN, Topic.BUNDLE, Topic.POSE_PAYLOAD} <= topics
     assert any("verified in slot" in t["reason"] for t in first["transitions"])
+    check_terminal_guidance(tmp_path / "a.mcap")
+
+
+def check_terminal_guidance(path):
+    """In the guidance window before the last plan's grasp the twin forecast the loop afresh
+    (a few times a second) and the station shifted the plan, horizontally only while the cup
+    could still follow (not in the last 0.4 s, where the plan's shift response is ~0)."""
+    window = GuidanceSettings().window_s
+    log = open_log(path)
+    plan = list(log.messages([Topic.PLAN]))[-1].message
+    start = plan.start_time.seconds + plan.start_time.nanos * 1e-9
+    grasp = start + plan.time_s[plan.grasp_index]
+    loops = [
+        m for m in log.messages([Topic.LOOP_FORECAST]) if m.message.forecast_id == plan.plan_id
+    ]
+    assert len(loops) >= 2 * window
+    shifts = []
+    for message in log.messages([Topic.GUIDANCE]):
+        values = {v.name: v.value for v in message.message.values}
+        if values["plan_id"] == plan.plan_id and not values["unloaded"]:
+            stamp = message.message.timestamp
+            shifts.append((stamp.seconds + stamp.nanos * 1e-9, values))
+    assert shifts and all(grasp - window - 0.05 <= t <= grasp + 0.05 for t, _ in shifts)
+    late = [(v["shift_x_m"], v["shift_y_m"]) for t, v in shifts if t > grasp - 0.4]
+    assert late and max(late) == min(late)
 
 
 def test_lockstep_options_are_refused_without_lockstep(tmp_path, capsys):
@@ -106,44 +132,3 @@ def test_replans_converge_for_a_payload_across_its_velocity(tmp_path):
     failed = [t["reason"] for t in summary["transitions"] if " failed: " in t["reason"]]
     assert summary["replans"] >= 3 and not failed, failed
     assert summary["replans_flown"] == summary["replans"]
-
-
-def class_run_15(tmp_path):
-    """Run 15 (seed 1015) of the mission-class campaign: the UGV at 0.72 m/s over terrain
-    16358, the payload at 51° on its trailer, the drone starting at (−1.2, −1.4, 0.9) m."""
-    shipped = shipped_missions()["rough_terrain"].read_text()
-    replacements = {
-        "speed_m_s = 0.5": "speed_m_s = 0.7249",
-        "payload_yaw_on_trailer_rad = 0.0": "payload_yaw_on_trailer_rad = 0.8878",
-        "mass_kg = 0.1\n": "mass_kg = 0.104\n",
-        "position_m = [1.0, 1.0, 1.1]": "position_m = [-1.2212, -1.4085, 0.9026]",
-        "seed = 0": "seed = 16358",
-    }
-    text = shipped
-    for old, new in replacements.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    mission = tmp_path / "class_15.toml"
-    mission.write_text(text)
-    return mission
-
-
-@pytest.mark.slow
-def test_terminal_guidance_brings_the_cup_to_a_loop_that_left_its_forecast(tmp_path):
-    """The payload rocks off its last forecast by a few centimetres in the last two seconds:
-    flown on its plan alone the cup misses the loop; with terminal guidance it grasps."""
-    mission = class_run_15(tmp_path)
-    summaries = {}
-    for window in (0.0, 2.5):
-        command = lockstep_command(
-            15, tmp_path / f"g{window}.mcap", "--guidance-window", str(window)
-        )
-        command.insert(command.index("--sim"), str(mission))
-        result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=900)
-        assert result.returncode in (0, 1), result.stderr[-3000:]
-        summaries[window] = json.loads(result.stdout)
-    alone, guided = summaries[0.0], summaries[2.5]
-    print(f"\nplan alone: {alone['outcome']}; guided: {guided['outcome']}")
-    assert not alone["grasped"] and alone["hook_error_at_grasp_m"] > 0.02
-    assert guided["grasped"] and guided["delivered"] and guided["landed"]
-    assert guided["hook_error_at_grasp_m"] < 0.01

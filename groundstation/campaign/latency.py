@@ -43,6 +43,9 @@ class LatencyModel:
         A plan's set-up and each SQP iteration's cost (``bench plan``) [s].
     lqr_per_node_s, encode_per_node_s
         Gains (linearization, Riccati) and the bundle (spline fits, packing) per plan node [s].
+    shift_response_s
+        The shift response of a plan with a grasp (:mod:`groundstation.control.shift_response`,
+        2.5 s at 5 ms), part of the ``lqr`` stage [s].
     check_s
         The preflight's feasibility check (one cold plan) [s].
     """
@@ -53,6 +56,7 @@ class LatencyModel:
     plan_per_iteration_s: float = 0.022
     lqr_per_node_s: float = 4.0e-4
     encode_per_node_s: float = 3.6e-4
+    shift_response_s: float = 0.04
     check_s: float = 0.3
 
     def __post_init__(self) -> None:
@@ -72,6 +76,8 @@ class LatencyModel:
         if outcome.success and outcome.times is not None:
             nodes = len(outcome.times) - 1
             charged["lqr"] = self.lqr_per_node_s * nodes
+            if outcome.shift_response is not None:
+                charged["lqr"] += self.shift_response_s
             charged["encode"] = self.encode_per_node_s * nodes
         return charged
 

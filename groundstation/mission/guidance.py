@@ -38,7 +38,12 @@ class GuidanceSettings:
     Attributes
     ----------
     window_s
-        Guidance runs this long before the planned grasp [s]; 0 turns it off.
+        Guidance runs this long before the planned grasp [s]; 0 turns it off. The default
+        is the replan cutoff (:class:`groundstation.mission.timing.MissionTiming`): the
+        last replan switches in at least that long before the grasp, and a shift asked of
+        a plan that a replan then replaces decays at the switch, swinging the hook by a few
+        centimetres a second before the grasp (a 2.5 s window left the default mission's
+        cup 1.2 cm from the loop's centre in all ten seeds, against 0.3–0.4 cm).
     period_s
         Least time between two shifts sent [s].
     forecast_period_s
@@ -61,7 +66,7 @@ class GuidanceSettings:
         entered the loop).
     """
 
-    window_s: float = 2.5
+    window_s: float = 1.0
     period_s: float = 0.02
     forecast_period_s: float = 0.1
     forecast_age_s: float = 0.5
