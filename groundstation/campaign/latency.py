@@ -45,7 +45,8 @@ class LatencyModel:
         Gains (linearization, Riccati) and the bundle (spline fits, packing) per plan node [s].
     shift_response_s
         The shift response of a plan with a grasp (:mod:`groundstation.control.shift_response`,
-        2.5 s at 5 ms), part of the ``lqr`` stage [s].
+        2.5 s at 5 ms), part of the ``lqr`` stage [s]: 18 ms on a quiet machine here, 40 ms
+        with a campaign beside it; the larger is charged.
     check_s
         The preflight's feasibility check (one cold plan) [s].
     """
