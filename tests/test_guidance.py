@@ -17,7 +17,7 @@ from groundstation.mission.guidance import (
 )
 from groundstation.plan.forecast import PayloadForecast
 
-SETTINGS = GuidanceSettings(window_s=2.0)  # on (off by default)
+SETTINGS = GuidanceSettings(window_s=2.0)
 
 
 def straight_forecast(speed=0.5, duration=10.0, step=0.05):
