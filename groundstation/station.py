@@ -216,23 +216,32 @@ class Station(PlanWatch):
             xi[8] = self.options.mission.drone_start.yaw_rad
         else:
             xi = drone_state(self.tracks[names.drone], self.rod)
-        car, trailer = self.tracks[names.ugv], self.tracks[names.trailer]
-        payload = self.tracks[names.payload]
         return PlanJob(
             plan_id=plan_id,
             start_time=start_time,
-            measured_at=min(car.time, trailer.time, payload.time),  # the mocap's exposure
-            car=car,
-            trailer=trailer,
-            payload=payload,
             hook_state=self.model.hook_state(xi),
             previous_plan_id=None if request is None else request.previous_plan_id,
             from_flight=request is not None and request.from_flight,
-            revealed_parts=tuple(sorted(self.revealed)),
             iterations=8 if start_time - self.clock() < REFINE_LEAD_S else 20,
-            dolly=self.tracks.get(names.dolly) if names.dolly else None,
             start_window_s=self.options.timing.start_window_s if first else 0.0,
             requested_at=self.clock(),
+            **self.ugv_snapshot(),
+        )
+
+    def ugv_snapshot(self) -> dict:
+        """What the twin starts from, as the worker's jobs take it (KeyError: a body is
+        missing): the car, trailer, payload (and dolly) tracks, the mocap's exposure time
+        of the oldest, the terrain parts revealed so far."""
+        names = self.options.bodies
+        car, trailer = self.tracks[names.ugv], self.tracks[names.trailer]
+        payload = self.tracks[names.payload]
+        return dict(
+            measured_at=min(car.time, trailer.time, payload.time),
+            car=car,
+            trailer=trailer,
+            payload=payload,
+            dolly=self.tracks.get(names.dolly) if names.dolly else None,
+            revealed_parts=tuple(sorted(self.revealed)),
         )
 
     async def _takeoff(self, action: sm.TakeOff) -> None:

@@ -86,11 +86,16 @@ class LatencyModel:
     def fit(cls, samples: list[tuple[PlanJob, PlanOutcome]]) -> "LatencyModel":
         """The model whose per-unit costs best fit the measured ``timings`` of ``samples``
         (per stage, least squares through the origin of its time on its unit: forecast
-        seconds, SQP iterations, plan nodes; the fixed parts of plan and predict kept)."""
+        seconds, SQP iterations, plan nodes; the fixed parts of plan and predict, and the
+        shift response's share of the ``lqr`` stage, kept)."""
         base = cls()
 
-        def ratio(stage: str, unit: Callable[[PlanJob, PlanOutcome], float]) -> float | None:
-            pairs = [(unit(j, o), o.timings[stage]) for j, o in samples if stage in o.timings]
+        def ratio(stage: str, unit: Callable, fixed: Callable = lambda j, o: 0.0) -> float | None:
+            pairs = [
+                (unit(j, o), o.timings[stage] - fixed(j, o))
+                for j, o in samples
+                if stage in o.timings
+            ]
             pairs = [(u, t) for u, t in pairs if u > 0]
             if not pairs:
                 return None
@@ -107,7 +112,9 @@ class LatencyModel:
 
         per_second = ratio("predict", horizon)
         per_iteration = ratio("plan", lambda j, o: o.solver.get("iterations", j.iterations))
-        lqr = ratio("lqr", nodes)
+        lqr = ratio(
+            "lqr", nodes, lambda j, o: base.shift_response_s if o.shift_response is not None else 0
+        )
         encode = ratio("encode", nodes)
         return replace(
             base,

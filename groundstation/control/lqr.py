@@ -307,7 +307,7 @@ class LqrSolution:
         return unpack(self.packed_cost_to_go)
 
 
-def _interpolate(grid: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
+def interpolate_samples(grid: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
     """Values (n, …) on an increasing grid, linearly interpolated at ``times`` inside it."""
     i = np.clip(np.searchsorted(grid, times, side="right") - 1, 0, grid.size - 2)
     w = ((times - grid[i]) / (grid[i + 1] - grid[i])).reshape(-1, *([1] * (values.ndim - 1)))
@@ -402,7 +402,10 @@ def solve_lqr(
     schedule = GainSchedule(
         np.concatenate(samples),
         np.concatenate(
-            [_interpolate(g, k, t) for g, (k, _), t in zip(grids, segments, samples, strict=True)]
+            [
+                interpolate_samples(g, k, t)
+                for g, (k, _), t in zip(grids, segments, samples, strict=True)
+            ]
         ),
         reference.grasp_time,
     )

@@ -35,7 +35,12 @@ import casadi as ca
 import numpy as np
 
 from groundstation.checks import as_array
-from groundstation.control.lqr import GainSchedule, Linearization, segment_grid
+from groundstation.control.lqr import (
+    GainSchedule,
+    Linearization,
+    interpolate_samples,
+    segment_grid,
+)
 from groundstation.control.reference import ControlError, Reference
 from groundstation.model.dynamics import N_STATE, rod_direction
 
@@ -129,11 +134,7 @@ def shift_response(
     a, b = linearization.along_many(reference, midpoints, 0)
     before = schedule.times < grasp
     before[np.flatnonzero(schedule.times == grasp)[:1]] = True  # K(t_g⁻), the left limit
-    samples = schedule.gains[before].reshape(np.count_nonzero(before), -1)
-    gains = np.column_stack(
-        [np.interp(midpoints, schedule.times[before], column) for column in samples.T]
-    )
-    bk = b @ gains.reshape(midpoints.size, *schedule.gains.shape[1:])
+    bk = b @ interpolate_samples(schedule.times[before], schedule.gains[before], midpoints)
     closed = np.zeros((midpoints.size, _N_AUGMENTED, _N_AUGMENTED))
     closed[:, :N_STATE, :N_STATE] = a - bk
     closed[:, :N_STATE, N_STATE : N_STATE + 3] = bk[:, :, 0:3]

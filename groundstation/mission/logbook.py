@@ -160,14 +160,17 @@ class StationLog:
 
     def loop_forecast(self, result: LoopForecast) -> None:
         """A fresh forecast of the loop for terminal guidance, at its measurement's time."""
-        forecast = result.forecast
-        if forecast is None:
-            return
+        if result.forecast is not None:
+            self._forecast(Topic.LOOP_FORECAST, result.measured_at, result.plan_id, result.forecast)
+
+    def _forecast(self, topic: str, at: float, forecast_id: int, forecast) -> None:
+        """A twin forecast (:class:`~groundstation.plan.forecast.PayloadForecast`) published
+        at station time ``at`` [s]."""
         self.flight_log.log_forecast(
-            Topic.LOOP_FORECAST,
-            self.ns(result.measured_at),
+            topic,
+            self.ns(at),
             PayloadForecastLog(
-                result.plan_id, "world", forecast.times, forecast.position, forecast.velocity,
+                forecast_id, "world", forecast.times, forecast.position, forecast.velocity,
                 forecast.yaw, forecast.velocity_angle,
             ), log_time_ns=self.received(),
         )  # fmt: skip
@@ -189,16 +192,8 @@ class StationLog:
             f"plan {outcome.plan_id} {verdict} in {wall_s:.2f} s: {outcome.reason}",
             EventLevel.INFO if outcome.success else EventLevel.WARNING, log_time_ns=self.received(),
         )  # fmt: skip
-        forecast = outcome.forecast
-        if forecast is not None:
-            self.flight_log.log_forecast(
-                Topic.FORECAST,
-                now,
-                PayloadForecastLog(
-                    outcome.plan_id, "world", forecast.times, forecast.position,
-                    forecast.velocity, forecast.yaw, forecast.velocity_angle,
-                ), log_time_ns=self.received(),
-            )  # fmt: skip
+        if outcome.forecast is not None:
+            self._forecast(Topic.FORECAST, now_s, outcome.plan_id, outcome.forecast)
         if not outcome.success:
             return
         solver = outcome.solver

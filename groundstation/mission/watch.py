@@ -184,23 +184,12 @@ class PlanWatch:
         settings = self.options.guidance
         if self._loop_in_flight or now - self._loop_asked_at < settings.forecast_period_s:
             return
-        names = self.options.bodies
         try:
-            car, trailer, payload = (
-                self.tracks[n] for n in (names.ugv, names.trailer, names.payload)
-            )
+            snapshot = self.ugv_snapshot()
         except KeyError:
             return
-        job = LoopJob(
-            plan_id=active.plan_id,
-            measured_at=min(car.time, trailer.time, payload.time),  # the mocap's exposure
-            car=car,
-            trailer=trailer,
-            payload=payload,
-            dolly=self.tracks.get(names.dolly) if names.dolly else None,
-            revealed_parts=tuple(sorted(self.revealed)),
-            until=active.start_time + active.grasp_time_s + settings.period_s,
-        )
+        until = active.start_time + active.grasp_time_s + settings.period_s
+        job = LoopJob(plan_id=active.plan_id, until=until, **snapshot)
         self._loop_asked_at, self._loop_in_flight = now, True
         self._command(self._forecast_loop(job))
 
