@@ -16,6 +16,7 @@ from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask
 from groundstation.scenario import Scenario
 from groundstation.twin.predictor import (
+    SHORT_HORIZON_TWIN,
     PredictionModel,
     PredictorConfig,
     benchmark_twin,
@@ -254,6 +255,7 @@ def bench_twin(runs: int = 3, progress: Callable[[str], None] = print) -> dict:
     results["world_1ms_real_time_factor"] = world.real_time_factor
     results["ratio_twin_over_world"] = results["real_time_factor"] / world.real_time_factor
     results["target_real_time_factor"] = target
+    results.update(_bench_short_horizon(progress))
     for ground, seed, speed in TWIN_ERROR_CASES:
         progress(f"forecast errors on {ground} ground at {speed} m/s (world at 1 ms) ...")
         errors = forecast_errors(TWIN_MODELS, speed, seed, starts=max(1, min(3, runs)))
@@ -263,6 +265,22 @@ def bench_twin(runs: int = 3, progress: Callable[[str], None] = print) -> dict:
             results[f"error_10s_cm_{terrain}_{speed}_{key}"] = " ".join(
                 f"{100 * v:.2f}" for v in values
             )
+    return results
+
+
+def _bench_short_horizon(progress: Callable[[str], None]) -> dict:
+    """The loop forecasts' twin (:data:`SHORT_HORIZON_TWIN`) against the plan's on the
+    horizon terminal guidance uses: the largest error of a 1 s forecast from the world's
+    true state (world at 1 ms, rough terrain 2 at 0.85 m/s, eight starts 1.5 s apart; min /
+    median / max [cm]) and the processor real-time factor of a 1 s forecast there."""
+    twins = {"twin": TWIN_MODELS["twin"], "short_horizon": SHORT_HORIZON_TWIN}
+    progress("one-second forecasts on rough ground at 0.85 m/s (world at 1 ms) ...")
+    errors = forecast_errors(twins, 0.85, 2, starts=8, horizon=1.0, spacing=1.5)
+    results: dict = {}
+    for name, config in twins.items():
+        results[f"error_1s_cm_rough2_0.85_{name}"] = _spread([100 * e for e in errors[name]])
+        timing = benchmark_twin(1.0, speed=0.85, config=config, terrain_seed=2)
+        results[f"cpu_real_time_factor_1s_rough_{name}"] = timing.cpu_real_time_factor
     return results
 
 

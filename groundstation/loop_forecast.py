@@ -5,8 +5,11 @@ error grows with the horizon (a few centimetres over two seconds of rough ground
 trailer's rocking, its drift on the path). In the guidance window the station asks the
 worker, every ``forecast_period_s`` of :class:`groundstation.mission.guidance.GuidanceSettings`,
 for the twin run again from the UGV's latest measured state up to the planned grasp: where
-the loop will be then (:func:`groundstation.mission.guidance.predicted_displacement`). A
-forecast of a second costs a few milliseconds (the twin runs at ≥ 200 × real time).
+the loop will be then (:func:`groundstation.mission.guidance.predicted_displacement`). These
+short forecasts run the world's own model
+(:data:`groundstation.twin.predictor.SHORT_HORIZON_TWIN`), three times closer to the world
+one second ahead than the plan's lighter twin, for about 26 ms of processor time per
+forecast second.
 """
 
 import math
@@ -30,6 +33,7 @@ class LoopJob:
     payload: BodyTrack
     dolly: BodyTrack | None
     revealed_parts: tuple[int, ...]
+    steer: float | None
     until: float
     """Forecast up to this station time [s] (the planned grasp, and a little beyond)."""
 
@@ -53,7 +57,7 @@ def run_loop_job(job: LoopJob) -> LoopForecast:
         if not 0 < horizon < math.inf:
             raise ValueError(f"the forecast would end {-horizon:.3f} s before its measurement")
         worker.reveal(job.revealed_parts)
-        forecast = worker.predictor.predict(worker.measurement(job), horizon)
+        forecast = worker.loop_predictor.predict(worker.measurement(job), horizon)
     except (HookgraspError, ValueError, ArithmeticError) as error:
         return LoopForecast(job.plan_id, job.measured_at, None, f"{type(error).__name__}: {error}")
     return LoopForecast(job.plan_id, job.measured_at, forecast)

@@ -55,6 +55,7 @@ from groundstation.plan.solve import Plan
 from groundstation.plan.transcription import EPSILON, KAPPA
 from groundstation.scenario import mission_path, mission_payload, mission_terrain
 from groundstation.twin.predictor import (
+    SHORT_HORIZON_TWIN,
     PayloadPredictor,
     PredictorConfig,
     UgvMeasurement,
@@ -164,6 +165,9 @@ class PlanJob:
     requested_at: float = -math.inf
     """When the station asked [s]; a failed replan is planned again cold only with time left
     (``COLD_FALLBACK_LEAD_S``) between this and its start."""
+    steer: float | None = None
+    """The UGV's steering command [rad] (:class:`~groundstation.mission.ugv_shadow.UgvShadow`),
+    or None: read off the yaw rate."""
 
 
 @dataclass(frozen=True)
@@ -225,6 +229,10 @@ class PipelineWorker:
             PredictorConfig(world=world),
             self.terrain,
         )
+        self.loop_predictor = PayloadPredictor(
+            path, mission.ugv.speed_m_s, replace(SHORT_HORIZON_TWIN, world=world), self.terrain
+        )
+        """The twin of the loop forecasts (:data:`SHORT_HORIZON_TWIN`), on the same terrain."""
         self.hitch_local_m = self.predictor.world.model.body(UGV + "drawbar").pos.copy()
         """Where the drawbar hangs on the car [m, car frame]."""
         self.plans: dict[int, tuple[Plan, float]] = {}
@@ -239,7 +247,7 @@ class PipelineWorker:
     def measurement(self, job) -> UgvMeasurement:
         """The twin's initial state from a job's car, dolly (or drawbar), trailer and payload."""
         dolly = job.dolly or dolly_from_drawbar(job.car, job.trailer, self.hitch_local_m)
-        return ugv_measurement(job.car, dolly, job.trailer, job.payload)
+        return ugv_measurement(job.car, dolly, job.trailer, job.payload, job.steer)
 
     def best_start(self, job: PlanJob) -> float:
         """When in [start, start + window] to start ``job``'s cold plan [s, station clock];

@@ -43,6 +43,7 @@ from groundstation.mission.news import NewsError, TerrainNews, receive_news
 from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
 from groundstation.mission.safety import SafetyInputs, SafetyMonitor
+from groundstation.mission.ugv_shadow import UgvShadow
 from groundstation.mission.watch import PlanWatch
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.pipeline import (
@@ -58,6 +59,7 @@ from groundstation.pipeline import (
     track_body,
     track_rod,
 )
+from groundstation.scenario import mission_path
 
 logger = logging.getLogger(__name__)
 
@@ -89,6 +91,9 @@ class Station(PlanWatch):
         self.machine = sm.MissionMachine(options.timing, options.mission.drone_start.position_m)
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}
+        self.ugv_shadow = UgvShadow(mission_path(options.mission), options.mission.ugv.speed_m_s)
+        names = options.bodies
+        self._ugv_bodies = {names.ugv, names.trailer, names.payload, names.dolly} - {None}
         self.rod: RodTrack | None = None
         self.last_mocap: float | None = None
         self.telemetry: Telemetry | None = None
@@ -231,7 +236,8 @@ class Station(PlanWatch):
     def ugv_snapshot(self) -> dict:
         """What the twin starts from, as the worker's jobs take it (KeyError: a body is
         missing): the car, trailer, payload (and dolly) tracks, the mocap's exposure time
-        of the oldest, the terrain parts revealed so far."""
+        of the oldest, the terrain parts revealed so far, the UGV's steering command as its
+        shadow has it."""
         names = self.options.bodies
         car, trailer = self.tracks[names.ugv], self.tracks[names.trailer]
         payload = self.tracks[names.payload]
@@ -242,6 +248,7 @@ class Station(PlanWatch):
             payload=payload,
             dolly=self.tracks.get(names.dolly) if names.dolly else None,
             revealed_parts=tuple(sorted(self.revealed)),
+            steer=self.ugv_shadow.steer,
         )
 
     async def _takeoff(self, action: sm.TakeOff) -> None:
@@ -327,6 +334,7 @@ class Station(PlanWatch):
     def on_frame(self, frame: MocapFrame) -> None:
         """Track every body of ``frame``, send the drone's and rod's poses, test the grasp."""
         names, config = self.options.bodies, self.options.tracking
+        ugv = self._ugv_bodies
         t = frame.exposure_time
         for name, pose in frame.bodies.items():
             if not pose.tracking_valid:
@@ -335,9 +343,12 @@ class Station(PlanWatch):
                 self.rod = track_rod(self.rod, pose.quaternion_xyzw, t, config)
                 self._log_pose(name, pose.position, pose.quaternion_xyzw, t)
             else:
+                gains = self.options.ugv_tracking if name in ugv else config
                 track = track_body(self.tracks.get(name), pose.position, pose.quaternion_xyzw,
-                                   t, config)  # fmt: skip
+                                   t, gains)  # fmt: skip
                 self.tracks[name] = track
+                if name == names.ugv:
+                    self.ugv_shadow.update(track)
                 self._log_pose(name, track.position, track.quaternion_xyzw, t)
         drone, rod = frame.bodies.get(names.drone), frame.bodies.get(names.rod)
         if drone is None or rod is None or not (drone.tracking_valid and rod.tracking_valid):

@@ -23,10 +23,17 @@ from groundstation.mission.estimate import (
     track_body,
     ugv_measurement,
 )
+from groundstation.mission.report import UGV_TRACKING
+from groundstation.mission.ugv_shadow import UgvShadow
 from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.scenario import mission_path, mission_terrain
 from groundstation.twin.path import paperclip
-from groundstation.twin.predictor import PayloadPredictor, PredictorConfig, measure
+from groundstation.twin.predictor import (
+    SHORT_HORIZON_TWIN,
+    PayloadPredictor,
+    PredictorConfig,
+    measure,
+)
 from groundstation.twin.terrain import Terrain
 from groundstation.twin.ugv_controller import UgvController, drive
 from groundstation.twin.world import LOAD, UGV, TerrainRevealer, World, WorldConfig
@@ -43,6 +50,7 @@ class Snapshot:
     station: object  # UgvMeasurement from the station's trackers
     truth: object  # UgvMeasurement from the world's state
     revealed: frozenset
+    shadow_steer: float | None  # the station's UgvShadow
 
 
 @dataclass
@@ -54,8 +62,12 @@ class Run:
     snapshots: list
 
 
-def _drive_like_the_sim_bridge(speed: float, duration: float, snapshot_times) -> Run:
-    """The rough-terrain mission's world for ``duration`` seconds, with mocap tracks."""
+def _drive_like_the_sim_bridge(
+    speed: float, duration: float, snapshot_times, gains: TrackingFilter | None = None
+) -> Run:
+    """The rough-terrain mission's world for ``duration`` seconds, with mocap tracks (the
+    trackers' ``gains``, default :class:`TrackingFilter`) and the UGV's shadow."""
+    gains = gains or TrackingFilter()
     mission = load_mission(shipped_missions()["rough_terrain"])
     path = mission_path(mission)
     start = path.position(0.0)
@@ -68,6 +80,7 @@ def _drive_like_the_sim_bridge(speed: float, duration: float, snapshot_times) ->
     controller = UgvController(path, speed, config.car)
     revealer = TerrainRevealer(interval=mission.terrain.min_reveal_interval_s, start=1.0)
     hitch = world.model.body(UGV + "drawbar").pos.copy()
+    shadow = UgvShadow(path, speed)
     tracks: dict = {}
     times, ring, under, snapshots = [], [], [], []
     pending = sorted(snapshot_times)
@@ -84,8 +97,9 @@ def _drive_like_the_sim_bridge(speed: float, duration: float, snapshot_times) ->
             for name, body in TRACKED.items():
                 position, (w, x, y, z) = world.body_pose(body)
                 tracks[name] = track_body(
-                    tracks.get(name), position, np.array([x, y, z, w]), world.time, TrackingFilter()
+                    tracks.get(name), position, np.array([x, y, z, w]), world.time, gains
                 )
+            shadow.update(tracks["ugv"])
         times.append(world.time)
         ring.append(world.data.site(LOAD + "ring_centre").xpos.copy())
         under.append(world.parts_under_wheels())
@@ -94,7 +108,13 @@ def _drive_like_the_sim_bridge(speed: float, duration: float, snapshot_times) ->
             dolly = dolly_from_drawbar(tracks["ugv"], tracks["trailer"], hitch)
             station = ugv_measurement(tracks["ugv"], dolly, tracks["trailer"], tracks["payload"])
             snapshots.append(
-                Snapshot(world.time, station, measure(world, controller), world.terrain.revealed)
+                Snapshot(
+                    world.time,
+                    station,
+                    measure(world, controller),
+                    world.terrain.revealed,
+                    shadow.steer,
+                )
             )
     return Run(np.array(times), np.array(ring), under, list(revealer.log), snapshots)
 
@@ -154,6 +174,46 @@ def test_station_forecast_on_rough_terrain_revealed_over_time():
     station = [whole for _, _, label, _, _, whole in rows if label == "station"]
     assert np.median(station) < 0.05
     assert sum(known >= 9.99 for _, _, _, known, _, _ in rows) >= 6  # most see 10 s of ground
+
+
+def test_loop_forecast_one_second_ahead_from_the_station():
+    """The loop forecasts of terminal guidance, as the station makes them: the world's own
+    model (SHORT_HORIZON_TWIN) from the UGV's faster trackers (UGV_TRACKING) and its
+    shadow's steering, one second ahead on the rough-terrain mission once every part is
+    revealed. Closer to the world than the plan's lighter twin from the drone's trackers with
+    the steering read off the yaw rate, and the worst within 2 cm (measured at 0.5 m/s over
+    16 starts: median 0.36 cm, 90th percentile 0.51 cm, worst 0.7 cm; the plan's twin 0.48,
+    1.60 and 4.4 cm)."""
+    mission = load_mission(shipped_missions()["rough_terrain"])
+    speed, times = mission.ugv.speed_m_s, [10.0 + 0.75 * k for k in range(16)]
+    terrain = mission_terrain(mission)
+    for part in range(terrain.n_parts):
+        terrain.reveal(part)
+    rows = {}
+    for label, gains, config, steer in (
+        ("plan twin, drone trackers", TrackingFilter(), PredictorConfig(), False),
+        ("loop twin, UGV trackers, shadow", UGV_TRACKING, SHORT_HORIZON_TWIN, True),
+    ):
+        run = _drive_like_the_sim_bridge(speed, times[-1] + 1.2, times, gains)
+        twin = PayloadPredictor(mission_path(mission), speed, config, terrain)
+        errors = []
+        assert all(len(snapshot.revealed) == terrain.n_parts for snapshot in run.snapshots)
+        for snapshot in run.snapshots:
+            measurement = snapshot.station
+            if steer:
+                measurement = replace(measurement, steer=snapshot.shadow_steer)
+            forecast = twin.predict(measurement, 1.0)
+            t = snapshot.time + forecast.times[-1]
+            truth = np.array([np.interp(t, run.times, c) for c in run.ring.T])
+            errors.append(float(np.linalg.norm(forecast.position[-1] - truth)))
+        rows[label] = np.array(errors)
+    for label, errors in rows.items():
+        print(f"\n{label}: 1 s ahead median {100 * np.median(errors):.2f} cm, "
+              f"90th percentile {100 * np.percentile(errors, 90):.2f} cm")  # fmt: skip
+    plan, loop = rows.values()
+    assert np.median(loop) < np.median(plan)
+    assert np.percentile(loop, 90) < np.percentile(plan, 90)
+    assert loop.max() < 0.02
 
 
 def test_trailer_restored_from_car_and_trailer_alone():

@@ -37,6 +37,10 @@ class LatencyModel:
     ----------
     twin_real_time_factor
         Forecast seconds per second of computation (``bench twin``, rough terrain).
+    short_twin_real_time_factor
+        The same of the loop forecasts' twin
+        (:data:`~groundstation.twin.predictor.SHORT_HORIZON_TWIN`): about 38 on a quiet
+        machine here, 30 charged for a campaign beside it.
     predict_fixed_s
         Set-up of a forecast (state restore, resampling) [s].
     plan_fixed_s, plan_per_iteration_s
@@ -52,6 +56,7 @@ class LatencyModel:
     """
 
     twin_real_time_factor: float = 100.0
+    short_twin_real_time_factor: float = 30.0
     predict_fixed_s: float = 0.01
     plan_fixed_s: float = 0.01
     plan_per_iteration_s: float = 0.022
@@ -62,7 +67,7 @@ class LatencyModel:
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
-            if not 0 <= value < math.inf or (name == "twin_real_time_factor" and value == 0):
+            if not 0 <= value < math.inf or (name.endswith("real_time_factor") and value == 0):
                 raise ConfigError(f"LatencyModel.{name}: expected finite ≥ 0, got {value!r}")
 
     def stages(self, job: PlanJob, outcome: PlanOutcome) -> dict[str, float]:
@@ -162,5 +167,6 @@ class Charger:
             return self.model.check_s, result
         if function is run_loop_job:
             horizon = args[0].until - args[0].measured_at
-            return self.model.predict_fixed_s + horizon / self.model.twin_real_time_factor, result
+            charged = self.model.predict_fixed_s + horizon / self.model.short_twin_real_time_factor
+            return charged, result
         return 0.0, result

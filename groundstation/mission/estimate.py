@@ -333,11 +333,20 @@ def _quaternion(matrix: np.ndarray) -> np.ndarray:
 
 
 def ugv_measurement(
-    car: BodyTrack, dolly: BodyTrack, trailer: BodyTrack, payload: BodyTrack
+    car: BodyTrack,
+    dolly: BodyTrack,
+    trailer: BodyTrack,
+    payload: BodyTrack,
+    steer: float | None = None,
 ) -> UgvMeasurement:
-    """The twin's input from the tracks (steering and the controller's lead are unknown: 0)."""
+    """The twin's input from the tracks and the UGV controller's steering command [rad]
+    (None: unknown; the controller's reference lead is unknown: 0)."""
     return UgvMeasurement(
-        _measurement(car), _measurement(dolly), _measurement(trailer), _measurement(payload)
+        _measurement(car),
+        _measurement(dolly),
+        _measurement(trailer),
+        _measurement(payload),
+        steer,
     )
 
 

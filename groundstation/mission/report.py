@@ -44,6 +44,10 @@ class BodyNames:
         return tuple(n for n in names if n is not None)
 
 
+UGV_TRACKING = TrackingFilter(position_gain=0.5, velocity_gain=0.167, angular_gain=0.5)
+"""Critically damped gains of the UGV bodies' trackers (:attr:`StationOptions.ugv_tracking`)."""
+
+
 @dataclass(frozen=True)
 class StationOptions:
     """Everything one run of the station needs.
@@ -73,6 +77,12 @@ class StationOptions:
     timing, safety, tracking, grasp
         The state machine's clocks, the safety limits (None: from the mission's arena),
         the trackers' gains and the grasp test.
+    ugv_tracking
+        The trackers' gains for the UGV's bodies (car, trailer, payload, dolly), which
+        start the twin: faster than the drone's, since their lag costs forecast error (one
+        second ahead on rough terrain at 0.85 m/s and 120 Hz: the drone's gains put the
+        twin 1.4 cm off in the median, these 1.0 cm, a perfect mocap 0.7 cm, with the
+        UGV's steering known).
     pose_rate_hz
         Rate of external poses sent to the drone [Hz].
     drift_threshold_m
@@ -113,6 +123,7 @@ class StationOptions:
     timing: MissionTiming = field(default_factory=MissionTiming)
     safety: SafetyLimits | None = None
     tracking: TrackingFilter = field(default_factory=TrackingFilter)
+    ugv_tracking: TrackingFilter = field(default_factory=lambda: UGV_TRACKING)
     grasp: GraspCriteria = field(default_factory=GraspCriteria)
     pose_rate_hz: float = 100.0
     drift_threshold_m: float = 0.05

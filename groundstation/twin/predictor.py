@@ -40,6 +40,7 @@ from groundstation.twin.ugv_controller import UgvController
 from groundstation.twin.world import LOAD, World, WorldConfig
 
 __all__ = [
+    "SHORT_HORIZON_TWIN",
     "BodyMeasurement",
     "InitialStateNoise",
     "PayloadPredictor",
@@ -94,6 +95,14 @@ class PredictorConfig:
             )
         if not self.grid_step > 0 or self.smoothing_passes < 0:
             raise ConfigError("PredictorConfig: grid_step > 0 and smoothing_passes >= 0")
+
+
+SHORT_HORIZON_TWIN = PredictorConfig(timestep=0.0025, model=PredictionModel.full())
+"""The twin of short forecasts (the loop's, for terminal guidance: one or two seconds): the
+world's own model at 2.5 ms. One second ahead from a true state it is within 0.2–0.5 cm
+(median over starts on rough terrain at 0.6 and 0.85 m/s) where the plan's lighter twin at
+25/3 ms is 1.3–1.8 cm off; a second of forecast costs about 26 ms of processor time against
+12 ms (``groundstation bench twin`` prints both)."""
 
 
 class PayloadPredictor:
