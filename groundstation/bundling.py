@@ -27,8 +27,14 @@ HEAD_S = 6.0
 must go up (:data:`groundstation.mission.state_machine.TAIL_LEAD_S` before the head's
 end), at about a third of the whole plan's bytes."""
 GRASP_CLEARANCE_S = 1.0
-"""The head never ends within this long of the planned grasp [s]: the switch to the tail
-stays out of the grasp's way (it is lengthened past it instead)."""
+"""A head lengthened past the planned grasp ends this long after it [s]: the switch to the
+tail stays out of the grasp's way."""
+LAST_REPLANS_S = 4.5
+"""The head never ends within this long before the planned grasp [s] (it is lengthened past
+the grasp instead): the tail takes the spare slot ``TAIL_LEAD_S`` (2.5 s) before the head
+ends, and a replan that would switch in after that waits until the tail flies, by when the
+grasp is too close to replan (seen on the class campaign: a head ending 2 s before the
+grasp kept every replan out of the last 5 s while the payload left its forecast by 29 cm)."""
 SHORTEST_TAIL_S = 1.0
 """A plan that would leave a tail shorter than this [s] is flown whole."""
 _EPS = 1e-9
@@ -49,10 +55,11 @@ def split_time(duration: float, grasp_time: float | None, head_s: float = HEAD_S
     split into head and tail [s, plan time], or None to fly it whole.
 
     The head is ``head_s`` long, lengthened to end :data:`GRASP_CLEARANCE_S` after the grasp
-    when it would end within that of it.
+    when it would end less than :data:`LAST_REPLANS_S` before the grasp or less than
+    :data:`GRASP_CLEARANCE_S` after it.
     """
     split = head_s
-    if grasp_time is not None and abs(split - grasp_time) < GRASP_CLEARANCE_S:
+    if grasp_time is not None and -LAST_REPLANS_S < split - grasp_time < GRASP_CLEARANCE_S:
         split = grasp_time + GRASP_CLEARANCE_S
     return split if split <= duration - SHORTEST_TAIL_S else None
 

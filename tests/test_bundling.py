@@ -9,6 +9,7 @@ from drivers.protocol.bundle import decode_bundle, gains_at, load_mass_at, refer
 from groundstation.bundling import (
     GRASP_CLEARANCE_S,
     HEAD_S,
+    LAST_REPLANS_S,
     SHORTEST_TAIL_S,
     bundle_stage,
     plan_bundles,
@@ -32,11 +33,15 @@ def flight():
 
 
 def test_the_split_keeps_clear_of_the_grasp():
-    assert split_time(16.5, 9.0) == HEAD_S
+    assert split_time(16.5, 12.0) == HEAD_S
     assert split_time(16.5, None) == HEAD_S
     near = split_time(16.5, HEAD_S + 0.4)
     assert near == pytest.approx(HEAD_S + 0.4 + GRASP_CLEARANCE_S)
     assert split_time(16.5, HEAD_S - 0.5) == pytest.approx(HEAD_S - 0.5 + GRASP_CLEARANCE_S)
+    # a head ending shortly before the grasp would keep the last replans out: lengthened
+    late = split_time(16.5, HEAD_S + LAST_REPLANS_S - 0.1)
+    assert late == pytest.approx(HEAD_S + LAST_REPLANS_S - 0.1 + GRASP_CLEARANCE_S)
+    assert split_time(16.5, HEAD_S + LAST_REPLANS_S + 0.1) == HEAD_S
     assert split_time(HEAD_S + SHORTEST_TAIL_S - 0.1, None) is None  # too short for a tail
 
 
