@@ -35,8 +35,15 @@ def test_the_displacement_is_the_fresh_forecast_against_the_plans_at_the_grasp()
     )
     moved = predicted_displacement(fresh, 107.0, plan, 100.0, 9.0, SETTINGS)
     assert moved == pytest.approx([0.52 * 2.0 - 0.5 * 2.0, 0.01, 0.0])
-    far = predicted_displacement(fresh, 107.0, plan, 100.0, 5.0, SETTINGS)  # 2 s earlier
-    assert np.max(np.abs(far)) == pytest.approx(SETTINGS.limit_m)
+
+    def ahead_by(metres):
+        moved = plan.position + np.array([metres, 0.0, 0.0])
+        return PayloadForecast(plan.times, moved, plan.velocity, plan.yaw)
+
+    far = predicted_displacement(ahead_by(0.2), 100.0, plan, 100.0, 9.0, SETTINGS)
+    assert far == pytest.approx([SETTINGS.limit_m, 0.0, 0.0])  # clipped
+    diverged = predicted_displacement(ahead_by(0.3), 100.0, plan, 100.0, 9.0, SETTINGS)
+    assert diverged is None  # beyond believable_m: the twin has diverged
 
 
 def pendulum_response():

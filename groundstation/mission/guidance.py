@@ -54,6 +54,12 @@ class GuidanceSettings:
         Time constant of the first-order low-pass on the predicted displacement [s].
     limit_m
         Largest displacement and shift per axis [m] (the firmware clips to its own limit too).
+    believable_m
+        A fresh forecast that puts the loop farther than this from the plan's forecast at
+        the grasp, on any axis, is not used [m]: its twin has diverged (on the class
+        campaign, a twin started from a payload rocking on rough ground at 0.95 m/s
+        tumbled it off the trailer and put the loop 54 cm away; the next forecast, 0.12 s
+        later, 2 cm).
     least_response
         :func:`next_shift` asks no change along a direction where the cup answers a shift
         by less than this [m/m] (a singular value of M): too late to move it there.
@@ -72,6 +78,7 @@ class GuidanceSettings:
     forecast_age_s: float = 0.5
     smoothing_s: float = 0.25
     limit_m: float = 0.12
+    believable_m: float = 0.25
     least_response: float = 0.5
     miss_after_s: float = 0.3
     give_up_s: float = 2.5
@@ -91,17 +98,20 @@ def predicted_displacement(
     plan_start: float,
     grasp_time: float,
     settings: GuidanceSettings,
-) -> np.ndarray:
+) -> np.ndarray | None:
     """Where the fresh forecast ``loop`` (times from ``measured_at`` [s, station clock]) puts
     the loop at the grasp against the plan's forecast (times from ``plan_start`` [s]), at the
     planned grasp ``grasp_time`` [s since the plan's start]: (3,) [m, world], clipped to
-    ``limit_m`` per axis."""
+    ``limit_m`` per axis; None if it is farther than ``believable_m`` on an axis."""
     at = plan_start + grasp_time - measured_at
     predicted = np.array([np.interp(at, loop.times, c) for c in loop.position.T])
     planned = np.array(
         [np.interp(grasp_time, plan_forecast.times, c) for c in plan_forecast.position.T]
     )
-    return np.clip(predicted - planned, -settings.limit_m, settings.limit_m)
+    displacement = predicted - planned
+    if np.max(np.abs(displacement)) > settings.believable_m:
+        return None
+    return np.clip(displacement, -settings.limit_m, settings.limit_m)
 
 
 @dataclass(frozen=True)

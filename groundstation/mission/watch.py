@@ -66,6 +66,8 @@ class PlanWatch:
         """What terminal guidance has asked of the flying plan."""
         self._loop_forecast: LoopForecast | None = None
         """The loop's latest fresh forecast (:mod:`groundstation.loop_forecast`)."""
+        self._disbelieved: LoopForecast | None = None
+        """The last fresh forecast found unbelievable (noted once)."""
         self._loop_asked_at = -math.inf
         self._loop_in_flight = False
 
@@ -168,6 +170,9 @@ class PlanWatch:
                 fresh.forecast, fresh.measured_at, outcome.forecast, active.start_time, grasp,
                 settings,
             )  # fmt: skip
+            if displacement is None:
+                self._disbelieve(fresh)
+                return
             asked = guidance.next_shift(
                 state, outcome.shift_response, grasp - tau, displacement,
                 now - self._last_shift, settings,
@@ -177,6 +182,16 @@ class PlanWatch:
             return
         if self._send_shift(shift, missed, now) and asked is not None:
             self._guidance = asked
+
+    def _disbelieve(self, fresh: LoopForecast) -> None:
+        """Note once that a fresh forecast of the loop is not used (its twin diverged)."""
+        if self._disbelieved is fresh:
+            return
+        self._disbelieved = fresh
+        reason = (f"loop forecast for plan {fresh.plan_id} measured at {fresh.measured_at:.2f} s "
+                  f"not used: more than {100 * self.options.guidance.believable_m:.0f} cm from "
+                  f"the plan's forecast at the grasp")  # fmt: skip
+        self.log.note(self.clock(), reason, "warning")
 
     def _ask_loop_forecast(self, now: float, active) -> None:
         """Ask the worker for the loop's fresh forecast to the flying plan's grasp, unless
