@@ -413,6 +413,27 @@ def test_the_last_replan_before_the_grasp_comes_as_late_as_it_can_switch_in():
         assert machine.handle(Tick(START), started + at) == []
 
 
+def test_the_last_replan_judges_the_forecast_by_when_it_was_measured():
+    """A replan that switched in shortly before the last replan's time still had its forecast
+    measured at its request, 1.5 s earlier: the last replan is asked all the same."""
+    timing = replace(TIMING, track_refresh_s=4.0)
+    machine = MissionMachine(timing, START)
+    started = to_tracking(machine)
+    periodic = one(machine.handle(Tick(START), started + 4.0), RequestPlan)
+    elapsed = periodic.start_time - started
+    ready = PlanReady(periodic.plan_id, True, "ok", DURATION - elapsed, GRASP - elapsed)
+    one(machine.handle(ready, started + 4.4), Upload)
+    one(machine.handle(Uploaded(periodic.plan_id, 1, True), started + 4.6), Start)
+    machine.handle(StartAcknowledged(periodic.plan_id, 1, True), started + 4.65)
+    machine.handle(Tick(START), periodic.start_time)
+    assert machine.active.plan_id == periodic.plan_id
+    # the last replan switches in at 9 - 1 s: asked at 9 - 1 - 1.5 - 0.1 s, 0.9 s after
+    # the flying plan's start but 2.4 s after its forecast was measured
+    last = one(machine.handle(Tick(START), started + 6.45), RequestPlan)
+    assert "last forecast before the grasp" in machine.transitions[-1].reason
+    assert last.previous_plan_id == periodic.plan_id
+
+
 def test_a_first_plan_may_start_later_than_asked_never_earlier():
     machine = MissionMachine(TIMING, START)
     machine.handle(Connected(), 0.0)

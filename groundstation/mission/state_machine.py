@@ -340,7 +340,8 @@ class MissionMachine:
         final = latest - self._replan_lead() - 2 * self.timing.step_s  # the switch: on the grid
         if now - last >= refresh:
             return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
-        if now >= final and final - last >= refresh / 2:
+        # the flying forecast's age counts from its measurement (the request), not its switch
+        if now >= final and final - self._last_request >= refresh / 2:
             return self._replan("the last forecast before the grasp", now)
         return []
 
