@@ -92,8 +92,7 @@ class Station(PlanWatch):
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}
         self.ugv_shadow = UgvShadow(mission_path(options.mission), options.mission.ugv.speed_m_s)
-        names = options.bodies
-        self._ugv_bodies = {names.ugv, names.trailer, names.payload, names.dolly} - {None}
+        self._ugv_bodies = options.bodies.ugv_bodies()
         self.rod: RodTrack | None = None
         self.last_mocap: float | None = None
         self.telemetry: Telemetry | None = None

@@ -39,6 +39,10 @@ class BodyNames:
     payload: str = "payload"
     dolly: str | None = None
 
+    def ugv_bodies(self) -> frozenset[str]:
+        """The names of the UGV's bodies (car, trailer, payload and the dolly if tracked)."""
+        return frozenset({self.ugv, self.trailer, self.payload, self.dolly} - {None})
+
     def required(self) -> tuple[str, ...]:
         names = (self.drone, self.rod, self.ugv, self.trailer, self.payload, self.dolly)
         return tuple(n for n in names if n is not None)

@@ -33,16 +33,11 @@ def car_state(track: BodyTrack) -> CarState:
     """The controller's input from the car's track (yaw from the quaternion, speeds in the
     chassis's heading, the yaw rate about the world's z)."""
     x, y, z, w = track.quaternion_xyzw
-    yaw = quat_yaw((w, x, y, z))
-    c, s = math.cos(yaw), math.sin(yaw)
-    vx, vy = float(track.velocity[0]), float(track.velocity[1])
-    return CarState(
-        position=track.position,
-        yaw=yaw,
-        speed=c * vx + s * vy,
-        lateral_speed=-s * vx + c * vy,
-        yaw_rate=float(track.angular_velocity[2]),
-    )
+    vx, vy, _ = track.velocity
+    return CarState.from_velocity(
+        track.position, quat_yaw((w, x, y, z)), float(vx), float(vy),
+        float(track.angular_velocity[2]),
+    )  # fmt: skip
 
 
 class UgvShadow:

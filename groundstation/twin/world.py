@@ -124,6 +124,14 @@ class CarState:
     lateral_speed: float
     yaw_rate: float
 
+    @classmethod
+    def from_velocity(
+        cls, position: np.ndarray, yaw: float, vx: float, vy: float, yaw_rate: float
+    ) -> CarState:
+        """The state from the chassis's horizontal velocity (vx, vy) [m/s; inertial axes]."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        return cls(position, yaw, c * vx + s * vy, -s * vx + c * vy, yaw_rate)
+
 
 class World:
     """The compiled world with its data, terrain and named accessors.
@@ -275,15 +283,7 @@ class World:
         vel = self._velocity
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, chassis, vel, 0)
         yaw = quat_yaw(self.data.xquat[chassis])
-        c, s = math.cos(yaw), math.sin(yaw)
-        vx, vy = float(vel[3]), float(vel[4])
-        return CarState(
-            position=pos,
-            yaw=yaw,
-            speed=c * vx + s * vy,
-            lateral_speed=-s * vx + c * vy,
-            yaw_rate=float(vel[2]),
-        )
+        return CarState.from_velocity(pos, yaw, float(vel[3]), float(vel[4]), float(vel[2]))
 
     def set_ugv_command(self, steer: float, duty: float) -> None:
         """Command the car: bicycle steering angle [rad] (split by Ackermann) and duty [-]."""
