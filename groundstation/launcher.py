@@ -28,6 +28,7 @@ from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.report import StationOptions
 from groundstation.mission_file import Mission
 from groundstation.station import run_mission
+from logs import world_log_path
 
 SIM_WORKER_NICENESS = 10
 """With --sim the planner's worker yields the cores to the simulated hardware, which must keep
@@ -206,6 +207,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
                 "--mission", str(mission_file), "--natnet-rate", "120",
                 "--radio-loss", str(args.radio_loss), "--radio-latency", str(args.radio_latency),
                 "--seed", str(args.seed), "--radio-seed", str(args.seed),
+                "--world-log", str(world_log_path(args.log)),
                 *sim_arguments(args),
                 link=link,
                 mavlink_port=mavlink_port(args.mavlink) if args.mavlink else None,

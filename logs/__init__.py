@@ -17,6 +17,7 @@ from logs.records import (
     SceneMesh,
     SolverStats,
     Topic,
+    world_log_path,
 )
 from logs.writer import FlightLog
 
@@ -42,4 +43,5 @@ __all__ = [
     "Topic",
     "WriterOptions",
     "open_log",
+    "world_log_path",
 ]

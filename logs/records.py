@@ -11,6 +11,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
+from pathlib import Path
 
 import numpy as np
 
@@ -92,7 +93,8 @@ class Topic(StrEnum):
     payload forecast (its id the plan's, times from the plan's start), ``LOOP_FORECAST`` the
     fresh forecasts of terminal guidance (the id the flying plan's, published at the
     measurement they start from, times from it). The rest carry our own messages, one type
-    each.
+    each. ``WORLD_CONTACTS`` is the simulated world's, in its own log beside the station's
+    (:func:`world_log_path`): one ``MissionEvent`` per contact episode of the drone's geoms.
     """
 
     POSE_DRONE = "/pose/drone"
@@ -114,6 +116,13 @@ class Topic(StrEnum):
     TIMING = "/timing"
     BUNDLE = "/bundle"
     LOG_STATISTICS = "/log/statistics"
+    WORLD_CONTACTS = "/world/contacts"
+
+
+def world_log_path(station_log: str | Path) -> Path:
+    """Where the simulated world's log of a flight goes: ``run.mcap`` → ``run.world.mcap``."""
+    path = Path(station_log)
+    return path.with_name(path.stem + ".world" + path.suffix)
 
 
 class EventLevel(StrEnum):

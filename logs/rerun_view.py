@@ -42,7 +42,7 @@ import rerun.blueprint as rrb
 from logs import schemas
 from logs.errors import LogReadError, ViewerError
 from logs.reader import FlightLogReader, LoggedMessage, open_log
-from logs.records import Topic
+from logs.records import Topic, world_log_path
 
 logger = logging.getLogger(__name__)
 
@@ -345,6 +345,13 @@ def log_review(log: FlightLogReader, recording: rr.RecordingStream) -> None:
     _Review(log, recording).run()
 
 
+def _review_world(flight_log: Path, recording: rr.RecordingStream) -> None:
+    """Add the simulated world's log beside ``flight_log`` (its contacts), if there is one."""
+    world = world_log_path(flight_log)
+    if world.exists():
+        log_review(open_log(world), recording)
+
+
 def _spawn(recording: rr.RecordingStream, blueprint=None) -> None:
     """Start a Rerun viewer for ``recording``; the viewer installed beside this Python counts.
 
@@ -378,6 +385,7 @@ def spawn_review(mcap_path: str | Path) -> None:
     recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
     _spawn(recording, review_blueprint(log))
     log_review(log, recording)
+    _review_world(log.path, recording)
     try:
         recording.flush()
     except RuntimeError as error:
@@ -479,6 +487,7 @@ def save_review(mcap_path: str | Path, rrd_path: str | Path) -> Path:
     recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
     recording.save(rrd_path, default_blueprint=review_blueprint(log))
     log_review(log, recording)
+    _review_world(log.path, recording)
     recording.flush()
     recording.disconnect()
     return rrd_path

@@ -37,11 +37,14 @@ import asyncio
 import logging
 import signal
 import sys
+import time
+from pathlib import Path
 
 from groundstation.mission_file import default_mission, load_mission, shipped_missions
 from sim_bridge.hardware import fake_hardware
 from sim_bridge.mocap_dropout import parse_dropout
 from sim_bridge.radio import add_radio_arguments
+from sim_bridge.world_log import write_world_log
 
 
 def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
@@ -85,6 +88,12 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--timestep", type=float, default=0.002, help="physics step [s]")
     parser.add_argument("--seed", type=int, default=0, help="seed of the IMU noise")
     parser.add_argument("--log-level", default="INFO")
+    parser.add_argument(
+        "--world-log",
+        type=Path,
+        metavar="FILE",
+        help="write the world's contact episodes to this MCAP file when it stops",
+    )
     add_radio_arguments(parser)
     args = parser.parse_args(argv)
     if not args.speed > 0:
@@ -117,12 +126,18 @@ async def serve(args: argparse.Namespace) -> None:
             flush=True,
         )
         runner = hardware.runner
+        world_to_wall = time.time() - runner.time / args.speed
         world = loop.create_task(runner.run(args.speed, stop))
         stopped = loop.create_task(stop.wait())
         await asyncio.wait({world, stopped}, return_when=asyncio.FIRST_COMPLETED)
         stop.set()
-        await world  # re-raises a failure of the world
-        stopped.cancel()
+        try:
+            await world  # re-raises a failure of the world
+        finally:
+            stopped.cancel()
+            if args.world_log is not None:
+                episodes = runner.contacts.episodes
+                write_world_log(args.world_log, episodes, lambda t: world_to_wall + t / args.speed)
     # the launcher reads this line: a world that fell behind real time is reported to the user
     print(
         f"sim_bridge: stopped at world time {runner.time:.3f} s; "

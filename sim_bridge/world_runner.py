@@ -9,8 +9,10 @@ physics steps of 1–2 ms) at a time. Each period, in order:
 2. u goes through the rotor mixer (:func:`~groundstation.twin.parts_quadrotor.mix`) to the
    four thrust actuators (their first-order lag and range are the world's);
 3. the UGV controller runs at its own period; the world steps;
-4. the grasp detector reads the state (no weld, no attach: contact only), the terrain
-   revealer may reveal a part (listeners are told, e.g. the terrain news server);
+4. the grasp detector reads the state (no weld, no attach: contact only), the contact
+   recorder notes what the drone's geoms touch
+   (:class:`~groundstation.twin.contacts.ContactRecorder`), the terrain revealer may reveal
+   a part (listeners are told, e.g. the terrain news server);
 5. in the radio-less set-up a :class:`MocapFeed` samples the drone and rod poses at its
    rates, adds noise and delivers them to the firmware ``latency`` later, as the chain
    NatNet → station → radio would; with the radio the station sends them instead.
@@ -34,6 +36,7 @@ from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
 from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
+from groundstation.twin.contacts import ContactRecorder
 from groundstation.twin.grasp_detector import GraspDetector, GraspStatus
 from groundstation.twin.parts_quadrotor import mix
 from groundstation.twin.predictor import PayloadPredictor, PredictorConfig
@@ -176,6 +179,8 @@ class WorldRunner:
         if self.substeps < 1 or abs(self.substeps * step - self.period) > 1e-9:
             raise ConfigError(f"physics step {step} s must divide the period {self.period} s")
         self.detector = GraspDetector(self.world, DRONE)
+        self.contacts = ContactRecorder(self.world)
+        """What the drone's geoms touched, and when (read, like the detector, after each period)."""
         self.reveal_listeners: list[Callable[[int, float], None]] = []
         """Called with (part, world time) after each reveal."""
         self.released = False
@@ -329,6 +334,7 @@ class WorldRunner:
         self._acceleration = (velocity - self._velocity) / self.period
         self._velocity = velocity
         self.detector.update()
+        self.contacts.update()
         if self.revealer is not None and self.released:
             part = self.revealer(world)
             if part is not None:

@@ -76,6 +76,10 @@ def test_causes_come_from_the_outcome():
     assert cause_of("plan 3 ended without a grasp", False, False) == "missed the grasp"
     assert cause_of("safety: tracking error 0.50 m above 0.5 m", False, False) == "tracking alarm"
     assert cause_of("anything", True, True) == "success"
+    struck = "missed: struck the payload before the grasp"
+    assert cause_of("plan 3 ended without a grasp", False, False, 0.4) == struck
+    assert cause_of("plan 3 ended without a grasp", False, False, 0.05) == "missed the grasp"
+    assert cause_of("plan 3 ended without a grasp", False, False, None) == "missed the grasp"
 
 
 def test_the_replay_command_carries_every_knob(tmp_path):

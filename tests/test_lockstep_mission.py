@@ -13,9 +13,10 @@ import sys
 import pytest
 
 from groundstation.campaign.lockstep import log_digest
+from groundstation.campaign.runner import EARLY_TOUCH_S
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission_file import shipped_missions
-from logs import Topic, open_log
+from logs import Topic, open_log, world_log_path
 
 WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log")
 
@@ -58,6 +59,19 @@ def test_the_same_seed_flies_the_same_mission_in_two_processes(tmp_path):
     assert {Topic.PLAN, Topic.BUNDLE, Topic.POSE_PAYLOAD} <= topics
     assert any("verified in slot" in t["reason"] for t in first["transitions"])
     check_terminal_guidance(tmp_path / "a.mcap")
+    check_first_touch(first)
+    world = list(open_log(world_log_path(tmp_path / "a.mcap")).messages([Topic.WORLD_CONTACTS]))
+    assert len(world) == len(first["contacts"])
+
+
+def check_first_touch(summary):
+    """The world's contact record: the hook first touched the payload at the planned grasp,
+    within the strike margin, and the touch was recorded with its geoms."""
+    assert summary["grasped"], summary["outcome"]
+    touches = [c for c in summary["contacts"] if c["on_payload"]]
+    assert touches and all(c["drone_geom"].startswith("drone/") for c in touches)
+    first = min(c["first_s"] for c in touches)
+    assert abs(summary["planned_grasp_s"] - first) < EARLY_TOUCH_S
 
 
 def check_terminal_guidance(path):

@@ -12,8 +12,10 @@ from pathlib import Path
 import pytest
 from test_logs_roundtrip import write_synthetic_flight
 
-from logs import open_log
+from groundstation.twin.contacts import ContactEpisode
+from logs import open_log, world_log_path
 from logs.rerun_view import review_blueprint, save_review
+from sim_bridge.world_log import write_world_log
 
 RERUN = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 needs_cli = pytest.mark.skipif(RERUN is None, reason="the rerun command line tool is missing")
@@ -29,6 +31,8 @@ def rerun_cli(*args: str) -> str:
 def flight_log(tmp_path_factory):
     path = tmp_path_factory.mktemp("review") / "flight.mcap"
     write_synthetic_flight(path)
+    touch = ContactEpisode("drone/hook_tip", "load/ring_3", 1.0, 1.004, 0.0009)
+    write_world_log(world_log_path(path), [touch], lambda t: 1.8e9 + t)  # the simulation's
     return path
 
 
@@ -75,6 +79,7 @@ def test_recording_holds_the_layouts_entities(review):
         "/metrics/timing/solver",
         "/metrics/link/crazyradio/latency_s",
         "/events",
+        "/events/world/contacts",
         "/viewport",
     ):
         assert f"{entity}:" in stats, entity

@@ -39,7 +39,7 @@ from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
 from groundstation.pipeline import init_worker
 from groundstation.station import run_mission
-from logs import Topic, open_log
+from logs import Topic, open_log, world_log_path
 
 WALL_EPOCH_S = 1_800_000_000
 """The wall-clock time of simulated time 0 in the log and the NatNet frames [s since the
@@ -166,6 +166,7 @@ def _prebuilt_worker(mission: Mission, compile_functions: bool = True):
 async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSummary:
     from sim_bridge.__main__ import parse_arguments  # the fake hardware; see the docstring
     from sim_bridge.hardware import fake_hardware
+    from sim_bridge.world_log import write_world_log
 
     loop = asyncio.get_running_loop()
     args = parse_arguments(run.sim_bridge_arguments())
@@ -174,7 +175,9 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
     world_mission = replace(mission, ugv=ugv)  # what the world flies, not what the twin knows
     async with fake_hardware(args, world_mission, truth=run.truth(), wall_clock=wall) as hardware:
         stop = asyncio.Event()
-        world = asyncio.create_task(hardware.runner.run(1.0, stop))
+        runner = hardware.runner
+        world_to_station = loop.time() - runner.time  # the world keeps the loop's time
+        world = asyncio.create_task(runner.run(1.0, stop))
         host, port = hardware.fake.address
         options = StationOptions(
             mission=mission,
@@ -188,11 +191,18 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
             seed=run.seed,
             guidance=GuidanceSettings(window_s=run.guidance_window_s),
         )
+        started = loop.time()  # the station's time 0: it starts without awaiting
         try:
-            return await run_mission(options, _prebuilt_worker, WALL_EPOCH_S * 10**9)
+            summary = await run_mission(options, _prebuilt_worker, WALL_EPOCH_S * 10**9)
         finally:
             stop.set()
             await world
+        episodes = runner.contacts.episodes
+        write_world_log(
+            world_log_path(log_path), episodes, lambda t: WALL_EPOCH_S + t + world_to_station
+        )
+        offset = world_to_station - started
+        return replace(summary, contacts=tuple(e.as_dict(offset) for e in episodes))
 
 
 def run_lockstep(

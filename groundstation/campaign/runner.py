@@ -79,14 +79,28 @@ class RunRow:
     miss_up_m: float | None = None
     """The cup against the loop at the planned grasp, in the loop's frame [m]
     (:class:`groundstation.mission.miss.LoopMiss`)."""
+    payload_touched_before_grasp_s: float | None = None
+    """How long before the planned grasp the drone first touched the payload in the world [s]
+    (negative: after it; None: never, or no grasp planned)."""
 
 
-def cause_of(outcome: str, success: bool, grasped: bool) -> str:
-    """The cause of a run that was not a success (:data:`CAUSES`)."""
+EARLY_TOUCH_S = 0.15
+"""A miss whose hook or rod touched the payload this long or longer before the planned grasp
+is counted as a strike [s]: at the planned approach speeds the hook is then still 3–15 cm
+short of the loop, on the ring's rim or the payload's post rather than in the loop."""
+
+
+def cause_of(
+    outcome: str, success: bool, grasped: bool, touched_before_s: float | None = None
+) -> str:
+    """The cause of a run that was not a success (:data:`CAUSES`); ``touched_before_s``:
+    how long before the planned grasp the drone first touched the payload [s]."""
     if success:
         return "success"
     for cause, pattern in CAUSES:
         if re.search(pattern, outcome):
+            if cause == "missed the grasp" and (touched_before_s or 0.0) >= EARLY_TOUCH_S:
+                return "missed: struck the payload before the grasp"
             return cause
     if grasped:
         return "not delivered" if "delivered" not in outcome else "landing not confirmed"
@@ -129,6 +143,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
     summary = run_lockstep(run.mission, log, run.run)
     success = summary.grasped and summary.delivered and summary.landed
     handled = summary.outcome.startswith("refused before take-off")
+    touched = summary.payload_touched_before_grasp_s()
     return RunRow(
         run=run.index,
         seed=run.seed,
@@ -138,7 +153,9 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         grasped=summary.grasped,
         delivered=summary.delivered,
         landed=summary.landed,
-        cause="refused" if handled else cause_of(summary.outcome, success, summary.grasped),
+        cause="refused"
+        if handled
+        else cause_of(summary.outcome, success, summary.grasped, touched),
         outcome=summary.outcome,
         hook_error_at_grasp_m=summary.hook_error_at_grasp_m,
         delivery_error_m=summary.delivery_error_m,
@@ -152,6 +169,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         log=str(log),
         replay=replay_command(run, mission_file, log),
         **{f"miss_{k}_m": v for k, v in (summary.miss_at_grasp_m or {}).items()},
+        payload_touched_before_grasp_s=touched,
     )
 
 

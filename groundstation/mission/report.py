@@ -215,6 +215,8 @@ class MissionSummary:
         ring centre at the flown plan's planned grasp time [m], and that offset in the loop's
         frame: along (through the loop), across, up [m]
         (:class:`groundstation.mission.miss.LoopMiss`, interpolated between exposures).
+    planned_grasp_s
+        That planned grasp time [s since the station started, as the transitions].
     delivered, delivery_error_m
         Grasped and the payload's ring within 10 cm of the target's x, y when the plan
         ended (the plan holds the hook at the target; the payload hangs below it); that
@@ -248,6 +250,10 @@ class MissionSummary:
     speedup_over_real_time, wall_s
         Lockstep: simulated time over wall-clock time, and the wall-clock time [s] (the only
         fields that differ between two lockstep runs of the same seed).
+    contacts
+        Lockstep: what the drone's geoms touched in the world
+        (:class:`groundstation.twin.contacts.ContactEpisode`, times in s since the station
+        started); None where the world is not in this process.
     """
 
     outcome: str
@@ -274,6 +280,16 @@ class MissionSummary:
     speedup_over_real_time: float | None = None
     wall_s: float | None = None
     miss_at_grasp_m: dict[str, float] | None = None
+    planned_grasp_s: float | None = None
+    contacts: tuple[dict, ...] | None = None
+
+    def payload_touched_before_grasp_s(self) -> float | None:
+        """How long before the planned grasp the drone first touched the payload [s]
+        (negative: after it); None without both."""
+        touches = [c["first_s"] for c in self.contacts or () if c["on_payload"]]
+        if not touches or self.planned_grasp_s is None:
+            return None
+        return self.planned_grasp_s - min(touches)
 
     def as_dict(self) -> dict:
         """The summary as plain JSON types (the CLI's ``--json``)."""
@@ -284,6 +300,7 @@ class MissionSummary:
             "delivered": self.delivered,
             "hook_error_at_grasp_m": self.hook_error_at_grasp_m,
             "miss_at_grasp_m": self.miss_at_grasp_m,
+            "planned_grasp_s": self.planned_grasp_s,
             "delivery_error_m": self.delivery_error_m,
             "landed": self.landed,
             "replans": self.replans,
@@ -310,6 +327,7 @@ class MissionSummary:
             "simulated_s": self.simulated_s,
             "speedup_over_real_time": self.speedup_over_real_time,
             "wall_s": self.wall_s,
+            "contacts": None if self.contacts is None else list(self.contacts),
         }  # fmt: skip
 
     def to_json(self) -> str:
@@ -410,6 +428,7 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         grasp_time_s=grasp_time,
         hook_error_at_grasp_m=station.hook_error_at_grasp,
         miss_at_grasp_m=None if station.miss_at_grasp is None else station.miss_at_grasp.as_dict(),
+        planned_grasp_s=None if station.planned_grasp_at is None else station.planned_grasp_at - t0,
         delivered=delivered,
         delivery_error_m=station.delivery_error,
         timings=timings,

@@ -52,6 +52,8 @@ class PlanWatch:
         self.payload_seat: np.ndarray | None = None
         self.hook_error_at_grasp: float | None = None
         self.miss_at_grasp: LoopMiss | None = None
+        self.planned_grasp_at: float | None = None
+        """The station time of the flown plan's planned grasp, where the miss was taken [s]."""
         """The cup against the loop at the planned grasp, in the loop's frame."""
         self._miss = MissRecorder()
         self.delivery_error: float | None = None
@@ -268,6 +270,7 @@ class PlanWatch:
             if miss is not None:
                 self._grasp_checked = active.plan_id
                 self.miss_at_grasp, self.hook_error_at_grasp = miss, miss.distance
+                self.planned_grasp_at = grasp_at
                 self.log.note(now, f"plan {active.plan_id}: hook's cup {100 * miss.distance:.1f} "
                                    f"cm from the payload's ring at the planned grasp (along "
                                    f"{100 * miss.along:+.1f}, across {100 * miss.across:+.1f}, "
