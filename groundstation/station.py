@@ -309,13 +309,16 @@ class Station(PlanWatch):
         """Set the payload down at the target, back the hook out of its loop, move clear
         (:func:`groundstation.mission.release.release_payload`); the machine hears how."""
         try:
-            await release_payload(self, self.options.release)
+            attempts = await release_payload(
+                self, self.options.release, lambda text: self.log.note(self.clock(), text)
+            )
         except ReleaseError as error:
             self.feed(sm.Released(False, str(error)))
         except LinkError as error:
             self.feed(sm.Released(False, f"link: {error}"))
         else:
-            self.feed(sm.Released(True, "payload set down, hook backed out of the loop"))
+            tries = "" if attempts == 1 else f" (attempt {attempts})"
+            self.feed(sm.Released(True, f"payload set down, hook backed out of the loop{tries}"))
 
     # -- mocap in, pose out ---------------------------------------------------------------
 

@@ -11,7 +11,8 @@ from groundstation.mission.estimate import ring_centre
 from groundstation.mission.events import FlownPlan
 from groundstation.mission.release import (
     FREE_M,
-    ReleaseError,
+    RETRY_HEIGHTS_M,
+    CaughtError,
     ReleaseSettings,
     cup_below_centre,
     release_payload,
@@ -28,15 +29,27 @@ def track(position, yaw=0.0):
 
 class Drone:
     """A link whose go-to moves the tracked drone (and the hook under it) at once; the
-    payload rests once the drone is 0.55 m above it."""
+    payload rests once the drone is 0.55 m above it, and follows the drone's first
+    ``caught`` back-outs."""
 
-    def __init__(self, station, caught: bool):
+    def __init__(self, station, caught: int):
         self.station, self.caught = station, caught
         self.gotos, self.shifts = [], []
 
+    @property
+    def backed_out(self) -> int:
+        """Back-outs asked so far: the go-tos that move the drone 0.3 m or more across the
+        ground (the leg away from the loop; the others go down or a few centimetres)."""
+        moves = np.diff(np.array(self.gotos)[:, :2], axis=0) if len(self.gotos) > 1 else []
+        return int(sum(np.linalg.norm(m) >= 0.3 for m in moves))
+
     async def goto(self, position, yaw, duration):
-        self.gotos.append(np.array(position))
         tracks = self.station.tracks
+        caught = self.backed_out < self.caught
+        self.gotos.append(np.array(position))
+        move = np.array(position, float) - tracks["drone"].position
+        if caught and np.linalg.norm(move[:2]) >= 0.3:  # a caught payload is dragged along
+            tracks["payload"].position[:2] += move[:2]
         tracks["drone"].position = np.array(position, float)
         payload = tracks["payload"].position
         payload[2] = max(position[2] - 0.6, 0.075)  # it hangs 0.6 m below, then rests
@@ -46,9 +59,10 @@ class Drone:
         return True
 
 
-def stand_in(caught: bool):
+def stand_in(caught: int):
     """The carry ended at the target's yaw, 90°: the hook's bar points along +y, and the loop
-    on it (the payload's x axis) 10° from it; the cup hangs 1 cm beside the loop's centre."""
+    on it (the payload's x axis) 10° from it; the cup hangs 1 cm beside the loop's centre.
+    The hook is caught in the loop for the first ``caught`` back-outs."""
     payload = track([1.01, 1.1, 0.2], yaw=np.pi / 2 + np.radians(10))
     station = SimpleNamespace(
         options=SimpleNamespace(bodies=BodyNames()),
@@ -57,9 +71,8 @@ def stand_in(caught: bool):
         clock=lambda: asyncio.get_running_loop().time(),
     )
     station.link = Drone(station, caught)
-    hook_at_payload = lambda: station.tracks["payload"].position.copy()  # noqa: E731
     hook_under_drone = lambda: station.tracks["drone"].position - [0.0, 0.0, 0.4]  # noqa: E731
-    station.hook = hook_at_payload if caught else hook_under_drone
+    station.hook = hook_under_drone
     station.hook_cup = lambda: station.tracks["drone"].position - [0.0, 0.0, 0.4]
     return station
 
@@ -74,9 +87,9 @@ def run(coroutine):
 
 
 def test_the_payload_is_set_down_and_the_hook_centred_and_backed_out_along_the_loop():
-    station = stand_in(caught=False)
+    station = stand_in(caught=0)
     settings = ReleaseSettings(descent_speed_m_s=1.0)
-    run(release_payload(station, settings))
+    assert run(release_payload(station, settings)) == 1
     down, _hold, centred, freed, away = station.link.gotos
     assert down[2] == pytest.approx(0.8 - settings.max_descent_m)
     payload = station.tracks["payload"]
@@ -94,7 +107,25 @@ def test_the_payload_is_set_down_and_the_hook_centred_and_backed_out_along_the_l
     assert station.link.shifts == [(5, True)]  # the drone no longer carries the payload
 
 
-def test_a_hook_still_caught_in_the_loop_is_a_release_error():
-    station = stand_in(caught=True)
-    with pytest.raises(ReleaseError, match="caught"):
+def test_a_hook_caught_once_is_set_down_again_and_backed_out_lower():
+    station = stand_in(caught=1)
+    notes = []
+    attempts = run(release_payload(station, ReleaseSettings(descent_speed_m_s=1.0), notes.append))
+    assert attempts == 2
+    assert len(notes) == 1 and "caught" in notes[0] and "-0.4 cm" in notes[0]
+    gotos = station.link.gotos
+    away = [
+        i for i in range(1, len(gotos)) if np.linalg.norm(gotos[i][:2] - gotos[i - 1][:2]) >= 0.3
+    ]
+    first, second = gotos[away[0] - 2], gotos[away[1] - 2]  # the centred pose of each attempt
+    payload = station.tracks["payload"].position
+    assert second[2] - first[2] == pytest.approx(RETRY_HEIGHTS_M[1], abs=1e-9)
+    # set down again where the payload now is (it followed the leg away, not the free one)
+    assert np.linalg.norm(second[:2] - payload[:2]) < FREE_M + 0.01
+
+
+def test_a_hook_still_caught_after_every_attempt_is_a_release_error():
+    station = stand_in(caught=len(RETRY_HEIGHTS_M))
+    with pytest.raises(CaughtError, match="caught"):
         run(release_payload(station, ReleaseSettings(descent_speed_m_s=1.0)))
+    assert station.link.backed_out == len(RETRY_HEIGHTS_M)

@@ -95,6 +95,11 @@ def cup_below_centre() -> float:
     return head.tip_rise / 2 - 2 * head.radius
 
 
+RETRY_HEIGHTS_M = (0.0, -0.004, 0.004)
+"""Where the J's middle is put against the loop's centre on each attempt [m, up]: centred,
+then lower (a tip that caught the rim's top), then higher (a bar that caught its bottom);
+each leaves at least 0.5 cm of the 0.9 cm clearance on the other side."""
+
 FREE_M = 0.08
 """The first leg of the back-out runs along the loop's own axis, tilted with the payload
 where it rests on uneven ground, this far [m]: the bar's and the tip's length and a margin."""
@@ -109,12 +114,40 @@ def back_out_direction(payload_quaternion_xyzw, yaw: float) -> np.ndarray:
     return -axis if axis[:2] @ heading > 0 else axis
 
 
-async def release_payload(station, settings: ReleaseSettings) -> None:
-    """Run the release of the module docstring on ``station`` (its tracks, link, clock)."""
+class CaughtError(ReleaseError):
+    """The payload followed the hook as it backed out: the J is caught in the loop."""
+
+
+async def release_payload(station, settings: ReleaseSettings, note=None) -> int:
+    """Run the release of the module docstring on ``station`` (its tracks, link, clock);
+    return the attempts it took.
+
+    A hook caught in the loop (:class:`CaughtError`) sets the payload down again where it
+    now is and backs out once more, the J centred :data:`RETRY_HEIGHTS_M` off the loop's
+    centre in turn (on the class campaigns of session 9, 1 of 35 and 3 of 38 releases left
+    the J caught on the loop's rim); ``note`` (text → None) hears of each retry. The last
+    attempt's error is raised if none frees it.
+    """
+    names = station.options.bodies
+    if names.drone not in station.tracks or names.payload not in station.tracks:
+        raise ReleaseError("the mocap does not track the drone and the payload")
+    for attempt, height in enumerate(RETRY_HEIGHTS_M, start=1):
+        try:
+            await _release_once(station, settings, height)
+            return attempt
+        except CaughtError as error:
+            if attempt == len(RETRY_HEIGHTS_M):
+                raise
+            if note is not None:
+                note(f"{error}; setting it down again and backing out with the J "
+                     f"{100 * RETRY_HEIGHTS_M[attempt]:+.1f} cm off the loop's centre")  # fmt: skip
+    raise ReleaseError("no attempt to back out")  # RETRY_HEIGHTS_M is empty
+
+
+async def _release_once(station, settings: ReleaseSettings, height: float) -> None:
+    """Set down, centre the J ``height`` [m] above its middle in the loop, back out."""
     names = station.options.bodies
     tracks = station.tracks
-    if names.drone not in tracks or names.payload not in tracks:
-        raise ReleaseError("the mocap does not track the drone and the payload")
     drone = tracks[names.drone]
     yaw = float(quaternion_to_rpy(drone.quaternion_xyzw)[2])
     start = drone.position.copy()
@@ -145,7 +178,7 @@ async def release_payload(station, settings: ReleaseSettings) -> None:
     station.link.send_shift(active.plan_id, np.zeros(3), True)
     await asyncio.sleep(0.5)
     back = back_out_direction(tracks[names.payload].quaternion_xyzw, yaw)
-    centred = await _centre_in_loop(station, back, yaw)
+    centred = await _centre_in_loop(station, back, yaw, height)
     set_down = tracks[names.payload].position.copy()
     freed = centred + FREE_M * back
     across = back[:2] / np.linalg.norm(back[:2])
@@ -158,18 +191,19 @@ async def release_payload(station, settings: ReleaseSettings) -> None:
     payload = tracks[names.payload].position
     dragged = float(np.linalg.norm(payload[:2] - set_down[:2]))
     if dragged > settings.drag_m:
-        raise ReleaseError(f"the hook is caught: the payload followed {dragged:.2f} m")
+        raise CaughtError(f"the hook is caught: the payload followed {dragged:.2f} m")
     clearance = float(np.linalg.norm(station.hook()[:2] - payload[:2]))
     if clearance < settings.clear_m:
-        raise ReleaseError(f"the hook is still {clearance:.2f} m from the payload (caught)")
+        raise CaughtError(f"the hook is still {clearance:.2f} m from the payload (caught)")
 
 
-async def _centre_in_loop(station, back: np.ndarray, yaw: float) -> np.ndarray:
-    """Move the drone until the cup is :func:`cup_below_centre` under the loop's centre and on
-    its axis (``back``), measured from the mocap after each go-to; return where it is."""
+async def _centre_in_loop(station, back: np.ndarray, yaw: float, height: float = 0.0) -> np.ndarray:
+    """Move the drone until the cup is :func:`cup_below_centre` under the loop's centre
+    (``height`` [m] higher) and on its axis (``back``), measured from the mocap after each
+    go-to; return where it is."""
     names, tracks = station.options.bodies, station.tracks
     target = tracks[names.drone].position.copy()
-    below = np.array([0.0, 0.0, cup_below_centre()])
+    below = np.array([0.0, 0.0, cup_below_centre() - height])
     for _ in range(CENTRING_MOVES):
         place = ring_centre(tracks[names.payload]) - below
         miss = place - station.hook_cup()
