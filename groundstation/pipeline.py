@@ -65,6 +65,10 @@ from groundstation.twin.world import UGV, WorldConfig
 # -- planning -----------------------------------------------------------------------------
 
 
+RECHOOSE_LEAD_S = 4.0
+"""A replan starting this long or longer before the flown plan's grasp searches the grasp
+node again (:meth:`~groundstation.plan.planner.GraspPlanner.replan`'s ``rechoose``): the
+terrain revealed since the node was chosen may show a calmer stretch of the loop's path."""
 COLD_FALLBACK_LEAD_S = 8.0
 """A replan of a plan that has not started yet, failed with this much time left before its
 start, is planned again cold (a cold plan takes a few seconds here)."""
@@ -328,7 +332,13 @@ class PipelineWorker:
         if previous is None:
             plan = self.planner.plan(forecast, initial)
         else:
-            plan = self.planner.replan(previous, elapsed, forecast, initial, job.iterations)
+            grasp = previous.grasp_time_s
+            rechoose = grasp is not None and previous_start + grasp - job.start_time >= (
+                RECHOOSE_LEAD_S
+            )
+            plan = self.planner.replan(
+                previous, elapsed, forecast, initial, job.iterations, rechoose=rechoose
+            )
             if (
                 not plan.success
                 and elapsed == 0

@@ -162,7 +162,8 @@ def test_references_follow_the_three_phases():
     [
         ({"window_s": (8.5, 9.0)}, "T_g_hi < T_f"),  # refused by the task itself
         ({"window_s": (0.01, 2.0)}, "on the grid"),  # opens before the first step
-        ({"phase2_standoff_m": -0.01}, "phase2_standoff_m must be non-negative"),
+        ({"phase2_standoff_m": -0.01}, "phase2_standoff_m must be finite and ≥ 0"),
+        ({"calm_weight": -1.0}, "calm_weight must be finite and ≥ 0"),
     ],
 )
 def test_malformed_tasks_are_refused(changes, message):

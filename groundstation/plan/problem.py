@@ -34,6 +34,13 @@ class GraspTolerance:
     velocity_m_s: float = 0.05
 
 
+CALM_BEFORE_S = 0.6
+"""How long before a grasp node the loop's roughness is taken [s]: the last 0.6 s, where
+neither a replan nor a shift can follow the payload any more."""
+CALM_AFTER_S = 0.1
+"""... and after it [s]: the J's bar settling into the cup."""
+
+
 @dataclass(frozen=True)
 class GraspTask:
     """What the plan must do (paper Sec. III-B), in physical units.
@@ -122,6 +129,20 @@ class GraspTask:
     the window: flight 2's hook met the loop first at 7.364 s for a grasp planned at 7.35 s,
     0.3 mm off its plan (30 mm with the paper's reference); rough terrain's first contact
     moved from 8.13 s (2.4 s early) to 10.55 s for a grasp at 10.50 s."""
+    calm_weight: float = 0.5
+    """Weight [s⁴/m²] of the loop's roughness at a grasp node (:attr:`GraspProblem.roughness`)
+    in the planner's choice of the node: the node minimizes J + calm_weight·roughness, so
+    the plan grasps where the forecast has the loop moving smoothly. 0 leaves the paper's
+    choice, J alone.
+
+    Why: a grasp is won or lost by about a centimetre, and where the trailer rocks the
+    payload leaves its forecast fastest, too late for a replan or a shift to follow (the
+    shift's authority ends about 0.5 s before the grasp). On the class campaign of 100 runs
+    (session 9) the runs whose loop the forecast had accelerating least around the planned
+    grasp succeeded far more often at the same speed (UGV 0.3–0.6 m/s: 20 of 23 in the
+    calmer half against 14 of 24; 0.6–0.8 m/s: 11 of 12 against 7 of 12), while over the
+    window the loop's roughness varied by a factor of 2–8 and J by 10–40. With 0.5 the
+    roughness of a rough stretch (30–50 m²/s⁴) costs 15–25, a smooth one 1–3."""
     tolerance: GraspTolerance = field(default_factory=GraspTolerance)
 
     def __post_init__(self) -> None:
@@ -138,10 +159,9 @@ class GraspTask:
         for name in ("zeta", "step_s", "slack_max", "payload_mass_kg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
-        if not self.phase2_standoff_m >= 0:
-            raise ConfigError(
-                f"phase2_standoff_m must be non-negative, got {self.phase2_standoff_m!r}"
-            )
+        for name in ("phase2_standoff_m", "calm_weight"):
+            if not 0 <= getattr(self, name) < np.inf:
+                raise ConfigError(f"{name} must be finite and ≥ 0, got {getattr(self, name)!r}")
 
     @classmethod
     def from_mission(cls, mission: Mission) -> "GraspTask":
@@ -217,6 +237,11 @@ class GraspProblem:
         loop's path until the window's end, which lifts it.
     grasp_position, grasp_velocity, grasp_yaw
         (N + 1, …) r_p(k), v_r(k), ψ_r(k) from the forecast and eq. (9).
+    roughness
+        (N + 1,) the loop's roughness at each node as a grasp node: the mean squared
+        acceleration of the forecast loop [m²/s⁴] over the :data:`CALM_BEFORE_S` before the
+        node and :data:`CALM_AFTER_S` after it (central differences on the grid), what
+        :attr:`GraspTask.calm_weight` weighs.
     approach_turn
         ϑ of eq. (9) [rad], one for the plan (:func:`~groundstation.plan.forecast.approach_turn`);
         a replan keeps its previous plan's.
@@ -238,12 +263,17 @@ class GraspProblem:
     grasp_position: np.ndarray
     grasp_velocity: np.ndarray
     grasp_yaw: np.ndarray
+    roughness: np.ndarray
     approach_turn: float
     terminal_state: np.ndarray
 
     @property
     def step(self) -> float:
         return self.task.step_s
+
+    def node_penalty(self, node: int) -> float:
+        """What choosing ``node`` as the grasp node adds to J in the planner's choice."""
+        return self.task.calm_weight * float(self.roughness[node])
 
     @property
     def hover_input(self) -> np.ndarray:
@@ -343,6 +373,7 @@ def build_problem(
         grasp_position=position,
         grasp_velocity=grasp_velocity,
         grasp_yaw=grasp_yaw,
+        roughness=loop_roughness(position, task.step_s),
         approach_turn=float(turn),
         terminal_state=terminal,
     )
@@ -403,6 +434,22 @@ def cup_position(hook_state, cup):
     q = rod_direction(alpha, beta)
     heading = ca.vertcat(ca.cos(yaw), ca.sin(yaw), 0)
     return hook_state[0:3] - cup[2] * q + cup[0] * heading
+
+
+def loop_roughness(position: np.ndarray, step_s: float) -> np.ndarray:
+    """Per node, the mean squared acceleration of ``position`` (n, 3) on a grid of ``step_s``
+    [s] over the :data:`CALM_BEFORE_S` before it and :data:`CALM_AFTER_S` after it,
+    (n,) [m²/s⁴] (the window clipped at the ends of the grid)."""
+    n = len(position)
+    squared = np.zeros(n)
+    if n >= 3:
+        acceleration = (position[2:] - 2 * position[1:-1] + position[:-2]) / step_s**2
+        squared[1:-1] = np.sum(acceleration**2, axis=1)
+    before, after = round(CALM_BEFORE_S / step_s), round(CALM_AFTER_S / step_s)
+    sums = np.concatenate([[0.0], np.cumsum(squared)])
+    nodes = np.arange(n)
+    first, last = np.clip(nodes - before, 0, n), np.clip(nodes + after + 1, 0, n)
+    return (sums[last] - sums[first]) / (last - first)
 
 
 def _hold_last(values: np.ndarray, count: int) -> np.ndarray:

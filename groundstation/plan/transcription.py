@@ -126,7 +126,7 @@ class Transcription:
         return np.concatenate([np.hstack([states[:-1], inputs]).ravel(), states[-1]])
 
     def parameters(self, problem: GraspProblem) -> np.ndarray:
-        """The per-stage parameters (N, 51) of ``problem``."""
+        """The per-stage parameters (N, N_PARAM) of ``problem``."""
         self._check_fits(problem)
         n, task = self.horizon, problem.task
         p = np.zeros((n, N_PARAM))
