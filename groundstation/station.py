@@ -109,6 +109,7 @@ class Station(PlanWatch):
         self._executor: ProcessPoolExecutor | None = None
         self._tasks: asyncio.TaskGroup | None = None
         self._commands: set[asyncio.Task] = set()
+        self._releasing: asyncio.Task | None = None
         self._last_pose_out = -math.inf
         self._last_logged: dict[str, float] = {}
         self._news_bad = 0
@@ -142,20 +143,23 @@ class Station(PlanWatch):
             self._command(self._start(action))
         elif isinstance(action, sm.Release):
             self._measure_delivery()
-            self._command(self._release())
+            self._releasing = self._command(self._release())
         elif isinstance(action, sm.Land):
             if self.delivery_error is None:  # measured once, where the carry plan ended
                 self._measure_delivery()
+            if self._releasing is not None:  # a release out of time stops its go-tos
+                self._releasing.cancel()
             self._command(self._land())
         elif isinstance(action, sm.EmergencyStop):
             self._command(self.link.stop())
         elif isinstance(action, sm.Finish):
             self._done.set()
 
-    def _command(self, coroutine) -> None:
+    def _command(self, coroutine) -> asyncio.Task:
         task = self._tasks.create_task(self._guarded(coroutine))
         self._commands.add(task)
         task.add_done_callback(self._commands.discard)
+        return task
 
     async def _guarded(self, coroutine) -> None:
         try:

@@ -26,7 +26,9 @@ shift follows the asked one through a critically damped second-order filter (its
 into the reference velocity), and carries over a plan switch, decaying to zero unless the
 station asks again for the new plan (a plan's tail, the same plan id, keeps it). "No
 payload" flies the hook alone's weight in the feed-forward thrust from the plan's switch
-time on (a missed grasp), through the plan's tail, and in the hover after.
+time on (a missed grasp), through the plan's tail, and in the hover after, until a shift of
+the same plan says the payload is on the hook after all (a grasp seen late, the payload
+lifted more than the station's miss test waited).
 
 Plans: two slots. :meth:`DroneFirmware.on_start` (called by the radio end once the slot's
 upload verified with the named CRC and decoded) or :meth:`DroneFirmware.start_blob` (the
@@ -287,7 +289,7 @@ class DroneFirmware:
             return
         limit = self.config.shift_limit
         self._shift_target = np.clip(np.asarray(shift, dtype=float), -limit, limit)
-        self._unloaded = self._unloaded or bool(unloaded)
+        self._unloaded = bool(unloaded)  # the station's latest word: a late grasp undoes it
 
     def log_values(self, time) -> Mapping[str, float]:
         xi = self.estimator.state()

@@ -483,6 +483,15 @@ def test_a_missed_grasp_is_noted_and_the_plan_flown_out():
     assert "without a grasp" in land.reason
 
 
+def test_a_grasp_seen_after_the_miss_test_gave_up_is_carried():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    machine.handle(GraspMissed(started + GRASP + 2.5), started + GRASP + 2.5)
+    machine.handle(GraspDetected(started + GRASP + 2.9), started + GRASP + 3.0)
+    assert machine.phase is Phase.CARRY and machine.grasped_at == started + GRASP + 2.9
+    assert "after the miss test gave up" in machine.transitions[-1].reason
+
+
 def _split_replan(machine: MissionMachine, at: float, offset: float = 6.0):
     """A replan asked at ``at`` and flown in two parts (its tail from ``offset`` on)."""
     replan = one(machine.handle(WorldChanged("payload drifted"), at), RequestPlan)

@@ -232,6 +232,20 @@ def test_no_payload_takes_its_weight_out_of_the_feed_forward_after_the_switch(ho
     assert reference(0.5)[1][0] == early  # before the switch the payload was never carried
 
 
+def test_a_payload_seen_on_the_hook_late_is_carried_again(hover_bundle):
+    """The station said "no payload" (its miss test gave up), then saw the grasp: the next
+    shift of the plan without the flag puts the payload's weight back in the feed-forward."""
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.2)
+    reference = firmware._controller.source.reference
+    loaded = reference(1.5)[1][0]
+    firmware.on_shift(hover_bundle.plan_id, np.zeros(3), True, 0.2)
+    assert reference(1.5)[1][0] < loaded
+    firmware.on_shift(hover_bundle.plan_id, np.zeros(3), False, 0.3)
+    assert reference(1.5)[1][0] == loaded
+
+
 def test_a_tail_of_the_same_plan_stays_unloaded_and_flies_the_hook_alone(hover_bundle):
     """A plan flown in two parts: its tail, loaded throughout, keeps the head's "no payload"
     and takes the payload's whole weight out of the feed-forward (not its own jump)."""

@@ -215,10 +215,13 @@ class MissionMachine:
             return []
         if isinstance(event, GraspDetected) and self.grasped_at is None:
             self.grasped_at = event.time
+            seen = f"grasp seen in the mocap at {event.time:.2f} s"
+            if self.missed_at is not None:
+                seen += " after the miss test gave up: the drone is told it carries the payload"
             if self.phase is Phase.TRACK:
-                self._go(now, Phase.CARRY, f"grasp seen in the mocap at {event.time:.2f} s")
+                self._go(now, Phase.CARRY, seen)
             else:
-                self._note(now, f"grasp seen in the mocap at {event.time:.2f} s")
+                self._note(now, seen)
             return []
         if isinstance(event, GraspMissed) and self.grasped_at is None:
             self.missed_at = event.time

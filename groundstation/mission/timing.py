@@ -54,7 +54,8 @@ class MissionTiming:
     step_s
         The planner's grid; switch times lie on the active plan's grid [s].
     release_timeout_s
-        Longest release at the target (set down, back out) before landing anyway [s].
+        Longest release at the target (set down, back out) before landing anyway [s]: three
+        attempts (:data:`groundstation.mission.release.RETRY_HEIGHTS_M`) of up to 15 s.
     land_timeout_s
         Longest wait for the landing to be confirmed [s].
     max_hold_s
@@ -74,7 +75,7 @@ class MissionTiming:
     late_join_s: float = 0.4
     replan_cutoff_s: float = 1.0
     step_s: float = 0.05
-    release_timeout_s: float = 15.0
+    release_timeout_s: float = 45.0
     land_timeout_s: float = 12.0
     max_hold_s: float = 3.0
 

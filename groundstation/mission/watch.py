@@ -40,6 +40,12 @@ DROP_DISTANCE_M = 0.15
 the loop hangs in the cup)..."""
 DROP_HOLD_S = 0.3
 """... once it stays off this long [s]; the drone is then told it carries nothing, and lands."""
+RELOAD_S = 1.0
+"""A grasp seen after the miss test gave up (the payload lifted late): the drone is told
+every shift period for this long that the payload is on the hook after all, so a lost
+packet does not leave it flying the hook alone's thrust under the payload [s]. On the class
+campaign (session 9) three such runs ended with the payload dropped or the landing not
+confirmed."""
 
 
 class PlanWatch:
@@ -64,6 +70,9 @@ class PlanWatch:
         self._last_shift = -math.inf
         self._shift = (0, np.zeros(3), False)
         """(plan id, shift [m], unloaded) last sent."""
+        self._reload_until: float | None = None
+        """Until when the drone is told the payload is on the hook after all [s]: a grasp
+        seen after the miss test gave up (:data:`RELOAD_S`)."""
         self._guidance = guidance.GuidanceState(0)
         """What terminal guidance has asked of the flying plan."""
         self._loop_forecast: LoopForecast | None = None
@@ -145,7 +154,10 @@ class PlanWatch:
             far = bool(reach > self.options.grasp.capture_distance_m)
             if guidance.grasp_missed(tau, grasp, grasped, far, settings):
                 self.feed(sm.GraspMissed(now))
-        missed = self.machine.missed_at is not None
+        missed = self.machine.missed_at is not None and not grasped  # a late grasp undoes it
+        if self.machine.missed_at is not None and grasped and self._reload_until is None:
+            self._reload_until = now + RELOAD_S
+        reload = self._reload_until is not None and now < self._reload_until
         plan_id, shift, _ = self._shift
         if plan_id != active.plan_id:
             shift = np.zeros(3)
@@ -180,8 +192,8 @@ class PlanWatch:
                 now - self._last_shift, settings,
             )  # fmt: skip
             shift = asked.asked
-        elif not missed:
-            return
+        elif not missed and not reload:
+            return  # nothing to correct, and the drone knows what it carries
         if self._send_shift(shift, missed, now) and asked is not None:
             self._guidance = asked
 
