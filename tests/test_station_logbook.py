@@ -62,7 +62,7 @@ def test_every_station_record_is_read_back(tmp_path):
     reader = open_log(path)
     topics = set(reader.topics())
     for topic in Topic:
-        if topic is not Topic.SCENE:
+        if topic not in (Topic.SCENE, Topic.WORLD_CONTACTS):  # the scene's and the world's
             assert topic in topics, topic
     (loop,) = reader.messages([Topic.LOOP_FORECAST])
     assert loop.message.forecast_id == 3 and len(loop.message.time_s) == 11
