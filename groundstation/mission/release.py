@@ -131,17 +131,17 @@ async def release_payload(station, settings: ReleaseSettings, note=None) -> int:
     names = station.options.bodies
     if names.drone not in station.tracks or names.payload not in station.tracks:
         raise ReleaseError("the mocap does not track the drone and the payload")
-    for attempt, height in enumerate(RETRY_HEIGHTS_M, start=1):
+    *retried, last = RETRY_HEIGHTS_M
+    for attempt, height in enumerate(retried, start=1):
         try:
             await _release_once(station, settings, height)
             return attempt
         except CaughtError as error:
-            if attempt == len(RETRY_HEIGHTS_M):
-                raise
             if note is not None:
                 note(f"{error}; setting it down again and backing out with the J "
                      f"{100 * RETRY_HEIGHTS_M[attempt]:+.1f} cm off the loop's centre")  # fmt: skip
-    raise ReleaseError("no attempt to back out")  # RETRY_HEIGHTS_M is empty
+    await _release_once(station, settings, last)  # its CaughtError is the release's
+    return len(RETRY_HEIGHTS_M)
 
 
 async def _release_once(station, settings: ReleaseSettings, height: float) -> None:
