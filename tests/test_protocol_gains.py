@@ -209,8 +209,19 @@ def test_the_bytes_are_those_of_the_per_channel_fit():
     assert error.max_abs <= 2e-2 * np.abs(gains).max()
 
 
+def _design(times: np.ndarray, start: float, end: float, pieces: int, degree: int) -> np.ndarray:
+    """The dense least-squares matrix: value at each time = design @ coefficients."""
+    from drivers.protocol.gains import _basis
+
+    piece, weights = _basis(times, start, end, pieces, degree)
+    matrix = np.zeros((times.size, pieces + degree))
+    for j in range(degree + 1):
+        matrix[np.arange(times.size), piece + j] = weights[:, j]
+    return matrix
+
+
 def test_the_banded_fit_is_the_least_squares_solution():
-    from drivers.protocol.gains import _design, _fit_segment
+    from drivers.protocol.gains import _fit_segment
 
     times, reference, *_ = _plan_like_samples()
     t, v = times[:351], reference[:351]
@@ -220,3 +231,14 @@ def test_the_banded_fit_is_the_least_squares_solution():
         assert np.abs(coefficients - dense).max() < 1e-9 * np.abs(dense).max()
         fitted = _design(t, 0.0, t[-1], pieces, 3) @ coefficients
         assert error == pytest.approx(np.abs(fitted - v).max(axis=0), rel=1e-9, abs=1e-15)
+
+
+def test_a_fit_with_more_pieces_than_samples_is_the_minimum_norm_solution():
+    from drivers.protocol.gains import _fit_segment
+
+    t = np.array([0.0, 0.1, 0.15, 0.5, 0.9, 1.0])
+    v = np.column_stack([np.sin(3 * t), t**2])
+    coefficients, error = _fit_segment(t, v, 0.0, 1.0, 12, 3)  # 15 coefficients, 6 samples
+    minimum_norm = np.linalg.lstsq(_design(t, 0.0, 1.0, 12, 3), v, rcond=None)[0]
+    assert np.abs(coefficients - minimum_norm).max() < 1e-5 * np.abs(minimum_norm).max()
+    assert np.all(error < 1e-6)

@@ -123,14 +123,8 @@ def _basis(times: np.ndarray, start: float, end: float, pieces: int, degree: int
     return piece, basis_weights(degree, u)
 
 
-def _design(times: np.ndarray, start: float, end: float, pieces: int, degree: int) -> np.ndarray:
-    """Least-squares matrix: value at each time = design @ (pieces + degree) coefficients."""
-    piece, weights = _basis(times, start, end, pieces, degree)
-    matrix = np.zeros((times.size, pieces + degree))
-    rows = np.arange(times.size)
-    for j in range(degree + 1):
-        matrix[rows, piece + j] = weights[:, j]
-    return matrix
+SINGULAR_RIDGE = 1e-10
+"""Relative ridge on singular normal equations of a segment's fit (:func:`_fit_segment`)."""
 
 
 def _fit_segment(times, values, start, end, pieces, degree) -> tuple[np.ndarray, np.ndarray]:
@@ -140,8 +134,11 @@ def _fit_segment(times, values, start, end, pieces, degree) -> tuple[np.ndarray,
     coefficients), with a banded Cholesky factorization (LAPACK ``dpbsv``): O(M d²), not a
     dense SVD. Each right-hand side is summed over all channels in one ``bincount`` (bins
     coefficient × channel), in the samples' order. A basis function without samples (too
-    many pieces for the samples) makes the equations singular; then the dense minimum-norm
-    solution is used.
+    many pieces for the samples) makes the equations singular; then a ridge of
+    :data:`SINGULAR_RIDGE` times the largest diagonal entry makes them definite, which leaves
+    the coefficients without samples at zero and the others at their least-squares values to
+    that relative size (the minimum-norm solution, reached without a dense solve: that took
+    0.5 s on a 17 s plan's reference, the most of a replan's encoding).
     """
     piece, weights = _basis(times, start, end, pieces, degree)
     size = pieces + degree
@@ -157,8 +154,11 @@ def _fit_segment(times, values, start, end, pieces, degree) -> tuple[np.ndarray,
             bands[degree - (b - a)] += column
     rhs = rhs.reshape(size, channels)
     _, coefficients, info = lapack.dpbsv(bands, rhs)
+    if info != 0:
+        bands[degree] += SINGULAR_RIDGE * bands[degree].max()
+        _, coefficients, info = lapack.dpbsv(bands, rhs)
     if info != 0 or not np.all(np.isfinite(coefficients)):
-        coefficients = np.linalg.lstsq(_design(times, start, end, pieces, degree), values)[0]
+        raise InputError("spline fit: the normal equations have no finite solution")
     fitted = sum(weights[:, a : a + 1] * coefficients[piece + a] for a in range(degree + 1))
     return coefficients, np.abs(fitted - values).max(axis=0)
 
