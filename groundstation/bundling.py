@@ -24,7 +24,7 @@ from groundstation.errors import ConfigError
 
 HEAD_S = 6.0
 """Length of a replan's head [s]: room for the next replans to switch in before the tail
-must go up (:data:`groundstation.mission.state_machine.TAIL_LEAD_S` before the head's
+must go up (:data:`groundstation.mission.plan_flow.TAIL_LEAD_S` before the head's
 end), at about a third of the whole plan's bytes."""
 GRASP_CLEARANCE_S = 1.0
 """A head lengthened past the planned grasp ends this long after it [s]: the switch to the

@@ -8,12 +8,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
-from groundstation.mission.safety import SafetyAction, SafetyVerdict
-from groundstation.mission.state_machine import (
+from groundstation.mission.plan_flow import (
     FIRST_PLAN_ATTEMPTS,
     FIRST_PLAN_RETRY_S,
     TAIL_GRACE_S,
     TAIL_LEAD_S,
+)
+from groundstation.mission.safety import SafetyAction, SafetyVerdict
+from groundstation.mission.state_machine import (
     Connected,
     EmergencyStop,
     Failure,

@@ -1,0 +1,366 @@
+"""The plan side of the mission machine: requests, uploads, starts, switches and tails.
+
+:class:`PlanFlow` is the part of :class:`~groundstation.mission.state_machine.MissionMachine`
+that follows a plan from its request to the drone: a :class:`RequestPlan` for the worker,
+the :class:`Upload` of its bundle into a slot when it is ready, the :class:`Start` at its
+agreed time once verified, and a switch to it at that time (the machine's tick). While a
+plan flies it asks for replans (terrain news, the payload off its forecast, a periodic
+refresh, one last forecast as late as a replan can still switch in), keeps a replan out
+when it would switch in too close to the grasp, and sends the flying plan's tail
+(:mod:`groundstation.bundling`) into the spare slot before the head ends. A failed or late
+replan keeps the flying plan; a failed first plan is tried again, then the mission lands.
+
+No I/O and no clock here either: the machine's ``handle`` routes the planning events to
+these methods with the station time.
+"""
+
+import math
+from dataclasses import dataclass, field, replace
+
+from groundstation.mission.events import (
+    Action,
+    Finish,
+    FlownPlan,
+    Land,
+    Phase,
+    PlanReady,
+    RequestPlan,
+    Start,
+    StartAcknowledged,
+    Transition,
+    Upload,
+    Uploaded,
+)
+from groundstation.mission.timing import MissionTiming
+
+FLYING = frozenset(
+    {
+        Phase.TAKEOFF,
+        Phase.PLAN,
+        Phase.UPLOAD,
+        Phase.WAIT_START,
+        Phase.TRACK,
+        Phase.CARRY,
+        Phase.RELEASE,
+    }
+)
+"""Phases in which the drone is in the air and under the mission's control."""
+
+FIRST_PLAN_ATTEMPTS = 3
+"""Cold plans tried before the mission lands for want of one in time."""
+FIRST_PLAN_RETRY_S = 4.0
+"""A failed first plan is asked again this much later than its start [s]."""
+TAIL_LEAD_S = 2.5
+"""A plan's tail goes up this long before its head ends [s] (its upload takes about 0.5 s,
+up to 1.5 s with 10 % radio loss; the rest is room to send it again)."""
+TAIL_GRACE_S = 0.5
+"""A tail still on its way when the head ends may start this much later [s]; the drone
+holds the head's last point meanwhile. Later than that the mission lands."""
+
+
+@dataclass
+class _Request:
+    plan_id: int
+    start_time: float
+    previous_plan_id: int | None
+    requested_at: float
+    ready: PlanReady | None = None
+    slot: int | None = None
+
+
+@dataclass
+class _Tail:
+    """The tail of the flying plan (:mod:`groundstation.bundling`): ``due`` to upload when
+    no replan uses the spare slot, ``uploading``, ``starting``, ``pending`` (on board, starts
+    at ``at``), or ``flying``."""
+
+    plan_id: int
+    slot: int
+    at: float
+    stage: str = "due"
+
+
+@dataclass
+class MissionCounters:
+    """What happened to the replans."""
+
+    replans_requested: int = 0
+    replans_flown: int = 0
+    replans_failed: int = 0
+    replans_late: int = 0
+    replans_skipped: int = 0
+    reactions_s: list[float] = field(default_factory=list)
+    """Per replan flown that was asked for while a plan flew: from its request (the
+    deviation measured) to its reference flying onboard (the switch) [s]."""
+
+
+class PlanFlow:
+    """Requests, uploads, starts and tails of the mission's plans (module docstring), and
+    the bookkeeping of phases and notes both this and the machine use; the base of
+    :class:`~groundstation.mission.state_machine.MissionMachine`, which sets up the state
+    declared here."""
+
+    timing: MissionTiming
+    counters: MissionCounters
+    outcome: str | None
+    _entered: float
+    phase: Phase
+    transitions: list[Transition]
+    active: FlownPlan | None
+    next: FlownPlan | None
+    _request: _Request | None
+    _tail: _Tail | None
+    _replan_reason: str | None
+    _plans: int
+    _first_attempts: int
+    _refresh_due: bool
+    _last_request: float
+    _replan_took: float
+
+    def _go(self, now: float, phase: Phase, reason: str, level: str = "info") -> None:
+        self.transitions.append(Transition(now, self.phase, phase, reason, level))
+        self.phase, self._entered = phase, now
+
+    def _note(self, now: float, reason: str, level: str = "info") -> None:
+        self.transitions.append(Transition(now, self.phase, self.phase, reason, level))
+
+    def _finish(self, now: float, outcome: str, level: str = "info") -> list[Action]:
+        self.outcome = outcome
+        self._go(now, Phase.DONE, outcome, level)
+        return [Finish(outcome)]
+
+    def _land(self, now: float, reason: str, level: str = "info") -> list[Action]:
+        if self.phase in (Phase.LAND, Phase.DONE):
+            return []
+        if self.phase in (Phase.CONNECT, Phase.PREFLIGHT):
+            return self._finish(now, f"ended before take-off: {reason}", level)
+        self.outcome = reason
+        self._go(now, Phase.LAND, reason, level)
+        return [Land(reason)]
+
+    @property
+    def replanning(self) -> bool:
+        """A replan is being made, uploaded, or waits for its switch; or the flying plan's
+        tail is on its way up (it holds the spare slot)."""
+        tail_busy = self._tail is not None and self._tail.stage in ("uploading", "starting")
+        return self._request is not None or self.next is not None or tail_busy
+
+    def _new_request(
+        self, now: float, start_time: float, previous: int | None, from_flight: bool, reason: str
+    ) -> list[Action]:
+        self._plans += 1
+        self._last_request = now
+        self._request = _Request(self._plans, start_time, previous, now)
+        return [RequestPlan(self._plans, start_time, previous, from_flight, reason)]
+
+    def _refresh_forecast(self, now: float) -> list[Action]:
+        """While tracking towards the grasp, replan every ``track_refresh_s`` and once more
+        as late as a replan can still switch in (the last forecast is then as short as it
+        can be: on the class campaign the periodic one alone left it 4-5 s old at the grasp
+        in a third of the runs)."""
+        refresh, active = self.timing.track_refresh_s, self.active
+        latest = active.grasp_at - self.timing.replan_cutoff_s
+        if refresh == 0 or now + self._replan_lead() >= latest:
+            return []
+        last = max(self._last_request, active.start_time)
+        final = latest - self._replan_lead() - 2 * self.timing.step_s  # the switch: on the grid
+        if now - last >= refresh:
+            return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
+        # the flying forecast's age counts from its measurement (the request), not its switch
+        if now >= final and final - self._last_request >= refresh / 2:
+            return self._replan("the last forecast before the grasp", now)
+        return []
+
+    def _tend_tail(self, now: float) -> list[Action]:
+        """The flying plan's tail: uploaded into the spare slot ``TAIL_LEAD_S`` before the
+        head ends unless a replan takes over first (replans switch in before that, or wait
+        until the tail flies), started at the head's end, where it takes the head's place."""
+        active = self.active
+        if active is None or active.tail_offset_s is None or now < active.start_time:
+            return []
+        tail = self._tail
+        if tail is None or tail.plan_id != active.plan_id:
+            at = active.start_time + active.tail_offset_s
+            tail = self._tail = _Tail(active.plan_id, 1 - active.slot, at)
+        if now >= tail.at:
+            if tail.stage == "pending":
+                tail.stage = "flying"
+                self.active = replace(active, slot=tail.slot)
+                self._note(now, f"plan {tail.plan_id} flies its tail (slot {tail.slot})")
+            elif tail.stage != "flying" and (
+                tail.stage == "due" or now >= tail.at + TAIL_GRACE_S
+            ):  # meanwhile the drone holds the head's last point
+                reason = f"the tail of plan {tail.plan_id} was not on board at {tail.at:.2f} s"
+                return self._land(now, reason, "error")
+            return []
+        idle = self._request is None and self.next is None
+        if tail.stage == "due" and idle and now >= tail.at - TAIL_LEAD_S:
+            tail.stage = "uploading"
+            return [Upload(tail.plan_id, tail.slot, tail=True)]
+        return []
+
+    def _tail_pipeline(self, event: Uploaded | StartAcknowledged, now: float) -> list[Action]:
+        tail, active = self._tail, self.active
+        if tail is None or event.plan_id != tail.plan_id or active is None:
+            return []
+        if active.plan_id != tail.plan_id or self.phase not in FLYING:
+            return []
+        if isinstance(event, Uploaded):
+            if event.success and now < tail.at + TAIL_GRACE_S:  # a late one starts at once
+                tail.stage = "starting"
+                return [Start(tail.plan_id, tail.slot, tail.at, tail=True)]
+            why = f"upload failed: {event.reason}" if not event.success else "verified too late"
+        elif event.success:
+            tail.stage = "pending"
+            self._note(now, f"tail of plan {tail.plan_id} verified in slot {tail.slot}, "
+                            f"starts at {tail.at:.2f} s")  # fmt: skip
+            return []
+        else:
+            why = f"the drone refused to start it: {event.reason}"
+        tail.stage = "due"  # again while there is time; a tail missing at its start lands
+        self._note(now, f"tail of plan {tail.plan_id}: {why}; sending it again", "warning")
+        return []
+
+    def _too_late(self, request: _Request, first: bool, now: float) -> bool:
+        """Whether ``request`` can no longer be started: a first plan must be on board
+        ``start_margin_s`` before its start, a replan before ``late_join_s`` after it."""
+        join = 0.0 if first else self.timing.late_join_s
+        return now + self.timing.start_margin_s >= request.start_time + join
+
+    def _pipeline(self, event: PlanReady | Uploaded | StartAcknowledged, now: float):
+        request = self._request
+        if request is None or event.plan_id != request.plan_id:
+            return []
+        first = request.previous_plan_id is None or self.active is None
+        usable = self.phase in (Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START, Phase.TRACK)
+        if isinstance(event, PlanReady):
+            request.ready = event
+            if not event.success:
+                return self._rejected(request, f"plan {event.plan_id} failed: {event.reason}", now)
+            if first and event.start_time is not None and event.start_time > request.start_time:
+                later = event.start_time - request.start_time
+                self._note(now, f"plan {event.plan_id} starts {later:.2f} s later than asked, "
+                                "when the payload comes near the drone")  # fmt: skip
+                request.start_time = event.start_time
+            if not usable:
+                return self._rejected(
+                    request, f"plan {event.plan_id} ready while {self.phase}", now
+                )
+            if self._too_late(request, first, now):
+                return self._rejected(
+                    request, f"plan {event.plan_id} ready after its start time", now, late=True
+                )
+            request.slot = 0 if self.active is None else 1 - self.active.slot
+            if self.phase is Phase.PLAN:
+                self._go(now, Phase.UPLOAD, f"plan {event.plan_id} ready: {event.reason}")
+            return [Upload(event.plan_id, request.slot)]
+        if isinstance(event, Uploaded):
+            if not event.success:
+                return self._rejected(request, f"upload failed: {event.reason}", now)
+            if not usable:
+                return self._rejected(request, f"upload done while {self.phase}", now)
+            if self._too_late(request, first, now):
+                return self._rejected(
+                    request, f"plan {event.plan_id} verified too late to start", now, late=True
+                )
+            return [Start(event.plan_id, event.slot, request.start_time)]
+        if not event.success:
+            return self._rejected(request, f"drone refused to start: {event.reason}", now)
+        ready = request.ready
+        flown = FlownPlan(
+            event.plan_id,
+            event.slot,
+            request.start_time,
+            ready.duration_s,
+            ready.grasp_time_s,
+            request.requested_at,
+            ready.tail_offset_s,
+        )
+        self._request = None
+        if not first:
+            self._replan_took = now - request.requested_at
+        if first:
+            self.active = flown
+            self._go(
+                now,
+                Phase.WAIT_START,
+                f"plan {flown.plan_id} verified in slot {flown.slot}, starts at "
+                f"{flown.start_time:.2f} s",
+            )
+            self._refresh_due = self.timing.refresh_lead_s > 0
+        else:
+            self.next = flown
+            self._note(
+                now,
+                f"plan {flown.plan_id} verified in slot {flown.slot}, switches in at "
+                f"{flown.start_time:.2f} s",
+            )
+        return []
+
+    def _rejected(self, request: _Request, reason: str, now: float, late: bool = False):
+        """A plan that will not fly. A first plan is made again, at most
+        ``FIRST_PLAN_ATTEMPTS`` times in all: a late one with a lead 1.5 times what it took,
+        a failed one starting ``FIRST_PLAN_RETRY_S`` later (the payload elsewhere on its
+        path, the solver another problem); then the mission lands. A failed replan is
+        dropped and the current plan kept."""
+        self._request = None
+        if self.active is None:
+            if self.phase not in (Phase.PLAN, Phase.UPLOAD):
+                return []
+            if self._first_attempts < FIRST_PLAN_ATTEMPTS:
+                self._first_attempts += 1
+                lead = max(self.timing.first_plan_lead_s, 1.5 * (now - request.requested_at))
+                if not late:
+                    lead = max(lead, request.start_time + FIRST_PLAN_RETRY_S - now)
+                self._note(now, f"{reason}; planning again with a {lead:.1f} s lead", "warning")
+                if self.phase is Phase.UPLOAD:
+                    self._go(now, Phase.PLAN, f"plan {request.plan_id} will not fly")
+                why = "the last plan was late" if late else "the last plan failed"
+                return self._new_request(now, now + lead, None, False, why)
+            return self._land(now, f"no plan to fly: {reason}", "error")
+        if late:
+            self.counters.replans_late += 1
+        else:
+            self.counters.replans_failed += 1
+        self._note(now, f"{reason}; keeping plan {self.active.plan_id}", "warning")
+        return []
+
+    def _world_changed(self, reason: str, now: float) -> list[Action]:
+        if self.phase in (Phase.PLAN, Phase.UPLOAD):
+            self._replan_reason = reason  # the plan being made may not know it yet
+            return []
+        if self.phase not in (Phase.WAIT_START, Phase.TRACK):
+            return []
+        if self.replanning:
+            self._replan_reason = reason  # replan again once the current one is settled
+            return []
+        return self._replan(reason, now)
+
+    def _replan_lead(self) -> float:
+        """How long after its request a replan may switch in [s]: stretched by the last one."""
+        return max(self.timing.replan_lead_s, 1.25 * self._replan_took)
+
+    def _replan(self, reason: str, now: float) -> list[Action]:
+        """Request a replan from the plan flown at the switch time, if there is still time."""
+        self._replan_reason = None
+        active = self.active
+        step = self.timing.step_s
+        earliest = max(now + self._replan_lead(), active.start_time)
+        switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
+        grasp = active.grasp_at
+        tail = self._tail
+        if (
+            tail is not None
+            and tail.plan_id == active.plan_id
+            and tail.stage != "flying"
+            and switch > tail.at - TAIL_LEAD_S
+        ):  # the tail goes up into the spare slot first; the replan follows once it flies
+            self._replan_reason = reason
+            return []
+        if grasp is None or switch > grasp - self.timing.replan_cutoff_s:
+            self.counters.replans_skipped += 1
+            self._note(now, f"{reason}: too close to the grasp to replan; keeping the plan")
+            return []
+        self.counters.replans_requested += 1
+        self._note(now, f"replanning: {reason}")
+        return self._new_request(now, switch, active.plan_id, True, reason)
