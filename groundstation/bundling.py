@@ -70,6 +70,7 @@ def bundle_stage(
     plan_id: int,
     start_time: float,
     window: tuple[float, float] | None = None,
+    carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0),
     samples_per_segment: int = 351,
     reference_tolerance: float = 1e-2,
     gain_tolerance: float = 2e-2,
@@ -77,10 +78,11 @@ def bundle_stage(
     """The bundle flying ``window`` (default: all) of ``reference`` with ``schedule``.
 
     ``start_time`` [s, station clock] is when the plan's first node is; the bundle starts
-    ``window[0]`` [s, plan time] into the plan. The tolerances are the splines' relative
-    fitting tolerances (:mod:`drivers.protocol.gains`): on a 16.5 s plan 1e-2 and 2e-2 keep
-    the reference within about 0.1 mm and K(t) within about 3 % of its largest entry, at
-    less than half the bytes of the drivers' defaults.
+    ``window[0]`` [s, plan time] into the plan; ``carried_shift`` [m] is the flying plan's
+    shift that its reference includes (:class:`~drivers.protocol.bundle.Bundle`). The
+    tolerances are the splines' relative fitting tolerances (:mod:`drivers.protocol.gains`):
+    on a 16.5 s plan 1e-2 and 2e-2 keep the reference within about 0.1 mm and K(t) within
+    about 3 % of its largest entry, at less than half the bytes of the drivers' defaults.
     """
     begin, end = (reference.start_time, reference.end_time) if window is None else window
     if not reference.start_time - _EPS <= begin < end <= reference.end_time + _EPS:
@@ -115,6 +117,7 @@ def bundle_stage(
             relative_tolerance=reference_tolerance,
         ),
         gains=_gain_window(schedule, begin, end, gain_tolerance),
+        carried_shift=carried_shift,
     )
     return bundle, encode_bundle(bundle)
 
@@ -137,16 +140,19 @@ def plan_bundles(
     plan_id: int,
     start_time: float,
     split: bool,
+    carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> PlanBundles:
-    """The plan's bundles: whole, or (``split``) head and tail at :func:`split_time`."""
+    """The plan's bundles: whole, or (``split``) head and tail at :func:`split_time`; the
+    first carries ``carried_shift`` [m] (the tail follows its own head, shift and all)."""
     offset = None
     if split:
         t_g = reference.grasp_time
         offset = split_time(reference.duration, None if t_g is None else t_g - reference.start_time)
     if offset is None:
-        return PlanBundles(bundle_stage(reference, schedule, plan_id, start_time)[1])
+        whole = bundle_stage(reference, schedule, plan_id, start_time, None, carried_shift)
+        return PlanBundles(whole[1])
     at = reference.start_time + offset
     window_head, window_tail = (reference.start_time, at), (at, reference.end_time)
-    _, head = bundle_stage(reference, schedule, plan_id, start_time, window_head)
+    _, head = bundle_stage(reference, schedule, plan_id, start_time, window_head, carried_shift)
     _, tail = bundle_stage(reference, schedule, plan_id, start_time, window_tail)
     return PlanBundles(head, tail, offset)

@@ -169,6 +169,11 @@ class PlanJob:
     requested_at: float = -math.inf
     """When the station asked [s]; a failed replan is planned again cold only with time left
     (``COLD_FALLBACK_LEAD_S``) between this and its start."""
+    carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """With ``from_flight``: the reference shift the station has asked of the previous
+    plan (terminal guidance) [m, world]. The replan starts from the previous plan's state
+    moved by it, where the drone's shifted reference is, and its bundle carries it, so that
+    the drone takes it off its shift at the switch (:class:`~drivers.protocol.bundle.Bundle`)."""
     steer: float | None = None
     """The UGV's steering command [rad] (:class:`~groundstation.mission.ugv_shadow.UgvShadow`),
     or None: read off the yaw rate."""
@@ -318,7 +323,8 @@ class PipelineWorker:
                 raise PipelineError(f"start {shift} steps into plan {job.previous_plan_id}")
             elapsed = previous.problem.elapsed_steps + shift
             if job.from_flight:
-                initial = previous.states[shift, :KAPPA]
+                initial = previous.states[shift, :KAPPA].copy()
+                initial[0:3] += job.carried_shift
         duration = self.task.duration_s - elapsed * step
         started = time.perf_counter()
         if previous is None and job.start_window_s > 0:
@@ -361,8 +367,9 @@ class PipelineWorker:
             response = shift_response(reference, schedule, self.linearization, cup_along_rod)
         timings["lqr"] = time.perf_counter() - started
         started = time.perf_counter()
+        carried = job.carried_shift if job.from_flight else (0.0, 0.0, 0.0)
         parts = plan_bundles(
-            reference, schedule, job.plan_id, job.start_time, split=previous is not None
+            reference, schedule, job.plan_id, job.start_time, previous is not None, carried
         )
         timings["encode"] = time.perf_counter() - started
         self.plans[job.plan_id] = (plan, job.start_time)

@@ -215,7 +215,8 @@ class Station(PlanWatch):
         """A job for the worker from the state estimate now (KeyError: a body is missing).
 
         A cold plan starts from the hover at the start pose (where the take-off brings the
-        drone); a replan from the measured state, or from the flown plan's own."""
+        drone); a replan from the measured state, or from the flown plan's own moved by the
+        shift asked of it (where the drone's reference is; the bundle carries the shift)."""
         names = self.options.bodies
         first = request is not None and request.previous_plan_id is None
         if request is None or request.previous_plan_id is None:
@@ -224,12 +225,16 @@ class Station(PlanWatch):
             xi[8] = self.options.mission.drone_start.yaw_rad
         else:
             xi = drone_state(self.tracks[names.drone], self.rod)
+        from_flight = request is not None and request.from_flight
+        shifted_plan, shift, _ = self._shift
+        carried = from_flight and shifted_plan == request.previous_plan_id
         return PlanJob(
             plan_id=plan_id,
             start_time=start_time,
             hook_state=self.model.hook_state(xi),
             previous_plan_id=None if request is None else request.previous_plan_id,
-            from_flight=request is not None and request.from_flight,
+            from_flight=from_flight,
+            carried_shift=tuple(float(v) for v in shift) if carried else (0.0, 0.0, 0.0),
             iterations=8 if start_time - self.clock() < REFINE_LEAD_S else 20,
             start_window_s=self.options.timing.start_window_s if first else 0.0,
             requested_at=self.clock(),

@@ -23,8 +23,10 @@ LANDED    5   motors off after touchdown (or after a stop / emergency stop)
 Shifts: the station's SHIFT (:class:`~drivers.crazyflie.commands.ShiftCommand`) names the
 flying plan and moves its reference positions by up to ``shift_limit`` per axis; the applied
 shift follows the asked one through a critically damped second-order filter (its rate goes
-into the reference velocity), and carries over a plan switch, decaying to zero unless the
-station asks again for the new plan (a plan's tail, the same plan id, keeps it). "No
+into the reference velocity). At a switch to another plan the applied shift loses the new
+bundle's carried shift (the part of it the new reference already includes, so the reference
+flown stays continuous), and the rest decays to zero unless the station asks again for the
+new plan (a plan's tail, the same plan id, keeps the shift). "No
 payload" flies the hook alone's weight in the feed-forward thrust from the plan's switch
 time on (a missed grasp), through the plan's tail, and in the hover after, until a shift of
 the same plan says the payload is on the hook after all (a grasp seen late, the payload
@@ -421,7 +423,10 @@ class DroneFirmware:
             )
             self._pending, self._active = None, pending
             if not same_plan:  # a plan's tail keeps what the station said of its head
-                self._shift_target = np.zeros(3)  # the applied shift decays unless asked again
+                # the new reference already includes the shift it carries: take it off, so
+                # the reference flown stays continuous; the rest decays unless asked again
+                self.shift = self.shift - np.asarray(pending.bundle.carried_shift)
+                self._shift_target = np.zeros(3)
                 self._unloaded = False
             self._controller = OnboardController(
                 self._source(pending.bundle), self.limits, self.config.rate_hz

@@ -70,6 +70,7 @@ def bundles(draw) -> Bundle:
         load_mass_after=draw(st.floats(0.0, 1.0)),
         reference=draw(splines(REFERENCE_CHANNELS, duration)),
         gains=draw(splines(GAIN_CHANNELS, duration)),
+        carried_shift=tuple(draw(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))),
     )
 
 
@@ -186,6 +187,7 @@ def test_specific_faults_are_named():
         "duration": patch(data, 32, "<d", float("nan")),
         "switch_time": patch(data, 40, "<d", 99.0),
         "load masses": patch(data, 48, "<d", -0.1),
+        "carried_shift": patch(data, 72, "<d", 1.5),
         "not strictly increasing": patch(data, HEADER_SIZE + 4, "<dd", 0.0, 0.0),
         "truncated": data[:-7],
         "trailing": recrc(data[:-4] + b"\0" + data[-4:]),
@@ -217,6 +219,10 @@ def test_bundle_refuses_inconsistent_fields():
         Bundle(1, 0.0, 2.0, 1.0, 0.0, 0.0, good.gains, good.gains)
     with pytest.raises(ProtocolError, match="plan_id"):
         Bundle(2**32, 0.0, 2.0, 1.0, 0.0, 0.0, good.reference, good.gains)
+    with pytest.raises(ProtocolError, match="carried_shift"):
+        Bundle(1, 0.0, 2.0, 1.0, 0.0, 0.0, good.reference, good.gains, (0.0, float("nan"), 0.0))
+    with pytest.raises(ProtocolError, match="carried_shift"):
+        Bundle(1, 0.0, 2.0, 1.0, 0.0, 0.0, good.reference, good.gains, (0.0, 0.0))
     with pytest.raises(ProtocolError, match="scale 0"):
         Spline(1, [0.0, 1.0], [1], [0.0], [0.0], [[1, 0]])
     with pytest.raises(ProtocolError, match="codes"):

@@ -1,6 +1,7 @@
 """The fake firmware on its own and in the world: plan checks, slots, mixer, failsafes."""
 
 import zlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from test_control_cases import hover_plan
 from test_sim_cases import make_bundle
 
 from drivers.crazyflie.commands import StartStatus
-from drivers.protocol.bundle import encode_bundle, reference_at
+from drivers.protocol.bundle import REFERENCE_CHANNELS, encode_bundle, reference_at
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
 from groundstation.mission_file import load_mission, shipped_missions
@@ -218,6 +219,36 @@ def test_a_shift_of_the_flying_plan_moves_its_reference_smoothly(hover_bundle):
     assert firmware.shift == pytest.approx([0.05, -limit, 0.0], abs=2e-3)
     xi_ref, _ = firmware._controller.source.reference(1.0)
     assert xi_ref[0] == pytest.approx(firmware.shift[0], abs=1e-6)  # the hover plan is at x = 0
+
+
+def test_a_replan_that_carries_the_shift_takes_over_without_a_jump(hover_bundle):
+    """The replan starts where the shifted reference is (its reference moved by the shift it
+    carries): at the switch the flown reference stays where it was, and only the shift
+    asked beyond the carried one decays."""
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.2)
+    firmware.on_shift(hover_bundle.plan_id, np.array([0.04, -0.02, 0.01]), False, 0.2)
+    run(firmware, 0.2, 1.0)
+    carried = np.array([0.03, -0.02, 0.01])  # the station's ask when it made the replan
+    moved = replace(
+        hover_bundle.reference,
+        offsets=hover_bundle.reference.offsets
+        + np.concatenate([carried, np.zeros(REFERENCE_CHANNELS - 3)]).astype(np.float32),
+    )
+    replan = replace(
+        hover_bundle, plan_id=hover_bundle.plan_id + 1, reference=moved,
+        carried_shift=tuple(carried),
+    )  # fmt: skip
+    firmware.on_start(1, replan, 1.2)
+    run(firmware, 1.0, 1.198)
+    before = firmware._controller.source.reference(1.198 - 0.1)[0][0:3]
+    run(firmware, 1.198, 1.202)
+    after = firmware._controller.source.reference(1.202 - 1.2)[0][0:3]
+    assert firmware.shift == pytest.approx([0.01, 0.0, 0.0], abs=1e-3)  # the rest, decaying
+    assert after == pytest.approx(before, abs=1e-3)
+    run(firmware, 1.202, 2.5)
+    assert firmware.shift == pytest.approx(np.zeros(3), abs=1e-3)
 
 
 def test_no_payload_takes_its_weight_out_of_the_feed_forward_after_the_switch(hover_bundle):

@@ -20,8 +20,8 @@ Byte layout (little-endian, no padding)::
 
     offset  size  type   field
     0       4     4s     magic b"HGMB"
-    4       2     u16    format version (2)
-    6       2     u16    header length (64)
+    4       2     u16    format version (3)
+    6       2     u16    header length (88)
     8       4     u32    total length L, including this header and the CRC [bytes]
     12      4     u32    reference block length R [bytes]
     16      4     u32    gain block length G [bytes]
@@ -31,11 +31,12 @@ Byte layout (little-endian, no padding)::
     40      8     f64    mass switch time [s, plan time], in [0, T]
     48      8     f64    load mass before the switch [kg], ≥ 0
     56      8     f64    load mass from the switch on [kg], ≥ 0
-    64      R     block  reference spline (20 channels; layout in :mod:`.spline`)
-    64 + R  G     block  gain spline (64 channels)
+    64      24    3 f64  carried shift x, y, z [m, world], each within ±1 m
+    88      R     block  reference spline (20 channels; layout in :mod:`.spline`)
+    88 + R  G     block  gain spline (64 channels)
     L − 4   4     u32    CRC-32 (zlib.crc32) of bytes 0 … L − 5
 
-L = 64 + R + G + 4. Decoding checks, in order: length ≥ 68, magic, version, header length,
+L = 88 + R + G + 4. Decoding checks, in order: length ≥ 92, magic, version, header length,
 L equal to the length given, CRC, the header's numbers, each block filling exactly its
 announced length, and the bundle's own consistency; any failure is a :class:`ProtocolError`.
 """
@@ -51,13 +52,16 @@ from drivers.errors import InputError, ProtocolError
 from drivers.protocol.spline import Reader, Spline, encode_spline, read_spline
 
 MAGIC = b"HGMB"
-FORMAT_VERSION = 2
-"""2: per-channel int8 or int16 codes in the spline blocks (1: int16 only)."""
+FORMAT_VERSION = 3
+"""3: the carried shift in the header; 2: per-channel int8 or int16 codes in the spline
+blocks (1: int16 only)."""
+CARRIED_SHIFT_LIMIT_M = 1.0
+"""Largest carried shift per axis a bundle may state [m]."""
 STATE_COUNT = 16
 INPUT_COUNT = 4
 REFERENCE_CHANNELS = STATE_COUNT + INPUT_COUNT
 GAIN_CHANNELS = INPUT_COUNT * STATE_COUNT
-_HEADER = struct.Struct("<4sHHIIIIddddd")
+_HEADER = struct.Struct("<4sHHIIIIdddddddd")
 _CRC = struct.Struct("<I")
 HEADER_SIZE = _HEADER.size
 MIN_SIZE = HEADER_SIZE + _CRC.size
@@ -103,6 +107,11 @@ class Bundle:
     """ξ*(t) (16 states) then u*(t) (4 inputs), 20 channels of plan time."""
     gains: Spline
     """K(t), 4 × 16 row-major, 64 channels of plan time."""
+    carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """The reference shift of the plan flown before this one that this plan's reference
+    already includes [m, world]: a replan of a shifted plan starts where the shifted
+    reference is, so at the switch the drone takes this off the shift it applies and the
+    reference it flies stays continuous (:mod:`sim_bridge.firmware`)."""
     version: int = FORMAT_VERSION
     """Format version; only :data:`FORMAT_VERSION` exists."""
 
@@ -121,6 +130,17 @@ class Bundle:
             object.__setattr__(self, name, _finite_float(name, getattr(self, name)))
         if not self.duration > 0:
             raise ProtocolError(f"duration: must be > 0 s, got {self.duration}")
+        if (
+            not isinstance(self.carried_shift, (tuple, list, np.ndarray))
+            or len(self.carried_shift) != 3
+        ):
+            raise ProtocolError(f"carried_shift: expected 3 numbers, got {self.carried_shift!r}")
+        carried = tuple(_finite_float("carried_shift", v) for v in self.carried_shift)
+        if max(abs(v) for v in carried) > CARRIED_SHIFT_LIMIT_M:
+            raise ProtocolError(
+                f"carried_shift: must lie within ±{CARRIED_SHIFT_LIMIT_M} m, got {carried}"
+            )
+        object.__setattr__(self, "carried_shift", carried)
         if not 0 <= self.switch_time <= self.duration:
             raise ProtocolError(
                 f"switch_time: must lie in [0, {self.duration}] s, got {self.switch_time}"
@@ -162,6 +182,7 @@ def encode_bundle(bundle: Bundle) -> bytes:
         bundle.switch_time,
         bundle.load_mass_before,
         bundle.load_mass_after,
+        *bundle.carried_shift,
     )
     body = header + reference + gains
     return body + _CRC.pack(zlib.crc32(body))
@@ -209,7 +230,7 @@ def decode_bundle(data: bytes) -> Bundle:
     reference = _read_block(reader, reference_size, "reference block")
     gains = _read_block(reader, gain_size, "gain block")
     reader.expect_end()
-    start_time, duration, switch_time, mass_before, mass_after = fields[7:]
+    start_time, duration, switch_time, mass_before, mass_after = fields[7:12]
     return Bundle(
         plan_id=plan_id,
         start_time=start_time,
@@ -219,6 +240,7 @@ def decode_bundle(data: bytes) -> Bundle:
         load_mass_after=mass_after,
         reference=reference,
         gains=gains,
+        carried_shift=fields[12:15],
         version=version,
     )
 
