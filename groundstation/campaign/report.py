@@ -71,6 +71,10 @@ def report_text(
     if reactions:
         lines.append(f"reaction p95 over runs: median {np.median(reactions):.2f} s, "
                      f"max {max(reactions):.2f} s")  # fmt: skip
+    shifts = [r.shift_reaction_p95_s for r in rows if r.shift_reaction_p95_s is not None]
+    if shifts:
+        lines.append(f"guidance shift reaction p95 over runs: median {np.median(shifts):.2f} s, "
+                     f"max {max(shifts):.2f} s")  # fmt: skip
     return "\n".join(lines)
 
 

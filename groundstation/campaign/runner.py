@@ -82,6 +82,9 @@ class RunRow:
     payload_touched_before_grasp_s: float | None = None
     """How long before the planned grasp the drone first touched the payload in the world [s]
     (negative: after it; None: never, or no grasp planned)."""
+    shift_reaction_p95_s: float | None = None
+    """Terminal guidance's shifts: measurement to the drone, p95 [s]
+    (:class:`groundstation.mission.report.MissionSummary`); None: no shift sent."""
 
 
 EARLY_TOUCH_S = 0.15
@@ -170,6 +173,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         replay=replay_command(run, mission_file, log),
         **{f"miss_{k}_m": v for k, v in (summary.miss_at_grasp_m or {}).items()},
         payload_touched_before_grasp_s=touched,
+        shift_reaction_p95_s=summary.shift_reaction_p95_s,
     )
 
 

@@ -228,6 +228,11 @@ class MissionSummary:
     reaction_p50_s, reaction_p95_s
         Over the replans flown: from the deviation measured (the replan's request) to the
         corrected reference flying onboard (its switch) [s]; None without one.
+    shift_reaction_p50_s, shift_reaction_p95_s
+        Over terminal guidance's shifts: from the measurement of the UGV its fresh forecast
+        of the loop started from to the shift at the drone (sent, plus half the link's
+        round trip) [s]; None without one. The onboard filter then moves the reference
+        with a time constant of ``1 / SHIFT_BANDWIDTH_RAD_S``.
     landed
         The landing was confirmed (drone down and still), not given up on after a timeout.
     transitions
@@ -273,6 +278,8 @@ class MissionSummary:
     landed: bool = False
     reaction_p50_s: float | None = None
     reaction_p95_s: float | None = None
+    shift_reaction_p50_s: float | None = None
+    shift_reaction_p95_s: float | None = None
     sim_world_lag_s: float | None = None
     clock: str = "real time"
     log_digest: str | None = None
@@ -308,6 +315,8 @@ class MissionSummary:
             "max_replan_s": self.max_replan_s,
             "reaction_p50_s": self.reaction_p50_s,
             "reaction_p95_s": self.reaction_p95_s,
+            "shift_reaction_p50_s": self.shift_reaction_p50_s,
+            "shift_reaction_p95_s": self.shift_reaction_p95_s,
             "timings": {
                 name: {"count": t.count, "min_s": t.min_s, "median_s": t.median_s,
                        "max_s": t.max_s}
@@ -370,6 +379,13 @@ class MissionSummary:
                 if self.reaction_p95_s is None
                 else f"; reaction p50 {self.reaction_p50_s:.2f} s, p95 {self.reaction_p95_s:.2f} s"
             ),
+        ]
+        if self.shift_reaction_p95_s is not None:
+            lines.append(
+                f"guidance     shifts at the drone {self.shift_reaction_p50_s:.2f} s (p50), "
+                f"{self.shift_reaction_p95_s:.2f} s (p95) after the UGV's measurement"
+            )
+        lines += [
             "timings      stage     count     min  median     max [s]",
         ]
         for name, t in self.timings.items():
@@ -420,8 +436,8 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         and station.delivery_error is not None
         and station.delivery_error <= DELIVERY_TOLERANCE_M
     )
-    reactions = machine.counters.reactions_s
-    p50, p95 = (float(v) for v in np.percentile(reactions, [50, 95])) if reactions else (None,) * 2
+    p50, p95 = _median_and_p95(machine.counters.reactions_s)
+    shift_p50, shift_p95 = _median_and_p95(station.shift_reactions)
     return MissionSummary(
         outcome=machine.outcome or str(machine.phase),
         grasped=machine.grasped_at is not None,
@@ -442,4 +458,13 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         landed=machine.landed,
         reaction_p50_s=p50,
         reaction_p95_s=p95,
+        shift_reaction_p50_s=shift_p50,
+        shift_reaction_p95_s=shift_p95,
     )
+
+
+def _median_and_p95(values: list[float]) -> tuple[float | None, float | None]:
+    if not values:
+        return None, None
+    p50, p95 = np.percentile(values, [50, 95])
+    return float(p50), float(p95)

@@ -81,6 +81,9 @@ class PlanWatch:
         """The last fresh forecast found unbelievable (noted once)."""
         self._loop_asked_at = -math.inf
         self._loop_in_flight = False
+        self.shift_reactions: list[float] = []
+        """Per guidance shift sent: from the measurement its fresh forecast started from
+        to the shift at the drone (sent, plus half the link's round trip) [s]."""
 
     def hook(self) -> np.ndarray:
         """The hook's position from the drone and rod tracks [m, world]."""
@@ -196,6 +199,9 @@ class PlanWatch:
             return  # nothing to correct, and the drone knows what it carries
         if self._send_shift(shift, missed, now) and asked is not None:
             self._guidance = asked
+            round_trip = self.link.statistics().latency  # [ms], NaN before the first echo
+            one_way = 0.0 if math.isnan(round_trip) else round_trip / 2000
+            self.shift_reactions.append(now + one_way - self._loop_forecast.measured_at)
 
     def _disbelieve(self, fresh: LoopForecast) -> None:
         """Note once that a fresh forecast of the loop is not used (its twin diverged)."""
