@@ -121,7 +121,11 @@ def bench_plan(
         return warm[-1]
 
     def one_iteration():
-        rti.append(planner.replan(plan, REPLAN_AFTER_STEPS, later, state, iterations=1))
+        rti.append(
+            planner.replan(
+                plan, REPLAN_AFTER_STEPS, later, state, iterations=1, globalized_iterations=0
+            )
+        )
         return rti[-1]
 
     warm_times, warm_cpu, replan = _timed(

@@ -125,3 +125,18 @@ def test_a_grasp_half_a_turn_off_the_loops_axis_is_not_a_plan(planner, plan):
     assert abs(row) == pytest.approx(
         2 * plan.inputs[k, EPSILON] / plan.problem.task.tolerance.yaw_rad
     )
+
+
+def test_a_replan_whose_real_time_iterations_fall_short_is_solved_with_the_line_search(
+    planner, plan
+):
+    elapsed = 20
+    state = plan.states[elapsed, :16].copy()
+    state[0:3] += [0.03, -0.02, 0.01]
+    forecast = straight_forecast(8.0).shifted(elapsed)
+    alone = planner.replan(plan, elapsed, forecast, state, iterations=1, globalized_iterations=0)
+    assert alone.status is PlanStatus.NOT_CONVERGED  # one full step leaves residuals
+    replanned = planner.replan(plan, elapsed, forecast, state, iterations=1)
+    assert_one_grasp_within_tolerances(replanned)
+    assert "with the line search" in replanned.message
+    assert replanned.iterations > 1

@@ -46,6 +46,10 @@ REPLAN_REUSE_STEP = 0.3
 iteration runs on the previous plan's Hessian blocks, shifted; with this its second does
 too (after a 3 cm, 5 cm/s perturbation on rough terrain the first step was 0.1 and the
 replan's iterates the same to 3e-12 as with the Hessian evaluated there, 6 ms sooner)."""
+GLOBALIZED_ITERATIONS = 20
+"""A replan whose real-time iterations did not converge (the forecast moved too far for
+full steps) is solved again from its shifted guess with the line search, for at most this
+many iterations, rather than keeping the flying plan that the forecast has left."""
 RECHOOSE_LEAST_AHEAD_S = 3.0
 """A replan that searches the grasp node again (``rechoose``) keeps it at least this long
 after its start [s]: the replans and the terminal guidance of the last seconds need it."""
@@ -147,6 +151,7 @@ class GraspPlanner:
         initial_state,
         iterations: int = REPLAN_ITERATIONS,
         rechoose: bool = False,
+        globalized_iterations: int = GLOBALIZED_ITERATIONS,
     ) -> Plan:
         """Replan after ``elapsed_steps`` steps from the first plan's start (Sec. III-C).
 
@@ -156,6 +161,11 @@ class GraspPlanner:
         as soon as the residuals are below :data:`REPLAN_TOLERANCE`. ``iterations=1`` is the
         paper's single real-time iteration; its residuals are then those of one Newton step
         (about 1e-4 after a 3 cm perturbation), which the plan's status reports.
+
+        Real-time iterations that have not converged by then are followed by at most
+        ``globalized_iterations`` SQP iterations with the line search from the same shifted
+        guess (0: none); they take longer, and the plan is late rather
+        than stale.
 
         With ``rechoose`` the grasp node is searched again from there, as a cold plan
         searches it (J plus the calm penalty), among the nodes at least
@@ -207,6 +217,26 @@ class GraspPlanner:
         )
         message = f"sqp-rti: {result.iterations} iterations after a {shift}-step shift"
         iterations_done = result.iterations
+        if (
+            globalized_iterations > 0
+            and not result.converged
+            and judge(problem, tr, result.w, 0, 0.0, "").status is not PlanStatus.SOLVED
+        ):
+            result = self.sqp.solve(
+                guess,
+                tr.parameters(problem),
+                lbw,
+                ubw,
+                node,
+                active=problem.active_horizon,
+                lam_g0=lam,
+                max_iter=globalized_iterations,
+                tolerance=REPLAN_TOLERANCE,
+                objective_tolerance=REPLAN_SETTLED,
+                hessian=hessian,
+            )
+            message += f", not converged; then {result.iterations} with the line search"
+            iterations_done += result.iterations
         if rechoose and np.isfinite(score(result)):
             first = round(RECHOOSE_LEAST_AHEAD_S / problem.step)
             searched = replace(problem, window=(max(lo, min(first, node)), hi))
