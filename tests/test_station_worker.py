@@ -38,13 +38,16 @@ def test_a_cold_plan_and_a_replan_from_flight():
     truth = measure(scenario.world, scenario.controller)
     job = PlanJob(2, 105.0, 102.0, track(truth.car, 102.0), track(truth.trailer, 102.0),
                   track(truth.payload, 102.0), hook, previous_plan_id=1, from_flight=True,
-                  revealed_parts=(0, 1))  # fmt: skip
+                  revealed_parts=(0, 1), carried_shift=(0.02, -0.01, 0.005))  # fmt: skip
     second = worker.run(job)
     print(f"replan: {second.timings}, bundle {len(second.bundle)} bytes")
     assert second.success, second.reason
     assert worker.terrain.revealed == {0, 1}
     shift = 60  # (105 − 102) s / 0.05 s
-    assert second.states[0, :16] == pytest.approx(first.states[shift, :16])
+    carried = first.states[shift, :16].copy()
+    carried[0:3] += [0.02, -0.01, 0.005]  # from where the shifted reference is
+    assert second.states[0, :16] == pytest.approx(carried)
+    assert decode_bundle(second.bundle).carried_shift == pytest.approx((0.02, -0.01, 0.005))
     assert second.grasp_time_s == pytest.approx(first.grasp_time_s - 3.0, abs=0.5)
 
 
