@@ -23,7 +23,15 @@ loss), until the fake has confirmed the bundle's CRC.
 Reported per stage (predict, plan, lqr, encode as the worker timed them; upload as the
 link's report gives it), over the replans that succeeded: min, median, p95 and max [s]; the
 reaction time of each replan, the sum of its five stages, as ``reaction_p50_s`` and
-``reaction_p95_s``. The reference measured in the same run: the LQR of every replan's plan
+``reaction_p95_s``.
+
+The other way a correction reaches the drone, terminal guidance's shift
+(:mod:`groundstation.mission.guidance`), is measured at the same points: the loop's fresh
+forecast over the guidance window from the same measurement, asked of the same worker
+(submitted and received as the station does), the wait for the next forecast slot (a
+deviation is measured at any instant of the forecast period: a seeded uniform draw) and
+half the radio's round trip after the uploads; their sums as ``shift.reaction_p50_s`` and
+``shift.reaction_p95_s``. The reference measured in the same run: the LQR of every replan's plan
 solved again in this process by both routes of :func:`groundstation.control.lqr.solve_lqr`,
 the per-tick CasADi function and the numpy route (batched numpy and a Python loop over the
 ticks, the implementation before it), their ratio and the largest difference of their
@@ -31,6 +39,7 @@ gains. Timings are wall-clock on whatever the machine is doing; no test asserts 
 """
 
 import asyncio
+import math
 import statistics
 import tempfile
 import time
@@ -146,17 +155,38 @@ def _lqr_reference(mission: Mission, outcomes: list, progress) -> dict:
     }
 
 
-async def _upload_all(uri: str, bundles: list[bytes], cache: Path) -> list:
+async def _upload_all(uri: str, bundles: list[bytes], cache: Path) -> tuple[list, float]:
+    """The upload reports, and the link's round trip after them [ms] (NaN: none)."""
     reports = []
     async with asyncio.timeout(60 + 30 * len(bundles)):
         async with open_link(uri, cache_dir=cache) as link:
             for index, data in enumerate(bundles):
                 reports.append(await link.upload(data, slot=index % 2))
-    return reports
+            return reports, link.statistics().latency
+
+
+def _shift_path(loop_forecast_s: list[float], round_trip_ms: float, seed: int) -> dict:
+    """Terminal guidance's reaction (module docstring): wait, fresh forecast, radio."""
+    from groundstation.mission.guidance import GuidanceSettings
+
+    period = GuidanceSettings().forecast_period_s
+    waits = np.random.default_rng(seed).uniform(0.0, period, len(loop_forecast_s)).tolist()
+    one_way = 0.0 if math.isnan(round_trip_ms) else round_trip_ms / 2000
+    reactions = [w + f + one_way for w, f in zip(waits, loop_forecast_s, strict=True)]
+    return {
+        "forecast_window_s": GuidanceSettings().window_s,
+        "wait": _spread(waits),
+        "forecast": _spread(loop_forecast_s),
+        "radio_one_way_s": one_way,
+        "reaction_p50_s": statistics.median(reactions) if reactions else None,
+        "reaction_p95_s": float(np.percentile(reactions, 95)) if reactions else None,
+    }
 
 
 def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, list]:
     """The cold plan's outcome and the replans' outcomes, from the station's worker process."""
+    from groundstation.loop_forecast import LoopJob, run_loop_job
+    from groundstation.mission.guidance import GuidanceSettings
     from groundstation.model.dynamics import HookedQuadrotor
     from groundstation.pipeline import run_job, start_worker, stop_worker
     from groundstation.scenario import Scenario
@@ -173,6 +203,7 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
         now = time.monotonic()
         truth = measure(scenario.world, scenario.controller)
         cold = executor.submit(run_job, _job(1, now + COLD_LEAD_S, now, truth, hook)).result()
+        loop_forecast_s = []
         progress(f"cold plan: {cold.reason} {_timings(cold)}")
         if not cold.success:
             return {"cold": cold}, []
@@ -196,6 +227,14 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
                 iterations=REPLAN_ITERATIONS,
             )  # fmt: skip
             outcome = executor.submit(run_job, job).result()
+            loop_job = LoopJob(
+                plan_id=job.plan_id, measured_at=measured, car=job.car, trailer=job.trailer,
+                payload=job.payload, dolly=job.dolly, revealed_parts=(), steer=None,
+                until=measured + GuidanceSettings().window_s,
+            )  # fmt: skip
+            asked = time.perf_counter()
+            executor.submit(run_loop_job, loop_job).result()
+            loop_forecast_s.append(time.perf_counter() - asked)
             progress(
                 f"replan {index + 1}/{replans} at {point:.2f} s into plan 1: "
                 f"{'ok' if outcome.success else 'failed: ' + outcome.reason} {_timings(outcome)}"
@@ -203,7 +242,7 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
             outcomes.append(outcome)
             if outcome.success:
                 previous = outcome
-        return {"cold": cold}, outcomes
+        return {"cold": cold, "loop_forecast_s": loop_forecast_s}, outcomes
     finally:
         stop_worker(executor)
 
@@ -238,7 +277,9 @@ def bench_replan(
     with tempfile.TemporaryDirectory() as cache:
         arguments = ["--radio-loss", "0", "--radio-seed", str(seed), "--radio-clean-connect"]
         with fake_process("sim_bridge.fake_crazyflie", *arguments) as uri:
-            reports = asyncio.run(_upload_all(uri, [o.bundle for o in done], Path(cache)))
+            reports, round_trip = asyncio.run(
+                _upload_all(uri, [o.bundle for o in done], Path(cache))
+            )
     per_stage = {name: [o.timings[name] for o in done] for name in STAGES[:-1]}
     per_stage["upload"] = [r.duration for r in reports]
     reactions = [sum(values) for values in zip(*per_stage.values(), strict=True)]
@@ -251,5 +292,6 @@ def bench_replan(
         "bundle_bytes": _spread([float(len(o.bundle)) for o in done]),
         "upload_packets": _spread([float(r.packets) for r in reports]),
         "reference": _lqr_reference(mission, done, progress),
+        "shift": _shift_path(first["loop_forecast_s"], round_trip, seed),
     }
     return results

@@ -303,7 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
             "against python -m sim_bridge; twin: the forecast's real-time factor against "
             "the 1 ms world; uplink: a plan's bundle through the radio model; replan: a cold "
             "plan, then replans from perturbed measurements through the station's worker, "
-            "per stage (predict, plan, lqr, encode, upload) and their sum, the reaction time."
+            "per stage (predict, plan, lqr, encode, upload) and their sum, the reaction time, "
+            "and terminal guidance's shift at the same points (fresh forecast, radio)."
         ),
     )
     bench.add_argument("what", choices=["plan", "station", "twin", "uplink", "replan", "campaign"])

@@ -33,6 +33,15 @@ def test_every_stage_is_reported_and_the_reaction_is_their_sum(results):
     assert "reaction_p95_s" in format_table(results)
 
 
+def test_the_guidance_shift_path_is_measured_at_the_same_points(results):
+    shift = results["shift"]
+    assert shift["forecast"]["min"] > 0
+    assert 0 <= shift["wait"]["min"] <= shift["wait"]["max"] <= 0.1  # the forecast period
+    lowest = shift["wait"]["min"] + shift["forecast"]["min"] + shift["radio_one_way_s"]
+    highest = shift["wait"]["max"] + shift["forecast"]["max"] + shift["radio_one_way_s"]
+    assert lowest - 1e-9 <= shift["reaction_p50_s"] <= shift["reaction_p95_s"] <= highest + 1e-9
+
+
 def test_the_reference_solves_the_same_gains_by_the_numpy_route(results):
     reference = results["reference"]
     assert set(reference["lqr_numpy_s"]) == {"min", "median", "p95", "max"}
