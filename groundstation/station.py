@@ -38,9 +38,9 @@ from drivers.link import DroneLink, Telemetry, open_link
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
 from groundstation import __version__
 from groundstation.mission import state_machine as sm
+from groundstation.mission.commands import StationCommands
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
-from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
 from groundstation.mission.safety import SafetyInputs, SafetyMonitor
 from groundstation.mission.ugv_shadow import UgvShadow
@@ -48,12 +48,8 @@ from groundstation.mission.watch import PlanWatch
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.pipeline import (
     BodyTrack,
-    PlanJob,
     PlanOutcome,
     RodTrack,
-    check_job,
-    drone_state,
-    run_job,
     start_worker,
     stop_worker,
     track_body,
@@ -73,12 +69,9 @@ POSE_LOG_PERIOD = 0.02
 """Least time between two logged poses of a body [s]."""
 MOCAP_WAIT_S = 5.0
 """Longest wait, after connecting, for the mocap to track drone and rod [s]."""
-REFINE_LEAD_S = 10.0
-"""A replan with more time than this before its switch may take 20 SQP iterations, one with
-less 8 (about 0.1 s each here; the planner stops as soon as it has converged)."""
 
 
-class Station(PlanWatch):
+class Station(PlanWatch, StationCommands):
     """One run of the mission (use :func:`run_mission`)."""
 
     def __init__(
@@ -197,137 +190,6 @@ class Station(PlanWatch):
         if battery < 3.4:
             problems.append(f"battery at {battery:.2f} V")
         return tuple(problems)
-
-    # -- commands -------------------------------------------------------------------------
-
-    async def _preflight(self) -> None:
-        """The checks of :meth:`preflight_problems`, then the task against a forecast."""
-        problems = list(self.preflight_problems())
-        if not problems:
-            job = self._job(0, self.clock() + self.options.timing.first_plan_lead_s)
-            loop = asyncio.get_running_loop()
-            reason = await loop.run_in_executor(self._executor, check_job, job)
-            if reason:
-                problems.append(f"the mission is infeasible: {reason}")
-        self.feed(sm.PreflightChecked(tuple(problems)))
-
-    def _job(self, plan_id: int, start_time: float, request: sm.RequestPlan | None = None):
-        """A job for the worker from the state estimate now (KeyError: a body is missing).
-
-        A cold plan starts from the hover at the start pose (where the take-off brings the
-        drone); a replan from the measured state, or from the flown plan's own moved by the
-        shift asked of it (where the drone's reference is; the bundle carries the shift)."""
-        names = self.options.bodies
-        first = request is not None and request.previous_plan_id is None
-        if request is None or request.previous_plan_id is None:
-            xi = np.zeros(16)
-            xi[0:3] = self.options.mission.drone_start.position_m
-            xi[8] = self.options.mission.drone_start.yaw_rad
-        else:
-            xi = drone_state(self.tracks[names.drone], self.rod)
-        from_flight = request is not None and request.from_flight
-        shifted_plan, shift, _ = self._shift
-        carried = from_flight and shifted_plan == request.previous_plan_id
-        return PlanJob(
-            plan_id=plan_id,
-            start_time=start_time,
-            hook_state=self.model.hook_state(xi),
-            previous_plan_id=None if request is None else request.previous_plan_id,
-            from_flight=from_flight,
-            carried_shift=tuple(float(v) for v in shift) if carried else (0.0, 0.0, 0.0),
-            iterations=8 if start_time - self.clock() < REFINE_LEAD_S else 20,
-            start_window_s=self.options.timing.start_window_s if first else 0.0,
-            requested_at=self.clock(),
-            **self.ugv_snapshot(),
-        )
-
-    def ugv_snapshot(self) -> dict:
-        """What the twin starts from, as the worker's jobs take it (KeyError: a body is
-        missing): the car, trailer, payload (and dolly) tracks, the mocap's exposure time
-        of the oldest, the terrain parts revealed so far, the UGV's steering command as its
-        shadow has it."""
-        names = self.options.bodies
-        car, trailer = self.tracks[names.ugv], self.tracks[names.trailer]
-        payload = self.tracks[names.payload]
-        return dict(
-            measured_at=min(car.time, trailer.time, payload.time),
-            car=car,
-            trailer=trailer,
-            payload=payload,
-            dolly=self.tracks.get(names.dolly) if names.dolly else None,
-            revealed_parts=tuple(sorted(self.revealed)),
-            steer=self.ugv_shadow.steer,
-        )
-
-    async def _takeoff(self, action: sm.TakeOff) -> None:
-        await self.link.arm()
-        await self.link.takeoff(self.options.mission.drone_start.position_m[2], action.duration_s)
-
-    async def _plan(self, action: sm.RequestPlan) -> None:
-        try:
-            job = self._job(action.plan_id, action.start_time, action)
-        except (KeyError, AttributeError, ValueError) as error:
-            self.feed(sm.PlanReady(action.plan_id, False, f"no state estimate: {error!r}"))
-            return
-        loop = asyncio.get_running_loop()
-        started = self.clock()
-        outcome: PlanOutcome = await loop.run_in_executor(self._executor, run_job, job)
-        self.log.outcome(outcome, self.clock() - started, self.clock())
-        self.outcomes[outcome.plan_id] = outcome
-        self.feed(
-            sm.PlanReady(
-                outcome.plan_id,
-                outcome.success,
-                outcome.reason,
-                outcome.duration_s,
-                outcome.grasp_time_s,
-                outcome.start_time,
-                outcome.tail_offset_s,
-            )
-        )
-
-    async def _upload(self, action: sm.Upload) -> None:
-        outcome = self.outcomes[action.plan_id]
-        data = outcome.tail if action.tail else outcome.bundle
-        try:
-            report = await self.link.upload(data, action.slot)
-        except LinkError as error:
-            self.feed(sm.Uploaded(action.plan_id, action.slot, False, str(error), action.tail))
-            return
-        if not action.tail:  # the reaction waits on the head; a tail goes up while it flies
-            self.uploads.append(report.duration)
-        self.log.upload(outcome, action.slot, report, self.clock(), action.tail)
-        self.feed(sm.Uploaded(action.plan_id, action.slot, True, tail=action.tail))
-
-    async def _start(self, action: sm.Start) -> None:
-        try:
-            await self.link.start(action.slot, action.at_time)
-        except LinkError as error:
-            self.feed(
-                sm.StartAcknowledged(action.plan_id, action.slot, False, str(error), action.tail)
-            )
-            return
-        if self.first_start is None:
-            self.first_start = action.at_time
-        self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True, tail=action.tail))
-
-    async def _land(self) -> None:
-        await self.link.land()
-
-    async def _release(self) -> None:
-        """Set the payload down at the target, back the hook out of its loop, move clear
-        (:func:`groundstation.mission.release.release_payload`); the machine hears how."""
-        try:
-            attempts = await release_payload(
-                self, self.options.release, lambda text: self.log.note(self.clock(), text)
-            )
-        except ReleaseError as error:
-            self.feed(sm.Released(False, str(error)))
-        except LinkError as error:
-            self.feed(sm.Released(False, f"link: {error}"))
-        else:
-            tries = "" if attempts == 1 else f" (attempt {attempts})"
-            self.feed(sm.Released(True, f"payload set down, hook backed out of the loop{tries}"))
 
     # -- mocap in, pose out ---------------------------------------------------------------
 
