@@ -143,8 +143,10 @@ class FirmwareConfig:
     """Natural frequency of the critically damped filter that moves the applied shift to
     the asked one [rad/s] (the shift's rate is added to the reference velocity); the
     station's guidance assumes this value (:mod:`groundstation.control.shift_response`)."""
-    shift_speed_limit: float = 0.3
-    """Fastest the applied shift moves [m/s]."""
+    shift_speed_limit: float = 0.6
+    """Fastest the applied shift moves [m/s]: above the filter's own peak rate ω_s·a/e for
+    asked steps a up to ~14 cm (ω_s:
+    :data:`~groundstation.control.shift_response.SHIFT_BANDWIDTH_RAD_S`)."""
 
 
 @dataclass

@@ -24,8 +24,8 @@ intervals over each of which A_cl is held at its midpoint value (the interval's 
 it).
 
 Why it matters: the hook hangs on a 0.4 m rod, a pendulum of ~1.3 s period that the loop
-damps only lightly, so a shift asked 1.3 s before the grasp moves the hook there by ~1.7 times
-the shift, one asked 0.5 s before by ~0.1 times it horizontally; a guidance law that takes the
+damps only lightly, so a shift asked 1.0–1.3 s before the grasp moves the hook there by ~1.8
+times the shift, one asked 0.5 s before by ~0.2 times it horizontally; a guidance law that takes the
 shift for the hook's displacement (M = I) overshoots, or cannot move the hook at all.
 """
 
@@ -44,8 +44,12 @@ from groundstation.control.lqr import (
 from groundstation.control.reference import ControlError, Reference
 from groundstation.model.dynamics import N_STATE, rod_direction
 
-SHIFT_BANDWIDTH_RAD_S = 6.0
-"""ω_s, the natural frequency of the firmware's shift filter [rad/s]."""
+SHIFT_BANDWIDTH_RAD_S = 12.0
+"""ω_s, the natural frequency of the firmware's shift filter [rad/s]. At 12 rather than 6 the
+cup answers a shift asked 0.5 s before the grasp by 0.18 rather than 0.07 horizontally (0.69
+against 0.46 vertically), one asked 0.8 s before by 1.15 rather than 0.68 (rough-terrain
+plan); on the class campaign (100 seeded lockstep runs, with the firmware's shift speed
+limit 0.3 → 0.6 m/s) 74 → 78 grasped and delivered, 5 runs won and 1 lost."""
 
 _ROD_ANGLES = slice(12, 14)
 _N_AUGMENTED = N_STATE + 9  # η, s, ṡ, a

@@ -14,7 +14,7 @@ the grasp by that much, through the plan's shift response M(τ)
 grasp by M(τ) Δa, the station keeps the sum of what it asked (``committed``) and asks the
 change that makes up what is still missing, along the directions in which the cup can still
 be moved (:func:`next_shift`). The hook hangs on a lightly damped pendulum, so M is far from
-the identity: up to ~1.7 about 1.3 s before the grasp, near zero horizontally in its last
+the identity: up to ~1.8 a second before the grasp, near zero horizontally in its last
 0.4 s, where no shift can move the cup any more and asking one would only swing the rod.
 At the planned grasp the last shift holds (the payload is on the hook, or it is not and
 :func:`grasp_missed` says so, and the drone is told to stop carrying a payload it does not
