@@ -1,7 +1,7 @@
 """``groundstation bench replan``: the reaction loop, stage by stage, over a series of replans.
 
 On the mission (default: rough terrain) the station's planning worker is started as the
-station starts it (:func:`groundstation.pipeline.start_worker`: a spawned process with
+station starts it (:func:`groundstation.worker.start_worker`: a spawned process with
 single-threaded BLAS, the planner's functions compiled) and asked for
 
 1. a cold plan, measured after the UGV has driven up to speed, starting
@@ -79,8 +79,8 @@ def _spread(values: list[float]) -> dict[str, float]:
 
 
 def _track(body, t: float):
-    """A :class:`~groundstation.pipeline.BodyTrack` at station time ``t`` of a true body."""
-    from groundstation.pipeline import BodyTrack
+    """A :class:`~groundstation.mission.estimate.BodyTrack` at station time ``t`` of a true body."""
+    from groundstation.mission.estimate import BodyTrack
 
     w, x, y, z = body.quaternion
     return BodyTrack(
@@ -188,9 +188,9 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
     from groundstation.loop_forecast import LoopJob, run_loop_job
     from groundstation.mission.guidance import GuidanceSettings
     from groundstation.model.dynamics import HookedQuadrotor
-    from groundstation.pipeline import run_job, start_worker, stop_worker
     from groundstation.scenario import Scenario
     from groundstation.twin.predictor import measure
+    from groundstation.worker import run_job, start_worker, stop_worker
 
     rng = np.random.default_rng(seed)
     progress("starting the planning worker (builds and loads the planner)")

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 from groundstation.errors import HookgraspError
 from groundstation.mission.estimate import BodyTrack
-from groundstation.pipeline import this_worker
 from groundstation.plan.forecast import PayloadForecast
+from groundstation.worker import this_worker
 
 
 @dataclass(frozen=True)
@@ -50,7 +50,7 @@ class LoopForecast:
 
 
 def run_loop_job(job: LoopJob) -> LoopForecast:
-    """Forecast the loop of ``job`` on this process's worker (:func:`.pipeline.init_worker`)."""
+    """Forecast the loop of ``job`` on this process's worker (:func:`.worker.init_worker`)."""
     worker = this_worker()
     horizon = job.until - job.measured_at
     try:

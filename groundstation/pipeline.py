@@ -1,7 +1,8 @@
-"""The station's pure core: estimate, forecast, plan, gains and bundle; data in, data out.
+"""The station's pure core: forecast, plan, gains and bundle; data in, data out.
 
-Estimation (on the loop, cheap) lives in :mod:`groundstation.mission.estimate` and is
-re-exported here: body and rod trackers, the state ξ, the twin's input, the grasp test.
+Estimation (on the loop, cheap: body and rod trackers, the state ξ, the twin's input, the
+grasp test) is :mod:`groundstation.mission.estimate`; the worker's process is
+:mod:`groundstation.worker`.
 
 Planning (in a worker, heavy): :func:`forecast_payload` (the twin, Sec. III-A, its forecast
 resampled to start exactly at the plan's start time), the cold plan or the
@@ -9,16 +10,12 @@ shrinking-horizon replan (Sec. III-C) of :class:`~groundstation.plan.planner.Gra
 :func:`control_stage` (reference and LTV-LQR gains, Sec. IV) and
 :func:`groundstation.bundling.plan_bundles` (the bytes that go up: a replan in two parts).
 :class:`PipelineWorker` holds the objects that are expensive to build (planner, twin,
-linearization) and the plans made so far; :func:`run_job` runs one
-:class:`PlanJob` on it in a worker process, each stage timed.
+linearization) and the plans made so far; :func:`groundstation.worker.run_job` runs one
+:class:`PlanJob` on it in the worker process, each stage timed.
 """
 
-import contextlib
 import math
-import multiprocessing
-import os
 import time
-from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -30,20 +27,7 @@ from groundstation.control.shift_response import ShiftResponse, shift_response
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.mission.estimate import (
     BodyTrack,
-    GraspCriteria,
-    GraspWatch,
-    RodTrack,
-    TrackingFilter,
     dolly_from_drawbar,
-    drone_state,
-    grasp_step,
-    hook_cup_position,
-    hook_position,
-    quaternion_to_rpy,
-    ring_centre,
-    rotation,
-    track_body,
-    track_rod,
     ugv_measurement,
 )
 from groundstation.mission_file import Mission
@@ -400,132 +384,3 @@ class PipelineWorker:
             shift_response=response,
             **base,
         )
-
-
-_worker: PipelineWorker | None = None
-"""The worker of this process (:func:`init_worker`); one per worker process."""
-
-
-def init_worker(mission: Mission, compile_functions: bool = True, niceness: int = 0) -> None:
-    """Build this process's :class:`PipelineWorker` (a ``ProcessPoolExecutor`` initializer).
-
-    The process lowers its scheduling priority by ``niceness`` first (0: not at all), so
-    that on a busy machine the real-time processes (the station's loop, a simulated world)
-    can come first; on a machine shared with other work that starves the planner.
-    """
-    global _worker
-    if niceness and hasattr(os, "nice"):
-        os.nice(niceness)
-    _worker = PipelineWorker(mission, compile_functions)
-
-
-def this_worker() -> PipelineWorker:
-    """This process's worker (:func:`init_worker`)."""
-    if _worker is None:
-        raise PipelineError("init_worker was not called in this process")
-    return _worker
-
-
-def run_job(job: PlanJob) -> PlanOutcome:
-    """Run ``job`` on this process's worker; failures come back as outcomes with a reason."""
-    worker = this_worker()
-    try:
-        return worker.run(job)
-    except (HookgraspError, ValueError, ArithmeticError) as error:
-        return PlanOutcome(
-            job.plan_id, False, f"{type(error).__name__}: {error}", job.start_time, {}
-        )
-
-
-def check_job(job: PlanJob) -> str | None:
-    """:meth:`PipelineWorker.feasibility` on this process's worker."""
-    worker = this_worker()
-    try:
-        return worker.feasibility(job)
-    except (HookgraspError, ValueError, ArithmeticError) as error:
-        return f"{type(error).__name__}: {error}"
-
-
-def warm_up() -> float:
-    """Touch the worker so that it is built; returns the process's build time of the planner [s]."""
-    return this_worker().planner.build_time_s
-
-
-__all__ = [
-    "BodyTrack",
-    "GraspCriteria",
-    "GraspWatch",
-    "PipelineError",
-    "PipelineWorker",
-    "PlanJob",
-    "PlanOutcome",
-    "RodTrack",
-    "TrackingFilter",
-    "check_job",
-    "control_stage",
-    "dolly_from_drawbar",
-    "drone_state",
-    "forecast_payload",
-    "grasp_step",
-    "hook_cup_position",
-    "hook_position",
-    "init_worker",
-    "quaternion_to_rpy",
-    "ring_centre",
-    "rotation",
-    "run_job",
-    "start_worker",
-    "stop_worker",
-    "this_worker",
-    "track_body",
-    "track_rod",
-    "ugv_measurement",
-    "warm_up",
-]
-
-
-@contextlib.contextmanager
-def _single_threaded_numerics():
-    """Let processes started inside have single-threaded BLAS/OpenMP (unless set already).
-
-    The worker runs one solve at a time; on a small machine shared with the real-time
-    processes, BLAS thread pools only fight them for the cores.
-    """
-    names = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    added = [name for name in names if name not in os.environ]
-    os.environ.update({name: "1" for name in added})
-    try:
-        yield
-    finally:
-        for name in added:
-            os.environ.pop(name, None)
-
-
-def start_worker(
-    mission: Mission, compile_functions: bool = True, niceness: int = 0
-) -> tuple[ProcessPoolExecutor, Future]:
-    """A one-process pool whose process holds a :class:`PipelineWorker` of ``mission``.
-
-    The process is spawned now (not forked: the station runs cflib threads), with
-    single-threaded BLAS; the returned future of :func:`warm_up` is done once the planner
-    is built there.
-    """
-    executor = ProcessPoolExecutor(
-        1,
-        mp_context=multiprocessing.get_context("spawn"),
-        initializer=init_worker,
-        initargs=(mission, compile_functions, niceness),
-    )
-    with _single_threaded_numerics():  # the process is spawned inside the first submit
-        built = executor.submit(warm_up)
-    return executor, built
-
-
-def stop_worker(executor: ProcessPoolExecutor | None) -> None:
-    """Shut the worker down without waiting for a plan still being solved."""
-    if executor is None:
-        return
-    processes = list(getattr(executor, "_processes", {}).values())  # no public handle
-    executor.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()

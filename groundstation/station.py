@@ -39,6 +39,7 @@ from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
 from groundstation import __version__
 from groundstation.mission import state_machine as sm
 from groundstation.mission.commands import StationCommands
+from groundstation.mission.estimate import BodyTrack, RodTrack, track_body, track_rod
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
 from groundstation.mission.report import MissionSummary, StationOptions, summarize
@@ -46,22 +47,15 @@ from groundstation.mission.safety import SafetyInputs, SafetyMonitor
 from groundstation.mission.ugv_shadow import UgvShadow
 from groundstation.mission.watch import PlanWatch
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.pipeline import (
-    BodyTrack,
-    PlanOutcome,
-    RodTrack,
-    start_worker,
-    stop_worker,
-    track_body,
-    track_rod,
-)
+from groundstation.pipeline import PlanOutcome
 from groundstation.scenario import mission_path
+from groundstation.worker import start_worker, stop_worker
 
 logger = logging.getLogger(__name__)
 
 WorkerFactory = Callable[..., tuple[ProcessPoolExecutor | None, Future]]
 """(mission, compile_functions[, niceness]) → the planning worker's executor and the future
-of its build time (:func:`~groundstation.pipeline.start_worker`)."""
+of its build time (:func:`~groundstation.worker.start_worker`)."""
 
 SUPERVISE_PERIOD = 0.05
 """Period of the supervising task [s]."""

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from groundstation.campaign.latency import Charger, LatencyModel
-from groundstation.pipeline import PlanJob, PlanOutcome, run_job
+from groundstation.pipeline import PlanJob, PlanOutcome
 from groundstation.plan.forecast import PayloadForecast
+from groundstation.worker import run_job
 
 
 def job_and_outcome(horizon_s=16.5, iterations=4, nodes=330, timings=None):

@@ -7,10 +7,11 @@ import pytest
 
 from drivers.link import LinkStatistics, UploadReport
 from groundstation.loop_forecast import LoopForecast
+from groundstation.mission.estimate import RodTrack
 from groundstation.mission.events import Phase, Transition
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.report import BodyNames
-from groundstation.pipeline import PlanOutcome, RodTrack
+from groundstation.pipeline import PlanOutcome
 from groundstation.plan.forecast import PayloadForecast
 from logs import Topic, open_log
 

@@ -8,9 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
-from groundstation.mission_file import default_mission
-from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.pipeline import (
+from groundstation.mission.estimate import (
     BodyTrack,
     GraspCriteria,
     GraspWatch,
@@ -25,6 +23,8 @@ from groundstation.pipeline import (
     track_body,
     track_rod,
 )
+from groundstation.mission_file import default_mission
+from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.scenario import Scenario
 from groundstation.twin.predictor import measure
 from groundstation.twin.world import UGV
@@ -189,7 +189,7 @@ def test_the_numeric_cup_is_the_planner_s_cup():
     """The mocap path's cup (numbers) and the planner's (CasADi) are one geometry."""
     import casadi as ca
 
-    from groundstation.pipeline import hook_cup_position
+    from groundstation.mission.estimate import hook_cup_position
     from groundstation.plan.problem import GraspTask, cup_position
 
     rng = np.random.default_rng(4)

@@ -24,7 +24,8 @@ import numpy as np
 
 from groundstation.errors import ConfigError
 from groundstation.loop_forecast import run_loop_job
-from groundstation.pipeline import PlanJob, PlanOutcome, check_job, run_job
+from groundstation.pipeline import PlanJob, PlanOutcome
+from groundstation.worker import check_job, run_job
 
 CHARGES = ("model", "measured")
 

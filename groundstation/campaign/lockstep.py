@@ -37,8 +37,8 @@ from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.report import MissionSummary, StationOptions
 from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
-from groundstation.pipeline import init_worker
 from groundstation.station import run_mission
+from groundstation.worker import init_worker
 from logs import Topic, open_log, world_log_path
 
 WALL_EPOCH_S = 1_800_000_000

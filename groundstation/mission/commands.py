@@ -13,8 +13,10 @@ import numpy as np
 
 from drivers.errors import LinkError
 from groundstation.mission import state_machine as sm
+from groundstation.mission.estimate import drone_state
 from groundstation.mission.release import ReleaseError, release_payload
-from groundstation.pipeline import PlanJob, PlanOutcome, check_job, drone_state, run_job
+from groundstation.pipeline import PlanJob, PlanOutcome
+from groundstation.worker import check_job, run_job
 
 REFINE_LEAD_S = 10.0
 """A replan with more time than this before its switch may take 20 SQP iterations, one with

@@ -14,8 +14,9 @@ import numpy as np
 
 from drivers.link import LinkStatistics, UploadReport
 from groundstation.loop_forecast import LoopForecast
+from groundstation.mission.estimate import RodTrack
 from groundstation.mission.state_machine import Transition
-from groundstation.pipeline import PlanOutcome, RodTrack
+from groundstation.pipeline import PlanOutcome
 from logs import (
     EventLevel,
     FlightLog,

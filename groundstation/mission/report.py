@@ -12,13 +12,13 @@ import numpy as np
 
 from drivers.link import LINKS
 from groundstation.errors import ConfigError
+from groundstation.mission.estimate import GraspCriteria, TrackingFilter
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.release import ReleaseSettings
 from groundstation.mission.safety import SafetyLimits
 from groundstation.mission.state_machine import Transition, describe
 from groundstation.mission.timing import MissionTiming
 from groundstation.mission_file import Mission, mission_to_toml
-from groundstation.pipeline import GraspCriteria, TrackingFilter
 
 DELIVERY_TOLERANCE_M = 0.1
 """The payload counts as delivered within this distance of the target [m]."""
@@ -29,7 +29,7 @@ class BodyNames:
     """Streaming names of the mocap's rigid bodies (the world runner's by default).
 
     ``dolly`` is None when the mocap does not track the dolly; it is then estimated from
-    car and trailer (:func:`groundstation.pipeline.dolly_from_drawbar`).
+    car and trailer (:func:`groundstation.mission.estimate.dolly_from_drawbar`).
     """
 
     drone: str = "drone"
