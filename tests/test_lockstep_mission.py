@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from groundstation.campaign.lockstep import log_digest
@@ -59,6 +60,10 @@ def test_the_same_seed_flies_the_same_mission_in_two_processes(tmp_path):
     assert {Topic.PLAN, Topic.BUNDLE, Topic.POSE_PAYLOAD} <= topics
     assert any("verified in slot" in t["reason"] for t in first["transitions"])
     check_terminal_guidance(tmp_path / "a.mcap")
+    # a shift goes out only from a fresh forecast no older than forecast_age_s
+    settings = GuidanceSettings()
+    assert 0 < first["shift_reaction_p50_s"] <= first["shift_reaction_p95_s"]
+    assert first["shift_reaction_p95_s"] < settings.forecast_age_s + 0.05
     check_first_touch(first)
     world = list(open_log(world_log_path(tmp_path / "a.mcap")).messages([Topic.WORLD_CONTACTS]))
     assert len(world) == len(first["contacts"])
@@ -94,8 +99,8 @@ def check_terminal_guidance(path):
             stamp = message.message.timestamp
             shifts.append((stamp.seconds + stamp.nanos * 1e-9, values))
     assert shifts and all(grasp - window - 0.05 <= t <= grasp + 0.05 for t, _ in shifts)
-    late = [(v["shift_x_m"], v["shift_y_m"]) for t, v in shifts if t > grasp - 0.4]
-    assert late and max(late) == min(late)
+    late = np.array([(v["shift_x_m"], v["shift_y_m"]) for t, v in shifts if t > grasp - 0.4])
+    assert late.size and np.ptp(late, axis=0).max() < 1e-4  # a vertical ask's tilt: < 0.1 mm
 
 
 def test_lockstep_options_are_refused_without_lockstep(tmp_path, capsys):
