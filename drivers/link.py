@@ -21,6 +21,7 @@ Quaternions are x, y, z, w everywhere.
 
 import abc
 import contextlib
+import math
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -105,6 +106,12 @@ class LinkStatistics:
     clock_skew: float
     """Drone clock rate minus the station's (0.0118 = 1.18 % fast); 0 until measurable."""
     last_upload: UploadReport | None
+
+    @property
+    def one_way_s(self) -> float:
+        """Half the round trip [s], the time a packet takes to the drone; 0 before the first
+        echo."""
+        return 0.0 if math.isnan(self.latency) else self.latency / 2000
 
 
 class DroneLink(abc.ABC):

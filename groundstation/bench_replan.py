@@ -39,7 +39,6 @@ gains. Timings are wall-clock on whatever the machine is doing; no test asserts 
 """
 
 import asyncio
-import math
 import statistics
 import tempfile
 import time
@@ -156,22 +155,21 @@ def _lqr_reference(mission: Mission, outcomes: list, progress) -> dict:
 
 
 async def _upload_all(uri: str, bundles: list[bytes], cache: Path) -> tuple[list, float]:
-    """The upload reports, and the link's round trip after them [ms] (NaN: none)."""
+    """The upload reports, and the link's one-way time after them [s]."""
     reports = []
     async with asyncio.timeout(60 + 30 * len(bundles)):
         async with open_link(uri, cache_dir=cache) as link:
             for index, data in enumerate(bundles):
                 reports.append(await link.upload(data, slot=index % 2))
-            return reports, link.statistics().latency
+            return reports, link.statistics().one_way_s
 
 
-def _shift_path(loop_forecast_s: list[float], round_trip_ms: float, seed: int) -> dict:
+def _shift_path(loop_forecast_s: list[float], one_way: float, seed: int) -> dict:
     """Terminal guidance's reaction (module docstring): wait, fresh forecast, radio."""
     from groundstation.mission.guidance import GuidanceSettings
 
     period = GuidanceSettings().forecast_period_s
     waits = np.random.default_rng(seed).uniform(0.0, period, len(loop_forecast_s)).tolist()
-    one_way = 0.0 if math.isnan(round_trip_ms) else round_trip_ms / 2000
     reactions = [w + f + one_way for w, f in zip(waits, loop_forecast_s, strict=True)]
     return {
         "forecast_window_s": GuidanceSettings().window_s,
@@ -277,9 +275,7 @@ def bench_replan(
     with tempfile.TemporaryDirectory() as cache:
         arguments = ["--radio-loss", "0", "--radio-seed", str(seed), "--radio-clean-connect"]
         with fake_process("sim_bridge.fake_crazyflie", *arguments) as uri:
-            reports, round_trip = asyncio.run(
-                _upload_all(uri, [o.bundle for o in done], Path(cache))
-            )
+            reports, one_way = asyncio.run(_upload_all(uri, [o.bundle for o in done], Path(cache)))
     per_stage = {name: [o.timings[name] for o in done] for name in STAGES[:-1]}
     per_stage["upload"] = [r.duration for r in reports]
     reactions = [sum(values) for values in zip(*per_stage.values(), strict=True)]
@@ -292,6 +288,6 @@ def bench_replan(
         "bundle_bytes": _spread([float(len(o.bundle)) for o in done]),
         "upload_packets": _spread([float(r.packets) for r in reports]),
         "reference": _lqr_reference(mission, done, progress),
-        "shift": _shift_path(first["loop_forecast_s"], round_trip, seed),
+        "shift": _shift_path(first["loop_forecast_s"], one_way, seed),
     }
     return results

@@ -199,8 +199,7 @@ class PlanWatch:
             return  # nothing to correct, and the drone knows what it carries
         if self._send_shift(shift, missed, now) and asked is not None:
             self._guidance = asked
-            round_trip = self.link.statistics().latency  # [ms], NaN before the first echo
-            one_way = 0.0 if math.isnan(round_trip) else round_trip / 2000
+            one_way = self.link.statistics().one_way_s
             self.shift_reactions.append(now + one_way - self._loop_forecast.measured_at)
 
     def _disbelieve(self, fresh: LoopForecast) -> None:

@@ -16,6 +16,7 @@ blocks by the steps flown, takes the measured state as the new start, keeps the 
 :data:`REPLAN_TOLERANCE`. The QP then covers the remaining horizon only.
 """
 
+import functools
 import time
 from dataclasses import replace
 
@@ -200,7 +201,8 @@ class GraspPlanner:
         )
         hessian = None if previous.hessian is None else previous.hessian[shift:]
         prepared = time.perf_counter()
-        result = self.sqp.solve(
+        from_shifted = functools.partial(
+            self.sqp.solve,
             guess,
             tr.parameters(problem),
             lbw,
@@ -208,13 +210,11 @@ class GraspPlanner:
             node,
             active=problem.active_horizon,
             lam_g0=lam,
-            max_iter=iterations,
             tolerance=REPLAN_TOLERANCE,
             objective_tolerance=REPLAN_SETTLED,
-            line_search=False,
             hessian=hessian,
-            reuse_step=REPLAN_REUSE_STEP,
         )
+        result = from_shifted(max_iter=iterations, line_search=False, reuse_step=REPLAN_REUSE_STEP)
         message = f"sqp-rti: {result.iterations} iterations after a {shift}-step shift"
         iterations_done = result.iterations
         if (
@@ -222,19 +222,7 @@ class GraspPlanner:
             and not result.converged
             and judge(problem, tr, result.w, 0, 0.0, "").status is not PlanStatus.SOLVED
         ):
-            result = self.sqp.solve(
-                guess,
-                tr.parameters(problem),
-                lbw,
-                ubw,
-                node,
-                active=problem.active_horizon,
-                lam_g0=lam,
-                max_iter=globalized_iterations,
-                tolerance=REPLAN_TOLERANCE,
-                objective_tolerance=REPLAN_SETTLED,
-                hessian=hessian,
-            )
+            result = from_shifted(max_iter=globalized_iterations)
             message += f", not converged; then {result.iterations} with the line search"
             iterations_done += result.iterations
         if rechoose and np.isfinite(score(result)):
