@@ -348,7 +348,10 @@ class PipelineWorker:
         response = None
         if reference.grasp_time is not None:
             cup_along_rod = -self.task.hook_cup_m[2]
-            response = shift_response(reference, schedule, self.linearization, cup_along_rod)
+            response = shift_response(
+                reference, schedule, self.linearization, cup_along_rod,
+                grasp_time=plan.grasp_time_s,
+            )  # fmt: skip
         timings["lqr"] = time.perf_counter() - started
         started = time.perf_counter()
         carried = job.carried_shift if job.from_flight else (0.0, 0.0, 0.0)

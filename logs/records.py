@@ -89,7 +89,9 @@ class Topic(StrEnum):
     carries ``foxglove.FrameTransform``, ``SCENE`` ``foxglove.SceneUpdate``. Scalars:
     ``ROD_ANGLES`` with ``alpha`` and ``beta`` [rad] (and their rates [rad/s] if wanted),
     ``TRACKING_ERROR`` with named errors [m], ``GUIDANCE`` with the reference shift sent to
-    the drone (``shift_x_m`` …, ``plan_id``, ``unloaded``). ``FORECAST`` carries each plan's
+    the drone (``shift_x_m`` …, ``plan_id``, ``unloaded``; when terminal guidance asked it,
+    also ``goal_x_m`` …, where it wants the cup at the grasp against the plan, and
+    ``expected_x_m`` …, where it expects the cup with this shift). ``FORECAST`` carries each plan's
     payload forecast (its id the plan's, times from the plan's start), ``LOOP_FORECAST`` the
     fresh forecasts of terminal guidance (the id the flying plan's, published at the
     measurement they start from, times from it). The rest carry our own messages, one type

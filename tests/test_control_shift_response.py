@@ -86,3 +86,25 @@ def test_bad_inputs_are_refused(flight):
         shift_response(reference, schedule, Linearization(HookedQuadrotor()), window_s=0.0)
     with pytest.raises(ControlError, match="ahead_s"):
         ShiftResponse(np.array([0.1, 0.2]), np.zeros((2, 3, 3)))
+
+
+def test_the_response_is_taken_at_the_plans_grasp_node(flight):
+    """A plan's mass switches one stage after its grasp node; the response is taken at the
+    node, where the guidance aims the cup."""
+    model, reference, schedule, _ = flight
+    node = reference.grasp_time - 0.05
+    response = shift_response(reference, schedule, Linearization(model), grasp_time=node)
+    asked, ahead = np.array([0.02, -0.015, 0.01]), 0.6
+    source = TrackingSource.from_schedule(reference, schedule)
+    shifted = shifted_source(reference, schedule, asked, node - ahead)
+
+    def hook_at_node(source):
+        controller = OnboardController(source, model.params.limits)
+        result = simulate_closed_loop(model, controller, reference, reference.state(0.0))
+        return result.hook_error_at(node)
+
+    moved = hook_at_node(shifted) - hook_at_node(source)
+    assert np.linalg.norm(moved - response.at(ahead) @ asked) < 0.02 * np.linalg.norm(asked)
+    with pytest.raises(ControlError, match="first segment"):
+        shift_response(reference, schedule, Linearization(model),
+                       grasp_time=reference.grasp_time + 0.05)  # fmt: skip

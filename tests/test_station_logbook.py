@@ -47,6 +47,7 @@ def test_every_station_record_is_read_back(tmp_path):
     log.rod(RodTrack(now, np.array([0.1, -0.2]), np.array([0.0, 0.5])), now)
     log.tracking(0.03, np.array([0.01, 0.02, 0.0]), now)
     log.shift(3, np.array([0.01, -0.02, 0.0]), False, now)
+    log.shift(3, np.zeros(3), False, now + 0.02, np.array([0.0, 0.01, 0.0]), np.ones(3) * 0.005)
     statistics = LinkStatistics(
         "udp://127.0.0.1:1", True, False, 0, 0.01, 12.0, float("nan"), 10, 9, 5, 1, 0,
         0.0, 0.0, None,
@@ -67,8 +68,10 @@ def test_every_station_record_is_read_back(tmp_path):
             assert topic in topics, topic
     (loop,) = reader.messages([Topic.LOOP_FORECAST])
     assert loop.message.forecast_id == 3 and len(loop.message.time_s) == 11
-    (shift,) = reader.messages([Topic.GUIDANCE])
-    assert {v.name: v.value for v in shift.message.values}["shift_y_m"] == -0.02
+    shift, aimed = ({v.name: v.value for v in m.message.values}
+                    for m in reader.messages([Topic.GUIDANCE]))  # fmt: skip
+    assert shift["shift_y_m"] == -0.02 and "goal_x_m" not in shift
+    assert aimed["goal_y_m"] == 0.01 and aimed["expected_z_m"] == 0.005
     events = [m.message.reason for m in reader.messages([Topic.EVENTS])]
     assert "grasp seen" in events and "replan kept out" in events
     assert any("plan 4 failed" in e for e in events)

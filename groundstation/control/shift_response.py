@@ -117,27 +117,39 @@ def shift_response(
     window_s: float = 2.5,
     step_s: float = 0.005,
     bandwidth: float = SHIFT_BANDWIDTH_RAD_S,
+    grasp_time: float | None = None,
 ) -> ShiftResponse:
-    """M(τ) over the last ``window_s`` [s] before ``reference``'s grasp (module docstring)
-    for the point ``cup_along_rod_m`` [m] beyond the rod end along the rod (c), on a grid
-    of at most ``step_s`` [s], for a filter of natural frequency ``bandwidth``.
+    """M(τ) over the last ``window_s`` [s] before the grasp at ``grasp_time`` [s] (module
+    docstring) for the point ``cup_along_rod_m`` [m] beyond the rod end along the rod (c),
+    on a grid of at most ``step_s`` [s], for a filter of natural frequency ``bandwidth``.
+
+    ``grasp_time`` is the plan's grasp node, where the cup must be at the loop; it defaults
+    to the reference's mass switch, which a plan puts one stage later (m_L follows κ at a
+    stage's start, and κ falls after the grasp node), so a plan's caller passes its own.
 
     Raises
     ------
     ControlError
-        If the reference has no grasp, or the window or step is not positive.
+        If the reference has no grasp, the grasp lies after its mass switch, or the window
+        or step is not positive.
     """
-    grasp = reference.grasp_time
-    if grasp is None:
+    switch = reference.grasp_time
+    if switch is None:
         raise ControlError("shift_response: the reference has no grasp")
+    grasp = switch if grasp_time is None else float(grasp_time)
+    if not reference.start_time < grasp <= switch:
+        raise ControlError(
+            f"shift_response: grasp at {grasp} s outside the reference's first segment "
+            f"({reference.start_time}, {switch}] s"
+        )
     if not (window_s > 0 and step_s > 0 and bandwidth > 0):
         raise ControlError("shift_response: window_s, step_s and bandwidth must be > 0")
     start = max(reference.start_time, grasp - window_s)
     grid = segment_grid(start, grasp, step_s)
     midpoints = 0.5 * (grid[:-1] + grid[1:])
     a, b = linearization.along_many(reference, midpoints, 0)
-    before = schedule.times < grasp
-    before[np.flatnonzero(schedule.times == grasp)[:1]] = True  # K(t_g⁻), the left limit
+    before = schedule.times < switch  # the schedule's samples of the first segment
+    before[np.flatnonzero(schedule.times == switch)[:1]] = True  # K at the switch's left
     bk = b @ interpolate_samples(schedule.times[before], schedule.gains[before], midpoints)
     closed = np.zeros((midpoints.size, _N_AUGMENTED, _N_AUGMENTED))
     closed[:, :N_STATE, :N_STATE] = a - bk

@@ -122,7 +122,8 @@ class GuidanceState:
     asked: np.ndarray = field(default_factory=lambda: np.zeros(3))
     """The shift asked last (3,) [m, world]."""
     committed: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    """Σ M(τ_j) Δa_j: how far the shifts asked so far move the hook at the grasp (3,) [m]."""
+    """Σ M(τ_j) Δa_j: how far the shifts asked so far move the cup at the grasp (3,) [m],
+    against the plan: where guidance expects the cup there."""
     goal: np.ndarray | None = None
     """The low-passed predicted displacement (3,) [m], None before the first."""
 

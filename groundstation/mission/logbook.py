@@ -134,11 +134,25 @@ class StationLog:
             Topic.TRACKING_ERROR, self.ns(now), values, log_time_ns=self.received()
         )
 
-    def shift(self, plan_id: int, shift: np.ndarray, unloaded: bool, now: float) -> None:
-        """A reference shift sent to the drone (terminal guidance, or a missed grasp)."""
+    def shift(
+        self,
+        plan_id: int,
+        shift: np.ndarray,
+        unloaded: bool,
+        now: float,
+        goal: np.ndarray | None = None,
+        expected: np.ndarray | None = None,
+    ) -> None:
+        """A reference shift sent to the drone (terminal guidance, or a missed grasp); with
+        guidance's aim, where it wants the cup at the grasp against the plan (``goal``)
+        and where it expects it with this shift (``expected``) [m]."""
         x, y, z = (float(v) for v in shift)
         values = {"shift_x_m": x, "shift_y_m": y, "shift_z_m": z, "plan_id": float(plan_id),
                   "unloaded": float(unloaded)}  # fmt: skip
+        for name, vector in (("goal", goal), ("expected", expected)):
+            if vector is not None:
+                axes = zip("xyz", vector, strict=True)
+                values.update({f"{name}_{axis}_m": float(v) for axis, v in axes})
         self.flight_log.log_scalars(
             Topic.GUIDANCE, self.ns(now), values, log_time_ns=self.received()
         )

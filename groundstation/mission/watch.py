@@ -197,7 +197,7 @@ class PlanWatch:
             shift = asked.asked
         elif not missed and not reload:
             return  # nothing to correct, and the drone knows what it carries
-        if self._send_shift(shift, missed, now) and asked is not None:
+        if self._send_shift(shift, missed, now, asked) and asked is not None:
             self._guidance = asked
             one_way = self.link.statistics().one_way_s
             self.shift_reactions.append(now + one_way - self._loop_forecast.measured_at)
@@ -239,15 +239,24 @@ class PlanWatch:
             self.log.note(self.clock(), reason, "warning")
         self.log.loop_forecast(result)
 
-    def _send_shift(self, shift: np.ndarray, unloaded: bool, now: float) -> bool:
-        """A shift of the flying plan (and whether it carries nothing) to the drone, logged;
-        whether the link took it."""
+    def _send_shift(
+        self,
+        shift: np.ndarray,
+        unloaded: bool,
+        now: float,
+        aimed: guidance.GuidanceState | None = None,
+    ) -> bool:
+        """A shift of the flying plan (and whether it carries nothing) to the drone, logged
+        with guidance's aim (``aimed``) when it asked it; whether the link took it."""
         plan_id = self.machine.active.plan_id
         if not self.link.send_shift(plan_id, shift, unloaded):
             return False
         self._last_shift = now
         self._shift = (plan_id, shift, unloaded)
-        self.log.shift(plan_id, shift, unloaded, now)
+        if aimed is None:
+            self.log.shift(plan_id, shift, unloaded, now)
+        else:
+            self.log.shift(plan_id, shift, unloaded, now, aimed.goal, aimed.committed)
         return True
 
     def _payload_dropped(self, now: float, cup: np.ndarray, payload: BodyTrack) -> bool:
