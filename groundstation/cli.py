@@ -239,8 +239,12 @@ def _lap(args: argparse.Namespace) -> int:
 
 def _review(args: argparse.Namespace) -> int:
     from logs.errors import LogError
+    from logs.reader import open_log
 
     try:
+        loss = open_log(args.log).loss_report()
+        if loss is not None:
+            print(f"warning: {args.log}: {loss}", file=sys.stderr)
         if args.save:
             from logs.rerun_view import save_review
 

@@ -102,6 +102,7 @@ class McapSink:
             self._stream,
             chunk_size=options.chunk_size_bytes,
             compression=_COMPRESSION[options.compression],
+            enable_data_crcs=True,  # metadata records carry no CRC of their own
         )
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         for name, data in metadata.items():

@@ -3,21 +3,31 @@
 A damaged file either reads back exactly what was written (a flip the format cannot see,
 e.g. in padding), or is refused with :class:`LogReadError`, or (a file without its closing
 magic) recovers a prefix of what was written. Never another exception, never a changed value.
+A hostile chunk (one that decompresses to far more than it should) is refused without being
+decompressed whole.
 """
 
 import functools
 import random
+import re
 import struct
 import tempfile
+import time
+import tracemalloc
 from pathlib import Path
 
+import lz4.frame
 import pytest
+import zstandard
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mcap.data_stream import RecordBuilder
+from mcap.records import Chunk
 
 from logs import FlightLog, Topic, open_log
 from logs.errors import LogReadError
 from logs.mcap_sink import WriterOptions
+from logs.reader import MAX_CHUNK_BYTES
 
 
 @functools.cache
@@ -64,6 +74,29 @@ def data_crc(data: bytes) -> int:
     return struct.unpack_from("<I", data, summary_start - 4)[0]
 
 
+def records(data: bytes) -> list[tuple[int, int, int]]:
+    """The top-level records of an intact file: (offset, opcode, end offset) each."""
+    found = []
+    position = 8  # after the magic
+    while position < len(data) - 8:
+        opcode, length = struct.unpack_from("<BQ", data, position)
+        found.append((position, opcode, position + 9 + length))
+        position += 9 + length
+    return found
+
+
+def chunks(data: bytes) -> list[tuple[int, int]]:
+    """The chunks of an intact file: (offset, end offset) each."""
+    return [(start, end) for start, opcode, end in records(data) if opcode == 0x06]
+
+
+def named_offset(error: LogReadError) -> int:
+    """The byte offset a refusal names."""
+    found = re.search(r"at offset (\d+)", str(error))
+    assert found, f"no offset named in {error}"
+    return int(found.group(1))
+
+
 def check_damaged(original: bytes, damaged: bytes) -> str:
     """The outcome of reading ``damaged``: "same", "refused", "prefix", or "metadata" (a
     changed metadata record, which only the data-section CRC protects, when the writer
@@ -91,12 +124,82 @@ def test_an_intact_log_reads_back(compression):
 
 
 def test_the_flip_that_once_changed_a_pose_is_refused_naming_the_offset():
-    data = bytearray(small_log("none"))
-    at = bytes(data).index(struct.pack("<d", 1037.0))
+    original = small_log("none")
+    data = bytearray(original)
+    at = original.index(struct.pack("<d", 1037.0))
     data[at + 7] ^= 0x01  # 1037.0 -> 518.5: the exponent's lowest bit
     error = read(bytes(data))
     assert isinstance(error, LogReadError)
-    assert "offset" in str(error)
+    [chunk] = [start for start, end in chunks(original) if start <= at < end]
+    assert named_offset(error) == chunk
+
+
+def test_a_flip_in_the_metadata_is_refused():
+    """Metadata records carry no CRC of their own; the data section's CRC covers them."""
+    original = small_log("none")
+    assert data_crc(original) != 0  # the writer computes it
+    data = bytearray(original)
+    at = original.index(b"fuzz")
+    data[at] ^= 0x01  # "fuzz" -> "guzz": the run's kind in the metadata
+    assert isinstance(read(bytes(data)), LogReadError)
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+def test_a_flip_in_a_compressed_chunk_is_refused_naming_its_offset(compression):
+    original = small_log(compression)
+    for start, end in chunks(original):
+        for at in (start + 60, (start + end) // 2, end - 2):  # past the chunk's header fields
+            data = bytearray(original)
+            data[at] ^= 0x10
+            error = read(bytes(data))
+            assert isinstance(error, LogReadError), (start, at)
+            assert named_offset(error) == start, (start, at, error)
+
+
+def hostile(original: bytes, compression: str, payload: bytes, stated_size: int) -> bytes:
+    """``original`` with its first chunk replaced by one holding ``payload``, compressed."""
+    if compression == "zstd":
+        packed = zstandard.ZstdCompressor().compress(payload)
+    else:
+        packed = lz4.frame.compress(payload)
+    builder = RecordBuilder()
+    Chunk(
+        compression=compression,
+        data=packed,
+        message_end_time=0,
+        message_start_time=0,
+        uncompressed_crc=0,
+        uncompressed_size=stated_size,
+    ).write(builder)
+    start, end = chunks(original)[0]
+    return original[:start] + builder.end() + original[end:]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+@pytest.mark.parametrize("stated_size", [1000, 2 * MAX_CHUNK_BYTES, 2**63])
+def test_a_decompression_bomb_is_refused_in_bounded_time_and_memory(compression, stated_size):
+    """A chunk of zeros that decompresses to twice the largest chunk accepted, its size
+    stated small, as it is, or absurd: refused (or, cut short, recovered up to it) without
+    holding more than a fraction of it in memory."""
+    bomb = 2 * MAX_CHUNK_BYTES
+    original = small_log(compression)
+    data = hostile(original, compression, bytes(bomb), stated_size)
+    start = chunks(original)[0][0]
+    for damaged in (data, data[:-100]):
+        tracemalloc.start()
+        began = time.perf_counter()
+        try:
+            seen = read(damaged)
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        assert time.perf_counter() - began < 5.0
+        assert peak < bomb / 8, f"{peak} bytes held"
+        if damaged is data:
+            assert isinstance(seen, LogReadError)
+            assert named_offset(seen) == start
+        else:
+            assert seen[0] == []  # the bomb was the first chunk: nothing before it
 
 
 @settings(max_examples=40)
@@ -116,6 +219,38 @@ def test_overwritten_bytes_are_refused_or_harmless(compression, at, junk):
     at = min(at, len(original) - 1)
     damaged = original[:at] + junk + original[at + len(junk) :]
     check_damaged(original, damaged[: len(original)])
+
+
+def mutate(original: bytes, kind: str, at: int, junk: bytes) -> bytes:
+    """``original`` damaged once, at byte ``at``: one of the ways a file gets broken."""
+    at = min(at, len(original) - 1)
+    if kind == "flip":
+        return original[:at] + bytes([original[at] ^ (1 << junk[0] % 8)]) + original[at + 1 :]
+    if kind == "overwrite":
+        return original[:at] + junk + original[at + len(junk) :]
+    if kind == "insert":
+        return original[:at] + junk + original[at:]
+    if kind == "delete":
+        return original[:at] + original[at + len(junk) :]
+    if kind == "repeat":  # a stretch written twice
+        return original[:at] + original[at : at + 8 * len(junk)] + original[at:]
+    if kind == "cut":
+        return original[:at]
+    # "huge": a length, size or offset field (or anything else) set to an absurd value
+    value = (2**64 - 1, 2**63, 2**32 + 7, 1 << (8 * len(junk) % 64))[junk[0] % 4]
+    return original[:at] + value.to_bytes(8, "little") + original[at + 8 :]
+
+
+@settings(max_examples=200)
+@given(
+    st.sampled_from(["none", "zstd", "lz4"]),
+    st.sampled_from(["flip", "overwrite", "insert", "delete", "repeat", "cut", "huge"]),
+    st.integers(0, 20_000),
+    st.binary(min_size=1, max_size=40),
+)
+def test_any_single_mutation_is_refused_or_harmless(compression, kind, at, junk):
+    original = small_log(compression)
+    check_damaged(original, mutate(original, kind, at, junk))
 
 
 @pytest.mark.slow

@@ -1,10 +1,12 @@
 """A writer killed with SIGKILL leaves a file the reader opens up to the last finished chunk.
 
 Also the same salvage as a property: a finished file cut at any byte opens (or is refused as
-not MCAP) and yields a prefix of the messages, never an exception from deep inside mcap.
+not MCAP) and yields a prefix of the messages, never an exception from deep inside mcap; and
+what a cut file lost is reported, by the reader and by ``groundstation review``.
 """
 
 import functools
+import io
 import os
 import signal
 import struct
@@ -18,7 +20,12 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 
+from groundstation.cli import main
 from logs import FlightLog, LogReadError, Topic, WriterOptions, open_log
 from logs.reader import MAGIC
 
@@ -198,3 +205,58 @@ def test_a_file_cut_in_its_closing_magic_is_a_cut_file_not_a_corrupted_one():
     for end in range(len(full) - len(MAGIC), len(full)):
         recovered, got = read_cut(full[:end])
         assert recovered and tuple(got) == times, end
+
+
+def streamed_messages(data: bytes) -> int:
+    """How many messages the mcap library's streaming reader yields from ``data`` before it
+    runs out of bytes: those of the chunks that are whole."""
+    count = 0
+    try:
+        for record in StreamReader(io.BytesIO(data)).records:
+            count += isinstance(record, Message)
+    except EndOfFile:
+        pass
+    return count
+
+
+def test_a_cut_file_is_read_to_its_last_intact_message_and_the_loss_reported(tmp_path):
+    full, times = finished_file()
+    chunk_indexes = make_reader(io.BytesIO(full)).get_summary().chunk_indexes
+    assert len(chunk_indexes) > 10
+    for index in chunk_indexes[2::4]:
+        start = index.chunk_start_offset
+        cut = start + index.chunk_length // 2  # inside this chunk's records
+        path = tmp_path / "cut.mcap"
+        path.write_bytes(full[:cut])
+        log = open_log(path)
+        poses = list(log.messages(Topic.POSE_DRONE))
+        assert log.recovered
+        assert 1 < len(poses) == streamed_messages(full[:cut])
+        assert tuple(m.publish_time_ns for m in poses) == times[: len(poses)]
+        assert log.lost_bytes == cut - start
+        span_s = (poses[-1].log_time_ns - poses[0].log_time_ns) / 1e9
+        assert log.loss_report() == (
+            f"log cut short at byte {cut}: {len(poses)} messages recovered, the last at "
+            f"t = {span_s:.3f} s after the first; the {cut - start} bytes from byte {start} on "
+            f"are unreadable (a torn record at offset {start})"
+        )
+    path.write_bytes(full)
+    assert open_log(path).loss_report() is None
+
+
+def test_review_of_a_cut_file_opens_what_survived_and_says_what_was_lost(tmp_path, capsys):
+    full, _times = finished_file()
+    cut = len(full) * 2 // 3
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(full[:cut])
+    report = open_log(path).loss_report()
+    assert report.startswith(f"log cut short at byte {cut}: ")
+    assert main(["review", str(path), "--save", str(tmp_path / "cut.rrd")]) == 0
+    out, err = capsys.readouterr()
+    assert f"warning: {path}: {report}" in err
+    assert "recording written" in out
+    assert (tmp_path / "cut.rrd").stat().st_size > 1000
+
+    path.write_bytes(full)
+    assert main(["review", str(path), "--save", str(tmp_path / "full.rrd")]) == 0
+    assert "cut short" not in capsys.readouterr().err
