@@ -4,9 +4,11 @@ One dataclass per table of the mission file (``groundstation/mission_file.py`` r
 writes the file). Field names are the file's keys, with the unit in the name (``speed_m_s``,
 ``window_s``, ``yaw_rad``), so an error path such as ``grasp.window_s`` names both the key in
 the file and the attribute in the code. Every check lives in ``__post_init__``: a mission
-built in Python is held to the same rules as one read from a file, and every refusal is a
-:class:`~groundstation.errors.ConfigError` whose message starts with the dotted field path
-and says what kind of fault it is ("wrong type", "out of range", ...).
+built in Python is held to the same rules as one read from a file. A refusal is a
+:class:`~groundstation.mission_checks.MissionError` (a
+:class:`~groundstation.errors.ConfigError`) listing every fault of the table, one per line,
+each starting with the dotted field path and saying what kind of fault it is ("wrong type",
+"out of range", ...); the value checks are in :mod:`groundstation.mission_checks`.
 
 Frames: positions are in the inertial (motion-capture) frame, z up, in metres; yaw is about
 +z in radians. Defaults are the paper's (Sec. VI) unless a field says otherwise. Equation
@@ -16,155 +18,26 @@ bounds eq. 11, relaxed complementarity eq. 14.
 
 import enum
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from groundstation.errors import ConfigError
-
-Hint = Callable[[float, float, float], str]
-"""Maps (value, lo, hi) of an out-of-range number to a guess at the mistake, or ""."""
-
-# ---------------------------------------------------------------------------------------
-# Value checks shared by every table: each converts, or says what was wrong.
-# ---------------------------------------------------------------------------------------
-
-
-def describe(value: object) -> str:
-    """Name a parsed TOML value's type for an error message, e.g. ``"string 'fast'"``."""
-    if isinstance(value, bool):
-        return f"boolean {str(value).lower()}"
-    if isinstance(value, str):
-        return f"string {value!r}"
-    if isinstance(value, int | float):
-        return f"number {value!r}"
-    if isinstance(value, dict):
-        return "a table"
-    if isinstance(value, list | tuple):
-        return f"an array of {len(value)}"
-    return f"{type(value).__name__} {value!r}"
-
-
-def _number(path: str, value: object) -> float:
-    """``value`` as a finite float; booleans, strings and tables are refused."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{path}: wrong type: expected a number, got {describe(value)}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ConfigError(f"{path}: out of range: the number is too large") from None
-    if not math.isfinite(number):
-        raise ConfigError(f"{path}: out of range: must be finite, got {number}")
-    return number
-
-
-def _real(
-    path: str,
-    value: object,
-    lo: float,
-    hi: float,
-    unit: str,
-    *,
-    lo_open: bool = False,
-    hint: Hint | None = None,
-) -> float:
-    """A finite number in [lo, hi] (in (lo, hi] with ``lo_open``); ``hint`` guesses why not."""
-    number = _number(path, value)
-    if lo <= number <= hi and not (lo_open and number == lo):
-        return number
-    guess = hint(number, lo, hi) if hint is not None else ""
-    interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-    raise ConfigError(
-        f"{path}: out of range: {number:g} is outside {interval} {unit}"
-        + (f"; {guess}" if guess else "")
-    )
-
-
-def _unit_hint(unit: str, per_base: float, base: str, *, always: bool = False) -> Hint:
-    """Hint "<unit>?" for a value too large, when value/per_base fits (or ``always``)."""
-
-    def hint(value: float, lo: float, hi: float) -> str:
-        if value > hi and (always or lo < value / per_base <= hi):
-            return f"{unit}? {value:g} {unit} is {value / per_base:.4g} {base}"
-        return ""
-
-    return hint
-
-
-_KMH = _unit_hint("km/h", 3.6, "m/s", always=True)
-_GRAMS = _unit_hint("g", 1000.0, "kg")
-_CM = _unit_hint("cm", 100.0, "m")
-_MS = _unit_hint("ms", 1000.0, "s")
-
-
-def _degrees(value: float, lo: float, hi: float) -> str:
-    return f"degrees? {value:g}° is {math.radians(value):.6g} rad"
-
-
-def _integer(path: str, value: object, lo: int, hi: int) -> int:
-    """An integer in [lo, hi]; floats such as ``6.0`` are refused as the wrong type."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{path}: wrong type: expected an integer, got {describe(value)}")
-    if not lo <= value <= hi:
-        raise ConfigError(f"{path}: out of range: {value} is outside [{lo}, {hi}]")
-    return value
-
-
-def _string(path: str, value: object, *, allow_empty: bool = False) -> str:
-    if not isinstance(value, str):
-        raise ConfigError(f"{path}: wrong type: expected a string, got {describe(value)}")
-    if not allow_empty and not value.strip():
-        raise ConfigError(f"{path}: out of range: must not be empty")
-    return value
-
-
-def _vector(path: str, value: object, length: int) -> tuple[float, ...]:
-    """``length`` finite numbers as a tuple; the message says what came instead."""
-    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
-        raise ConfigError(
-            f"{path}: wrong type: expected an array of {length} numbers, got {describe(value)}"
-        )
-    if len(value) != length:
-        raise ConfigError(f"{path}: wrong length: expected {length} numbers, got {len(value)}")
-    return tuple(_number(f"{path}[{i}]", item) for i, item in enumerate(value))
-
-
-def _weights(path: str, value: object, length: int, *, positive: bool = False) -> tuple:
-    """Diagonal entries of a weight matrix: ``length`` non-negative (or positive) numbers."""
-    weights = _vector(path, value, length)
-    for i, weight in enumerate(weights):
-        if weight < 0 or (positive and weight == 0):
-            need = "positive" if positive else "non-negative"
-            raise ConfigError(f"{path}[{i}]: out of range: weight must be {need}, got {weight:g}")
-    return weights
-
-
-def _yaw(path: str, value: object) -> float:
-    """A yaw angle in [−2π, 2π] rad; beyond that it was most likely written in degrees."""
-    return _real(path, value, -2 * math.pi, 2 * math.pi, "rad (±2π)", hint=_degrees)
-
-
-def _choice(path: str, value: object, kind: type[enum.Enum]) -> enum.Enum:
-    """An enum member from itself or its string value; the error lists the valid ones."""
-    if isinstance(value, kind):
-        return value
-    valid = ", ".join(f'"{member.value}"' for member in kind)
-    if not isinstance(value, str):
-        raise ConfigError(f"{path}: wrong type: expected one of {valid}, got {describe(value)}")
-    try:
-        return kind(value)
-    except ValueError:
-        raise ConfigError(f"{path}: unknown value {value!r}; valid values: {valid}") from None
-
-
-def _check(spec: object, name: str, checker: Callable, *args, **kwargs) -> None:
-    """Run ``checker`` on field ``name`` of a frozen spec and store the converted value.
-
-    The error path is ``<spec.SECTION>.<name>``, e.g. ``grasp.zeta``.
-    """
-    path = f"{spec.SECTION}.{name}"  # type: ignore[attr-defined]
-    object.__setattr__(spec, name, checker(path, getattr(spec, name), *args, **kwargs))
-
+from groundstation.mission_checks import (
+    CM,
+    GRAMS,
+    KMH,
+    MS,
+    Checks,
+    choice,
+    describe,
+    fault,
+    integer,
+    real,
+    string,
+    vector,
+    weights,
+    yaw,
+)
 
 # ---------------------------------------------------------------------------------------
 # The tables of a mission.
@@ -192,21 +65,31 @@ class TerrainKind(enum.Enum):
 def _path_points(path: str, value: object) -> tuple[tuple[float, float], ...]:
     """A closed path: ≥ 4 finite (x, y) points and no zero-length segment; () for none."""
     if isinstance(value, str | bytes) or not isinstance(value, Sequence):
-        raise ConfigError(
-            f"{path}: wrong type: expected an array of [x, y] points, got {describe(value)}"
-        )
-    points = tuple(_vector(f"{path}[{i}]", point, 2) for i, point in enumerate(value))
+        raise fault(path, f"wrong type: expected an array of [x, y] points, got {describe(value)}")
+    points = tuple(vector(f"{path}[{i}]", point, 2) for i, point in enumerate(value))
     if points and len(points) < 4:
-        raise ConfigError(
-            f"{path}: wrong length: a closed path needs at least 4 points, got {len(points)}"
-        )
+        raise fault(path, f"wrong length: a closed path needs at least 4 points, got {len(points)}")
     for i, point in enumerate(points):
         if point == points[(i + 1) % len(points)]:
             what = f"points {i} and {i + 1} coincide"
             if i == len(points) - 1:
                 what = "the path closes by itself; do not repeat the first point at the end"
-            raise ConfigError(f"{path}: zero-length segment: {what}")
+            raise fault(path, f"zero-length segment: {what}")
     return points
+
+
+def _height_range(path: str, value: object) -> tuple[float, ...]:
+    """Terrain heights [lo, hi] [m], each within [0, 0.5]."""
+    heights = vector(path, value, 2)
+    for i, height in enumerate(heights):
+        real(f"{path}[{i}]", height, 0.0, 0.5, "m", hint=CM)
+    return heights
+
+
+VALIDATED_UGV_SPEED_M_S = 1.0
+"""Fastest UGV speed the twin is validated for [m/s]: its UGV is tested on the paperclip at
+0.5, 0.8 and 1.0 m/s (tests/test_twin_ugv.py), the mission class campaign spans 0.3–1.0 m/s
+(scenarios/campaigns/mission_class.toml), and the paper drives 0.5–1.0 m/s."""
 
 
 @dataclass(frozen=True)
@@ -228,15 +111,17 @@ class UgvSpec:
     """Initial yaw of the payload relative to the trailer [rad], in [−2π, 2π]."""
 
     def __post_init__(self) -> None:
-        _check(self, "speed_m_s", _real, 0.0, 3.0, "m/s", lo_open=True, hint=_KMH)
-        _check(self, "path", _choice, PathKind)
-        _check(self, "path_points_m", _path_points)
-        if self.path is PathKind.PAPERCLIP and self.path_points_m:
-            raise ConfigError('ugv.path_points_m: conflicts with path = "paperclip"; give one')
-        if self.path is PathKind.POINTS and not self.path_points_m:
-            raise ConfigError('ugv.path_points_m: missing required field (path = "points")')
-        _check(self, "start_arc_length_m", _real, 0.0, 1e4, "m")
-        _check(self, "payload_yaw_on_trailer_rad", _yaw)
+        with Checks(self) as check:
+            check("speed_m_s", real, 0.0, 3.0, "m/s", lo_open=True, hint=KMH)
+            check("path", choice, PathKind)
+            check("path_points_m", _path_points)
+            check("start_arc_length_m", real, 0.0, 1e4, "m")
+            check("payload_yaw_on_trailer_rad", yaw)
+        with Checks(self) as check:
+            if self.path is PathKind.PAPERCLIP and self.path_points_m:
+                check.fault("ugv.path_points_m", 'conflicts with path = "paperclip"; give one')
+            if self.path is PathKind.POINTS and not self.path_points_m:
+                check.fault("ugv.path_points_m", 'missing required field (path = "points")')
 
 
 @dataclass(frozen=True)
@@ -267,23 +152,22 @@ class TerrainSpec:
     """Seed of the random heights, so that a rough mission is reproducible."""
 
     def __post_init__(self) -> None:
-        _check(self, "kind", _choice, TerrainKind)
-        _check(self, "parts", _integer, 1, 100)
-        _check(self, "height_range_m", _vector, 2)
-        for i, height in enumerate(self.height_range_m):
-            _real(f"terrain.height_range_m[{i}]", height, 0.0, 0.5, "m", hint=_CM)
-        lo, hi = self.height_range_m
-        if lo > hi:
-            raise ConfigError(f"terrain.height_range_m: reversed: lo {lo:g} m > hi {hi:g} m")
-        _check(self, "grid_spacing_m", _real, 0.0, 5.0, "m", lo_open=True, hint=_CM)
-        _check(self, "min_reveal_interval_s", _real, 0.0, 60.0, "s")
-        _check(self, "seed", _integer, 0, 2**63 - 1)
-        if self.kind is TerrainKind.FLAT:
-            for name in self.ROUGH_KEYS:
-                if getattr(self, name) != getattr(TerrainSpec, name):
-                    raise ConfigError(
-                        f'terrain.{name}: only used with kind = "rough", but kind is "flat"'
-                    )
+        with Checks(self) as check:
+            check("kind", choice, TerrainKind)
+            check("parts", integer, 1, 100)
+            check("height_range_m", _height_range)
+            check("grid_spacing_m", real, 0.0, 5.0, "m", lo_open=True, hint=CM)
+            check("min_reveal_interval_s", real, 0.0, 60.0, "s")
+            check("seed", integer, 0, 2**63 - 1)
+        with Checks(self) as check:
+            lo, hi = self.height_range_m
+            if lo > hi:
+                check.fault("terrain.height_range_m", f"reversed: lo {lo:g} m > hi {hi:g} m")
+            if self.kind is TerrainKind.FLAT:
+                for name in self.ROUGH_KEYS:
+                    if getattr(self, name) != getattr(TerrainSpec, name):
+                        message = 'only used with kind = "rough", but kind is "flat"'
+                        check.fault(f"terrain.{name}", message)
 
 
 MAX_DURATION_S = 120.0
@@ -322,21 +206,24 @@ class GraspSpec:
     side). See :class:`GraspApproach`."""
 
     def __post_init__(self) -> None:
-        _check(self, "duration_s", _real, 0.0, MAX_DURATION_S, "s", lo_open=True, hint=_MS)
-        _check(self, "window_s", _vector, 2)
-        _check(self, "zeta", _real, 0.0, math.inf, "", lo_open=True)
-        _check(self, "approach", _choice, GraspApproach)
-        (lo, hi), duration = self.window_s, self.duration_s
-        if lo > hi:
-            raise ConfigError(
-                f"grasp.window_s: reversed: start {lo:g} s is after end {hi:g} s; "
-                "write [T_g_lo, T_g_hi]"
-            )
-        if lo <= 0 or hi >= duration:
-            raise ConfigError(
-                f"grasp.window_s: window [{lo:g}, {hi:g}] s is not inside (0, duration_s) = "
-                f"(0, {duration:g}) s; need 0 < T_g_lo <= T_g_hi < T_f"
-            )
+        with Checks(self) as check:
+            check("duration_s", real, 0.0, MAX_DURATION_S, "s", lo_open=True, hint=MS)
+            check("window_s", vector, 2)
+            check("zeta", real, 0.0, math.inf, "", lo_open=True)
+            check("approach", choice, GraspApproach)
+        with Checks(self) as check:
+            (lo, hi), duration = self.window_s, self.duration_s
+            if lo > hi:
+                check.fault(
+                    "grasp.window_s",
+                    f"reversed: start {lo:g} s is after end {hi:g} s; write [T_g_lo, T_g_hi]",
+                )
+            elif lo <= 0 or hi >= duration:
+                check.fault(
+                    "grasp.window_s",
+                    f"window [{lo:g}, {hi:g}] s is not inside (0, duration_s) = "
+                    f"(0, {duration:g}) s; need 0 < T_g_lo <= T_g_hi < T_f",
+                )
 
 
 @dataclass(frozen=True)
@@ -351,8 +238,14 @@ class TargetSpec:
     """Target yaw ψ_f of the drone [rad], in [−2π, 2π]."""
 
     def __post_init__(self) -> None:
-        _check(self, "position_m", _vector, 3)
-        _check(self, "yaw_rad", _yaw)
+        with Checks(self) as check:
+            check("position_m", vector, 3)
+            check("yaw_rad", yaw)
+
+
+PLAUSIBLE_PAYLOAD_MASS_KG = (0.05, 0.2)
+"""Payload masses [kg] the mission class campaign is flown with
+(scenarios/campaigns/mission_class.toml); the paper's is 0.1."""
 
 
 @dataclass(frozen=True)
@@ -365,7 +258,8 @@ class PayloadSpec:
     """Payload mass m_load [kg], in (0, 0.5]; the paper's is 0.1 (lab §3.1 lists 0.07–0.1)."""
 
     def __post_init__(self) -> None:
-        _check(self, "mass_kg", _real, 0.0, 0.5, "kg", lo_open=True, hint=_GRAMS)
+        with Checks(self) as check:
+            check("mass_kg", real, 0.0, 0.5, "kg", lo_open=True, hint=GRAMS)
 
 
 @dataclass(frozen=True)
@@ -380,8 +274,9 @@ class DroneStartSpec:
     """Drone yaw [rad], in [−2π, 2π]."""
 
     def __post_init__(self) -> None:
-        _check(self, "position_m", _vector, 3)
-        _check(self, "yaw_rad", _yaw)
+        with Checks(self) as check:
+            check("position_m", vector, 3)
+            check("yaw_rad", yaw)
 
 
 _FAR_M = 20.0
@@ -400,21 +295,24 @@ class ArenaSpec:
     """Upper corner [m; inertial frame]; above ``min_m`` on every axis."""
 
     def __post_init__(self) -> None:
-        _check(self, "min_m", _vector, 3)
-        _check(self, "max_m", _vector, 3)
-        for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
-            if not lo < hi:
-                raise ConfigError(
-                    f"arena.max_m: out of range: on axis {axis} max {hi:g} m is not above "
-                    f"min {lo:g} m"
-                )
+        with Checks(self) as check:
+            check("min_m", vector, 3)
+            check("max_m", vector, 3)
+        with Checks(self) as check:
+            for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
+                if not lo < hi:
+                    check.fault(
+                        "arena.max_m",
+                        f"out of range: on axis {axis} max {hi:g} m is not above min {lo:g} m",
+                    )
 
     def contains(self, point: Sequence[float]) -> bool:
         """Whether ``point`` (x, y[, z]) [m] lies in the box, bounds included."""
         return all(lo <= p <= hi for p, lo, hi in zip(point, self.min_m, self.max_m, strict=False))
 
     def check_inside(self, path: str, point: Sequence[float]) -> None:
-        """Raise a :class:`ConfigError` naming ``path`` unless ``point`` is in the box."""
+        """Raise a :class:`~groundstation.mission_checks.MissionError` naming ``path``
+        unless ``point`` is in the box."""
         if self.contains(point):
             return
         axis = next(i for i, p in enumerate(point) if not self.min_m[i] <= p <= self.max_m[i])
@@ -422,10 +320,11 @@ class ArenaSpec:
         guess = [unit for unit, k in scaled if self.contains([p / k for p in point])]
         if max(abs(p) for p in point) < _FAR_M:
             guess = []
-        raise ConfigError(
-            f"{path}: out of range: ({', '.join(f'{p:g}' for p in point)}) m lies outside the "
-            f"arena: {'xyz'[axis]} = {point[axis]:g} m is not in "
-            f"[{self.min_m[axis]:g}, {self.max_m[axis]:g}] m" + (f"; {guess[0]}?" if guess else "")
+        raise fault(
+            path,
+            f"out of range: ({', '.join(f'{p:g}' for p in point)}) m lies outside the arena: "
+            f"{'xyz'[axis]} = {point[axis]:g} m is not in "
+            f"[{self.min_m[axis]:g}, {self.max_m[axis]:g}] m" + (f"; {guess[0]}?" if guess else ""),
         )
 
 
@@ -453,11 +352,12 @@ class PlannerSpec:
     """Bound ν_max of the complementarity slack, eq. (14), in [0, 0.01] [units of f_gr]."""
 
     def __post_init__(self) -> None:
-        _check(self, "step_s", _real, 0.0, 1.0, "s", lo_open=True, hint=_MS)
-        _check(self, "delay_steps", _integer, 0, 10_000)
-        _check(self, "state_weights", _weights, 16)
-        _check(self, "input_weights", _weights, 4)
-        _check(self, "slack_max", _real, 0.0, 0.01, "")
+        with Checks(self) as check:
+            check("step_s", real, 0.0, 1.0, "s", lo_open=True, hint=MS)
+            check("delay_steps", integer, 0, 10_000)
+            check("state_weights", weights, 16)
+            check("input_weights", weights, 4)
+            check("slack_max", real, 0.0, 0.01, "")
 
 
 @dataclass(frozen=True)
@@ -476,10 +376,11 @@ class ControllerSpec:
     """Rate at which the onboard controller applies the gains [Hz] (lab §10.1)."""
 
     def __post_init__(self) -> None:
-        _check(self, "state_weights", _weights, 16)
-        _check(self, "terminal_weights", _weights, 16)
-        _check(self, "input_weights", _weights, 4, positive=True)
-        _check(self, "rate_hz", _real, 0.0, 1000.0, "Hz", lo_open=True)
+        with Checks(self) as check:
+            check("state_weights", weights, 16)
+            check("terminal_weights", weights, 16)
+            check("input_weights", weights, 4, positive=True)
+            check("rate_hz", real, 0.0, 1000.0, "Hz", lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -507,19 +408,23 @@ class Mission:
     controller: ControllerSpec = field(default_factory=ControllerSpec)
 
     def __post_init__(self) -> None:
-        _string("name", self.name)
-        _string("description", self.description, allow_empty=True)
-        self.arena.check_inside("drone_start.position_m", self.drone_start.position_m)
-        self.arena.check_inside("target.position_m", self.target.position_m)
-        for i, point in enumerate(self.ugv.path_points_m):
-            self.arena.check_inside(f"ugv.path_points_m[{i}]", point)
-        step, (lo, hi) = self.planner.step_s, self.grasp.window_s
-        if step > lo or step > self.grasp.duration_s - hi:
-            raise ConfigError(
-                f"planner.step_s: out of range: the step {step:g} s must fit before the window "
-                f"opens ({lo:g} s) and between its end and duration_s "
-                f"({self.grasp.duration_s - hi:g} s)"
+        with Checks(self) as check:
+            check("name", string)
+            check("description", string, allow_empty=True)
+            check.rule(
+                self.arena.check_inside, "drone_start.position_m", self.drone_start.position_m
             )
+            check.rule(self.arena.check_inside, "target.position_m", self.target.position_m)
+            for i, point in enumerate(self.ugv.path_points_m):
+                check.rule(self.arena.check_inside, f"ugv.path_points_m[{i}]", point)
+            step, (lo, hi) = self.planner.step_s, self.grasp.window_s
+            if step > lo or step > self.grasp.duration_s - hi:
+                check.fault(
+                    "planner.step_s",
+                    f"out of range: the step {step:g} s must fit before the window opens "
+                    f"({lo:g} s) and between its end and duration_s "
+                    f"({self.grasp.duration_s - hi:g} s)",
+                )
 
     def summary(self) -> str:
         """A few aligned lines describing the mission for a person, units included."""

@@ -1,7 +1,14 @@
-"""Mission files: the shipped scenarios, defaults, every kind of refusal, and property tests."""
+"""Mission files: the shipped scenarios, defaults, every kind of refusal, all faults at once
+with their lines, angles in degrees, plausibility warnings, and property tests."""
 
+import logging
 import math
+import pickle
 import re
+import tomllib
+from dataclasses import fields, is_dataclass
+from pathlib import Path
+from typing import get_type_hints
 
 import pytest
 from hypothesis import given, settings
@@ -12,8 +19,10 @@ from groundstation.mission_file import (
     ArenaSpec,
     ControllerSpec,
     DroneStartSpec,
+    Fault,
     GraspSpec,
     Mission,
+    MissionError,
     PathKind,
     PayloadSpec,
     PlannerSpec,
@@ -23,6 +32,7 @@ from groundstation.mission_file import (
     UgvSpec,
     default_mission,
     load_mission,
+    mission_from_document,
     mission_to_toml,
     parse_mission,
     shipped_missions,
@@ -286,11 +296,15 @@ BAD_FILES = {
     ),
     "bad TOML syntax": (
         edited(("zeta = 1.0", "zeta = ")),
-        r"TOML syntax error: .*\(at line 10, column 8\)",
+        r": line 10: TOML syntax error: Invalid value \(column 8\)$",
     ),
     "duplicate key": (
         edited(("zeta = 1.0", "zeta = 1.0\nzeta = 2.0")),
-        r"TOML syntax error: .*line 11",
+        r": line 11: grasp\.zeta: duplicate key zeta \(first at line 10\)$",
+    ),
+    "duplicate table": (
+        MINIMAL + "[ugv]\nspeed_m_s = 0.6\n",
+        r": line 21: ugv: duplicate table \[ugv\] \(first at line 4\)$",
     ),
     "weight length": (
         MINIMAL + "[planner]\nstate_weights = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n",
@@ -382,10 +396,15 @@ def test_missing_file_is_named(tmp_path) -> None:
 def test_errors_in_a_file_name_the_file(tmp_path) -> None:
     path = tmp_path / "typo.toml"
     path.write_text(edited(("zeta", "zta")), encoding="utf-8")
-    with pytest.raises(ConfigError, match=rf"^{re.escape(str(path))}: grasp\.zta: unknown key"):
+    with pytest.raises(ConfigError) as caught:
         load_mission(str(path))
+    assert str(caught.value).splitlines() == [
+        f"{path}: line 7: grasp.zeta: missing required field",
+        f"{path}: line 10: grasp.zta: unknown key; did you mean 'zeta'?; valid keys of [grasp]: "
+        "window_s, duration_s, zeta, approach",
+    ]
     path.write_bytes(b'format_version = 1\nname = "\xff"\n')
-    with pytest.raises(ConfigError, match="TOML syntax error: not UTF-8"):
+    with pytest.raises(ConfigError, match=r": line 2: TOML syntax error: not UTF-8"):
         load_mission(path)
 
 
@@ -403,6 +422,248 @@ def test_dataclasses_built_in_python_are_checked_too() -> None:
             payload=PayloadSpec(mass_kg=0.1),
             drone_start=DroneStartSpec(position_m=(0.0, 0.0, 1.0)),
         )
+
+
+# ---------------------------------------------------------------------------------------
+# All faults at once, each with its line.
+# ---------------------------------------------------------------------------------------
+
+
+def faults_of(text: str) -> list[tuple[int | None, str]]:
+    """(line, path) of every fault of ``text``; fails unless it is refused."""
+    with pytest.raises(MissionError) as caught:
+        parse_mission(text, source="case.toml")
+    return [(item.line, item.path) for item in caught.value.faults]
+
+
+def test_three_faults_are_reported_at_once_with_their_lines() -> None:
+    text = edited(
+        ("speed_m_s = 0.6", "speed_m_s = 5"),
+        ("zeta = 1.0", "zeta = true"),
+        ("mass_kg = 0.1", "mass_kg = 100"),
+    )
+    with pytest.raises(ConfigError) as caught:
+        parse_mission(text, source="case.toml")
+    assert str(caught.value).splitlines() == [
+        "case.toml: line 5: ugv.speed_m_s: out of range: 5 is outside (0, 3] m/s; "
+        "km/h? 5 km/h is 1.389 m/s",
+        "case.toml: line 10: grasp.zeta: wrong type: expected a number, got boolean true",
+        "case.toml: line 17: payload.mass_kg: out of range: 100 is outside (0, 0.5] kg; "
+        "g? 100 g is 0.1 kg",
+    ]
+    assert [item[:2] for item in caught.value.faults] == [
+        (5, "ugv.speed_m_s"),
+        (10, "grasp.zeta"),
+        (17, "payload.mass_kg"),
+    ]
+    assert all(isinstance(item, Fault) for item in caught.value.faults)
+
+
+def test_every_fault_of_one_table_is_reported() -> None:
+    text = MINIMAL + "[planner]\nstep_s = 50\ninput_weights = [20, -20, 20, 20]\ndelay = 3\n"
+    assert faults_of(text) == [
+        (22, "planner.step_s"),
+        (23, "planner.input_weights[1]"),
+        (24, "planner.delay"),
+    ]
+    with pytest.raises(ConfigError) as caught:
+        UgvSpec(speed_m_s=0.0, start_arc_length_m=-1.0)
+    assert str(caught.value).splitlines() == [
+        "ugv.speed_m_s: out of range: 0 is outside (0, 3] m/s",
+        "ugv.start_arc_length_m: out of range: -1 is outside [0, 10000] m",
+    ]
+
+
+def test_a_missing_table_has_no_line_and_comes_last() -> None:
+    text = edited(("[payload]\nmass_kg = 0.1\n", ""), ("zeta = 1.0", "zeta = -1"))
+    assert faults_of(text) == [(10, "grasp.zeta"), (None, "payload")]
+
+
+def test_lines_step_over_values_on_several_lines() -> None:
+    description = 'description = """\n[ugv]\nspeed_m_s = 0.6\n"""'  # lines 3 to 6
+    points = "path_points_m = [\n  [0, 0],\n  [1, 0],\n]\nstart_arc_length_m = -1\n"
+    text = edited(
+        ('name = "minimal"', f'name = "minimal"\n{description}'), ("zeta = 1.0", "zeta = 0")
+    )
+    assert faults_of(text.replace("speed_m_s = 0.6\n\n", f"{points}\n", 1)) == [
+        (8, "ugv.speed_m_s"),
+        (18, "grasp.zeta"),
+    ]
+    assert faults_of(text.replace("speed_m_s = 0.6\n\n", f"speed_m_s = 0.6\n{points}\n", 1)) == [
+        (10, "ugv.path_points_m"),
+        (14, "ugv.start_arc_length_m"),
+        (19, "grasp.zeta"),
+    ]
+
+
+def test_a_duplicate_key_is_named_and_the_rest_still_checked() -> None:
+    text = edited(("zeta = 1.0", "zeta = 1.0\nzeta = 2.0"), ("mass_kg = 0.1", "mass_kg = 900"))
+    with pytest.raises(ConfigError) as caught:
+        parse_mission(text, source="case.toml")
+    message = str(caught.value)
+    assert "Cannot overwrite" not in message
+    assert message.splitlines()[0] == (
+        "case.toml: line 11: grasp.zeta: duplicate key zeta (first at line 10)"
+    )
+    assert [item[:2] for item in caught.value.faults] == [
+        (11, "grasp.zeta"),
+        (18, "payload.mass_kg"),
+    ]
+
+
+MISPLACED = {
+    "above its table": (
+        edited(("[ugv]\nspeed_m_s = 0.6\n", "speed_m_s = 0.6\n[ugv]\n")),
+        "line 4: speed_m_s: unknown key; speed_m_s belongs in [ugv]",
+    ),
+    "in another table": (
+        edited(("speed_m_s = 0.6\n", ""), ("mass_kg = 0.1", "mass_kg = 0.1\nspeed_m_s = 0.6")),
+        "line 17: payload.speed_m_s: unknown key; speed_m_s belongs in [ugv]",
+    ),
+    "top-level key in a table": (
+        edited(('name = "minimal"\n', ""), ("mass_kg = 0.1", 'mass_kg = 0.1\nname = "minimal"')),
+        "line 17: payload.name: unknown key; name belongs at the top level, above the first table",
+    ),
+    "key of two tables": (
+        edited(("mass_kg = 0.1", "mass_kg = 0.1\nyaw_deg = 90")),
+        "line 18: payload.yaw_deg: unknown key; yaw_deg belongs in [target] or [drone_start]",
+    ),
+}
+
+
+@pytest.mark.parametrize(("text", "fault"), MISPLACED.values(), ids=MISPLACED.keys())
+def test_a_misplaced_key_says_where_it_belongs(text: str, fault: str) -> None:
+    with pytest.raises(ConfigError) as caught:
+        parse_mission(text, source="case.toml")
+    assert f"case.toml: {fault}" in str(caught.value).splitlines()
+
+
+def test_mission_error_survives_pickling() -> None:
+    with pytest.raises(MissionError) as caught:
+        parse_mission(edited(("zeta = 1.0", "zeta = 0")), source="case.toml")
+    copy = pickle.loads(pickle.dumps(caught.value))
+    assert (copy.faults, copy.source, str(copy)) == (
+        caught.value.faults,
+        "case.toml",
+        str(caught.value),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# Angles in degrees.
+# ---------------------------------------------------------------------------------------
+
+
+def test_angles_in_degrees_are_converted_to_radians() -> None:
+    start = "position_m = [1.0, 1.0, 1.1]"
+    in_degrees = edited(
+        ("yaw_rad = 1.5", "yaw_deg = 135"),
+        (start, f"{start}\nyaw_deg = -90"),
+        ("speed_m_s = 0.6", "speed_m_s = 0.6\npayload_yaw_on_trailer_deg = 45"),
+    )
+    in_radians = edited(
+        ("yaw_rad = 1.5", f"yaw_rad = {3 * math.pi / 4!r}"),
+        (start, f"{start}\nyaw_rad = {-math.pi / 2!r}"),
+        ("speed_m_s = 0.6", f"speed_m_s = 0.6\npayload_yaw_on_trailer_rad = {math.pi / 4!r}"),
+    )
+    mission = parse_mission(in_degrees)
+    assert mission == parse_mission(in_radians)
+    assert mission.target.yaw_rad == 3 * math.pi / 4
+    assert parse_mission(mission_to_toml(mission)) == mission
+
+
+def test_yaw_in_radians_and_degrees_both_is_refused() -> None:
+    text = edited(("yaw_rad = 1.5", "yaw_rad = 1.5\nyaw_deg = 90"))
+    with pytest.raises(ConfigError) as caught:
+        parse_mission(text, source="case.toml")
+    assert (
+        str(caught.value) == "case.toml: line 15: target.yaw_deg: give yaw_rad or yaw_deg, not both"
+    )
+
+
+def test_yaw_in_degrees_is_checked_in_degrees() -> None:
+    with pytest.raises(ConfigError) as caught:
+        parse_mission(edited(("yaw_rad = 1.5", "yaw_deg = 400")), source="case.toml")
+    assert str(caught.value) == (
+        "case.toml: line 14: target.yaw_deg: out of range: 400 is outside [-360, 360] °"
+    )
+
+
+def test_a_document_may_give_degrees_and_its_faults_have_no_line() -> None:
+    document = tomllib.loads(mission_to_toml(default_mission()))
+    document["target"] = {"position_m": [1.0, 1.13, 0.4], "yaw_deg": 180}
+    assert mission_from_document(document).target.yaw_rad == math.pi
+    document["grasp"]["zeta"] = 0
+    with pytest.raises(ConfigError) as caught:
+        mission_from_document(document)
+    assert str(caught.value) == "grasp.zeta: out of range: 0 is outside (0, inf] "
+
+
+# ---------------------------------------------------------------------------------------
+# Plausibility warnings: legal but unlikely values are logged, not refused.
+# ---------------------------------------------------------------------------------------
+
+
+def warnings_of(text: str, caplog: pytest.LogCaptureFixture) -> list[Fault]:
+    """The warnings passed to ``warn``, after checking they were also logged as such."""
+    caplog.clear()
+    warnings: list[Fault] = []
+    with caplog.at_level(logging.WARNING, logger="groundstation.mission_file"):
+        parse_mission(text, source="case.toml", warn=warnings.append)
+    assert [r.getMessage() for r in caplog.records] == [f"case.toml: {w}" for w in warnings]
+    assert all(r.levelno == logging.WARNING for r in caplog.records)
+    return warnings
+
+
+@pytest.mark.parametrize("value", ["5", "-4.0", "6.0", "1"])
+def test_a_yaw_that_looks_like_degrees_warns(value: str, caplog) -> None:
+    value_rad = float(value)
+    (warning,) = warnings_of(edited(("yaw_rad = 1.5", f"yaw_rad = {value}")), caplog)
+    assert (warning.line, warning.path) == (14, "target.yaw_rad")
+    assert warning.message.startswith(f"looks like degrees: {value_rad:g} rad is ")
+    assert warning.message.endswith(f"write yaw_deg = {value_rad:g}")
+
+
+@pytest.mark.parametrize("value", ["0", "0.0", "1.5", "3.0", "-3.0", "2.356194490192345"])
+def test_a_yaw_in_radians_does_not_warn(value: str, caplog) -> None:
+    assert warnings_of(edited(("yaw_rad = 1.5", f"yaw_rad = {value}")), caplog) == []
+
+
+def test_a_degree_yaw_does_not_warn(caplog) -> None:
+    assert warnings_of(edited(("yaw_rad = 1.5", "yaw_deg = 5")), caplog) == []
+
+
+def test_unlikely_speed_and_mass_warn(caplog) -> None:
+    text = edited(("speed_m_s = 0.6", "speed_m_s = 1.5"), ("mass_kg = 0.1", "mass_kg = 0.3"))
+    assert warnings_of(text, caplog) == [
+        Fault(5, "ugv.speed_m_s", "faster than the twin is validated for: 1.5 m/s is above 1 m/s"),
+        Fault(17, "payload.mass_kg", "unlikely payload mass: 0.3 kg is outside 0.05–0.2 kg"),
+    ]
+    light = edited(("speed_m_s = 0.6", "speed_m_s = 1.0"), ("mass_kg = 0.1", "mass_kg = 0.01"))
+    assert [w.path for w in warnings_of(light, caplog)] == ["payload.mass_kg"]
+
+
+@pytest.mark.parametrize("name", ["rough_terrain", "flight_1", "flight_2", "flight_3"])
+def test_shipped_missions_load_without_warnings(name: str, caplog) -> None:
+    warnings: list[Fault] = []
+    with caplog.at_level(logging.DEBUG, logger="groundstation.mission_file"):
+        load_mission(shipped_missions()[name], warn=warnings.append)
+    assert warnings == []
+    assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []
+
+
+def test_the_reference_documents_every_table_and_key() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "mission_file.md").read_text()
+    parts = re.findall(r"^## (.*?)\n(.*?)(?=^## |\Z)", text, re.MULTILINE | re.DOTALL)
+    sections = dict(parts)
+    tables = {name: cls for name, cls in get_type_hints(Mission).items() if is_dataclass(cls)}
+    assert {f"`[{name}]`" for name in tables} <= {title.partition(":")[0] for title in sections}
+    for name, cls in tables.items():
+        (body,) = [body for title, body in parts if title.startswith(f"`[{name}]`")]
+        for f in fields(cls):
+            assert f"| `{f.name}`" in body, f"{name}.{f.name}"
+    top = sections["Top level"]
+    assert all(f"| `{key}`" in top for key in ("format_version", "name", "description"))
 
 
 # ---------------------------------------------------------------------------------------
@@ -462,6 +723,23 @@ def test_mutated_missions_give_a_mission_or_a_config_error(edits: list) -> None:
         key, sep, _ = lines[index].partition(" = ")
         lines[index] = f"{key} = {value}" if sep else f"{lines[index]}\nextra = {value}"
     _assert_mission_or_config_error("\n".join(lines))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, len(_LINES) - 1), st.integers(0, len(_LINES))), max_size=4)
+)
+def test_repeated_lines_give_faults_on_lines_of_the_text(copies: list) -> None:
+    """Lines copied elsewhere (keys and headers given twice, keys in other tables): every
+    fault found names a line of the text, or none."""
+    lines = list(_LINES)
+    for source, target in copies:
+        lines.insert(target, lines[source])
+    try:
+        parse_mission("\n".join(lines), source="fuzz")
+    except MissionError as exc:
+        assert all(f.line is None or 1 <= f.line <= len(lines) for f in exc.faults)
+        assert str(exc).startswith("fuzz: ")
 
 
 def _finite(lo: float, hi: float) -> st.SearchStrategy[float]:
