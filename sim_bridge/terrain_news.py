@@ -16,7 +16,9 @@ Protocol (one JSON object per datagram, UTF-8):
 
   ``time`` is the world time of the reveal [s]; node (row i, column j) lies at
   x = −half_extent[0] + j·spacing, y = −half_extent[1] + i·spacing [m, inertial] and has
-  the given height [m]; ``nodes`` lists every node of the part;
+  the given height [m]; ``nodes`` lists every node of the part (the datagram is written by
+  the station's own :func:`groundstation.mission.news.encode_news`, so both ends share one
+  encoder);
 - datagrams that are not such JSON objects are counted in ``malformed`` and ignored.
 """
 
@@ -28,31 +30,25 @@ from collections.abc import Callable
 
 import numpy as np
 
+from groundstation.mission.news import PartGrid, TerrainNews, encode_news
 from groundstation.twin.terrain import Terrain
 
 logger = logging.getLogger(__name__)
 
 
 def part_message(terrain: Terrain, part: int, reveal_time: float) -> bytes:
-    """The ``terrain`` datagram of ``part`` (module docstring)."""
+    """The ``terrain`` datagram of ``part`` revealed at world time ``reveal_time`` [s]."""
     spec = terrain.spec
     heights = terrain.node_heights(revealed_only=False)
     hx, hy = spec.half_extent
     nodes = [
-        [i, j, round(float(heights[i, j]), 5)]
+        (i, j, heights[i, j])
         for i in range(heights.shape[0])
         for j in range(heights.shape[1])
         if terrain.part_at(-hx + j * spec.spacing, -hy + i * spec.spacing) == part
     ]
-    message = {
-        "type": "terrain",
-        "part": int(part),
-        "time": round(float(reveal_time), 6),
-        "spacing": spec.spacing,
-        "half_extent": [hx, hy],
-        "nodes": nodes,
-    }
-    return json.dumps(message, separators=(",", ":")).encode()
+    grid = PartGrid(spec.spacing, (hx, hy), nodes)
+    return encode_news(TerrainNews(int(part), float(reveal_time)), grid)
 
 
 class TerrainNewsServer(asyncio.DatagramProtocol):

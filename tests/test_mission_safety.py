@@ -1,12 +1,22 @@
 """The safety monitor and the terrain-news format."""
 
+import json
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
-from groundstation.mission.news import MAX_PART, NewsError, TerrainNews, decode_news, encode_news
+from groundstation.mission.news import (
+    MAX_PART,
+    NewsError,
+    PartGrid,
+    TerrainNews,
+    decode_news,
+    encode_news,
+)
 from groundstation.mission.safety import (
     SafetyAction,
     SafetyInputs,
@@ -100,6 +110,33 @@ def test_the_world_news_servers_datagrams_are_understood():
     terrain = Terrain(seed=3)
     news = decode_news(part_message(terrain, 4, 2.5))
     assert news == TerrainNews(4, 2.5)
+
+
+def test_the_news_server_writes_with_the_station_encoder():
+    terrain = Terrain(seed=3)
+    data = part_message(terrain, 4, 1 / 3)
+    message = json.loads(data)
+    nodes = [tuple(node) for node in message["nodes"]]
+    grid = PartGrid(message["spacing"], tuple(message["half_extent"]), nodes)
+    assert nodes and data == encode_news(TerrainNews(4, 1 / 3), grid)
+    assert decode_news(data).time_s == 1 / 3  # the reveal time arrives as the world had it
+
+
+def test_a_grid_round_trips_with_heights_to_ten_micrometres():
+    grid = PartGrid(0.25, (1.5, 2.25), [(0, 1, 0.123456789), (2, 3, -0.5)])
+    data = encode_news(TerrainNews(7, 4.2), grid)
+    assert decode_news(data) == TerrainNews(7, 4.2)
+    assert json.loads(data)["nodes"] == [[0, 1, 0.12346], [2, 3, -0.5]]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_the_encoder_refuses_a_grid_number_json_cannot_hold(bad):
+    for grid in (
+        PartGrid(0.25, (1.5, 2.25), [(0, 0, bad)]),
+        PartGrid(bad, (1.5, 2.25), []),
+    ):
+        with pytest.raises(NewsError, match="part 1"):
+            encode_news(TerrainNews(1, 2.0), grid)
 
 
 @pytest.mark.parametrize(

@@ -11,8 +11,9 @@ and receives one object per revealed part, those revealed before first::
 
 The station needs ``part`` (the :class:`groundstation.twin.terrain.Terrain` index) and
 ``time`` (world time of the reveal [s]); the node heights are the twin's own terrain's,
-drawn from the mission's seed, and are checked for form only. Anything else raises
-:class:`NewsError`, and nothing else escapes the decoder: not JSON's ``NaN`` or
+drawn from the mission's seed, and are checked for form only. :func:`encode_news` writes the
+datagram (the world's news server uses it too), :func:`decode_news` reads it. Anything else
+raises :class:`NewsError`, and nothing else escapes the decoder: not JSON's ``NaN`` or
 ``Infinity``, nor numbers that overflow a float, nor integers of more digits than Python
 parses; the station counts and drops the datagram.
 """
@@ -21,7 +22,7 @@ import asyncio
 import json
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from groundstation.errors import HookgraspError
@@ -80,10 +81,41 @@ def _refuse_constant(name: str) -> float:
     raise NewsError(f"not a finite number: {name}")
 
 
-def encode_news(news: TerrainNews) -> bytes:
-    """A minimal ``terrain`` datagram for ``news`` (no node heights)."""
-    message = {"type": "terrain", "part": news.part, "time": float(news.time_s)}
-    return json.dumps(message, separators=(",", ":")).encode()
+@dataclass(frozen=True)
+class PartGrid:
+    """The grid fields of a ``terrain`` datagram: where the part's nodes lie and their heights.
+
+    Node (row i, column j) lies at x = −half_extent[0] + j·spacing,
+    y = −half_extent[1] + i·spacing [m, inertial]; ``nodes`` holds (i, j, height [m]).
+    """
+
+    spacing: float
+    half_extent: tuple[float, float]
+    nodes: Sequence[tuple[int, int, float]]
+
+
+HEIGHT_DIGITS = 5
+"""Decimals of a node height on the wire (10 µm): a part's datagram stays a few KB."""
+
+
+def encode_news(news: TerrainNews, grid: PartGrid | None = None) -> bytes:
+    """The ``terrain`` datagram of ``news`` (module docstring), with ``grid``'s fields if given.
+
+    ``time`` is written exactly; node heights are rounded to :data:`HEIGHT_DIGITS` decimals.
+    :class:`NewsError` if a grid number is NaN or infinite (JSON has no such numbers).
+    """
+    message = {"type": "terrain", "part": int(news.part), "time": float(news.time_s)}
+    if grid is not None:
+        message["spacing"] = float(grid.spacing)
+        message["half_extent"] = [float(v) for v in grid.half_extent]
+        message["nodes"] = [
+            [int(i), int(j), round(float(height), HEIGHT_DIGITS)] for i, j, height in grid.nodes
+        ]
+    try:
+        text = json.dumps(message, separators=(",", ":"), allow_nan=False)
+    except ValueError as error:
+        raise NewsError(f"part {news.part}: {error}") from None
+    return text.encode()
 
 
 def _check_nodes(nodes: object) -> None:
