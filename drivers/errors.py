@@ -32,7 +32,7 @@ class LinkError(DriverError, ConnectionError):
 class StartRefusedError(LinkError):
     """The drone answered a start with a refusal.
 
-    ``status`` is the :class:`~drivers.crazyflie.commands.StartStatus` (over both links),
+    ``status`` is the :class:`~drivers.protocol.start.StartStatus` (over both links),
     ``reason`` the drone's words (may be empty).
     """
 

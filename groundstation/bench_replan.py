@@ -50,6 +50,7 @@ import numpy as np
 
 from drivers.link import open_link
 from groundstation.bench_uplink import fake_process
+from groundstation.geometry import reorder_quaternion
 from groundstation.mission_file import Mission, default_mission
 
 COLD_LEAD_S = 2.0
@@ -81,12 +82,11 @@ def _track(body, t: float):
     """A :class:`~groundstation.mission.estimate.BodyTrack` at station time ``t`` of a true body."""
     from groundstation.mission.estimate import BodyTrack
 
-    w, x, y, z = body.quaternion
     return BodyTrack(
         t,
         np.array(body.position, dtype=float),
         np.array(body.velocity, dtype=float),
-        np.array([x, y, z, w]),
+        reorder_quaternion(body.quaternion, "wxyz", "xyzw"),
         np.array(body.angular_velocity, dtype=float),
     )
 

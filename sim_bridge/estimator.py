@@ -20,17 +20,28 @@ forward through the kinematics (a position correction δp, δv made at t − d i
 β = atan2(−q_x, −q_z) of the rod direction q = −R_rod e3 (eq. 2b).
 
 All times are the drone clock [s]. Quaternions here are (w, x, y, z); mocap quaternions
-arrive as (x, y, z, w) and are converted at :meth:`StateEstimator.drone_pose`.
+arrive as (x, y, z, w) and are converted at :meth:`StateEstimator.drone_pose`. The rotations
+and rod angles are :mod:`groundstation.geometry`'s.
 """
 
-import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.onboard import rod_angles, rod_direction_from_quaternion, wrap_angle
 from groundstation.errors import ConfigError
+from groundstation.geometry import (
+    norm,
+    quaternion_from_rotation_vector,
+    quaternion_product,
+    reorder_quaternion,
+    rod_angles,
+    rod_direction_from_quaternion,
+    roll_pitch_yaw,
+    rotation_matrix,
+    rotation_vector_between,
+    wrap_angle,
+)
 from groundstation.model.dynamics import N_STATE
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
@@ -67,69 +78,6 @@ class EstimatorGains:
             raise ConfigError("EstimatorGains.history: must exceed the latency")
 
 
-# These run several times per 500 Hz tick on 3- and 4-vectors: the components are taken as
-# Python floats (``tolist``) and the arithmetic written out, because numpy's per-call overhead
-# is far larger than the work here. The operations and their order are those of the numpy
-# versions (and ``math``'s functions are the same C library's), so the results are the same
-# to the bit; norms are ``sqrt(v.dot(v))``, exactly what ``np.linalg.norm`` computes.
-
-
-def _norm(v: np.ndarray) -> float:
-    return math.sqrt(v.dot(v))
-
-
-def quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a ⊗ b of two (w, x, y, z) quaternions."""
-    w1, x1, y1, z1 = a.tolist() if isinstance(a, np.ndarray) else a
-    w2, x2, y2, z2 = b.tolist() if isinstance(b, np.ndarray) else b
-    return np.array(
-        [
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-        ]
-    )
-
-
-def rotation_of(q: np.ndarray) -> np.ndarray:
-    """Body-to-inertial rotation matrix of the unit quaternion q = (w, x, y, z)."""
-    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def euler_of(q: np.ndarray) -> np.ndarray:
-    """(φ, θ, ψ) [rad] with R = R_z(ψ) R_y(θ) R_x(φ), the model's convention."""
-    w, x, y, z = q.tolist() if isinstance(q, np.ndarray) else q
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(min(max(2 * (w * y - z * x), -1.0), 1.0))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
-
-
-def _rotation_vector_to_quaternion(v: np.ndarray) -> np.ndarray:
-    angle = _norm(v)
-    x, y, z = v.tolist()
-    if angle < 1e-12:
-        return np.array([1.0, 0.5 * x, 0.5 * y, 0.5 * z])
-    s = math.sin(angle / 2)
-    return np.array([math.cos(angle / 2), s * x / angle, s * y / angle, s * z / angle])
-
-
-def _quaternion_to_rotation_vector(q: np.ndarray) -> np.ndarray:
-    q = q if q[0] >= 0 else -q
-    s = float(np.linalg.norm(q[1:]))
-    if s < 1e-12:
-        return 2 * q[1:]
-    return 2 * np.arctan2(s, q[0]) * q[1:] / s
-
-
 class StateEstimator:
     """The drone's own estimate ξ̂ = [r, ṙ, rpy, ω, α, β, α̇, β̇] (module docstring).
 
@@ -158,7 +106,7 @@ class StateEstimator:
         """ξ̂ (16,), drone form (eq. 1)."""
         xi = np.empty(N_STATE)
         xi[0:3], xi[3:6] = self.position, self.velocity
-        xi[6:9], xi[9:12] = euler_of(self.quaternion), self.rate
+        xi[6:9], xi[9:12] = roll_pitch_yaw(self.quaternion, "wxyz"), self.rate
         xi[12:14], xi[14:16] = self.rod, self.rod_rate
         return xi
 
@@ -171,12 +119,12 @@ class StateEstimator:
         """Integrate the IMU from the last prediction up to ``time`` [s]."""
         if self.time is not None and time > self.time:
             dt = time - self.time
-            acceleration = rotation_of(self.quaternion) @ self._specific_force + GRAVITY
+            acceleration = rotation_matrix(self.quaternion, "wxyz") @ self._specific_force + GRAVITY
             self.position = self.position + dt * self.velocity + 0.5 * dt * dt * acceleration
             self.velocity = self.velocity + dt * acceleration
-            turn = _rotation_vector_to_quaternion(self.rate * dt)
-            self.quaternion = quaternion_multiply(self.quaternion, turn)
-            self.quaternion /= _norm(self.quaternion)
+            turn = quaternion_from_rotation_vector(self.rate * dt, "wxyz")
+            self.quaternion = quaternion_product(self.quaternion, turn, "wxyz")
+            self.quaternion /= norm(self.quaternion)
             self.rod = self.rod + dt * self.rod_rate
         self.time = time if self.time is None else max(time, self.time)
         self._history.append(
@@ -202,8 +150,8 @@ class StateEstimator:
                 return
             q_meas = None
         else:
-            x, y, z, w = np.asarray(quaternion_xyzw, dtype=float)
-            q_meas = np.array([w, x, y, z]) / np.linalg.norm([w, x, y, z])
+            q_meas = reorder_quaternion(quaternion_xyzw, "xyzw", "wxyz")
+            q_meas = q_meas / np.linalg.norm(q_meas)
         if not self.initialized:
             self.position, self.quaternion = position.copy(), q_meas
             self.velocity = np.zeros(3)
@@ -220,20 +168,18 @@ class StateEstimator:
         dp, dv = g.position * innovation, g.velocity * innovation
         turn = None
         if q_meas is not None:
-            error = quaternion_multiply(q_meas, q_past * np.array([1, -1, -1, -1]))
-            turn = _rotation_vector_to_quaternion(
-                g.attitude * _quaternion_to_rotation_vector(error)
-            )
+            attitude_error = rotation_vector_between(q_past, q_meas, "wxyz")
+            turn = quaternion_from_rotation_vector(g.attitude * attitude_error, "wxyz")
         self.position = self.position + dp + dv * max(self.time - t_past, 0.0)
         self.velocity = self.velocity + dv
         if turn is not None:
-            self.quaternion = quaternion_multiply(turn, self.quaternion)
+            self.quaternion = quaternion_product(turn, self.quaternion, "wxyz")
         self._history = deque(
             (
                 t,
                 p + dp + dv * (t - t_past),
                 v + dv,
-                q if turn is None else quaternion_multiply(turn, q),
+                q if turn is None else quaternion_product(turn, q, "wxyz"),
                 r,
                 rr,
             )

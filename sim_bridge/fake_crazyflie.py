@@ -21,8 +21,9 @@ CRTP implemented (protocols §1):
 - PARAM: TOC v2, read, write (answered with the new value);
 - MEM: memory count (none);
 - LOCALIZATION: external pose (generic channel, ``EXT_POSE``), external position (channel 0),
-  emergency stop; APP port channel 1: the rod pose, 7 float32 (lab §11), accepted at most
-  every 16 ms as the AIMotionLab firmware does;
+  emergency stop; APP port channel 1: the rod pose (lab §11), accepted at most every 16 ms as
+  the AIMotionLab firmware does (both poses as :mod:`drivers.protocol.crtp_pose` lays them
+  out; one with a number that is not finite counts as malformed);
 - SETPOINT_HL: take-off, land, absolute go-to, stop; SUPERVISOR: arm/disarm.
 
 Not implemented (counted in ``counters["unhandled"]``): console, low-level and generic
@@ -47,7 +48,6 @@ from drivers.crazyflie.commands import (
     ShiftCommand,
     StartReply,
     StartRequest,
-    StartVerdict,
     TimeReply,
     TimeRequest,
     clip_reason,
@@ -57,6 +57,16 @@ from drivers.crazyflie.commands import (
 )
 from drivers.errors import InputError, ProtocolError
 from drivers.protocol.chunking import CRTP_FRAMING, ChunkReceiver
+from drivers.protocol.crtp_pose import (
+    EXTERNAL_POSE_CHANNEL,
+    EXTERNAL_POSE_SIZE,
+    EXTERNAL_POSE_TYPE,
+    ROD_POSE_CHANNEL,
+    ROD_POSE_SIZE,
+    decode_external_pose,
+    decode_rod_pose,
+)
+from drivers.protocol.start import StartVerdict
 from sim_bridge.crtp import (
     LOG_APPEND_V2,
     LOG_CREATE_V2,
@@ -384,10 +394,9 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
             return CrtpPacket(Port.MEM, 0, bytes([1, 0]))
         return NotImplemented
 
-    def _pose(self, body: Body, floats: bytes) -> None:
-        values = np.array(struct.unpack("<7f", floats), dtype=float)
+    def _pose(self, body: Body, position: np.ndarray, quaternion: np.ndarray) -> None:
         self.counters[f"pose_{body}"] += 1
-        self.firmware.on_pose(body, values[:3], values[3:], self.drone_time())
+        self.firmware.on_pose(body, position, quaternion, self.drone_time())
 
     def _localization(self, packet: CrtpPacket):
         if packet.channel == 0 and len(packet.data) == 12:
@@ -395,8 +404,12 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
             self.counters["pose_drone"] += 1
             self.firmware.on_pose("drone", position, None, self.drone_time())
             return None
-        if packet.channel == 1 and packet.data[:1] == b"\x08" and len(packet.data) == 29:
-            self._pose("drone", packet.data[1:])
+        if (
+            packet.channel == EXTERNAL_POSE_CHANNEL
+            and packet.data[:1] == bytes([EXTERNAL_POSE_TYPE])
+            and len(packet.data) == EXTERNAL_POSE_SIZE
+        ):
+            self._pose("drone", *decode_external_pose(packet.data))
             return None
         if packet.channel == 1 and packet.data[:1] == b"\x03":
             self._command(DroneCommand("emergency_stop"))
@@ -404,14 +417,15 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
         return NotImplemented
 
     def _app_port(self, packet: CrtpPacket):
-        if packet.channel != 1 or len(packet.data) != 28:
+        if packet.channel != ROD_POSE_CHANNEL or len(packet.data) != ROD_POSE_SIZE:
             return NotImplemented
+        position, quaternion = decode_rod_pose(packet.data)
         now = self.drone_time()
         if now - self._last_rod <= ROD_POSE_INTERVAL:
             self.counters["rod_gated"] += 1
             return None
         self._last_rod = now
-        self._pose("rod", packet.data)
+        self._pose("rod", position, quaternion)
         return None
 
     def _high_level(self, packet: CrtpPacket):

@@ -1,10 +1,11 @@
 """A fake MAVLink 2 vehicle on UDP for the real :class:`~drivers.mavlink.link.MavlinkLink`.
 
 It listens like an autopilot's UDP port (the station connects with ``udpout://host:port``)
-and answers whoever sent the last datagram. Every datagram is parsed by pymavlink's own
-MAVLink 2 codec (one datagram holds whole frames; a partial frame left at its end is
-dropped). The vehicle hands a :class:`~sim_bridge.firmware_interface.Firmware`, the same plug-in
-the fake Crazyflie drives, only decoded things in the world frame (conventions in
+and answers whoever sent the last datagram that held an accepted message (until one has,
+the first datagram's sender). Every datagram is parsed by pymavlink's own MAVLink 2 codec
+(one datagram holds whole frames; a partial frame left at its end is dropped). The vehicle
+hands a :class:`~sim_bridge.firmware_interface.Firmware`, the same plug-in the fake Crazyflie
+drives, only decoded things in the world frame (conventions in
 :mod:`drivers.mavlink.protocol`), and turns the firmware's log values into telemetry.
 
 MAVLink implemented:
@@ -12,9 +13,11 @@ MAVLink implemented:
 - ``HEARTBEAT`` out at ``heartbeat_rate`` (quadrotor, armed flag, state); the GCS's counted;
 - ``COMMAND_LONG`` → ``COMMAND_ACK``: arm/disarm, force disarm (stop), take-off, land and the
   private START_PLAN; START is refused (``MAV_RESULT_DENIED``, ``result_param2`` a
-  :class:`~drivers.crazyflie.commands.StartStatus`, preceded by a ``STATUSTEXT`` with the
+  :class:`~drivers.protocol.start.StartStatus`, preceded by a ``STATUSTEXT`` with the
   reason) unless its slot holds a verified blob with the named CRC that decodes as a bundle
   and the firmware accepts the plan; a started slot refuses uploads until a stop;
+  a command whose parameters cannot be read (NaN, infinite, out of range) is refused
+  (``MAV_RESULT_DENIED``) and the datagram's other messages still run;
   unknown commands get ``MAV_RESULT_UNSUPPORTED``;
 - ``TUNNEL`` with the chunking payload type into a two-slot
   :class:`~drivers.protocol.chunking.ChunkReceiver`, its ACKs sent back as ``TUNNEL``; the
@@ -26,10 +29,10 @@ MAVLink implemented:
 
 With a signing key every message out is signed, and every incoming message that is unsigned
 or wrongly signed (bad signature, replayed or stale timestamp), of any message id, is refused
-(:class:`~drivers.mavlink.signing.SigningCodec`: a refused frame moves no timestamp and does
-not count as heard from the station), except
-``RADIO_STATUS`` as ArduPilot does: it is dropped without an answer, as a real autopilot
-drops it, and counted by message name in :attr:`FakeMavlinkVehicle.refused`.
+(:class:`~drivers.mavlink.signing.SigningCodec`): it is dropped without an answer and counted
+by message name in :attr:`FakeMavlinkVehicle.refused`; it moves no signing timestamp, does not
+count as heard from the station (:attr:`~FakeMavlinkVehicle.last_packet`) and does not turn
+the vehicle's messages to its sender (:attr:`~FakeMavlinkVehicle.peer`).
 
 With a :class:`~sim_bridge.radio.RadioModel` every datagram in and out passes it (one frame
 is one packet of up to 280 bytes; rate cap, latency, bursty loss, blackouts), as over the
@@ -53,7 +56,6 @@ from collections import Counter
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from drivers.crazyflie.commands import StartStatus, StartVerdict
 from drivers.errors import InputError, ProtocolError
 from drivers.mavlink.protocol import (
     FORCE_DISARM,
@@ -76,6 +78,7 @@ from drivers.mavlink.protocol import (
 )
 from drivers.mavlink.signing import SigningCodec
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
+from drivers.protocol.start import StartStatus, StartVerdict
 from sim_bridge.firmware_interface import (
     DroneCommand,
     Firmware,
@@ -92,8 +95,6 @@ from sim_bridge.radio import (
 
 logger = logging.getLogger(__name__)
 
-ALLOWED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
-"""Message ids accepted unsigned while signing is on (ArduPilot's choice)."""
 _NAMES = {message_id: cls.msgname for message_id, cls in mavlink.mavlink_map.items()}
 _LINK_UP = frozenset({"TIMESYNC", "COMMAND_LONG", "TUNNEL"})
 """Messages that show the station's link is up (a held-back radio impairment starts)."""
@@ -183,7 +184,6 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             signing.sign_outgoing = True
             signing.link_id = 0
             signing.timestamp = signing_timestamp(time.time())
-            signing.allow_unsigned_callback = lambda mav, message_id: message_id in ALLOWED_UNSIGNED
         self._boot = time.monotonic()
         self._transport: asyncio.DatagramTransport | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -228,6 +228,11 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     def blackout(self, duration: float) -> None:
         """Drop every datagram in and out for ``duration`` [s] from now."""
         self._quiet_until = time.monotonic() + duration
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        """The address the vehicle sends to (module docstring); None before any datagram."""
+        return self._peer
 
     @property
     def blacked_out(self) -> bool:
@@ -301,17 +306,28 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     def _arrived(self, data: bytes, addr) -> None:
         if self._transport is None or self._transport.is_closing():
             return
-        first, self._peer = self._peer is None, addr
-        self.handle_datagram(data)
+        messages = self._parse(data)
+        first = self._peer is None
+        if first or any(message.get_type() != "BAD_DATA" for message in messages):
+            self._peer = addr  # before acting on them, so the answers go to this sender
+        self._act(messages)
         if first:  # a new ground station: tell it at once who is here
             self._send_heartbeat()
 
     def handle_datagram(self, data: bytes) -> None:
         """Parse one datagram and act on every message in it; never raises on bad bytes."""
-        messages = self._mav.parse_buffer(bytes(data)) or []
-        mav = self._mav  # UDP keeps frames whole: a partial frame at the end is garbage
-        mav.buf, mav.buf_index = bytearray(), 0
+        self._act(self._parse(data))
+
+    def _parse(self, data: bytes) -> list:
+        """The messages of one datagram, each refused frame as a ``BAD_DATA``."""
+        mav = self._mav
+        messages = mav.parse_buffer(bytes(data)) or []
+        mav.buf, mav.buf_index = bytearray(), 0  # UDP keeps frames whole: a partial one is junk
         mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        return messages
+
+    def _act(self, messages: list) -> None:
+        """Handle each accepted message; a refused one (``BAD_DATA``) is only counted."""
         for message in messages:
             kind = message.get_type()
             if kind == "BAD_DATA":
@@ -351,14 +367,20 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             self.counters["other_system"] += 1
             return
         self.counters["commands"] += 1
-        result, detail = self._run_command(message)
+        try:
+            result, detail = self._run_command(message)
+        except ProtocolError as error:  # parameters it cannot read: refused, with an answer
+            self.counters["malformed"] += 1
+            logger.debug("command %d refused: %s", message.command, error)
+            result, detail = _DENIED, 0
         ack = mavlink.MAVLink_command_ack_message(
             message.command, result, 0, detail, message.get_srcSystem(), message.get_srcComponent()
         )
         self._mav.send(ack)
 
     def _run_command(self, message) -> tuple[int, int]:
-        """(MAV_RESULT, result_param2) of one COMMAND_LONG."""
+        """(MAV_RESULT, result_param2) of one COMMAND_LONG; :class:`ProtocolError` if its
+        parameters cannot be read."""
         p = (message.param1, message.param2, message.param3, message.param4)
         p += (message.param5, message.param6, message.param7)
         if message.command == START_PLAN:

@@ -66,9 +66,10 @@ from enum import IntEnum
 
 import numpy as np
 
-from drivers.crazyflie.commands import StartStatus, StartVerdict, clip_reason
+from drivers.crazyflie.commands import clip_reason
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle, load_mass_at, reference_at
+from drivers.protocol.start import StartStatus, StartVerdict
 from groundstation.control.onboard import OnboardController, TrackingSource, control_law
 from groundstation.control.shift_response import SHIFT_BANDWIDTH_RAD_S
 from groundstation.model.dynamics import HookedQuadrotor

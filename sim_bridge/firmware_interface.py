@@ -16,11 +16,11 @@ from typing import ClassVar, Literal, Protocol
 
 import numpy as np
 
-from drivers.crazyflie.commands import StartStatus, StartVerdict
 from drivers.errors import ProtocolError
 from drivers.protocol.bundle import Bundle, decode_bundle
 from drivers.protocol.chunking import SLOTS, ChunkReceiver
-from groundstation.mission.estimate import quaternion_to_rpy
+from drivers.protocol.start import StartStatus, StartVerdict
+from groundstation.geometry import roll_pitch_yaw, rotation_matrix
 
 Body = Literal["drone", "rod"]
 CommandKind = Literal["takeoff", "land", "goto", "stop", "arm", "disarm", "emergency_stop"]
@@ -87,7 +87,9 @@ class MocapEchoFirmware:
     """A firmware without controller or physics: its state estimate is the latest pose.
 
     Velocity is the finite difference of the last two drone poses; hook angles α, β invert
-    the rod direction q = [−cos α sin β, sin α, −cos α cos β] of the rod's body −z axis.
+    the rod direction q = [−cos α sin β, sin α, −cos α cos β] of the rod's body −z axis, read
+    as the quaternion gives it, unnormalized, so that any decoded pose yields angles (where
+    :func:`~groundstation.geometry.rod_angles` refuses a zero direction).
     Commands, started plans and parameters are kept for inspection.
     """
 
@@ -122,8 +124,7 @@ class MocapEchoFirmware:
     def on_pose(self, body, position, quaternion, time) -> None:
         self.poses[body] += 1
         if body == "rod" and quaternion is not None:
-            x, y, z, w = quaternion
-            down = -np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+            down = -rotation_matrix(quaternion, "xyzw")[:, 2]  # q = −R e3, not normalized
             self.hook_angles = (
                 float(np.arcsin(np.clip(down[1], -1, 1))),
                 float(np.arctan2(-down[0], -down[2])),
@@ -133,7 +134,7 @@ class MocapEchoFirmware:
                 self.velocity = (position - self.position) / (time - self._pose_time)
             self.position, self._pose_time = np.array(position, dtype=float), time
             if quaternion is not None:
-                self.attitude = quaternion_to_rpy(quaternion)
+                self.attitude = roll_pitch_yaw(quaternion, "xyzw")
 
     def on_command(self, command, time) -> None:
         self.commands.append(command)

@@ -33,6 +33,14 @@ import mujoco
 import numpy as np
 
 from groundstation.errors import ConfigError
+from groundstation.geometry import (
+    quaternion_product,
+    reorder_quaternion,
+    rod_angles,
+    rod_direction_from_quaternion,
+    roll_pitch_yaw,
+    rotation_matrix,
+)
 from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
 from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
@@ -42,7 +50,7 @@ from groundstation.twin.parts_quadrotor import mix
 from groundstation.twin.predictor import PayloadPredictor, PredictorConfig
 from groundstation.twin.ugv_controller import UgvController
 from groundstation.twin.world import DRONE, LOAD, UGV, TerrainRevealer, World, WorldConfig
-from sim_bridge.estimator import GRAVITY, euler_of, quaternion_multiply, rotation_of
+from sim_bridge.estimator import GRAVITY
 from sim_bridge.firmware import DroneFirmware
 
 logger = logging.getLogger(__name__)
@@ -83,11 +91,6 @@ class MocapFeed:
     """[rad] of a random rotation about each axis."""
     blackouts: tuple[tuple[float, float], ...] = ()
     """(start, duration) [s, world time] during which no pose is taken."""
-
-
-def _xyzw(quat_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = quat_wxyz
-    return np.array([x, y, z, w])
 
 
 def scenario_with_drone(
@@ -224,7 +227,7 @@ class WorldRunner:
         out = {}
         for name, body in RIGID_BODIES.items():
             position, quat = self.world.body_pose(body)
-            out[name] = (tuple(position), tuple(_xyzw(quat)))
+            out[name] = (tuple(position), tuple(reorder_quaternion(quat, "wxyz", "xyzw")))
         return out
 
     def hook_end(self) -> np.ndarray:
@@ -239,19 +242,19 @@ class WorldRunner:
         """The true ξ (16,), drone form, from the world's state."""
         position, quat = self.world.body_pose(DRONE + "body")
         velocity, omega = self.world.body_velocity(DRONE + "body")
-        rotation = rotation_of(quat)
+        rotation = rotation_matrix(quat, "wxyz")
         _, rod_quat = self.world.body_pose(DRONE + "rod")
         _, rod_omega = self.world.body_velocity(DRONE + "rod")
-        q = -rotation_of(rod_quat)[:, 2]
+        q = rod_direction_from_quaternion(rod_quat, "wxyz")
         q_dot = np.cross(rod_omega, q)
-        alpha, beta = np.arcsin(np.clip(q[1], -1, 1)), np.arctan2(-q[0], -q[2])
+        alpha, beta = rod_angles(q)
         alpha_dot = q_dot[1] / np.cos(alpha)
         beta_dot = (q_dot[0] * q[2] - q[0] * q_dot[2]) / (q[0] ** 2 + q[2] ** 2)
         return np.concatenate(
             [
                 position,
                 velocity,
-                euler_of(quat),
+                roll_pitch_yaw(quat, "wxyz"),
                 rotation.T @ omega,
                 [alpha, beta, alpha_dot, beta_dot],
             ]
@@ -270,7 +273,7 @@ class WorldRunner:
         return vel
 
     def _sense(self) -> None:
-        rotation = rotation_of(self.world.data.xquat[self._body])
+        rotation = rotation_matrix(self.world.data.xquat[self._body], "wxyz")
         omega = self._drone_velocity()[:3]
         noise = self.rng.standard_normal(6)  # the same draws as two of 3 (gyro, accelerometer)
         gyro = rotation.T @ omega + self.imu.gyro * noise[:3]
@@ -289,9 +292,10 @@ class WorldRunner:
             position, quat = self.world.body_pose(RIGID_BODIES[body])
             turn = feed.angle_noise * self.rng.standard_normal(3)
             noise = np.array([1.0, *(0.5 * turn)])
-            noisy = quaternion_multiply(noise / np.linalg.norm(noise), quat)
+            noisy = quaternion_product(noise / np.linalg.norm(noise), quat, "wxyz")
             position = position + feed.position_noise * self.rng.standard_normal(3)
-            self._in_flight.append(_Delayed(now + feed.latency, body, position, _xyzw(noisy)))
+            noisy_xyzw = reorder_quaternion(noisy, "wxyz", "xyzw")
+            self._in_flight.append(_Delayed(now + feed.latency, body, position, noisy_xyzw))
         arrived = [p for p in self._in_flight if p.due <= now + 1e-9]
         self._in_flight = [p for p in self._in_flight if p.due > now + 1e-9]
         for packet in arrived:

@@ -1,4 +1,4 @@
-"""The onboard law (lab §10.2) and the rod angles from the rod's own pose (lab §11)."""
+"""The onboard law and the rod angles from the rod's own pose."""
 
 import numpy as np
 import pytest
@@ -13,15 +13,12 @@ from groundstation.control.onboard import (
     OnboardController,
     TrackingSource,
     control_law,
-    rod_angles,
-    rod_angles_and_rates,
-    rod_direction_from_quaternion,
     saturate,
     tracking_error,
-    wrap_angle,
 )
 from groundstation.control.reference import ControlError, reference_from_plan
 from groundstation.errors import ShapeError
+from groundstation.geometry import rod_angles, rod_direction_from_quaternion, wrap_angle
 from groundstation.model.dynamics import HookedQuadrotor, rod_direction
 from groundstation.model.params import ActuatorLimits
 
@@ -98,27 +95,6 @@ def test_rod_angles_from_the_rods_quaternion(alpha, beta, spin):
         direction = rod_direction_from_quaternion(quaternion, order)
         assert np.allclose(direction, model_direction(alpha, beta), atol=1e-9)
         assert np.allclose(rod_angles(direction), [alpha, beta], atol=1e-7)
-
-
-def test_rod_rates_from_two_poses_and_across_pi():
-    dt = 1 / 120
-
-    def angles_at(t):
-        return 0.3 * np.sin(2 * t), 0.5 + 0.8 * t
-
-    (a0, b0), (a1, b1) = angles_at(1.0), angles_at(1.0 + dt)
-    state = rod_angles_and_rates(model_direction(a0, b0), model_direction(a1, b1), dt)
-    assert np.allclose(state[:2], [a1, b1])
-    assert np.allclose(state[2:], [(a1 - a0) / dt, 0.8], atol=1e-9)
-    # β passing through ±π: no spike in the rate
-    before, after = model_direction(0.1, np.pi - 0.004), model_direction(0.1, -np.pi + 0.004)
-    assert rod_angles_and_rates(before, after, dt)[3] == pytest.approx(0.008 / dt)
-    with pytest.raises(ControlError):
-        rod_angles_and_rates(before, after, 0.0)
-    with pytest.raises(ControlError):
-        rod_angles(np.zeros(3))
-    with pytest.raises(ControlError):
-        rod_direction_from_quaternion([1, 0, 0, 0], "zyxw")
 
 
 @pytest.fixture(scope="module")

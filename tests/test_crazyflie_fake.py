@@ -19,13 +19,13 @@ from cflib.crazyflie.log import LogConfig
 from drivers.crazyflie.commands import (
     StartReply,
     StartRequest,
-    StartStatus,
     TimeReply,
     TimeRequest,
     decode_command,
     encode_command,
 )
 from drivers.protocol.chunking import CRTP_FRAMING, ChunkSender, Status, decode_packet
+from drivers.protocol.start import StartStatus
 from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC, FakeCrazyflie
 from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.radio import RadioConfig, RadioModel

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from drivers.crazyflie.commands import (
     StartReply,
     StartRequest,
-    StartStatus,
     TimeReply,
     TimeRequest,
     decode_command,
@@ -20,6 +19,7 @@ from drivers.crazyflie.commands import (
     is_command,
 )
 from drivers.errors import InputError, ProtocolError
+from drivers.protocol.start import StartStatus
 from sim_bridge.crtp import (
     CrtpPacket,
     CType,

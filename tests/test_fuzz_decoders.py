@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from drivers.errors import ProtocolError
 from drivers.mavlink.protocol import decode_rod_pose, decode_start, encode_rod_pose, encode_start
 from drivers.mavlink.signing import SigningCodec
+from drivers.protocol import crtp_pose
 from drivers.protocol.natnet import (
     FrameOfData,
     MarkerSetData,
@@ -140,6 +141,16 @@ DECODERS = {
     "NatNet SERVERINFO": (parse_server_info, _payload(INFO), ProtocolError),
     "NatNet datagram": (split_message, FRAME, ProtocolError),
     "MAVLink rod pose": (decode_rod_pose, ROD, ProtocolError),
+    "CRTP external pose": (
+        crtp_pose.decode_external_pose,
+        crtp_pose.encode_external_pose([1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+        ProtocolError,
+    ),
+    "CRTP rod pose": (
+        crtp_pose.decode_rod_pose,
+        crtp_pose.encode_rod_pose([1.0, 2.0, 3.0], [0.0, 0.0, 0.0, 1.0]),
+        ProtocolError,
+    ),
     "MAVLink START params": (
         _start,
         b"".join(struct.pack("<f", v) for v in encode_start(1, 0xDEADBEEF, 5_000_000)),

@@ -1,17 +1,24 @@
 """Hostile MAVLink input: non-finite numbers, forged signatures, unknown ids (issue 14).
 
-The fake vehicle is fed datagrams straight into ``handle_datagram``; the station's codec
-and telemetry are fed frames and messages directly. No sockets, no timing.
+The fake vehicle is fed datagrams through ``datagram_received`` with a transport that only
+records what it sends (or straight into ``handle_datagram``); the station's codec and
+telemetry are fed frames and messages directly. One test runs the real link against the
+fake on loopback, to show that forged frames move none of the station's link state.
 """
 
+import asyncio
 import math
+import socket
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from link_fixtures import run, wait_until
 from pymavlink.dialects.v20 import common as mavlink
+from test_mavlink_link import FAST
 
-from drivers.mavlink.protocol import HOOK_ALPHA, MISSION_STATE
+from drivers.link import open_link
+from drivers.mavlink.protocol import HOOK_ALPHA, MISSION_STATE, START_PLAN
 from drivers.mavlink.signing import SigningCodec
 from drivers.mavlink.telemetry import TelemetryAssembler
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
@@ -19,15 +26,25 @@ from sim_bridge.firmware_interface import MocapEchoFirmware
 
 KEY = bytes(range(32))
 NOW = 300_000_000_000  # a signing timestamp [10 µs] of 2024
+FAR_FUTURE = 2**48 - 1  # the largest signing timestamp
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+BAD = [math.nan, math.inf, -math.inf]
+STATION, FORGER = ("127.0.0.1", 40_000), ("127.0.0.1", 40_001)
+VEHICLE = (1, mavlink.MAV_COMP_ID_AUTOPILOT1, 0)
+"""The fake vehicle's system, component and signing link id."""
+GROUND = (255, 190, 1)
+"""The test station's system, component and signing link id."""
 
 
-def codec(key: bytes | None = None, timestamp: int = NOW) -> mavlink.MAVLink:
-    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+def codec(
+    key: bytes | None = None, timestamp: int = NOW, stream: tuple[int, int, int] = GROUND
+) -> mavlink.MAVLink:
+    system, component, link_id = stream
+    mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
     if key is not None:
         mav.signing.secret_key = key
         mav.signing.sign_outgoing = True
-        mav.signing.link_id = 1
+        mav.signing.link_id = link_id
         mav.signing.timestamp = timestamp
     return mav
 
@@ -38,10 +55,61 @@ def command(mav, number: int, *params: float) -> bytes:
     return bytes(message.pack(mav))
 
 
-def unknown_frame(message_id: int = 0xABCDE, system: int = 255) -> bytes:
+def unknown_frame(
+    message_id: int = 0xABCDE, stream: tuple[int, int, int] = GROUND, stamp: int | None = None
+) -> bytes:
+    """A MAVLink 2 frame of an id no dialect knows; with ``stamp``, a forged signature."""
+    system, component, link_id = stream
     payload = b"\x01\x02\x03"
-    header = bytes([0xFD, len(payload), 0, 0, 7, system, 190]) + message_id.to_bytes(3, "little")
-    return header + payload + b"\x00\x00"
+    flags = mavlink.MAVLINK_IFLAG_SIGNED if stamp is not None else 0
+    header = bytes([0xFD, len(payload), flags, 0, 7, system, component])
+    frame = header + message_id.to_bytes(3, "little") + payload + b"\x00\x00"
+    if stamp is None:
+        return frame
+    return frame + bytes([link_id]) + stamp.to_bytes(6, "little") + bytes(6)
+
+
+def forged_frames(stream: tuple[int, int, int]) -> dict[str, bytes]:
+    """Frames posing as ``stream`` that no holder of the key sent."""
+    unsigned, forger = codec(stream=stream), codec(bytes(32), FAR_FUTURE, stream)
+    heartbeat = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, 0, 0, 0, 4, 3)
+    radio = mavlink.MAVLink_radio_status_message(0, 0, 0, 0, 0, 0, 0)
+    return {
+        "unsigned HEARTBEAT": bytes(heartbeat.pack(unsigned)),
+        "wrongly signed HEARTBEAT": bytes(heartbeat.pack(forger)),
+        "MAVLink 1 HEARTBEAT": bytes(heartbeat.pack(unsigned, force_mavlink1=True)),
+        "unsigned RADIO_STATUS": bytes(radio.pack(unsigned)),
+        "unsigned unknown id": unknown_frame(stream=stream),
+        "wrongly signed unknown id": unknown_frame(stream=stream, stamp=FAR_FUTURE),
+    }
+
+
+class Wire:
+    """A datagram transport that records what is sent and where, and delivers nothing."""
+
+    def __init__(self) -> None:
+        self.sent: list[tuple[bytes, tuple]] = []
+
+    def sendto(self, data: bytes, addr: tuple) -> None:
+        self.sent.append((bytes(data), addr))
+
+    def is_closing(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass
+
+
+def on_wire(fake: FakeMavlinkVehicle) -> Wire:
+    wire = Wire()
+    fake.connection_made(wire)
+    return wire
+
+
+def acks(wire: Wire) -> list[tuple[int, int]]:
+    """(command, result) of each COMMAND_ACK sent, in order."""
+    messages = mavlink.MAVLink(None).parse_buffer(b"".join(data for data, _ in wire.sent))
+    return [(m.command, m.result) for m in messages or () if m.get_type() == "COMMAND_ACK"]
 
 
 def signed_fake() -> FakeMavlinkVehicle:
@@ -50,7 +118,7 @@ def signed_fake() -> FakeMavlinkVehicle:
     return fake
 
 
-@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize("bad", BAD)
 @pytest.mark.parametrize("where", [0, 1])
 def test_a_non_finite_arm_parameter_is_refused_and_the_next_arm_in_the_datagram_runs(bad, where):
     fake = FakeMavlinkVehicle(MocapEchoFirmware(), port=0)
@@ -62,13 +130,30 @@ def test_a_non_finite_arm_parameter_is_refused_and_the_next_arm_in_the_datagram_
     assert fake.armed
 
 
+@pytest.mark.parametrize("bad", BAD)
+def test_an_unreadable_start_is_denied_and_the_arm_after_it_runs(bad):
+    fake = FakeMavlinkVehicle(MocapEchoFirmware(), port=0)
+    wire = on_wire(fake)
+    mav = codec()
+    fake.datagram_received(command(mav, START_PLAN, bad) + command(mav, ARM, 1.0), STATION)
+    assert acks(wire) == [
+        (START_PLAN, mavlink.MAV_RESULT_DENIED),
+        (ARM, mavlink.MAV_RESULT_ACCEPTED),
+    ]
+    assert fake.armed
+
+
+COMMANDS = [ARM, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND, START_PLAN]
+
+
 @settings(max_examples=60)
-@given(st.lists(st.floats(width=32), min_size=7, max_size=7), st.sampled_from([ARM, 22, 21]))
+@given(st.lists(st.floats(width=32), min_size=7, max_size=7), st.sampled_from(COMMANDS))
 def test_any_command_parameters_are_answered_and_never_raise(params, number):
     fake = FakeMavlinkVehicle(MocapEchoFirmware(), port=0)
+    wire = on_wire(fake)
     mav = codec()
-    fake.handle_datagram(command(mav, number, *params) + command(mav, ARM, 1.0))
-    assert fake.counters["commands"] == 2
+    fake.datagram_received(command(mav, number, *params) + command(mav, ARM, 1.0), STATION)
+    assert [answered for answered, _ in acks(wire)] == [number, ARM]
     assert fake.armed
 
 
@@ -82,12 +167,58 @@ def test_a_forged_future_timestamp_does_not_lock_out_the_real_station():
     assert fake.armed
 
 
-def test_unsigned_and_wrongly_signed_frames_of_unknown_ids_are_refused_by_the_fake():
+@pytest.mark.parametrize("name", forged_frames(GROUND))
+def test_no_refused_frame_moves_the_fakes_link_state(name):
     fake = signed_fake()
-    fake.handle_datagram(unknown_frame())
-    assert fake.counters["received"] == 0
-    assert fake.last_packet == -math.inf
-    assert fake.counters["refused_unsigned"] == 1
+    on_wire(fake)
+    fake.datagram_received(command(codec(KEY), ARM, 1.0), STATION)
+    signing = fake._mav.signing
+
+    def link_state():
+        received = fake.counters["received"]
+        return received, fake.last_packet, dict(signing.stream_timestamps), signing.timestamp
+
+    before = link_state()
+    fake.datagram_received(forged_frames(GROUND)[name], FORGER)
+    assert link_state() == before
+    assert fake.peer == STATION  # its telemetry and answers still go to the station
+    assert sum(fake.refused.values()) == 1
+    fake.datagram_received(command(codec(KEY, NOW + 10), ARM, 0.0), STATION)
+    assert not fake.armed  # the station's next signed frame is taken
+
+
+def test_before_any_accepted_frame_the_fake_answers_the_first_sender():
+    fake = signed_fake()
+    wire = on_wire(fake)
+    fake.datagram_received(unknown_frame(), FORGER)  # a station with a wrong key, say
+    assert fake.peer == FORGER and {addr for _, addr in wire.sent} == {FORGER}
+    fake.datagram_received(command(codec(KEY), ARM, 1.0), STATION)
+    assert fake.peer == STATION and fake.armed
+
+
+def test_no_refused_frame_moves_the_stations_link_state():
+    """Forged frames posing as the vehicle reach the station while the vehicle is silent."""
+    forged = forged_frames(VEHICLE)
+
+    async def scenario():
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0, signing_key=KEY) as fake,
+            open_link(fake.uri, signing_key=KEY, **FAST) as link,
+        ):
+            fake.blackout(0.4)
+            await asyncio.sleep(0.1)  # what the vehicle sent before has arrived
+            received = link.statistics().packets_received
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as forger:
+                for frame in forged.values():
+                    forger.sendto(frame, fake.peer)
+            refused = ("bad_signature", "unsigned_refused")
+            await wait_until(lambda: sum(link.counters[k] for k in refused) == len(forged), 1.0)
+            assert link.statistics().packets_received == received
+            await wait_until(lambda: not fake.blacked_out, 1.0)
+            await link.arm()  # the vehicle's signed frames are still taken
+            return fake.armed
+
+    assert run(scenario)
 
 
 def test_the_codec_refuses_unknown_ids_unless_signed_with_the_key():

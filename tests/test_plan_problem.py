@@ -7,9 +7,10 @@ import pytest
 from plan_fixtures import hook_start, short_task, straight_forecast
 
 from groundstation.errors import ConfigError
+from groundstation.geometry import wrap_angle
 from groundstation.mission_file import parse_mission, shipped_missions
 from groundstation.model.params import ActuatorLimits, AerialManipulator
-from groundstation.plan.forecast import approach_turn, grasp_targets, wrap_angle
+from groundstation.plan.forecast import approach_turn, grasp_targets
 from groundstation.plan.problem import GraspTask, build_problem, torque_limits
 from groundstation.plan.transcription import KAPPA, NX, NZ, transcribe
 

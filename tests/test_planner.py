@@ -7,7 +7,7 @@ import pytest
 from plan_fixtures import circle_forecast, hook_start, short_task, straight_forecast
 
 from groundstation.errors import ConfigError
-from groundstation.plan.forecast import wrap_angle
+from groundstation.geometry import wrap_angle
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.solve import PlanStatus, judge
 from groundstation.plan.transcription import EPSILON, KAPPA

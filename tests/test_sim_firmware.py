@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from test_control_cases import hover_plan
 from test_sim_cases import make_bundle
 
-from drivers.crazyflie.commands import StartStatus
 from drivers.protocol.bundle import REFERENCE_CHANNELS, encode_bundle, reference_at
+from drivers.protocol.start import StartStatus
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
 from groundstation.mission_file import load_mission, shipped_missions

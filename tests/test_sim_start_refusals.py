@@ -10,10 +10,10 @@ import time
 import pytest
 from link_fixtures import mission_bundle_bytes, run
 
-from drivers.crazyflie.commands import StartStatus, StartVerdict
 from drivers.errors import LinkError, StartRefusedError
 from drivers.link import open_link
 from drivers.protocol.bundle import decode_bundle
+from drivers.protocol.start import StartStatus, StartVerdict
 from sim_bridge.fake_crazyflie import FakeCrazyflie
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig

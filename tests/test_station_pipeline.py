@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
+from groundstation.geometry import hook_position, quaternion_from_matrix
 from groundstation.mission.estimate import (
     BodyTrack,
     GraspCriteria,
@@ -16,7 +17,6 @@ from groundstation.mission.estimate import (
     dolly_from_drawbar,
     drone_state,
     grasp_step,
-    hook_position,
     quaternion_to_rpy,
     ring_centre,
     rotation,
@@ -71,15 +71,9 @@ def test_rpy_of_a_quaternion_inverts_the_models_rotation(roll, pitch, yaw):
     from groundstation.model.dynamics import rotation_matrix
 
     matrix = np.asarray(ca.DM(rotation_matrix([roll, pitch, yaw])))
-    quaternion = _quaternion_of(matrix)
+    quaternion = quaternion_from_matrix(matrix, "xyzw")
     assert rotation(quaternion) == pytest.approx(matrix, abs=1e-9)
     assert quaternion_to_rpy(quaternion) == pytest.approx([roll, pitch, yaw], abs=1e-9)
-
-
-def _quaternion_of(matrix):
-    from groundstation.mission.estimate import _quaternion
-
-    return _quaternion(matrix)
 
 
 def test_drone_state_and_hook_position_agree_with_the_model():
@@ -91,7 +85,8 @@ def test_drone_state_and_hook_position_agree_with_the_model():
     z_axis = -q
     x_axis = np.cross([0, 1.0, 0], z_axis)
     x_axis /= np.linalg.norm(x_axis)
-    rod_quaternion = _quaternion_of(np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis]))
+    rod_axes = np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis])
+    rod_quaternion = quaternion_from_matrix(rod_axes, "xyzw")
     drone = BodyTrack(0.0, np.array([1.0, 1.0, 1.1]), np.zeros(3), yaw_quaternion(0.4),
                       np.zeros(3))  # fmt: skip
     rod = track_rod(None, rod_quaternion, 0.0, FILTER)

@@ -19,9 +19,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from groundstation.geometry import rod_angles
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import AerialManipulator
-from groundstation.twin.parts_quadrotor import allocation_matrix, mix, quadrotor_part, rod_angles
+from groundstation.twin.parts_quadrotor import allocation_matrix, mix, quadrotor_part
 
 DURATION = 1.0
 """Length of the comparison [s]."""

@@ -5,14 +5,9 @@ import numpy as np
 import pytest
 
 from groundstation.errors import ShapeError
+from groundstation.geometry import rod_angles, rod_direction
 from groundstation.model.params import HookRod, Quadrotor
-from groundstation.twin.parts_quadrotor import (
-    allocation_matrix,
-    mix,
-    quadrotor_part,
-    rod_angles,
-    rod_direction,
-)
+from groundstation.twin.parts_quadrotor import allocation_matrix, mix, quadrotor_part
 
 
 def _world(gravity: float = 9.81, height: float = 1.0):

@@ -5,8 +5,7 @@ A link on cflib (:mod:`drivers.crazyflie.link`) and one on an asyncio datagram t
 (:meth:`CrtpAppLink._put`, :meth:`CrtpAppLink._put_pose`) and how answers come in (both hand
 app-channel payloads to :meth:`CrtpAppLink._on_app`). The rest is here, once:
 
-- the drone's pose by ``extpos.send_extpose``'s packet (LOCALIZATION, ``EXT_POSE``); the
-  rod's on the APP port channel 1 as 7 float32 (the AIMotionLab firmware's load pose, lab §11);
+- the drone's and the rod's mocap poses (:mod:`drivers.protocol.crtp_pose`);
 - the bundle over the app channel, paced and acknowledged by :mod:`drivers.upload`;
 - START (a refusal raises :class:`~drivers.errors.StartRefusedError` with the drone's status
   and reason) and the clock exchange of :mod:`.commands` (the clock fit of
@@ -30,7 +29,6 @@ from drivers.crazyflie.commands import (
     CHUNKING_NIBBLE,
     ShiftCommand,
     StartRequest,
-    StartStatus,
     TimeRequest,
     decode_command,
     encode_command,
@@ -41,11 +39,18 @@ from drivers.errors import InputError, LinkError, ProtocolError, StartRefusedErr
 from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.protocol.chunking import CRTP_FRAMING
+from drivers.protocol.crtp_pose import (
+    EXTERNAL_POSE_CHANNEL,
+    ROD_POSE_CHANNEL,
+    ROD_POSE_PORT,
+    encode_external_pose,
+    encode_rod_pose,
+)
+from drivers.protocol.start import StartStatus
 from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
 
-APP_PORT_ROD_CHANNEL = 1
 UPLOAD_RATE = 350.0
 """Upload packets per second: the radio carries about 500/s; the drone's and the rod's
 poses take 120 of them (60 Hz each) and must never queue behind the upload (at 450/s the
@@ -218,14 +223,15 @@ class CrtpAppLink(LinkBase):
         await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, bytes([HL_STOP, 0])))
 
     def send_pose(self, name: PoseName, position, quaternion) -> None:
+        """Queue the drone's or the rod's pose packet (:mod:`drivers.protocol.crtp_pose`); a
+        number that is not finite or beyond float32 raises :class:`ProtocolError`."""
         position, quaternion = check_pose(position, quaternion)
         if name == "drone":
-            data = struct.pack("<B7f", 8, *position, *quaternion)
-            packet = crtp_packet(CRTPPort.LOCALIZATION, 1, data)
+            data = encode_external_pose(position, quaternion)
+            packet = crtp_packet(CRTPPort.LOCALIZATION, EXTERNAL_POSE_CHANNEL, data)
         elif name == "rod":
-            packet = crtp_packet(
-                1, APP_PORT_ROD_CHANNEL, struct.pack("<7f", *position, *quaternion)
-            )
+            data = encode_rod_pose(position, quaternion)
+            packet = crtp_packet(ROD_POSE_PORT, ROD_POSE_CHANNEL, data)
         else:
             raise InputError(f"pose name: expected 'drone' or 'rod', got {name!r}")
         if not self._closed:

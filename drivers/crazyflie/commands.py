@@ -25,20 +25,19 @@ weight after the planned grasp (a missed grasp). It is not answered: the station
 again and again, the newest wins, and a plan id other than the flying plan's is ignored.
 
 The drone clock counts from the drone's boot. START names the slot and the CRC-32 of the
-whole uploaded blob; the drone refuses (``StartStatus``) a slot whose upload is not complete
-and verified, whose CRC differs, or whose bytes are no valid bundle, and its firmware refuses
-a plan that has expired, whose reference leaves the geofence, or that it cannot fly; the
-reply's text says why in a few words (empty when accepted). The same statuses travel over
-MAVLink (:mod:`drivers.mavlink.protocol`); a link raises :class:`~drivers.errors.StartRefusedError`
-with the status and the text.
+whole uploaded blob; the drone refuses (:class:`~drivers.protocol.start.StartStatus`) a slot
+whose upload is not complete and verified, whose CRC differs, or whose bytes are no valid
+bundle, and its firmware refuses a plan that has expired, whose reference leaves the
+geofence, or that it cannot fly; the reply's text says why in a few words (empty when
+accepted). The same statuses travel over MAVLink (:mod:`drivers.protocol.start`).
 """
 
-import enum
 import math
 import struct
 from dataclasses import dataclass
 
 from drivers.errors import ProtocolError
+from drivers.protocol.start import StartStatus
 
 COMMAND_NIBBLE = 0xA
 CHUNKING_NIBBLE = 0x1
@@ -51,24 +50,6 @@ _START = struct.Struct("<BBBIQ")
 _START_REPLY = struct.Struct("<BBB")
 
 
-class StartStatus(enum.IntEnum):
-    """The drone's answer to START."""
-
-    ACCEPTED = 0
-    NOT_VERIFIED = 1
-    """The slot's upload is missing, incomplete or failed its CRC."""
-    CRC_DIFFERS = 2
-    """The slot holds another blob than the one named."""
-    INVALID_BUNDLE = 3
-    """The verified bytes do not decode as a bundle."""
-    EXPIRED = 4
-    """The firmware refused: the plan ends before the drone's now."""
-    GEOFENCE = 5
-    """The firmware refused: the plan's reference leaves the geofence."""
-    UNFLYABLE = 6
-    """The firmware refused for another reason (e.g. a reference that is not finite)."""
-
-
 REASON_SIZE = 27
 """Most bytes of reason text a START reply carries (30 − 3)."""
 
@@ -76,18 +57,6 @@ REASON_SIZE = 27
 def clip_reason(reason: str, size: int = REASON_SIZE) -> str:
     """``reason`` cut to at most ``size`` UTF-8 bytes, on a character boundary."""
     return reason.encode()[:size].decode(errors="ignore")
-
-
-@dataclass(frozen=True)
-class StartVerdict:
-    """A drone's answer to a start: the status and, when refused, why in words."""
-
-    status: StartStatus
-    reason: str = ""
-
-    @property
-    def accepted(self) -> bool:
-        return self.status is StartStatus.ACCEPTED
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,6 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.clock import keep_synchronised, quickest_exchange
-from drivers.crazyflie.commands import StartStatus
 from drivers.errors import InputError, LinkError, StartRefusedError
 from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
@@ -65,6 +64,7 @@ from drivers.mavlink.protocol import (
 )
 from drivers.mavlink.telemetry import TelemetryAssembler
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE
+from drivers.protocol.start import StartStatus
 from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)

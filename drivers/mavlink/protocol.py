@@ -23,7 +23,7 @@ timestamp counts 10 µs since 2015-01-01 00:00 UTC (Unix 1420070400).
   high 16 bits of the bundle's CRC-32, param4 whole seconds and param5 microseconds of the
   start time on the vehicle clock (every value an integer that a float32 holds exactly);
   a refusal is ``MAV_RESULT_DENIED`` with ``result_param2`` a
-  :class:`~drivers.crazyflie.commands.StartStatus`, and the vehicle sends the reason just
+  :class:`~drivers.protocol.start.StartStatus`, and the vehicle sends the reason just
   before as a ``STATUSTEXT`` "start N STATUS: reason" (:func:`start_refusal_text`, at most 50
   characters);
 - take-off ``MAV_CMD_NAV_TAKEOFF`` with param7 the height [m, world z] and param3 (``Empty``

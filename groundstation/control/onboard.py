@@ -17,17 +17,14 @@ from an uploaded :class:`~drivers.protocol.bundle.Bundle` (:meth:`TrackingSource
 through :func:`~drivers.protocol.bundle.reference_at` and
 :func:`~drivers.protocol.bundle.gains_at`), or from any two callables with those signatures.
 
-The rod angles come from the rod's own pose (lab §11: the rod is its own rigid body), by
-inverting eq. (2b): α = asin(q_y), β = atan2(−q_x, −q_z), with q the unit vector from the
-joint to the hook in the inertial frame. α and β are absolute angles (not relative to the
-drone's body), as in the model.
+The rod angles in ξ̂ come from the rod's own pose (it is its own rigid body), by inverting
+eq. (2b) (:func:`groundstation.geometry.rod_angles`); α and β are absolute angles (not
+relative to the drone's body), as in the model.
 """
 
 import functools
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -35,6 +32,7 @@ from drivers.protocol.bundle import Bundle, gains_at, reference_at
 from groundstation.control.lqr import GainSchedule
 from groundstation.control.reference import YAW, ControlError, Reference
 from groundstation.errors import ShapeError
+from groundstation.geometry import wrap_angle
 from groundstation.model.dynamics import N_INPUT, N_STATE
 from groundstation.model.params import ActuatorLimits
 
@@ -42,11 +40,6 @@ ReferenceFunction = Callable[[float], tuple[np.ndarray, np.ndarray]]
 """Plan time [s] → (ξ*(t) (16,), u*(t) (4,))."""
 GainFunction = Callable[[float], np.ndarray]
 """Plan time [s] → K(t) (4, 16)."""
-
-
-def wrap_angle(angle):
-    """``angle`` [rad] wrapped to (−π, π] (scalar or array)."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
 
 
 def _checked(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
@@ -60,16 +53,10 @@ def _checked(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
     return array
 
 
-def _wrap_scalar(angle: float) -> float:
-    """:func:`wrap_angle` of one float: Python's float ``%`` is numpy's ``mod`` (fmod, then
-    the denominator's sign), so the result is the same to the bit, without the ufunc calls."""
-    return math.pi - (math.pi - angle) % (2 * math.pi)
-
-
 def tracking_error(xi, xi_ref) -> np.ndarray:
     """η = ξ − ξ* (16,) with the yaw entry wrapped to (−π, π] [SI units of each state]."""
     error = _checked("xi", xi, (N_STATE,)) - _checked("xi_ref", xi_ref, (N_STATE,))
-    error[YAW] = _wrap_scalar(float(error[YAW]))
+    error[YAW] = wrap_angle(float(error[YAW]))
     return error
 
 
@@ -154,61 +141,3 @@ class OnboardController:
         """The input (4,) [N, N m] at plan time ``t`` [s] for the state estimate ξ̂ (16,)."""
         xi_ref, u_ref = self.source.reference(t)
         return control_law(xi_estimate, xi_ref, u_ref, self.source.gains(t), self.limits)
-
-
-def rod_direction_from_quaternion(quaternion, order: Literal["wxyz", "xyzw"]) -> np.ndarray:
-    """Unit vector q from the joint to the hook [inertial frame] from the rod's orientation.
-
-    The rod's body frame has its z axis along the rod, pointing from the hook towards the
-    joint (the twin's hook frame), so q = −R e3 with R the rod's body-to-inertial rotation.
-
-    Parameters
-    ----------
-    quaternion
-        The rod's orientation, (4,), in the given component ``order`` (MuJoCo: ``"wxyz"``;
-        NatNet and OptiTrack: ``"xyzw"``); need not be normalized.
-    order
-        Component order; required, so every boundary states it (lab §16 pitfall 13).
-    """
-    quat = _checked("quaternion", quaternion, (4,)).tolist()  # floats: the same arithmetic
-    if order == "wxyz":
-        w, x, y, z = quat
-    elif order == "xyzw":
-        x, y, z, w = quat
-    else:
-        raise ControlError(f"order: expected 'wxyz' or 'xyzw', got {order!r}")
-    norm2 = w * w + x * x + y * y + z * z
-    if not norm2 > 0:
-        raise ControlError("quaternion: zero norm")
-    s = 2.0 / norm2
-    third_column = np.array([s * (x * z + w * y), s * (y * z - w * x), 1.0 - s * (x * x + y * y)])
-    return -third_column
-
-
-def rod_angles(direction) -> np.ndarray:
-    """[α, β] [rad] of eq. (2b) from the rod direction q (3,) [inertial frame, any length].
-
-    α = asin(q_y) ∈ [−π/2, π/2], β = atan2(−q_x, −q_z) ∈ (−π, π]; the inverse of
-    q = [−cos α sin β, sin α, −cos α cos β] for |α| < π/2.
-    """
-    q = _checked("direction", direction, (3,))
-    norm = math.sqrt(q.dot(q))  # np.linalg.norm's value
-    if not norm > 0:
-        raise ControlError("direction: zero vector")
-    x, y, z = (q / norm).tolist()
-    return np.array([math.asin(min(max(y, -1.0), 1.0)), math.atan2(-x, -z)])
-
-
-def rod_angles_and_rates(direction_before, direction_now, interval: float) -> np.ndarray:
-    """[α, β, α̇, β̇] at the later of two rod directions taken ``interval`` seconds apart.
-
-    The rates are the backward difference of the angles [rad/s], β's difference wrapped to
-    (−π, π] so that a pass through ±π does not produce a spike.
-    """
-    if not interval > 0:
-        raise ControlError(f"interval: must be > 0 s, got {interval}")
-    before = rod_angles(direction_before)
-    now = rod_angles(direction_now)
-    change = now - before
-    change[1] = wrap_angle(change[1])
-    return np.concatenate([now, change / interval])

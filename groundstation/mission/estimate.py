@@ -6,7 +6,8 @@ not from raw differences. The rod's angles α, β (eq. 2b) and their rates are t
 same way. From the tracks: :func:`drone_state` gives ξ (eq. 1), :func:`ugv_measurement` the
 twin's input (with :func:`dolly_from_drawbar` when the dolly is not tracked), and
 :func:`grasp_step` decides from the mocap alone whether the payload hangs on the hook.
-Quaternions are x, y, z, w (as NatNet sends them) unless said otherwise.
+Quaternions are x, y, z, w (as NatNet sends them) unless said otherwise; the rotations and
+rod angles are :mod:`groundstation.geometry`'s.
 
 The trackers never take a non-finite number in: a frame whose position, orientation or time
 is NaN or infinite, or whose quaternion is not near unit length, leaves the track as it was
@@ -19,8 +20,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.control.onboard import rod_angles, rod_direction_from_quaternion
 from groundstation.errors import ConfigError, ModelDomainError
+from groundstation.geometry import (
+    norm,
+    quaternion_from_matrix,
+    reorder_quaternion,
+    rod_angles,
+    rod_direction,
+    rod_direction_from_quaternion,
+    roll_pitch_yaw,
+    rotation_matrix,
+    rotation_vector_between,
+)
 from groundstation.twin.bodies import Payload
 from groundstation.twin.predictor import BodyMeasurement, UgvMeasurement
 
@@ -78,38 +89,11 @@ class BodyTrack:
 # The trackers run for every body of every mocap frame (hundreds of times a second), on 3-
 # and 4-vectors: components are taken as Python floats and norms as sqrt(v·v), which is
 # what np.linalg.norm computes, so the numbers are the same to the bit without numpy's
-# per-call overhead on tiny arrays.
-
-
-def _norm(v: np.ndarray) -> float:
-    return math.sqrt(v.dot(v))
+# per-call overhead on tiny arrays (as in :mod:`groundstation.geometry`).
 
 
 def _all_finite(v: np.ndarray) -> bool:
     return bool(np.isfinite(v).all())
-
-
-def _quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product of two x, y, z, w quaternions."""
-    ax, ay, az, aw = a.tolist()
-    bx, by, bz, bw = b.tolist()
-    return np.array(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ]
-    )
-
-
-def _rotation_vector(q: np.ndarray) -> np.ndarray:
-    """Axis times angle [rad] of the x, y, z, w quaternion ``q`` (shortest way round)."""
-    q = q if q[3] >= 0 else -q
-    sine = _norm(q[:3])
-    if sine < 1e-12:
-        return 2.0 * q[:3]
-    return q[:3] / sine * 2.0 * math.atan2(sine, q[3])
 
 
 _QUATERNION_NORM = (0.5, 2.0)
@@ -129,7 +113,7 @@ def _pose_fault(position, quaternion_xyzw, time_s) -> str | None:
     if not (math.isfinite(time_s) and _all_finite(z) and _all_finite(q)):
         return "a non-finite number"
     low, high = _QUATERNION_NORM
-    length = _norm(q)
+    length = norm(q)
     if not low <= length <= high:
         return f"a quaternion of length {length:.3g}"
     return None
@@ -174,7 +158,7 @@ def track_body(
         previous = None
     z = np.asarray(position, dtype=float)
     q = np.asarray(quaternion_xyzw, dtype=float)
-    q = q / _norm(q)
+    q = q / norm(q)
     if previous is None or not 0 < time_s - previous.time <= config.max_gap_s:
         return BodyTrack(time_s, z, np.zeros(3), q, np.zeros(3))
     dt = time_s - previous.time
@@ -192,8 +176,7 @@ def track_body(
         position.append(p_hat + gain_p * r)
     if q @ previous.quaternion_xyzw < 0:
         q = -q
-    inverse = previous.quaternion_xyzw * np.array([-1.0, -1.0, -1.0, 1.0])
-    measured = _rotation_vector(_quat_multiply(q, inverse)).tolist()
+    measured = rotation_vector_between(previous.quaternion_xyzw, q, "xyzw").tolist()
     rate = [
         w + gain_w * (m / dt - w)
         for w, m in zip(previous.angular_velocity.tolist(), measured, strict=True)
@@ -233,24 +216,13 @@ def track_rod(
 
 
 def quaternion_to_rpy(quaternion_xyzw) -> np.ndarray:
-    """Roll, pitch, yaw [rad] with R = R_z(ψ) R_y(θ) R_x(φ), as in the model."""
-    x, y, z, w = np.asarray(quaternion_xyzw, dtype=float)
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.array([roll, pitch, yaw])
+    """Roll, pitch, yaw [rad] of a track's x, y, z, w quaternion (R = R_z(ψ) R_y(θ) R_x(φ))."""
+    return roll_pitch_yaw(quaternion_xyzw, "xyzw")
 
 
 def rotation(quaternion_xyzw) -> np.ndarray:
-    """Body-to-world rotation matrix (3, 3) of a unit x, y, z, w quaternion."""
-    x, y, z, w = np.asarray(quaternion_xyzw, dtype=float)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """Body-to-world rotation matrix (3, 3) of a track's unit x, y, z, w quaternion."""
+    return rotation_matrix(quaternion_xyzw, "xyzw")
 
 
 def drone_state(drone: BodyTrack, rod: RodTrack) -> np.ndarray:
@@ -260,34 +232,18 @@ def drone_state(drone: BodyTrack, rod: RodTrack) -> np.ndarray:
     return np.concatenate([drone.position, drone.velocity, rpy, omega_body, rod.angles, rod.rates])
 
 
-def _rod_direction(rod_angles_rad) -> np.ndarray:
-    """q = [−cos α sin β, sin α, −cos α cos β] (eq. 2b)."""
-    alpha, beta = rod_angles_rad
-    return np.array(
-        [-math.cos(alpha) * math.sin(beta), math.sin(alpha), -math.cos(alpha) * math.cos(beta)]
-    )
-
-
-def hook_position(drone_position, rod_angles_rad, rod_length: float) -> np.ndarray:
-    """r_L = r + L q (eq. 2a) [m]."""
-    return np.asarray(drone_position, dtype=float) + rod_length * _rod_direction(rod_angles_rad)
-
-
 def hook_cup_position(hook, rod_angles_rad, yaw_rad: float, cup) -> np.ndarray:
     """The hook's cup from the rod end ``hook`` [m]: the numbers-only twin of
     :func:`groundstation.plan.problem.cup_position` (same geometry, no CasADi on the
     mocap path, where it cost 0.2 ms a frame)."""
     heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    return (
-        np.asarray(hook, dtype=float) - cup[2] * _rod_direction(rod_angles_rad) + (cup[0] * heading)
-    )
+    alpha, beta = rod_angles_rad
+    return np.asarray(hook, dtype=float) - cup[2] * rod_direction(alpha, beta) + (cup[0] * heading)
 
 
 def _measurement(track: BodyTrack) -> BodyMeasurement:
-    x, y, z, w = track.quaternion_xyzw
-    return BodyMeasurement(
-        track.position, np.array([w, x, y, z]), track.velocity, track.angular_velocity
-    )
+    quaternion_wxyz = reorder_quaternion(track.quaternion_xyzw, "xyzw", "wxyz")
+    return BodyMeasurement(track.position, quaternion_wxyz, track.velocity, track.angular_velocity)
 
 
 def dolly_from_drawbar(car: BodyTrack, trailer: BodyTrack, hitch_local_m) -> BodyTrack:
@@ -310,26 +266,8 @@ def dolly_from_drawbar(car: BodyTrack, trailer: BodyTrack, hitch_local_m) -> Bod
     hitch_velocity = car.velocity + np.cross(car.angular_velocity, arm)
     rate = trailer.angular_velocity.copy()
     rate[2] = np.cross(x_axis, hitch_velocity - trailer.velocity)[2] / length
-    return BodyTrack(trailer.time, trailer.position, trailer.velocity, _quaternion(matrix), rate)
-
-
-def _quaternion(matrix: np.ndarray) -> np.ndarray:
-    """The x, y, z, w quaternion of a rotation matrix (Shepperd's method)."""
-    trace = np.trace(matrix)
-    m = matrix
-    if trace > 0:
-        s = 2.0 * math.sqrt(1.0 + trace)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    else:
-        i = int(np.argmax(np.diag(m)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
-        q = [0.0, 0.0, 0.0, (m[k, j] - m[j, k]) / s]
-        q[i] = s / 4
-        q[j] = (m[j, i] + m[i, j]) / s
-        q[k] = (m[k, i] + m[i, k]) / s
-    q = np.array(q)
-    return q / np.linalg.norm(q)
+    quaternion = quaternion_from_matrix(matrix, "xyzw")
+    return BodyTrack(trailer.time, trailer.position, trailer.velocity, quaternion, rate)
 
 
 def ugv_measurement(

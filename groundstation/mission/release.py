@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.errors import ConfigError, HookgraspError
-from groundstation.mission.estimate import quaternion_to_rpy, ring_centre, rotation
+from groundstation.geometry import roll_pitch_yaw, rotation_matrix
+from groundstation.mission.estimate import ring_centre
 from groundstation.twin.bodies import HookHead
 
 
@@ -107,7 +108,7 @@ where it rests on uneven ground, this far [m]: the bar's and the tip's length an
 
 def back_out_direction(payload_quaternion_xyzw, yaw: float) -> np.ndarray:
     """The loop's axis (unit (3,), world), on the side of the hook's −x."""
-    axis = rotation(payload_quaternion_xyzw)[:, 0]
+    axis = rotation_matrix(payload_quaternion_xyzw, "xyzw")[:, 0]
     if float(np.linalg.norm(axis[:2])) < 0.3:
         raise ReleaseError("the payload lies on its side: its loop's axis is near vertical")
     heading = np.array([math.cos(yaw), math.sin(yaw)])
@@ -149,7 +150,7 @@ async def _release_once(station, settings: ReleaseSettings, height: float) -> No
     names = station.options.bodies
     tracks = station.tracks
     drone = tracks[names.drone]
-    yaw = float(quaternion_to_rpy(drone.quaternion_xyzw)[2])
+    yaw = float(roll_pitch_yaw(drone.quaternion_xyzw, "xyzw")[2])
     start = drone.position.copy()
     gap = float(drone.position[2] - tracks[names.payload].position[2])
     depth = settings.max_descent_m

@@ -19,10 +19,11 @@ from __future__ import annotations
 
 import math
 
+from groundstation.geometry import yaw_angles
 from groundstation.mission.estimate import BodyTrack
 from groundstation.twin.path import ClosedPath
 from groundstation.twin.ugv_controller import UgvController
-from groundstation.twin.world import CarState, quat_yaw
+from groundstation.twin.world import CarState
 
 AT_REST_M_S = 0.05
 """Below this speed the car is taken to be standing, its controller not yet running: the
@@ -32,10 +33,9 @@ shadow restarts from it (its reference would otherwise run away from a car that 
 def car_state(track: BodyTrack) -> CarState:
     """The controller's input from the car's track (yaw from the quaternion, speeds in the
     chassis's heading, the yaw rate about the world's z)."""
-    x, y, z, w = track.quaternion_xyzw
     vx, vy, _ = track.velocity
     return CarState.from_velocity(
-        track.position, quat_yaw((w, x, y, z)), float(vx), float(vy),
+        track.position, float(yaw_angles(track.quaternion_xyzw, "xyzw")), float(vx), float(vy),
         float(track.angular_velocity[2]),
     )  # fmt: skip
 

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from groundstation.geometry import hook_position
 from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
 from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
@@ -21,7 +22,6 @@ from groundstation.mission.estimate import (
     GraspWatch,
     grasp_step,
     hook_cup_position,
-    hook_position,
     quaternion_to_rpy,
     ring_centre,
     rotation,

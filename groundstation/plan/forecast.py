@@ -5,6 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.errors import ShapeError
+from groundstation.geometry import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -63,11 +64,6 @@ class PayloadForecast:
             velocity=self.velocity[steps:],
             yaw=self.yaw[steps:],
         )
-
-
-def wrap_angle(angle):
-    """Wrap angles to (−π, π] [rad]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, dtype=float), 2 * np.pi)
 
 
 def rotate_z(vectors: np.ndarray, angles: np.ndarray) -> np.ndarray:

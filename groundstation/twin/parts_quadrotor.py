@@ -242,47 +242,6 @@ def quadrotor_part(
     return spec
 
 
-def rod_direction(alpha: float, beta: float) -> np.ndarray:
-    """Unit vector q from the joint to the hook for a level drone (paper eq. 2b).
-
-    Parameters
-    ----------
-    alpha, beta : float
-        Rod angles [rad].
-
-    Returns
-    -------
-    numpy.ndarray
-        q = [−cos α sin β, sin α, −cos α cos β], shape (3,).
-    """
-    ca = np.cos(alpha)
-    return np.array([-ca * np.sin(beta), np.sin(alpha), -ca * np.cos(beta)])
-
-
-def rod_angles(direction) -> tuple[float, float]:
-    """Rod angles (α, β) of paper eq. (2b) from the rod's direction in the inertial frame.
-
-    The paper's α, β describe the rod relative to the inertial frame, the MuJoCo hinges
-    ``hook_x``, ``hook_y`` relative to the drone; they agree when the drone's attitude is the
-    identity. This function gives the paper's angles for any attitude.
-
-    Parameters
-    ----------
-    direction : array_like
-        Vector from the joint towards the hook [any length; inertial frame], shape (3,).
-
-    Returns
-    -------
-    tuple of float
-        α = asin(q_y), β = atan2(−q_x, −q_z) [rad] with q the normalized direction.
-    """
-    q = np.asarray(direction, dtype=float)
-    if q.shape != (3,):
-        raise ShapeError(f"direction: expected (3,), got {q.shape}")
-    q = q / np.linalg.norm(q)
-    return float(np.arcsin(np.clip(q[1], -1, 1))), float(np.arctan2(-q[0], -q[2]))
-
-
 def hook_probe_part(head: HookHead | None = None, contact: Contact | None = None) -> mujoco.MjSpec:
     """A hook head alone, on three slide joints, to be driven along a prescribed path in tests.
 

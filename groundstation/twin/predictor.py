@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from groundstation.errors import ConfigError
+from groundstation.geometry import yaw_angles
 from groundstation.plan.forecast import PayloadForecast
 from groundstation.twin.measurement import (
     BodyMeasurement,
@@ -234,15 +235,8 @@ class PayloadPredictor:
             times=np.arange(n_grid + 1) * self.config.grid_step,
             position=ring[k],
             velocity=vel[k],
-            yaw=np.unwrap(_yaws(attitude))[k],
+            yaw=np.unwrap(yaw_angles(attitude, "wxyz"))[k],
         )
-
-
-def _yaws(quats: np.ndarray) -> np.ndarray:
-    """Yaw angles [rad] of quaternions (w, x, y, z), shape (n, 4) (z-y-x Euler angles, as
-    :func:`~groundstation.twin.world.quat_yaw`)."""
-    w, x, y, z = quats.T
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,8 @@ from groundstation.twin.world import CarState
 
 
 def _wrap_angle(a: float) -> float:
+    """``a`` [rad] wrapped to [−π, π) by the UGV controller's own arithmetic, not
+    :func:`groundstation.geometry.wrap_angle`'s: the twin's forecasts follow it to the bit."""
     return float((a + math.pi) % (2 * math.pi) - math.pi)
 
 

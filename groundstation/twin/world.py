@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from groundstation.errors import ConfigError
+from groundstation.geometry import rotation_matrix, yaw_angles, yaw_quaternion
 from groundstation.model.params import HookRod, Quadrotor
 from groundstation.twin.bodies import Car, Contact, HookHead, Payload, RotorLimits, Trailer
 from groundstation.twin.parts_quadrotor import hook_probe_part, quadrotor_part
@@ -34,17 +35,6 @@ UGV = "ugv/"
 LOAD = "load/"
 DRONE = "drone/"
 PROBE = "probe/"
-
-
-def yaw_quat(yaw: float) -> np.ndarray:
-    """Quaternion (w, x, y, z) of a rotation by ``yaw`` [rad] about the inertial z axis."""
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-
-
-def quat_yaw(quat) -> float:
-    """Yaw angle [rad] of a quaternion (w, x, y, z) (z-y-x Euler angles)."""
-    w, x, y, z = quat
-    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
 @dataclass(frozen=True)
@@ -282,7 +272,7 @@ class World:
         pos = self.data.xpos[chassis].copy()
         vel = self._velocity
         mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, chassis, vel, 0)
-        yaw = quat_yaw(self.data.xquat[chassis])
+        yaw = float(yaw_angles(self.data.xquat[chassis], "wxyz"))
         return CarState.from_velocity(pos, yaw, float(vel[3]), float(vel[4]), float(vel[2]))
 
     def set_ugv_command(self, steer: float, duty: float) -> None:
@@ -321,8 +311,7 @@ class World:
     def payload_tilt(self) -> float:
         """Angle between the payload's z axis and the inertial z axis [rad]."""
         _, q = self.body_pose(LOAD + "body")
-        x, y = q[1], q[2]
-        return float(np.arccos(np.clip(1 - 2 * (x * x + y * y), -1.0, 1.0)))
+        return float(np.arccos(np.clip(rotation_matrix(q, "wxyz")[2, 2], -1.0, 1.0)))
 
     def payload_tilt_on_plate(self) -> float:
         """Angle between the payload's z axis and the trailer plate's normal [rad]."""
@@ -387,7 +376,7 @@ def build_spec(config: WorldConfig, terrain: Terrain) -> mujoco.MjSpec:
     car = config.car
     x, y = config.car_position
     car_frame = spec.worldbody.add_frame(
-        pos=[x, y, car.wheel_radius + 1e-3], quat=yaw_quat(config.car_yaw)
+        pos=[x, y, car.wheel_radius + 1e-3], quat=yaw_quaternion(config.car_yaw, "wxyz")
     )
     spec.attach(car_part(car, config.trailer, config.contact), prefix=UGV, frame=car_frame)
 
@@ -395,7 +384,7 @@ def build_spec(config: WorldConfig, terrain: Terrain) -> mujoco.MjSpec:
     seat = config.seat_offset()
     seat_world = np.array([x + c * seat[0], y + s * seat[0], car.wheel_radius + seat[2] + 2e-3])
     load_frame = spec.worldbody.add_frame(
-        pos=seat_world, quat=yaw_quat(config.car_yaw + config.payload_yaw)
+        pos=seat_world, quat=yaw_quaternion(config.car_yaw + config.payload_yaw, "wxyz")
     )
     spec.attach(payload_part(config.payload, config.contact), prefix=LOAD, frame=load_frame)
 
@@ -406,6 +395,6 @@ def build_spec(config: WorldConfig, terrain: Terrain) -> mujoco.MjSpec:
         )
         spec.attach(part, prefix=DRONE, frame=drone_frame)
     if config.hook_probe:
-        probe_frame = spec.worldbody.add_frame(quat=yaw_quat(config.probe_yaw()))
+        probe_frame = spec.worldbody.add_frame(quat=yaw_quaternion(config.probe_yaw(), "wxyz"))
         spec.attach(hook_probe_part(config.head, config.contact), prefix=PROBE, frame=probe_frame)
     return spec
