@@ -349,8 +349,8 @@ class PipelineWorker:
         if reference.grasp_time is not None:
             cup_along_rod = -self.task.hook_cup_m[2]
             response = shift_response(
-                reference, schedule, self.linearization, cup_along_rod,
-                grasp_time=plan.grasp_time_s,
+                reference, schedule, self.linearization, grasp_time=plan.grasp_time_s,
+                cup_along_rod_m=cup_along_rod,
             )  # fmt: skip
         timings["lqr"] = time.perf_counter() - started
         started = time.perf_counter()

@@ -99,6 +99,9 @@ _NAMES = {message_id: cls.msgname for message_id, cls in mavlink.mavlink_map.ite
 _LINK_UP = frozenset({"TIMESYNC", "COMMAND_LONG", "TUNNEL"})
 """Messages that show the station's link is up (a held-back radio impairment starts)."""
 _ACCEPTED, _DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+UNREADABLE_COMMAND = 255
+"""``result_param2`` of a command refused because its parameters cannot be read: no
+:class:`~drivers.protocol.start.StartStatus` (whose 0 is ACCEPTED)."""
 
 
 def _message_name(frame: bytes) -> str:
@@ -372,7 +375,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         except ProtocolError as error:  # parameters it cannot read: refused, with an answer
             self.counters["malformed"] += 1
             logger.debug("command %d refused: %s", message.command, error)
-            result, detail = _DENIED, 0
+            result, detail = _DENIED, UNREADABLE_COMMAND
         ack = mavlink.MAVLink_command_ack_message(
             message.command, result, 0, detail, message.get_srcSystem(), message.get_srcComponent()
         )

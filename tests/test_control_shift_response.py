@@ -31,7 +31,8 @@ def flight():
     )
     linearization = Linearization(model)
     schedule = solve_lqr(reference, linearization).schedule
-    return model, reference, schedule, shift_response(reference, schedule, linearization)
+    response = shift_response(reference, schedule, linearization, grasp_time=reference.grasp_time)
+    return model, reference, schedule, response
 
 
 def shifted_source(reference, schedule, asked, from_time):
@@ -83,7 +84,10 @@ def test_the_pendulum_overshoots_then_the_hook_cannot_follow(flight):
 def test_bad_inputs_are_refused(flight):
     _, reference, schedule, _ = flight
     with pytest.raises(ControlError, match="window_s"):
-        shift_response(reference, schedule, Linearization(HookedQuadrotor()), window_s=0.0)
+        shift_response(
+            reference, schedule, Linearization(HookedQuadrotor()),
+            grasp_time=reference.grasp_time, window_s=0.0,
+        )  # fmt: skip
     with pytest.raises(ControlError, match="ahead_s"):
         ShiftResponse(np.array([0.1, 0.2]), np.zeros((2, 3, 3)))
 

@@ -21,6 +21,7 @@ from drivers.link import open_link
 from drivers.mavlink.protocol import HOOK_ALPHA, MISSION_STATE, START_PLAN
 from drivers.mavlink.signing import SigningCodec
 from drivers.mavlink.telemetry import TelemetryAssembler
+from drivers.protocol.start import StartStatus
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
 from sim_bridge.firmware_interface import MocapEchoFirmware
 
@@ -140,6 +141,9 @@ def test_an_unreadable_start_is_denied_and_the_arm_after_it_runs(bad):
         (START_PLAN, mavlink.MAV_RESULT_DENIED),
         (ARM, mavlink.MAV_RESULT_ACCEPTED),
     ]
+    messages = mavlink.MAVLink(None).parse_buffer(b"".join(data for data, _ in wire.sent))
+    (denied,) = [m for m in messages if m.get_type() == "COMMAND_ACK" and m.command == START_PLAN]
+    assert denied.result_param2 not in StartStatus._value2member_map_  # not read as ACCEPTED
     assert fake.armed
 
 

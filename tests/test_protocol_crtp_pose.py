@@ -28,7 +28,9 @@ CODECS = {
 }
 FLOAT32 = st.floats(-1e6, 1e6, width=32)
 POSITION = st.lists(FLOAT32, min_size=3, max_size=3)
-QUATERNION = st.lists(FLOAT32, min_size=4, max_size=4)
+QUATERNION = st.lists(FLOAT32, min_size=4, max_size=4).filter(
+    lambda q: sum(v * v for v in q) > 1e-12
+)
 BAD = [math.nan, math.inf, -math.inf]
 
 
@@ -103,3 +105,11 @@ def test_a_number_beyond_float32_or_a_wrong_shape_is_refused(name):
         encode(np.zeros(2), [0.0, 0.0, 0.0, 1.0])
     with pytest.raises(ProtocolError, match="expected position"):
         encode(np.zeros(3), [0.0, 0.0, 1.0])
+
+
+@pytest.mark.parametrize("name", list(CODECS))
+def test_a_quaternion_without_length_is_refused(name):
+    _, decode, size = CODECS[name]
+    header = bytes([EXTERNAL_POSE_TYPE]) if size == EXTERNAL_POSE_SIZE else b""
+    with pytest.raises(ProtocolError, match="no length"):
+        decode(header + struct.pack("<7f", 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, 0.0))

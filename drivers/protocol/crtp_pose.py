@@ -75,8 +75,10 @@ def _unpack(what: str, layout: struct.Struct, data: bytes) -> tuple:
     return fields
 
 
-def _position_and_quaternion(values) -> tuple[np.ndarray, np.ndarray]:
+def _position_and_quaternion(what: str, values) -> tuple[np.ndarray, np.ndarray]:
     array = np.array(values, dtype=float)
+    if not array[3:] @ array[3:] > 1e-12:
+        raise ProtocolError(f"{what}: the quaternion has no length, no orientation")
     return array[:3], array[3:]
 
 
@@ -91,7 +93,7 @@ def decode_external_pose(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     kind, *values = _unpack("external pose", _EXTERNAL_POSE, data)
     if kind != EXTERNAL_POSE_TYPE:
         raise ProtocolError(f"external pose: type {kind}, expected {EXTERNAL_POSE_TYPE}")
-    return _position_and_quaternion(values)
+    return _position_and_quaternion("external pose", values)
 
 
 def encode_rod_pose(position, quaternion) -> bytes:
@@ -101,4 +103,4 @@ def encode_rod_pose(position, quaternion) -> bytes:
 
 def decode_rod_pose(data: bytes) -> tuple[np.ndarray, np.ndarray]:
     """(position (3,) [m], quaternion x, y, z, w (4,)) of a rod-pose payload."""
-    return _position_and_quaternion(_unpack("rod pose", _ROD_POSE, data))
+    return _position_and_quaternion("rod pose", _unpack("rod pose", _ROD_POSE, data))

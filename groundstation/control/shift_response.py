@@ -113,19 +113,20 @@ def shift_response(
     reference: Reference,
     schedule: GainSchedule,
     linearization: Linearization,
+    *,
+    grasp_time: float,
     cup_along_rod_m: float = 0.0,
     window_s: float = 2.5,
     step_s: float = 0.005,
     bandwidth: float = SHIFT_BANDWIDTH_RAD_S,
-    grasp_time: float | None = None,
 ) -> ShiftResponse:
     """M(τ) over the last ``window_s`` [s] before the grasp at ``grasp_time`` [s] (module
     docstring) for the point ``cup_along_rod_m`` [m] beyond the rod end along the rod (c),
     on a grid of at most ``step_s`` [s], for a filter of natural frequency ``bandwidth``.
 
-    ``grasp_time`` is the plan's grasp node, where the cup must be at the loop; it defaults
-    to the reference's mass switch, which a plan puts one stage later (m_L follows κ at a
-    stage's start, and κ falls after the grasp node), so a plan's caller passes its own.
+    ``grasp_time`` is the plan's grasp node, where the cup must be at the loop: at or before
+    the reference's mass switch, which a plan puts one stage later (m_L follows κ at a
+    stage's start, and κ falls after the grasp node).
 
     Raises
     ------
@@ -136,7 +137,7 @@ def shift_response(
     switch = reference.grasp_time
     if switch is None:
         raise ControlError("shift_response: the reference has no grasp")
-    grasp = switch if grasp_time is None else float(grasp_time)
+    grasp = float(grasp_time)
     if not reference.start_time < grasp <= switch:
         raise ControlError(
             f"shift_response: grasp at {grasp} s outside the reference's first segment "
