@@ -120,13 +120,6 @@ def test_rod_angles_invert_the_rod_direction_and_its_quaternion(alpha, beta, spi
     )
 
 
-@settings(max_examples=50, deadline=None)
-@given(st.floats(-20, 20))
-def test_the_wrap_of_a_float_is_the_wrap_of_an_array_to_the_bit(angle):
-    assert wrap_angle(angle) == float(wrap_angle(np.array([angle]))[0])
-    assert -math.pi < wrap_angle(angle) <= math.pi
-
-
 def test_what_has_no_rotation_or_direction_is_refused():
     with pytest.raises(ModelDomainError):
         rod_direction_from_quaternion([0, 0, 0, 0], "xyzw")

@@ -8,7 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
-from groundstation.geometry import hook_position, quaternion_from_matrix
+from groundstation.geometry import (
+    hook_position,
+    quaternion_from_matrix,
+    roll_pitch_yaw,
+    rotation_matrix,
+)
 from groundstation.mission.estimate import (
     BodyTrack,
     GraspCriteria,
@@ -17,9 +22,7 @@ from groundstation.mission.estimate import (
     dolly_from_drawbar,
     drone_state,
     grasp_step,
-    quaternion_to_rpy,
     ring_centre,
-    rotation,
     track_body,
     track_rod,
 )
@@ -68,12 +71,12 @@ def test_filter_gains_are_checked():
 def test_rpy_of_a_quaternion_inverts_the_models_rotation(roll, pitch, yaw):
     import casadi as ca
 
-    from groundstation.model.dynamics import rotation_matrix
+    from groundstation.model.dynamics import rotation_matrix as model_rotation
 
-    matrix = np.asarray(ca.DM(rotation_matrix([roll, pitch, yaw])))
+    matrix = np.asarray(ca.DM(model_rotation([roll, pitch, yaw])))
     quaternion = quaternion_from_matrix(matrix, "xyzw")
-    assert rotation(quaternion) == pytest.approx(matrix, abs=1e-9)
-    assert quaternion_to_rpy(quaternion) == pytest.approx([roll, pitch, yaw], abs=1e-9)
+    assert rotation_matrix(quaternion, "xyzw") == pytest.approx(matrix, abs=1e-9)
+    assert roll_pitch_yaw(quaternion, "xyzw") == pytest.approx([roll, pitch, yaw], abs=1e-9)
 
 
 def test_drone_state_and_hook_position_agree_with_the_model():
@@ -113,8 +116,8 @@ def test_the_dolly_estimate_matches_the_twins_dolly():
     dolly = dolly_from_drawbar(_track(truth.car), _track(truth.trailer), hitch)
     true_dolly = _track(truth.dolly)
     assert dolly.position == pytest.approx(true_dolly.position, abs=1e-6)
-    assert rotation(dolly.quaternion_xyzw) == pytest.approx(
-        rotation(true_dolly.quaternion_xyzw), abs=0.02
+    assert rotation_matrix(dolly.quaternion_xyzw, "xyzw") == pytest.approx(
+        rotation_matrix(true_dolly.quaternion_xyzw, "xyzw"), abs=0.02
     )
     assert dolly.angular_velocity[2] == pytest.approx(true_dolly.angular_velocity[2], abs=0.05)
 

@@ -215,20 +215,10 @@ def track_rod(
     return RodTrack(time_s, angles, rates)
 
 
-def quaternion_to_rpy(quaternion_xyzw) -> np.ndarray:
-    """Roll, pitch, yaw [rad] of a track's x, y, z, w quaternion (R = R_z(ψ) R_y(θ) R_x(φ))."""
-    return roll_pitch_yaw(quaternion_xyzw, "xyzw")
-
-
-def rotation(quaternion_xyzw) -> np.ndarray:
-    """Body-to-world rotation matrix (3, 3) of a track's unit x, y, z, w quaternion."""
-    return rotation_matrix(quaternion_xyzw, "xyzw")
-
-
 def drone_state(drone: BodyTrack, rod: RodTrack) -> np.ndarray:
     """ξ = [r, ṙ, φ θ ψ, ω (body axes), α, β, α̇, β̇] (eq. 1), (16,), from the tracks."""
-    rpy = quaternion_to_rpy(drone.quaternion_xyzw)
-    omega_body = rotation(drone.quaternion_xyzw).T @ drone.angular_velocity
+    rpy = roll_pitch_yaw(drone.quaternion_xyzw, "xyzw")
+    omega_body = rotation_matrix(drone.quaternion_xyzw, "xyzw").T @ drone.angular_velocity
     return np.concatenate([drone.position, drone.velocity, rpy, omega_body, rod.angles, rod.rates])
 
 
@@ -255,11 +245,11 @@ def dolly_from_drawbar(car: BodyTrack, trailer: BodyTrack, hitch_local_m) -> Bod
     perpendicular to that. Its yaw rate is the drawbar's, from the hitch's velocity
     relative to the dolly; its roll and pitch rates are the trailer's.
     """
-    arm = rotation(car.quaternion_xyzw) @ np.asarray(hitch_local_m, dtype=float)
+    arm = rotation_matrix(car.quaternion_xyzw, "xyzw") @ np.asarray(hitch_local_m, dtype=float)
     bar = car.position + arm - trailer.position
     length = float(np.linalg.norm(bar))
     x_axis = bar / length
-    z_axis = rotation(trailer.quaternion_xyzw)[:, 2]
+    z_axis = rotation_matrix(trailer.quaternion_xyzw, "xyzw")[:, 2]
     z_axis = z_axis - (z_axis @ x_axis) * x_axis
     z_axis /= np.linalg.norm(z_axis)
     matrix = np.column_stack([x_axis, np.cross(z_axis, x_axis), z_axis])
@@ -290,7 +280,7 @@ def ugv_measurement(
 
 def ring_centre(payload: BodyTrack, height: float = Payload().ring_centre_height) -> np.ndarray:
     """The point the hook must hit: ``height`` up the payload's z axis [m, world]."""
-    return payload.position + height * rotation(payload.quaternion_xyzw)[:, 2]
+    return payload.position + height * rotation_matrix(payload.quaternion_xyzw, "xyzw")[:, 2]
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from groundstation.geometry import hook_position
+from groundstation.geometry import hook_position, roll_pitch_yaw, rotation_matrix
 from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
 from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
@@ -22,9 +22,7 @@ from groundstation.mission.estimate import (
     GraspWatch,
     grasp_step,
     hook_cup_position,
-    quaternion_to_rpy,
     ring_centre,
-    rotation,
 )
 from groundstation.mission.miss import LoopMiss, MissRecorder
 from groundstation.pipeline import PlanOutcome
@@ -93,7 +91,7 @@ class PlanWatch:
     def hook_cup(self) -> np.ndarray:
         """Where the hook's cup is (the point that enters the loop) [m, world]."""
         drone = self.tracks[self.options.bodies.drone]
-        yaw = quaternion_to_rpy(drone.quaternion_xyzw)[2]
+        yaw = roll_pitch_yaw(drone.quaternion_xyzw, "xyzw")[2]
         return hook_cup_position(self.hook(), self.rod.angles, yaw, GraspTask.hook_cup_m)
 
     def _watch_frame(self, now: float, exposed: float) -> None:
@@ -117,12 +115,15 @@ class PlanWatch:
         if self.payload_rest_height is None:
             self.payload_rest_height = float(payload.position[2])
             if trailer is not None:  # the payload's seat, in the trailer's frame
-                self.payload_seat = rotation(trailer.quaternion_xyzw).T @ (
+                self.payload_seat = rotation_matrix(trailer.quaternion_xyzw, "xyzw").T @ (
                     payload.position - trailer.position
                 )
         seat = None
         if trailer is not None and self.payload_seat is not None:
-            seat = trailer.position + rotation(trailer.quaternion_xyzw) @ self.payload_seat
+            seat = (
+                trailer.position
+                + rotation_matrix(trailer.quaternion_xyzw, "xyzw") @ self.payload_seat
+            )
         drone = self.tracks[names.drone]
         self.grasp = grasp_step(self.grasp, now, cup, drone.velocity, payload,
                                 self.payload_rest_height, self.options.grasp, seat)  # fmt: skip
@@ -135,7 +136,9 @@ class PlanWatch:
         grasp_at = None if active is None else active.grasp_at
         if grasp_at is None or abs(t - grasp_at) > self._miss.span_s:
             return
-        self._miss.add(t, cup, ring_centre(payload), rotation(payload.quaternion_xyzw))
+        self._miss.add(
+            t, cup, ring_centre(payload), rotation_matrix(payload.quaternion_xyzw, "xyzw")
+        )
 
     def _guide(self, now: float, cup: np.ndarray, payload: BodyTrack) -> None:
         """Terminal guidance and the missed grasp (:mod:`groundstation.mission.guidance`)."""
