@@ -174,7 +174,10 @@ def test_a_forged_far_ahead_frame_from_the_stream_port_withholds_nothing():
     client, frames = run(scenario())
     assert len(frames) > 100
     assert all(f.bodies["bb3"].position != (9.0, 9.0, 9.0) for f in frames if "bb3" in f.bodies)
-    assert client.statistics().held == 1
+    statistics = client.statistics()
+    # A stall of the loop longer than MAX_JUMP frames makes the server skip numbers, and the
+    # real frame after it is held once and then taken as a restart; the forged one never is.
+    assert statistics.held - statistics.restarts == 1
 
 
 def test_a_nan_frame_is_malformed_and_the_frames_after_it_are_delivered():

@@ -371,6 +371,7 @@ class NatNetClient:
             lost=sequence.lost,
             stale=sequence.stale,
             held=sequence.held,
+            restarts=sequence.restarts,
             rate=rate,
             latency_mean=sum(latencies) / len(latencies) if latencies else math.nan,
             latency_max=max(latencies) if latencies else math.nan,

@@ -92,6 +92,10 @@ class NatNetStatistics:
     held
         Frames numbered far from the last one and not continued by the next frame: a forged
         or stray frame, or the first of a restarted counter (:mod:`drivers.natnet.guard`).
+    restarts
+        New frame sequences taken: a server that restarted its counter or skipped more than
+        :data:`~drivers.natnet.guard.MAX_JUMP` numbers after a stall. Each cost one held
+        frame, so ``held - restarts`` counts the far frames never confirmed.
     unsolicited
         MODELDEF replies that came when none was asked for, dropped.
     non_rotation
@@ -110,6 +114,7 @@ class NatNetStatistics:
     latency_mean: float
     latency_max: float
     held: int = 0
+    restarts: int = 0
     unsolicited: int = 0
     non_rotation: int = 0
 
