@@ -8,6 +8,7 @@ are the dataclasses of :mod:`groundstation.mission_schema`.
 """
 
 import enum
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
@@ -209,6 +210,27 @@ def vector(path: str, value: object, length: int) -> tuple[float, ...]:
     if len(value) != length:
         raise fault(path, f"wrong length: expected {length} numbers, got {len(value)}")
     return tuple(number(f"{path}[{i}]", item) for i, item in enumerate(value))
+
+
+def speed_schedule(path: str, value: object) -> float | tuple[tuple[float, float], ...]:
+    """A positive number, or rows ``[speed_m_s, value]`` read piecewise linearly in speed.
+
+    The rows' speeds are non-negative and rising, their values positive; at least two rows.
+    """
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence):
+        return real(path, value, 0.0, math.inf, "", lo_open=True)
+    rows = tuple(vector(f"{path}[{i}]", row, 2) for i, row in enumerate(value))
+    if len(rows) < 2:
+        raise fault(
+            path,
+            f"wrong length: expected a number or 2+ rows [speed_m_s, value], got {len(rows)} row",
+        )
+    speeds = [speed for speed, _ in rows]
+    if speeds[0] < 0 or any(b <= a for a, b in itertools.pairwise(speeds)):
+        raise fault(path, f"out of order: row speeds must be ≥ 0 and rising, got {speeds}")
+    for i, (_, factor) in enumerate(rows):
+        real(f"{path}[{i}][1]", factor, 0.0, math.inf, "", lo_open=True)
+    return rows
 
 
 def weights(path: str, value: object, length: int, *, positive: bool = False) -> tuple:

@@ -33,6 +33,7 @@ from groundstation.mission_checks import (
     fault,
     integer,
     real,
+    speed_schedule,
     string,
     vector,
     weights,
@@ -197,9 +198,12 @@ class GraspSpec:
     """Grasp time window [T̲_g, T̄_g] [s], measured from the start of the trajectory."""
     duration_s: float
     """Duration T_f of the whole trajectory [s]; 0 < T̲_g ≤ T̄_g < T_f (Sec. III-B)."""
-    zeta: float
+    zeta: float | tuple[tuple[float, float], ...]
     """Relative-velocity factor ζ > 0 of the grasp condition, eq. (9) [-]: the hook meets
-    the payload at its velocity plus ζ times it turned onto the payload's x axis."""
+    the payload at its velocity plus ζ times it turned onto the payload's x axis. Either one
+    number or rows ``[speed_m_s, ζ]`` read piecewise linearly in the payload's horizontal
+    speed (constant beyond the first and last row), see
+    :func:`~groundstation.plan.forecast.approach_factor`."""
     approach: GraspApproach = GraspApproach.LOOP_AXIS
     """Eq. (9)'s second branch (|ψ̄_p| > π/2): ``"loop_axis"`` (default, ϑ = sgn(ψ̄_p)·π, along
     the payload's x axis, which its loop needs) or ``"paper"`` (ϑ = sgn(ψ̄_p)·π/2, from the
@@ -209,7 +213,7 @@ class GraspSpec:
         with Checks(self) as check:
             check("duration_s", real, 0.0, MAX_DURATION_S, "s", lo_open=True, hint=MS)
             check("window_s", vector, 2)
-            check("zeta", real, 0.0, math.inf, "", lo_open=True)
+            check("zeta", speed_schedule)
             check("approach", choice, GraspApproach)
         with Checks(self) as check:
             (lo, hi), duration = self.window_s, self.duration_s
@@ -446,7 +450,7 @@ class Mission:
             "terrain": ground,
             "payload": f"{self.payload.mass_kg:g} kg",
             "grasp": f"window {grasp.window_s[0]:g}–{grasp.window_s[1]:g} s of "
-            f"T_f = {grasp.duration_s:g} s, ζ = {grasp.zeta:g}",
+            f"T_f = {grasp.duration_s:g} s, ζ = {_schedule(grasp.zeta)}",
             "drone start": f"{_point(start.position_m)}, yaw {_angle(start.yaw_rad)}",
             "target": f"{_point(self.target.position_m)}, yaw {_angle(self.target.yaw_rad)}",
             "arena": " × ".join(f"[{lo:g}, {hi:g}]" for lo, hi in arena) + " m",
@@ -464,3 +468,9 @@ def _angle(rad: float) -> str:
 
 def _point(values: Sequence[float]) -> str:
     return "(" + ", ".join(f"{v:g}" for v in values) + ") m"
+
+
+def _schedule(value: float | tuple[tuple[float, float], ...]) -> str:
+    if isinstance(value, float | int):
+        return f"{value:g}"
+    return " → ".join(f"{factor:g} at {speed:g} m/s" for speed, factor in value)

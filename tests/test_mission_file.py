@@ -531,6 +531,26 @@ MISPLACED = {
 }
 
 
+def test_zeta_may_be_a_speed_schedule() -> None:
+    mission = parse_mission(edited(("zeta = 1.0", "zeta = [[0.75, 1.0], [0.85, 1.4]]")))
+    assert mission.grasp.zeta == ((0.75, 1.0), (0.85, 1.4))
+    assert parse_mission(mission_to_toml(mission)) == mission
+
+
+@pytest.mark.parametrize(
+    ("value", "fault"),
+    [
+        ("[[0.75, 1.0]]", r"grasp\.zeta: wrong length: expected a number or 2\+ rows"),
+        ("[[0.85, 1.0], [0.75, 1.4]]", r"grasp\.zeta: out of order: row speeds"),
+        ("[[0.75, 1.0], [0.85, 0]]", r"grasp\.zeta\[1\]\[1\]: out of range: 0 is outside"),
+        ("[[0.75], [0.85, 1.4]]", r"grasp\.zeta\[0\]: wrong length: expected 2 numbers"),
+    ],
+)
+def test_a_bad_zeta_schedule_is_refused(value: str, fault: str) -> None:
+    with pytest.raises(MissionError, match=fault):
+        parse_mission(edited(("zeta = 1.0", f"zeta = {value}")))
+
+
 @pytest.mark.parametrize(("text", "fault"), MISPLACED.values(), ids=MISPLACED.keys())
 def test_a_misplaced_key_says_where_it_belongs(text: str, fault: str) -> None:
     with pytest.raises(ConfigError) as caught:

@@ -47,6 +47,15 @@ def test_grasp_conditions_of_both_branches(approach, payload_yaw, expected_yaw):
         np.testing.assert_allclose(np.abs(along), 1.0, atol=1e-12)
 
 
+@pytest.mark.parametrize(("speed", "zeta"), [(0.5, 1.0), (0.75, 1.0), (0.8, 1.2), (0.95, 1.4)])
+def test_a_speed_schedule_of_zeta_sets_the_relative_speed(speed, zeta):
+    forecast = straight_forecast(1.0, speed=speed, yaw=0.3)
+    turn = approach_turn(forecast, slice(None), "loop_axis")
+    _, velocity = grasp_targets(forecast, zeta=((0.75, 1.0), (0.85, 1.4)), turn=turn)
+    relative = np.linalg.norm(velocity - forecast.velocity, axis=1)
+    np.testing.assert_allclose(relative, zeta * speed, rtol=1e-9)
+
+
 def test_one_branch_per_plan_when_the_payload_sways_across_ninety_degrees():
     """A payload at about 90° on a swaying trailer: ψ̄_p crosses ±π/2 back and forth.
 

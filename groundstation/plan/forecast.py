@@ -96,8 +96,29 @@ def approach_turn(forecast: PayloadForecast, span: slice, approach: str = "loop_
     return float(np.sign(mean)) * (np.pi if approach == "loop_axis" else np.pi / 2)
 
 
+ApproachFactor = float | tuple[tuple[float, float], ...]
+"""ζ of eq. (9): one number, or rows (speed [m/s], ζ) read piecewise linearly in speed."""
+
+
+def approach_factor(zeta: ApproachFactor, speed: np.ndarray) -> np.ndarray:
+    """ζ at each horizontal payload speed [m/s] in ``speed``, an array of its shape.
+
+    A number is ζ everywhere; rows (speed, ζ) are interpolated linearly between their
+    speeds and held constant before the first and after the last (:func:`numpy.interp`).
+    """
+    speed = np.asarray(speed, dtype=float)
+    if isinstance(zeta, float | int):
+        factor = np.full(speed.shape, float(zeta))
+    else:
+        speeds, factors = np.array(zeta, dtype=float).T
+        factor = np.interp(speed, speeds, factors)
+    if not np.all(factor > 0):
+        raise ValueError(f"zeta must be positive, got {zeta!r}")
+    return factor
+
+
 def grasp_targets(
-    forecast: PayloadForecast, zeta: float, turn: float
+    forecast: PayloadForecast, zeta: ApproachFactor, turn: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Target hook yaw ψ_r and velocity v_r of eq. (9) along the forecast, for ϑ = ``turn``.
 
@@ -113,15 +134,15 @@ def grasp_targets(
       −x axis. The loop of the world's payload can be threaded along its body x axis only.
 
     Either way the relative velocity points along the hook's heading ψ_r, and ψ_r is as
-    continuous as the forecast's yaw.
+    continuous as the forecast's yaw. ζ is taken at each point's horizontal speed
+    (:func:`approach_factor`).
 
     Returns
     -------
     (yaw [rad] of shape (K,), velocity [m/s] of shape (K, 3)).
     """
-    if not zeta > 0:
-        raise ValueError(f"zeta must be positive, got {zeta!r}")
+    factor = approach_factor(zeta, np.linalg.norm(forecast.velocity[:, :2], axis=1))
     yaw = forecast.yaw - turn
     relative = rotate_z(forecast.velocity, forecast.velocity_angle - turn)
-    velocity = forecast.velocity + zeta * relative
+    velocity = forecast.velocity + factor[:, None] * relative
     return yaw, velocity

@@ -16,7 +16,13 @@ from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import rod_direction
 from groundstation.model.params import AerialManipulator
-from groundstation.plan.forecast import APPROACHES, PayloadForecast, approach_turn, grasp_targets
+from groundstation.plan.forecast import (
+    APPROACHES,
+    ApproachFactor,
+    PayloadForecast,
+    approach_turn,
+    grasp_targets,
+)
 from groundstation.twin.bodies import HookHead, RotorLimits
 from groundstation.twin.parts_quadrotor import allocation_matrix
 
@@ -52,7 +58,8 @@ class GraspTask:
     target_position_m, target_yaw_rad
         Where the hook carries the payload, r_L,f [m] and ψ_f [rad].
     zeta
-        Relative approach velocity factor ζ of eq. (9).
+        Relative approach velocity factor ζ of eq. (9), one number or rows (speed, ζ)
+        (:data:`~groundstation.plan.forecast.ApproachFactor`).
     approach
         Eq. (9)'s second branch: ``"loop_axis"`` (ϑ = sgn(ψ̄_p)·π) or ``"paper"``
         (ϑ = sgn(ψ̄_p)·π/2); see :func:`~groundstation.plan.forecast.grasp_targets`.
@@ -83,7 +90,7 @@ class GraspTask:
     duration_s: float
     target_position_m: tuple[float, float, float]
     target_yaw_rad: float
-    zeta: float
+    zeta: ApproachFactor
     payload_mass_kg: float
     approach: str = "loop_axis"
     step_s: float = 0.05
@@ -156,7 +163,10 @@ class GraspTask:
             raise ConfigError("weights: need 16 state and 4 input weights")
         if self.approach not in APPROACHES:
             raise ConfigError(f"approach must be one of {APPROACHES}, got {self.approach!r}")
-        for name in ("zeta", "step_s", "slack_max", "payload_mass_kg"):
+        factors = [self.zeta] if isinstance(self.zeta, float | int) else [f for _, f in self.zeta]
+        if not all(factor > 0 for factor in factors):
+            raise ConfigError(f"zeta must be positive, got {self.zeta!r}")
+        for name in ("step_s", "slack_max", "payload_mass_kg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
         for name in ("phase2_standoff_m", "calm_weight"):
