@@ -1,52 +1,13 @@
 """Mission files: one grasping task as versioned TOML, parsed at the edge into a :class:`Mission`.
 
-A mission file is UTF-8 TOML read with :mod:`tomllib` (nothing is ever evaluated). Its keys
-carry their unit in the name, and each table becomes one frozen dataclass of
-:mod:`groundstation.mission_schema`, whose field names are the keys::
-
-    format_version = 1                      # required; see SUPPORTED_FORMAT_VERSIONS
-    name = "rough_terrain"                  # required
-    description = "paper Sec. VI-B"         # optional
-
-    [ugv]                                   # required
-    path = "paperclip"                      # or path_points_m = [[x, y], ...] (closed, >= 4)
-    speed_m_s = 0.5                         # required, (0, 3]
-    start_arc_length_m = 0.0
-    payload_yaw_on_trailer_rad = 0.0
-
-    [terrain]                               # optional; kind = "flat" by default
-    kind = "rough"                          # the rest only with kind = "rough":
-    parts = 6
-    height_range_m = [0.0, 0.12]
-    grid_spacing_m = 0.25
-    min_reveal_interval_s = 1.4
-    seed = 0
-
-    [grasp]                                 # required: 0 < window_s[0] <= window_s[1] < duration_s
-    window_s = [7.5, 10.5]
-    duration_s = 16.5
-    zeta = 1.0
-    approach = "loop_axis"                  # eq. (9) for |ψ̄_p| > π/2: "loop_axis" (default,
-                                            # along the payload's x axis) or "paper" (side)
-
-    [target]                                # required
-    position_m = [1.0, 1.13, 0.4]
-    yaw_rad = 0.0
-
-    [payload]                               # required
-    mass_kg = 0.1
-
-    [drone_start]                           # required
-    position_m = [1.0, 1.0, 1.1]
-    yaw_rad = 0.0
-
-    [arena]        # optional: min_m, max_m
-    [planner]      # optional: step_s, delay_steps, state_weights (16), input_weights (4), slack_max
-    [controller]   # optional: state_weights, terminal_weights (16), input_weights (4), rate_hz
-
-Angles may be given in degrees instead: every ``<stem>_rad`` key (``yaw_rad``,
-``payload_yaw_on_trailer_rad``) also reads as ``<stem>_deg`` in [−360, 360], converted to
-radians on load; a table gives one of the two, not both.
+A mission file is UTF-8 TOML read with :mod:`tomllib` (nothing is ever evaluated), with a
+``format_version`` (:data:`SUPPORTED_FORMAT_VERSIONS`), a ``name`` and the tables ``[ugv]``,
+``[terrain]``, ``[grasp]``, ``[target]``, ``[payload]``, ``[drone_start]``, ``[arena]``,
+``[planner]`` and ``[controller]``. Its keys carry their unit in the name, and each table
+becomes one frozen dataclass of :mod:`groundstation.mission_schema`, whose field names are
+the keys. ``docs/mission_file.md`` is the reference of every table and key; the shipped
+missions in ``groundstation/scenarios`` are examples. Every ``<stem>_rad`` angle also reads
+as ``<stem>_deg`` in [−360, 360], converted to radians on load (one of the two per table).
 
 A refusal is one :class:`~groundstation.mission_checks.MissionError` (a
 :class:`~groundstation.errors.ConfigError`) listing every fault found, one per line, each
@@ -57,7 +18,7 @@ with the line of the file it concerns::
 
 The kinds are: missing required field, unknown key (with the table a misplaced key belongs
 in, or the valid keys of that table), duplicate key, wrong type, wrong length, out of range
-(with a hint when the number looks like the wrong unit), reversed, unsupported
+(with a hint when the number looks like the wrong unit), reversed, out of order, unsupported
 format_version, TOML syntax error, mission file not found. Its ``faults`` attribute holds
 them as (line, path, message). A fault that relates several fields of a table (a reversed
 window) is looked for once each of those fields is valid.
@@ -67,8 +28,7 @@ degrees, a UGV faster than the twin is validated for
 (:data:`~groundstation.mission_schema.VALIDATED_UGV_SPEED_M_S`), a payload mass outside
 :data:`~groundstation.mission_schema.PLAUSIBLE_PAYLOAD_MASS_KG`. Each is logged on this
 module's logger at WARNING level and passed to the ``warn`` callback of the reading
-functions, as a :class:`~groundstation.mission_checks.Fault`. ``docs/mission_file.md`` is the
-reference of every table and key.
+functions, as a :class:`~groundstation.mission_checks.Fault`.
 """
 
 import dataclasses
