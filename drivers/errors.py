@@ -18,6 +18,10 @@ class ProtocolError(DriverError, ValueError):
     """
 
 
+class ChecksumError(ProtocolError):
+    """A packet whose checksum does not match its bytes: corrupted on the way."""
+
+
 class InputError(DriverError, ValueError):
     """An array or option given to a drivers function has the wrong shape or value."""
 

@@ -3,7 +3,9 @@
 The bundle is a real one: the mission's (default: rough terrain) payload forecast, the cold
 SQP plan, the LTV-LQR gains, encoded by :func:`groundstation.bundling.bundle_stage` exactly
 as the station encodes it (with the horizon set to ``duration_s``, 17 s by default). Then,
-for each loss (0 % and 10 % bursty by default, mean burst 4 packets):
+for each loss (0 % and 10 % bursty by default, mean burst 4 packets) and each bit-error rate
+(10⁻³ by default, without loss: a hit packet is dropped by the carrier's check, but for 1 in
+65536 that arrives corrupted and is caught by the chunk's own check):
 
 - **crazyflie**: the real :class:`~drivers.crazyflie.link.CrazyflieLink` (unmodified cflib
   over ``udp://``) uploads it ``runs`` times to ``python -m sim_bridge.fake_crazyflie`` run as
@@ -163,8 +165,11 @@ def fake_process(module: str, *arguments: str):
             process.wait(5)
 
 
-def _radio_arguments(loss: float, seed: int) -> list[str]:
-    return ["--radio-loss", str(loss), "--radio-seed", str(seed), "--radio-clean-connect"]
+def _radio_arguments(loss: float, bit_errors: float, seed: int) -> list[str]:
+    return [
+        *("--radio-loss", str(loss), "--radio-bit-errors", str(bit_errors)),
+        *("--radio-seed", str(seed), "--radio-clean-connect"),
+    ]
 
 
 TUNNEL_TELEMETRY_HZ = 20.0
@@ -201,12 +206,15 @@ def bench_uplink(
     planned: PlannedBundle | None = None,
     *,
     losses: Sequence[float] = (0.0, 0.1),
+    bit_error_rates: Sequence[float] = (1e-3,),
     runs: int = 3,
     upload_rate: float = 450.0,
     seed: int = 1,
     progress: Callable[[str], None] = print,
 ) -> dict:
-    """Upload ``data`` over both links at each loss (module docstring); the figures.
+    """Upload ``data`` over both links at each loss and bit-error rate (module docstring).
+
+    Figures per link under ``loss_<loss>`` and ``bit_errors_<rate>``.
 
     ``planned`` (from :func:`plan_bundle`) adds the compression figures; without it only
     the bundle's own sizes are reported.
@@ -220,7 +228,8 @@ def bench_uplink(
         "gain_pieces": bundle.gains.pieces.tolist(),
         "reference_pieces": bundle.reference.pieces.tolist(),
         "upload_rate": upload_rate,
-        "radio": "500 packets/s each way, 2 ms latency, bursty loss (mean burst 4 packets)",
+        "radio": "500 packets/s each way, 2 ms latency, bursty loss (mean burst 4 packets) "
+        "or bit errors",
     }
     if planned is not None:
         raw = 4 * (planned.gains.size + planned.reference_values.size)
@@ -249,16 +258,19 @@ def bench_uplink(
         links["crazyflie"][1]["cache_dir"] = Path(cache)
         for name, (module, options) in links.items():
             results[name] = {}
-            for loss in losses:
-                extra = _radio_arguments(loss, seed)
+            cases = [(f"loss_{loss:.2f}", loss, 0.0) for loss in losses] + [
+                (f"bit_errors_{rate:g}", 0.0, rate) for rate in bit_error_rates
+            ]
+            for key, loss, bit_errors in cases:
+                extra = _radio_arguments(loss, bit_errors, seed)
                 if name == "tunnel":
                     extra += ["--telemetry-rate", str(TUNNEL_TELEMETRY_HZ)]
                 with fake_process(module, *extra) as uri:
                     reports = asyncio.run(_uploads(uri, data, runs, options))
                 figures = _figures(reports, upload_rate)
-                results[name][f"loss_{loss:.2f}"] = figures
+                results[name][key] = figures
                 progress(
-                    f"{name} at {loss:.0%} loss: {figures['upload_s']:.3f} s, "
+                    f"{name} at {key}: {figures['upload_s']:.3f} s, "
                     f"{figures['packets']} packets, {figures['resent']} resent"
                 )
     results["ratio_crazyflie_over_tunnel"] = {

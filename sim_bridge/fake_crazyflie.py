@@ -221,17 +221,17 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
         if not 1 <= len(data) <= 31:
             self.counters["malformed"] += 1
             return
-        arrival = self.radio.uplink.transmit(len(data), now)
-        if arrival is not None:
-            self._loop.call_at(arrival, self._handle, data, addr)
+        sent = self.radio.uplink.send(data, now)
+        if sent is not None:
+            self._loop.call_at(sent[0], self._handle, sent[1], addr)
 
     def _send(self, packet: CrtpPacket, addr) -> None:
         if self._transport is None or self._transport.is_closing() or addr is None:
             return
         raw = encode_crtp(packet)
-        arrival = self.radio.downlink.transmit(len(raw), self._loop.time())
-        if arrival is not None:
-            self._loop.call_at(arrival, self._deliver, raw, addr)
+        sent = self.radio.downlink.send(raw, self._loop.time())
+        if sent is not None:
+            self._loop.call_at(sent[0], self._deliver, sent[1], addr)
 
     def _deliver(self, raw: bytes, addr) -> None:
         if self._transport is not None and not self._transport.is_closing():
@@ -287,9 +287,10 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
 
     def _app(self, data: bytes) -> list[bytes]:
         if not is_command(data):
-            before = self.receiver.malformed
+            before = self.receiver.malformed, self.receiver.corrupted
             replies = feed_upload(self.receiver, self.firmware, data, self.drone_time())
-            self.counters["malformed"] += self.receiver.malformed - before
+            self.counters["malformed"] += self.receiver.malformed - before[0]
+            self.counters["corrupted"] += self.receiver.corrupted - before[1]
             return replies
         request = decode_command(data, from_drone=False)
         if isinstance(request, ShiftCommand):

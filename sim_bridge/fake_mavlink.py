@@ -270,21 +270,21 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             return
         frame, peer = bytes(frame), self._peer
         if self.radio is not None:
-            arrival = self._through(self.radio.downlink, len(frame))
-            if arrival is not None:
-                self._loop.call_at(arrival, self._deliver, frame, peer)
+            sent = self._through(self.radio.downlink, frame)
+            if sent is not None:
+                self._loop.call_at(sent[0], self._deliver, sent[1], peer)
             return
         self._deliver(frame, peer)
 
-    def _through(self, channel, size: int) -> float | None:
-        """When a packet of ``size`` bytes handed to ``channel`` now arrives, None if lost."""
-        if size > channel.config.max_size:
+    def _through(self, channel, data: bytes) -> tuple[float, bytes] | None:
+        """When ``data`` handed to ``channel`` now arrives and what arrives, None if lost."""
+        if len(data) > channel.config.max_size:
             self.counters["oversize"] += 1
             return None
-        arrival = channel.transmit(size, self._loop.time())
-        if arrival is None:
+        sent = channel.send(data, self._loop.time())
+        if sent is None:
             self.counters["radio_lost"] += 1
-        return arrival
+        return sent
 
     def _deliver(self, frame: bytes, peer) -> None:
         transport = self._transport
@@ -300,9 +300,9 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             self.counters["lost"] += 1
             return
         if self.radio is not None:
-            arrival = self._through(self.radio.uplink, len(data))
-            if arrival is not None:
-                self._loop.call_at(arrival, self._arrived, bytes(data), addr)
+            sent = self._through(self.radio.uplink, bytes(data))
+            if sent is not None:
+                self._loop.call_at(sent[0], self._arrived, sent[1], addr)
             return
         self._arrived(data, addr)
 
@@ -443,9 +443,10 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         payload = bytes(message.payload[:length])
         if message.payload_type == TUNNEL_PAYLOAD_TYPE:
             self.counters["chunks"] += 1
-            before = self.receiver.malformed
+            before = self.receiver.malformed, self.receiver.corrupted
             replies = feed_upload(self.receiver, self.firmware, payload, self.drone_time())
-            self.counters["malformed"] += self.receiver.malformed - before
+            self.counters["malformed"] += self.receiver.malformed - before[0]
+            self.counters["corrupted"] += self.receiver.corrupted - before[1]
             target = (message.get_srcSystem(), message.get_srcComponent())
             for reply in replies:
                 padded = list(reply) + [0] * (128 - len(reply))

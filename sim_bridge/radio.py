@@ -22,7 +22,12 @@ to every CRTP packet in and out. What it models (protocols §1.2–1.3):
   :attr:`RadioConfig.mean_loss` either way. The chain is sampled at the time a packet goes
   on the air (when it leaves the rate cap's queue), and starts in the good state at the
   first packet's; packets in the same slot share the state;
-- blackouts: every packet handed over inside a blackout window is lost.
+- blackouts: every packet handed over inside a blackout window is lost;
+- bit errors (:meth:`RadioChannel.send`): each bit on the air flips with
+  ``bit_error_rate``; the carrier's own check (the nRF's CRC-16, MAVLink's CRC-16) drops a
+  hit packet, except a fraction ``undetected_errors`` (2⁻¹⁶ for a 16-bit check on random
+  errors) delivered with its bits flipped. A dropped one is counted as lost here, where the
+  nRF would resend it a few times first: the model errs on the side of loss.
 
 A fake may hold the impairment back until the station's link is up (``clean_connect``:
 cflib's connection set-up is not resent over ``udp://``, so a lossy radio can stall it);
@@ -76,6 +81,10 @@ class RadioConfig:
     """Probability of leaving a burst per air slot (1 / mean burst length [slots])."""
     max_size: int = MAX_PACKET_SIZE
     """Largest packet the radio carries [bytes]."""
+    bit_error_rate: float = 0.0
+    """Probability that one bit on the air is flipped."""
+    undetected_errors: float = 2.0**-16
+    """Fraction of packets hit by bit errors that the carrier's check lets through."""
 
     def __post_init__(self) -> None:
         if type(self.max_size) is not int or self.max_size < 1:
@@ -86,7 +95,14 @@ class RadioConfig:
             raise InputError(f"latency {self.latency!r} and jitter {self.jitter!r} must be ≥ 0 s")
         if type(self.queue_limit) is not int or self.queue_limit < 1:
             raise InputError(f"queue_limit: expected an int ≥ 1, got {self.queue_limit!r}")
-        for name in ("loss_good", "loss_bad", "p_good_to_bad", "p_bad_to_good"):
+        for name in (
+            "loss_good",
+            "loss_bad",
+            "p_good_to_bad",
+            "p_bad_to_good",
+            "bit_error_rate",
+            "undetected_errors",
+        ):
             _probability(name, getattr(self, name))
         if self.p_bad_to_good == 0 and self.p_good_to_bad > 0:
             raise InputError("p_bad_to_good: must be > 0 when bursts can start")
@@ -151,6 +167,10 @@ class ChannelCounters:
     """Dropped because the queue for the air was full."""
     blacked_out: int = 0
     """Lost inside a blackout window."""
+    garbled: int = 0
+    """Hit by bit errors and dropped by the carrier's check (also counted in ``lost``)."""
+    corrupted: int = 0
+    """Hit by bit errors and delivered anyway, with the bits flipped."""
 
 
 _SLOT_TOLERANCE = 1e-6
@@ -273,6 +293,24 @@ class RadioChannel:
         counters.delivered += 1
         return arrival
 
+    def send(self, data: bytes, now: float) -> tuple[float, bytes] | None:
+        """Hand over ``data`` at ``now`` [s]: its arrival time and the bytes that arrive, or
+        None if lost (:meth:`transmit`, then the bit errors of the module docstring)."""
+        arrival = self.transmit(len(data), now)
+        if arrival is None or self.config.bit_error_rate == 0:
+            return None if arrival is None else (arrival, data)
+        bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8))
+        flips = self.rng.random(bits.size) < self.config.bit_error_rate
+        if not flips.any():
+            return arrival, data
+        if self.rng.random() >= self.config.undetected_errors:
+            self.counters.garbled += 1
+            self.counters.lost += 1
+            self.counters.delivered -= 1
+            return None
+        self.counters.corrupted += 1
+        return arrival, np.packbits(bits ^ flips).tobytes()
+
 
 @dataclass
 class RadioModel:
@@ -324,6 +362,13 @@ def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--radio-burst", type=float, default=4.0, help="mean burst [air slots of 1/rate s]"
     )
+    group.add_argument(
+        "--radio-bit-errors",
+        type=float,
+        default=0.0,
+        help="probability that a bit on the air flips (hit packets are dropped by the "
+        "carrier's check, but for 1 in 65536)",
+    )
     group.add_argument("--radio-seed", type=int, default=0, help="seed of loss and jitter")
     group.add_argument(
         "--radio-clean-connect",
@@ -344,11 +389,11 @@ def radio_from_arguments(args: argparse.Namespace, max_size: int = MAX_PACKET_SI
         jitter=args.radio_jitter,
         max_size=max_size,
     )
-    impaired = config
+    impaired = replace(config, bit_error_rate=args.radio_bit_errors)
     if args.radio_loss > 0:
-        impaired = config.with_bursty_loss(args.radio_loss, mean_burst=args.radio_burst)
+        impaired = impaired.with_bursty_loss(args.radio_loss, mean_burst=args.radio_burst)
     clean = getattr(args, "radio_clean_connect", False)
     radio = RadioModel.create(config if clean else impaired, seed=args.radio_seed)
-    if clean and impaired is not config:
+    if clean and impaired != config:
         radio.impairment = impaired
     return radio

@@ -14,17 +14,20 @@ from groundstation.bench_uplink import bench_uplink
 from groundstation.cli import build_parser
 
 
-def test_the_bench_uploads_over_both_links_at_both_losses():
+def test_the_bench_uploads_over_both_links_at_both_losses_and_through_bit_errors():
     data = mission_bundle_bytes(plan_id=3)
     results = bench_uplink(data, runs=1, progress=lambda message: None)
     json.dumps(jsonable(results))  # one JSON object
     assert results["bundle_bytes"] == len(data)
     assert results["duration_s"] == pytest.approx(17.0)
-    for link, payload in (("crazyflie", 26), ("tunnel", 128)):
+    for link, payload in (("crazyflie", 24), ("tunnel", 122)):
         clean, lossy = results[link]["loss_0.00"], results[link]["loss_0.10"]
+        noisy = results[link]["bit_errors_0.001"]
         assert clean["packets"] >= len(data) / payload and clean["resent"] == 0
         assert lossy["packets"] >= clean["packets"] and clean["upload_s"] > 0
-    assert set(results["ratio_crazyflie_over_tunnel"]) == {"loss_0.00", "loss_0.10"}
+        assert noisy["resent"] > 0  # hit packets were dropped and their chunks resent
+    keys = {"loss_0.00", "loss_0.10", "bit_errors_0.001"}
+    assert set(results["ratio_crazyflie_over_tunnel"]) == keys
     assert "gain_error_relative" not in results  # no uncompressed schedule was given
 
 

@@ -23,8 +23,16 @@ from drivers.crazyflie.commands import (
     TimeRequest,
     decode_command,
     encode_command,
+    is_command,
 )
-from drivers.protocol.chunking import CRTP_FRAMING, ChunkSender, Status, decode_packet
+from drivers.protocol.chunking import (
+    CRTP_FRAMING,
+    ChunkSender,
+    Query,
+    Status,
+    decode_packet,
+    encode_packet,
+)
 from drivers.protocol.start import StartStatus
 from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC, FakeCrazyflie
 from sim_bridge.firmware_interface import MocapEchoFirmware
@@ -145,8 +153,9 @@ def test_a_log_block_streams_the_external_pose_it_received(tmp_path):
     assert firmware.poses["drone"] == 1
 
 
-def test_app_channel_goes_both_ways_and_a_corrupted_upload_is_not_started(tmp_path):
-    """Chunks with one byte flipped in transit: the CRC fails and START is refused."""
+def test_app_channel_goes_both_ways_and_a_corrupted_chunk_is_dropped_until_resent(tmp_path):
+    """A chunk with one byte flipped in transit fails its check: START is refused until the
+    chunk comes again intact."""
     blob = bytes(np.random.default_rng(5).integers(0, 256, 600, dtype=np.uint8))
 
     async def scenario():
@@ -159,28 +168,38 @@ def test_app_channel_goes_both_ways_and_a_corrupted_upload_is_not_started(tmp_pa
             cf.appchannel.packet_received.add_callback(
                 lambda data: loop.call_soon_threadsafe(replies.put_nowait, bytes(data))
             )
-            cf.appchannel.send_packet(encode_command(TimeRequest(7)))
-            clock = decode_command(await replies.get(), from_drone=True)
-            sender = ChunkSender(blob, slot=1, tag=3, framing=CRTP_FRAMING)
-            packets = [sender.poll(0.0)[0]] + [sender.data_packet(i) for i in range(24)]
-            corrupted = bytearray(packets[5])
-            corrupted[10] ^= 0x40
-            packets[5] = bytes(corrupted)
-            for packet in packets:
-                cf.appchannel.send_packet(packet)
-                await asyncio.sleep(0.003)
-            statuses = [Status.RECEIVING]
-            while statuses[-1] is Status.RECEIVING:
-                statuses.append(decode_packet(await replies.get(), CRTP_FRAMING).status)
-            cf.appchannel.send_packet(encode_command(StartRequest(8, 1, zlib.crc32(blob), 0)))
-            start = decode_command(await replies.get(), from_drone=True)
-            return clock, statuses, start, fake.verified_crc(1)
 
-    clock, statuses, start, verified = run(scenario())
+            async def ask(data: bytes):
+                """Send ``data``; the next reply of its layer (an ACK or a command reply)."""
+                cf.appchannel.send_packet(data)
+                while True:
+                    reply = await replies.get()
+                    if is_command(reply) == is_command(data):
+                        if is_command(data):
+                            return decode_command(reply, from_drone=True)
+                        return decode_packet(reply, CRTP_FRAMING)
+
+            clock = await ask(encode_command(TimeRequest(7)))
+            sender = ChunkSender(blob, slot=1, tag=3, framing=CRTP_FRAMING)
+            await ask(sender.poll(0.0)[0])  # BEGIN, acknowledged
+            corrupted = bytearray(sender.data_packet(5))
+            corrupted[10] ^= 0x40
+            for seq in range(sender.chunk_count):
+                cf.appchannel.send_packet(bytes(corrupted) if seq == 5 else sender.data_packet(seq))
+                await asyncio.sleep(0.003)
+            await asyncio.sleep(0.1)
+            while not replies.empty():
+                replies.get_nowait()
+            gap = await ask(encode_packet(Query(1, 3), CRTP_FRAMING))
+            refused = await ask(encode_command(StartRequest(8, 1, zlib.crc32(blob), 0)))
+            healed = await ask(sender.data_packet(5))
+            return clock, gap, refused, healed, fake.counters["corrupted"], fake.verified_crc(1)
+
+    clock, gap, refused, healed, corrupted, verified = run(scenario())
     assert clock == TimeReply(7, clock.drone_time_us) and clock.drone_time_us > 0
-    assert statuses[-1] is Status.CRC_MISMATCH
-    assert start == StartReply(8, StartStatus.NOT_VERIFIED, "upload not verified")
-    assert verified is None
+    assert (gap.status, gap.next_missing, corrupted) == (Status.RECEIVING, 5, 1)
+    assert refused == StartReply(8, StartStatus.NOT_VERIFIED, "upload not verified")
+    assert healed.status is Status.VERIFIED and verified == zlib.crc32(blob)
 
 
 def test_echo_gives_cflib_its_latency_and_null_packets_are_answered(tmp_path):
@@ -259,6 +278,7 @@ def test_garbage_datagrams_are_counted_and_the_fake_keeps_serving(tmp_path):
 
     counters, groups = run(scenario())
     assert errors == []
-    assert counters["received"] + counters["malformed"] >= 3000  # all got through the radio
+    # all got through the radio; upload packets with a bad check count as corrupted
+    assert counters["received"] + counters["malformed"] + counters["corrupted"] >= 3000
     assert counters["malformed"] > 0 and counters["unhandled"] > 0
     assert groups == len({entry.group for entry in LOG_TOC})

@@ -75,6 +75,31 @@ def test_a_17_s_bundle_survives_10_percent_bursty_loss_and_starts(bundle_bytes, 
     assert start_time == pytest.approx(drone_start, abs=0.2)
 
 
+def test_a_bundle_verifies_through_bit_errors_that_pass_the_radio_check(bundle_bytes, tmp_path):
+    """Every packet hit by a bit error (10⁻³ per bit) is delivered corrupted: each chunk's
+    own check drops it, it is resent, and the bundle verifies and starts."""
+    firmware = MocapEchoFirmware()
+    radio = RadioModel.create(seed=12)
+    noisy = RadioConfig(bit_error_rate=1e-3, undetected_errors=1.0)
+
+    async def scenario():
+        async with (
+            FakeCrazyflie(firmware, radio, port=0) as fake,
+            connect(fake, tmp_path) as link,
+        ):
+            radio.uplink.configure(noisy)
+            report = await link.upload(bundle_bytes, slot=0)
+            await link.start(0, time.monotonic() + 0.3)
+            return report, fake.verified_crc(0), fake.counters["corrupted"]
+
+    report, verified, corrupted = run(scenario)
+    print(f"\nupload through 1e-3 bit errors: {report.duration:.3f} s, {corrupted} corrupted")
+    assert report.crc == zlib.crc32(bundle_bytes) == verified
+    assert corrupted > 0 and report.resent > 0
+    ((slot, started, _),) = firmware.started
+    assert slot == 0 and started == decode_bundle(bundle_bytes)
+
+
 def test_an_incomplete_upload_is_refused_at_start(bundle_bytes, tmp_path):
     radio = RadioModel.create(seed=2)
 

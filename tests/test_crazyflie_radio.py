@@ -147,9 +147,40 @@ def test_a_full_queue_drops_and_a_blackout_drops_everything():
     assert channel.transmit(10, 11.0) is not None
 
 
+def test_bit_errors_drop_hit_packets_but_the_undetected_fraction_arrives_flipped():
+    data = bytes(range(30))
+    hit = 1 - (1 - 1e-3) ** (8 * len(data))  # 21 % of 30-byte packets
+    channel = RadioModel.create(RadioConfig(rate=1e6, bit_error_rate=1e-3), seed=3).uplink
+    outcomes = [channel.send(data, i * 1e-3) for i in range(4000)]
+    assert all(o is None or o[1] == data for o in outcomes)
+    assert channel.counters.garbled == channel.counters.lost
+    assert channel.counters.garbled / 4000 == pytest.approx(hit, abs=0.02)
+    leaky = RadioConfig(rate=1e6, bit_error_rate=1e-3, undetected_errors=1.0)
+    channel = RadioModel.create(leaky, seed=3).uplink
+    arrived = [channel.send(data, i * 1e-3)[1] for i in range(4000)]
+    flipped = [a for a in arrived if a != data]
+    assert len(flipped) == channel.counters.corrupted
+    assert len(flipped) / 4000 == pytest.approx(hit, abs=0.02)
+    assert all(len(a) == len(data) for a in flipped)
+
+
+def test_without_bit_errors_send_draws_nothing_more_than_transmit():
+    a, b = (RadioModel.create(RadioConfig().with_bursty_loss(0.1), seed=5).uplink for _ in "ab")
+    sent = [a.send(b"x" * 20, i * 0.01) for i in range(300)]
+    arrivals = [b.transmit(20, i * 0.01) for i in range(300)]
+    assert [None if s is None else s[0] for s in sent] == arrivals
+
+
 @pytest.mark.parametrize(
     "options",
-    [{"rate": 0.0}, {"latency": -1.0}, {"queue_limit": 0}, {"loss_bad": 1.5}],
+    [
+        {"rate": 0.0},
+        {"latency": -1.0},
+        {"queue_limit": 0},
+        {"loss_bad": 1.5},
+        {"bit_error_rate": -1e-3},
+        {"undetected_errors": 2.0},
+    ],
 )
 def test_bad_radio_settings_are_refused(options):
     with pytest.raises(InputError):

@@ -47,7 +47,8 @@ def test_malformed_chunk_payloads_are_counted_and_dropped(payload, length):
     fake.handle_datagram(tunnel_frame(TUNNEL_PAYLOAD_TYPE, payload, length))
     padded = payload + bytes(128 - len(payload))
     assert fake.counters["received"] == 1
-    assert fake.counters["malformed"] == (0 if chunk_payload_is_valid(padded, length) else 1)
+    dropped = fake.counters["malformed"] + fake.counters["corrupted"]
+    assert dropped == (0 if chunk_payload_is_valid(padded, length) else 1)
     fake.handle_datagram(arm_frame())  # and the fake still works
     assert fake.armed
 

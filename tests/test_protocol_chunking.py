@@ -115,7 +115,7 @@ def run_transfer(
 )
 def test_packet_encode_decode_is_the_identity(framing, slot, tag, word, body, status):
     chunk = body[: framing.chunk_size] or b"\x00"
-    bitmap = body[: framing.packet_size - 5]
+    bitmap = body[: framing.chunk_size - 1]
     packets = [
         Begin(slot, tag, word + 1, zlib.crc32(body), framing.chunk_size),
         Data(slot, tag, word, chunk),
@@ -182,27 +182,56 @@ def test_lossless_upload_sends_each_chunk_once():
     run_transfer(sender, receiver, lossless(rng), lossless(rng))
     assert sender.done
     assert sender.chunks_resent == 0
-    assert sender.chunk_count == -(-5000 // 26)
+    assert sender.chunk_count == -(-5000 // 24)
 
 
-def test_corrupted_chunk_fails_the_crc_and_the_slot_stays_unusable():
+def test_a_corrupted_chunk_is_dropped_by_its_check_and_resent():
     rng = np.random.default_rng(1)
     blob = rng.bytes(600)
+    flipped = []
 
-    def flip_one_data_byte(packet: bytes) -> bytes:
-        if packet[0] & 0b111 == 2 and packet[2] == 5:  # DATA, sequence 5
+    def flip_data_5_once(packet: bytes) -> bytes:
+        if packet[0] & 0b111 == 2 and packet[2] == 5 and not flipped:  # DATA, sequence 5
+            flipped.append(packet)
             return packet[:10] + bytes([packet[10] ^ 0xFF]) + packet[11:]
         return packet
 
     uplink = lossless(rng)
-    uplink.corrupt = flip_one_data_byte
+    uplink.corrupt = flip_data_5_once
     sender = ChunkSender(blob, slot=1, tag=9, framing=CRTP_FRAMING)
     receiver = ChunkReceiver(CRTP_FRAMING)
     run_transfer(sender, receiver, uplink, lossless(rng))
-    assert sender.state is SenderState.FAILED
-    assert sender.failure is Status.CRC_MISMATCH
-    assert receiver.status(1) is Status.CRC_MISMATCH
-    assert receiver.verified(1) is None
+    assert flipped and receiver.corrupted == 1 and receiver.malformed == 0
+    assert sender.state is SenderState.VERIFIED and sender.chunks_resent >= 1
+    assert receiver.verified(1) == blob
+
+
+@pytest.mark.parametrize("bit_error_rate", [1e-4, 1e-3])
+def test_uploads_verify_through_random_bit_errors(bit_error_rate):
+    """Each bit of every packet, both ways, flips with the given probability."""
+    rng = np.random.default_rng(7)
+    blob = rng.bytes(4000)
+
+    def bit_errors(packet: bytes) -> bytes:
+        bits = np.unpackbits(np.frombuffer(packet, dtype=np.uint8))
+        bits ^= (rng.random(bits.size) < bit_error_rate).astype(np.uint8)
+        return np.packbits(bits).tobytes()
+
+    uplink, downlink = lossless(rng), lossless(rng)
+    uplink.corrupt = downlink.corrupt = bit_errors
+    sender = ChunkSender(blob, slot=0, tag=2, framing=CRTP_FRAMING)
+    receiver = ChunkReceiver(CRTP_FRAMING)
+    clean = run_transfer(
+        ChunkSender(blob, slot=0, tag=2, framing=CRTP_FRAMING),
+        ChunkReceiver(CRTP_FRAMING),
+        lossless(rng),
+        lossless(rng),
+    )
+    taken = run_transfer(sender, receiver, uplink, downlink)
+    assert sender.state is SenderState.VERIFIED and receiver.verified(0) == blob
+    assert receiver.corrupted >= 1
+    # 30-byte packets are hit with probability 1 − (1 − BER)^240: 21 % at 1e-3
+    assert taken < 2.0 * clean
 
 
 def test_receiver_refuses_to_complete_a_bundle_whose_crc_does_not_match():
@@ -273,7 +302,7 @@ def test_other_transfers_acks_are_ignored_and_malformed_counted():
 
 def test_ack_bitmap_reports_gaps():
     receiver = ChunkReceiver(CRTP_FRAMING, ack_every=1)
-    blob = bytes(26 * 12)
+    blob = bytes(24 * 12)
     sender = ChunkSender(blob, slot=0, tag=1, framing=CRTP_FRAMING)
     receiver.feed(sender.poll(0.0)[0])
     answers = []
@@ -286,8 +315,8 @@ def test_ack_bitmap_reports_gaps():
 
 def test_framing_and_sender_inputs_are_checked():
     assert TUNNEL_PAYLOAD_TYPE >= 32768
-    assert CRTP_FRAMING.chunk_size == 26
-    assert TUNNEL_FRAMING.chunk_size == 124
+    assert CRTP_FRAMING.chunk_size == 24
+    assert TUNNEL_FRAMING.chunk_size == 122
     with pytest.raises(InputError):
         Framing(8)
     with pytest.raises(InputError):
@@ -295,7 +324,7 @@ def test_framing_and_sender_inputs_are_checked():
     with pytest.raises(InputError):
         ChunkSender(b"a", slot=2, tag=0, framing=CRTP_FRAMING)
     with pytest.raises(ProtocolError):
-        encode_packet(Data(0, 0, 0, bytes(27)), CRTP_FRAMING)
+        encode_packet(Data(0, 0, 0, bytes(25)), CRTP_FRAMING)
 
 
 @st.composite

@@ -3,7 +3,7 @@
 The app channel (CRTP port PLATFORM, channel 2; protocols §1.9) carries 30-byte packets
 with no guarantee. Two layers share it, told apart by the high nibble of byte 0:
 
-- ``0x1_``: the chunked upload of :mod:`drivers.protocol.chunking` (its protocol version 1);
+- ``0x2_``: the chunked upload of :mod:`drivers.protocol.chunking` (its protocol version 2);
 - ``0xA_``: the mission commands below, each a request the drone answers, so the station
   resends until it hears the answer (requests are idempotent).
 
@@ -37,10 +37,11 @@ import struct
 from dataclasses import dataclass
 
 from drivers.errors import ProtocolError
+from drivers.protocol.chunking import PROTOCOL_VERSION
 from drivers.protocol.start import StartStatus
 
 COMMAND_NIBBLE = 0xA
-CHUNKING_NIBBLE = 0x1
+CHUNKING_NIBBLE = PROTOCOL_VERSION
 TIME = 0xA1
 START = 0xA2
 SHIFT = 0xA3

@@ -14,10 +14,11 @@ BEGIN again only re-acknowledges, so an identical re-upload is cheap. A slot's b
 available (:meth:`ChunkReceiver.verified`) only once every chunk has arrived and the CRC-32
 of the reassembled bytes equals the CRC announced in BEGIN.
 
-Packet layout (little-endian; every packet starts with the same 4 bytes)::
+Packet layout (little-endian; every packet starts with the same 4 bytes and ends with a
+2-byte check)::
 
     offset  size  field
-    0       1     bits 7–4: protocol version (1); bit 3: slot; bits 2–0: kind
+    0       1     bits 7–4: protocol version (2); bit 3: slot; bits 2–0: kind
                   (1 BEGIN, 2 DATA, 3 QUERY, 4 ACK)
     1       1     tag (uint8) of the transfer
     2       2     u16: DATA sequence number; ACK next missing sequence; 0 otherwise
@@ -34,10 +35,15 @@ Packet layout (little-endian; every packet starts with the same 4 bytes)::
     4       1     status (0 receiving, 1 verified, 2 CRC mismatch, 3 unknown transfer,
                   4 refused)
     5       …     bitmap: bit i (LSB first) of byte i // 8 set ⇔ chunk next + 1 + i arrived;
-                  covers at most 8 · (packet size − 5) chunks, never past the last chunk
+                  covers at most 8 · (packet size − 7) chunks, never past the last chunk
+    last 2  2     u16 check: CRC-16/CCITT-FALSE (:func:`binascii.crc_hqx`, initial value
+                  0xFFFF) of every byte before it
 
-There is no offset field: a chunk's byte offset is seq × chunk size, the chunk size being
-fixed by BEGIN, which leaves 26 of CRTP's 30 bytes for data. A receiver refuses (status 4) a
+The check makes each packet verifiable on its own: a DATA corrupted on the way (bit errors
+the carrier's own CRC missed) is dropped like a lost one and resent, instead of spoiling the
+whole blob's CRC-32 at the end. There is no offset field: a chunk's byte offset is
+seq × chunk size, the chunk size being fixed by BEGIN, which leaves 24 of CRTP's 30 bytes
+for data. A receiver refuses (status 4) a
 BEGIN into its protected slot, longer than its ``max_length``, or with another chunk size.
 
 The receiver acknowledges every BEGIN and QUERY, every ``ack_every`` new chunks, the last
@@ -47,6 +53,7 @@ streams every chunk once, then resends those an ACK shows missing (not within
 Both machines are pure: they take packets and the time and return packets; no sockets.
 """
 
+import binascii
 import enum
 import math
 import struct
@@ -56,17 +63,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.errors import InputError, ProtocolError
+from drivers.errors import ChecksumError, InputError, ProtocolError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 TUNNEL_PAYLOAD_TYPE = 0xC0DE
 """MAVLink ``TUNNEL.payload_type`` of these packets (private range ≥ 32768)."""
 HEADER_SIZE = 4
+CHECK_SIZE = 2
 MAX_CHUNKS = 65535
 SLOTS = (0, 1)
 _HEADER = struct.Struct("<BBH")
 _BEGIN = struct.Struct("<IIH")
-_BEGIN_SIZE = HEADER_SIZE + _BEGIN.size
+_CHECK = struct.Struct("<H")
+_BEGIN_SIZE = HEADER_SIZE + _BEGIN.size + CHECK_SIZE
 
 
 class Kind(enum.IntEnum):
@@ -93,7 +102,8 @@ class Framing:
     """The carrier's payload size, from which every other size follows."""
 
     packet_size: int
-    """Largest packet [bytes] including the 4-byte header: 30 for CRTP, 128 for TUNNEL."""
+    """Largest packet [bytes] including the 4-byte header and the 2-byte check: 30 for CRTP,
+    128 for TUNNEL."""
 
     def __post_init__(self) -> None:
         if type(self.packet_size) is not int or not _BEGIN_SIZE <= self.packet_size <= 4096:
@@ -104,12 +114,12 @@ class Framing:
     @property
     def chunk_size(self) -> int:
         """Blob bytes per DATA packet."""
-        return self.packet_size - HEADER_SIZE
+        return self.packet_size - HEADER_SIZE - CHECK_SIZE
 
     @property
     def bitmap_bits(self) -> int:
         """Chunks an ACK's bitmap can report."""
-        return 8 * (self.packet_size - HEADER_SIZE - 1)
+        return 8 * (self.chunk_size - 1)
 
     @property
     def max_length(self) -> int:
@@ -205,7 +215,7 @@ def encode_packet(packet: Packet, framing: Framing) -> bytes:
         if packet.status not in Status._value2member_map_:
             raise ProtocolError(f"ack: unknown status {packet.status!r}")
         body = bytes([packet.status]) + bytes(packet.bitmap)
-        if len(body) > framing.packet_size - HEADER_SIZE:
+        if len(body) > framing.chunk_size:
             raise ProtocolError(f"ack: bitmap of {len(packet.bitmap)} bytes does not fit")
     elif isinstance(packet, Query):
         body = b""
@@ -214,18 +224,24 @@ def encode_packet(packet: Packet, framing: Framing) -> bytes:
     kind = {Begin: Kind.BEGIN, Data: Kind.DATA, Query: Kind.QUERY, Ack: Kind.ACK}[type(packet)]
     _check_fields(packet.slot, packet.tag, word)
     first = PROTOCOL_VERSION << 4 | packet.slot << 3 | kind
-    return _HEADER.pack(first, packet.tag, word) + body
+    unchecked = _HEADER.pack(first, packet.tag, word) + body
+    return unchecked + _CHECK.pack(binascii.crc_hqx(unchecked, 0xFFFF))
 
 
 def decode_packet(raw: bytes, framing: Framing) -> Packet:
-    """Parse one packet; anything malformed raises :class:`ProtocolError`."""
+    """Parse one packet; anything malformed raises :class:`ProtocolError`, a packet whose check
+    does not match its bytes :class:`ChecksumError` (a subclass)."""
     if not isinstance(raw, (bytes, bytearray, memoryview)):
         raise ProtocolError(f"packet: expected bytes, got {type(raw).__name__}")
     raw = bytes(raw)
-    if not HEADER_SIZE <= len(raw) <= framing.packet_size:
+    if not HEADER_SIZE + CHECK_SIZE <= len(raw) <= framing.packet_size:
         raise ProtocolError(
-            f"packet: {len(raw)} bytes, expected {HEADER_SIZE} … {framing.packet_size}"
+            f"packet: {len(raw)} bytes, expected {HEADER_SIZE + CHECK_SIZE} … {framing.packet_size}"
         )
+    (check,) = _CHECK.unpack_from(raw, len(raw) - CHECK_SIZE)
+    raw = raw[:-CHECK_SIZE]
+    if binascii.crc_hqx(raw, 0xFFFF) != check:
+        raise ChecksumError(f"packet: check {check:#06x} does not match its {len(raw)} bytes")
     first, tag, word = _HEADER.unpack_from(raw)
     version, slot, kind = first >> 4, (first >> 3) & 1, first & 0b111
     if version != PROTOCOL_VERSION:
@@ -290,8 +306,9 @@ class ChunkReceiver:
 
     Notes
     -----
-    Malformed packets, and DATA that contradicts its transfer (sequence past the end, wrong
-    chunk length), are counted in :attr:`malformed` and dropped.
+    Corrupted packets (their check does not match) are counted in :attr:`corrupted`,
+    malformed ones, and DATA that contradicts its transfer (sequence past the end, wrong
+    chunk length), in :attr:`malformed`; both are dropped, so a corrupted chunk is resent.
     """
 
     def __init__(self, framing: Framing, max_length: int = 1 << 20, ack_every: int = 8) -> None:
@@ -302,6 +319,8 @@ class ChunkReceiver:
         self.ack_every = ack_every
         self.malformed = 0
         """Packets dropped as malformed."""
+        self.corrupted = 0
+        """Packets dropped because their check did not match."""
         self._slots: dict[int, _Transfer] = {}
         self._protected: int | None = None
 
@@ -327,6 +346,9 @@ class ChunkReceiver:
         """Take one packet from the sender; returns the ACK packets to send back (0 or 1)."""
         try:
             packet = decode_packet(raw, self.framing)
+        except ChecksumError:
+            self.corrupted += 1
+            return []
         except ProtocolError:
             self.malformed += 1
             return []
