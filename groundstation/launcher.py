@@ -8,6 +8,7 @@ on PORT instead (0 or no port: a free one), signed with ``--signing-key FILE`` i
 ``--mocap-dropout START_S:DURATION_S`` (repeatable) loses tracking in that span of the
 simulation (the fake NatNet server and the drone's pose stream both stop). The radio's loss
 starts once the station's link is up (``--radio-clean-connect`` of ``sim_bridge``).
+Each run logs to a new file (:func:`flight_log_path`), the world's log beside it.
 This module never imports ``sim_bridge``, it runs it, but for ``--sim --lockstep``, whose
 one process holds the fake hardware too (:mod:`groundstation.campaign.lockstep`).
 """
@@ -20,10 +21,11 @@ import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass, replace
+from datetime import datetime
 from pathlib import Path
 
 from drivers.errors import DriverError
-from groundstation.errors import HookgraspError
+from groundstation.errors import ConfigError, HookgraspError
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.report import StationOptions
 from groundstation.mission_file import Mission
@@ -35,6 +37,47 @@ SIM_WORKER_NICENESS = 10
 real time (on hardware the drone and the mocap do not share the station's cores)."""
 SIM_START_TIMEOUT_S = 60.0
 """Longest wait for ``sim_bridge`` to say it listens [s]."""
+
+
+class LogExistsError(HookgraspError, FileExistsError):
+    """The log a mission was told to write (or the world log beside it) exists already."""
+
+
+def flight_log_path(
+    log: Path | None,
+    mission_name: str,
+    directory: Path,
+    overwrite: bool = False,
+    now: datetime | None = None,
+) -> Path:
+    """The file a mission logs to; its directory is created.
+
+    ``log`` given: that file, refused with :class:`LogExistsError` if it or the world log
+    beside it (:func:`logs.world_log_path`) exists, unless ``overwrite``. Otherwise a new file
+    per run in ``directory``, named by the local time and the mission,
+    ``2026-12-24T11-30-05_rough_terrain.mcap`` (``_2``, ``_3`` … after the stem if a run of
+    the same second has it), so no run replaces another's log.
+    """
+    if log is not None:
+        taken = [path for path in (log, world_log_path(log)) if path.exists()]
+        if taken and not overwrite:
+            raise LogExistsError(
+                f"--log {log}: {taken[0]} exists; give another file, or --overwrite to replace it"
+            )
+        chosen = log
+    else:
+        stamp = (now or datetime.now()).strftime("%Y-%m-%dT%H-%M-%S")
+        name = re.sub(r"[^A-Za-z0-9_.-]+", "_", mission_name).strip("._") or "mission"
+        chosen = directory / f"{stamp}_{name}.mcap"
+        suffix = 1
+        while chosen.exists() or world_log_path(chosen).exists():
+            suffix += 1
+            chosen = directory / f"{stamp}_{name}_{suffix}.mcap"
+    try:
+        chosen.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f"log {chosen}: cannot create its directory: {error}") from error
+    return chosen
 
 
 def free_udp_ports(count: int) -> list[int]:

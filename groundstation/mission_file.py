@@ -88,6 +88,7 @@ __all__ = [
     "default_mission",
     "load_mission",
     "mission_from_document",
+    "mission_source",
     "mission_to_toml",
     "parse_mission",
     "shipped_missions",
@@ -483,6 +484,25 @@ def shipped_missions() -> dict[str, Traversable]:
         for entry in entries
         if entry.name.endswith(".toml") and entry.is_file()
     }
+
+
+def mission_source(name: str | None = None, relative_to: Path | None = None) -> Path | Traversable:
+    """The file a mission argument names: a shipped mission by name, else a path.
+
+    ``None`` is :data:`DEFAULT_MISSION`; a relative path is taken from ``relative_to`` if
+    given. A name that is neither raises :class:`ConfigError` listing the shipped ones.
+    """
+    shipped = shipped_missions()
+    name = DEFAULT_MISSION if name is None else name
+    if name in shipped:
+        return shipped[name]
+    path = Path(name) if relative_to is None else relative_to / Path(name)
+    if not path.exists():
+        raise ConfigError(
+            f"{name}: no such mission file, nor a shipped mission ({', '.join(shipped)}; "
+            "`groundstation missions` lists them)"
+        )
+    return path
 
 
 def default_mission() -> Mission:

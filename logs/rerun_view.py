@@ -1,8 +1,9 @@
 """Review a flight log in Rerun (rerun-sdk 0.41) with a prepared layout.
 
 :func:`save_review` turns an MCAP flight log into an ``.rrd`` recording with its blueprint,
-headless; :func:`log_review` and :func:`review_blueprint` are the parts, for a caller that
-wants a viewer instead::
+headless, :func:`spawn_review` opens it in a native viewer, and :func:`send_review` sends it
+wherever a caller points it (``groundstation review --web``, ``--connect``).
+:func:`log_review` and :func:`review_blueprint` are the parts::
 
     log = open_log("run.mcap")
     recording = rr.RecordingStream(APPLICATION_ID)
@@ -33,6 +34,7 @@ import os
 import sys
 import threading
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -363,7 +365,9 @@ def _spawn(recording: rr.RecordingStream, blueprint=None) -> None:
     if sys.platform.startswith("linux") and not (
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):
-        raise ViewerError("no display to show a Rerun viewer on (write a recording with --save)")
+        raise ViewerError(
+            "no display to show a Rerun viewer on (DISPLAY and WAYLAND_DISPLAY are unset)"
+        )
     here = str(Path(sys.executable).parent)
     if here not in os.environ.get("PATH", "").split(os.pathsep):
         os.environ["PATH"] = here + os.pathsep + os.environ.get("PATH", "")
@@ -373,6 +377,23 @@ def _spawn(recording: rr.RecordingStream, blueprint=None) -> None:
         raise ViewerError(f"cannot start the Rerun viewer: {str(error).splitlines()[0]}") from None
 
 
+def send_review(
+    mcap_path: str | Path, sink: Callable[[rr.RecordingStream, rrb.Blueprint], None]
+) -> rr.RecordingStream:
+    """A recording of the review of ``mcap_path`` and its world log, sent to ``sink``.
+
+    ``sink(recording, blueprint)`` points the recording somewhere (a viewer, a file, a
+    server) before anything is logged; the caller flushes. Raises :class:`LogReadError` if
+    the flight log cannot be read.
+    """
+    log = open_log(mcap_path)
+    recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
+    sink(recording, review_blueprint(log))
+    log_review(log, recording)
+    _review_world(log.path, recording)
+    return recording
+
+
 def spawn_review(mcap_path: str | Path) -> None:
     """Open a Rerun viewer on the review of ``mcap_path`` with its layout.
 
@@ -380,12 +401,10 @@ def spawn_review(mcap_path: str | Path) -> None:
     ------
     LogReadError
         If the flight log cannot be read.
+    ViewerError
+        If no viewer can be started, or it did not take the recording.
     """
-    log = open_log(mcap_path)
-    recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
-    _spawn(recording, review_blueprint(log))
-    log_review(log, recording)
-    _review_world(log.path, recording)
+    recording = send_review(mcap_path, _spawn)
     try:
         recording.flush()
     except RuntimeError as error:
@@ -472,22 +491,13 @@ class LiveReview:
 def save_review(mcap_path: str | Path, rrd_path: str | Path) -> Path:
     """Write the review of ``mcap_path`` with its layout to ``rrd_path``, without a viewer.
 
-    Returns
-    -------
-    Path
-        ``rrd_path``.
-
-    Raises
-    ------
-    LogReadError
-        If the flight log cannot be read.
+    Returns ``rrd_path``; raises :class:`LogReadError` if the flight log cannot be read.
     """
-    log = open_log(mcap_path)
     rrd_path = Path(rrd_path)
-    recording = rr.RecordingStream(APPLICATION_ID, recording_id=f"review:{log.path.name}")
-    recording.save(rrd_path, default_blueprint=review_blueprint(log))
-    log_review(log, recording)
-    _review_world(log.path, recording)
+    recording = send_review(
+        mcap_path,
+        lambda recording, blueprint: recording.save(rrd_path, default_blueprint=blueprint),
+    )
     recording.flush()
     recording.disconnect()
     return rrd_path

@@ -40,7 +40,7 @@ import sys
 import time
 from pathlib import Path
 
-from groundstation.mission_file import default_mission, load_mission, shipped_missions
+from groundstation.mission_file import load_mission, mission_source
 from sim_bridge.hardware import fake_hardware
 from sim_bridge.mocap_dropout import parse_dropout
 from sim_bridge.radio import add_radio_arguments
@@ -106,10 +106,7 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def mission_of(name: str | None):
-    if name is None:
-        return default_mission()
-    shipped = shipped_missions()
-    return load_mission(shipped.get(name, name))
+    return load_mission(mission_source(name))
 
 
 async def serve(args: argparse.Namespace) -> None:

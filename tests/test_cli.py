@@ -1,13 +1,25 @@
 """The ``groundstation`` command line: what it lists, what it prints, how it fails."""
 
 import json
+import logging
 import subprocess
 import sys
+from datetime import datetime
 
 import pytest
 
-from groundstation.cli import build_parser, main
+from groundstation.cli import build_parser, log_level, main
+from groundstation.launcher import LogExistsError, flight_log_path
 from groundstation.mission_file import shipped_missions
+from logs import world_log_path
+
+
+@pytest.fixture(autouse=True)
+def _root_level():
+    """``main`` sets the root logger's level; give the next test the level it found."""
+    level = logging.getLogger().level
+    yield
+    logging.getLogger().setLevel(level)
 
 
 def test_only_finished_subcommands_are_listed():
@@ -20,18 +32,62 @@ def test_only_finished_subcommands_are_listed():
         "check",
         "lap",
         "mission",
+        "missions",
         "plan",
         "review",
     ]
 
 
 @pytest.mark.parametrize("name", sorted(shipped_missions()))
-def test_check_accepts_every_shipped_mission(name, capsys):
-    assert main(["check", str(shipped_missions()[name])]) == 0
+def test_check_accepts_every_shipped_mission_by_name(name, capsys):
+    assert main(["check", name]) == 0
     out = capsys.readouterr().out
     assert name in out
     assert "hover before grasp" in out and "hover after grasp" in out
     assert out.rstrip().endswith("the model is consistent")
+
+
+def test_check_takes_a_file_and_defaults_to_rough_terrain(capsys):
+    assert main(["check", str(shipped_missions()["flight_2"])]) == 0
+    assert "mission      flight_2" in capsys.readouterr().out
+    assert main(["check"]) == 0
+    assert "mission      rough_terrain" in capsys.readouterr().out
+
+
+def test_an_unknown_mission_names_the_shipped_ones(capsys):
+    assert main(["check", "no_such_mission"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: no_such_mission: ") and "rough_terrain" in err
+
+
+def test_missions_lists_every_shipped_mission_on_one_line(capsys):
+    assert main(["missions"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in lines] == sorted(shipped_missions())
+    assert "rough terrain" in lines[-1] and lines[-1].startswith("rough_terrain  ")
+
+
+@pytest.mark.parametrize(
+    ("argv", "level"),
+    [
+        (["check"], logging.WARNING),
+        (["-v", "check"], logging.INFO),
+        (["check", "-v"], logging.INFO),
+        (["-v", "check", "-v"], logging.DEBUG),
+        (["check", "-q"], logging.ERROR),
+        (["-q", "check"], logging.ERROR),
+        (["check", "--log-level", "debug"], logging.DEBUG),
+        (["--log-level", "error", "check", "--log-level", "debug"], logging.ERROR),
+        (["-vv", "check", "--log-level", "warning"], logging.WARNING),
+    ],
+)
+def test_log_options_go_before_or_after_the_subcommand(argv, level):
+    assert log_level(build_parser().parse_args(argv)) == level
+
+
+def test_quiet_and_verbose_together_are_refused(capsys):
+    assert main(["-q", "check", "-v"]) == 2
+    assert "-q and -v" in capsys.readouterr().err
 
 
 def test_check_refuses_a_bad_file_with_a_message(tmp_path, capsys):
@@ -122,6 +178,51 @@ def test_mission_without_sim_or_drone_is_a_clear_error(tmp_path, capsys):
     assert "--sim" in capsys.readouterr().err
 
 
+def test_each_run_logs_to_a_new_timestamped_file(tmp_path):
+    at = datetime(2026, 12, 24, 11, 30, 5)
+    first = flight_log_path(None, "rough_terrain", tmp_path / "flights", now=at)
+    assert first == tmp_path / "flights" / "2026-12-24T11-30-05_rough_terrain.mcap"
+    assert first.parent.is_dir()
+    assert world_log_path(first).name == "2026-12-24T11-30-05_rough_terrain.world.mcap"
+    first.touch()
+    second = flight_log_path(None, "rough_terrain", tmp_path / "flights", now=at)
+    assert second.name == "2026-12-24T11-30-05_rough_terrain_2.mcap"
+    odd = flight_log_path(None, "my test/1", tmp_path, now=at)
+    assert odd.parent == tmp_path and odd.name == "2026-12-24T11-30-05_my_test_1.mcap"
+
+
+def test_the_default_log_is_named_before_anything_flies(tmp_path, capsys):
+    assert main(["mission", "flight_3", "--log-dir", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    line = next(line for line in err.splitlines() if line.startswith("mission flight_3"))
+    log = line.rsplit("log ", 1)[1]
+    assert log.startswith(str(tmp_path / "runs")) and log.endswith("_flight_3.mcap")
+    assert "--sim" in err  # then refused: no drone was given
+
+
+@pytest.mark.parametrize("existing", ["f.mcap", "f.world.mcap"])
+def test_an_existing_log_is_not_overwritten_without_overwrite(tmp_path, capsys, existing):
+    (tmp_path / existing).write_bytes(b"an earlier flight")
+    log = str(tmp_path / "f.mcap")
+    assert main(["mission", "--sim", "--lockstep", "--log", log]) == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path / existing} exists" in err and "--overwrite" in err
+    assert (tmp_path / existing).read_bytes() == b"an earlier flight"
+    with pytest.raises(LogExistsError):
+        flight_log_path(tmp_path / "f.mcap", "x", tmp_path)
+    assert main(["mission", "--overwrite", "--log", log]) == 2  # past the check, then no drone
+    assert "exists" not in (err := capsys.readouterr().err) and "--sim" in err
+
+
+def test_config_is_a_deprecated_alias_of_the_argument(tmp_path, capsys):
+    mission = str(shipped_missions()["flight_1"])
+    assert main(["mission", "--config", mission, "--log", str(tmp_path / "f.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "warning: --config is deprecated" in err and "mission flight_1" in err
+    assert main(["mission", "flight_2", "--config", mission]) == 2
+    assert "give the mission once" in capsys.readouterr().err
+
+
 @pytest.mark.slow
 def test_the_main_job_grasps_the_payload_through_the_real_drivers(tmp_path):
     """The README's first command, ``groundstation mission --sim`` on its embedded default
@@ -138,7 +239,9 @@ def test_the_main_job_grasps_the_payload_through_the_real_drivers(tmp_path):
     assert summary["delivered"]
     assert result.returncode == 0
     assert summary["sim_world_lag_s"] is not None  # sim_bridge said how it kept time
-    assert (tmp_path / "flight.mcap").stat().st_size > 10_000
+    (log,) = (tmp_path / "flights").glob("*_rough_terrain.mcap")
+    assert summary["log"] == str(log.relative_to(tmp_path))
+    assert log.stat().st_size > 10_000 and world_log_path(log).exists()
 
 
 @pytest.mark.slow

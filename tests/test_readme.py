@@ -57,8 +57,10 @@ def check_mission_run(result: subprocess.CompletedProcess, directory: Path) -> N
     assert "outcome" in result.stdout and "transitions" in result.stdout
     assert ("grasped      yes" in result.stdout) == (result.returncode == 0)
     assert "preflight" in result.stdout and "plan 1" in result.stdout
-    log = open_log(directory / "flight.mcap")
-    assert Topic.PLAN in set(log.topics())
+    (path,) = (directory / "flights").glob("*_rough_terrain.mcap")  # a new file per run
+    assert str(path.name) in result.stdout  # the summary says where the log is
+    assert Topic.PLAN in set(open_log(path).topics())
+    assert path.with_suffix(".png").is_file()  # the flight's figure beside it
 
 
 def test_main_job_runs(tmp_path):

@@ -114,7 +114,7 @@ def replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
     """The ``groundstation mission --sim --lockstep`` command of ``run``."""
     faults = run.run
     words = ["groundstation", "mission", str(mission_file), "--sim", "--lockstep"]
-    words += ["--seed", str(run.seed), "--log", str(log)]
+    words += ["--seed", str(run.seed), "--log", str(log), "--overwrite"]
     words += ["--radio-loss", repr(faults.radio_loss)]  # repr: the exact float again
     words += ["--radio-latency", repr(faults.radio_latency_s)]
     words += ["--mocap-rate", repr(faults.natnet_rate_hz)]

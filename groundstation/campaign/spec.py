@@ -48,8 +48,8 @@ from groundstation.mission_file import (
     Mission,
     load_mission,
     mission_from_document,
+    mission_source,
     mission_to_toml,
-    shipped_missions,
 )
 
 FORMAT_VERSION = 1
@@ -176,13 +176,7 @@ def _check_sampler(key: str, how: object) -> None:
 
 
 def _mission_named(name: str, relative_to: Path | None) -> Mission:
-    shipped = shipped_missions()
-    if name in shipped:
-        return load_mission(shipped[name])
-    path = Path(name)
-    if relative_to is not None and not path.is_absolute():
-        path = relative_to / path
-    return load_mission(path)
+    return load_mission(mission_source(name, relative_to))
 
 
 def campaign_from_document(

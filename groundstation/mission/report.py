@@ -239,6 +239,9 @@ class MissionSummary:
         Every transition, with reason.
     log_path, log_dropped
         The MCAP file and the messages its writer dropped.
+    figure_path
+        The flight's one-page figure beside the log
+        (:func:`groundstation.flight_figure.render_flight_figure`), None if none was drawn.
     faults
         The fault knobs of the run.
     sim_world_lag_s
@@ -289,6 +292,7 @@ class MissionSummary:
     miss_at_grasp_m: dict[str, float] | None = None
     planned_grasp_s: float | None = None
     contacts: tuple[dict, ...] | None = None
+    figure_path: Path | None = None
 
     def payload_touched_before_grasp_s(self) -> float | None:
         """How long before the planned grasp the drone first touched the payload [s]
@@ -329,6 +333,7 @@ class MissionSummary:
             ],
             "log": str(self.log_path),
             "log_dropped": self.log_dropped,
+            "figure": None if self.figure_path is None else str(self.figure_path),
             "faults": dict(self.faults),
             "sim_world_lag_s": self.sim_world_lag_s,
             "clock": self.clock,
@@ -413,6 +418,8 @@ class MissionSummary:
             )
         dropped = f" ({self.log_dropped} messages dropped)" if self.log_dropped else ""
         lines.append(f"log          {self.log_path}{dropped}")
+        if self.figure_path is not None:
+            lines.append(f"figure       {self.figure_path}")
         return "\n".join(lines)
 
 
