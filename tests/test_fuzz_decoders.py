@@ -13,12 +13,16 @@ import struct
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from link_fixtures import mission_bundle_bytes
 from pymavlink.dialects.v20 import common as mavlink
 
+from drivers.crazyflie.commands import StartRequest, TimeReply, decode_command, encode_command
 from drivers.errors import ProtocolError
 from drivers.mavlink.protocol import decode_rod_pose, decode_start, encode_rod_pose, encode_start
 from drivers.mavlink.signing import SigningCodec
 from drivers.protocol import crtp_pose
+from drivers.protocol.bundle import decode_bundle
+from drivers.protocol.chunking import CRTP_FRAMING, Data, decode_packet, encode_packet
 from drivers.protocol.natnet import (
     FrameOfData,
     MarkerSetData,
@@ -154,6 +158,22 @@ DECODERS = {
     "MAVLink START params": (
         _start,
         b"".join(struct.pack("<f", v) for v in encode_start(1, 0xDEADBEEF, 5_000_000)),
+        ProtocolError,
+    ),
+    "upload chunk packet": (
+        lambda data: decode_packet(data, CRTP_FRAMING),
+        encode_packet(Data(1, 7, 3, bytes(range(24))), CRTP_FRAMING),
+        ProtocolError,
+    ),
+    "bundle": (decode_bundle, mission_bundle_bytes(plan_id=2), ProtocolError),
+    "app command to drone": (
+        lambda data: decode_command(data, from_drone=False),
+        encode_command(StartRequest(3, 1, 0xDEADBEEF, 5_000_000)),
+        ProtocolError,
+    ),
+    "app reply from drone": (
+        lambda data: decode_command(data, from_drone=True),
+        encode_command(TimeReply(4, 123_456_789)),
         ProtocolError,
     ),
     "fake vehicle datagram": (_fake, MAV, ProtocolError),
