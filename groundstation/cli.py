@@ -291,6 +291,13 @@ def _add_mission_parser(command) -> None:
     add("--overwrite", action="store_true", help="let --log replace an existing log")
     add("--radio-loss", type=float, default=0.0, metavar="P", help="--sim: mean packet loss, 0 … 1")
     add(
+        "--radio-bit-errors",
+        type=float,
+        default=0.0,
+        metavar="BER",
+        help="--sim: probability that a bit on the air flips",
+    )
+    add(
         "--radio-latency",
         type=float,
         default=0.002,

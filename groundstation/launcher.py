@@ -249,6 +249,7 @@ def fly(args, mission: Mission, mission_file: Path | None):
             with sim_bridge(
                 "--mission", str(mission_file), "--natnet-rate", "120",
                 "--radio-loss", str(args.radio_loss), "--radio-latency", str(args.radio_latency),
+                "--radio-bit-errors", str(args.radio_bit_errors),
                 "--seed", str(args.seed), "--radio-seed", str(args.seed),
                 "--world-log", str(world_log_path(args.log)),
                 *sim_arguments(args),
@@ -292,6 +293,7 @@ def fly_lockstep(args, mission: Mission):
         seed=args.seed,
         radio_loss=args.radio_loss,
         radio_latency_s=args.radio_latency,
+        radio_bit_errors=args.radio_bit_errors,
         mocap_dropouts=dropouts,
         natnet_rate_hz=args.mocap_rate,
         inertia_scale=args.truth_inertia_scale,

@@ -87,6 +87,7 @@ def test_the_replay_command_carries_every_knob(tmp_path):
         document(
             sample={
                 "faults.radio_loss": {"uniform": [0.0, 0.1]},
+                "faults.radio_bit_errors": {"uniform": [1e-4, 1e-3]},
                 "truth.friction_scale": {"uniform": [0.5, 2.0]},
                 "truth.ugv_speed_scale": {"uniform": [0.95, 1.05]},
             }
@@ -95,6 +96,7 @@ def test_the_replay_command_carries_every_knob(tmp_path):
     run = spec.expand()[0]
     command = replay_command(run, tmp_path / "m.toml", tmp_path / "l.mcap")
     assert f"--radio-loss {run.run.radio_loss!r}" in command
+    assert f"--radio-bit-errors {run.run.radio_bit_errors!r}" in command
     assert f"--truth-friction-scale {run.run.friction_scale!r}" in command
     assert f"--truth-ugv-speed-scale {run.run.ugv_speed_scale!r}" in command
     assert "--lockstep --seed 0" in command

@@ -56,6 +56,8 @@ class LockstepRun:
         Seed of the IMU noise, the radio's loss and jitter.
     radio_loss, radio_latency_s
         Mean packet loss (bursty) and one-way latency of the radio model [s].
+    radio_bit_errors
+        Probability that a bit on the air flips (:class:`sim_bridge.radio.RadioConfig`).
     mocap_dropouts
         (start, duration) spans without tracking [s since the fake hardware started].
     natnet_rate_hz
@@ -77,6 +79,7 @@ class LockstepRun:
     seed: int = 0
     radio_loss: float = 0.0
     radio_latency_s: float = 0.002
+    radio_bit_errors: float = 0.0
     mocap_dropouts: tuple[tuple[float, float], ...] = ()
     natnet_rate_hz: float = 120.0
     inertia_scale: float = 1.0
@@ -89,6 +92,10 @@ class LockstepRun:
     def __post_init__(self) -> None:
         if not 0 <= self.radio_loss < 1:
             raise ConfigError(f"radio_loss: expected in [0, 1), got {self.radio_loss!r}")
+        if not 0 <= self.radio_bit_errors <= 0.01:
+            raise ConfigError(
+                f"radio_bit_errors: expected in [0, 0.01], got {self.radio_bit_errors!r}"
+            )
         if not 0 <= self.radio_latency_s < 1:
             raise ConfigError(f"radio_latency_s: expected [0, 1) s, got {self.radio_latency_s!r}")
         for name in ("inertia_scale", "friction_scale"):
@@ -114,6 +121,7 @@ class LockstepRun:
     def faults(self) -> dict[str, float]:
         """The knobs of this run that the station cannot know, for the summary."""
         return {
+            "radio_bit_errors": self.radio_bit_errors,
             "mocap_rate_hz": self.natnet_rate_hz,
             "inertia_scale": self.inertia_scale,
             "friction_scale": self.friction_scale,
@@ -127,6 +135,7 @@ class LockstepRun:
             "--port", "0", "--natnet-port", "0", "--news-port", "0",
             "--natnet-rate", repr(self.natnet_rate_hz),
             "--radio-loss", repr(self.radio_loss), "--radio-latency", repr(self.radio_latency_s),
+            "--radio-bit-errors", repr(self.radio_bit_errors),
             "--seed", str(self.seed), "--radio-seed", str(self.seed), "--radio-clean-connect",
         ]  # fmt: skip
         for start, duration in self.mocap_dropouts:

@@ -117,6 +117,8 @@ def replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
     words += ["--seed", str(run.seed), "--log", str(log), "--overwrite"]
     words += ["--radio-loss", repr(faults.radio_loss)]  # repr: the exact float again
     words += ["--radio-latency", repr(faults.radio_latency_s)]
+    if faults.radio_bit_errors:
+        words += ["--radio-bit-errors", repr(faults.radio_bit_errors)]
     words += ["--mocap-rate", repr(faults.natnet_rate_hz)]
     for start, duration in faults.mocap_dropouts:
         words += ["--mocap-dropout", f"{start!r}:{duration!r}"]

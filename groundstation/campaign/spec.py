@@ -22,7 +22,8 @@ and faults, read from a versioned TOML file.
 Keys name a mission file's fields (``section.field``, as in the mission file, checked by the
 mission parser for every run) or a fault of the simulated hardware:
 
-- ``faults.radio_loss`` (mean, bursty), ``faults.radio_latency_s`` [s];
+- ``faults.radio_loss`` (mean, bursty), ``faults.radio_latency_s`` [s],
+  ``faults.radio_bit_errors`` (probability that a bit on the air flips);
 - ``faults.mocap_dropout`` [start, duration] [s], or a list of them;
 - ``faults.mocap_rate_hz`` (NatNet frames per second);
 - ``truth.inertia_scale``, ``truth.friction_scale``: the world's drone inertia and rod-joint
@@ -53,7 +54,7 @@ from groundstation.mission_file import (
 )
 
 FORMAT_VERSION = 1
-FAULT_KEYS = ("radio_loss", "radio_latency_s", "mocap_dropout", "mocap_rate_hz")
+FAULT_KEYS = ("radio_loss", "radio_latency_s", "radio_bit_errors", "mocap_dropout", "mocap_rate_hz")
 TRUTH_KEYS = ("inertia_scale", "friction_scale", "ugv_speed_scale")
 STATION_KEYS = ("guidance_window_s",)
 SAMPLERS = ("uniform", "integers", "choice")
