@@ -171,9 +171,14 @@ class Station(PlanWatch, StationCommands):
         drone = self.tracks.get(self.options.bodies.drone)
         start = np.asarray(self.options.mission.drone_start.position_m)
         if drone is not None:
+            # the take-off climbs straight up and must then settle within the tolerance
             away = float(np.linalg.norm(drone.position[:2] - start[:2]))
-            if away > 0.2:
-                problems.append(f"the drone stands {away:.2f} m from the start pose's x, y")
+            tolerance = self.options.timing.start_tolerance_m
+            if away > tolerance:
+                problems.append(
+                    f"the drone stands {away:.2f} m from the start pose's x, y (the take-off "
+                    f"climbs straight up; put it within {tolerance:g} m)"
+                )
         limits = self.monitor.limits
         if np.any(start < limits.geofence_min_m) or np.any(start > limits.geofence_max_m):
             problems.append("the start pose is outside the geofence")

@@ -27,7 +27,7 @@ CRTP implemented (protocols §1):
 - SETPOINT_HL: take-off, land, absolute go-to, stop; SUPERVISOR: arm/disarm.
 
 Not implemented (counted in ``counters["unhandled"]``): console, low-level and generic
-setpoints (counted only), trajectory memory and the high-level trajectory commands, go-to,
+setpoints (counted only), trajectory memory and the high-level trajectory commands, relative go-to,
 memory read/write, parameter set-by-name and persistence, log TOC v1 and raw-memory log
 variables, the supervisor's state queries, firmware version queries, safelink.
 """

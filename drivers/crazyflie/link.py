@@ -19,7 +19,7 @@ pings. What every link shares (statistics, streams, close) is :class:`drivers.li
 Why the app channel and not cflib's memory writes for the bundle: a memory write is
 stop-and-wait (24 bytes per packet, one request in flight, a 1 s resend timeout, no resend at
 all over ``udp://``), has no read-back and no CRC, and ``write_data_sync`` blocks. The chunked
-layer fills the 30-byte app packet (26 data bytes), streams with bitmap acknowledgements,
+layer fills the 30-byte app packet (24 data bytes), streams with bitmap acknowledgements,
 resends only what is missing, ends in a CRC check, and is the same layer MAVLink's ``TUNNEL``
 carries.
 

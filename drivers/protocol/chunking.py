@@ -26,7 +26,7 @@ Packet layout (little-endian; every packet starts with the same 4 bytes and ends
     BEGIN  (sender → receiver), 14 bytes:
     4       4     u32 total length [bytes], ≥ 1
     8       4     u32 CRC-32 (zlib.crc32) of the whole blob
-    12      2     u16 chunk size [bytes] = packet size − 4
+    12      2     u16 chunk size [bytes] = packet size − 6
     DATA   (sender → receiver), 5 … packet size bytes:
     4       …     chunk: bytes [seq · chunk size, …) of the blob; the byte offset is
                   seq × chunk size; every chunk is full except the last

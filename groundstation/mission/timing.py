@@ -12,8 +12,8 @@ class MissionTiming:
 
     Attributes
     ----------
-    takeoff_height_m, takeoff_duration_s
-        The take-off command; the climb goes to the start pose's height.
+    takeoff_duration_s
+        The take-off command's duration [s]; the climb goes to the start pose's height.
     takeoff_timeout_s
         Longest wait to settle at the start pose before landing [s].
     start_tolerance_m, settle_s
