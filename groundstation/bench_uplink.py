@@ -4,8 +4,9 @@ The bundle is a real one: the mission's (default: rough terrain) payload forecas
 SQP plan, the LTV-LQR gains, encoded by :func:`groundstation.bundling.bundle_stage` exactly
 as the station encodes it (with the horizon set to ``duration_s``, 17 s by default). Then,
 for each loss (0 % and 10 % bursty by default, mean burst 4 packets) and each bit-error rate
-(10⁻³ by default, without loss: a hit packet is dropped by the carrier's check, but for 1 in
-65536 that arrives corrupted and is caught by the chunk's own check):
+(10⁻³ by default, without loss: the carrier's check catches a hit packet, which the nRF sends
+again up to three times and the MAVLink radio does not; 1 in 65536 arrives corrupted and is
+caught by the chunk's own check):
 
 - **crazyflie**: the real :class:`~drivers.crazyflie.link.CrazyflieLink` (unmodified cflib
   over ``udp://``) uploads it ``runs`` times to ``python -m sim_bridge.fake_crazyflie`` run as

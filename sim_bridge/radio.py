@@ -24,10 +24,12 @@ to every CRTP packet in and out. What it models (protocols §1.2–1.3):
   first packet's; packets in the same slot share the state;
 - blackouts: every packet handed over inside a blackout window is lost;
 - bit errors (:meth:`RadioChannel.send`): each bit on the air flips with
-  ``bit_error_rate``; the carrier's own check (the nRF's CRC-16, MAVLink's CRC-16) drops a
-  hit packet, except a fraction ``undetected_errors`` (2⁻¹⁶ for a 16-bit check on random
-  errors) delivered with its bits flipped. A dropped one is counted as lost here, where the
-  nRF would resend it a few times first: the model errs on the side of loss.
+  ``bit_error_rate``; the carrier's own check (the nRF's CRC-16, MAVLink's CRC-16) catches
+  a hit packet, except a fraction ``undetected_errors`` (2⁻¹⁶ for a 16-bit check on random
+  errors) delivered with its bits flipped. A caught one is sent again up to
+  ``error_retries`` times, each attempt one more air slot (the nRF's automatic
+  retransmission; 0 for a MAVLink telemetry radio, which does not resend), and lost when
+  every attempt was hit.
 
 A fake may hold the impairment back until the station's link is up (``clean_connect``:
 cflib's connection set-up is not resent over ``udp://``, so a lossy radio can stall it);
@@ -85,6 +87,8 @@ class RadioConfig:
     """Probability that one bit on the air is flipped."""
     undetected_errors: float = 2.0**-16
     """Fraction of packets hit by bit errors that the carrier's check lets through."""
+    error_retries: int = 3
+    """Times the radio sends a packet again after its check caught bit errors."""
 
     def __post_init__(self) -> None:
         if type(self.max_size) is not int or self.max_size < 1:
@@ -93,6 +97,8 @@ class RadioConfig:
             raise InputError(f"rate: expected > 0 packets/s, got {self.rate!r}")
         if not (self.latency >= 0 and self.jitter >= 0):
             raise InputError(f"latency {self.latency!r} and jitter {self.jitter!r} must be ≥ 0 s")
+        if type(self.error_retries) is not int or self.error_retries < 0:
+            raise InputError(f"error_retries: expected an int ≥ 0, got {self.error_retries!r}")
         if type(self.queue_limit) is not int or self.queue_limit < 1:
             raise InputError(f"queue_limit: expected an int ≥ 1, got {self.queue_limit!r}")
         for name in (
@@ -168,7 +174,9 @@ class ChannelCounters:
     blacked_out: int = 0
     """Lost inside a blackout window."""
     garbled: int = 0
-    """Hit by bit errors and dropped by the carrier's check (also counted in ``lost``)."""
+    """Hit by bit errors on every attempt and dropped (also counted in ``lost``)."""
+    retried: int = 0
+    """Attempts sent again after the carrier's check caught bit errors."""
     corrupted: int = 0
     """Hit by bit errors and delivered anyway, with the bits flipped."""
 
@@ -297,19 +305,30 @@ class RadioChannel:
         """Hand over ``data`` at ``now`` [s]: its arrival time and the bytes that arrive, or
         None if lost (:meth:`transmit`, then the bit errors of the module docstring)."""
         arrival = self.transmit(len(data), now)
-        if arrival is None or self.config.bit_error_rate == 0:
+        config = self.config
+        if arrival is None or config.bit_error_rate == 0:
             return None if arrival is None else (arrival, data)
         bits = np.unpackbits(np.frombuffer(data, dtype=np.uint8))
-        flips = self.rng.random(bits.size) < self.config.bit_error_rate
-        if not flips.any():
-            return arrival, data
-        if self.rng.random() >= self.config.undetected_errors:
-            self.counters.garbled += 1
-            self.counters.lost += 1
-            self.counters.delivered -= 1
-            return None
-        self.counters.corrupted += 1
-        return arrival, np.packbits(bits ^ flips).tobytes()
+        airtime = 1.0 / config.rate
+        for attempt in range(config.error_retries + 1):
+            flips = self.rng.random(bits.size) < config.bit_error_rate
+            late = attempt * airtime  # each attempt again holds the air for one slot
+            if not flips.any():
+                break
+            if self.rng.random() < config.undetected_errors:
+                self.counters.corrupted += 1
+                data = np.packbits(bits ^ flips).tobytes()
+                break
+            if attempt == config.error_retries:
+                self.counters.garbled += 1
+                self.counters.lost += 1
+                self.counters.delivered -= 1
+                self._air_free += late
+                return None
+            self.counters.retried += 1
+        self._air_free += late
+        self._last_arrival = max(self._last_arrival, arrival + late)
+        return arrival + late, data
 
 
 @dataclass
@@ -366,8 +385,8 @@ def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
         "--radio-bit-errors",
         type=float,
         default=0.0,
-        help="probability that a bit on the air flips (hit packets are dropped by the "
-        "carrier's check, but for 1 in 65536)",
+        help="probability that a bit on the air flips (the carrier's check catches a hit "
+        "packet, but for 1 in 65536, and the nRF sends it again up to 3 times)",
     )
     group.add_argument("--radio-seed", type=int, default=0, help="seed of loss and jitter")
     group.add_argument(
@@ -388,6 +407,8 @@ def radio_from_arguments(args: argparse.Namespace, max_size: int = MAX_PACKET_SI
         latency=args.radio_latency,
         jitter=args.radio_jitter,
         max_size=max_size,
+        # a MAVLink telemetry radio does not resend; the nRF does
+        error_retries=0 if max_size == MAVLINK_PACKET_SIZE else RadioConfig.error_retries,
     )
     impaired = replace(config, bit_error_rate=args.radio_bit_errors)
     if args.radio_loss > 0:

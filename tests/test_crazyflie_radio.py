@@ -3,6 +3,7 @@
 import errno
 import math
 import struct
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -150,18 +151,30 @@ def test_a_full_queue_drops_and_a_blackout_drops_everything():
 def test_bit_errors_drop_hit_packets_but_the_undetected_fraction_arrives_flipped():
     data = bytes(range(30))
     hit = 1 - (1 - 1e-3) ** (8 * len(data))  # 21 % of 30-byte packets
-    channel = RadioModel.create(RadioConfig(rate=1e6, bit_error_rate=1e-3), seed=3).uplink
+    once = RadioConfig(rate=1e6, bit_error_rate=1e-3, error_retries=0)
+    channel = RadioModel.create(once, seed=3).uplink
     outcomes = [channel.send(data, i * 1e-3) for i in range(4000)]
     assert all(o is None or o[1] == data for o in outcomes)
     assert channel.counters.garbled == channel.counters.lost
     assert channel.counters.garbled / 4000 == pytest.approx(hit, abs=0.02)
-    leaky = RadioConfig(rate=1e6, bit_error_rate=1e-3, undetected_errors=1.0)
-    channel = RadioModel.create(leaky, seed=3).uplink
+    channel = RadioModel.create(replace(once, undetected_errors=1.0), seed=3).uplink
     arrived = [channel.send(data, i * 1e-3)[1] for i in range(4000)]
     flipped = [a for a in arrived if a != data]
     assert len(flipped) == channel.counters.corrupted
     assert len(flipped) / 4000 == pytest.approx(hit, abs=0.02)
     assert all(len(a) == len(data) for a in flipped)
+
+
+def test_the_radio_resends_a_caught_packet_one_air_slot_later():
+    data = bytes(range(30))
+    hit = 1 - (1 - 1e-3) ** (8 * len(data))
+    config = RadioConfig(rate=500.0, latency=0.0, bit_error_rate=1e-3, error_retries=3)
+    channel = RadioModel.create(config, seed=4).uplink
+    sent = [(0.1 * i, channel.send(data, 0.1 * i)) for i in range(4000)]
+    delays = [round((o[0] - t) * 500) for t, o in sent if o is not None]
+    assert channel.counters.lost == channel.counters.garbled <= 5  # hit^4 of 4000: 8e-3
+    assert channel.counters.retried / 4000 == pytest.approx(hit * (1 + hit), abs=0.03)
+    assert set(delays) <= {1, 2, 3, 4} and delays.count(2) > 0  # one slot, plus one per retry
 
 
 def test_without_bit_errors_send_draws_nothing_more_than_transmit():
