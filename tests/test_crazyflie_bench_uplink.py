@@ -25,7 +25,9 @@ def test_the_bench_uploads_over_both_links_at_both_losses_and_through_bit_errors
         noisy = results[link]["bit_errors_0.001"]
         assert clean["packets"] >= len(data) / payload and clean["resent"] == 0
         assert lossy["packets"] >= clean["packets"] and clean["upload_s"] > 0
-        assert noisy["resent"] > 0  # hit packets were dropped and their chunks resent
+        assert noisy["packets"] >= clean["packets"] and noisy["upload_s"] > 0
+    # the MAVLink radio does not resend a packet its check caught, the upload does
+    assert results["tunnel"]["bit_errors_0.001"]["resent"] > 0
     keys = {"loss_0.00", "loss_0.10", "bit_errors_0.001"}
     assert set(results["ratio_crazyflie_over_tunnel"]) == keys
     assert "gain_error_relative" not in results  # no uncompressed schedule was given
