@@ -284,6 +284,17 @@ def _add_mission_parser(command) -> None:
     add("--mavlink", metavar="URL", help="e.g. udpout:192.0.2.1:14550")
     add("--natnet", metavar="HOST", help="the Motive host")
     add(
+        "--natnet-local",
+        metavar="IP",
+        help="this machine's address on the mocap network (default: 127.0.0.1 for a Motive "
+        "on this machine, else every interface, 0.0.0.0)",
+    )
+    add(
+        "--natnet-multicast",
+        action="store_true",
+        help="Motive streams multicast (its default) instead of unicast",
+    )
+    add(
         "--log", type=Path, metavar="FILE",
         help="MCAP log, refused if it exists (default: a new TIME_MISSION.mcap in --log-dir)",
     )  # fmt: skip

@@ -15,6 +15,7 @@ one process holds the fake hardware too (:mod:`groundstation.campaign.lockstep`)
 
 import asyncio
 import contextlib
+import ipaddress
 import re
 import socket
 import subprocess
@@ -208,11 +209,14 @@ def mission_options(args, mission: Mission, mission_file: Path | None) -> Statio
     if args.mavlink and "://" not in uri:
         uri = uri.replace(":", "://", 1)  # pymavlink's udpout:host:port spelling
     key = getattr(args, "signing_key", None)
+    server = args.natnet or "127.0.0.1"
     return StationOptions(
         mission=mission,
         drone_uri=uri,
         log_path=args.log,
-        natnet_server=args.natnet or "127.0.0.1",
+        natnet_server=server,
+        natnet_local_address=args.natnet_local or (server if _loopback(server) else "0.0.0.0"),
+        natnet_multicast=args.natnet_multicast,
         radio_loss=args.radio_loss,
         radio_latency_s=args.radio_latency,
         rerun=args.rerun,
@@ -220,6 +224,13 @@ def mission_options(args, mission: Mission, mission_file: Path | None) -> Statio
         link_options={} if key is None or not args.mavlink else {"signing_key": key},
         guidance=GuidanceSettings(window_s=args.guidance_window),
     )
+
+
+def _loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
 
 
 def _status_line(line: str) -> None:

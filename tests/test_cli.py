@@ -252,3 +252,24 @@ def test_analyze_one_case_prints_a_sound_bound(capsys):
     case = results["cases"][0]
     assert case["rho_m"] is not None, case["error"]
     assert case["mc_m"] <= case["rho_m"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "local", "multicast"),
+    [
+        ([], "127.0.0.1", False),
+        (["--natnet", "192.0.2.10"], "0.0.0.0", False),
+        (["--natnet", "192.0.2.10", "--natnet-local", "192.0.2.20"], "192.0.2.20", False),
+        (["--natnet", "192.0.2.10", "--natnet-multicast"], "0.0.0.0", True),
+    ],
+)
+def test_the_natnet_client_listens_where_a_remote_motive_can_reach_it(
+    extra, local, multicast, tmp_path
+):
+    from groundstation.launcher import mission_options
+    from groundstation.mission_file import default_mission
+
+    command = ["mission", "--crazyflie", "radio://0/80/2M", "--log", str(tmp_path / "f.mcap")]
+    args = build_parser().parse_args([*command, *extra])
+    options = mission_options(args, default_mission(), None)
+    assert (options.natnet_local_address, options.natnet_multicast) == (local, multicast)
