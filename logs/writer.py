@@ -1,12 +1,14 @@
 """The flight-log writer: one chunked MCAP file per run, written by its own thread.
 
 Callers (asyncio tasks, driver threads) only check their arguments, stamp the receipt time
-and put a small tuple on a bounded queue; they never wait for the disk. When the queue is
-full the message is dropped and counted per topic; the counts go into the file as a
-``hookgrasp.logs.LogStatistics`` message on :attr:`Topic.LOG_STATISTICS` whenever they
-change (at most once per flush interval) and at close, and as the metadata record
-``log_statistics``. Sequence numbers are given per topic at the call, so a dropped message
-also shows as a gap in ``sequence``.
+and append a small tuple to a bounded queue; they never wait for the disk, nor wake the
+writer, which takes what was queued every :data:`DRAIN_INTERVAL_S`: a message costs its
+caller no switch of threads (waking the writer on each one would hand it the interpreter
+lock as often). When the queue is full the message is dropped and counted per topic; the
+counts go into the file as a ``hookgrasp.logs.LogStatistics`` message on
+:attr:`Topic.LOG_STATISTICS` whenever they change (at most once per flush interval) and at
+close, and as the metadata record ``log_statistics``. Sequence numbers are given per topic
+at the call, so a dropped message also shows as a gap in ``sequence``.
 
 The writer thread builds and serializes the Protobuf messages and writes chunks of at most
 ``chunk_size_bytes`` (before compression); it also closes the open chunk every
@@ -21,9 +23,9 @@ nanoseconds since the Unix epoch. Protobuf ``timestamp`` fields carry the publis
 """
 
 import atexit
+import collections
 import logging
 import math
-import queue
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -46,6 +48,9 @@ from logs.records import (
 )
 
 logger = logging.getLogger(__name__)
+
+DRAIN_INTERVAL_S = 0.01
+"""How often the writer thread takes what was queued [s]."""
 
 
 def _time_ns(name: str, value) -> int:
@@ -82,7 +87,8 @@ class FlightLog:
         self.path = path
         self.options = options
         self._sink = sink
-        self._queue: queue.Queue = queue.Queue(maxsize=options.queue_size)
+        self._queue: collections.deque = collections.deque()
+        self._closing = threading.Event()
         self._lock = threading.Lock()
         self._closed = False
         self._sequence: dict[str, int] = {}
@@ -170,11 +176,10 @@ class FlightLog:
                 raise LogInputError(f"topic {topic!r} carries {known}, not {type_name}")
             sequence = self._sequence.get(topic, 0) + 1
             self._sequence[topic] = sequence
-        try:
-            self._queue.put_nowait(item_of(log_time_ns, sequence & 0xFFFFFFFF))
-        except queue.Full:
-            with self._lock:
+            if len(self._queue) >= self.options.queue_size:
                 self._dropped[topic] = self._dropped.get(topic, 0) + 1
+                return
+        self._queue.append(item_of(log_time_ns, sequence & 0xFFFFFFFF))
 
     def _message(self, topic: str, type_name: str, publish_time_ns, log_time_ns, build, *args):
         topic = _text("topic", topic)
@@ -507,11 +512,8 @@ class FlightLog:
             already = self._closed
             self._closed = True
         atexit.unregister(self.close)
-        if not already and self._thread.is_alive():
-            try:
-                self._queue.put(("close",), timeout=timeout_s)
-            except queue.Full as exc:
-                raise LogWriteError(f"{self.path}: writer thread does not drain") from exc
+        if not already:
+            self._closing.set()
         self._thread.join(timeout_s)
         if self._thread.is_alive():
             raise LogWriteError(f"{self.path}: writer thread did not finish in {timeout_s} s")
@@ -527,18 +529,13 @@ class FlightLog:
         finished = False
         try:
             while True:
-                try:
-                    item = self._queue.get(timeout=interval)
-                except queue.Empty:
-                    item = None
-                if item is not None:
-                    # The item just taken plus those still waiting; a put racing with get()
-                    # can make that one more than the queue ever held, hence the cap.
-                    waiting = min(self._queue.qsize() + 1, self.options.queue_size)
-                    self._high_water = max(self._high_water, waiting)
-                    if item[0] == "close":
-                        break
-                    self._write(item)
+                closing = self._closing.wait(DRAIN_INTERVAL_S)
+                pending = self._queue
+                self._high_water = max(self._high_water, len(pending))
+                while pending:  # popleft is atomic: callers may append meanwhile
+                    self._write(pending.popleft())
+                if closing:
+                    break
                 if time.monotonic() - last_flush >= interval:
                     dropped = self.dropped
                     if dropped != reported:
