@@ -19,7 +19,7 @@ from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission_file import shipped_missions
 from logs import Topic, open_log, world_log_path
 
-WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log")
+WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log", "figure")
 
 
 def lockstep_command(seed: int, log, *extra: str) -> list[str]:
