@@ -259,7 +259,7 @@ class PayloadSpec:
     SECTION: ClassVar[str] = "payload"
 
     mass_kg: float
-    """Payload mass m_load [kg], in (0, 0.5]; the paper's is 0.1 (lab §3.1 lists 0.07–0.1)."""
+    """Payload mass m_load [kg], in (0, 0.5]; the paper's is 0.1 (lab §3.1 lists 0.01–0.1)."""
 
     def __post_init__(self) -> None:
         with Checks(self) as check:

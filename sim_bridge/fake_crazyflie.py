@@ -136,8 +136,8 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
     max_bundle
         Largest blob a slot accepts [bytes].
     clock_skew
-        Relative rate error of the drone clock (the firmware's ``usecTimestamp`` ran 1.18 %
-        fast for a decade, protocols §1.9).
+        Relative rate error of the drone clock (the firmware's ``usecTimestamp`` was off by
+        1.18 % for a decade, protocols §1.9, which does not say in which direction).
 
     Use ``async with FakeCrazyflie(...) as fake:``; :attr:`counters` counts packets by kind.
     """

@@ -105,7 +105,7 @@ def test_mission_file_chooses_the_approach():
 def test_torque_bounds_come_from_the_rotors():
     params = AerialManipulator()
     roll, pitch, yaw = torque_limits(params)
-    assert roll == pitch == pytest.approx(0.3)  # the rotors give more; the firmware clamps
+    assert roll == pitch == pytest.approx(0.3)  # the rotors give more; torque_max caps it
     k, hover = params.quadrotor.yaw_torque_per_thrust, params.hover_thrust(0.01)
     assert 0.8 * k * hover < yaw < k * hover  # ≈ 0.032 N m: no rotor thrust below zero
     unclamped = AerialManipulator(limits=ActuatorLimits(torque_max=(9.0, 9.0, 9.0)))

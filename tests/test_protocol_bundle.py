@@ -240,9 +240,9 @@ def test_linear_interpolation_weights_and_clamping():
     spline = linear_spline([[0, 10, 20, 40]], [0.0, 3.0])
     knots = segment_knots(0.0, 3.0, 3)
     np.testing.assert_allclose(spline.evaluate(knots)[:, 0], [0, 10, 20, 40])
-    # halfway between samples is the mean, not the next sample (lab §10.5, pitfall 1)
+    # halfway between samples is the mean, not the next sample (lab §10.5; lab §16 pitfall 1)
     np.testing.assert_allclose(spline.evaluate([0.5, 1.25, 2.5])[:, 0], [5, 12.5, 30])
-    # clamped at both ends; t = duration reads the last sample, never past it (pitfall 2)
+    # clamped at both ends; t = duration reads the last sample, never past it (lab §16 pitfall 2)
     np.testing.assert_allclose(spline.evaluate([-1.0, 3.0, 1e9])[:, 0], [0, 40, 40])
 
 

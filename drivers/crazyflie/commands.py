@@ -1,7 +1,7 @@
 """Mission commands on the Crazyflie app channel, beside the chunked bundle upload.
 
-The app channel (CRTP port PLATFORM, channel 2; protocols §1.9) carries 30-byte packets
-with no guarantee. Two layers share it, told apart by the high nibble of byte 0:
+The app channel (CRTP port PLATFORM, protocols §1.1/§1.9; channel 2, a number from cflib) carries
+30-byte packets with no guarantee. Two layers share it, told apart by the high nibble of byte 0:
 
 - ``0x2_``: the chunked upload of :mod:`drivers.protocol.chunking` (its protocol version 2);
 - ``0xA_``: the mission commands below, each a request the drone answers, so the station

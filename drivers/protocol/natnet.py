@@ -18,7 +18,7 @@ from                           change
 =============================  ===================================================
 
 The precision timestamp follows the NatNet SDK's own Python sample, which reads it for every
-major version ≥ 4 (protocols.md gives 4.1).
+major version ≥ 4 (protocols §3.2 gives 4.1).
 
 Rigid-body records in a frame (38 bytes from 3.0): int32 id, float32 x, y, z [m], float32
 qx, qy, qz, qw (the quaternion in **x, y, z, w** order, as on the wire; every field here

@@ -1,7 +1,7 @@
 """Physical parameters of the aerial manipulator, one frozen dataclass per physical thing.
 
 Values default to the paper's Table I; where the paper is silent they come from the authors'
-hardware (``shared/reference/lab_hardware.md``, cited by section as "lab §N"). Where the
+hardware (the lab hardware notes, docs/sources.md, cited by section as "lab §N"). Where the
 sources disagree, the choice and the alternatives are written beside the field.
 
 Frames: the inertial frame is z-up (gravity along −z); the body frame is x forward, y left,
@@ -25,7 +25,7 @@ class Quadrotor:
     """The drone body without the hook (paper Table I; rotor layout from lab §1)."""
 
     mass: float = 0.605
-    """Mass m [kg] (Table I; the firmware's 0.625 and 0.635 include wiring, lab §1)."""
+    """Mass m [kg] (Table I; lab §1 gives 0.625 and 0.635 as firmware parameter defaults)."""
     inertia_x: float = 1.5e-3
     """Principal inertia J_x [kg m², body frame] (Table I)."""
     inertia_y: float = 1.45e-3

@@ -400,8 +400,8 @@ def torque_limits(
     [0, ``rotor_thrust_max``] (a linear program in the rotor thrusts, through the mixer's
     allocation matrix :func:`~groundstation.twin.parts_quadrotor.allocation_matrix`: arm
     lengths 0.074/0.091 m in x and 0.087 m in y, yaw torque 0.005954 m per newton, lab §1),
-    the smaller of its two directions, and never more than the firmware's clamp
-    ``params.limits.torque_max`` (0.3 N m, the authors' 1-DoF model). The unloaded hover is
+    the smaller of its two directions, and never more than ``params.limits.torque_max``
+    (0.3 N m, the torque range of the authors' 1-DoF model, lab §1). The unloaded hover is
     the smaller thrust, so the bound holds with the payload too. With the default
     parameters: roll ≈ 0.47 → 0.3, pitch ≈ 0.45 → 0.3, and yaw ≈ 0.032 N m, the one that
     binds: a yaw torque moves thrust from one diagonal pair to the other, no rotor can go

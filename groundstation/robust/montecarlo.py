@@ -1,4 +1,4 @@
-"""Monte-Carlo check of the bound on the NONLINEAR closed loop (numerics.md, last item).
+"""Monte-Carlo check of the bound on the NONLINEAR closed loop (numerics.md, last IQC item).
 
 Every sample flies the reference with the LQR schedule on the truth model with
 (J_x, J_y, b) = φ_0 + diag(φ̄) δ, from ξ*(t_0) + η_0, with a thrust disturbance d (added to

@@ -3,7 +3,7 @@
 The drone and hook rod come from :mod:`groundstation.model.params`; this module holds what
 only the MuJoCo world needs: the hook head's shape, rotor thrust limits, the payload, the
 F1Tenth car and its drive, the trailer, the terrain and the contact parameters. Values come
-from ``shared/reference/lab_hardware.md`` ("lab §N") or the paper; where we chose a value
+from the lab hardware notes (docs/sources.md; "lab §N") or the paper; where we chose a value
 ourselves the field says so.
 
 Frames: every part's own frame is x forward, y left, z up; lengths in metres.
@@ -98,7 +98,7 @@ class Payload:
     """The payload: a box body with its mass low and a loop on top (lab §3)."""
 
     mass: float = 0.1
-    """Mass m_load [kg] (paper Sec. VI; lab §3.1 lists 0.07–0.1 across contexts)."""
+    """Mass m_load [kg] (paper Sec. VI; lab §3.1 lists 0.01–0.1 across contexts)."""
     box_half_size: tuple[float, float, float] = (0.08, 0.055, 0.045)
     """Half-sizes of the body shell [m] (lab §3.1, box variant 0.16 × 0.11 × 0.09)."""
     mass_box_half_size: float = 0.016
@@ -116,7 +116,7 @@ class Payload:
     ring_segments: int = 10
     """Number of capsules in the ring (lab §3.2 uses seven of unequal length)."""
     part_mass: float = 1e-4
-    """Mass of each loop capsule and of the shell [kg] (lab §3.2)."""
+    """Mass of each loop capsule [kg] (lab §3.2); the shell's too, our choice (lab §3.1: 1e-7)."""
 
     def __post_init__(self) -> None:
         _require_positive(self)
@@ -246,7 +246,8 @@ class Trailer:
     plate_top_height: float = 0.119
     """Height of the plate's top surface above flat ground [m] (the predictor's value)."""
     payload_x: float = -0.1
-    """Body-x position of the payload seat on the rear frame [m] (lab §5 ``_trailer_middle``)."""
+    """Body-x position of the payload seat on the rear frame [m]: the x of lab §5's
+    ``_trailer_middle``, a site on the front structure there (the rear frame is our choice)."""
     wheel_frictionloss: float = 0.0046
     """Coulomb friction of each trailer wheel joint [N m].
 

@@ -1,10 +1,10 @@
 """Path-following controller of the UGV, after the authors' LPV controller (lab §7).
 
-Decoupled lateral and longitudinal laws with gains scheduled on the speed, run at a fixed
-rate (40 Hz in the authors' sim). With e the signed lateral error (positive when the car is
-to the **right** of the path, as in lab §7), q its integral, ė its smoothed rate, θ_e the
-course error (heading + kinematic slip angle β = atan(tan δ/2) − path heading) and κ the
-path curvature:
+Decoupled lateral and longitudinal laws with gains scheduled on the speed, run at a fixed rate
+(40 Hz in the authors' sim). With e = −z1 the signed lateral error (lab §7; z1 is the deviation
+along the path normal, whose side lab §7 leaves open: we take the left, so e > 0 with the car
+to the **right** of the path), q its integral, ė its smoothed rate, θ_e the course error
+(heading + kinematic slip angle β = atan(tan δ/2) − path heading) and κ the path curvature:
 
 - steering δ = atan(W·κ) − θ_e + k1(v)·q + k2(v)·e + k3(v)·ė, clamped to ±δ_max;
 - duty d = (C_m2·v_c/p + C_m3)/C_m1 − k_l1(p)·(s − s_ref) − k_l2(p)·(v − v_c/p),

@@ -48,7 +48,9 @@ class WorldConfig:
     car_yaw : float
         Initial heading of car and trailer [rad].
     payload_yaw : float
-        Payload yaw relative to the trailer [rad] (lab §15 uses 0, 45° and 135°).
+        Payload yaw relative to the trailer [rad], as lab §8 defines it. Lab §15's scenarios
+        use 0, 45° and 135°, given there relative to the car (the same at the start, where
+        car and trailer are aligned).
     drone_position : tuple of float or None
         Initial position of the drone's CoM [m; inertial]; ``None`` leaves the drone out.
     hook_probe : bool
