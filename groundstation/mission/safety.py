@@ -7,8 +7,8 @@ failsafe and keeps flying an uploaded plan when the link dies):
   the drone keeps flying on its own estimate); for ``mocap_land_s`` → land;
 - **link loss**: the driver declares the link lost or closed → land (the drone's own
   watchdog hovers and lands if nothing reaches it);
-- **tracking error**: the drone further than ``max_tracking_error_m`` from the reference it
-  flies → land (the plan is abandoned);
+- **tracking error**: the measured hook (rod end) further than ``max_tracking_error_m`` from
+  the plan's hook at the same plan time → land (the plan is abandoned);
 - **geofence**: the drone outside the flying space → land; outside by more than
   ``geofence_margin_m`` → emergency stop.
 
@@ -48,7 +48,7 @@ class SafetyLimits:
         waits 0.25 s (30 frames at 120 Hz): shorter gaps come from a busy machine, not from
         lost tracking, and the drone's own watchdog only acts after 0.5 s.
     max_tracking_error_m
-        Largest drone position error from the flown reference [m].
+        Largest distance of the measured hook from the flown plan's hook [m].
     geofence_min_m, geofence_max_m
         Corners of the box the drone must stay in [m, world].
     geofence_margin_m
@@ -101,7 +101,8 @@ class SafetyInputs:
     link_connected, link_lost
         From the link's statistics.
     tracking_error_m
-        Distance of the drone from the reference it flies [m]; None when no plan flies.
+        Distance of the measured hook from the flown plan's hook [m]; None when no plan
+        flies.
     """
 
     now: float
