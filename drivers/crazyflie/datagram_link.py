@@ -8,10 +8,12 @@ poses, upload and start are :class:`~drivers.crazyflie.app_link.CrtpAppLink`'s, 
 the cflib link flies with; what cflib adds on hardware (the radio dongle, its TOC and log
 blocks, so telemetry) this link does not have: :meth:`telemetry` yields nothing. As cflib
 does, it pings the drone (LINKCTRL echo) every ``ping_interval`` [s]: the answers keep the
-link alive while nothing else comes back and measure the round trip. At 50 Hz, 25 round
-trips fit in the default half second of silence that declares the link lost, so a radio
-losing 10 % of the packets each way (19 % of round trips) does not end a mission by chance:
-at 10 Hz five lost round trips in a row did, in about one mission of twenty at that loss.
+link alive while nothing else comes back and measure the round trip. With no telemetry
+stream the pings are nearly all the drone sends, so the link is declared lost only after a
+second of silence (ten round trips): on a radio that loses 10 % of the packets each way
+(19 % of round trips), half a second (five in a row) ended about one mission in twenty by
+chance. Pinging faster instead costs air time the upload and the poses need (at 50 Hz the
+class campaign lost 14 of 100 missions more).
 """
 
 import asyncio
@@ -66,13 +68,13 @@ class DatagramCrtpLink(CrtpAppLink):
         cls,
         uri: str,
         *,
-        loss_timeout: float = 0.5,
+        loss_timeout: float = 1.0,
         upload_rate: float = UPLOAD_RATE,
         resend_after: float = 0.1,
         command_timeout: float = 2.0,
         upload_timeout: float = 30.0,
         clock_interval: float = 2.0,
-        ping_interval: float = 0.02,
+        ping_interval: float = 0.1,
     ) -> "DatagramCrtpLink":
         """Open the endpoint, then map the drone clock (which is also the proof of a drone).
 
