@@ -98,12 +98,11 @@ class _Flight:
 
     def scalars(self, topic: str, name: str) -> tuple[np.ndarray, np.ndarray]:
         """Times [s] and values of the named value ``name`` of a ``Scalars`` topic."""
-        pairs = [
-            (self.s(m.publish_time_ns), v.value)
+        named = [
+            (self.s(m.publish_time_ns), schemas.scalars_from_proto(m.message))
             for m in self.by_topic.get(topic, [])
-            for v in m.message.values
-            if v.name == name
         ]
+        pairs = [(t, values[name]) for t, values in named if name in values]
         return (np.array([t for t, _ in pairs]), np.array([v for _, v in pairs]))
 
     def plan_times(self, plan: PlanLog) -> np.ndarray:

@@ -287,11 +287,7 @@ class FakeCrazyflie(asyncio.DatagramProtocol):
 
     def _app(self, data: bytes) -> list[bytes]:
         if not is_command(data):
-            before = self.receiver.malformed, self.receiver.corrupted
-            replies = feed_upload(self.receiver, self.firmware, data, self.drone_time())
-            self.counters["malformed"] += self.receiver.malformed - before[0]
-            self.counters["corrupted"] += self.receiver.corrupted - before[1]
-            return replies
+            return feed_upload(self.receiver, self.firmware, data, self.drone_time(), self.counters)
         request = decode_command(data, from_drone=False)
         if isinstance(request, ShiftCommand):
             self.counters["shift"] += 1

@@ -443,10 +443,8 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         payload = bytes(message.payload[:length])
         if message.payload_type == TUNNEL_PAYLOAD_TYPE:
             self.counters["chunks"] += 1
-            before = self.receiver.malformed, self.receiver.corrupted
-            replies = feed_upload(self.receiver, self.firmware, payload, self.drone_time())
-            self.counters["malformed"] += self.receiver.malformed - before[0]
-            self.counters["corrupted"] += self.receiver.corrupted - before[1]
+            time = self.drone_time()
+            replies = feed_upload(self.receiver, self.firmware, payload, time, self.counters)
             target = (message.get_srcSystem(), message.get_srcComponent())
             for reply in replies:
                 padded = list(reply) + [0] * (128 - len(reply))

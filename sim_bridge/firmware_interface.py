@@ -188,8 +188,13 @@ def start_verdict(
     return verdict or StartVerdict(StartStatus.ACCEPTED)
 
 
-def feed_upload(receiver: ChunkReceiver, firmware: Firmware, data: bytes, time: float):
+def feed_upload(
+    receiver: ChunkReceiver, firmware: Firmware, data: bytes, time: float, counters: Counter
+):
     """Upload packets into ``receiver`` under the slot rules of both fakes; the replies.
+
+    A packet the receiver drops adds to ``counters["malformed"]`` or, when its check did not
+    match, ``counters["corrupted"]``.
 
     The slot whose plan flies at ``time`` [s, drone clock] refuses uploads (REFUSED). A slot
     whose plan was started but waits for its start time may be written: the first packet of
@@ -199,7 +204,10 @@ def feed_upload(receiver: ChunkReceiver, firmware: Firmware, data: bytes, time: 
     """
     flying = firmware.flying_slot(time)
     receiver.protect(flying)
+    malformed, corrupted = receiver.malformed, receiver.corrupted
     replies = receiver.feed(data)
+    counters["malformed"] += receiver.malformed - malformed
+    counters["corrupted"] += receiver.corrupted - corrupted
     for slot in SLOTS:
         if slot != flying and receiver.verified(slot) is None:
             firmware.cancel_start(slot)
