@@ -5,7 +5,7 @@ app-channel CRTP packet, MAVLink in a ``TUNNEL`` message) and hands the drone's 
 :meth:`SlotUploads.handle`; the pacing, the checks and the errors are here, once:
 
 - every ``period`` [s] the transfer gains ``rate · period`` packets of credit (at most two
-  periods' worth), spends it on :meth:`~drivers.protocol.chunking.ChunkSender.poll`, and the
+  periods' worth), spends it on :meth:`~drivers.protocol.chunk_sender.ChunkSender.poll`, and the
   loop sleeps to the next deadline (no drift, no catching up after a stall);
 - a refusal by the drone (``REFUSED``, ``CRC_MISMATCH``), a closed link, a drone that does not
   answer the BEGIN within ``answer_within``, or no verification within ``timeout`` raise
@@ -19,7 +19,8 @@ from collections.abc import Callable
 from drivers.clock import station_time
 from drivers.errors import InputError, LinkError
 from drivers.link import UploadReport
-from drivers.protocol.chunking import ChunkSender, Framing, SenderState
+from drivers.protocol.chunk_sender import ChunkSender, SenderState
+from drivers.protocol.chunking import Framing
 
 
 def _no_hint() -> str:
@@ -42,7 +43,8 @@ class SlotUploads:
     timeout
         Give an upload up after this long [s].
     resend_after
-        Resend time of unanswered upload packets [s], above the round trip.
+        Resend timeout of upload packets [s] until the round trip is measured, and its
+        ceiling after (:mod:`drivers.protocol.chunk_sender`); above the round trip.
     answer_within
         Give up after this long [s] while the BEGIN is unanswered; infinite: only ``timeout``.
     period

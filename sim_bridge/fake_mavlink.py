@@ -12,13 +12,8 @@ MAVLink implemented:
 
 - ``HEARTBEAT`` out at ``heartbeat_rate`` (quadrotor, armed flag, state); the GCS's counted;
 - ``COMMAND_LONG`` → ``COMMAND_ACK``: arm/disarm, force disarm (stop), take-off, land and the
-  private START_PLAN; START is refused (``MAV_RESULT_DENIED``, ``result_param2`` a
-  :class:`~drivers.protocol.start.StartStatus`, preceded by a ``STATUSTEXT`` with the
-  reason) unless its slot holds a verified blob with the named CRC that decodes as a bundle
-  and the firmware accepts the plan; a started slot refuses uploads until a stop;
-  a command whose parameters cannot be read (NaN, infinite, out of range) is refused
-  (``MAV_RESULT_DENIED``) and the datagram's other messages still run;
-  unknown commands get ``MAV_RESULT_UNSUPPORTED``;
+  private START_PLAN (:mod:`sim_bridge.vehicle_commands`); a started slot refuses uploads
+  until a stop; a refused command does not stop the datagram's other messages;
 - ``TUNNEL`` with the chunking payload type into a two-slot
   :class:`~drivers.protocol.chunking.ChunkReceiver`, its ACKs sent back as ``TUNNEL``; the
   rod-pose payload; ``ATT_POS_MOCAP`` for the drone's pose;
@@ -58,50 +53,36 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.errors import InputError, ProtocolError
 from drivers.mavlink.protocol import (
-    FORCE_DISARM,
     HOOK_ALPHA,
     HOOK_BETA,
     MISSION_SLOT,
     MISSION_STATE,
     PLAN_ID,
     ROD_POSE_PAYLOAD_TYPE,
-    START_PLAN,
     decode_rod_pose,
-    decode_start,
     euler_to_mavlink,
     load_signing_key,
     ned_to_world,
     quaternion_from_mavlink,
     signing_timestamp,
-    start_refusal_text,
     world_to_ned,
 )
 from drivers.mavlink.signing import SigningCodec
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
-from drivers.protocol.start import StartStatus, StartVerdict
-from sim_bridge.firmware_interface import (
-    DroneCommand,
-    Firmware,
-    MocapEchoFirmware,
-    feed_upload,
-    start_verdict,
-)
+from sim_bridge.firmware_interface import Firmware, MocapEchoFirmware, feed_upload
 from sim_bridge.radio import (
     MAVLINK_PACKET_SIZE,
     RadioModel,
     add_radio_arguments,
     radio_from_arguments,
 )
+from sim_bridge.vehicle_commands import VehicleCommands
 
 logger = logging.getLogger(__name__)
 
 _NAMES = {message_id: cls.msgname for message_id, cls in mavlink.mavlink_map.items()}
 _LINK_UP = frozenset({"TIMESYNC", "COMMAND_LONG", "TUNNEL"})
 """Messages that show the station's link is up (a held-back radio impairment starts)."""
-_ACCEPTED, _DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
-UNREADABLE_COMMAND = 255
-"""``result_param2`` of a command refused because its parameters cannot be read: no
-:class:`~drivers.protocol.start.StartStatus` (whose 0 is ACCEPTED)."""
 
 
 def _message_name(frame: bytes) -> str:
@@ -175,7 +156,6 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         """Messages refused by signing, by message name."""
         self.last_packet = -math.inf
         """Vehicle-clock time [s] of the last accepted message (for link watchdogs)."""
-        self.armed = False
         self._rng = np.random.default_rng(seed)
         self._mav = SigningCodec(self, srcSystem=system, srcComponent=component)
         self._mav.robust_parsing = True
@@ -193,7 +173,9 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self._peer: tuple[str, int] | None = None
         self._quiet_until = -math.inf
         self._timers: list[asyncio.Task] = []
-        self._starts: dict[tuple[int, int, int], StartVerdict] = {}
+        self._commands = VehicleCommands(
+            firmware, self.receiver, self.counters, self.drone_time, self._mav.send
+        )
 
     # -- life cycle ---------------------------------------------------------------------
 
@@ -231,6 +213,11 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     def blackout(self, duration: float) -> None:
         """Drop every datagram in and out for ``duration`` [s] from now."""
         self._quiet_until = time.monotonic() + duration
+
+    @property
+    def armed(self) -> bool:
+        """True from an accepted arm to the next disarm or stop."""
+        return self._commands.armed
 
     @property
     def peer(self) -> tuple[str, int] | None:
@@ -370,72 +357,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             self.counters["other_system"] += 1
             return
         self.counters["commands"] += 1
-        try:
-            result, detail = self._run_command(message)
-        except ProtocolError as error:  # parameters it cannot read: refused, with an answer
-            self.counters["malformed"] += 1
-            logger.debug("command %d refused: %s", message.command, error)
-            result, detail = _DENIED, UNREADABLE_COMMAND
-        ack = mavlink.MAVLink_command_ack_message(
-            message.command, result, 0, detail, message.get_srcSystem(), message.get_srcComponent()
-        )
-        self._mav.send(ack)
-
-    def _run_command(self, message) -> tuple[int, int]:
-        """(MAV_RESULT, result_param2) of one COMMAND_LONG; :class:`ProtocolError` if its
-        parameters cannot be read."""
-        p = (message.param1, message.param2, message.param3, message.param4)
-        p += (message.param5, message.param6, message.param7)
-        if message.command == START_PLAN:
-            status = self._start(p)
-            return (_ACCEPTED if status is StartStatus.ACCEPTED else _DENIED), int(status)
-        if message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
-                return mavlink.MAV_RESULT_DENIED, 0
-            if p[0] == 1:
-                self.armed = True
-                self._firmware_command(DroneCommand("arm"))
-            elif p[0] == 0:
-                self.armed = False
-                stop = p[1] == FORCE_DISARM
-                if stop:
-                    self._starts.clear()
-                self._firmware_command(DroneCommand("stop" if stop else "disarm"))
-            else:
-                return mavlink.MAV_RESULT_FAILED, 0
-            return _ACCEPTED, 0
-        if message.command in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND):
-            duration = p[2] if math.isfinite(p[2]) and p[2] > 0 else 3.0
-            if message.command == mavlink.MAV_CMD_NAV_LAND:
-                self._firmware_command(DroneCommand("land", 0.0, duration))
-                return _ACCEPTED, 0
-            if not math.isfinite(p[6]):
-                return mavlink.MAV_RESULT_FAILED, 0
-            yaw = None if not math.isfinite(p[3]) else -p[3]  # NED heading → world yaw
-            self._firmware_command(DroneCommand("takeoff", p[6], duration, yaw))
-            return _ACCEPTED, 0
-        self.counters["unsupported"] += 1
-        return mavlink.MAV_RESULT_UNSUPPORTED, 0
-
-    def _firmware_command(self, command: DroneCommand) -> None:
-        self.counters[f"command {command.kind}"] += 1
-        self.firmware.on_command(command, self.drone_time())
-
-    def _start(self, params: tuple[float, ...]) -> StartStatus:
-        slot, crc, start_us = decode_start(params)
-        key = (slot, crc, start_us)
-        if key in self._starts:  # a resent START: answer again, start only once
-            verdict = self._starts[key]
-        else:
-            verdict = start_verdict(self.receiver, self.firmware, slot, crc, start_us)
-            logger.info("start of slot %d: %s %s", slot, verdict.status.name, verdict.reason)
-            self._starts[key] = verdict
-        if not verdict.accepted:  # the why, in words, just before the ACK
-            text = start_refusal_text(slot, verdict.status, verdict.reason)
-            self._mav.send(
-                mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode())
-            )
-        return verdict.status
+        self._mav.send(self._commands.answer(message))
 
     def _tunnel(self, message) -> None:
         length = message.payload_length

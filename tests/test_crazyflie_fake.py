@@ -25,9 +25,9 @@ from drivers.crazyflie.commands import (
     encode_command,
     is_command,
 )
+from drivers.protocol.chunk_sender import ChunkSender
 from drivers.protocol.chunking import (
     CRTP_FRAMING,
-    ChunkSender,
     Query,
     Status,
     decode_packet,

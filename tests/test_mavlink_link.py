@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 import zlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -23,6 +24,7 @@ from drivers.link import open_link
 from drivers.mavlink.link import MavlinkLink
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
 from sim_bridge.firmware_interface import MocapEchoFirmware
+from sim_bridge.radio import MAVLINK_PACKET_SIZE, RadioConfig, RadioModel
 
 KEY = bytes(range(100, 132))
 FAST = dict(connect_timeout=3.0, command_timeout=0.3, command_attempts=2)
@@ -71,6 +73,29 @@ def test_the_upload_survives_loss_by_resending(bundle_bytes):
     report, confirmed, lost = run(scenario)
     assert lost > 0 and report.resent > 0
     assert confirmed == report.crc == zlib.crc32(bundle_bytes)
+
+
+def test_the_upload_verifies_through_bit_errors_that_the_radio_does_not_resend(bundle_bytes):
+    """At 10⁻³ a full TUNNEL frame (145 bytes) is lost with 1 − (1 − 10⁻³)^1160 = 69 %, both
+    ways; the bench (``groundstation bench uplink``) times it."""
+    config = RadioConfig(max_size=MAVLINK_PACKET_SIZE, error_retries=0)
+    radio = RadioModel.create(config, seed=4)
+    radio.impairment = replace(config, bit_error_rate=1e-3)
+
+    async def scenario():
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0, radio=radio) as fake,
+            open_link(fake.uri, upload_rate=450.0, **FAST) as link,  # below the radio's 500/s
+        ):
+            report = await link.upload(bundle_bytes, slot=0)
+            print(f"\nTUNNEL upload at a bit-error rate of 1e-3: {report}")
+            return report, fake.verified_crc(0)
+
+    report, confirmed = run(scenario)
+    chunks = -(-len(bundle_bytes) // 122)
+    assert confirmed == report.crc == zlib.crc32(bundle_bytes)
+    assert radio.uplink.counters.garbled > chunks and radio.downlink.counters.garbled > 0
+    assert chunks < report.resent < 1.5 * chunks / 0.31
 
 
 def test_a_slot_that_did_not_verify_or_is_no_bundle_is_refused_at_start(bundle_bytes):

@@ -11,11 +11,11 @@ import pytest
 from test_protocol_chunking import LossyChannel, lossless, run_transfer
 
 from drivers.protocol.bundle import Bundle, decode_bundle, encode_bundle, gains_at, reference_at
+from drivers.protocol.chunk_sender import ChunkSender
 from drivers.protocol.chunking import (
     CRTP_FRAMING,
     TUNNEL_FRAMING,
     ChunkReceiver,
-    ChunkSender,
 )
 from drivers.protocol.gains import (
     compress_gains,

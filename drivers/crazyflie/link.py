@@ -110,7 +110,8 @@ class CrazyflieLink(CrtpAppLink):
         upload_rate
             Upload packets per second (:data:`~drivers.crazyflie.app_link.UPLOAD_RATE`).
         resend_after
-            Resend time of unanswered upload packets and commands [s], above the round trip.
+            Resend time of unanswered commands [s], and the upload's resend timeout until
+            the round trip is measured and its ceiling after; above the round trip.
         command_timeout, upload_timeout
             Give up a command or an upload after this long [s].
         clock_interval

@@ -13,13 +13,14 @@ What goes over the link (conventions in :mod:`.protocol`):
   each in a newest-wins mailbox; **quaternions are x, y, z, w here and w, x, y, z on the wire,
   positions world (z up) here and NED on the wire**; the conversion is done only in this
   module (and the fake vehicle);
-- the bundle by :class:`~drivers.protocol.chunking.ChunkSender` in ``TUNNEL`` messages
+- the bundle by :class:`~drivers.protocol.chunk_sender.ChunkSender` in ``TUNNEL`` messages
   (``TUNNEL_FRAMING``, ``payload_type`` ``TUNNEL_PAYLOAD_TYPE``), acknowledged by ``TUNNEL``
   messages from the vehicle, at a paced packet rate (:mod:`drivers.upload`);
-- commands as ``COMMAND_LONG``, resent (``confirmation`` counting up) until a ``COMMAND_ACK``;
-  anything but ``MAV_RESULT_ACCEPTED``, or no answer, raises :class:`LinkError` with the
-  reason; a refused START raises :class:`~drivers.errors.StartRefusedError` with the
-  ``StartStatus`` of the ACK and the words of the vehicle's ``STATUSTEXT``;
+- commands as ``COMMAND_LONG``, resent (``confirmation`` counting up) until a ``COMMAND_ACK``
+  (:mod:`.commands`); anything but ``MAV_RESULT_ACCEPTED``, or no answer, raises
+  :class:`LinkError` with the reason; a refused START raises
+  :class:`~drivers.errors.StartRefusedError` with the ``StartStatus`` of the ACK and the
+  words of the vehicle's ``STATUSTEXT``;
 - the vehicle clock by ``TIMESYNC`` exchanges (offset from the shortest round trip, skew from
   a line through the last exchanges: :mod:`drivers.clock`), used to state START times on the
   vehicle clock;
@@ -37,7 +38,6 @@ match ours).
 """
 
 import asyncio
-import contextlib
 import logging
 import math
 import time
@@ -51,6 +51,7 @@ from drivers.errors import InputError, LinkError, StartRefusedError
 from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.mavlink.address import MavlinkUrlError, parse_mavlink_url
+from drivers.mavlink.commands import CommandChannel, start_refusal
 from drivers.mavlink.port import Port
 from drivers.mavlink.protocol import (
     FORCE_DISARM,
@@ -66,12 +67,9 @@ from drivers.mavlink.protocol import (
 )
 from drivers.mavlink.telemetry import TelemetryAssembler
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE
-from drivers.protocol.start import StartStatus
 from drivers.upload import SlotUploads
 
 logger = logging.getLogger(__name__)
-
-_RESULTS = {value: entry.name for value, entry in mavlink.enums["MAV_RESULT"].items()}
 
 
 def _tunnel(target: tuple[int, int], payload_type: int, payload: bytes):
@@ -104,8 +102,14 @@ class MavlinkLink(LinkBase):
         self._last_heartbeat = self._last_rx
         self._heartbeat_message = None
         self._timesync: dict[int, asyncio.Future] = {}
-        self._acks: dict[int, asyncio.Future] = {}
-        self._command_locks: dict[int, asyncio.Lock] = {}
+        self._commands = CommandChannel(
+            uri,
+            options["system"],
+            options["command_timeout"],
+            options["command_attempts"],
+            send=lambda message: self._port.send(message),
+            hint=self._hint,
+        )
         self._telemetry = TelemetryAssembler()
         self._refusals: dict[int, str] = {}
         """Slot → the reason of the vehicle's last START refusal (its ``STATUSTEXT``)."""
@@ -126,7 +130,7 @@ class MavlinkLink(LinkBase):
         heartbeat_period: float = 1.0,
         command_timeout: float = 0.5,
         command_attempts: int = 3,
-        upload_rate: float = 1000.0,
+        upload_rate: float = 400.0,
         resend_after: float = 0.05,
         upload_timeout: float = 30.0,
         clock_interval: float = 2.0,
@@ -156,9 +160,12 @@ class MavlinkLink(LinkBase):
         command_timeout, command_attempts
             Wait for a ``COMMAND_ACK`` this long [s] per sending, and send this many times.
         upload_rate
-            Upload ``TUNNEL`` messages per second.
+            Upload ``TUNNEL`` messages per second: below the radio's packet rate (the
+            simulated one carries 500/s), so that the upload never overflows its queue and
+            poses and heartbeats still find room beside it.
         resend_after
-            Resend time of unanswered upload packets [s], above the round trip.
+            Resend timeout of upload packets [s] until the round trip is measured, and its
+            ceiling after (:mod:`drivers.protocol.chunk_sender`); above the round trip.
         upload_timeout
             Give an upload up after this long [s].
         clock_interval
@@ -177,6 +184,7 @@ class MavlinkLink(LinkBase):
         if signing_key is not None and len(signing_key) != 32:
             raise InputError(f"signing_key: expected 32 bytes, got {len(signing_key)}")
         options = dict(
+            system=system,
             loss_timeout=loss_timeout,
             command_timeout=command_timeout,
             command_attempts=command_attempts,
@@ -185,49 +193,64 @@ class MavlinkLink(LinkBase):
             upload_timeout=upload_timeout,
         )
         link = cls(uri, signing_key, options)
+        await link._open_port(
+            device,
+            connection_options,
+            system=system,
+            component=component,
+            accept_unsigned=accept_unsigned,
+        )
+        link._tasks.append(asyncio.create_task(link._heartbeat(heartbeat_period)))
+        await link._meet_vehicle(connect_timeout, clock_interval)
+        return link
+
+    async def _open_port(self, device: str, connection_options: dict, **port_options) -> None:
+        """Start the :class:`~.port.Port` thread on ``device``; :class:`LinkError` if it
+        cannot open."""
         try:
-            link._port = await asyncio.to_thread(
+            self._port = await asyncio.to_thread(
                 Port,
                 device,
                 connection_options,
-                system=system,
-                component=component,
-                deliver=link._from_thread,
-                on_dead=lambda why: link._post(link._on_dead, why),
-                signing_key=signing_key,
-                accept_unsigned=accept_unsigned,
+                deliver=self._from_thread,
+                on_dead=lambda why: self._post(self._on_dead, why),
+                signing_key=self._key,
+                **port_options,
             )
         except OSError as error:
-            raise LinkError(f"{uri}: cannot open: {error}") from None
+            raise LinkError(f"{self.uri}: cannot open: {error}") from None
         except ImportError as error:  # pymavlink imports pyserial only for a serial device
-            message = f"{uri}: a serial link needs pyserial ({error}); pip install pyserial"
+            message = f"{self.uri}: a serial link needs pyserial ({error}); pip install pyserial"
             raise LinkError(message) from None
-        link._port.start()
-        link._connected = True
-        link._tasks.append(asyncio.create_task(link._heartbeat(heartbeat_period)))
+        self._port.start()
+        self._connected = True
+
+    async def _meet_vehicle(self, connect_timeout: float, clock_interval: float) -> None:
+        """Wait for the first vehicle heartbeat (closing the link if none comes within
+        ``connect_timeout`` [s]), then watch the heartbeats and keep the clocks in step."""
         try:
             async with asyncio.timeout(connect_timeout):
-                await link._heartbeat_future
+                await self._heartbeat_future
         except TimeoutError:
-            await link.close()
+            await self.close()
             raise LinkError(
-                f"{uri}: no vehicle heartbeat within {connect_timeout} s{link._hint()}"
+                f"{self.uri}: no vehicle heartbeat within {connect_timeout} s{self._hint()}"
             ) from None
         except BaseException:
-            await link.close()
+            await self.close()
             raise
-        link._last_rx = link._last_heartbeat = time.monotonic()
-        watch = link._loss.run(
-            lambda: link._last_heartbeat, loss_timeout, uri, "no heartbeat", logger
+        self._last_rx = self._last_heartbeat = time.monotonic()
+        silence = self._options["loss_timeout"]
+        watch = self._loss.run(
+            lambda: self._last_heartbeat, silence, self.uri, "no heartbeat", logger
         )
-        link._tasks.append(asyncio.create_task(watch))
+        self._tasks.append(asyncio.create_task(watch))
         try:
-            await link._sync_clock(6)
+            await self._sync_clock(6)
         except LinkError as error:
             logger.warning("%s", error)
-        keep = keep_synchronised(link._sync_clock, clock_interval)
-        link._tasks.append(asyncio.create_task(keep))
-        return link
+        keep = keep_synchronised(self._sync_clock, clock_interval)
+        self._tasks.append(asyncio.create_task(keep))
 
     def _from_thread(self, batch: list, received: float) -> None:
         self._post(self._on_batch, batch, received)
@@ -249,7 +272,8 @@ class MavlinkLink(LinkBase):
         return ""
 
     def _fail_pending(self, error: LinkError) -> None:
-        for future in [*self._acks.values(), *self._timesync.values()]:
+        self._commands.fail_pending(error)
+        for future in self._timesync.values():
             if not future.done():
                 future.set_exception(error)
 
@@ -311,11 +335,7 @@ class MavlinkLink(LinkBase):
             self._heartbeat_future.set_result(None)
 
     def _on_ack(self, message, received: float) -> None:
-        if message.target_system not in (0, self._port.mav.srcSystem):
-            return  # another ground station's answer
-        future = self._acks.get(message.command)
-        if future is not None and not future.done():
-            future.set_result(message)
+        self._commands.on_ack(message)
 
     def _on_tunnel(self, message, received: float) -> None:
         if message.payload_type != TUNNEL_PAYLOAD_TYPE or not self._uploads.running:
@@ -385,38 +405,9 @@ class MavlinkLink(LinkBase):
 
     # -- commands -----------------------------------------------------------------------
 
-    async def _command(self, command: int, params, what: str):
-        """Send ``COMMAND_LONG`` until a ``COMMAND_ACK``; the ACK, or :class:`LinkError`."""
-        self._check_open()
-        lock = self._command_locks.setdefault(command, asyncio.Lock())
-        timeout, attempts = self._options["command_timeout"], self._options["command_attempts"]
-        async with lock:
-            try:
-                for confirmation in range(attempts):
-                    future = self._acks[command] = self._loop.create_future()
-                    self._port.send(
-                        mavlink.MAVLink_command_long_message(
-                            *self._target, command, confirmation, *params
-                        )
-                    )
-                    with contextlib.suppress(TimeoutError):
-                        async with asyncio.timeout(timeout):
-                            ack = await future
-                            while ack.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                                future = self._acks[command] = self._loop.create_future()
-                                ack = await future
-                            return ack
-            finally:
-                self._acks.pop(command, None)
-        raise LinkError(
-            f"{self.uri}: no COMMAND_ACK to {what} after {attempts} × {timeout} s{self._hint()}"
-        )
-
     async def _accepted(self, command: int, params, what: str) -> None:
-        ack = await self._command(command, params, what)
-        if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-            name = _RESULTS.get(ack.result, str(ack.result))
-            raise LinkError(f"{self.uri}: vehicle refused {what}: {name}")
+        self._check_open()
+        await self._commands.accepted(self._target, command, params, what)
 
     async def arm(self, armed: bool = True) -> None:
         """``MAV_CMD_COMPONENT_ARM_DISARM``; raises :class:`LinkError` unless accepted."""
@@ -450,14 +441,10 @@ class MavlinkLink(LinkBase):
             raise InputError(f"start: {at_time} s is before the vehicle booted")
         params = encode_start(slot, self._uploads.crc[slot], start_us)
         self._refusals.pop(slot, None)
-        ack = await self._command(START_PLAN, params, f"START of slot {slot}")
+        self._check_open()
+        ack = await self._commands.run(self._target, START_PLAN, params, f"START of slot {slot}")
         if ack.result != mavlink.MAV_RESULT_ACCEPTED:
-            name = _RESULTS.get(ack.result, str(ack.result))
-            status = None
-            known = ack.result_param2 in StartStatus._value2member_map_
-            if ack.result == mavlink.MAV_RESULT_DENIED and known:
-                status = StartStatus(ack.result_param2)
-                name = status.name
+            name, status = start_refusal(ack)
             words = self._refusals.pop(slot, "")
             detail = f" ({words})" if words else ""
             raise StartRefusedError(

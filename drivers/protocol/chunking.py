@@ -46,11 +46,11 @@ seq × chunk size, the chunk size being fixed by BEGIN, which leaves 24 of CRTP'
 for data. A receiver refuses (status 4) a
 BEGIN into its protected slot, longer than its ``max_length``, or with another chunk size.
 
-The receiver acknowledges every BEGIN and QUERY, every ``ack_every`` new chunks, the last
-chunk, every duplicate (a sign that the sender is resending) and completion. The sender
-streams every chunk once, then resends those an ACK shows missing (not within
-``resend_after`` of their last sending) and QUERYs when it has nothing to send.
-Both machines are pure: they take packets and the time and return packets; no sockets.
+The receiver (:class:`ChunkReceiver`, here; the drone's firmware implements the same)
+acknowledges every BEGIN and QUERY, every ``ack_every`` new chunks, the last chunk, every
+duplicate (a sign that the sender is resending) and completion. The sending side is
+:class:`drivers.protocol.chunk_sender.ChunkSender`. Both machines are pure: they take packets
+and the time and return packets; no sockets.
 """
 
 import binascii
@@ -58,7 +58,6 @@ import enum
 import math
 import struct
 import zlib
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -408,161 +407,3 @@ class ChunkReceiver:
 
     def _encode(self, packet: Packet) -> bytes:
         return encode_packet(packet, self.framing)
-
-
-class SenderState(enum.Enum):
-    """Where a :class:`ChunkSender` is."""
-
-    BEGINNING = "beginning"
-    """BEGIN sent, waiting for its ACK."""
-    SENDING = "sending"
-    """Streaming and resending chunks."""
-    VERIFIED = "verified"
-    """The receiver confirmed every chunk and the CRC."""
-    FAILED = "failed"
-    """The receiver refused the transfer or found a CRC mismatch; see ``failure``."""
-
-
-class ChunkSender:
-    """The sending side (station, driver): what to send next, given the time and the ACKs.
-
-    Parameters
-    ----------
-    data
-        The blob (an encoded bundle), 1 … ``framing.max_length`` bytes.
-    slot
-        Receive slot, 0 or 1.
-    tag
-        Transfer tag (uint8); use a new one for each new upload into a slot.
-    framing
-        The carrier's packet size.
-    resend_after
-        Time after which an unanswered BEGIN or QUERY is repeated, and before which a chunk
-        is not sent again [s]; set it above the link's round trip.
-    """
-
-    def __init__(
-        self, data: bytes, *, slot: int, tag: int, framing: Framing, resend_after: float = 0.05
-    ) -> None:
-        data = bytes(data)
-        if not 1 <= len(data) <= framing.max_length:
-            raise InputError(f"data: {len(data)} bytes, expected 1 … {framing.max_length}")
-        if slot not in SLOTS or type(tag) is not int or not 0 <= tag <= 255:
-            raise InputError(f"slot {slot!r} must be 0 or 1 and tag {tag!r} a uint8")
-        if not resend_after > 0:
-            raise InputError(f"resend_after: must be > 0 s, got {resend_after}")
-        self.framing = framing
-        self.slot = slot
-        self.tag = tag
-        self.resend_after = float(resend_after)
-        self.crc = zlib.crc32(data)
-        """CRC-32 of the blob, as announced."""
-        self.state = SenderState.BEGINNING
-        self.failure: Status | None = None
-        """The receiver's status that failed the transfer."""
-        self.packets_sent = 0
-        """Packets handed out by :meth:`poll`."""
-        self.chunks_resent = 0
-        """DATA packets beyond the first sending of each chunk."""
-        self.malformed = 0
-        """Incoming packets dropped as malformed."""
-        self._data = data
-        self._count = framing.chunk_count(len(data))
-        self._begin = encode_packet(
-            Begin(slot, tag, len(data), self.crc, framing.chunk_size), framing
-        )
-        self._query = encode_packet(Query(slot, tag), framing)
-        self._reset()
-
-    def _reset(self) -> None:
-        self._received = np.zeros(self._count, dtype=bool)
-        self._last_sent = np.full(self._count, -np.inf)
-        self._queued = np.zeros(self._count, dtype=bool)
-        self._queue: deque[int] = deque()
-        self._control_sent = -np.inf
-
-    @property
-    def done(self) -> bool:
-        """True once the receiver has verified the transfer."""
-        return self.state is SenderState.VERIFIED
-
-    @property
-    def chunk_count(self) -> int:
-        """Number of DATA chunks of the blob."""
-        return self._count
-
-    def data_packet(self, seq: int) -> bytes:
-        """The DATA packet of chunk ``seq``."""
-        if not 0 <= seq < self._count:
-            raise InputError(f"seq: expected 0 … {self._count - 1}, got {seq}")
-        size = self.framing.chunk_size
-        chunk = self._data[seq * size : (seq + 1) * size]
-        return encode_packet(Data(self.slot, self.tag, seq, chunk), self.framing)
-
-    def poll(self, now: float, budget: int = 1) -> list[bytes]:
-        """Up to ``budget`` packets to transmit at time ``now`` [s, any monotonic clock]."""
-        out: list[bytes] = []
-        if self.state is SenderState.BEGINNING:
-            if budget > 0 and now - self._control_sent >= self.resend_after:
-                out.append(self._begin)
-                self._control_sent = now
-        elif self.state is SenderState.SENDING:
-            while self._queue and len(out) < budget:
-                seq = self._queue.popleft()
-                self._queued[seq] = False
-                if self._received[seq]:
-                    continue
-                if np.isfinite(self._last_sent[seq]):
-                    self.chunks_resent += 1
-                out.append(self.data_packet(seq))
-                self._last_sent[seq] = now
-            if (
-                not self._queue
-                and len(out) < budget
-                and now - max(self._control_sent, self._last_sent.max()) >= self.resend_after
-            ):
-                out.append(self._query)
-                self._control_sent = now
-        self.packets_sent += len(out)
-        return out
-
-    def handle(self, raw: bytes, now: float) -> None:
-        """Take one packet from the receiver at time ``now`` [s]; others' ACKs are ignored."""
-        try:
-            packet = decode_packet(raw, self.framing)
-        except ProtocolError:
-            self.malformed += 1
-            return
-        if not isinstance(packet, Ack):
-            self.malformed += 1
-            return
-        if packet.slot != self.slot or packet.tag != self.tag:
-            return
-        if self.state in (SenderState.VERIFIED, SenderState.FAILED):
-            return
-        if packet.status is Status.VERIFIED:
-            self.state = SenderState.VERIFIED
-        elif packet.status in (Status.CRC_MISMATCH, Status.REFUSED):
-            self.state, self.failure = SenderState.FAILED, packet.status
-        elif packet.status is Status.UNKNOWN_TRANSFER:
-            self.state = SenderState.BEGINNING
-            self._reset()
-        else:
-            self._receiving(packet, now)
-
-    def _receiving(self, ack: Ack, now: float) -> None:
-        if self.state is SenderState.BEGINNING:
-            self.state = SenderState.SENDING
-            self._queue.extend(range(self._count))
-            self._queued[:] = True
-        state = ack.received(self._count)
-        self._received |= state == 1
-        resend = (
-            (state == 0)
-            & ~self._queued
-            & np.isfinite(self._last_sent)
-            & (now - self._last_sent >= self.resend_after)
-        )
-        for seq in np.flatnonzero(resend):
-            self._queue.append(int(seq))
-            self._queued[seq] = True

@@ -1,0 +1,138 @@
+"""What the fake MAVLink vehicle does with a ``COMMAND_LONG``, and its ``COMMAND_ACK``.
+
+- ``MAV_CMD_COMPONENT_ARM_DISARM``: arm (param1 1), disarm (0), force disarm (0 with
+  param2 :data:`~drivers.mavlink.protocol.FORCE_DISARM`: the stop, which also forgets every
+  START); any other param1 fails;
+- ``MAV_CMD_NAV_TAKEOFF`` to param7 [m, world z] over param3 [s] (3 s if unreadable), yaw
+  from the NED heading param4 if finite; ``MAV_CMD_NAV_LAND`` over param3;
+- the private START_PLAN: refused (``MAV_RESULT_DENIED``, ``result_param2`` a
+  :class:`~drivers.protocol.start.StartStatus`, preceded by a ``STATUSTEXT`` with the
+  reason) unless its slot holds a verified blob with the named CRC that decodes as a bundle
+  and the firmware accepts the plan (:func:`~sim_bridge.firmware_interface.start_verdict`);
+  a resent START is answered again but starts only once;
+- a command whose parameters cannot be read (NaN, infinite, out of range) is refused
+  (``MAV_RESULT_DENIED``, ``result_param2`` :data:`UNREADABLE_COMMAND`); any other command
+  gets ``MAV_RESULT_UNSUPPORTED``.
+"""
+
+import logging
+import math
+from collections import Counter
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from drivers.errors import ProtocolError
+from drivers.mavlink.protocol import FORCE_DISARM, START_PLAN, decode_start, start_refusal_text
+from drivers.protocol.chunking import ChunkReceiver
+from drivers.protocol.start import StartStatus, StartVerdict
+from sim_bridge.firmware_interface import DroneCommand, Firmware, start_verdict
+
+logger = logging.getLogger(__name__)
+
+_ACCEPTED, _DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+UNREADABLE_COMMAND = 255
+"""``result_param2`` of a command refused because its parameters cannot be read: no
+:class:`~drivers.protocol.start.StartStatus` (whose 0 is ACCEPTED)."""
+
+
+class VehicleCommands:
+    """The fake vehicle's command handling (module docstring).
+
+    Parameters
+    ----------
+    firmware
+        What the commands are handed to, decoded (:class:`DroneCommand`).
+    receiver
+        The upload slots that START checks.
+    counters
+        The vehicle's counters (``command <kind>``, ``malformed``, ``unsupported``).
+    clock
+        The vehicle clock [s since boot].
+    send
+        Sends one MAVLink message to the station (the refusal's ``STATUSTEXT``).
+    """
+
+    def __init__(
+        self,
+        firmware: Firmware,
+        receiver: ChunkReceiver,
+        counters: Counter,
+        clock: Callable[[], float],
+        send: Callable[[object], None],
+    ) -> None:
+        self.firmware = firmware
+        self.receiver = receiver
+        self.counters = counters
+        self.armed = False
+        self._clock = clock
+        self._send = send
+        self._starts: dict[tuple[int, int, int], StartVerdict] = {}
+
+    def answer(self, message):
+        """Run one ``COMMAND_LONG``; returns its ``COMMAND_ACK`` to the sender."""
+        try:
+            result, detail = self._run(message)
+        except ProtocolError as error:  # parameters it cannot read: refused, with an answer
+            self.counters["malformed"] += 1
+            logger.debug("command %d refused: %s", message.command, error)
+            result, detail = _DENIED, UNREADABLE_COMMAND
+        return mavlink.MAVLink_command_ack_message(
+            message.command, result, 0, detail, message.get_srcSystem(), message.get_srcComponent()
+        )
+
+    def _run(self, message) -> tuple[int, int]:
+        """(MAV_RESULT, result_param2) of one COMMAND_LONG; :class:`ProtocolError` if its
+        parameters cannot be read."""
+        p = (message.param1, message.param2, message.param3, message.param4)
+        p += (message.param5, message.param6, message.param7)
+        if message.command == START_PLAN:
+            status = self._start(p)
+            return (_ACCEPTED if status is StartStatus.ACCEPTED else _DENIED), int(status)
+        if message.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+                return mavlink.MAV_RESULT_DENIED, 0
+            if p[0] == 1:
+                self.armed = True
+                self._firmware_command(DroneCommand("arm"))
+            elif p[0] == 0:
+                self.armed = False
+                stop = p[1] == FORCE_DISARM
+                if stop:
+                    self._starts.clear()
+                self._firmware_command(DroneCommand("stop" if stop else "disarm"))
+            else:
+                return mavlink.MAV_RESULT_FAILED, 0
+            return _ACCEPTED, 0
+        if message.command in (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LAND):
+            duration = p[2] if math.isfinite(p[2]) and p[2] > 0 else 3.0
+            if message.command == mavlink.MAV_CMD_NAV_LAND:
+                self._firmware_command(DroneCommand("land", 0.0, duration))
+                return _ACCEPTED, 0
+            if not math.isfinite(p[6]):
+                return mavlink.MAV_RESULT_FAILED, 0
+            yaw = None if not math.isfinite(p[3]) else -p[3]  # NED heading → world yaw
+            self._firmware_command(DroneCommand("takeoff", p[6], duration, yaw))
+            return _ACCEPTED, 0
+        self.counters["unsupported"] += 1
+        return mavlink.MAV_RESULT_UNSUPPORTED, 0
+
+    def _firmware_command(self, command: DroneCommand) -> None:
+        self.counters[f"command {command.kind}"] += 1
+        self.firmware.on_command(command, self._clock())
+
+    def _start(self, params: tuple[float, ...]) -> StartStatus:
+        slot, crc, start_us = decode_start(params)
+        key = (slot, crc, start_us)
+        if key in self._starts:  # a resent START: answer again, start only once
+            verdict = self._starts[key]
+        else:
+            verdict = start_verdict(self.receiver, self.firmware, slot, crc, start_us)
+            logger.info("start of slot %d: %s %s", slot, verdict.status.name, verdict.reason)
+            self._starts[key] = verdict
+        if not verdict.accepted:  # the why, in words, just before the ACK
+            text = start_refusal_text(slot, verdict.status, verdict.reason)
+            self._send(
+                mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode())
+            )
+        return verdict.status
