@@ -7,16 +7,19 @@ editable and the regular install put it beside ``sim_bridge``). ``sim_bridge/onb
 loads it with ctypes. It needs a C99 compiler, nothing else.
 """
 
+from pathlib import Path
+
 from setuptools import Extension, setup
 
 CORE = "firmware/src"
+SOURCES = sorted(str(path) for path in Path(CORE).glob("*.c"))
 
 setup(
     ext_modules=[
         Extension(
             "sim_bridge._onboard_core",
-            sources=[f"{CORE}/hg_bundle.c", f"{CORE}/hg_crc32.c", f"{CORE}/hg_law.c"],
-            depends=[f"{CORE}/hg_core.h"],
+            sources=SOURCES,
+            depends=[f"{CORE}/hg_core.h", f"{CORE}/hg_mission.h"],
             include_dirs=[CORE],
             extra_compile_args=["-std=c99", "-pedantic", "-Wall", "-Wextra"],
             libraries=["m"],

@@ -6,15 +6,15 @@
 CC ?= cc
 CFLAGS ?= -O2
 STRICT = -std=c99 -pedantic -Wall -Wextra -Werror
-SOURCES = src/hg_bundle.c src/hg_crc32.c src/hg_law.c
+SOURCES = $(wildcard src/*.c)
 ARM = arm-none-eabi-
 ARM_FLAGS = -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -Wdouble-promotion
 
-build/libhgcore.so: $(SOURCES) src/hg_core.h
+build/libhgcore.so: $(SOURCES) src/hg_core.h src/hg_mission.h
 	mkdir -p build
 	$(CC) $(STRICT) $(CFLAGS) -fPIC -shared -o $@ $(SOURCES) -lm
 
-cortex-m4: $(SOURCES) src/hg_core.h
+cortex-m4: $(SOURCES) src/hg_core.h src/hg_mission.h
 	mkdir -p build/cortex-m4
 	for source in $(SOURCES); do \
 		$(ARM)gcc $(STRICT) $(ARM_FLAGS) -c $$source \

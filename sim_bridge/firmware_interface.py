@@ -2,10 +2,15 @@
 
 The fake Crazyflie (:mod:`sim_bridge.fake_crazyflie`) and the fake MAVLink vehicle
 (:mod:`sim_bridge.fake_mavlink`) decode their wire protocols into the same few calls of a
-:class:`Firmware`: poses, commands, a verified plan to start, parameters, and the log values
-they send back. :class:`~sim_bridge.firmware.DroneFirmware` is the MuJoCo-backed one;
+:class:`Firmware`: poses, commands, parameters, the log values they send back, and the plans:
+the Crazyflie's app-channel packets go to :meth:`Firmware.on_app` whole, as the drone's app
+channel hands them to the mission app (the onboard core in C,
+:class:`~sim_bridge.onboard_app.OnboardApp`: the upload, the slots, the START verdicts);
+the MAVLink vehicle reassembles its ``TUNNEL`` upload itself (:func:`feed_upload`) and hands
+a verified bundle to :meth:`Firmware.on_start` (:func:`start_verdict`).
+:class:`~sim_bridge.firmware.DroneFirmware` is the MuJoCo-backed firmware;
 :class:`MocapEchoFirmware` is the stand-in of the link tests, whose state estimate is the
-latest pose.
+latest pose and whose mission app is the same onboard core.
 """
 
 import zlib
@@ -16,11 +21,13 @@ from typing import ClassVar, Literal, Protocol
 
 import numpy as np
 
+from drivers.crazyflie.commands import decode_command
 from drivers.errors import ProtocolError
-from drivers.protocol.bundle import Bundle, decode_bundle
-from drivers.protocol.chunking import SLOTS, ChunkReceiver
+from drivers.protocol.bundle import Bundle, decode_bundle, encode_bundle
+from drivers.protocol.chunking import SLOTS, ChunkReceiver, Status
 from drivers.protocol.start import StartStatus, StartVerdict
 from groundstation.geometry import roll_pitch_yaw, rotation_matrix
+from sim_bridge.onboard_app import AppAnswer, AppEvent, OnboardApp
 
 Body = Literal["drone", "rod"]
 CommandKind = Literal["takeoff", "land", "goto", "stop", "arm", "disarm", "emergency_stop"]
@@ -57,13 +64,23 @@ class Firmware(Protocol):
     def on_command(self, command: DroneCommand, time: float) -> None:
         """A high-level or supervisor command arrived."""
 
+    def on_app(self, packet: bytes, time: float) -> AppAnswer:
+        """A packet of the Crazyflie's app channel (upload or mission command) at ``time``;
+        what it was and the reply to send back."""
+
+    def upload_status(self, slot: int) -> Status | None:
+        """The state of the app's upload into ``slot`` (None: nothing was sent to it)."""
+
+    def verified_crc(self, slot: int) -> int | None:
+        """CRC-32 of the app's verified bytes in ``slot``, None if none are verified."""
+
     def on_start(self, slot: int, bundle: Bundle, start_time: float) -> StartVerdict | None:
-        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock].
+        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock] (a
+        carrier that reassembles bundles itself).
 
         Returns the firmware's verdict, which goes back to the station in the START reply;
-        None counts as accepted. :class:`~sim_bridge.firmware.DroneFirmware` decodes the
-        bundle's bytes again with the onboard core (:mod:`sim_bridge.onboard_core`), as the
-        drone would, and flies what that decoded.
+        None counts as accepted. The bundle's bytes go into the onboard app's slot, whose
+        START verdict it is (:meth:`~sim_bridge.onboard_app.OnboardApp.load`).
         """
 
     def flying_slot(self, time: float) -> int | None:
@@ -92,7 +109,9 @@ class MocapEchoFirmware:
     the rod direction q = [−cos α sin β, sin α, −cos α cos β] of the rod's body −z axis, read
     as the quaternion gives it, unnormalized, so that any decoded pose yields angles (where
     :func:`~groundstation.geometry.rod_angles` refuses a zero direction).
-    Commands, started plans and parameters are kept for inspection.
+    Commands, started plans and parameters are kept for inspection. Its mission app is the
+    onboard core's, without geofence; with no 500 Hz task of its own, a pending plan starts
+    flying when a packet or a query comes after its start time.
     """
 
     STATES: ClassVar[dict[str, int]] = {
@@ -120,8 +139,7 @@ class MocapEchoFirmware:
         self.params: dict[str, float] = {}
         self.shifts: list[tuple[int, np.ndarray, bool]] = []
         self._pose_time: float | None = None
-        self._starts: dict[int, float] = {}
-        """Slot → start time of the plans started (a slot flies from its start time)."""
+        self.app = OnboardApp()
 
     def on_pose(self, body, position, quaternion, time) -> None:
         self.poses[body] += 1
@@ -142,19 +160,47 @@ class MocapEchoFirmware:
         self.commands.append(command)
         self.state = self.STATES[command.kind]
         if command.kind in ("stop", "emergency_stop"):
-            self._starts.clear()  # motors off: nothing flies
+            self.app.abandon()  # motors off: nothing flies
 
-    def on_start(self, slot, bundle, start_time) -> None:
+    def on_app(self, packet: bytes, time: float) -> AppAnswer:
+        self.app.switch(time)
+        answer = self.app.handle(packet, time)
+        if answer.event is AppEvent.START and answer.reply[2] == StartStatus.ACCEPTED:
+            request = decode_command(packet, from_drone=False)
+            self._started(
+                request.slot,
+                decode_bundle(self.app.verified(request.slot)),
+                request.start_time_us * 1e-6,
+            )
+        elif answer.event is AppEvent.SHIFT:
+            self.on_shift(*self.app.shift, time)
+        return answer
+
+    def on_start(self, slot, bundle, start_time) -> StartVerdict:
+        blob = encode_bundle(bundle)
+        self.app.load(slot, blob)
+        verdict = self.app.start(slot, zlib.crc32(blob), start_time)
+        if verdict.accepted:
+            self._started(slot, bundle, start_time)
+        return verdict
+
+    def _started(self, slot: int, bundle: Bundle, start_time: float) -> None:
         self.started.append((slot, bundle, start_time))
         self.state, self.slot, self.plan_id = 3, slot, bundle.plan_id
-        self._starts[slot] = start_time
 
     def flying_slot(self, time: float) -> int | None:
-        begun = [(at, slot) for slot, at in self._starts.items() if at <= time]
-        return max(begun)[1] if begun else None
+        self.app.switch(time)
+        return self.app.flying_slot
 
     def cancel_start(self, slot: int) -> None:
-        self._starts.pop(slot, None)
+        self.app.cancel(slot)
+
+    def upload_status(self, slot: int) -> Status | None:
+        return self.app.upload_status(slot)
+
+    def verified_crc(self, slot: int) -> int | None:
+        blob = self.app.verified(slot)
+        return None if blob is None else zlib.crc32(blob)
 
     def on_param(self, name, value) -> None:
         self.params[name] = value

@@ -67,6 +67,21 @@ class PoseDropout:
     def on_start(self, slot, bundle, start_time):
         return self.inner.on_start(slot, bundle, start_time)
 
+    def on_app(self, packet, time):
+        return self.inner.on_app(packet, time)
+
+    def flying_slot(self, time):
+        return self.inner.flying_slot(time)
+
+    def cancel_start(self, slot) -> None:
+        self.inner.cancel_start(slot)
+
+    def upload_status(self, slot):
+        return self.inner.upload_status(slot)
+
+    def verified_crc(self, slot):
+        return self.inner.verified_crc(slot)
+
     def on_param(self, name: str, value: float) -> None:
         self.inner.on_param(name, value)
 

@@ -15,8 +15,9 @@ plain shared library without a Python API; :func:`core` loads it, or raises
 
 The core computes in float32; results come back as float64 arrays of those values. The
 ctypes declarations and the mirrors of the core's small structs below are written by hand:
-ctypes reads no C header, and :func:`core` checks every mirror's size against the
-library's ``hg_sizeof``.
+ctypes reads no C header, and :func:`declare` checks every mirror's size against the
+library's ``hg_sizeof``. The mission app and the supervisor are bound in
+:mod:`sim_bridge.onboard_app`, the same way.
 """
 
 import ctypes
@@ -125,30 +126,52 @@ def library_path() -> Path | None:
     )
 
 
+_REBUILD = "reinstall the package (pip install -c constraints.txt -e .) to compile firmware/"
+
+
 @functools.cache
 def core() -> ctypes.CDLL:
     """The loaded core, its functions declared; :class:`OnboardCoreMissingError` if unusable."""
     path = library_path()
-    rebuild = "reinstall the package (pip install -c constraints.txt -e .) to compile firmware/"
     if path is None:
         raise OnboardCoreMissingError(
             f"the onboard core is not built: no {LIBRARY}{EXTENSION_SUFFIXES[0]} in "
-            f"{Path(__file__).resolve().parent}; {rebuild} (needs a C compiler)"
+            f"{Path(__file__).resolve().parent}; {_REBUILD} (needs a C compiler)"
         )
     try:
         lib = ctypes.CDLL(str(path))
-        for name, (result, arguments) in _SIGNATURES.items():
-            function = getattr(lib, name)
-            function.restype, function.argtypes = result, arguments
-    except (OSError, AttributeError) as error:
-        message = f"the onboard core {path} is unusable ({error}); {rebuild}"
-        raise OnboardCoreMissingError(message) from None
-    differing = [m.__name__ for k, m in _MIRRORS.items() if lib.hg_sizeof(k) != ctypes.sizeof(m)]
-    differing += [f"status {s}" for s, n in _STATUS_NAMES.items() if lib.hg_status_name(s) != n]
+    except OSError as error:
+        raise OnboardCoreMissingError(
+            f"the onboard core {path} is unusable ({error}); {_REBUILD}"
+        ) from None
+    declare(lib, _SIGNATURES, _MIRRORS, "sim_bridge/onboard_core.py")
+    differing = [f"status {s}" for s, n in _STATUS_NAMES.items() if lib.hg_status_name(s) != n]
     if differing:
         raise OnboardCoreMissingError(
             f"the onboard core {path} does not match sim_bridge/onboard_core.py "
-            f"({', '.join(differing)}); {rebuild}"
+            f"({', '.join(differing)}); {_REBUILD}"
+        )
+    return lib
+
+
+def declare(lib: ctypes.CDLL, signatures: dict, mirrors: dict, binding: str) -> ctypes.CDLL:
+    """Declare ``signatures`` (name → (result, arguments)) on the core and check that every
+    mirror (hg_struct → ctypes.Structure) has the core's size; ``binding`` names the module
+    that mirrors them. :class:`OnboardCoreMissingError` if the library does not match."""
+    try:
+        for name, (result, arguments) in signatures.items():
+            function = getattr(lib, name)
+            function.restype, function.argtypes = result, arguments
+    except AttributeError as error:
+        message = f"the onboard core {lib._name} is unusable ({error}); {_REBUILD}"
+        raise OnboardCoreMissingError(message) from None
+    sizeof = lib.hg_sizeof
+    sizeof.restype, sizeof.argtypes = ctypes.c_size_t, (ctypes.c_int,)
+    differing = [m.__name__ for k, m in mirrors.items() if sizeof(k) != ctypes.sizeof(m)]
+    if differing:
+        raise OnboardCoreMissingError(
+            f"the onboard core {lib._name} does not match {binding} ({', '.join(differing)}); "
+            f"{_REBUILD}"
         )
     return lib
 
@@ -161,6 +184,12 @@ def status_name(status: int) -> str:
 def crc32(data: bytes) -> int:
     """The core's CRC-32 of ``data`` (zlib's)."""
     return int(core().hg_crc32(bytes(data), len(data)))
+
+
+def opaque(which: int) -> tuple[ctypes.Array, int]:
+    """Zeroed, 8-byte aligned storage for the core's structure ``which`` and its address."""
+    storage = (ctypes.c_uint64 * -(-core().hg_sizeof(which) // 8))()
+    return storage, ctypes.addressof(storage)
 
 
 def _buffer(count: int) -> tuple[np.ndarray, int]:
@@ -205,19 +234,32 @@ class CoreBundle:
     """
 
     def __init__(self, data: bytes) -> None:
-        self._lib = lib = core()
+        lib = core()
         if not isinstance(data, (bytes, bytearray, memoryview)):
             raise ProtocolError(f"bundle: expected bytes, got {type(data).__name__}")
         data = bytes(data)
         self._bytes = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)
         """The bytes the decoded view points into, owned here."""
-        size = lib.hg_sizeof(_BUNDLE_STRUCT)
-        self._struct = (ctypes.c_uint64 * -(-size // 8))()
-        self.address = ctypes.addressof(self._struct)
-        """Address of the decoded hg_bundle (kept alive by this object)."""
-        status = lib.hg_bundle_decode(ctypes.addressof(self._bytes), len(data), self.address)
+        self._struct, address = opaque(_BUNDLE_STRUCT)
+        status = lib.hg_bundle_decode(ctypes.addressof(self._bytes), len(data), address)
         if status != OK:
             raise BundleRefusedError(status, status_name(status))
+        self._attach(address, len(data))
+
+    @classmethod
+    def view(cls, address: int, owner: object) -> "CoreBundle":
+        """The hg_bundle already decoded at ``address``, inside ``owner`` (kept alive here):
+        a plan slot of :class:`~sim_bridge.onboard_app.OnboardApp`."""
+        bundle = cls.__new__(cls)
+        bundle._bytes = owner
+        bundle._attach(address, 0)
+        return bundle
+
+    def _attach(self, address: int, length: int) -> None:
+        self._lib = lib = core()
+        self.address = address
+        """Address of the decoded hg_bundle (kept alive by this object)."""
+        self._length = length
         header = lib.hg_bundle_header(self.address).contents
         self.plan_id: int = header.plan_id
         self.start_time: float = header.start_time
@@ -241,8 +283,8 @@ class CoreBundle:
         return cls(encode_bundle(bundle))
 
     def __len__(self) -> int:
-        """Length of the bundle's bytes."""
-        return len(self._bytes)
+        """Length of the bundle's bytes (0 for a :meth:`view`)."""
+        return self._length
 
     def reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """ξ*(t) (16,) and u*(t) (4,) at plan time ``t`` [s], clamped to [0, T]."""
@@ -326,8 +368,9 @@ class CoreTracker:
         self._lib = core()
         self._modifiers = modifiers
         self._limits = _limits(limits)
-        self._tracking = _Tracking(feedforward_lead=feedforward_lead, hook_mass=hook_mass,
-                                   gravity=gravity)  # fmt: skip
+        self._tracking = _Tracking(
+            feedforward_lead=feedforward_lead, hook_mass=hook_mass, gravity=gravity
+        )
         self._shift = np.ctypeslib.as_array(self._tracking.shift)
         self._rate = np.ctypeslib.as_array(self._tracking.shift_rate)
         self._addresses = (

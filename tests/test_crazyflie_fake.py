@@ -34,7 +34,8 @@ from drivers.protocol.chunking import (
     encode_packet,
 )
 from drivers.protocol.start import StartStatus
-from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC, FakeCrazyflie
+from sim_bridge.crtp_log_param import LOG_TOC, PARAM_TOC
+from sim_bridge.fake_crazyflie import FakeCrazyflie
 from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.radio import RadioConfig, RadioModel
 

@@ -28,6 +28,7 @@ from drivers.protocol.bundle import decode_bundle
 from drivers.protocol.chunking import Status
 from sim_bridge.fake_crazyflie import FakeCrazyflie
 from sim_bridge.firmware_interface import MocapEchoFirmware
+from sim_bridge.onboard_app import AppAnswer, AppEvent
 from sim_bridge.radio import RadioConfig, RadioModel
 
 
@@ -118,7 +119,7 @@ def test_an_incomplete_upload_is_refused_at_start(bundle_bytes, tmp_path):
             radio.blackout(loop.time() + 0.1, 1.0)  # cuts the upload short
             with pytest.raises(LinkError, match="not verified"):
                 await link.upload(bundle_bytes, slot=1)
-            partial = fake.receiver.status(1)
+            partial = fake.firmware.upload_status(1)
             await wait_until(lambda: not link.statistics().lost, 3.0)
             with pytest.raises(LinkError, match="NOT_VERIFIED"):
                 await link.start(1, time.monotonic())
@@ -238,18 +239,31 @@ def test_arm_takeoff_land_and_stop_reach_the_firmware(tmp_path):
     assert {kind: counters[f"command {kind}"] for kind in kinds} == dict.fromkeys(kinds, 3)
 
 
-def test_the_mission_app_says_its_versions_and_other_versions_are_refused(tmp_path, monkeypatch):
+def test_the_mission_app_says_its_versions_and_other_versions_are_refused(tmp_path):
     request, reply = VersionRequest(9), VersionReply(9, 1, 2, 3, 2)
     assert decode_command(encode_command(request), from_drone=False) == request
     assert decode_command(encode_command(reply), from_drone=True) == reply
 
+    class OlderApp(MocapEchoFirmware):
+        """Once ``older`` is set, an app that says it decodes bundle format 2."""
+
+        older = False
+
+        def on_app(self, packet, time):
+            answer = super().on_app(packet, time)
+            if self.older and answer.event is AppEvent.VERSION:
+                return AppAnswer(answer.event, answer.reply[:4] + b"\x02" + answer.reply[5:])
+            return answer
+
+    firmware = OlderApp()
+
     async def scenario():
         async with (
-            FakeCrazyflie(MocapEchoFirmware(), port=0) as fake,
+            FakeCrazyflie(firmware, port=0) as fake,
             connect(fake, tmp_path) as link,
         ):
             said = await link.identify()
-            monkeypatch.setattr("sim_bridge.fake_crazyflie.BUNDLE_FORMAT", 2)  # an older app
+            firmware.older = True
             with pytest.raises(LinkError, match="bundle format 2, 2 slots; this station needs"):
                 await link.identify()
             return said, fake.counters["command arm"]

@@ -29,7 +29,7 @@ from sim_bridge.crtp import (
     decode_crtp,
     encode_crtp,
 )
-from sim_bridge.fake_crazyflie import LOG_TOC, PARAM_TOC
+from sim_bridge.crtp_log_param import LOG_TOC, PARAM_TOC
 from sim_bridge.radio import BurstChain, RadioConfig, RadioModel
 
 U8 = st.integers(0, 255)

@@ -21,7 +21,11 @@ TOOLS = ("gcc", "size", "objdump")
 FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os"]
 API = ("hg_bundle_decode", "hg_bundle_header", "hg_reference_at", "hg_gains_at",
        "hg_load_mass_at", "hg_control_law", "hg_flown_reference", "hg_track", "hg_crc32",
-       "hg_status_name", "hg_sizeof")  # fmt: skip
+       "hg_status_name", "hg_sizeof", "hg_app_init", "hg_app_handle", "hg_mission_flying",
+       "hg_mission_finish", "hg_supervisor_init", "hg_supervise", "hg_supervisor_takeoff",
+       "hg_supervisor_goto", "hg_supervisor_land", "hg_supervisor_stop",
+       "hg_supervisor_hold")  # fmt: skip
+SOURCES = sorted(path.stem for path in (ROOT / "firmware" / "src").glob("*.c"))
 TICK_CHAIN = ("hg_track", "hg_flown_reference", "hg_reference_at", "evaluate", "code_at")
 """hg_track's deepest chain of calls inside the core (hg_law.c, hg_bundle.c)."""
 
@@ -57,7 +61,7 @@ def sizes(*paths: Path) -> dict[str, tuple[int, int, int]]:
 
 def test_the_objects_have_code_only(build):
     objects = sorted((build / "build" / "cortex-m4").glob("*.o"))
-    assert [o.name for o in objects] == ["hg_bundle.o", "hg_crc32.o", "hg_law.o"]
+    assert [o.stem for o in objects] == SOURCES
     table = sizes(*objects)
     flash = sum(text + data for text, data, _ in table.values())
     ram = sum(data + bss for _, data, bss in table.values())
@@ -84,19 +88,23 @@ def test_linked_with_libgcc_and_libm(build, tmp_path):
 
 
 def test_the_bundle_view_and_the_tick_stack(build, tmp_path):
-    """sizeof(hg_bundle) on the Cortex-M4 (one per plan slot) and the static frames of the
-    tick's deepest chain (-fstack-usage; libgcc's and libm's own frames not included)."""
+    """sizeof(hg_bundle) on the Cortex-M4 (one per plan slot), of the app and the supervisor
+    the drone holds statically (its RAM for plans), and the static frames of the tick's
+    deepest chain (-fstack-usage; libgcc's and libm's own frames not included)."""
     probe = tmp_path / "probe.c"
     probe.write_text(
-        '#include "hg_core.h"\nconst unsigned long hg_bundle_bytes = sizeof(hg_bundle);\n'
+        '#include "hg_mission.h"\nconst unsigned long hg_bundle_bytes[3] = {sizeof(hg_bundle), '
+        "sizeof(hg_app), sizeof(hg_supervisor)};\n"
     )
     src = build / "src"
     subprocess.run([ARM + "gcc", *FLAGS, f"-I{src}", "-c", str(probe), "-o",
                     str(tmp_path / "probe.o")], check=True)  # fmt: skip
     dump = subprocess.run([ARM + "objdump", "-s", "-j", ".rodata", str(tmp_path / "probe.o")],
                           capture_output=True, text=True, check=True).stdout  # fmt: skip
-    word = next(line.split()[1] for line in dump.splitlines() if line.startswith(" 0000"))
-    bundle_bytes = int.from_bytes(bytes.fromhex(word), "little")
+    words = next(line.split()[1:4] for line in dump.splitlines() if line.startswith(" 0000"))
+    bundle_bytes, app_bytes, supervisor_bytes = (
+        int.from_bytes(bytes.fromhex(word), "little") for word in words
+    )
     frames: dict[str, int] = {}
     for source in sorted(src.glob("*.c")):
         subprocess.run([ARM + "gcc", *FLAGS, "-fstack-usage", "-c", str(source), "-o",
@@ -105,5 +113,9 @@ def test_the_bundle_view_and_the_tick_stack(build, tmp_path):
             where, size, _ = line.split("\t")
             frames[where.rsplit(":", 1)[-1].split(".")[0]] = int(size)
     stack = sum(frames[name] for name in TICK_CHAIN)
-    print(f"hg_bundle {bundle_bytes} B; hg_track's chain {stack} B of stack ({frames})")
+    print(
+        f"hg_bundle {bundle_bytes} B, hg_app {app_bytes} B (two slots), hg_supervisor "
+        f"{supervisor_bytes} B; hg_track's chain {stack} B of stack ({frames})"
+    )
     assert 0 < bundle_bytes < 4096 and 0 < stack < 2048
+    assert 2 * 16384 < app_bytes < 48 * 1024 and supervisor_bytes < 4096

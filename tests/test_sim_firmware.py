@@ -10,7 +10,10 @@ from hypothesis import strategies as st
 from test_control_cases import hover_plan
 from test_sim_cases import make_bundle
 
+from drivers.crazyflie.commands import StartRequest, decode_command, encode_command
 from drivers.protocol.bundle import REFERENCE_CHANNELS, encode_bundle, reference_at
+from drivers.protocol.chunk_sender import ChunkSender, SenderState
+from drivers.protocol.chunking import CRTP_FRAMING
 from drivers.protocol.start import StartStatus
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
@@ -90,23 +93,43 @@ def test_prioritized_inputs_are_reachable_and_keep_what_they_can(thrust, tx, ty,
             assert abs(out[3]) <= abs(tz) + 1e-12
 
 
+def upload(firmware: DroneFirmware, slot: int, blob: bytes, tag: int = 1) -> None:
+    """Send ``blob`` into ``slot`` over the app channel, as the station's sender does."""
+    sender = ChunkSender(blob, slot=slot, tag=tag, framing=CRTP_FRAMING)
+    for step in range(2000):
+        for packet in sender.poll(step * 0.01, budget=8):
+            reply = firmware.on_app(packet, 0.0).reply
+            if reply is not None:
+                sender.handle(reply, step * 0.01)
+        if sender.state in (SenderState.VERIFIED, SenderState.FAILED):
+            return
+
+
+def start(firmware: DroneFirmware, slot: int, crc: int, start_time: float) -> StartStatus:
+    request = encode_command(StartRequest(5, slot, crc, round(start_time * 1e6)))
+    return decode_command(firmware.on_app(request, 0.0).reply, from_drone=True).status
+
+
 def test_a_bundle_not_verified_with_another_crc_or_corrupt_is_refused(hover_bundle):
+    """START over the app channel: the slot's upload must be verified with the named CRC and
+    decode (the onboard core's verdicts); a refused START leaves the hover as it was."""
     firmware = hovering_firmware()
     blob = encode_bundle(hover_bundle)
-    assert firmware.start_blob(0, None, 0, 1.0) is StartStatus.NOT_VERIFIED
-    assert firmware.start_blob(0, blob, zlib.crc32(blob) ^ 1, 1.0) is StartStatus.CRC_DIFFERS
+    assert start(firmware, 0, zlib.crc32(blob), 1.0) is StartStatus.NOT_VERIFIED
+    upload(firmware, 0, blob)
+    assert start(firmware, 0, zlib.crc32(blob) ^ 1, 1.0) is StartStatus.CRC_DIFFERS
     corrupt = bytearray(blob)
     corrupt[len(corrupt) // 2] ^= 0x40
-    status = firmware.start_blob(0, bytes(corrupt), zlib.crc32(bytes(corrupt)), 1.0)
-    assert status is StartStatus.INVALID_BUNDLE
+    upload(firmware, 1, bytes(corrupt))
+    assert start(firmware, 1, zlib.crc32(bytes(corrupt)), 1.0) is StartStatus.INVALID_BUNDLE
     run(firmware, 0.002, 1.5)
     assert firmware.mode is Mode.HOVER
     assert [reason for _, reason in firmware.refused] == [
-        "NOT_VERIFIED",
-        "CRC_DIFFERS",
-        "INVALID_BUNDLE",
+        "upload not verified",
+        f"slot holds crc {zlib.crc32(blob):08x}",
+        "CRC mismatch",
     ]
-    assert firmware.start_blob(1, blob, zlib.crc32(blob), 1.6) is StartStatus.ACCEPTED
+    assert start(firmware, 0, zlib.crc32(blob), 1.6) is StartStatus.ACCEPTED
     run(firmware, 1.5, 1.7)
     assert firmware.mode is Mode.PLAN
 

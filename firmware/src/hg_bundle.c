@@ -482,19 +482,3 @@ const char *hg_status_name(int status)
     }
     return names[status];
 }
-
-size_t hg_sizeof(int which)
-{
-    switch (which) {
-    case HG_STRUCT_BUNDLE:
-        return sizeof(hg_bundle);
-    case HG_STRUCT_HEADER:
-        return sizeof(hg_header);
-    case HG_STRUCT_LIMITS:
-        return sizeof(hg_limits);
-    case HG_STRUCT_TRACKING:
-        return sizeof(hg_tracking);
-    default:
-        return 0;
-    }
-}

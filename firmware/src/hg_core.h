@@ -6,8 +6,15 @@
  *
  * with the yaw error wrapped to (-pi, pi].
  *
+ * Around them, the rest of the onboard mission app is declared in hg_mission.h: the chunked
+ * upload of bundles into two slots and the START verdicts (drivers/protocol/chunking.py,
+ * drivers/crazyflie/commands.py), the atomic switch between the slots at the agreed time,
+ * and the flight supervisor (modes, set points, failsafes).
+ *
  * Portable C99: no heap, no global state (the only static data are constant tables), every
- * function works on what its arguments point to. The arithmetic of the evaluation and the
+ * function works on what its arguments point to. The caller owns every structure (on the
+ * drone: one static hg_app and one hg_supervisor); the largest, hg_app, holds the two slots'
+ * buffers of HG_MAX_BUNDLE_SIZE bytes each. The arithmetic of the evaluation and the
  * law is float32 (the Cortex-M4F FPU); plan time, the bundle's header and the spline breaks
  * stay double, as on the wire, so that segment choice and clamping at the ends are exactly
  * those of the station's Python (drivers/protocol/bundle.py, spline.py).
@@ -123,14 +130,6 @@ typedef struct hg_tracking {
                                  (m_L(t + lead) - hook_mass) * gravity */
 } hg_tracking;
 
-/* Structures whose size hg_sizeof reports (for bindings that mirror them). */
-typedef enum hg_struct {
-    HG_STRUCT_BUNDLE = 0,
-    HG_STRUCT_HEADER,
-    HG_STRUCT_LIMITS,
-    HG_STRUCT_TRACKING
-} hg_struct;
-
 /* CRC-32 of zlib (reflected, polynomial 0xEDB88320, initial and final xor 0xFFFFFFFF). */
 uint32_t hg_crc32(const uint8_t *data, size_t length);
 
@@ -182,8 +181,6 @@ hg_status hg_track(const hg_bundle *bundle, const hg_tracking *tracking,
 /* A short lower-case name of a status (at most 27 bytes), "unknown status" if none. */
 const char *hg_status_name(int status);
 
-/* sizeof the structure `which`, 0 for an unknown one. */
-size_t hg_sizeof(int which);
 
 #ifdef __cplusplus
 }

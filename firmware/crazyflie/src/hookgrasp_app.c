@@ -1,0 +1,278 @@
+/*
+ * hookgrasp mission app for the Crazyflie 2.x: the glue between crazyflie-firmware and the
+ * portable core (../core = firmware/src, API in hg_core.h and hg_mission.h).
+ *
+ * - app channel: every packet to hg_app_handle (chunked upload into two slots, TIME, START,
+ *   SHIFT, VERSION), its reply sent back;
+ * - CRTP port 1, channel 1: the rod's mocap pose (7 floats: position, quaternion x y z w),
+ *   turned into the hook angles alpha, beta and their rates; its arrival feeds the pose
+ *   watchdog;
+ * - out-of-tree controller at 500 Hz: the flight supervisor (hg_supervise: plan switch,
+ *   failsafes, landing); in PLAN the tracking law (hg_track) as force and torques; in HOVER
+ *   and LAND the stock PID to the supervisor's set point; motors off in OFF and LANDED;
+ * - log groups mission (state, slot, plan_id) and hook (alpha, beta), as the station reads
+ *   them; param group hookgrasp (watchdog, landing and fence limits).
+ *
+ * Not built in the hookgrasp repository (no crazyflie-firmware tree there): see README.md.
+ */
+#include <math.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <string.h>
+
+#include "FreeRTOS.h"
+#include "semphr.h"
+#include "task.h"
+
+#include "app.h"
+#include "app_channel.h"
+#include "controller.h"
+#include "controller_pid.h"
+#include "crtp.h"
+#include "log.h"
+#include "param.h"
+#include "usec_time.h"
+
+#define DEBUG_MODULE "HOOKGRASP"
+#include "debug.h"
+
+#include "../core/hg_mission.h"
+
+#define ROD_PORT 1
+#define ROD_CHANNEL 1
+#define DEG (3.14159265f / 180.0f)
+
+static hg_app app;                /* the two slots' buffers: ~37 KB of RAM */
+static hg_supervisor supervisor;
+static SemaphoreHandle_t lock;    /* app task vs stabilizer task */
+static StaticSemaphore_t lockBuffer;
+
+/* parameters (param group hookgrasp) */
+static float poseTimeout = 0.5f, linkTimeout = 0.5f, failsafeHover = 1.0f;
+static float landingSpeed = 0.3f, rodLength = 0.4f, groundZ = 0.0f;
+static float fenceHalfWidth = 2.5f, fenceTop = 2.6f, fenceMargin = 0.3f;
+static float feedforwardLead = 0.03f, hookMass = 0.01f;
+static float thrustMax = 8.0f, torqueMax = 0.3f;
+
+/* the rod pose (written by the CRTP task, read by the stabilizer: 32-bit words, atomic on
+ * the Cortex-M4); its stamp is usecTimestamp's low 32 bits (ages taken modulo 2^32 us) */
+static float hookAlpha, hookBeta, hookAlphaRate, hookBetaRate;
+static uint32_t rodPoseUs;
+static bool rodPoseSeen;
+
+/* log group mission */
+static uint8_t missionState, missionSlot, missionSlots = HG_SLOTS;
+static uint32_t missionPlanId;
+
+static void rodPose(CRTPPacket *packet)
+{
+    float f[7], down[3], alpha, beta, dt;
+    uint32_t now = (uint32_t)usecTimestamp();
+    if (packet->channel != ROD_CHANNEL || packet->size != sizeof f) {
+        return;
+    }
+    memcpy(f, packet->data, sizeof f);
+    /* down = -R e3 of the rod's attitude (quaternion x, y, z, w) */
+    down[0] = -2.0f * (f[3] * f[5] + f[6] * f[4]);
+    down[1] = -2.0f * (f[4] * f[5] - f[6] * f[3]);
+    down[2] = -(1.0f - 2.0f * (f[3] * f[3] + f[4] * f[4]));
+    alpha = asinf(fmaxf(-1.0f, fminf(1.0f, down[1])));
+    beta = atan2f(-down[0], -down[2]);
+    dt = (float)(uint32_t)(now - rodPoseUs) * 1e-6f;
+    if (rodPoseSeen && dt > 0.0f && dt < 0.1f) {
+        hookAlphaRate = 0.7f * hookAlphaRate + 0.3f * (alpha - hookAlpha) / dt;
+        hookBetaRate = 0.7f * hookBetaRate + 0.3f * (beta - hookBeta) / dt;
+    }
+    hookAlpha = alpha;
+    hookBeta = beta;
+    rodPoseUs = now;
+    rodPoseSeen = true;
+}
+
+static void configure(hg_supervisor_config *c)
+{
+    double touchdown = (double)(groundZ + rodLength) + 0.075;
+    memset(c, 0, sizeof *c);
+    c->fence.min[0] = c->fence.min[1] = -(double)fenceHalfWidth;
+    c->fence.max[0] = c->fence.max[1] = (double)fenceHalfWidth;
+    c->fence.max[2] = (double)fenceTop;
+    c->fence.margin = (double)fenceMargin;
+    c->pose_timeout = (double)poseTimeout;
+    c->link_timeout = (double)linkTimeout;
+    c->failsafe_hover = (double)failsafeHover;
+    c->landing_step = (double)landingSpeed / 500.0;
+    c->touchdown_height = touchdown;
+    c->touchdown_floor = touchdown - 0.075;
+    c->touchdown_tolerance = 0.02;
+    c->stall_motion = 0.01;
+    c->stall_hold_above = 0.15;
+    c->stall_samples = 500;
+}
+
+void appMain(void)
+{
+    hg_fence fence;
+    uint8_t packet[APPCHANNEL_MTU], reply[APPCHANNEL_MTU];
+    size_t length, replyLength;
+    hg_supervisor_config c;
+    configure(&c);
+    fence = c.fence;
+    lock = xSemaphoreCreateMutexStatic(&lockBuffer);
+    hg_app_init(&app, &fence);
+    hg_supervisor_init(&supervisor);
+    crtpRegisterPortCB(ROD_PORT, rodPose);
+    DEBUG_PRINT("hookgrasp app: %u-byte slots\n", (unsigned)HG_MAX_BUNDLE_SIZE);
+    while (1) {
+        length = appchannelReceiveDataPacket(packet, sizeof packet, APPCHANNEL_WAIT_FOREVER);
+        if (length == 0) {
+            continue;
+        }
+        xSemaphoreTake(lock, portMAX_DELAY);
+        hg_app_handle(&app, packet, length, usecTimestamp(), reply, &replyLength);
+        xSemaphoreGive(lock);
+        if (replyLength > 0) {
+            appchannelSendDataPacketBlock(reply, replyLength);
+        }
+    }
+}
+
+void controllerOutOfTreeInit(void)
+{
+    controllerPidInit();
+}
+
+bool controllerOutOfTreeTest(void)
+{
+    return controllerPidTest();
+}
+
+/* The estimate xi of hg_core.h from the stock estimator and the rod pose. */
+static void estimate(const state_t *state, const sensorData_t *sensors, float xi[HG_STATES])
+{
+    xi[0] = state->position.x;
+    xi[1] = state->position.y;
+    xi[2] = state->position.z;
+    xi[3] = state->velocity.x;
+    xi[4] = state->velocity.y;
+    xi[5] = state->velocity.z;
+    xi[6] = state->attitude.roll * DEG;
+    xi[7] = -state->attitude.pitch * DEG; /* the legacy attitude's pitch is inverted */
+    xi[8] = state->attitude.yaw * DEG;
+    xi[9] = sensors->gyro.x * DEG;
+    xi[10] = sensors->gyro.y * DEG;
+    xi[11] = sensors->gyro.z * DEG;
+    xi[12] = hookAlpha;
+    xi[13] = hookBeta;
+    xi[14] = hookAlphaRate;
+    xi[15] = hookBetaRate;
+}
+
+/* PLAN: one hg_track of the flying plan, or the hover at its end once it is over. */
+static void fly_plan(control_t *control, double now, const float xi[HG_STATES])
+{
+    const hg_limits limits = {0.0f, thrustMax, {torqueMax, torqueMax, torqueMax}};
+    hg_tracking tracking = {(double)feedforwardLead, {0}, {0}, hookMass, 9.81f, 0};
+    double start;
+    const hg_bundle *plan = hg_mission_flying(&app.mission, &start);
+    float u[HG_INPUTS], end[HG_STATES], uEnd[HG_INPUTS];
+    if (plan == NULL || now - start >= plan->header.duration) {
+        if (plan != NULL && hg_reference_at(plan, plan->header.duration, end, uEnd) == HG_OK) {
+            missionPlanId = plan->header.plan_id;
+            hg_mission_finish(&app.mission);
+            hg_supervisor_hold(&supervisor, end, end[HG_YAW], (double)INFINITY);
+        }
+        return;
+    }
+    missionPlanId = plan->header.plan_id;
+    if (hg_track(plan, &tracking, &limits, now - start, xi, u) != HG_OK) {
+        hg_supervisor_land(&supervisor, &app.mission, xi, xi[HG_YAW]);
+        return;
+    }
+    control->controlMode = controlModeForceTorque;
+    control->thrustSi = u[0];
+    control->torqueX = u[1];
+    control->torqueY = u[2];
+    control->torqueZ = u[3];
+}
+
+void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
+                         const sensorData_t *sensors, const state_t *state,
+                         const stabilizerStep_t tick)
+{
+    static hg_supervisor_config c;
+    static setpoint_t hover;
+    hg_flight_input in;
+    float xi[HG_STATES];
+    int mode = supervisor.out.mode;
+    if (RATE_DO_EXECUTE(RATE_500_HZ, tick) && xSemaphoreTake(lock, 0) == pdTRUE) {
+        configure(&c);
+        estimate(state, sensors, xi);
+        in.time = (double)usecTimestamp() * 1e-6;
+        in.pose_age = rodPoseSeen ? (double)(uint32_t)((uint32_t)usecTimestamp() - rodPoseUs) * 1e-6
+                                  : (double)INFINITY;
+        in.link_age = 0.0; /* the stock supervisor watches the radio link */
+        memcpy(in.position, xi, sizeof in.position);
+        in.yaw = xi[HG_YAW];
+        if (supervisor.out.failsafe == HG_FAILSAFE_NONE && mode != HG_MODE_PLAN &&
+            mode != HG_MODE_LAND && setpoint->mode.z == modeAbs) {
+            /* the high-level commander's take-off, go-to and landing set the hover point */
+            float target[3] = {setpoint->position.x, setpoint->position.y,
+                               setpoint->position.z};
+            hg_supervisor_takeoff(&supervisor, in.time, target, setpoint->attitude.yaw * DEG,
+                                  target[2], 0.0);
+        }
+        mode = hg_supervise(&supervisor, &c, &app.mission, &in);
+        if (mode == HG_MODE_PLAN) {
+            fly_plan(control, in.time, xi);
+            mode = supervisor.out.mode;
+        }
+        missionState = (uint8_t)mode;
+        missionSlot = (uint8_t)(app.mission.flying >= 0 ? app.mission.flying : 0);
+        xSemaphoreGive(lock);
+    }
+    if (mode == HG_MODE_HOVER || mode == HG_MODE_LAND) {
+        memset(&hover, 0, sizeof hover);
+        hover.mode.x = hover.mode.y = hover.mode.z = modeAbs;
+        hover.mode.yaw = modeAbs;
+        hover.position.x = supervisor.out.position[0];
+        hover.position.y = supervisor.out.position[1];
+        hover.position.z = supervisor.out.position[2];
+        hover.attitude.yaw = supervisor.out.yaw / DEG;
+        controllerPid(control, &hover, sensors, state, tick);
+    } else if (mode != HG_MODE_PLAN) {
+        control->controlMode = controlModeForceTorque;
+        control->thrustSi = 0.0f;
+        control->torqueX = control->torqueY = control->torqueZ = 0.0f;
+    }
+}
+
+LOG_GROUP_START(mission)
+LOG_ADD(LOG_UINT8, state, &missionState)
+LOG_ADD(LOG_UINT8, slot, &missionSlot)
+LOG_ADD(LOG_UINT32, plan_id, &missionPlanId)
+LOG_GROUP_STOP(mission)
+
+LOG_GROUP_START(hook)
+LOG_ADD(LOG_FLOAT, alpha, &hookAlpha)
+LOG_ADD(LOG_FLOAT, beta, &hookBeta)
+LOG_GROUP_STOP(hook)
+
+PARAM_GROUP_START(mission)
+PARAM_ADD(PARAM_UINT8 | PARAM_RONLY, slots, &missionSlots)
+PARAM_GROUP_STOP(mission)
+
+PARAM_GROUP_START(hookgrasp)
+PARAM_ADD(PARAM_FLOAT, poseTimeout, &poseTimeout)
+PARAM_ADD(PARAM_FLOAT, linkTimeout, &linkTimeout)
+PARAM_ADD(PARAM_FLOAT, failsafeHover, &failsafeHover)
+PARAM_ADD(PARAM_FLOAT, landingSpeed, &landingSpeed)
+PARAM_ADD(PARAM_FLOAT, rodLength, &rodLength)
+PARAM_ADD(PARAM_FLOAT, groundZ, &groundZ)
+PARAM_ADD(PARAM_FLOAT, fenceHalfWidth, &fenceHalfWidth)
+PARAM_ADD(PARAM_FLOAT, fenceTop, &fenceTop)
+PARAM_ADD(PARAM_FLOAT, fenceMargin, &fenceMargin)
+PARAM_ADD(PARAM_FLOAT, ffLead, &feedforwardLead)
+PARAM_ADD(PARAM_FLOAT, hookMass, &hookMass)
+PARAM_ADD(PARAM_FLOAT, thrustMax, &thrustMax)
+PARAM_ADD(PARAM_FLOAT, torqueMax, &torqueMax)
+PARAM_GROUP_STOP(hookgrasp)
