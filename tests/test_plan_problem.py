@@ -195,3 +195,28 @@ def test_replan_problem_shrinks_the_window_and_holds_the_tail():
     assert problem.window == (64 - elapsed, 96 - elapsed)
     assert problem.horizon == 160 and problem.active_horizon == 140
     np.testing.assert_allclose(problem.grasp_position[-1], forecast.position[-1])
+
+
+def test_phase_1_waits_behind_the_loop_on_its_approach_axis_or_on_the_path():
+    """A payload yawed 80° on the trailer is threaded along its body x axis, 80° from its
+    path: Phase 1 waits |v_p|·T_d behind the loop on that axis (the default), or, as the
+    paper has it, where the payload was T_d steps earlier, behind it on its path."""
+    task = short_task()
+    yaw = np.deg2rad(80.0)
+    forecast = straight_forecast(task.duration_s, speed=0.5, yaw=yaw)
+    problem = build_problem(task, forecast, hook_start())
+    assert problem.approach_turn == 0.0  # body x within 90° of the velocity
+    heading = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    forward, _, up = task.hook_cup_m
+    rod_end = forecast.position - forward * heading - [0.0, 0.0, up]
+    k = problem.window[0] - 1
+    behind = 0.5 * task.delay_steps * task.step_s  # 0.25 m
+    np.testing.assert_allclose(problem.state_reference[k, 0:3], rod_end[k] - behind * heading)
+    np.testing.assert_allclose(problem.state_reference[k, 8], yaw)
+    paper = build_problem(replace(task, phase1_behind="path"), forecast, hook_start())
+    np.testing.assert_allclose(paper.state_reference[k, 0:3], rod_end[k - task.delay_steps])
+    # the two waiting points are 0.25 m behind the loop, 80° apart
+    gap = problem.state_reference[k, 0:3] - paper.state_reference[k, 0:3]
+    assert np.linalg.norm(gap) == pytest.approx(2 * behind * np.sin(np.deg2rad(40.0)))
+    with pytest.raises(ConfigError, match="phase1_behind"):
+        replace(task, phase1_behind="ahead")

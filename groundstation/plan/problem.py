@@ -136,6 +136,15 @@ class GraspTask:
     the window: flight 2's hook met the loop first at 7.364 s for a grasp planned at 7.35 s,
     0.3 mm off its plan (30 mm with the paper's reference); rough terrain's first contact
     moved from 8.13 s (2.4 s early) to 10.55 s for a grasp at 10.50 s."""
+    phase1_behind: str = "approach_axis"
+    """Where Phase 1's reference waits before the window: ``"path"`` is the paper's,
+    the payload's own position T_d steps earlier (behind it along its path);
+    ``"approach_axis"`` the same distance, |v_p|·T_d, behind the loop along the approach
+    heading ψ_r. The two agree when the approach is along the payload's velocity; with the
+    payload yawed on the trailer the approach axis turns from the path by up to 90°, and a
+    hook waiting behind on the path then has to cross the payload's box to get onto the
+    axis before the grasp (the class campaign's strikes: the planned cup swept 2–10 cm
+    below the loop's centre across the box 1–2.5 s before the grasp)."""
     calm_weight: float = 0.5
     """Weight [s⁴/m²] of the loop's roughness at a grasp node (:attr:`GraspProblem.roughness`)
     in the planner's choice of the node: the node minimizes J + calm_weight·roughness, so
@@ -169,6 +178,10 @@ class GraspTask:
         for name in ("step_s", "slack_max", "payload_mass_kg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)!r}")
+        if self.phase1_behind not in ("path", "approach_axis"):
+            raise ConfigError(
+                f"phase1_behind must be 'path' or 'approach_axis', got {self.phase1_behind!r}"
+            )
         for name in ("phase2_standoff_m", "calm_weight"):
             if not 0 <= getattr(self, name) < np.inf:
                 raise ConfigError(f"{name} must be finite and ≥ 0, got {getattr(self, name)!r}")
@@ -348,8 +361,14 @@ def build_problem(
     delayed = np.clip(nodes - task.delay_steps, 0, None)
     phase1, phase2 = nodes < lo, (nodes >= lo) & (nodes < hi)
     phase3 = nodes >= hi
-    reference[phase1, 0:3] = rod_end[delayed[phase1]]
-    reference[phase1, 8] = grasp_yaw[delayed[phase1]]
+    if task.phase1_behind == "path":
+        reference[phase1, 0:3] = rod_end[delayed[phase1]]
+        reference[phase1, 8] = grasp_yaw[delayed[phase1]]
+    else:
+        speed = np.linalg.norm(_hold_last(forecast.velocity[: active + 1, :2], horizon + 1), axis=1)
+        behind = rod_end - (speed * task.delay_steps * task.step_s)[:, None] * heading
+        reference[phase1, 0:3] = behind[nodes[phase1]]
+        reference[phase1, 8] = grasp_yaw[nodes[phase1]]
     reference[phase2, 0:3] = rod_end[nodes[phase2]]
     reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
     reference[phase2, 8] = grasp_yaw[nodes[phase2]]
