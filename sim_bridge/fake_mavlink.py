@@ -14,8 +14,9 @@ MAVLink implemented:
 - ``COMMAND_LONG`` → ``COMMAND_ACK``: arm/disarm, force disarm (stop), take-off, land and the
   private START_PLAN (:mod:`sim_bridge.vehicle_commands`); a started slot refuses uploads
   until a stop; a refused command does not stop the datagram's other messages;
-- ``TUNNEL`` with the chunking payload type into a two-slot
-  :class:`~drivers.protocol.chunking.ChunkReceiver`, its ACKs sent back as ``TUNNEL``; the
+- ``TUNNEL`` with the chunking payload type to the firmware's onboard app, the C receiver
+  and its two slots taking 128-byte packets
+  (:meth:`~sim_bridge.onboard_app.OnboardApp.feed`), its ACKs sent back as ``TUNNEL``; the
   rod-pose payload; ``ATT_POS_MOCAP`` for the drone's pose;
 - ``TIMESYNC`` requests answered with the vehicle clock [ns since boot];
 - telemetry at ``telemetry_rate``: ``ATTITUDE``, ``NAMED_VALUE_FLOAT`` hook angles,
@@ -45,7 +46,6 @@ import contextlib
 import logging
 import math
 import time
-import zlib
 from collections import Counter
 
 import numpy as np
@@ -68,8 +68,9 @@ from drivers.mavlink.protocol import (
     world_to_ned,
 )
 from drivers.mavlink.signing import SigningCodec
-from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE, ChunkReceiver
-from sim_bridge.firmware_interface import Firmware, MocapEchoFirmware, feed_upload
+from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE
+from sim_bridge.firmware_interface import Firmware, MocapEchoFirmware
+from sim_bridge.onboard_app import MAX_BUNDLE, AppEvent
 from sim_bridge.radio import (
     MAVLINK_PACKET_SIZE,
     RadioModel,
@@ -98,7 +99,9 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     Parameters
     ----------
     firmware
-        What receives decoded traffic and supplies log values (``stateEstimate.x`` …).
+        What receives decoded traffic and supplies log values (``stateEstimate.x`` …); its
+        onboard app takes the upload in ``TUNNEL`` packets from here on
+        (:meth:`~sim_bridge.onboard_app.OnboardApp.set_packet_size`), so it must be fresh.
     host, port
         Where to listen (port 0: any free port, see :attr:`uri`).
     system, component
@@ -109,7 +112,8 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     heartbeat_rate, telemetry_rate
         Messages per second [Hz].
     max_bundle
-        Largest blob a slot accepts [bytes].
+        Largest blob a slot accepts [bytes], at most the onboard app's
+        (:data:`~sim_bridge.onboard_app.MAX_BUNDLE`).
     loss
         Probability that an incoming datagram is lost (seeded by ``seed``).
     clock_skew
@@ -132,7 +136,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         signing_key: bytes | str | None = None,
         heartbeat_rate: float = 1.0,
         telemetry_rate: float = 50.0,
-        max_bundle: int = 64 * 1024,
+        max_bundle: int = MAX_BUNDLE,
         loss: float = 0.0,
         seed: int = 0,
         clock_skew: float = 0.0,
@@ -150,7 +154,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self.system = system
         self.heartbeat_rate, self.telemetry_rate = heartbeat_rate, telemetry_rate
         self.loss, self.clock_skew = loss, clock_skew
-        self.receiver = ChunkReceiver(TUNNEL_FRAMING, max_length=max_bundle)
+        firmware.app.set_packet_size(TUNNEL_FRAMING.packet_size, max_bundle)
         self.counters: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
         """Messages refused by signing, by message name."""
@@ -173,9 +177,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self._peer: tuple[str, int] | None = None
         self._quiet_until = -math.inf
         self._timers: list[asyncio.Task] = []
-        self._commands = VehicleCommands(
-            firmware, self.receiver, self.counters, self.drone_time, self._mav.send
-        )
+        self._commands = VehicleCommands(firmware, self.counters, self.drone_time, self._mav.send)
 
     # -- life cycle ---------------------------------------------------------------------
 
@@ -231,8 +233,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
 
     def verified_crc(self, slot: int) -> int | None:
         """CRC-32 of the verified blob in ``slot``, None if none is verified."""
-        blob = self.receiver.verified(slot)
-        return None if blob is None else zlib.crc32(blob)
+        return self.firmware.verified_crc(slot)
 
     async def _every(self, period: float, action) -> None:
         loop = asyncio.get_running_loop()
@@ -366,10 +367,15 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         payload = bytes(message.payload[:length])
         if message.payload_type == TUNNEL_PAYLOAD_TYPE:
             self.counters["chunks"] += 1
-            time = self.drone_time()
-            replies = feed_upload(self.receiver, self.firmware, payload, time, self.counters)
-            target = (message.get_srcSystem(), message.get_srcComponent())
-            for reply in replies:
+            self.firmware.flying_slot(self.drone_time())  # a due plan flies: its slot refuses
+            answer = self.firmware.app.feed(payload)
+            if answer.event is AppEvent.CORRUPTED:
+                self.counters["corrupted"] += 1
+            elif answer.event is AppEvent.MALFORMED:
+                self.counters["malformed"] += 1
+            reply = answer.reply
+            if reply is not None:
+                target = (message.get_srcSystem(), message.get_srcComponent())
                 padded = list(reply) + [0] * (128 - len(reply))
                 self._mav.send(
                     mavlink.MAVLink_tunnel_message(*target, TUNNEL_PAYLOAD_TYPE, len(reply), padded)

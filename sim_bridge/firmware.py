@@ -24,7 +24,20 @@ What would fly on the drone is the onboard core (``firmware/src``, through ctype
   descends again;
 - the law of every mode, u = sat(u* − K (ξ̂ − ξ*)), float32 like a Cortex-M4F; in PLAN the
   whole tick (flown reference, K(t), law) is ``hg_track``
-  (:class:`~sim_bridge.onboard_core.CoreTracker`).
+  (:class:`~sim_bridge.onboard_core.CoreTracker`);
+- the shift (``hg_shift``, :class:`~sim_bridge.onboard_core.CoreShift`): the station's SHIFT
+  (:class:`~drivers.crazyflie.commands.ShiftCommand`) names the flying plan and moves its
+  reference positions by up to ``shift_limit`` per axis; the applied shift follows the asked
+  one through a critically damped second-order filter (``shift_bandwidth``, its rate capped
+  at ``shift_speed_limit``), stepped every tick, and its rate goes into the reference
+  velocity. At a switch to another plan the applied shift loses the new bundle's carried
+  shift (the part of it the new reference already includes, so the reference flown stays
+  continuous), and the rest decays to zero unless the station asks again for the new plan
+  (a plan's tail, the same plan id, keeps the shift);
+- "no payload" (the shift's flag): the hook alone's weight in the feed-forward thrust and
+  the load mass flown (``hg_flown_load_mass``) from the plan's switch time on (a missed
+  grasp), through the plan's tail, until a shift of the same plan says the payload is on the
+  hook after all (a grasp seen late).
 
 Modes (``mission.state`` in the log): OFF 0, HOVER 2 (hold the set point with the constant
 LQR gain of the model linearized at hover, scipy's continuous ARE with the paper's weights,
@@ -32,18 +45,10 @@ feed-forward (m + m_L) g), PLAN 3, LAND 4 (hover gains on the drone states only:
 touches the ground first), LANDED 5.
 
 Still in Python here (the drone's would be fixed tables or its own code): the estimator, the
-hover gains (an ARE per load mass and yaw), the mixer's saturation priorities, and the
-shift: the station's SHIFT (:class:`~drivers.crazyflie.commands.ShiftCommand`) names the
-flying plan and moves its reference positions by up to ``shift_limit`` per axis; the applied
-shift follows the asked one through a critically damped second-order filter (its rate goes
-into the reference velocity). At a switch to another plan the applied shift loses the new
-bundle's carried shift (the part of it the new reference already includes, so the reference
-flown stays continuous), and the rest decays to zero unless the station asks again for the
-new plan (a plan's tail, the same plan id, keeps the shift). "No payload" flies the hook
-alone's weight in the feed-forward thrust from the plan's switch time on (a missed grasp),
-through the plan's tail, and in the hover after, until a shift of the same plan says the
-payload is on the hook after all (a grasp seen late). When a plan ends the drone hovers at
-its last point; the hover after it uses the "after" mass.
+hover gains (an ARE per load mass and yaw), the mixer's saturation priorities. When a plan
+ends the drone hovers at its last point; the hover after it uses the load mass last flown
+(the hook's alone after "no payload"), and a "no payload" shift of that plan in the hover
+says the payload was set down.
 
 Times are the drone clock [s since boot]; in the radio-less tests the world's time.
 """
@@ -77,7 +82,7 @@ from sim_bridge.onboard_app import (
     OnboardApp,
     Supervisor,
 )
-from sim_bridge.onboard_core import CoreBundle, CoreTracker, control_law
+from sim_bridge.onboard_core import CoreBundle, CoreShift, CoreTracker, control_law
 
 logger = logging.getLogger(__name__)
 
@@ -139,11 +144,16 @@ class DroneFirmware:
         self._flown_plan_id: int | None = None
         """The plan last flown to its end (the hover after it is that plan's)."""
         self._gains: dict[tuple[float, float], np.ndarray] = {}
-        self.shift = np.zeros(3)
-        """The reference shift applied now [m, world]."""
-        self._shift_rate = np.zeros(3)
-        self._shift_target = np.zeros(3)
-        self._unloaded = False
+        c = self.config
+        self._shift = CoreShift(
+            c.shift_bandwidth, c.shift_speed_limit, c.shift_limit, 1.0 / c.rate_hz
+        )
+        """The station's shift and the "no payload" flag, in C."""
+
+    @property
+    def shift(self) -> np.ndarray:
+        """The reference shift applied now (3,) [m, world]."""
+        return self._shift.shift
 
     @property
     def mode(self) -> Mode:
@@ -176,8 +186,8 @@ class DroneFirmware:
         return answer
 
     def on_start(self, slot: int, bundle: Bundle, start_time: float) -> StartVerdict:
-        """Fly ``bundle`` in ``slot`` from ``start_time`` [s, drone clock]: for a carrier
-        that reassembles bundles itself, the bytes go into the slot as a verified upload and
+        """Fly ``bundle`` in ``slot`` from ``start_time`` [s, drone clock] without a radio
+        (the simulation's own tests): the bytes go into the slot as a verified upload and
         the onboard app gives its START verdict (a refusal carries a reason ≤ 27 bytes)."""
         blob = encode_bundle(bundle)
         if self.app.load(slot, blob) is not Status.VERIFIED:
@@ -197,12 +207,6 @@ class DroneFirmware:
     def flying_slot(self, time: float) -> int | None:
         """The slot of the plan flying now (``time`` is the drone clock [s])."""
         return self.app.flying_slot
-
-    def cancel_start(self, slot: int) -> None:
-        """Forget the plan of ``slot`` waiting for its start (its slot is being written)."""
-        if self.app.pending_slot == slot:
-            logger.info("start of slot %d cancelled: an upload into it began", slot)
-            self.app.cancel(slot)
 
     def upload_status(self, slot: int) -> Status | None:
         """The state of ``slot``'s upload, None if nothing was sent to it."""
@@ -258,9 +262,7 @@ class DroneFirmware:
         flying = self._flying
         if self.mode is not Mode.PLAN or flying is None or flying.plan_id != plan_id:
             return
-        limit = self.config.shift_limit
-        self._shift_target = np.clip(np.asarray(shift, dtype=float), -limit, limit)
-        self._unloaded = bool(unloaded)  # the station's latest word: a late grasp undoes it
+        self._shift.ask(shift, unloaded)  # the station's latest word: a late grasp undoes it
 
     def log_values(self, time) -> Mapping[str, float]:
         xi = self.estimator.state()
@@ -335,9 +337,7 @@ class DroneFirmware:
         if not same_plan:  # a plan's tail keeps what the station said of its head
             # the new reference already includes the shift it carries: take it off, so
             # the reference flown stays continuous; the rest decays unless asked again
-            self.shift = self.shift - np.asarray(plan.carried_shift)
-            self._shift_target = np.zeros(3)
-            self._unloaded = False
+            self._shift.switch(plan.carried_shift)
         self._flying, self._flying_start = plan, self.app.flying_start
         self._controller = self._tracker(plan)
         logger.info("plan %d of slot %d started", plan.plan_id, self.app.flying_slot)
@@ -353,34 +353,20 @@ class DroneFirmware:
             self.config.feedforward_lead,
             params.hook.hook_mass,
             params.gravity,
-            lambda: (self.shift, self._shift_rate, self._unloaded),
+            self._shift.modifiers,
         )
-
-    def _slew_shift(self) -> None:
-        """One period of the shift's filter (module docstring), semi-implicit Euler."""
-        c = self.config
-        w, dt = c.shift_bandwidth, 1.0 / c.rate_hz
-        acceleration = w * w * (self._shift_target - self.shift) - 2 * w * self._shift_rate
-        rate = self._shift_rate + dt * acceleration
-        speed = float(np.linalg.norm(rate))
-        if speed > c.shift_speed_limit:
-            rate *= c.shift_speed_limit / speed
-        self._shift_rate = rate
-        self.shift = self.shift + dt * rate
 
     def _fly_plan(self, time: float, xi: np.ndarray) -> np.ndarray:
         plan = self._flying
         plan_time = time - self._flying_start
-        self._slew_shift()
-        self.load_mass = plan.load_mass_at(min(plan_time, plan.duration))
-        if self._unloaded:
-            self.load_mass = self.model.params.hook.hook_mass
+        self._shift.step()
+        self.load_mass = self._controller.load_mass(plan_time)
         if plan_time >= plan.duration:
             end, _ = plan.reference_at(plan.duration)
             end[0:3] += self.shift
             self.app.finish()
             self._flying = self._controller = None
-            self.shift, self._shift_rate, self._shift_target = (np.zeros(3) for _ in range(3))
+            self._shift.reset()
             self._flown_plan_id = plan.plan_id
             self.supervisor.hold(end[0:3], float(end[8]))
             return self._hover(xi)

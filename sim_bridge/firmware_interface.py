@@ -6,8 +6,9 @@ The fake Crazyflie (:mod:`sim_bridge.fake_crazyflie`) and the fake MAVLink vehic
 the Crazyflie's app-channel packets go to :meth:`Firmware.on_app` whole, as the drone's app
 channel hands them to the mission app (the onboard core in C,
 :class:`~sim_bridge.onboard_app.OnboardApp`: the upload, the slots, the START verdicts);
-the MAVLink vehicle reassembles its ``TUNNEL`` upload itself (:func:`feed_upload`) and hands
-a verified bundle to :meth:`Firmware.on_start` (:func:`start_verdict`).
+the MAVLink vehicle sets that app's upload to its 128-byte ``TUNNEL`` packets, hands it each
+one (:attr:`Firmware.app`, :meth:`~sim_bridge.onboard_app.OnboardApp.feed`) and turns a
+START_PLAN command into the app's START (:meth:`Firmware.on_app`).
 :class:`~sim_bridge.firmware.DroneFirmware` is the MuJoCo-backed firmware;
 :class:`MocapEchoFirmware` is the stand-in of the link tests, whose state estimate is the
 latest pose and whose mission app is the same onboard core.
@@ -22,10 +23,9 @@ from typing import ClassVar, Literal, Protocol
 import numpy as np
 
 from drivers.crazyflie.commands import decode_command
-from drivers.errors import ProtocolError
-from drivers.protocol.bundle import Bundle, decode_bundle, encode_bundle
-from drivers.protocol.chunking import SLOTS, ChunkReceiver, Status
-from drivers.protocol.start import StartStatus, StartVerdict
+from drivers.protocol.bundle import Bundle, decode_bundle
+from drivers.protocol.chunking import Status
+from drivers.protocol.start import StartStatus
 from groundstation.geometry import roll_pitch_yaw, rotation_matrix
 from sim_bridge.onboard_app import AppAnswer, AppEvent, OnboardApp
 
@@ -74,21 +74,9 @@ class Firmware(Protocol):
     def verified_crc(self, slot: int) -> int | None:
         """CRC-32 of the app's verified bytes in ``slot``, None if none are verified."""
 
-    def on_start(self, slot: int, bundle: Bundle, start_time: float) -> StartVerdict | None:
-        """Fly the verified ``bundle`` of ``slot`` from ``start_time`` [s, drone clock] (a
-        carrier that reassembles bundles itself).
-
-        Returns the firmware's verdict, which goes back to the station in the START reply;
-        None counts as accepted. The bundle's bytes go into the onboard app's slot, whose
-        START verdict it is (:meth:`~sim_bridge.onboard_app.OnboardApp.load`).
-        """
-
     def flying_slot(self, time: float) -> int | None:
-        """The slot whose plan flies at ``time`` [s, drone clock], or None."""
-
-    def cancel_start(self, slot: int) -> None:
-        """A plan started in ``slot`` that waits for its start time will not fly: an upload
-        into that slot has begun (:func:`feed_upload`)."""
+        """The slot whose plan flies at ``time`` [s, drone clock], or None (a firmware
+        without a tick of its own lets a pending plan whose time has come fly first)."""
 
     def on_param(self, name: str, value: float) -> None:
         """Parameter ``group.name`` was set to ``value``."""
@@ -176,14 +164,6 @@ class MocapEchoFirmware:
             self.on_shift(*self.app.shift, time)
         return answer
 
-    def on_start(self, slot, bundle, start_time) -> StartVerdict:
-        blob = encode_bundle(bundle)
-        self.app.load(slot, blob)
-        verdict = self.app.start(slot, zlib.crc32(blob), start_time)
-        if verdict.accepted:
-            self._started(slot, bundle, start_time)
-        return verdict
-
     def _started(self, slot: int, bundle: Bundle, start_time: float) -> None:
         self.started.append((slot, bundle, start_time))
         self.state, self.slot, self.plan_id = 3, slot, bundle.plan_id
@@ -191,9 +171,6 @@ class MocapEchoFirmware:
     def flying_slot(self, time: float) -> int | None:
         self.app.switch(time)
         return self.app.flying_slot
-
-    def cancel_start(self, slot: int) -> None:
-        self.app.cancel(slot)
 
     def upload_status(self, slot: int) -> Status | None:
         return self.app.upload_status(slot)
@@ -215,48 +192,3 @@ class MocapEchoFirmware:
         out |= {"hook.alpha": self.hook_angles[0], "hook.beta": self.hook_angles[1]}
         out |= {"pm.vbat": 3.9, "mission.state": self.state, "mission.slot": self.slot}
         return out | {"mission.plan_id": self.plan_id}
-
-
-def start_verdict(
-    receiver: ChunkReceiver, firmware: Firmware, slot: int, crc: int, start_time_us: int
-) -> StartVerdict:
-    """The radio end's answer to a start of ``slot`` (both fakes): the slot must hold a
-    verified blob with CRC-32 ``crc`` that decodes as a bundle, and the firmware must accept
-    it."""
-    blob = receiver.verified(slot)
-    if blob is None:
-        return StartVerdict(StartStatus.NOT_VERIFIED, "upload not verified")
-    if zlib.crc32(blob) != crc:
-        return StartVerdict(StartStatus.CRC_DIFFERS, f"slot holds crc {zlib.crc32(blob):08x}")
-    try:
-        bundle = decode_bundle(blob)
-    except ProtocolError:
-        return StartVerdict(StartStatus.INVALID_BUNDLE, "bytes are no bundle")
-    verdict = firmware.on_start(slot, bundle, start_time_us * 1e-6)
-    return verdict or StartVerdict(StartStatus.ACCEPTED)
-
-
-def feed_upload(
-    receiver: ChunkReceiver, firmware: Firmware, data: bytes, time: float, counters: Counter
-):
-    """Upload packets into ``receiver`` under the slot rules of both fakes; the replies.
-
-    A packet the receiver drops adds to ``counters["malformed"]`` or, when its check did not
-    match, ``counters["corrupted"]``.
-
-    The slot whose plan flies at ``time`` [s, drone clock] refuses uploads (REFUSED). A slot
-    whose plan was started but waits for its start time may be written: the first packet of
-    a new transfer there cancels that start, so the drone never switches into a slot whose
-    bytes are changing (a replan that goes up before the flying plan's tail starts, in the
-    tail's slot).
-    """
-    flying = firmware.flying_slot(time)
-    receiver.protect(flying)
-    malformed, corrupted = receiver.malformed, receiver.corrupted
-    replies = receiver.feed(data)
-    counters["malformed"] += receiver.malformed - malformed
-    counters["corrupted"] += receiver.corrupted - corrupted
-    for slot in SLOTS:
-        if slot != flying and receiver.verified(slot) is None:
-            firmware.cancel_start(slot)
-    return replies

@@ -55,6 +55,11 @@ class PoseDropout:
         self.clock = clock
         self.counters = Counter() if counters is None else counters
 
+    @property
+    def app(self):
+        """The inner firmware's mission app."""
+        return self.inner.app
+
     def on_pose(self, body, position, quaternion, time) -> None:
         if in_dropout(self.dropouts, self.clock()):
             self.counters["pose_dropout"] += 1
@@ -64,17 +69,11 @@ class PoseDropout:
     def on_command(self, command, time) -> None:
         self.inner.on_command(command, time)
 
-    def on_start(self, slot, bundle, start_time):
-        return self.inner.on_start(slot, bundle, start_time)
-
     def on_app(self, packet, time):
         return self.inner.on_app(packet, time)
 
     def flying_slot(self, time):
         return self.inner.flying_slot(time)
-
-    def cancel_start(self, slot) -> None:
-        self.inner.cancel_start(slot)
 
     def upload_status(self, slot):
         return self.inner.upload_status(slot)

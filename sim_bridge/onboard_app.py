@@ -115,6 +115,20 @@ _SIGNATURES = {
         ),
     ),
     "hg_app_shift": (ctypes.c_void_p, (ctypes.c_void_p,)),
+    "hg_mission_init": (
+        ctypes.c_int,
+        (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_uint, ctypes.c_uint32),
+    ),
+    "hg_mission_feed": (
+        ctypes.c_int,
+        (
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_size_t,
+            ctypes.c_void_p,
+            ctypes.POINTER(ctypes.c_size_t),
+        ),
+    ),
     "hg_mission_load": (
         ctypes.c_int,
         (ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_size_t),
@@ -173,7 +187,11 @@ def _core() -> ctypes.CDLL:
 REASON_SIZE = 27
 """Most bytes of a START reason (``HG_REASON_SIZE``)."""
 APP_PACKET = 30
-"""Largest app-channel packet and reply [bytes]."""
+"""Largest app-channel packet and reply [bytes]: the upload's packet size of an app."""
+MAX_PACKET = 128
+"""Largest upload packet size the receiver takes (``HG_MAX_PACKET``: a MAVLink TUNNEL)."""
+MAX_BUNDLE = 16384
+"""Largest bundle a slot holds [bytes] (``HG_MAX_BUNDLE_SIZE``)."""
 
 
 class AppEvent(enum.IntEnum):
@@ -188,6 +206,10 @@ class AppEvent(enum.IntEnum):
     VERSION = 6
     START_AGAIN = 7
     """A repeat of the last START, answered as before without starting again."""
+
+
+_UPLOAD_EVENTS = (AppEvent.CORRUPTED, AppEvent.MALFORMED)
+"""``hg_packet`` → what the app makes of it (BEGIN, DATA and QUERY: UPLOAD)."""
 
 
 class Mode(enum.IntEnum):
@@ -233,6 +255,11 @@ class AppAnswer:
 class OnboardApp:
     """The mission app's state in C (module docstring): one ``hg_app``.
 
+    Its upload arrives in :data:`APP_PACKET`-byte packets (the CRTP app channel, through
+    :meth:`handle`) unless a carrier with larger ones says so first
+    (:meth:`set_packet_size`: the MAVLink vehicle's ``TUNNEL``, whose packets go to
+    :meth:`feed`); either way the drone has the one pair of slots.
+
     Parameters
     ----------
     geofence
@@ -243,10 +270,13 @@ class OnboardApp:
         self._lib = lib = _core()
         self._struct, self.address = opaque(APP_STRUCT)
         """Address of the hg_app; its hg_mission and hg_receiver start there too."""
-        status = lib.hg_app_init(self.address, ctypes.byref(geofence))
+        self._fence = Fence.from_buffer_copy(geofence)
+        status = lib.hg_app_init(self.address, ctypes.byref(self._fence))
         if status != OK:
             raise InputError(f"onboard app: {status_name(status)}")
-        self._reply = (ctypes.c_uint8 * APP_PACKET)()
+        self.packet_size = APP_PACKET
+        """Size of the upload's packets [bytes] (chunk size + 6)."""
+        self._reply = (ctypes.c_uint8 * MAX_PACKET)()  # an ACK has up to packet_size bytes
         self._reply_length = ctypes.c_size_t()
         self._shift = ShiftCommand.from_address(lib.hg_app_shift(self.address))
 
@@ -259,6 +289,43 @@ class OnboardApp:
         )
         size = self._reply_length.value
         return AppAnswer(AppEvent(event), bytes(self._reply[:size]) if size else None)
+
+    def set_packet_size(self, packet_size: int, max_length: int = MAX_BUNDLE) -> None:
+        """Take the upload in packets of ``packet_size`` bytes (14 … :data:`MAX_PACKET`) and
+        bundles of at most ``max_length`` bytes (≤ :data:`MAX_BUNDLE`): the carrier's
+        framing, set once before anything is uploaded (``hg_mission_init``).
+
+        Raises
+        ------
+        InputError
+            For a size out of range, or once a slot was written or a plan started.
+        """
+        if not (14 <= packet_size <= MAX_PACKET and 1 <= max_length <= MAX_BUNDLE):
+            raise InputError(
+                f"onboard app: packet size {packet_size} (14 … {MAX_PACKET}) or max_length "
+                f"{max_length} (1 … {MAX_BUNDLE}) out of range"
+            )
+        busy = [slot for slot in SLOTS if self.upload_status(slot) is not None]
+        if busy or self.flying_slot is not None or self.pending_slot is not None:
+            raise InputError("onboard app: the packet size is set before any upload or start")
+        status = self._lib.hg_mission_init(
+            self.address, ctypes.byref(self._fence), packet_size, max_length
+        )
+        if status != OK:  # checked above: the core and this binding disagree
+            raise InputError(f"onboard app: {status_name(status)}")
+        self.packet_size = packet_size
+
+    def feed(self, packet: bytes) -> AppAnswer:
+        """Take one upload packet of at most :attr:`packet_size` bytes (a carrier whose
+        packets hold only the upload, ``hg_mission_feed``): :attr:`AppEvent.UPLOAD`,
+        ``CORRUPTED`` (its CRC-16 failed) or ``MALFORMED``, and the ACK to send back."""
+        packet = bytes(packet)
+        kind = self._lib.hg_mission_feed(
+            self.address, packet, len(packet), self._reply, ctypes.byref(self._reply_length)
+        )
+        size = self._reply_length.value
+        event = _UPLOAD_EVENTS[kind] if kind < len(_UPLOAD_EVENTS) else AppEvent.UPLOAD
+        return AppAnswer(event, bytes(self._reply[:size]) if size else None)
 
     def load(self, slot: int, blob: bytes) -> Status:
         """Put ``blob`` into ``slot`` as a verified upload (a carrier that reassembles bundles

@@ -11,7 +11,11 @@ plain shared library without a Python API; :func:`core` loads it, or raises
 - :func:`control_law`: u = sat(u* − K (ξ̂ − ξ*)), yaw error wrapped, in C;
 - :class:`CoreTracker`: the firmware's control tick of a flying bundle in C: the flown
   reference (shift [m, world] and its rate [m/s] added, u* read ``feedforward_lead`` ahead,
-  the payload's weight taken out when unloaded), K(t), the law.
+  the payload's weight taken out when unloaded), K(t), the law; and the load mass flown
+  (the hook's alone when unloaded);
+- :class:`CoreShift`: the station's reference shift as the firmware applies it, one
+  ``hg_shift`` in C: the asked shift clamped, the critically damped filter (with its speed
+  limit) stepped every control period, the switch to another plan, the "no payload" flag.
 
 The core computes in float32; results come back as float64 arrays of those values. The
 ctypes declarations and the mirrors of the core's small structs below are written by hand:
@@ -88,8 +92,21 @@ class _Tracking(ctypes.Structure):
     )
 
 
+class _Shift(ctypes.Structure):
+    _fields_ = (
+        ("bandwidth", ctypes.c_float),
+        ("speed_limit", ctypes.c_float),
+        ("limit", ctypes.c_float),
+        ("period", ctypes.c_float),
+        ("asked", ctypes.c_float * 3),
+        ("shift", ctypes.c_float * 3),
+        ("rate", ctypes.c_float * 3),
+        ("unloaded", ctypes.c_int32),
+    )
+
+
 _BUNDLE_STRUCT = 0
-_MIRRORS = {1: _Header, 2: _Limits, 3: _Tracking}
+_MIRRORS = {1: _Header, 2: _Limits, 3: _Tracking, 12: _Shift}
 """hg_struct → its mirror here."""
 
 _SIGNATURES = {
@@ -111,6 +128,15 @@ _SIGNATURES = {
     "hg_track": (
         ctypes.c_int,
         (ctypes.c_void_p,) * 3 + (ctypes.c_double, _float_p, _float_p),
+    ),
+    "hg_shift_init": (ctypes.c_int, (ctypes.c_void_p,) + (ctypes.c_float,) * 4),
+    "hg_shift_ask": (ctypes.c_int, (ctypes.c_void_p, _float_p, ctypes.c_int32)),
+    "hg_shift_switch": (ctypes.c_int, (ctypes.c_void_p, ctypes.POINTER(ctypes.c_double))),
+    "hg_shift_reset": (ctypes.c_int, (ctypes.c_void_p,)),
+    "hg_shift_step": (ctypes.c_int, (ctypes.c_void_p,)),
+    "hg_flown_load_mass": (
+        ctypes.c_int,
+        (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.POINTER(ctypes.c_double)),
     ),
     "hg_status_name": (ctypes.c_char_p, (ctypes.c_int,)),
     "hg_sizeof": (ctypes.c_size_t, (ctypes.c_int,)),
@@ -381,6 +407,7 @@ class CoreTracker:
         self._xi, self._xi_at = _buffer(STATES)
         self._xi_ref, self._xi_ref_at = _buffer(STATES)
         self._u, self._u_at = _buffer(INPUTS)
+        self._mass = ctypes.c_double()
         self.source = TrackingSource(self.reference, bundle.gains_at)
         """The flown reference and the bundle's gains, as the law reads them."""
 
@@ -408,3 +435,98 @@ class CoreTracker:
         self._xi[:] = xi_estimate
         _raise_for(self._lib.hg_track(*self._addresses, t, self._xi_at, self._u_at), t)
         return self._u.astype(np.float64)
+
+    def load_mass(self, t: float) -> float:
+        """The load mass m_L [kg] flown at plan time ``t`` [s]: the bundle's m_L(min(t, T)),
+        the hook's alone while unloaded."""
+        t = _time(t)
+        self._apply_modifiers()
+        bundle, tracking, _ = self._addresses
+        _raise_for(self._lib.hg_flown_load_mass(bundle, tracking, t, ctypes.byref(self._mass)), t)
+        return self._mass.value
+
+
+class CoreShift:
+    """The station's reference shift as the firmware applies it: one ``hg_shift`` in C.
+
+    The applied shift s [m, world] follows the asked one a through the critically damped
+    filter s̈ = ω_s² (a − s) − 2 ω_s ṡ, one semi-implicit Euler step of ``period`` per
+    :meth:`step`, the rate's norm capped at ``speed_limit`` (``firmware/src/hg_core.h``,
+    ``hg_shift``); float32.
+
+    Parameters
+    ----------
+    bandwidth
+        ω_s [rad/s], > 0.
+    speed_limit
+        Largest |ṡ| [m/s], > 0.
+    limit
+        Largest |a| per axis [m], ≥ 0 (larger asks are clamped).
+    period
+        The control period [s], > 0.
+
+    Raises
+    ------
+    InputError
+        If a parameter is not finite or out of its range.
+    """
+
+    def __init__(self, bandwidth: float, speed_limit: float, limit: float, period: float):
+        self._lib = core()
+        self._filter = _Shift()
+        self._address = ctypes.addressof(self._filter)
+        status = self._lib.hg_shift_init(self._address, bandwidth, speed_limit, limit, period)
+        if status != OK:
+            raise InputError(
+                "shift filter: expected finite bandwidth, speed limit, period > 0 and limit"
+                f" >= 0, got {bandwidth}, {speed_limit}, {period}, {limit}"
+            )
+        self._asked, self._asked_at = _buffer(3)
+        self._carried = (ctypes.c_double * 3)()
+
+    @property
+    def shift(self) -> np.ndarray:
+        """The applied shift s (3,) [m, world]."""
+        return np.array(self._filter.shift, dtype=float)
+
+    @property
+    def rate(self) -> np.ndarray:
+        """Its rate ṡ (3,) [m/s, world]."""
+        return np.array(self._filter.rate, dtype=float)
+
+    @property
+    def asked(self) -> np.ndarray:
+        """The asked shift a (3,) [m, world], clamped."""
+        return np.array(self._filter.asked, dtype=float)
+
+    @property
+    def unloaded(self) -> bool:
+        """The station said "no payload" for the flying plan."""
+        return bool(self._filter.unloaded)
+
+    def modifiers(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(s, ṡ, unloaded): what :class:`CoreTracker` adds to the reference now."""
+        return self.shift, self.rate, self.unloaded
+
+    def ask(self, shift, unloaded: bool) -> None:
+        """The station asks for ``shift`` (3,) [m, world] (clamped per axis); ``unloaded``:
+        no payload on the hook (its latest word). :class:`ShapeError` if not finite."""
+        self._asked[:] = _floats("shift", shift, (3,))
+        status = self._lib.hg_shift_ask(self._address, self._asked_at, bool(unloaded))
+        if status == NOT_FINITE:
+            raise ShapeError(f"shift: not finite: {np.asarray(shift).tolist()}")
+        _raise_for(status)
+
+    def switch(self, carried) -> None:
+        """A switch to another plan whose reference includes ``carried`` (3,) [m, world]:
+        s loses it, a returns to zero, the payload is on the hook again."""
+        self._carried[:] = [float(c) for c in np.reshape(carried, 3)]
+        _raise_for(self._lib.hg_shift_switch(self._address, self._carried))
+
+    def reset(self) -> None:
+        """The plan has ended: s, ṡ and a back to zero (the "no payload" flag kept)."""
+        _raise_for(self._lib.hg_shift_reset(self._address))
+
+    def step(self) -> None:
+        """One control period of the filter."""
+        _raise_for(self._lib.hg_shift_step(self._address))

@@ -5,11 +5,12 @@
   START); any other param1 fails;
 - ``MAV_CMD_NAV_TAKEOFF`` to param7 [m, world z] over param3 [s] (3 s if unreadable), yaw
   from the NED heading param4 if finite; ``MAV_CMD_NAV_LAND`` over param3;
-- the private START_PLAN: refused (``MAV_RESULT_DENIED``, ``result_param2`` a
+- the private START_PLAN: the onboard app's START (:meth:`Firmware.on_app`, the app
+  channel's command of :mod:`drivers.crazyflie.commands`), whose C mission layer gives the
+  verdict: refused (``MAV_RESULT_DENIED``, ``result_param2`` a
   :class:`~drivers.protocol.start.StartStatus`, preceded by a ``STATUSTEXT`` with the
-  reason) unless its slot holds a verified blob with the named CRC that decodes as a bundle
-  and the firmware accepts the plan (:func:`~sim_bridge.firmware_interface.start_verdict`);
-  a resent START is answered again but starts only once;
+  reason) unless its slot holds a verified upload with the named CRC that decodes as a
+  bundle whose plan is flyable; a resent START is answered again but starts only once;
 - a command whose parameters cannot be read (NaN, infinite, out of range) is refused
   (``MAV_RESULT_DENIED``, ``result_param2`` :data:`UNREADABLE_COMMAND`); any other command
   gets ``MAV_RESULT_UNSUPPORTED``.
@@ -22,11 +23,11 @@ from collections.abc import Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from drivers.crazyflie.commands import StartReply, StartRequest, decode_command, encode_command
 from drivers.errors import ProtocolError
 from drivers.mavlink.protocol import FORCE_DISARM, START_PLAN, decode_start, start_refusal_text
-from drivers.protocol.chunking import ChunkReceiver
 from drivers.protocol.start import StartStatus, StartVerdict
-from sim_bridge.firmware_interface import DroneCommand, Firmware, start_verdict
+from sim_bridge.firmware_interface import DroneCommand, Firmware
 
 logger = logging.getLogger(__name__)
 
@@ -42,9 +43,8 @@ class VehicleCommands:
     Parameters
     ----------
     firmware
-        What the commands are handed to, decoded (:class:`DroneCommand`).
-    receiver
-        The upload slots that START checks.
+        What the commands are handed to, decoded (:class:`DroneCommand`; a START as the
+        onboard app's command).
     counters
         The vehicle's counters (``command <kind>``, ``malformed``, ``unsupported``).
     clock
@@ -56,18 +56,19 @@ class VehicleCommands:
     def __init__(
         self,
         firmware: Firmware,
-        receiver: ChunkReceiver,
         counters: Counter,
         clock: Callable[[], float],
         send: Callable[[object], None],
     ) -> None:
         self.firmware = firmware
-        self.receiver = receiver
         self.counters = counters
         self.armed = False
         self._clock = clock
         self._send = send
         self._starts: dict[tuple[int, int, int], StartVerdict] = {}
+        self._seq = 0
+        """Sequence number of the last START handed to the app (each new one differs, so
+        the app never takes it for a repeat: repeats are answered here)."""
 
     def answer(self, message):
         """Run one ``COMMAND_LONG``; returns its ``COMMAND_ACK`` to the sender."""
@@ -127,7 +128,7 @@ class VehicleCommands:
         if key in self._starts:  # a resent START: answer again, start only once
             verdict = self._starts[key]
         else:
-            verdict = start_verdict(self.receiver, self.firmware, slot, crc, start_us)
+            verdict = self._app_start(slot, crc, start_us)
             logger.info("start of slot %d: %s %s", slot, verdict.status.name, verdict.reason)
             self._starts[key] = verdict
         if not verdict.accepted:  # the why, in words, just before the ACK
@@ -136,3 +137,14 @@ class VehicleCommands:
                 mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text.encode())
             )
         return verdict.status
+
+    def _app_start(self, slot: int, crc: int, start_us: int) -> StartVerdict:
+        """The onboard app's verdict on flying ``slot`` (CRC-32 ``crc``) from ``start_us``
+        [µs, drone clock]; :class:`ProtocolError` if it cannot be asked or does not answer."""
+        self._seq = (self._seq + 1) % 256
+        request = encode_command(StartRequest(self._seq, slot, crc, start_us))
+        answer = self.firmware.on_app(request, self._clock())
+        reply = None if answer.reply is None else decode_command(answer.reply, from_drone=True)
+        if not isinstance(reply, StartReply):
+            raise ProtocolError(f"start of slot {slot}: the onboard app answered {reply}")
+        return StartVerdict(StartStatus(reply.status), reply.reason)

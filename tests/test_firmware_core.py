@@ -2,9 +2,10 @@
 
 The core must accept exactly the bundles ``drivers.protocol.bundle.decode_bundle`` accepts,
 evaluate ξ*(t), u*(t) and K(t) as ``reference_at`` and ``gains_at`` do, and compute the law
-of ``groundstation.control.onboard.control_law`` and the fake firmware's flown reference
-(shift, feed-forward lead, "no payload"). It computes in float32, so "agree" means within a
-few float32 ulps of each channel's largest coefficient, or of the terms of the law's sums.
+of ``groundstation.control.onboard.control_law``, the fake firmware's flown reference
+(shift, feed-forward lead, "no payload") and its shift filter. It computes in float32, so
+"agree" means within a few float32 ulps of each channel's largest coefficient, or of the
+terms of the law's sums.
 Hostile bytes are refused with a status, in process and in a build with AddressSanitizer and
 UndefinedBehaviorSanitizer that reports any read outside the bytes given.
 """
@@ -34,14 +35,17 @@ from drivers.protocol.bundle import (
 )
 from drivers.protocol.spline import Spline
 from groundstation.control.onboard import control_law
+from groundstation.errors import ShapeError
 from groundstation.geometry import wrap_angle
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import ActuatorLimits
 from sim_bridge import onboard_core
+from sim_bridge.firmware_config import FirmwareConfig
 from sim_bridge.onboard_core import (
     OK,
     BundleRefusedError,
     CoreBundle,
+    CoreShift,
     CoreTracker,
     OnboardCoreMissingError,
     crc32,
@@ -282,6 +286,146 @@ def test_the_tracking_tick_agrees_with_the_firmwares_python_law(planned, lead):
         )  # fmt: skip
         assert np.all(np.abs(tracker.command(t, xi) - expected) <= tolerance), t
     np.testing.assert_array_equal(tracker.source.gains(1.0), CoreBundle(planned).gains_at(1.0))
+
+
+def test_the_flown_load_mass_is_the_hooks_alone_while_unloaded(planned):
+    bundle = decode_bundle(planned)
+    state = {"unloaded": False}
+    tracker = CoreTracker(
+        CoreBundle(planned), LIMITS, 0.03, MODEL.params.hook.hook_mass, MODEL.params.gravity,
+        lambda: (np.zeros(3), np.zeros(3), state["unloaded"]),
+    )  # fmt: skip
+    switch, end = bundle.switch_time, bundle.duration
+    for t in (-0.1, 0.0, np.nextafter(switch, 0), switch, end, end + 1.0):
+        assert tracker.load_mass(t) == load_mass_at(bundle, min(t, end))
+    state["unloaded"] = True
+    for t in (0.0, switch, end + 1.0):
+        assert tracker.load_mass(t) == pytest.approx(MODEL.params.hook.hook_mass, rel=EPS32)
+    with pytest.raises(InputError):
+        tracker.load_mass(float("nan"))
+
+
+# -- the shift filter -------------------------------------------------------------------------
+
+CONFIG = FirmwareConfig()
+FILTER = (CONFIG.shift_bandwidth, CONFIG.shift_speed_limit, CONFIG.shift_limit)
+PERIOD = 1.0 / CONFIG.rate_hz
+
+
+class PythonShift:
+    """The fake firmware's shift before the core (sim_bridge/firmware.py), float64."""
+
+    def __init__(self, bandwidth, speed_limit, limit, period):
+        self.w, self.speed_limit, self.limit, self.dt = bandwidth, speed_limit, limit, period
+        self.shift, self.rate, self.target, self.unloaded = (
+            np.zeros(3),
+            np.zeros(3),
+            np.zeros(3),
+            False,
+        )
+
+    def ask(self, shift, unloaded):
+        self.target = np.clip(np.asarray(shift, dtype=float), -self.limit, self.limit)
+        self.unloaded = bool(unloaded)
+
+    def switch(self, carried):
+        self.shift = self.shift - np.asarray(carried)
+        self.target = np.zeros(3)
+        self.unloaded = False
+
+    def reset(self):
+        self.shift, self.rate, self.target = (np.zeros(3) for _ in range(3))
+
+    def step(self):
+        w, dt = self.w, self.dt
+        acceleration = w * w * (self.target - self.shift) - 2 * w * self.rate
+        rate = self.rate + dt * acceleration
+        speed = float(np.linalg.norm(rate))
+        if speed > self.speed_limit:
+            rate *= self.speed_limit / speed
+        self.rate = rate
+        self.shift = self.shift + dt * rate
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_shift_filter_agrees_with_the_firmwares_python_filter(seed):
+    """Random asks (some beyond the limit, some steps fast enough to meet the speed limit),
+    "no payload" flags, switches to other plans with a carried shift, and plan ends."""
+    rng = np.random.default_rng(seed)
+    core, python = CoreShift(*FILTER, PERIOD), PythonShift(*FILTER, PERIOD)
+    limited = 0
+    for _ in range(4000):
+        event = rng.uniform()
+        if event < 0.01:
+            asked, unloaded = rng.uniform(-0.3, 0.3, 3), bool(rng.integers(2))
+            core.ask(asked, unloaded)
+            python.ask(np.float32(asked), unloaded)  # the radio carries float32
+        elif event < 0.012:
+            carried = rng.uniform(-0.15, 0.15, 3)
+            core.switch(carried)
+            python.switch(np.float32(carried))
+        elif event < 0.013:
+            core.reset()
+            python.reset()
+        core.step()
+        python.step()
+        limited += bool(np.linalg.norm(python.rate) >= CONFIG.shift_speed_limit * (1 - 1e-9))
+        scale = np.abs(python.shift).max() + np.abs(python.target).max() + PERIOD
+        np.testing.assert_allclose(core.shift, python.shift, rtol=0, atol=64 * EPS32 * scale)
+        np.testing.assert_allclose(
+            core.rate, python.rate, rtol=0, atol=64 * EPS32 * CONFIG.shift_speed_limit
+        )
+        np.testing.assert_array_equal(core.asked, np.float32(python.target))
+        assert core.unloaded is python.unloaded
+    assert limited > 0  # the speed limit was met
+
+
+def test_the_shift_follows_a_step_critically_damped_under_the_speed_limit():
+    filter = CoreShift(*FILTER, PERIOD)
+    filter.ask([0.05, -1.0, 0.0], False)  # y clamped to the limit
+    np.testing.assert_array_equal(filter.asked, np.float32([0.05, -CONFIG.shift_limit, 0.0]))
+    shifts, speeds = [], []
+    for _ in range(int(1.5 / PERIOD)):
+        filter.step()
+        shifts.append(filter.shift)
+        speeds.append(np.linalg.norm(filter.rate))
+    shifts = np.array(shifts)
+    assert max(speeds) == pytest.approx(CONFIG.shift_speed_limit, rel=1e-6)  # capped
+    assert np.all(np.diff(np.abs(shifts[:, 0:2]), axis=0) >= -1e-9)  # no overshoot
+    np.testing.assert_allclose(shifts[-1], [0.05, -CONFIG.shift_limit, 0.0], atol=1e-4)
+
+
+def test_a_switch_takes_off_the_carried_shift_and_a_plan_end_resets_it():
+    filter = CoreShift(*FILTER, PERIOD)
+    filter.ask([0.04, -0.02, 0.01], True)
+    for _ in range(500):
+        filter.step()
+    before, rate = filter.shift, filter.rate
+    filter.switch([0.03, -0.02, 0.01])
+    np.testing.assert_allclose(filter.shift, before - [0.03, -0.02, 0.01], atol=EPS32)
+    np.testing.assert_array_equal(filter.rate, rate)  # the reference velocity stays
+    np.testing.assert_array_equal(filter.asked, np.zeros(3))
+    assert not filter.unloaded  # the new plan's payload is on the hook
+    filter.ask([0.1, 0.0, 0.0], True)
+    filter.step()
+    filter.reset()
+    for value in (filter.shift, filter.rate, filter.asked):
+        np.testing.assert_array_equal(value, np.zeros(3))
+    assert filter.unloaded  # the hover after the plan keeps the word
+
+
+def test_the_shift_filter_refuses_what_it_cannot_fly():
+    filter = CoreShift(*FILTER, PERIOD)
+    filter.ask([0.01, 0.0, 0.0], True)
+    with pytest.raises(ShapeError, match="not finite"):
+        filter.ask([np.nan, 0.0, 0.0], False)
+    with pytest.raises(ShapeError, match=r"expected \(3,\)"):
+        filter.ask([0.0, 0.0], False)
+    np.testing.assert_array_equal(filter.asked, np.float32([0.01, 0.0, 0.0]))  # untouched
+    assert filter.unloaded
+    for bad in ((0.0, 0.6, 0.15, PERIOD), (12.0, np.inf, 0.15, PERIOD), (12.0, 0.6, -1, PERIOD)):
+        with pytest.raises(InputError, match="shift filter"):
+            CoreShift(*bad)
 
 
 # -- hostile bytes ----------------------------------------------------------------------------

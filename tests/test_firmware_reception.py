@@ -34,6 +34,7 @@ from drivers.crazyflie.commands import (
 from drivers.protocol.chunk_sender import ChunkSender, SenderState
 from drivers.protocol.chunking import (
     CRTP_FRAMING,
+    TUNNEL_FRAMING,
     Ack,
     Begin,
     ChunkReceiver,
@@ -379,3 +380,16 @@ def test_time_and_malformed_commands():
     assert app.handle(shift, 0.0).event is AppEvent.SHIFT
     plan_id, moved, unloaded = app.shift
     assert (plan_id, unloaded) == (7, True) and moved == pytest.approx([0.1, -0.2, 0.0])
+
+
+def test_an_app_set_up_for_tunnel_packets_refuses_uploads_on_the_app_channel(blob):
+    """The app channel's reply holds 30 bytes; an app set up for 128-byte TUNNEL packets
+    (whose ACKs are longer) takes uploads only through its mission feed."""
+    app = OnboardApp()
+    app.set_packet_size(TUNNEL_FRAMING.packet_size)
+    sender = ChunkSender(blob, slot=0, tag=1, framing=TUNNEL_FRAMING)
+    (begin,) = sender.poll(0.0)
+    assert app.handle(begin, 0.0).event is AppEvent.MALFORMED
+    assert app.upload_status(0) is None
+    assert app.feed(begin).reply  # the TUNNEL carrier's own path acknowledges it
+    assert app.upload_status(0) is Status.RECEIVING

@@ -92,6 +92,9 @@ hg_app_event hg_app_handle(hg_app *app, const uint8_t *packet, size_t length,
         return HG_APP_MALFORMED;
     }
     if (packet[0] >> 4 != COMMAND_NIBBLE) {
+        if (app->mission.receiver.packet_size > HG_APP_REPLY_SIZE) {
+            return HG_APP_MALFORMED; /* its ACKs would not fit the app channel's reply */
+        }
         switch (hg_mission_feed(&app->mission, packet, length, reply, reply_length)) {
         case HG_PACKET_CORRUPTED:
             return HG_APP_CORRUPTED;

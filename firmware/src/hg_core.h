@@ -130,6 +130,26 @@ typedef struct hg_tracking {
                                  (m_L(t + lead) - hook_mass) * gravity */
 } hg_tracking;
 
+/* The station's reference shift as the firmware applies it (ShiftCommand of
+ * drivers/crazyflie/commands.py): the applied shift s follows the asked one a through the
+ * critically damped filter  s'' = w^2 (a - s) - 2 w s'  of natural frequency w, one
+ * semi-implicit Euler step per control period dt, the rate's norm capped at speed_limit:
+ *
+ *     r = s' + dt (w^2 (a - s) - 2 w s');  r *= speed_limit / |r| if |r| > speed_limit;
+ *     s' = r;  s += dt r
+ *
+ * (float32). The caller copies shift, rate and unloaded into its hg_tracking every tick. */
+typedef struct hg_shift {
+    float bandwidth;    /* w [rad/s], > 0 */
+    float speed_limit;  /* largest |s'| [m/s], > 0 */
+    float limit;        /* largest |a| per axis [m], >= 0 */
+    float period;       /* dt, the control period [s], > 0 */
+    float asked[3];     /* a, clamped to +-limit [m, world] */
+    float shift[3];     /* s [m, world] */
+    float rate[3];      /* s' [m/s, world] */
+    int32_t unloaded;   /* nonzero: the station said "no payload" for the flying plan */
+} hg_shift;
+
 /* CRC-32 of zlib (reflected, polynomial 0xEDB88320, initial and final xor 0xFFFFFFFF). */
 uint32_t hg_crc32(const uint8_t *data, size_t length);
 
@@ -177,6 +197,33 @@ hg_status hg_flown_reference(const hg_bundle *bundle, const hg_tracking *trackin
 hg_status hg_track(const hg_bundle *bundle, const hg_tracking *tracking,
                    const hg_limits *limits, double t, const float xi[HG_STATES],
                    float u[HG_INPUTS]);
+
+/* *filter configured (w, speed limit, shift limit, period) and at rest: s, s', a zero,
+ * loaded. HG_ERR_NOT_FINITE unless all are finite, w, speed limit and period > 0 and the
+ * shift limit >= 0 (*filter untouched). */
+hg_status hg_shift_init(hg_shift *filter, float bandwidth, float speed_limit, float limit,
+                        float period);
+
+/* The station asks for the shift `asked` [m, world] (each axis clamped to +-limit) of the
+ * flying plan; unloaded: no payload on the hook (its latest word: a late grasp undoes it).
+ * HG_ERR_NOT_FINITE (*filter untouched) if `asked` is not finite. */
+hg_status hg_shift_ask(hg_shift *filter, const float asked[3], int32_t unloaded);
+
+/* A switch to another plan, whose reference already includes carried [m, world]: s loses
+ * it (the reference flown stays continuous), a returns to zero, the payload is on the hook
+ * again; s' is kept. A plan's tail (the same plan id) is no switch: do not call this. */
+hg_status hg_shift_switch(hg_shift *filter, const double carried[3]);
+
+/* The plan has ended: s, s' and a back to zero (unloaded kept for the hover after it). */
+hg_status hg_shift_reset(hg_shift *filter);
+
+/* One control period of the filter (see hg_shift). */
+hg_status hg_shift_step(hg_shift *filter);
+
+/* The lumped load mass m_L [kg] the firmware flies with at plan time t: the bundle's
+ * m_L(min(t, T)), or the hook's alone (tracking->hook_mass) when unloaded. */
+hg_status hg_flown_load_mass(const hg_bundle *bundle, const hg_tracking *tracking, double t,
+                             double *mass);
 
 /* A short lower-case name of a status (at most 27 bytes), "unknown status" if none. */
 const char *hg_status_name(int status);

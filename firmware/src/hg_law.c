@@ -1,6 +1,7 @@
 /*
  * The tracking law of groundstation/control/onboard.py and the reference the firmware flies
- * (sim_bridge/firmware.py): shift, feed-forward lead and the payload's weight when unloaded.
+ * (sim_bridge/firmware.py): the station's shift and its filter, feed-forward lead and the
+ * payload's weight when unloaded.
  */
 #include "hg_core.h"
 
@@ -69,6 +70,115 @@ hg_status hg_control_law(const float xi[HG_STATES], const float xi_ref[HG_STATES
         u[r] = thrust > 0.0f ? clamp(wanted[r], -most, most) : 0.0f;
     }
     return HG_OK;
+}
+
+hg_status hg_shift_init(hg_shift *filter, float bandwidth, float speed_limit, float limit,
+                        float period)
+{
+    float numbers[4];
+    hg_shift zero = {0};
+    if (filter == NULL) {
+        return HG_ERR_NULL;
+    }
+    numbers[0] = bandwidth;
+    numbers[1] = speed_limit;
+    numbers[2] = limit;
+    numbers[3] = period;
+    if (!all_finite(numbers, 4) || !(bandwidth > 0.0f) || !(speed_limit > 0.0f) ||
+        !(limit >= 0.0f) || !(period > 0.0f)) {
+        return HG_ERR_NOT_FINITE;
+    }
+    *filter = zero;
+    filter->bandwidth = bandwidth;
+    filter->speed_limit = speed_limit;
+    filter->limit = limit;
+    filter->period = period;
+    return HG_OK;
+}
+
+hg_status hg_shift_ask(hg_shift *filter, const float asked[3], int32_t unloaded)
+{
+    unsigned i;
+    if (filter == NULL || asked == NULL) {
+        return HG_ERR_NULL;
+    }
+    if (!all_finite(asked, 3)) {
+        return HG_ERR_NOT_FINITE;
+    }
+    for (i = 0; i < 3; ++i) {
+        filter->asked[i] = clamp(asked[i], -filter->limit, filter->limit);
+    }
+    filter->unloaded = unloaded != 0;
+    return HG_OK;
+}
+
+hg_status hg_shift_switch(hg_shift *filter, const double carried[3])
+{
+    unsigned i;
+    if (filter == NULL || carried == NULL) {
+        return HG_ERR_NULL;
+    }
+    for (i = 0; i < 3; ++i) {
+        filter->shift[i] -= (float)carried[i];
+        filter->asked[i] = 0.0f;
+    }
+    filter->unloaded = 0;
+    return HG_OK;
+}
+
+hg_status hg_shift_reset(hg_shift *filter)
+{
+    unsigned i;
+    if (filter == NULL) {
+        return HG_ERR_NULL;
+    }
+    for (i = 0; i < 3; ++i) {
+        filter->asked[i] = filter->shift[i] = filter->rate[i] = 0.0f;
+    }
+    return HG_OK;
+}
+
+hg_status hg_shift_step(hg_shift *filter)
+{
+    float w, dt, rate[3], speed;
+    unsigned i;
+    if (filter == NULL) {
+        return HG_ERR_NULL;
+    }
+    w = filter->bandwidth;
+    dt = filter->period;
+    for (i = 0; i < 3; ++i) {
+        float acceleration =
+            w * w * (filter->asked[i] - filter->shift[i]) - 2.0f * w * filter->rate[i];
+        rate[i] = filter->rate[i] + dt * acceleration;
+    }
+    speed = sqrtf(rate[0] * rate[0] + rate[1] * rate[1] + rate[2] * rate[2]);
+    if (speed > filter->speed_limit) {
+        float factor = filter->speed_limit / speed;
+        for (i = 0; i < 3; ++i) {
+            rate[i] *= factor;
+        }
+    }
+    for (i = 0; i < 3; ++i) {
+        filter->rate[i] = rate[i];
+        filter->shift[i] += dt * rate[i];
+    }
+    return HG_OK;
+}
+
+hg_status hg_flown_load_mass(const hg_bundle *bundle, const hg_tracking *tracking, double t,
+                             double *mass)
+{
+    hg_status status;
+    if (bundle == NULL || tracking == NULL || mass == NULL) {
+        return HG_ERR_NULL;
+    }
+    t = bundle->header.duration < t ? bundle->header.duration : t;
+    status = hg_load_mass_at(bundle, t, mass);
+    if (status == HG_OK && tracking->unloaded) {
+        *mass = (double)tracking->hook_mass;
+    }
+    return status;
 }
 
 hg_status hg_flown_reference(const hg_bundle *bundle, const hg_tracking *tracking, double t,

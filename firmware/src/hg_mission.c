@@ -319,6 +319,8 @@ size_t hg_sizeof(int which)
         return sizeof(hg_flight_input);
     case HG_STRUCT_SETPOINT:
         return sizeof(hg_setpoint);
+    case HG_STRUCT_SHIFT:
+        return sizeof(hg_shift);
     default:
         return 0;
     }

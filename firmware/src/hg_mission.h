@@ -228,8 +228,12 @@ hg_status hg_app_init(hg_app *app, const hg_fence *fence);
 /* The newest SHIFT (all zero before the first). */
 const hg_shift_command *hg_app_shift(const hg_app *app);
 
+#define HG_APP_REPLY_SIZE 30u  /* largest reply on the app channel [bytes] */
+
 /* One app-channel packet at drone clock `clock_us` [us since boot]; the reply (at most 30
- * bytes) into reply, its length into *reply_length (0: none). */
+ * bytes) into reply, its length into *reply_length (0: none). An upload packet is refused
+ * as malformed when the mission was set up for packets longer than 30 bytes (a MAVLink
+ * TUNNEL carrier feeds hg_mission_feed itself, with room for its packet size). */
 hg_app_event hg_app_handle(hg_app *app, const uint8_t *packet, size_t length,
                            uint64_t clock_us, uint8_t reply[30], size_t *reply_length);
 
@@ -355,7 +359,8 @@ typedef enum hg_struct {
     HG_STRUCT_SUPERVISOR,
     HG_STRUCT_SUPERVISOR_CONFIG,
     HG_STRUCT_FLIGHT_INPUT,
-    HG_STRUCT_SETPOINT
+    HG_STRUCT_SETPOINT,
+    HG_STRUCT_SHIFT
 } hg_struct;
 
 /* sizeof the structure `which`, 0 for an unknown one. */
