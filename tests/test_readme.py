@@ -31,6 +31,21 @@ def test_readme_opens_with_two_commands():
     assert all(command.startswith("python3 -m venv .venv") for command in commands)
 
 
+def test_every_link_and_image_of_the_readme_is_tracked_in_the_repository():
+    """Relative links and images of the README resolve to files git tracks (a clean clone
+    has them), not to untracked or ignored ones."""
+    text = (ROOT / "README.md").read_text()
+    targets = {t.split("#")[0] for t in re.findall(r"\]\(([^)]+)\)", text)}
+    relative = sorted(t for t in targets if t and "://" not in t)
+    assert relative, "the README links nothing in the repository"
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    tracked = subprocess.run(
+        ["git", "ls-files", "--", *relative], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split()
+    assert sorted(set(tracked)) == relative
+
+
 def test_ci_runs_exactly_the_readme_test_command():
     ci_lines = (ROOT / ".ci" / "run").read_text().splitlines()
     assert readme_commands()[1] in ci_lines
