@@ -144,7 +144,7 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
 
     def verified_crc(self, slot: int) -> int | None:
         """CRC-32 of the firmware's verified upload in ``slot``, None if none is verified."""
-        return self.firmware.verified_crc(slot)
+        return self.firmware.app.verified_crc(slot)
 
     def close(self) -> None:
         """Stop logging and close the socket."""

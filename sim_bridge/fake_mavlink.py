@@ -233,7 +233,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
 
     def verified_crc(self, slot: int) -> int | None:
         """CRC-32 of the verified blob in ``slot``, None if none is verified."""
-        return self.firmware.verified_crc(slot)
+        return self.firmware.app.verified_crc(slot)
 
     async def _every(self, period: float, action) -> None:
         loop = asyncio.get_running_loop()

@@ -208,15 +208,6 @@ class DroneFirmware:
         """The slot of the plan flying now (``time`` is the drone clock [s])."""
         return self.app.flying_slot
 
-    def upload_status(self, slot: int) -> Status | None:
-        """The state of ``slot``'s upload, None if nothing was sent to it."""
-        return self.app.upload_status(slot)
-
-    def verified_crc(self, slot: int) -> int | None:
-        """CRC-32 of the verified bytes in ``slot``, None if none are verified."""
-        blob = self.app.verified(slot)
-        return None if blob is None else zlib.crc32(blob)
-
     def on_pose(self, body, position, quaternion, time) -> None:
         """External pose of ``"drone"`` or ``"rod"`` (quaternion x, y, z, w).
 

@@ -14,7 +14,6 @@ START_PLAN command into the app's START (:meth:`Firmware.on_app`).
 latest pose and whose mission app is the same onboard core.
 """
 
-import zlib
 from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,7 +23,6 @@ import numpy as np
 
 from drivers.crazyflie.commands import decode_command
 from drivers.protocol.bundle import Bundle, decode_bundle
-from drivers.protocol.chunking import Status
 from drivers.protocol.start import StartStatus
 from groundstation.geometry import roll_pitch_yaw, rotation_matrix
 from sim_bridge.onboard_app import AppAnswer, AppEvent, OnboardApp
@@ -67,12 +65,6 @@ class Firmware(Protocol):
     def on_app(self, packet: bytes, time: float) -> AppAnswer:
         """A packet of the Crazyflie's app channel (upload or mission command) at ``time``;
         what it was and the reply to send back."""
-
-    def upload_status(self, slot: int) -> Status | None:
-        """The state of the app's upload into ``slot`` (None: nothing was sent to it)."""
-
-    def verified_crc(self, slot: int) -> int | None:
-        """CRC-32 of the app's verified bytes in ``slot``, None if none are verified."""
 
     def flying_slot(self, time: float) -> int | None:
         """The slot whose plan flies at ``time`` [s, drone clock], or None (a firmware
@@ -171,13 +163,6 @@ class MocapEchoFirmware:
     def flying_slot(self, time: float) -> int | None:
         self.app.switch(time)
         return self.app.flying_slot
-
-    def upload_status(self, slot: int) -> Status | None:
-        return self.app.upload_status(slot)
-
-    def verified_crc(self, slot: int) -> int | None:
-        blob = self.app.verified(slot)
-        return None if blob is None else zlib.crc32(blob)
 
     def on_param(self, name, value) -> None:
         self.params[name] = value

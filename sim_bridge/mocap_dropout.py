@@ -75,12 +75,6 @@ class PoseDropout:
     def flying_slot(self, time):
         return self.inner.flying_slot(time)
 
-    def upload_status(self, slot):
-        return self.inner.upload_status(slot)
-
-    def verified_crc(self, slot):
-        return self.inner.verified_crc(slot)
-
     def on_param(self, name: str, value: float) -> None:
         self.inner.on_param(name, value)
 

@@ -17,6 +17,7 @@ structures they exchange are mirrored (:mod:`sim_bridge.onboard_core`).
 import ctypes
 import enum
 import functools
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -353,6 +354,11 @@ class OnboardApp:
         length = ctypes.c_uint32()
         address = self._lib.hg_receiver_verified(self.address, slot, ctypes.byref(length))
         return None if not address else ctypes.string_at(address, length.value)
+
+    def verified_crc(self, slot: int) -> int | None:
+        """CRC-32 of the slot's verified bytes, None if none are verified."""
+        blob = self.verified(slot)
+        return None if blob is None else zlib.crc32(blob)
 
     @property
     def flying_slot(self) -> int | None:

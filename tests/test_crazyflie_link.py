@@ -119,7 +119,7 @@ def test_an_incomplete_upload_is_refused_at_start(bundle_bytes, tmp_path):
             radio.blackout(loop.time() + 0.1, 1.0)  # cuts the upload short
             with pytest.raises(LinkError, match="not verified"):
                 await link.upload(bundle_bytes, slot=1)
-            partial = fake.firmware.upload_status(1)
+            partial = fake.firmware.app.upload_status(1)
             await wait_until(lambda: not link.statistics().lost, 3.0)
             with pytest.raises(LinkError, match="NOT_VERIFIED"):
                 await link.start(1, time.monotonic())

@@ -116,8 +116,8 @@ def test_a_tunnel_upload_is_verified_by_the_onboard_receiver_and_a_corrupted_chu
         out.clear()
         now += 0.01
     assert sender.done and sender.chunk_count == TUNNEL_FRAMING.chunk_count(len(blob))
-    assert firmware.upload_status(0) is Status.VERIFIED and firmware.app.verified(0) == blob
-    assert fake.verified_crc(0) == zlib.crc32(blob) and firmware.upload_status(1) is None
+    assert firmware.app.upload_status(0) is Status.VERIFIED and firmware.app.verified(0) == blob
+    assert fake.verified_crc(0) == zlib.crc32(blob) and firmware.app.upload_status(1) is None
     assert fake.counters["corrupted"] == 1 and fake.counters["malformed"] == 0
     assert sendings.count(3) == 2 and sender.chunks_resent >= 1
 

@@ -197,7 +197,7 @@ def test_an_unsigned_link_is_refused_with_a_reason():
     assert "COMMAND_ACK" in reason
     assert fake.refused["COMMAND_LONG"] == FAST["command_attempts"]
     assert fake.refused["TUNNEL"] > 0 and fake.counters["refused_unsigned"] > 0
-    assert firmware.commands == [] and firmware.upload_status(0) is None
+    assert firmware.commands == [] and firmware.app.upload_status(0) is None
 
 
 def test_a_wrong_key_is_refused_both_ways():
