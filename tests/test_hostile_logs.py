@@ -110,7 +110,8 @@ def check_damaged(original: bytes, damaged: bytes) -> str:
     poses, _metadata, attachments = seen
     if poses == truth[0] and attachments == truth[2] and data_crc(original) == 0:
         return "metadata"
-    assert not damaged.endswith(original[-8:]), "a closed file was read with changed content"
+    closed = len(damaged) > 16 and damaged.endswith(original[-8:])  # a magic at each end
+    assert not closed, "a closed file was read with changed content"
     assert poses == truth[0][: len(poses)], "recovered poses are not a prefix"
     return "prefix"
 
