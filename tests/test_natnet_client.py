@@ -16,6 +16,7 @@ import pytest
 
 from drivers.errors import InputError, LinkError
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
+from drivers.natnet.guard import MAX_JUMP
 from drivers.protocol.natnet import (
     FrameOfData,
     MessageId,
@@ -219,16 +220,20 @@ def test_survives_garbage_from_the_server_and_from_elsewhere():
             stop.set()
             await sprayer
             await collect(client, 0.2)  # let the last garbage drain
-            return client, frames
+            return client, frames, server
 
-    client, frames = run(scenario())
+    client, frames, server = run(scenario())
     stats = client.statistics()
-    check_poses(frames)
+    check_poses(frames)  # no stranger's frame (all at 9, 9, 9) was delivered
     assert len(frames) > 300
     assert sent["server"] > 500
     assert stats.malformed == sent["server"]
     assert stats.foreign == sent["foreign"]
-    assert stats.stale == 0 and stats.held == 0
+    assert stats.stale == 0
+    # A frame is held only where the server itself jumped its numbering (an event-loop stall
+    # longer than MAX_JUMP frames makes it skip); each such hold is confirmed by the next frame.
+    assert stats.held == stats.restarts
+    assert stats.restarts == 0 or server.frames_skipped > MAX_JUMP
 
 
 def test_lost_frames_are_counted():
