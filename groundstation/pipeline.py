@@ -125,6 +125,14 @@ def control_stage(
     return reference, solution.schedule
 
 
+def attempt_steps(task: GraspTask, window_lead_s: float) -> int:
+    """The steps N_rp by which a new attempt's problem is shrunk (as a replan's, Sec. III-C)
+    so that its grasp window, of the task's width, opens ``window_lead_s`` [s] after its
+    start: a cold plan on the first plan's structure, so one compiled solver serves it."""
+    lo, _, _ = task.grid()
+    return max(0, lo - round(window_lead_s / task.step_s))
+
+
 @dataclass(frozen=True)
 class PlanJob:
     """One request to the worker (station clock [s] throughout).
@@ -161,6 +169,11 @@ class PlanJob:
     steer: float | None = None
     """The UGV's steering command [rad] (:class:`~groundstation.mission.ugv_shadow.UgvShadow`),
     or None: read off the yaw rate."""
+    new_attempt: bool = False
+    """A new attempt at the grasp after a miss (with ``previous_plan_id`` and
+    ``from_flight``): a cold plan from the previous plan's state at the start, its grasp
+    window moved to open ``window_lead_s`` after the start (:func:`attempt_steps`)."""
+    window_lead_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -309,6 +322,10 @@ class PipelineWorker:
             if job.from_flight:
                 initial = previous.states[shift, :KAPPA].copy()
                 initial[0:3] += job.carried_shift
+        if job.new_attempt:
+            if previous is None or not job.from_flight:
+                raise PipelineError("a new attempt is planned from the flying plan's state")
+            elapsed = attempt_steps(self.task, job.window_lead_s)
         duration = self.task.duration_s - elapsed * step
         started = time.perf_counter()
         if previous is None and job.start_window_s > 0:
@@ -319,8 +336,8 @@ class PipelineWorker:
         )  # fmt: skip
         timings["predict"] = time.perf_counter() - started
         started = time.perf_counter()
-        if previous is None:
-            plan = self.planner.plan(forecast, initial)
+        if previous is None or job.new_attempt:
+            plan = self.planner.plan(forecast, initial, elapsed)
         else:
             grasp = previous.grasp_time_s
             rechoose = grasp is not None and previous_start + grasp - job.start_time >= (

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
 from groundstation.mission.plan_flow import (
+    ATTEMPT_LATER_S,
     FIRST_PLAN_ATTEMPTS,
     FIRST_PLAN_RETRY_S,
     TAIL_GRACE_S,
@@ -27,6 +28,7 @@ from groundstation.mission.state_machine import (
     Landed,
     MissionMachine,
     MissionTiming,
+    PayloadAfterMiss,
     PayloadDropped,
     Phase,
     PlanReady,
@@ -328,6 +330,8 @@ EVENTS = st.one_of(
     st.builds(WorldChanged, st.just("news")),
     st.builds(GraspDetected, st.floats(0, 100)),
     st.builds(PayloadDropped, st.floats(0, 100)),
+    st.builds(GraspMissed, st.floats(0, 100)),
+    st.builds(PayloadAfterMiss, st.floats(0, 100), st.sampled_from([None, "knocked"])),
     st.just(Landed()),
     st.builds(Safety, st.builds(SafetyVerdict, st.sampled_from(list(SafetyAction)), st.just("s"))),
     st.just(Interrupted()),
@@ -484,6 +488,105 @@ def test_a_missed_grasp_is_noted_and_the_plan_flown_out():
     assert machine.missed_at == started + GRASP + 0.3 and machine.phase is Phase.TRACK
     land = one(machine.handle(Tick(START), started + DURATION), Land)
     assert "without a grasp" in land.reason
+
+
+def _attempt(machine: MissionMachine, missed: float, settled: float) -> RequestPlan:
+    """A miss seen at ``missed`` with the payload still on its seat at ``settled`` [s]: the
+    new attempt asked for."""
+    assert machine.handle(GraspMissed(missed), missed) == []
+    return one(machine.handle(PayloadAfterMiss(settled, None), settled), RequestPlan)
+
+
+def test_a_missed_grasp_with_the_payload_on_its_seat_is_tried_again_once():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    missed, settled = started + GRASP + 0.3, started + GRASP + 0.8
+    attempt = _attempt(machine, missed, settled)
+    assert attempt.new_attempt and attempt.from_flight and attempt.previous_plan_id == 1
+    assert attempt.start_time >= settled + TIMING.attempt_lead_s - 1e-9
+    assert (attempt.start_time - started) / TIMING.step_s == pytest.approx(
+        round((attempt.start_time - started) / TIMING.step_s)
+    )  # on the flying plan's grid
+    at = attempt.start_time
+    upload = one(
+        machine.handle(PlanReady(attempt.plan_id, True, "ok", DURATION, GRASP), at - 1.0), Upload
+    )
+    assert upload.slot == 1
+    one(machine.handle(Uploaded(attempt.plan_id, 1, True), at - 0.6), Start)
+    machine.handle(StartAcknowledged(attempt.plan_id, 1, True), at - 0.55)
+    machine.handle(Tick(START), at)
+    assert machine.active.plan_id == attempt.plan_id and machine.attempt == 2
+    assert machine.missed_at is None and machine.attempt_started_at == at
+    assert machine.counters.attempts_flown == 1 and machine.counters.replans_flown == 0
+    assert machine.counters.reactions_s == []  # an attempt is not a replan's reaction
+    second_miss = at + GRASP + 0.3
+    assert machine.handle(GraspMissed(second_miss), second_miss) == []
+    assert machine.handle(PayloadAfterMiss(second_miss, None), second_miss) == []  # no third
+    land = one(machine.handle(Tick(START), at + DURATION), Land)
+    assert "without a grasp after 2 attempts" in land.reason
+
+
+def test_a_grasp_at_the_second_attempt_says_so_when_delivered():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    attempt = _attempt(machine, started + GRASP + 0.3, started + GRASP + 0.5)
+    at = attempt.start_time
+    one(machine.handle(PlanReady(attempt.plan_id, True, "ok", DURATION, GRASP), at - 1.0), Upload)
+    one(machine.handle(Uploaded(attempt.plan_id, 1, True), at - 0.6), Start)
+    machine.handle(StartAcknowledged(attempt.plan_id, 1, True), at - 0.55)
+    machine.handle(Tick(START), at)
+    machine.handle(GraspDetected(at + GRASP + 0.1), at + GRASP + 0.2)
+    assert machine.phase is Phase.CARRY
+    one(machine.handle(Tick(START), at + DURATION), Release)
+    assert machine.outcome.endswith("delivered (grasped at attempt 2)")
+
+
+def test_a_new_attempt_that_fails_to_plan_is_asked_once_more_with_a_later_window():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    settled = started + GRASP + 0.5
+    attempt = _attempt(machine, started + GRASP + 0.3, settled)
+    assert attempt.window_lead_s == TIMING.attempt_window_lead_s
+    failed = PlanReady(attempt.plan_id, False, "no grasp node gave a converged plan")
+    again = one(machine.handle(failed, settled + 0.4), RequestPlan)
+    assert again.new_attempt and again.previous_plan_id == 1
+    assert again.window_lead_s == TIMING.attempt_window_lead_s + ATTEMPT_LATER_S
+    assert machine.handle(PlanReady(again.plan_id, False, "again"), settled + 0.8) == []
+    assert machine.active.plan_id == 1 and machine.counters.replans_failed == 0
+
+
+def test_a_payload_knocked_off_its_seat_is_not_tried_again():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    missed = started + GRASP + 0.3
+    machine.handle(GraspMissed(missed), missed)
+    knocked = "the payload is 20.0 cm from its seat on the trailer"
+    assert machine.handle(PayloadAfterMiss(missed + 1.0, knocked), missed + 1.0) == []
+    assert f"no other attempt at the grasp: {knocked}" in machine.transitions[-1].reason
+    assert machine.handle(Tick(START), missed + 2.0) == []
+    one(machine.handle(Tick(START), started + DURATION), Land)
+
+
+def test_a_new_attempt_is_only_made_while_the_flying_plan_lasts():
+    machine = MissionMachine(replace(TIMING, grasp_attempts=3), START)
+    started = to_tracking(machine)
+    late = started + DURATION - TIMING.attempt_lead_s
+    machine.handle(GraspMissed(late), late)
+    assert machine.handle(PayloadAfterMiss(late, None), late) == []
+    assert "no time for another attempt" in machine.transitions[-1].reason
+
+
+def test_a_new_attempt_waits_for_the_tail_that_holds_the_spare_slot():
+    machine, replan, start, tail_at = _head_flying()
+    machine.handle(Tick(START), start.at_time)
+    missed = tail_at - TAIL_LEAD_S - 0.5  # too late to switch in before the tail goes up
+    machine.handle(GraspMissed(missed), missed)
+    assert machine.handle(PayloadAfterMiss(missed, None), missed) == []
+    one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+    one(machine.handle(Uploaded(replan.plan_id, 0, True, tail=True), tail_at - 0.9), Start)
+    machine.handle(StartAcknowledged(replan.plan_id, 0, True, tail=True), tail_at - 0.85)
+    attempt = one(machine.handle(Tick(START), tail_at), RequestPlan)  # once the tail flies
+    assert attempt.new_attempt and attempt.previous_plan_id == replan.plan_id
 
 
 def test_a_grasp_seen_after_the_miss_test_gave_up_is_carried():

@@ -51,6 +51,21 @@ def test_a_cold_plan_and_a_replan_from_flight():
     assert decode_bundle(second.bundle).carried_shift == pytest.approx((0.02, -0.01, 0.005))
     assert second.grasp_time_s == pytest.approx(first.grasp_time_s - 3.0, abs=0.5)
 
+    # a new attempt after a miss: cold, from plan 1's state, its window opening 3 s on
+    start = 102.0 + first.grasp_time_s + 1.5
+    scenario.drive(start - 1.0 - 103.0)
+    truth = measure(scenario.world, scenario.controller)
+    at = start - 1.0
+    job = PlanJob(3, start, at, track(truth.car, at), track(truth.trailer, at),
+                  track(truth.payload, at), hook, previous_plan_id=1, from_flight=True,
+                  revealed_parts=(0, 1), new_attempt=True, window_lead_s=3.0)  # fmt: skip
+    third = worker.run(job)
+    assert third.success, third.reason
+    assert third.reason.startswith("sqp: best of")  # a fresh choice of the grasp node
+    shift = round((start - 102.0) / 0.05)
+    assert third.states[0, :16] == pytest.approx(first.states[shift, :16])
+    assert 3.0 - 1e-9 <= third.grasp_time_s <= 3.0 + (hi - lo) + 1e-9
+
 
 def test_the_forecast_is_resampled_onto_the_plans_grid():
     mission = default_mission()

@@ -81,6 +81,8 @@ class RunRow:
     shift_reaction_p95_s: float | None = None
     """Terminal guidance's shifts: measurement to the drone, p95 [s]
     (:class:`groundstation.mission.report.MissionSummary`); None: no shift sent."""
+    grasp_attempts: int = 1
+    """Attempts at the grasp flown (a miss tried again)."""
 
 
 EARLY_TOUCH_S = 0.15
@@ -172,6 +174,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         **{f"miss_{k}_m": v for k, v in (summary.miss_at_grasp_m or {}).items()},
         payload_touched_before_grasp_s=touched,
         shift_reaction_p95_s=summary.shift_reaction_p95_s,
+        grasp_attempts=summary.grasp_attempts,
     )
 
 

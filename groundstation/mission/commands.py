@@ -65,6 +65,8 @@ class StationCommands:
             iterations=8 if start_time - self.clock() < REFINE_LEAD_S else 20,
             start_window_s=self.options.timing.start_window_s if first else 0.0,
             requested_at=self.clock(),
+            new_attempt=request is not None and request.new_attempt,
+            window_lead_s=0.0 if request is None else request.window_lead_s,
             **self.ugv_snapshot(),
         )
 

@@ -112,6 +112,16 @@ class GraspMissed:
 
 
 @dataclass(frozen=True)
+class PayloadAfterMiss:
+    """Where the payload is after a missed grasp, seen at ``time`` [s]: ``knocked`` says how
+    it left its seat on the trailer (which makes another attempt pointless), or is None
+    where it sits there upright and still."""
+
+    time: float
+    knocked: str | None
+
+
+@dataclass(frozen=True)
 class PayloadDropped:
     """The payload, once on the hook, came off it while carried; seen at ``time`` [s]."""
 
@@ -163,6 +173,8 @@ Event = (
     | WorldChanged
     | GraspDetected
     | GraspMissed
+    | PayloadAfterMiss
+    | PayloadDropped
     | Released
     | Landed
     | Safety
@@ -200,6 +212,11 @@ class RequestPlan:
     previous_plan_id: int | None
     from_flight: bool
     reason: str
+    new_attempt: bool = False
+    """A new attempt at the grasp after a miss: a cold plan (a fresh choice of the grasp
+    node) from the previous plan's state at ``start_time``, with the grasp window moved to
+    open ``window_lead_s`` after it."""
+    window_lead_s: float = 0.0
 
 
 @dataclass(frozen=True)

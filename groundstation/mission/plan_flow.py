@@ -51,6 +51,10 @@ FIRST_PLAN_ATTEMPTS = 3
 """Cold plans tried before the mission lands for want of one in time."""
 FIRST_PLAN_RETRY_S = 4.0
 """A failed first plan is asked again this much later than its start [s]."""
+ATTEMPT_LATER_S = 2.0
+"""A new attempt at the grasp whose plan failed is asked once more, its window opening this
+much later [s] (from a drone still flying fast after the miss, a window 3 s on is sometimes
+out of reach)."""
 TAIL_LEAD_S = 2.5
 """A plan's tail goes up this long before its head ends [s] (its upload takes about 0.5 s,
 up to 1.5 s with 10 % radio loss; the rest is room to send it again)."""
@@ -90,6 +94,8 @@ class MissionCounters:
     replans_failed: int = 0
     replans_late: int = 0
     replans_skipped: int = 0
+    attempts_flown: int = 0
+    """New attempts at the grasp switched in after a miss (not counted as replans)."""
     reactions_s: list[float] = field(default_factory=list)
     """Per replan flown that was asked for while a plan flew: from its request (the
     deviation measured) to its reference flying onboard (the switch) [s]."""
@@ -114,6 +120,10 @@ class PlanFlow:
     _replan_reason: str | None
     _plans: int
     _first_attempts: int
+    attempt: int
+    _attempt_due: bool
+    _attempt_plan: int | None
+    _attempt_window: float
     _refresh_due: bool
     _last_request: float
     _replan_took: float
@@ -156,12 +166,59 @@ class PlanFlow:
         return self._request is not None or self.next is not None or tail_busy
 
     def _new_request(
-        self, now: float, start_time: float, previous: int | None, from_flight: bool, reason: str
+        self,
+        now: float,
+        start_time: float,
+        previous: int | None,
+        from_flight: bool,
+        reason: str,
+        window_lead_s: float | None = None,
     ) -> list[Action]:
+        """Ask for a plan; with ``window_lead_s`` a new attempt at the grasp whose window
+        opens that long after ``start_time`` [s]."""
         self._plans += 1
         self._last_request = now
         self._request = _Request(self._plans, start_time, previous, now)
-        return [RequestPlan(self._plans, start_time, previous, from_flight, reason)]
+        attempt = window_lead_s is not None
+        lead = window_lead_s or 0.0
+        return [RequestPlan(self._plans, start_time, previous, from_flight, reason, attempt, lead)]
+
+    def _next_attempt(self, now: float, window_lead_s: float | None = None) -> list[Action]:
+        """After a missed grasp, ask for a new attempt (:class:`RequestPlan`'s
+        ``new_attempt``) switching in ``attempt_lead_s`` from now, on the flying plan's
+        grid, while the flying plan still lasts; else none. A plan in two parts leaves the
+        spare slot to its tail from ``TAIL_LEAD_S`` before the tail starts until it flies:
+        an attempt that cannot switch in before then waits for it. The grasp window opens
+        ``window_lead_s`` after the switch (``attempt_window_lead_s`` unless given)."""
+        active, timing = self.active, self.timing
+        lead = timing.attempt_window_lead_s if window_lead_s is None else window_lead_s
+        tail = self._tail
+        step = timing.step_s
+        earliest = now + timing.attempt_lead_s
+        switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
+        tail_due = active.tail_offset_s is not None and (
+            tail is None or tail.plan_id != active.plan_id or tail.stage != "flying"
+        )
+        if tail_due:
+            tail_at = active.start_time + active.tail_offset_s
+            if switch <= tail_at - TAIL_LEAD_S - timing.start_margin_s and (
+                tail is None or tail.plan_id != active.plan_id or tail.stage == "due"
+            ):
+                pass  # it switches in before the tail needs the spare slot
+            else:
+                return []  # after the tail has taken the spare slot and flies
+        elif switch > active.end_time - timing.start_margin_s:
+            self._attempt_due = False
+            self._note(now, f"no time for another attempt at the grasp before plan "
+                            f"{active.plan_id} ends", "warning")  # fmt: skip
+            return []
+        self._attempt_due = False
+        self._attempt_plan = self._plans + 1
+        reason = f"attempt {self.attempt + 1} at the grasp"
+        self._note(now, f"{reason}: planning it from plan {active.plan_id}, switching in at "
+                        f"{switch:.2f} s")  # fmt: skip
+        self._attempt_window = lead
+        return self._new_request(now, switch, active.plan_id, True, reason, window_lead_s=lead)
 
     def _refresh_forecast(self, now: float) -> list[Action]:
         """While tracking towards the grasp, replan every ``track_refresh_s`` and once more
@@ -331,6 +388,12 @@ class PlanFlow:
                 why = "the last plan was late" if late else "the last plan failed"
                 return self._new_request(now, now + lead, None, False, why)
             return self._land(now, f"no plan to fly: {reason}", "error")
+        if request.plan_id == self._attempt_plan:
+            self._attempt_plan = None
+            self._note(now, f"{reason}; keeping plan {self.active.plan_id}", "warning")
+            if late or self._attempt_window >= self.timing.attempt_window_lead_s + ATTEMPT_LATER_S:
+                return []
+            return self._next_attempt(now, self._attempt_window + ATTEMPT_LATER_S)
         if late:
             self.counters.replans_late += 1
         else:

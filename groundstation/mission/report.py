@@ -204,6 +204,11 @@ class MissionSummary:
         (:class:`groundstation.mission.miss.LoopMiss`, interpolated between exposures).
     planned_grasp_s
         That planned grasp time [s since the station started, as the transitions].
+    grasp_attempts
+        Attempts at the grasp flown: 1, or more where a missed grasp was tried again
+        (:attr:`groundstation.mission.timing.MissionTiming.grasp_attempts`); the miss
+        distance above is the last attempt's, and so is ``attempt_started_s``: when its plan
+        switched in [s since the station started], None with one attempt.
     delivered, delivery_error_m
         Grasped and the payload's ring within 10 cm of the target's x, y when the plan
         ended (the plan holds the hook at the target; the payload hangs below it); that
@@ -279,13 +284,18 @@ class MissionSummary:
     wall_s: float | None = None
     miss_at_grasp_m: dict[str, float] | None = None
     planned_grasp_s: float | None = None
+    grasp_attempts: int = 1
+    attempt_started_s: float | None = None
     contacts: tuple[dict, ...] | None = None
     figure_path: Path | None = None
 
     def payload_touched_before_grasp_s(self) -> float | None:
-        """How long before the planned grasp the drone first touched the payload [s]
-        (negative: after it); None without both."""
-        touches = [c["first_s"] for c in self.contacts or () if c["on_payload"]]
+        """How long before the planned grasp the drone first touched the payload in the
+        last attempt [s] (negative: after it); None without both."""
+        since = -math.inf if self.attempt_started_s is None else self.attempt_started_s
+        touches = [
+            c["first_s"] for c in self.contacts or () if c["on_payload"] and c["first_s"] >= since
+        ]
         if not touches or self.planned_grasp_s is None:
             return None
         return self.planned_grasp_s - min(touches)
@@ -298,6 +308,7 @@ class MissionSummary:
             "grasp_time_s": self.grasp_time_s,
             "delivered": self.delivered,
             "hook_error_at_grasp_m": self.hook_error_at_grasp_m,
+            "grasp_attempts": self.grasp_attempts,
             "miss_at_grasp_m": self.miss_at_grasp_m,
             "planned_grasp_s": self.planned_grasp_s,
             "delivery_error_m": self.delivery_error_m,
@@ -358,6 +369,8 @@ class MissionSummary:
         grasp = "no"
         if self.grasped:
             grasp = "yes" if self.grasp_time_s is None else f"yes, at {self.grasp_time_s:.2f} s"
+        if self.grasp_attempts > 1:
+            grasp += f" (attempts: {self.grasp_attempts})"
         lines = [
             f"outcome      {self.outcome}",
             f"grasped      {grasp}",
@@ -440,6 +453,10 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         hook_error_at_grasp_m=station.hook_error_at_grasp,
         miss_at_grasp_m=None if station.miss_at_grasp is None else station.miss_at_grasp.as_dict(),
         planned_grasp_s=None if station.planned_grasp_at is None else station.planned_grasp_at - t0,
+        grasp_attempts=1 + machine.counters.attempts_flown,
+        attempt_started_s=None
+        if machine.attempt_started_at is None
+        else machine.attempt_started_at - t0,
         delivered=delivered,
         delivery_error_m=station.delivery_error,
         timings=timings,

@@ -34,6 +34,7 @@ from groundstation.mission.events import (
     Interrupted,
     Land,
     Landed,
+    PayloadAfterMiss,
     PayloadDropped,
     Phase,
     PlanReady,
@@ -90,6 +91,15 @@ class MissionMachine(PlanFlow):
         self._settled_since: float | None = None
         self._held_from: Phase | None = None
         self._first_attempts = 1
+        self.attempt = 1
+        """The attempt at the grasp the flying plan makes (1, 2, ...)."""
+        self._attempt_due = False
+        self.attempt_started_at: float | None = None
+        """When the latest new attempt's plan switched in [s], or None."""
+        self._attempt_plan: int | None = None
+        """The plan id of the latest new attempt, until it switches in."""
+        self._attempt_window = 0.0
+        """How long after its switch the latest new attempt's window opens [s]."""
         self._refresh_due = False
         self._last_request = -math.inf
         """When the last plan was requested [s]."""
@@ -134,6 +144,14 @@ class MissionMachine(PlanFlow):
             self._note(now, "grasp missed: the payload is not on the hook; the drone is told "
                             "to carry none", "warning")  # fmt: skip
             return []
+        if isinstance(event, PayloadAfterMiss) and self.missed_at is not None:
+            if self.phase is not Phase.TRACK or self.attempt >= self.timing.grasp_attempts:
+                return []
+            if event.knocked is not None:
+                self._note(now, f"no other attempt at the grasp: {event.knocked}")
+                return []
+            self._attempt_due = True
+            return [] if self.replanning else self._next_attempt(now)
         if isinstance(event, PayloadDropped) and self.phase is Phase.CARRY:
             self.dropped_at = event.time
             return self._land(
@@ -205,8 +223,12 @@ class MissionMachine(PlanFlow):
             return []
         if self.next is not None and now >= self.next.start_time:
             old, self.active, self.next = self.active, self.next, None
-            self.counters.replans_flown += 1
-            if self.active.requested_at >= old.start_time:  # asked while the old plan flew
+            attempt = self.active.plan_id == self._attempt_plan
+            if attempt:
+                self.counters.attempts_flown += 1
+            else:
+                self.counters.replans_flown += 1
+            if self.active.requested_at >= old.start_time and not attempt:  # asked in flight
                 self.counters.reactions_s.append(now - self.active.requested_at)
             new = self.active
             self._note(
@@ -214,6 +236,10 @@ class MissionMachine(PlanFlow):
                 f"switched from plan {old.plan_id} to plan {new.plan_id} (slot {new.slot})",
                 switch=PlanSwitch("replan", new.plan_id, old.plan_id, new.slot, new.start_time),
             )
+            if attempt:  # a new attempt: the last miss is behind
+                self.missed_at, self._attempt_plan = None, None
+                self.attempt_started_at = now
+                self.attempt += 1
         active = self.active
         if self.phase is Phase.WAIT_START and active is not None and now >= active.start_time:
             self._refresh_due = False  # started: the periodic refresh takes over
@@ -223,9 +249,12 @@ class MissionMachine(PlanFlow):
         if self.phase in (Phase.TRACK, Phase.CARRY) and now >= active.end_time:
             if self.grasped_at is not None:
                 self.outcome = f"plan {active.plan_id} flown with the payload: delivered"
+                if self.attempt > 1:
+                    self.outcome += f" (grasped at attempt {self.attempt})"
                 self._go(now, Phase.RELEASE, "at the target: setting the payload down")
                 return [Release()]
-            return self._land(now, f"plan {active.plan_id} ended without a grasp", "warning")
+            tries = f" after {self.attempt} attempts" if self.attempt > 1 else ""
+            return self._land(now, f"plan {active.plan_id} ended without a grasp{tries}", "warning")
         tail_actions = self._tend_tail(now)
         if tail_actions:
             return tail_actions
@@ -233,6 +262,8 @@ class MissionMachine(PlanFlow):
         if self._refresh_due and idle and active.start_time - now <= self.timing.refresh_lead_s:
             self._refresh_due = False
             return self._replan("refresh the forecast before the start", now)
+        if self._attempt_due and idle and self.phase is Phase.TRACK:
+            return self._next_attempt(now)
         if self._replan_reason is not None and idle:
             return self._replan(self._replan_reason, now)
         if idle and self.phase is Phase.TRACK and active.grasp_at is not None:
@@ -309,6 +340,8 @@ __all__ = [
     "MissionCounters",
     "MissionMachine",
     "MissionTiming",
+    "PayloadAfterMiss",
+    "PayloadDropped",
     "Phase",
     "PlanReady",
     "PlanSwitch",

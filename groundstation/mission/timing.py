@@ -60,6 +60,17 @@ class MissionTiming:
         Longest wait for the landing to be confirmed [s].
     max_hold_s
         Longest hold before the mission lands [s].
+    grasp_attempts
+        Attempts at the grasp: after a missed one, with the payload still on its seat, the
+        mission plans another from the flying plan's state (1: land after a miss) ...
+    attempt_lead_s
+        ... which switches in this long after the miss is seen [s] (a cold plan takes
+        0.5–0.9 s here, its upload 0.5–1.5 s) ...
+    attempt_window_lead_s
+        ... and whose grasp window opens this long after its switch [s]: time to come back
+        round behind the loop. The window keeps the mission's width, so a second grasp lies
+        at most ``attempt_lead_s + attempt_window_lead_s`` plus the window's width after
+        the miss, well within the mission's duration plus a lap.
     """
 
     takeoff_duration_s: float = 2.5
@@ -78,6 +89,9 @@ class MissionTiming:
     release_timeout_s: float = 45.0
     land_timeout_s: float = 12.0
     max_hold_s: float = 3.0
+    grasp_attempts: int = 2
+    attempt_lead_s: float = 1.6
+    attempt_window_lead_s: float = 3.0
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -85,6 +99,9 @@ class MissionTiming:
                 continue
             if not 0 < value < math.inf:
                 raise ConfigError(f"MissionTiming.{name}: expected > 0, got {value!r}")
+        if int(self.grasp_attempts) != self.grasp_attempts:
+            raise ConfigError(f"MissionTiming.grasp_attempts: expected a whole number, got "
+                              f"{self.grasp_attempts!r}")  # fmt: skip
         if self.start_margin_s >= min(self.first_plan_lead_s, self.replan_lead_s):
             raise ConfigError("MissionTiming: start_margin_s must be below both plan leads")
         if 0 < self.refresh_lead_s < self.replan_lead_s:

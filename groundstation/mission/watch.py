@@ -46,6 +46,20 @@ campaign (session 9) three such runs ended with the payload dropped or the landi
 confirmed."""
 
 
+SEAT_TOLERANCE_M = 0.15
+"""A payload this far from its seat on the trailer [m] (off the bed: the J's stem pushes
+it along 5–10 cm in a miss) ...
+"""
+UPRIGHT_TOLERANCE_RAD = math.radians(15.0)
+"""... or tilted this much against the trailer [rad] ..."""
+SLIDING_M_S = 0.1
+"""... or moving this fast against it [m/s] ...
+"""
+SETTLE_S = 1.0
+"""... this long after a missed grasp was knocked by it (it may still rock, slide or fall
+off, where the twin cannot follow it): no other attempt [s]."""
+
+
 class PlanWatch:
     """Mixed into :class:`groundstation.station.Station`, whose tracks, machine, plans,
     options, link and log it reads; its own state is made by :meth:`_init_watch`."""
@@ -64,11 +78,14 @@ class PlanWatch:
         self._landed_since: float | None = None
         self._last_drift = -math.inf
         self._grasp_checked: int | None = None
+        """The attempt at the grasp whose miss distance was taken."""
         self._off_hook_since: float | None = None
         self._last_shift = -math.inf
         self._shift = (0, np.zeros(3), False)
         """(plan id, shift [m], unloaded) last sent."""
         self._reload_until: float | None = None
+        self._after_miss_told: float | None = None
+        """The miss whose aftermath the machine was told (:meth:`_watch_after_miss`)."""
         """Until when the drone is told the payload is on the hook after all [s]: a grasp
         seen after the miss test gave up (:data:`RELOAD_S`)."""
         self._guidance = guidance.GuidanceState(0)
@@ -108,6 +125,7 @@ class PlanWatch:
             self.feed(sm.PayloadDropped(now))
             return
         self._guide(now, cup, payload)
+        self._watch_after_miss(now, payload)
 
     def _watch_grasp(self, now: float, cup: np.ndarray, payload: BodyTrack) -> None:
         names = self.options.bodies
@@ -205,6 +223,39 @@ class PlanWatch:
             one_way = self.link.statistics().one_way_s
             self.shift_reactions.append(now + one_way - self._loop_forecast.measured_at)
 
+    def _watch_after_miss(self, now: float, payload: BodyTrack) -> None:
+        """After a missed grasp, tell the machine once where the payload is: as soon as it
+        sits still on its seat, or how it is knocked :data:`SETTLE_S` after the miss."""
+        missed = self.machine.missed_at
+        if missed is None or self._after_miss_told == missed:
+            return
+        knocked = self._payload_knocked(payload)
+        if knocked is None or now - missed >= SETTLE_S:
+            self._after_miss_told = missed
+            self.feed(sm.PayloadAfterMiss(now, knocked))
+
+    def _payload_knocked(self, payload: BodyTrack) -> str | None:
+        """How the payload left its seat on the trailer (beyond :data:`SEAT_TOLERANCE_M` or
+        :data:`UPRIGHT_TOLERANCE_RAD`), or None where it still sits there upright."""
+        trailer = self.tracks.get(self.options.bodies.trailer)
+        if trailer is None or self.payload_seat is None:
+            return "the trailer is not tracked"
+        frame = rotation_matrix(trailer.quaternion_xyzw, "xyzw")
+        seat = trailer.position + frame @ self.payload_seat
+        up = rotation_matrix(payload.quaternion_xyzw, "xyzw")[:, 2]
+        tilt = math.acos(float(np.clip(up @ frame[:, 2], -1.0, 1.0)))
+        off = float(np.linalg.norm(payload.position - seat))
+        seat_velocity = trailer.velocity + np.cross(
+            trailer.angular_velocity, seat - trailer.position
+        )
+        sliding = float(np.linalg.norm(payload.velocity - seat_velocity))
+        if off <= SEAT_TOLERANCE_M and tilt <= UPRIGHT_TOLERANCE_RAD and sliding <= SLIDING_M_S:
+            return None
+        return (
+            f"the payload is {100 * off:.1f} cm from its seat on the trailer, tilted "
+            f"{math.degrees(tilt):.0f}° and moving at {sliding:.2f} m/s against it"
+        )
+
     def _disbelieve(self, fresh: LoopForecast) -> None:
         """Note once that a fresh forecast of the loop is not used (its twin diverged)."""
         if self._disbelieved is fresh:
@@ -294,10 +345,15 @@ class PlanWatch:
         self.log.tracking(error, hook - planned, now)
         active = self.machine.active
         grasp_at = active.grasp_at
-        if grasp_at is not None and now >= grasp_at + MISS_DELAY_S and self._grasp_checked is None:
+        attempt = self.machine.attempt
+        if (
+            grasp_at is not None
+            and now >= grasp_at + MISS_DELAY_S
+            and self._grasp_checked != attempt
+        ):
             miss = self._miss.at(grasp_at)  # the cup, what the plan brings to the ring
-            if miss is not None:
-                self._grasp_checked = active.plan_id
+            if miss is not None:  # each attempt's own; the summary keeps the last
+                self._grasp_checked = attempt
                 self.miss_at_grasp, self.hook_error_at_grasp = miss, miss.distance
                 self.planned_grasp_at = grasp_at
                 self.log.note(now, f"plan {active.plan_id}: hook's cup {100 * miss.distance:.1f} "

@@ -86,12 +86,13 @@ class GraspPlanner:
 
     # -- cold solve ---------------------------------------------------------------------
 
-    def plan(self, forecast: PayloadForecast, initial_state) -> Plan:
-        """Solve from scratch: search the grasp node, solving the pinned problem at each."""
+    def plan(self, forecast: PayloadForecast, initial_state, elapsed_steps: int = 0) -> Plan:
+        """Solve from scratch: search the grasp node, solving the pinned problem at each;
+        ``elapsed_steps`` shrinks the problem as a replan's (a new attempt at the grasp)."""
         started = time.perf_counter()
         self.nodes.results = []
         try:
-            problem = self.problem(forecast, initial_state)
+            problem = self.problem(forecast, initial_state, elapsed_steps)
         except ConfigError as error:
             return failed_plan(None, PlanStatus.INFEASIBLE, str(error))
         reason = unreachable(problem)
