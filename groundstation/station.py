@@ -79,7 +79,14 @@ class Station(PlanWatch, StationCommands):
         self.log = log
         self._start_worker = worker
         self.model = HookedQuadrotor()
-        self.machine = sm.MissionMachine(options.timing, options.mission.drone_start.position_m)
+        mission = options.mission
+        lo, hi = mission.grasp.window_s
+        deadline = sm.grasp_deadline(
+            mission.grasp.duration_s, mission_path(mission).length, mission.ugv.speed_m_s
+        )
+        self.machine = sm.MissionMachine(
+            options.timing, mission.drone_start.position_m, deadline, hi - lo
+        )
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}
         self.ugv_shadow = UgvShadow(mission_path(options.mission), options.mission.ugv.speed_m_s)

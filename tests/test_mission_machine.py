@@ -576,6 +576,24 @@ def test_a_new_attempt_is_only_made_while_the_flying_plan_lasts():
     assert "no time for another attempt" in machine.transitions[-1].reason
 
 
+def test_no_new_attempt_past_the_mission_s_duration_and_a_lap_after_the_take_off():
+    takeoff = 0.0  # to_tracking passes the preflight at 0
+    tracked = to_tracking(MissionMachine(TIMING, START))
+    missed = tracked + GRASP + 0.3
+    window_ends = missed + TIMING.attempt_lead_s + TIMING.attempt_window_lead_s + 3.0
+    for grasp_by, tried in (
+        (window_ends - takeoff + 0.1, True),
+        (window_ends - takeoff - 0.1, False),
+    ):
+        machine = MissionMachine(TIMING, START, grasp_by_s=grasp_by, window_width_s=3.0)
+        assert to_tracking(machine) == tracked and machine.takeoff_at == takeoff
+        machine.handle(GraspMissed(missed), missed)
+        actions = machine.handle(PayloadAfterMiss(missed, None), missed)
+        assert any(isinstance(a, RequestPlan) for a in actions) == tried
+        if not tried:
+            assert "the mission's duration and a lap" in machine.transitions[-1].reason
+
+
 def test_a_new_attempt_waits_for_the_tail_that_holds_the_spare_slot():
     machine, replan, start, tail_at = _head_flying()
     machine.handle(Tick(START), start.at_time)

@@ -124,6 +124,9 @@ class PlanFlow:
     _attempt_due: bool
     _attempt_plan: int | None
     _attempt_window: float
+    takeoff_at: float | None
+    grasp_by_s: float
+    window_width_s: float
     _refresh_due: bool
     _last_request: float
     _replan_took: float
@@ -213,6 +216,12 @@ class PlanFlow:
                             f"{active.plan_id} ends", "warning")  # fmt: skip
             return []
         self._attempt_due = False
+        takeoff = self.takeoff_at if self.takeoff_at is not None else -math.inf
+        if switch + lead + self.window_width_s > takeoff + self.grasp_by_s:
+            self._note(now, f"no time for another attempt at the grasp: its window would end "
+                            f"more than {self.grasp_by_s:.1f} s (the mission's duration and a "
+                            "lap) after the take-off", "warning")  # fmt: skip
+            return []
         self._attempt_plan = self._plans + 1
         reason = f"attempt {self.attempt + 1} at the grasp"
         self._note(now, f"{reason}: planning it from plan {active.plan_id}, switching in at "

@@ -63,11 +63,21 @@ class MissionMachine(PlanFlow):
     """The mission's phases; feed it with :meth:`handle` (module docstring)."""
 
     def __init__(
-        self, timing: MissionTiming | None = None, start_position: np.ndarray | None = None
+        self,
+        timing: MissionTiming | None = None,
+        start_position: np.ndarray | None = None,
+        grasp_by_s: float = math.inf,
+        window_width_s: float = 0.0,
     ) -> None:
         self.timing = timing or MissionTiming()
         self.start_position = None if start_position is None else np.asarray(start_position, float)
         """The start pose's position (3,) [m, world]; None accepts wherever take-off ends."""
+        self.grasp_by_s = grasp_by_s
+        """No attempt at the grasp whose window ends later than this after the take-off [s]:
+        the mission's duration plus one lap of the UGV (:func:`grasp_deadline`)."""
+        self.window_width_s = window_width_s
+        """The width of the mission's grasp window, which a new attempt keeps [s]."""
+        self.takeoff_at: float | None = None
         self.phase = Phase.CONNECT
         self.transitions: list[Transition] = []
         self.counters = MissionCounters()
@@ -191,6 +201,7 @@ class MissionMachine(PlanFlow):
                 now, "refused before take-off: " + "; ".join(event.problems), "error"
             )
         self._go(now, Phase.TAKEOFF, "preflight checks passed")
+        self.takeoff_at = now
         return [TakeOff(self.timing.takeoff_duration_s)]
 
     def _takeoff(self, event: Event, now: float) -> list[Action]:
@@ -317,6 +328,12 @@ class MissionMachine(PlanFlow):
         return []
 
 
+def grasp_deadline(duration_s: float, path_length_m: float, speed_m_s: float) -> float:
+    """The latest grasp after the take-off [s]: the mission's ``duration_s`` plus one lap of
+    the UGV's path (``path_length_m`` at ``speed_m_s``)."""
+    return duration_s + path_length_m / speed_m_s
+
+
 def describe(transitions: list[Transition]) -> list[str]:
     """One line per transition, for reports."""
     return [
@@ -360,4 +377,5 @@ __all__ = [
     "Uploaded",
     "WorldChanged",
     "describe",
+    "grasp_deadline",
 ]
