@@ -32,8 +32,8 @@ class Drone:
     payload rests once the drone is 0.55 m above it, and follows the drone's first
     ``caught`` back-outs."""
 
-    def __init__(self, station, caught: int):
-        self.station, self.caught = station, caught
+    def __init__(self, station, caught: int, tips: bool = False):
+        self.station, self.caught, self.tips = station, caught, tips
         self.gotos, self.shifts = [], []
 
     @property
@@ -48,7 +48,12 @@ class Drone:
         caught = self.backed_out < self.caught
         self.gotos.append(np.array(position))
         move = np.array(position, float) - tracks["drone"].position
-        if caught and np.linalg.norm(move[:2]) >= 0.3:  # a caught payload is dragged along
+        if caught and np.linalg.norm(move[:2]) >= 0.3 and self.tips:  # pulled onto its side
+            side = np.cross([0.0, 0.0, 1.0], np.append(move[:2] / np.linalg.norm(move[:2]), 0))
+            tracks["payload"].quaternion_xyzw = np.append(
+                np.sin(np.pi / 4) * side, np.cos(np.pi / 4)
+            )
+        elif caught and np.linalg.norm(move[:2]) >= 0.3:  # a caught payload is dragged along
             tracks["payload"].position[:2] += move[:2]
         tracks["drone"].position = np.array(position, float)
         payload = tracks["payload"].position
@@ -59,7 +64,7 @@ class Drone:
         return True
 
 
-def stand_in(caught: int):
+def stand_in(caught: int, tips: bool = False):
     """The carry ended at the target's yaw, 90°: the hook's bar points along +y, and the loop
     on it (the payload's x axis) 10° from it; the cup hangs 1 cm beside the loop's centre.
     The hook is caught in the loop for the first ``caught`` back-outs."""
@@ -70,7 +75,7 @@ def stand_in(caught: int):
         machine=SimpleNamespace(active=FlownPlan(5, 1, 0.0, 16.5, 9.0)),
         clock=lambda: asyncio.get_running_loop().time(),
     )
-    station.link = Drone(station, caught)
+    station.link = Drone(station, caught, tips)
     hook_under_drone = lambda: station.tracks["drone"].position - [0.0, 0.0, 0.4]  # noqa: E731
     station.hook = hook_under_drone
     station.hook_cup = lambda: station.tracks["drone"].position - [0.0, 0.0, 0.4]
@@ -105,6 +110,15 @@ def test_the_payload_is_set_down_and_the_hook_centred_and_backed_out_along_the_l
     np.testing.assert_allclose(back[:2], -settings.back_out_m * axis, atol=1e-12)
     assert back[2] == pytest.approx(0.0)
     assert station.link.shifts == [(5, True)]  # the drone no longer carries the payload
+
+
+def test_a_payload_the_hook_pulls_onto_its_side_counts_as_caught():
+    """Its bottom stays where it was set down; its loop follows the J (run 92 of session 14's
+    class campaign landed with the ring still on the tip)."""
+    station = stand_in(caught=1, tips=True)
+    notes = []
+    run(release_payload(station, ReleaseSettings(descent_speed_m_s=1.0), notes.append))
+    assert len(notes) == 1 and "the payload's loop followed" in notes[0]
 
 
 def test_a_hook_caught_once_is_set_down_again_and_backed_out_lower():

@@ -57,11 +57,11 @@ class ReleaseSettings:
         Drone and payload both still this long during the set-down: the hook rests on the
         payload, which rests on the floor [s].
     drag_m
-        The payload following the hook this far while it backs out: the hook is caught
-        in the loop [m].
+        The payload's loop following the hook this far while it backs out: the hook is
+        caught in the loop [m].
     clear_m
-        The hook (rod end) is clear once this far from the payload across the ground [m]:
-        the payload's half-length and a margin.
+        The hook (rod end) is clear once this far from the payload's loop across the
+        ground [m]: the J's reach and a margin.
     """
 
     descent_speed_m_s: float = 0.12
@@ -180,7 +180,7 @@ async def _release_once(station, settings: ReleaseSettings, height: float) -> No
     await asyncio.sleep(0.5)
     back = back_out_direction(tracks[names.payload].quaternion_xyzw, yaw)
     centred = await _centre_in_loop(station, back, yaw, height)
-    set_down = tracks[names.payload].position.copy()
+    set_down = ring_centre(tracks[names.payload])
     freed = centred + FREE_M * back
     across = back[:2] / np.linalg.norm(back[:2])
     away = freed + settings.back_out_m * np.append(across, 0.0)
@@ -189,13 +189,15 @@ async def _release_once(station, settings: ReleaseSettings, height: float) -> No
     await asyncio.sleep(FREE_M / speed + 0.2)
     await station.link.goto(away, yaw, settings.back_out_m / speed)
     await asyncio.sleep(settings.back_out_m / speed + 0.5)
-    payload = tracks[names.payload].position
-    dragged = float(np.linalg.norm(payload[:2] - set_down[:2]))
+    # judged by the loop, not the payload's bottom: a payload the J drags over on its side
+    # keeps its bottom where it was set down while its loop follows the hook
+    ring = ring_centre(tracks[names.payload])
+    dragged = float(np.linalg.norm(ring[:2] - set_down[:2]))
     if dragged > settings.drag_m:
-        raise CaughtError(f"the hook is caught: the payload followed {dragged:.2f} m")
-    clearance = float(np.linalg.norm(station.hook()[:2] - payload[:2]))
+        raise CaughtError(f"the hook is caught: the payload's loop followed {dragged:.2f} m")
+    clearance = float(np.linalg.norm(station.hook()[:2] - ring[:2]))
     if clearance < settings.clear_m:
-        raise CaughtError(f"the hook is still {clearance:.2f} m from the payload (caught)")
+        raise CaughtError(f"the hook is still {clearance:.2f} m from the loop (caught)")
 
 
 async def _centre_in_loop(station, back: np.ndarray, yaw: float, height: float = 0.0) -> np.ndarray:
