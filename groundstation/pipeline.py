@@ -174,6 +174,8 @@ class PlanJob:
     ``from_flight``): a cold plan from the previous plan's state at the start, its grasp
     window moved to open ``window_lead_s`` after the start (:func:`attempt_steps`)."""
     window_lead_s: float = 0.0
+    grasp_by: float = math.inf
+    """A new attempt grasps by then [s, station clock]: its window is cut there."""
 
 
 @dataclass(frozen=True)
@@ -337,7 +339,10 @@ class PipelineWorker:
         timings["predict"] = time.perf_counter() - started
         started = time.perf_counter()
         if previous is None or job.new_attempt:
-            plan = self.planner.plan(forecast, initial, elapsed)
+            latest = None  # the node a new attempt grasps by
+            if job.new_attempt and math.isfinite(job.grasp_by):
+                latest = math.floor((job.grasp_by - job.start_time) / step + 1e-9)
+            plan = self.planner.plan(forecast, initial, elapsed, latest)
         else:
             grasp = previous.grasp_time_s
             rechoose = grasp is not None and previous_start + grasp - job.start_time >= (

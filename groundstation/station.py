@@ -80,13 +80,10 @@ class Station(PlanWatch, StationCommands):
         self._start_worker = worker
         self.model = HookedQuadrotor()
         mission = options.mission
-        lo, hi = mission.grasp.window_s
         deadline = sm.grasp_deadline(
             mission.grasp.duration_s, mission_path(mission).length, mission.ugv.speed_m_s
         )
-        self.machine = sm.MissionMachine(
-            options.timing, mission.drone_start.position_m, deadline, hi - lo
-        )
+        self.machine = sm.MissionMachine(options.timing, mission.drone_start.position_m, deadline)
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}
         self.ugv_shadow = UgvShadow(mission_path(options.mission), options.mission.ugv.speed_m_s)

@@ -9,9 +9,11 @@ from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
 from groundstation.mission.plan_flow import (
+    ATTEMPT_BEFORE_TAIL_S,
     ATTEMPT_LATER_S,
     FIRST_PLAN_ATTEMPTS,
     FIRST_PLAN_RETRY_S,
+    MIN_ATTEMPT_WINDOW_S,
     TAIL_GRACE_S,
     TAIL_LEAD_S,
 )
@@ -576,31 +578,50 @@ def test_a_new_attempt_is_only_made_while_the_flying_plan_lasts():
     assert "no time for another attempt" in machine.transitions[-1].reason
 
 
-def test_no_new_attempt_past_the_mission_s_duration_and_a_lap_after_the_take_off():
+def test_a_new_attempt_grasps_by_the_mission_s_duration_and_a_lap_after_the_take_off():
     takeoff = 0.0  # to_tracking passes the preflight at 0
     tracked = to_tracking(MissionMachine(TIMING, START))
     missed = tracked + GRASP + 0.3
-    window_ends = missed + TIMING.attempt_lead_s + TIMING.attempt_window_lead_s + 3.0
-    for grasp_by, tried in (
-        (window_ends - takeoff + 0.1, True),
-        (window_ends - takeoff - 0.1, False),
-    ):
-        machine = MissionMachine(TIMING, START, grasp_by_s=grasp_by, window_width_s=3.0)
+    opens = missed + TIMING.attempt_lead_s + TIMING.attempt_window_lead_s  # and the grid
+    for grasp_by, tried in ((opens + MIN_ATTEMPT_WINDOW_S + 0.1, True), (opens + 0.5, False)):
+        machine = MissionMachine(TIMING, START, grasp_by_s=grasp_by - takeoff)
         assert to_tracking(machine) == tracked and machine.takeoff_at == takeoff
         machine.handle(GraspMissed(missed), missed)
         actions = machine.handle(PayloadAfterMiss(missed, None), missed)
-        assert any(isinstance(a, RequestPlan) for a in actions) == tried
-        if not tried:
+        requests = [a for a in actions if isinstance(a, RequestPlan)]
+        assert bool(requests) == tried
+        if tried:
+            assert requests[0].grasp_by == pytest.approx(grasp_by)  # the worker cuts its window
+        else:
             assert "the mission's duration and a lap" in machine.transitions[-1].reason
+
+
+def test_a_new_attempt_takes_the_spare_slot_from_a_tail_not_yet_sent():
+    machine, replan, start, tail_at = _head_flying()
+    machine.handle(Tick(START), start.at_time)
+    missed = tail_at - TAIL_LEAD_S - 0.6
+    machine.handle(GraspMissed(missed), missed)
+    settled = tail_at - ATTEMPT_BEFORE_TAIL_S - TIMING.attempt_lead_s - 0.05
+    attempt = one(machine.handle(PayloadAfterMiss(settled, None), settled), RequestPlan)
+    assert attempt.start_time <= tail_at - ATTEMPT_BEFORE_TAIL_S
+    failed = PlanReady(attempt.plan_id, False, "no converged plan")
+    assert machine.handle(failed, settled + 0.3) == []  # asked again only after the tail
+    upload = one(machine.handle(Tick(START), settled + 0.31), Upload)  # the tail after all
+    assert upload.tail and upload.plan_id == replan.plan_id
+    one(machine.handle(Uploaded(replan.plan_id, 0, True, tail=True), tail_at - 0.5), Start)
+    machine.handle(StartAcknowledged(replan.plan_id, 0, True, tail=True), tail_at - 0.45)
+    later = one(machine.handle(Tick(START), tail_at), RequestPlan)
+    assert later.new_attempt
+    assert later.window_lead_s == TIMING.attempt_window_lead_s + ATTEMPT_LATER_S
 
 
 def test_a_new_attempt_waits_for_the_tail_that_holds_the_spare_slot():
     machine, replan, start, tail_at = _head_flying()
     machine.handle(Tick(START), start.at_time)
-    missed = tail_at - TAIL_LEAD_S - 0.5  # too late to switch in before the tail goes up
+    missed = tail_at - ATTEMPT_BEFORE_TAIL_S - TIMING.attempt_lead_s + 0.3  # too late for it
     machine.handle(GraspMissed(missed), missed)
     assert machine.handle(PayloadAfterMiss(missed, None), missed) == []
-    one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+    one(machine.handle(Tick(START), missed + 0.01), Upload)
     one(machine.handle(Uploaded(replan.plan_id, 0, True, tail=True), tail_at - 0.9), Start)
     machine.handle(StartAcknowledged(replan.plan_id, 0, True, tail=True), tail_at - 0.85)
     attempt = one(machine.handle(Tick(START), tail_at), RequestPlan)  # once the tail flies

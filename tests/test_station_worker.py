@@ -58,13 +58,14 @@ def test_a_cold_plan_and_a_replan_from_flight():
     at = start - 1.0
     job = PlanJob(3, start, at, track(truth.car, at), track(truth.trailer, at),
                   track(truth.payload, at), hook, previous_plan_id=1, from_flight=True,
-                  revealed_parts=(0, 1), new_attempt=True, window_lead_s=3.0)  # fmt: skip
+                  revealed_parts=(0, 1), new_attempt=True, window_lead_s=3.0,
+                  grasp_by=start + 4.5)  # fmt: skip
     third = worker.run(job)
     assert third.success, third.reason
     assert third.reason.startswith("sqp: best of")  # a fresh choice of the grasp node
     shift = round((start - 102.0) / 0.05)
     assert third.states[0, :16] == pytest.approx(first.states[shift, :16])
-    assert 3.0 - 1e-9 <= third.grasp_time_s <= 3.0 + (hi - lo) + 1e-9
+    assert 3.0 - 1e-9 <= third.grasp_time_s <= 4.5 + 1e-9  # its window cut at grasp_by
 
 
 def test_the_forecast_is_resampled_onto_the_plans_grid():

@@ -8,6 +8,7 @@ back to the machine as an event, its failure as one too.
 """
 
 import asyncio
+import math
 
 import numpy as np
 
@@ -67,6 +68,7 @@ class StationCommands:
             requested_at=self.clock(),
             new_attempt=request is not None and request.new_attempt,
             window_lead_s=0.0 if request is None else request.window_lead_s,
+            grasp_by=math.inf if request is None else request.grasp_by,
             **self.ugv_snapshot(),
         )
 

@@ -215,8 +215,9 @@ class RequestPlan:
     new_attempt: bool = False
     """A new attempt at the grasp after a miss: a cold plan (a fresh choice of the grasp
     node) from the previous plan's state at ``start_time``, with the grasp window moved to
-    open ``window_lead_s`` after it."""
+    open ``window_lead_s`` after it and close by ``grasp_by`` [s, station clock]."""
     window_lead_s: float = 0.0
+    grasp_by: float = math.inf
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,11 @@ FIRST_PLAN_ATTEMPTS = 3
 """Cold plans tried before the mission lands for want of one in time."""
 FIRST_PLAN_RETRY_S = 4.0
 """A failed first plan is asked again this much later than its start [s]."""
+ATTEMPT_BEFORE_TAIL_S = 1.0
+"""A new attempt may take the spare slot from a tail not yet sent if it switches in this long
+before the tail starts [s]: time to send the tail after all if the attempt fails to plan."""
+MIN_ATTEMPT_WINDOW_S = 1.0
+"""The shortest grasp window of a new attempt [s]."""
 ATTEMPT_LATER_S = 2.0
 """A new attempt at the grasp whose plan failed is asked once more, its window opening this
 much later [s] (from a drone still flying fast after the miss, a window 3 s on is sometimes
@@ -126,7 +131,6 @@ class PlanFlow:
     _attempt_window: float
     takeoff_at: float | None
     grasp_by_s: float
-    window_width_s: float
     _refresh_due: bool
     _last_request: float
     _replan_took: float
@@ -176,23 +180,30 @@ class PlanFlow:
         from_flight: bool,
         reason: str,
         window_lead_s: float | None = None,
+        grasp_by: float = math.inf,
     ) -> list[Action]:
         """Ask for a plan; with ``window_lead_s`` a new attempt at the grasp whose window
-        opens that long after ``start_time`` [s]."""
+        opens that long after ``start_time`` [s] and closes by ``grasp_by`` [s]."""
         self._plans += 1
         self._last_request = now
         self._request = _Request(self._plans, start_time, previous, now)
         attempt = window_lead_s is not None
         lead = window_lead_s or 0.0
-        return [RequestPlan(self._plans, start_time, previous, from_flight, reason, attempt, lead)]
+        return [
+            RequestPlan(
+                self._plans, start_time, previous, from_flight, reason, attempt, lead, grasp_by
+            )
+        ]
 
     def _next_attempt(self, now: float, window_lead_s: float | None = None) -> list[Action]:
         """After a missed grasp, ask for a new attempt (:class:`RequestPlan`'s
         ``new_attempt``) switching in ``attempt_lead_s`` from now, on the flying plan's
-        grid, while the flying plan still lasts; else none. A plan in two parts leaves the
-        spare slot to its tail from ``TAIL_LEAD_S`` before the tail starts until it flies:
-        an attempt that cannot switch in before then waits for it. The grasp window opens
-        ``window_lead_s`` after the switch (``attempt_window_lead_s`` unless given)."""
+        grid, while the flying plan still lasts; else none. A plan in two parts: the attempt
+        takes the spare slot if it switches in ``ATTEMPT_BEFORE_TAIL_S`` before the tail
+        starts, with the tail not yet on its way; else it waits until the tail flies. The
+        grasp window opens ``window_lead_s`` after the switch (``attempt_window_lead_s``
+        unless given) and ends by the mission's deadline (``grasp_by_s`` after the take-off),
+        at least ``MIN_ATTEMPT_WINDOW_S`` after it opens, or no attempt is made."""
         active, timing = self.active, self.timing
         lead = timing.attempt_window_lead_s if window_lead_s is None else window_lead_s
         tail = self._tail
@@ -204,30 +215,34 @@ class PlanFlow:
         )
         if tail_due:
             tail_at = active.start_time + active.tail_offset_s
-            if switch <= tail_at - TAIL_LEAD_S - timing.start_margin_s and (
+            if switch <= tail_at - ATTEMPT_BEFORE_TAIL_S and (
                 tail is None or tail.plan_id != active.plan_id or tail.stage == "due"
             ):
                 pass  # it switches in before the tail needs the spare slot
-            else:
-                return []  # after the tail has taken the spare slot and flies
+            else:  # after the tail has taken the spare slot and flies
+                self._attempt_due, self._attempt_window = True, lead
+                return []
         elif switch > active.end_time - timing.start_margin_s:
             self._attempt_due = False
             self._note(now, f"no time for another attempt at the grasp before plan "
                             f"{active.plan_id} ends", "warning")  # fmt: skip
             return []
         self._attempt_due = False
-        takeoff = self.takeoff_at if self.takeoff_at is not None else -math.inf
-        if switch + lead + self.window_width_s > takeoff + self.grasp_by_s:
-            self._note(now, f"no time for another attempt at the grasp: its window would end "
-                            f"more than {self.grasp_by_s:.1f} s (the mission's duration and a "
-                            "lap) after the take-off", "warning")  # fmt: skip
+        takeoff = self.takeoff_at if self.takeoff_at is not None else 0.0
+        grasp_by = takeoff + self.grasp_by_s
+        if switch + lead + MIN_ATTEMPT_WINDOW_S > grasp_by:
+            self._note(now, f"no time for another attempt at the grasp: it would come more "
+                            f"than {self.grasp_by_s:.1f} s (the mission's duration and a lap) "
+                            "after the take-off", "warning")  # fmt: skip
             return []
         self._attempt_plan = self._plans + 1
         reason = f"attempt {self.attempt + 1} at the grasp"
         self._note(now, f"{reason}: planning it from plan {active.plan_id}, switching in at "
                         f"{switch:.2f} s")  # fmt: skip
         self._attempt_window = lead
-        return self._new_request(now, switch, active.plan_id, True, reason, window_lead_s=lead)
+        return self._new_request(
+            now, switch, active.plan_id, True, reason, window_lead_s=lead, grasp_by=grasp_by
+        )
 
     def _refresh_forecast(self, now: float) -> list[Action]:
         """While tracking towards the grasp, replan every ``track_refresh_s`` and once more

@@ -67,16 +67,13 @@ class MissionMachine(PlanFlow):
         timing: MissionTiming | None = None,
         start_position: np.ndarray | None = None,
         grasp_by_s: float = math.inf,
-        window_width_s: float = 0.0,
     ) -> None:
         self.timing = timing or MissionTiming()
         self.start_position = None if start_position is None else np.asarray(start_position, float)
         """The start pose's position (3,) [m, world]; None accepts wherever take-off ends."""
         self.grasp_by_s = grasp_by_s
-        """No attempt at the grasp whose window ends later than this after the take-off [s]:
-        the mission's duration plus one lap of the UGV (:func:`grasp_deadline`)."""
-        self.window_width_s = window_width_s
-        """The width of the mission's grasp window, which a new attempt keeps [s]."""
+        """A new attempt at the grasp grasps by this long after the take-off [s]: the
+        mission's duration plus one lap of the UGV (:func:`grasp_deadline`)."""
         self.takeoff_at: float | None = None
         self.phase = Phase.CONNECT
         self.transitions: list[Transition] = []
@@ -160,8 +157,8 @@ class MissionMachine(PlanFlow):
             if event.knocked is not None:
                 self._note(now, f"no other attempt at the grasp: {event.knocked}")
                 return []
-            self._attempt_due = True
-            return [] if self.replanning else self._next_attempt(now)
+            self._attempt_due, self._attempt_window = True, self.timing.attempt_window_lead_s
+            return [] if self.replanning else self._next_attempt(now, self._attempt_window)
         if isinstance(event, PayloadDropped) and self.phase is Phase.CARRY:
             self.dropped_at = event.time
             return self._land(
@@ -274,7 +271,7 @@ class MissionMachine(PlanFlow):
             self._refresh_due = False
             return self._replan("refresh the forecast before the start", now)
         if self._attempt_due and idle and self.phase is Phase.TRACK:
-            return self._next_attempt(now)
+            return self._next_attempt(now, self._attempt_window)
         if self._replan_reason is not None and idle:
             return self._replan(self._replan_reason, now)
         if idle and self.phase is Phase.TRACK and active.grasp_at is not None:

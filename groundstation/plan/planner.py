@@ -86,15 +86,28 @@ class GraspPlanner:
 
     # -- cold solve ---------------------------------------------------------------------
 
-    def plan(self, forecast: PayloadForecast, initial_state, elapsed_steps: int = 0) -> Plan:
+    def plan(
+        self,
+        forecast: PayloadForecast,
+        initial_state,
+        elapsed_steps: int = 0,
+        latest_node: int | None = None,
+    ) -> Plan:
         """Solve from scratch: search the grasp node, solving the pinned problem at each;
-        ``elapsed_steps`` shrinks the problem as a replan's (a new attempt at the grasp)."""
+        ``elapsed_steps`` shrinks the problem as a replan's and ``latest_node`` cuts its
+        window there (a new attempt at the grasp)."""
         started = time.perf_counter()
         self.nodes.results = []
         try:
             problem = self.problem(forecast, initial_state, elapsed_steps)
         except ConfigError as error:
             return failed_plan(None, PlanStatus.INFEASIBLE, str(error))
+        if latest_node is not None:
+            lo, hi = problem.window
+            if latest_node < lo:
+                reason = f"the grasp window {lo}..{hi} opens after the latest node {latest_node}"
+                return failed_plan(problem, PlanStatus.INFEASIBLE, reason)
+            problem = replace(problem, window=(lo, min(hi, latest_node)))
         reason = unreachable(problem)
         if reason:
             return failed_plan(problem, PlanStatus.INFEASIBLE, reason)
