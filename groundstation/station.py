@@ -80,10 +80,10 @@ class Station(PlanWatch, StationCommands):
         self._start_worker = worker
         self.model = HookedQuadrotor()
         mission = options.mission
-        deadline = sm.grasp_deadline(
-            mission.grasp.duration_s, mission_path(mission).length, mission.ugv.speed_m_s
+        lap = mission_path(mission).length / mission.ugv.speed_m_s
+        self.machine = sm.MissionMachine(
+            options.timing, mission.drone_start.position_m, lap, mission.grasp.duration_s
         )
-        self.machine = sm.MissionMachine(options.timing, mission.drone_start.position_m, deadline)
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}
         self.ugv_shadow = UgvShadow(mission_path(options.mission), options.mission.ugv.speed_m_s)

@@ -578,14 +578,16 @@ def test_a_new_attempt_is_only_made_while_the_flying_plan_lasts():
     assert "no time for another attempt" in machine.transitions[-1].reason
 
 
-def test_a_new_attempt_grasps_by_the_mission_s_duration_and_a_lap_after_the_take_off():
+def test_a_second_attempt_grasps_by_the_mission_s_duration_and_two_laps_after_the_take_off():
     takeoff = 0.0  # to_tracking passes the preflight at 0
     tracked = to_tracking(MissionMachine(TIMING, START))
     missed = tracked + GRASP + 0.3
     opens = missed + TIMING.attempt_lead_s + TIMING.attempt_window_lead_s  # and the grid
     for grasp_by, tried in ((opens + MIN_ATTEMPT_WINDOW_S + 0.1, True), (opens + 0.5, False)):
-        machine = MissionMachine(TIMING, START, grasp_by_s=grasp_by - takeoff)
+        lap = (grasp_by - takeoff - DURATION) / 2
+        machine = MissionMachine(TIMING, START, lap_s=lap, duration_s=DURATION)
         assert to_tracking(machine) == tracked and machine.takeoff_at == takeoff
+        assert machine.grasp_by(1) == pytest.approx(DURATION + lap)
         machine.handle(GraspMissed(missed), missed)
         actions = machine.handle(PayloadAfterMiss(missed, None), missed)
         requests = [a for a in actions if isinstance(a, RequestPlan)]
@@ -593,7 +595,7 @@ def test_a_new_attempt_grasps_by_the_mission_s_duration_and_a_lap_after_the_take
         if tried:
             assert requests[0].grasp_by == pytest.approx(grasp_by)  # the worker cuts its window
         else:
-            assert "the mission's duration and a lap" in machine.transitions[-1].reason
+            assert "the mission's duration and 2 laps" in machine.transitions[-1].reason
 
 
 def test_a_new_attempt_takes_the_spare_slot_from_a_tail_not_yet_sent():

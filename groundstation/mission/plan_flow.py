@@ -130,7 +130,8 @@ class PlanFlow:
     _attempt_plan: int | None
     _attempt_window: float
     takeoff_at: float | None
-    grasp_by_s: float
+    lap_s: float
+    duration_s: float
     _refresh_due: bool
     _last_request: float
     _replan_took: float
@@ -195,6 +196,14 @@ class PlanFlow:
             )
         ]
 
+    def grasp_by(self, attempt: int) -> float:
+        """When attempt ``attempt`` (1, 2, ...) at the grasp must have grasped [s]: the
+        mission's duration plus ``attempt`` laps of the UGV after the take-off (the first
+        plan may wait up to a lap for the payload to come near; each new attempt is on a
+        later lap)."""
+        takeoff = self.takeoff_at if self.takeoff_at is not None else 0.0
+        return takeoff + self.duration_s + attempt * self.lap_s
+
     def _next_attempt(self, now: float, window_lead_s: float | None = None) -> list[Action]:
         """After a missed grasp, ask for a new attempt (:class:`RequestPlan`'s
         ``new_attempt``) switching in ``attempt_lead_s`` from now, on the flying plan's
@@ -202,8 +211,8 @@ class PlanFlow:
         takes the spare slot if it switches in ``ATTEMPT_BEFORE_TAIL_S`` before the tail
         starts, with the tail not yet on its way; else it waits until the tail flies. The
         grasp window opens ``window_lead_s`` after the switch (``attempt_window_lead_s``
-        unless given) and ends by the mission's deadline (``grasp_by_s`` after the take-off),
-        at least ``MIN_ATTEMPT_WINDOW_S`` after it opens, or no attempt is made."""
+        unless given) and ends by the attempt's deadline (:meth:`grasp_by`), at least
+        ``MIN_ATTEMPT_WINDOW_S`` after it opens, or no attempt is made."""
         active, timing = self.active, self.timing
         lead = timing.attempt_window_lead_s if window_lead_s is None else window_lead_s
         tail = self._tail
@@ -228,12 +237,13 @@ class PlanFlow:
                             f"{active.plan_id} ends", "warning")  # fmt: skip
             return []
         self._attempt_due = False
-        takeoff = self.takeoff_at if self.takeoff_at is not None else 0.0
-        grasp_by = takeoff + self.grasp_by_s
+        attempt = self.attempt + 1
+        grasp_by = self.grasp_by(attempt)
         if switch + lead + MIN_ATTEMPT_WINDOW_S > grasp_by:
-            self._note(now, f"no time for another attempt at the grasp: it would come more "
-                            f"than {self.grasp_by_s:.1f} s (the mission's duration and a lap) "
-                            "after the take-off", "warning")  # fmt: skip
+            self._note(now, f"no time for attempt {attempt} at the grasp: it would come more "
+                            f"than the mission's duration and {attempt} laps of the UGV "
+                            f"({grasp_by - (self.takeoff_at or 0.0):.1f} s) after the take-off",
+                            "warning")  # fmt: skip
             return []
         self._attempt_plan = self._plans + 1
         reason = f"attempt {self.attempt + 1} at the grasp"

@@ -66,14 +66,15 @@ class MissionMachine(PlanFlow):
         self,
         timing: MissionTiming | None = None,
         start_position: np.ndarray | None = None,
-        grasp_by_s: float = math.inf,
+        lap_s: float = math.inf,
+        duration_s: float = 0.0,
     ) -> None:
         self.timing = timing or MissionTiming()
         self.start_position = None if start_position is None else np.asarray(start_position, float)
         """The start pose's position (3,) [m, world]; None accepts wherever take-off ends."""
-        self.grasp_by_s = grasp_by_s
-        """A new attempt at the grasp grasps by this long after the take-off [s]: the
-        mission's duration plus one lap of the UGV (:func:`grasp_deadline`)."""
+        self.lap_s, self.duration_s = lap_s, duration_s
+        """One lap of the UGV and the mission's duration [s]: attempt n at the grasp grasps
+        by the duration plus n laps after the take-off (:meth:`grasp_by`)."""
         self.takeoff_at: float | None = None
         self.phase = Phase.CONNECT
         self.transitions: list[Transition] = []
@@ -325,12 +326,6 @@ class MissionMachine(PlanFlow):
         return []
 
 
-def grasp_deadline(duration_s: float, path_length_m: float, speed_m_s: float) -> float:
-    """The latest grasp after the take-off [s]: the mission's ``duration_s`` plus one lap of
-    the UGV's path (``path_length_m`` at ``speed_m_s``)."""
-    return duration_s + path_length_m / speed_m_s
-
-
 def describe(transitions: list[Transition]) -> list[str]:
     """One line per transition, for reports."""
     return [
@@ -374,5 +369,4 @@ __all__ = [
     "Uploaded",
     "WorldChanged",
     "describe",
-    "grasp_deadline",
 ]
