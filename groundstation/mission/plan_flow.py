@@ -9,6 +9,8 @@ refresh, one last forecast as late as a replan can still switch in), keeps a rep
 when it would switch in too close to the grasp, and sends the flying plan's tail
 (:mod:`groundstation.bundling`) into the spare slot before the head ends. A failed or late
 replan keeps the flying plan; a failed first plan is tried again, then the mission lands.
+After a missed grasp it asks for a new attempt (:meth:`PlanFlow._next_attempt`): a cold plan
+from the flying plan's state that switches in like a replan.
 
 No I/O and no clock here either: the machine's ``handle`` routes the planning events to
 these methods with the station time.
@@ -224,12 +226,9 @@ class PlanFlow:
         )
         if tail_due:
             tail_at = active.start_time + active.tail_offset_s
-            if switch <= tail_at - ATTEMPT_BEFORE_TAIL_S and (
-                tail is None or tail.plan_id != active.plan_id or tail.stage == "due"
-            ):
-                pass  # it switches in before the tail needs the spare slot
-            else:  # after the tail has taken the spare slot and flies
-                self._attempt_due, self._attempt_window = True, lead
+            tail_unsent = tail is None or tail.plan_id != active.plan_id or tail.stage == "due"
+            if not (tail_unsent and switch <= tail_at - ATTEMPT_BEFORE_TAIL_S):
+                self._attempt_due, self._attempt_window = True, lead  # once the tail flies
                 return []
         elif switch > active.end_time - timing.start_margin_s:
             self._attempt_due = False
@@ -246,7 +245,7 @@ class PlanFlow:
                             "warning")  # fmt: skip
             return []
         self._attempt_plan = self._plans + 1
-        reason = f"attempt {self.attempt + 1} at the grasp"
+        reason = f"attempt {attempt} at the grasp"
         self._note(now, f"{reason}: planning it from plan {active.plan_id}, switching in at "
                         f"{switch:.2f} s")  # fmt: skip
         self._attempt_window = lead

@@ -235,8 +235,9 @@ class PlanWatch:
             self.feed(sm.PayloadAfterMiss(now, knocked))
 
     def _payload_knocked(self, payload: BodyTrack) -> str | None:
-        """How the payload left its seat on the trailer (beyond :data:`SEAT_TOLERANCE_M` or
-        :data:`UPRIGHT_TOLERANCE_RAD`), or None where it still sits there upright."""
+        """How the payload left its seat on the trailer (beyond :data:`SEAT_TOLERANCE_M`,
+        :data:`UPRIGHT_TOLERANCE_RAD` or :data:`SLIDING_M_S`, the seat's velocity taken with
+        the trailer's rotation), or None where it still sits there upright and still."""
         trailer = self.tracks.get(self.options.bodies.trailer)
         if trailer is None or self.payload_seat is None:
             return "the trailer is not tracked"
