@@ -31,9 +31,11 @@ class MissionTiming:
         (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
     start_window_s
         The first plan may start up to this much later than asked [s], when the payload
-        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`),
-        and at most one lap of the UGV later (16 s is a lap of the paperclip at 0.5 m/s);
-        0: start when asked.
+        comes nearest the drone (:meth:`groundstation.pipeline.PipelineWorker.best_start`);
+        0: start when asked. The drone hovers meanwhile. With 16 s (a lap of the paperclip
+        at 0.5 m/s) the class campaign hovered 9.0 s (median), 16.2 s (p90), 19.7 s (max)
+        in ``wait_start`` for 89/100 successes; with 8 s 7.5, 11.5 and 11.7 s for 88/100
+        (the same outcome in 99 runs; session 15).
     track_refresh_s
         While tracking towards the grasp, the plan is replanned from a fresh measurement at
         least this often [s] (0: only on news and drift): the twin's forecast error grows
@@ -80,7 +82,7 @@ class MissionTiming:
     first_plan_lead_s: float = 5.0
     replan_lead_s: float = 1.2
     refresh_lead_s: float = 10.0
-    start_window_s: float = 16.0
+    start_window_s: float = 8.0
     track_refresh_s: float = 2.0
     start_margin_s: float = 0.2
     late_join_s: float = 0.4
