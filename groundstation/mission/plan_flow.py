@@ -201,8 +201,7 @@ class PlanFlow:
     def grasp_by(self, attempt: int) -> float:
         """When attempt ``attempt`` (1, 2, ...) at the grasp must have grasped [s]: the
         mission's duration plus ``attempt`` laps of the UGV after the take-off (the first
-        plan may wait up to a lap for the payload to come near; each new attempt is on a
-        later lap)."""
+        attempt within the duration and a lap, each new one on a later lap)."""
         takeoff = self.takeoff_at if self.takeoff_at is not None else 0.0
         return takeoff + self.duration_s + attempt * self.lap_s
 
