@@ -24,6 +24,7 @@ def knocked(trailer: BodyTrack, payload: BodyTrack):
     station = SimpleNamespace(
         tracks={"trailer": trailer}, options=SimpleNamespace(bodies=BodyNames()), payload_seat=SEAT
     )
+    station._seat = lambda trailer: PlanWatch._seat(station, trailer)
     return PlanWatch._payload_knocked(station, payload)
 
 

@@ -127,7 +127,6 @@ class PlanFlow:
     _replan_reason: str | None
     _plans: int
     _first_attempts: int
-    attempt: int
     _attempt_due: bool
     _attempt_plan: int | None
     _attempt_window: float
@@ -197,6 +196,11 @@ class PlanFlow:
                 self._plans, start_time, previous, from_flight, reason, attempt, lead, grasp_by
             )
         ]
+
+    @property
+    def attempt(self) -> int:
+        """The attempt at the grasp the flying plan makes (1, 2, ...)."""
+        return 1 + self.counters.attempts_flown
 
     def grasp_by(self, attempt: int) -> float:
         """When attempt ``attempt`` (1, 2, ...) at the grasp must have grasped [s]: the

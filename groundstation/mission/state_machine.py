@@ -99,8 +99,6 @@ class MissionMachine(PlanFlow):
         self._settled_since: float | None = None
         self._held_from: Phase | None = None
         self._first_attempts = 1
-        self.attempt = 1
-        """The attempt at the grasp the flying plan makes (1, 2, ...)."""
         self._attempt_due = False
         self.attempt_started_at: float | None = None
         """When the latest new attempt's plan switched in [s], or None."""
@@ -248,7 +246,6 @@ class MissionMachine(PlanFlow):
             if attempt:  # a new attempt: the last miss is behind
                 self.missed_at, self._attempt_plan = None, None
                 self.attempt_started_at = now
-                self.attempt += 1
         active = self.active
         if self.phase is Phase.WAIT_START and active is not None and now >= active.start_time:
             self._refresh_due = False  # started: the periodic refresh takes over

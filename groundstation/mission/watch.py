@@ -136,12 +136,7 @@ class PlanWatch:
                 self.payload_seat = rotation_matrix(trailer.quaternion_xyzw, "xyzw").T @ (
                     payload.position - trailer.position
                 )
-        seat = None
-        if trailer is not None and self.payload_seat is not None:
-            seat = (
-                trailer.position
-                + rotation_matrix(trailer.quaternion_xyzw, "xyzw") @ self.payload_seat
-            )
+        seat = self._seat(trailer)
         drone = self.tracks[names.drone]
         self.grasp = grasp_step(self.grasp, now, cup, drone.velocity, payload,
                                 self.payload_rest_height, self.options.grasp, seat)  # fmt: skip
@@ -223,6 +218,14 @@ class PlanWatch:
             one_way = self.link.statistics().one_way_s
             self.shift_reactions.append(now + one_way - self._loop_forecast.measured_at)
 
+    def _seat(self, trailer: BodyTrack | None) -> np.ndarray | None:
+        """Where the payload's seat on the trailer is now [m, world], None before it is known."""
+        if trailer is None or self.payload_seat is None:
+            return None
+        return (
+            trailer.position + rotation_matrix(trailer.quaternion_xyzw, "xyzw") @ self.payload_seat
+        )
+
     def _watch_after_miss(self, now: float, payload: BodyTrack) -> None:
         """After a missed grasp, tell the machine once where the payload is: as soon as it
         sits still on its seat, or how it is knocked :data:`SETTLE_S` after the miss."""
@@ -239,10 +242,10 @@ class PlanWatch:
         :data:`UPRIGHT_TOLERANCE_RAD` or :data:`SLIDING_M_S`, the seat's velocity taken with
         the trailer's rotation), or None where it still sits there upright and still."""
         trailer = self.tracks.get(self.options.bodies.trailer)
-        if trailer is None or self.payload_seat is None:
+        seat = self._seat(trailer)
+        if seat is None:
             return "the trailer is not tracked"
         frame = rotation_matrix(trailer.quaternion_xyzw, "xyzw")
-        seat = trailer.position + frame @ self.payload_seat
         up = rotation_matrix(payload.quaternion_xyzw, "xyzw")[:, 2]
         tilt = math.acos(float(np.clip(up @ frame[:, 2], -1.0, 1.0)))
         off = float(np.linalg.norm(payload.position - seat))
