@@ -81,8 +81,15 @@ class Station(PlanWatch, StationCommands):
         self.model = HookedQuadrotor()
         mission = options.mission
         lap = mission_path(mission).length / mission.ugv.speed_m_s
+        self.clock = asyncio.get_running_loop().time
+        """The station clock [s] (:func:`drivers.clock.station_time`)."""
+        self.t0 = self.clock()
         self.machine = sm.MissionMachine(
-            options.timing, mission.drone_start.position_m, lap, mission.grasp.duration_s
+            options.timing,
+            mission.drone_start.position_m,
+            lap,
+            mission.grasp.duration_s,
+            clock_origin=self.t0,
         )
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}
@@ -96,9 +103,6 @@ class Station(PlanWatch, StationCommands):
         self.uploads: list[float] = []
         self._init_watch()
         self.first_start: float | None = None
-        self.clock = asyncio.get_running_loop().time
-        """The station clock [s] (:func:`drivers.clock.station_time`)."""
-        self.t0 = self.clock()
         self._done = asyncio.Event()
         self.link: DroneLink | None = None
         self._executor: ProcessPoolExecutor | None = None

@@ -4,11 +4,12 @@ import json
 from dataclasses import asdict
 from importlib.resources import files
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
 from groundstation.campaign.report import rate_line, wilson_interval
-from groundstation.campaign.runner import cause_of, execute, replay_command
+from groundstation.campaign.runner import cause_of, execute, handled_by_station, replay_command
 from groundstation.campaign.spec import campaign_from_document, load_campaign, seeds_campaign
 from groundstation.errors import ConfigError
 
@@ -80,6 +81,23 @@ def test_causes_come_from_the_outcome():
     assert cause_of("plan 3 ended without a grasp", False, False, 0.4) == struck
     assert cause_of("plan 3 ended without a grasp", False, False, 0.05) == "missed the grasp"
     assert cause_of("plan 3 ended without a grasp", False, False, None) == "missed the grasp"
+
+
+def test_a_payload_lost_by_the_ugv_is_handled_only_where_the_drone_never_touched_it():
+    def summary(outcome, lost=None, contacts=(), landed=True):
+        return SimpleNamespace(outcome=outcome, payload_left_trailer_s=lost, contacts=contacts,
+                               landed=landed)  # fmt: skip
+
+    fell = "the payload fell off the trailer at 11.00 s, before the grasp: nothing to grasp"
+    touch = {"on_payload": True, "first_s": 10.5}
+    assert cause_of(fell, False, False) == "payload off the UGV"
+    assert handled_by_station(summary("refused before take-off: no plan"))
+    assert handled_by_station(summary(fell, 11.0))
+    assert handled_by_station(summary(fell, 11.0, ({"on_payload": True, "first_s": 12.0},)))
+    assert not handled_by_station(summary(fell, 11.0, (touch,)))  # the drone knocked it
+    assert not handled_by_station(summary(fell, 11.0, None))  # no world: cannot tell
+    assert not handled_by_station(summary(fell, 11.0, landed=False))
+    assert not handled_by_station(summary("plan 3 ended without a grasp"))
 
 
 def test_the_replay_command_carries_every_knob(tmp_path):

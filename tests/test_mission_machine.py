@@ -32,6 +32,7 @@ from groundstation.mission.state_machine import (
     MissionTiming,
     PayloadAfterMiss,
     PayloadDropped,
+    PayloadLeftTrailer,
     Phase,
     PlanReady,
     PlanSwitch,
@@ -332,6 +333,7 @@ EVENTS = st.one_of(
     st.builds(WorldChanged, st.just("news")),
     st.builds(GraspDetected, st.floats(0, 100)),
     st.builds(PayloadDropped, st.floats(0, 100)),
+    st.builds(PayloadLeftTrailer, st.floats(0, 100), st.just("off")),
     st.builds(GraspMissed, st.floats(0, 100)),
     st.builds(PayloadAfterMiss, st.floats(0, 100), st.sampled_from([None, "knocked"])),
     st.just(Landed()),
@@ -752,6 +754,28 @@ def test_a_payload_that_falls_off_the_hook_lands_the_drone():
     land = one(machine.handle(PayloadDropped(dropped), dropped), Land)
     assert "fell off the hook" in land.reason and machine.dropped_at == dropped
     assert machine.phase is Phase.LAND
+
+
+def test_a_payload_off_the_trailer_before_the_grasp_lands_the_drone_and_says_why():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    lost = started + 1.0
+    land = one(machine.handle(PayloadLeftTrailer(lost, "40 cm from its seat"), lost + 0.3), Land)
+    assert "fell off the trailer" in land.reason and "40 cm from its seat" in land.reason
+    assert machine.left_trailer_at == lost and machine.phase is Phase.LAND
+
+
+def test_a_payload_off_the_trailer_after_the_grasp_or_a_miss_changes_nothing():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    machine.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
+    assert machine.handle(PayloadLeftTrailer(started + GRASP + 0.5, "x"), started + GRASP + 1) == []
+    assert machine.phase is Phase.CARRY and machine.left_trailer_at is None
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    machine.handle(GraspMissed(started + GRASP + 0.3), started + GRASP + 0.3)
+    assert machine.handle(PayloadLeftTrailer(started + GRASP + 0.5, "x"), started + GRASP + 1) == []
+    assert machine.phase is Phase.TRACK and machine.left_trailer_at is None
 
 
 def test_a_tail_verified_just_after_the_head_ends_still_starts():

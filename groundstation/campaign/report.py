@@ -27,11 +27,15 @@ def wilson_interval(successes: int, runs: int, z: float = Z95) -> tuple[float, f
 
 
 def rate_line(label: str, rows: list[RunRow]) -> str:
-    """``label: k/n = p % [lo, hi] (m handled)`` for ``rows``."""
+    """``label: k/n = p % [lo, hi]``, and with m handled runs (refused before take-off, or
+    the payload lost by the UGV) also k of the n − m others, for ``rows``."""
     n, k = len(rows), sum(r.success for r in rows)
     lo, hi = wilson_interval(k, n)
     handled = sum(r.handled for r in rows)
-    extra = f", {handled} refused before take-off (handled)" if handled else ""
+    extra = ""
+    if handled:
+        extra = (f"; {handled} handled (refused before take-off, or the payload lost by the "
+                 f"UGV), {k}/{n - handled} of the others")  # fmt: skip
     interval = f"[95 % CI {100 * lo:.0f}–{100 * hi:.0f} %]"
     return f"{label}: {k}/{n} = {100 * k / max(n, 1):.0f} % {interval}{extra}"
 

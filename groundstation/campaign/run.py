@@ -38,7 +38,7 @@ class CampaignResult:
             "name": self.name,
             "runs": runs,
             "succeeded": succeeded,
-            "refused": sum(r.handled for r in self.rows),
+            "handled": sum(r.handled for r in self.rows),
             "success_rate": succeeded / runs if runs else None,
             "success_ci95": [lo, hi],
             "causes": dict(Counter(r.cause for r in self.rows if not r.success)),

@@ -28,6 +28,7 @@ CAUSES = (
     ("no plan", r"no plan to fly|plan \d+ failed|no grasp node"),
     ("missed the grasp", r"ended without a grasp"),
     ("payload dropped", r"fell off the hook"),
+    ("payload off the UGV", r"fell off the trailer"),
     ("tracking alarm", r"tracking error"),
     ("link lost", r"link lost|link is closed|connection lost"),
     ("mocap lost", r"without a drone pose|mocap"),
@@ -49,7 +50,9 @@ class RunRow:
     success: bool
     """Grasped, delivered and the landing confirmed."""
     handled: bool
-    """Not a success, but refused before take-off with a reason (a handled mission)."""
+    """Not a success, but handled: refused before take-off with a reason, or the payload
+    fell off the UGV before the grasp without the drone touching it, and the mission
+    landed (:func:`handled_by_station`)."""
     grasped: bool
     delivered: bool
     landed: bool
@@ -89,6 +92,18 @@ EARLY_TOUCH_S = 0.15
 """A miss whose hook or rod touched the payload this long or longer before the planned grasp
 is counted as a strike [s]: at the planned approach speeds the hook is then still 3–15 cm
 short of the loop, on the ring's rim or the payload's post rather than in the loop."""
+
+
+def handled_by_station(summary) -> bool:
+    """A mission nobody could have flown, and the station said so and landed: refused before
+    take-off, or the payload off the UGV's trailer before the grasp with no touch of the
+    drone's before it (the world's contacts; without them, not handled)."""
+    if summary.outcome.startswith("refused before take-off"):
+        return True
+    lost = summary.payload_left_trailer_s
+    if lost is None or summary.contacts is None or not summary.landed:
+        return False
+    return not any(c["on_payload"] and c["first_s"] <= lost for c in summary.contacts)
 
 
 def cause_of(
@@ -145,8 +160,11 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
     log = folder / "logs" / f"run_{run.index:05d}.mcap"
     summary = run_lockstep(run.mission, log, run.run)
     success = summary.grasped and summary.delivered and summary.landed
-    handled = summary.outcome.startswith("refused before take-off")
+    handled = handled_by_station(summary)
     touched = summary.payload_touched_before_grasp_s()
+    cause = cause_of(summary.outcome, success, summary.grasped, touched)
+    if cause == "payload off the UGV" and not handled:
+        cause = "payload knocked off the UGV"
     return RunRow(
         run=run.index,
         seed=run.seed,
@@ -156,9 +174,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         grasped=summary.grasped,
         delivered=summary.delivered,
         landed=summary.landed,
-        cause="refused"
-        if handled
-        else cause_of(summary.outcome, success, summary.grasped, touched),
+        cause=cause,
         outcome=summary.outcome,
         hook_error_at_grasp_m=summary.hook_error_at_grasp_m,
         delivery_error_m=summary.delivery_error_m,

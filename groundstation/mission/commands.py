@@ -167,5 +167,5 @@ class StationCommands:
         except LinkError as error:
             self.feed(sm.Released(False, f"link: {error}"))
         else:
-            tries = "" if attempts == 1 else f" (attempt {attempts})"
+            tries = "" if attempts == 1 else f" at back-out try {attempts}"
             self.feed(sm.Released(True, f"payload set down, hook backed out of the loop{tries}"))

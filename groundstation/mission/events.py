@@ -122,6 +122,15 @@ class PayloadAfterMiss:
 
 
 @dataclass(frozen=True)
+class PayloadLeftTrailer:
+    """Before the grasp, the payload left the UGV's trailer (it slid or fell off: nothing to
+    grasp), seen at ``time`` [s]; ``how`` says where it is."""
+
+    time: float
+    how: str
+
+
+@dataclass(frozen=True)
 class PayloadDropped:
     """The payload, once on the hook, came off it while carried; seen at ``time`` [s]."""
 

@@ -48,6 +48,8 @@ FLYING = frozenset(
     }
 )
 """Phases in which the drone is in the air and under the mission's control."""
+BEFORE_GRASP = FLYING - {Phase.CARRY, Phase.RELEASE}
+"""The flying phases in which the payload is still to be grasped."""
 
 FIRST_PLAN_ATTEMPTS = 3
 """Cold plans tried before the mission lands for want of one in time."""
@@ -147,6 +149,10 @@ class PlanFlow:
     ) -> None:
         self.transitions.append(Transition(now, self.phase, phase, reason, level, switch))
         self.phase, self._entered = phase, now
+
+    def _at(self, time: float) -> str:
+        """A station time [s] as the transitions' texts give it: since ``clock_origin``."""
+        return f"{time - self.clock_origin:.2f} s"
 
     def _note(
         self, now: float, reason: str, level: str = "info", switch: PlanSwitch | None = None
@@ -250,7 +256,7 @@ class PlanFlow:
         self._attempt_plan = self._plans + 1
         reason = f"attempt {attempt} at the grasp"
         self._note(now, f"{reason}: planning it from plan {active.plan_id}, switching in at "
-                        f"{switch:.2f} s")  # fmt: skip
+                        f"{self._at(switch)}")  # fmt: skip
         self._attempt_window = lead
         return self._new_request(
             now, switch, active.plan_id, True, reason, window_lead_s=lead, grasp_by=grasp_by
@@ -296,7 +302,7 @@ class PlanFlow:
             elif tail.stage != "flying" and (
                 tail.stage == "due" or now >= tail.at + TAIL_GRACE_S
             ):  # meanwhile the drone holds the head's last point
-                reason = f"the tail of plan {tail.plan_id} was not on board at {tail.at:.2f} s"
+                reason = f"the tail of plan {tail.plan_id} was not on board at {self._at(tail.at)}"
                 return self._land(now, reason, "error")
             return []
         idle = self._request is None and self.next is None
@@ -319,7 +325,7 @@ class PlanFlow:
         elif event.success:
             tail.stage = "pending"
             self._note(now, f"tail of plan {tail.plan_id} verified in slot {tail.slot}, "
-                            f"starts at {tail.at:.2f} s")  # fmt: skip
+                            f"starts at {self._at(tail.at)}")  # fmt: skip
             return []
         else:
             why = f"the drone refused to start it: {event.reason}"
@@ -391,7 +397,7 @@ class PlanFlow:
                 now,
                 Phase.WAIT_START,
                 f"plan {flown.plan_id} verified in slot {flown.slot}, starts at "
-                f"{flown.start_time:.2f} s",
+                f"{self._at(flown.start_time)}",
             )
             self._refresh_due = self.timing.refresh_lead_s > 0
         else:
@@ -399,7 +405,7 @@ class PlanFlow:
             self._note(
                 now,
                 f"plan {flown.plan_id} verified in slot {flown.slot}, switches in at "
-                f"{flown.start_time:.2f} s",
+                f"{self._at(flown.start_time)}",
             )
         return []
 

@@ -251,6 +251,9 @@ class MissionSummary:
     speedup_over_real_time, wall_s
         Lockstep: simulated time over wall-clock time, and the wall-clock time [s] (the only
         fields that differ between two lockstep runs of the same seed).
+    payload_left_trailer_s
+        When the payload was seen off the UGV's trailer before any grasp [s since the
+        station started] (the mission then lands: nothing to grasp); None if it was not.
     contacts
         Lockstep: what the drone's geoms touched in the world
         (:class:`groundstation.twin.contacts.ContactEpisode`, times in s since the station
@@ -286,6 +289,7 @@ class MissionSummary:
     planned_grasp_s: float | None = None
     grasp_attempts: int = 1
     attempt_started_s: float | None = None
+    payload_left_trailer_s: float | None = None
     contacts: tuple[dict, ...] | None = None
     figure_path: Path | None = None
 
@@ -311,6 +315,7 @@ class MissionSummary:
             "grasp_attempts": self.grasp_attempts,
             "miss_at_grasp_m": self.miss_at_grasp_m,
             "planned_grasp_s": self.planned_grasp_s,
+            "payload_left_trailer_s": self.payload_left_trailer_s,
             "delivery_error_m": self.delivery_error_m,
             "landed": self.landed,
             "replans": self.replans,
@@ -457,6 +462,9 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         attempt_started_s=None
         if machine.attempt_started_at is None
         else machine.attempt_started_at - t0,
+        payload_left_trailer_s=None
+        if machine.left_trailer_at is None
+        else machine.left_trailer_at - t0,
         delivered=delivered,
         delivery_error_m=station.delivery_error,
         timings=timings,

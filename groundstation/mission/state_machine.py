@@ -36,6 +36,7 @@ from groundstation.mission.events import (
     Landed,
     PayloadAfterMiss,
     PayloadDropped,
+    PayloadLeftTrailer,
     Phase,
     PlanReady,
     PlanSwitch,
@@ -54,7 +55,7 @@ from groundstation.mission.events import (
     Uploaded,
     WorldChanged,
 )
-from groundstation.mission.plan_flow import FLYING, MissionCounters, PlanFlow
+from groundstation.mission.plan_flow import BEFORE_GRASP, FLYING, MissionCounters, PlanFlow
 from groundstation.mission.safety import SafetyAction, SafetyVerdict
 from groundstation.mission.timing import MissionTiming
 
@@ -68,6 +69,7 @@ class MissionMachine(PlanFlow):
         start_position: np.ndarray | None = None,
         lap_s: float = math.inf,
         duration_s: float = 0.0,
+        clock_origin: float = 0.0,
     ) -> None:
         self.timing = timing or MissionTiming()
         self.start_position = None if start_position is None else np.asarray(start_position, float)
@@ -75,6 +77,8 @@ class MissionMachine(PlanFlow):
         self.lap_s, self.duration_s = lap_s, duration_s
         """One lap of the UGV and the mission's duration [s]: attempt n at the grasp grasps
         by the duration plus n laps after the take-off (:meth:`grasp_by`)."""
+        self.clock_origin = clock_origin
+        """The station time the transitions' texts count from [s] (the station's start)."""
         self.takeoff_at: float | None = None
         self.phase = Phase.CONNECT
         self.transitions: list[Transition] = []
@@ -91,6 +95,8 @@ class MissionMachine(PlanFlow):
         """When a missed grasp was seen [s], or None."""
         self.dropped_at: float | None = None
         """When the payload was seen to come off the hook while carried [s], or None."""
+        self.left_trailer_at: float | None = None
+        """When the payload was seen off the UGV's trailer before any grasp [s], or None."""
         self._request = None
         self._tail = None
         self._replan_reason: str | None = None
@@ -137,7 +143,7 @@ class MissionMachine(PlanFlow):
             return []
         if isinstance(event, GraspDetected) and self.grasped_at is None:
             self.grasped_at = event.time
-            seen = f"grasp seen in the mocap at {event.time:.2f} s"
+            seen = f"grasp seen in the mocap at {self._at(event.time)}"
             if self.missed_at is not None:
                 seen += " after the miss test gave up: the drone is told it carries the payload"
             if self.phase is Phase.TRACK:
@@ -158,10 +164,20 @@ class MissionMachine(PlanFlow):
                 return []
             self._attempt_due, self._attempt_window = True, self.timing.attempt_window_lead_s
             return [] if self.replanning else self._next_attempt(now, self._attempt_window)
+        if (
+            isinstance(event, PayloadLeftTrailer)
+            and self.grasped_at is None
+            and self.missed_at is None
+            and self.phase in BEFORE_GRASP
+        ):
+            self.left_trailer_at = event.time
+            reason = (f"the payload fell off the trailer at {self._at(event.time)}, before the "
+                      f"grasp: nothing to grasp ({event.how})")  # fmt: skip
+            return self._land(now, reason, "warning")
         if isinstance(event, PayloadDropped) and self.phase is Phase.CARRY:
             self.dropped_at = event.time
             return self._land(
-                now, f"the payload fell off the hook at {event.time:.2f} s", "warning"
+                now, f"the payload fell off the hook at {self._at(event.time)}", "warning"
             )
         if isinstance(event, Released) and self.phase is Phase.RELEASE:
             if event.success:
@@ -331,6 +347,7 @@ def describe(transitions: list[Transition]) -> list[str]:
 
 
 __all__ = [
+    "BEFORE_GRASP",
     "Action",
     "Connected",
     "EmergencyStop",
@@ -348,6 +365,7 @@ __all__ = [
     "MissionTiming",
     "PayloadAfterMiss",
     "PayloadDropped",
+    "PayloadLeftTrailer",
     "Phase",
     "PlanReady",
     "PlanSwitch",

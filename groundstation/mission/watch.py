@@ -58,6 +58,15 @@ SLIDING_M_S = 0.1
 SETTLE_S = 1.0
 """... this long after a missed grasp was knocked by it (it may still rock, slide or fall
 off, where the twin cannot follow it): no other attempt [s]."""
+LEFT_TRAILER_M = 0.3
+"""Before any grasp, a payload this far from its seat and from the hook's cup [m] is off the
+trailer (the plate is 0.5 × 0.3 m): on the class campaign a light payload at 0.7–1.0 m/s
+over rough terrain slid off and lay on the ground, and the plans went on chasing it there.
+Near the cup it is on its way up the hook, before the mocap shows a grasp (five runs of
+the class campaign were taken for lost that way) ...
+"""
+LEFT_HOLD_S = 0.3
+"""... once it stays that far this long [s]; the mission then lands: nothing to grasp."""
 
 
 class PlanWatch:
@@ -85,6 +94,8 @@ class PlanWatch:
         """(plan id, shift [m], unloaded) last sent."""
         self._reload_until: float | None = None
         self._after_miss_told: float | None = None
+        self._off_trailer_since: float | None = None
+        """Since when the payload is farther than :data:`LEFT_TRAILER_M` from its seat [s]."""
         """The miss whose aftermath the machine was told (:meth:`_watch_after_miss`)."""
         """Until when the drone is told the payload is on the hook after all [s]: a grasp
         seen after the miss test gave up (:data:`RELOAD_S`)."""
@@ -126,6 +137,7 @@ class PlanWatch:
             return
         self._guide(now, cup, payload)
         self._watch_after_miss(now, payload)
+        self._watch_trailer(now, cup, payload)
 
     def _watch_grasp(self, now: float, cup: np.ndarray, payload: BodyTrack) -> None:
         names = self.options.bodies
@@ -237,14 +249,13 @@ class PlanWatch:
             self._after_miss_told = missed
             self.feed(sm.PayloadAfterMiss(now, knocked))
 
-    def _payload_knocked(self, payload: BodyTrack) -> str | None:
-        """How the payload left its seat on the trailer (beyond :data:`SEAT_TOLERANCE_M`,
-        :data:`UPRIGHT_TOLERANCE_RAD` or :data:`SLIDING_M_S`, the seat's velocity taken with
-        the trailer's rotation), or None where it still sits there upright and still."""
+    def _seat_offsets(self, payload: BodyTrack) -> tuple[float, float, float] | None:
+        """The payload against its seat on the trailer: (distance [m], tilt [rad], speed [m/s],
+        the seat's velocity taken with the trailer's rotation); None before both are known."""
         trailer = self.tracks.get(self.options.bodies.trailer)
         seat = self._seat(trailer)
         if seat is None:
-            return "the trailer is not tracked"
+            return None
         frame = rotation_matrix(trailer.quaternion_xyzw, "xyzw")
         up = rotation_matrix(payload.quaternion_xyzw, "xyzw")[:, 2]
         tilt = math.acos(float(np.clip(up @ frame[:, 2], -1.0, 1.0)))
@@ -252,7 +263,16 @@ class PlanWatch:
         seat_velocity = trailer.velocity + np.cross(
             trailer.angular_velocity, seat - trailer.position
         )
-        sliding = float(np.linalg.norm(payload.velocity - seat_velocity))
+        return off, tilt, float(np.linalg.norm(payload.velocity - seat_velocity))
+
+    def _payload_knocked(self, payload: BodyTrack) -> str | None:
+        """How the payload left its seat on the trailer (beyond :data:`SEAT_TOLERANCE_M`,
+        :data:`UPRIGHT_TOLERANCE_RAD` or :data:`SLIDING_M_S`), or None where it still sits
+        there upright and still."""
+        offsets = self._seat_offsets(payload)
+        if offsets is None:
+            return "the trailer is not tracked"
+        off, tilt, sliding = offsets
         if off <= SEAT_TOLERANCE_M and tilt <= UPRIGHT_TOLERANCE_RAD and sliding <= SLIDING_M_S:
             return None
         return (
@@ -260,12 +280,40 @@ class PlanWatch:
             f"{math.degrees(tilt):.0f}° and moving at {sliding:.2f} m/s against it"
         )
 
+    def _watch_trailer(self, now: float, cup: np.ndarray, payload: BodyTrack) -> None:
+        """Before any grasp or miss, tell the machine once the payload has been farther than
+        :data:`LEFT_TRAILER_M` from its seat, and from the hook's cup, for
+        :data:`LEFT_HOLD_S` (near the cup it is being lifted: a grasp the mocap has yet to
+        show)."""
+        machine = self.machine
+        offsets = self._seat_offsets(payload)
+        reach = float(np.linalg.norm(cup - ring_centre(payload)))
+        if (
+            offsets is None
+            or offsets[0] <= LEFT_TRAILER_M
+            or reach <= LEFT_TRAILER_M
+            or machine.grasped_at is not None
+            or machine.missed_at is not None
+            or machine.left_trailer_at is not None
+            or machine.phase not in sm.BEFORE_GRASP
+        ):
+            self._off_trailer_since = None
+            return
+        if self._off_trailer_since is None:
+            self._off_trailer_since = now
+        if now - self._off_trailer_since >= LEFT_HOLD_S:
+            off, tilt, _ = offsets
+            how = (f"{100 * off:.0f} cm from its seat, tilted {math.degrees(tilt):.0f}°; the "
+                   f"hook's cup {100 * reach:.0f} cm from its loop")  # fmt: skip
+            self.feed(sm.PayloadLeftTrailer(self._off_trailer_since, how))
+
     def _disbelieve(self, fresh: LoopForecast) -> None:
         """Note once that a fresh forecast of the loop is not used (its twin diverged)."""
         if self._disbelieved is fresh:
             return
         self._disbelieved = fresh
-        reason = (f"loop forecast for plan {fresh.plan_id} measured at {fresh.measured_at:.2f} s "
+        reason = (f"loop forecast for plan {fresh.plan_id} measured at "
+                  f"{fresh.measured_at - self.t0:.2f} s "
                   f"not used: more than {100 * self.options.guidance.believable_m:.0f} cm from "
                   f"the plan's forecast at the grasp")  # fmt: skip
         self.log.note(self.clock(), reason, "warning")
