@@ -140,3 +140,15 @@ def test_a_replan_whose_real_time_iterations_fall_short_is_solved_with_the_line_
     assert_one_grasp_within_tolerances(replanned)
     assert "with the line search" in replanned.message
     assert replanned.iterations > 1
+
+
+def test_a_cold_plan_counts_the_yaw_from_its_wrapped_start(planner, plan):
+    """Two turns counted on (a drone that followed the payload round the path) leave the
+    yaw bound 4π no room; the cold plan starts from the same yaw wrapped, the same plan."""
+    wound = hook_start()
+    wound[8] += 4 * np.pi
+    again = planner.plan(straight_forecast(8.0), wound)
+    assert_one_grasp_within_tolerances(again)
+    assert again.states[0, 8] == pytest.approx(wrap_angle(wound[8]))
+    assert again.grasp_index == plan.grasp_index
+    np.testing.assert_allclose(again.states[:, :8], plan.states[:, :8], atol=1e-6)

@@ -30,10 +30,10 @@ import numpy as np
 
 from drivers.protocol.bundle import Bundle, gains_at, reference_at
 from groundstation.control.lqr import GainSchedule
-from groundstation.control.reference import YAW, ControlError, Reference
+from groundstation.control.reference import ControlError, Reference
 from groundstation.errors import ShapeError
 from groundstation.geometry import wrap_angle
-from groundstation.model.dynamics import N_INPUT, N_STATE
+from groundstation.model.dynamics import N_INPUT, N_STATE, YAW
 from groundstation.model.params import ActuatorLimits
 
 ReferenceFunction = Callable[[float], tuple[np.ndarray, np.ndarray]]

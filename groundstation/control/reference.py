@@ -37,10 +37,8 @@ from scipy.interpolate import CubicHermiteSpline
 
 from groundstation.checks import as_array
 from groundstation.errors import HookgraspError, ShapeError
-from groundstation.model.dynamics import N_INPUT, N_STATE, HookedQuadrotor
+from groundstation.model.dynamics import N_INPUT, N_STATE, YAW, HookedQuadrotor
 
-YAW = 8
-"""Index of the yaw ψ in ξ (eq. 1)."""
 _GRID_TOLERANCE = 1e-9
 
 

@@ -31,6 +31,8 @@ from groundstation.model.params import AerialManipulator, JointFriction
 
 N_STATE = 16
 N_INPUT = 4
+YAW = 8
+"""Index of the yaw ψ in ξ and in ξ̃ (eqs. 1 and 8)."""
 E3 = ca.DM([0.0, 0.0, 1.0])
 
 

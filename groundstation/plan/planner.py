@@ -23,6 +23,8 @@ from dataclasses import replace
 import numpy as np
 
 from groundstation.errors import ConfigError
+from groundstation.geometry import wrap_angle
+from groundstation.model.dynamics import YAW
 from groundstation.model.params import AerialManipulator
 from groundstation.plan.forecast import PayloadForecast
 from groundstation.plan.node_search import FINAL_TOLERANCE, NodeSearch, move_grasp, score
@@ -95,8 +97,18 @@ class GraspPlanner:
     ) -> Plan:
         """Solve from scratch: search the grasp node, solving the pinned problem at each;
         ``elapsed_steps`` shrinks the problem as a replan's and ``latest_node`` cuts its
-        window there (a new attempt at the grasp)."""
+        window there (a new attempt at the grasp).
+
+        The plan counts the yaw from the initial yaw wrapped to (−π, π]: a cold plan owes
+        nothing to an earlier plan's count of turns (the onboard law wraps its yaw error),
+        and counted on from a drone that has followed the payload round the path for a lap
+        or two, the yaw bound |ψ| ≤ ``max_yaw_rad`` = 4π leaves the references no room (on
+        the class campaign a second attempt from a yaw of 11.6 rad turning at 2.4 rad/s
+        gave no QP a feasible point at any grasp node).
+        """
         started = time.perf_counter()
+        initial_state = np.array(initial_state, dtype=float)
+        initial_state[YAW] = wrap_angle(float(initial_state[YAW]))
         self.nodes.results = []
         try:
             problem = self.problem(forecast, initial_state, elapsed_steps)
