@@ -559,6 +559,24 @@ def test_a_new_attempt_that_fails_to_plan_is_asked_once_more_with_a_later_window
     assert machine.active.plan_id == 1 and machine.counters.replans_failed == 0
 
 
+def test_a_new_attempt_whose_plan_comes_late_is_asked_once_more_further_ahead():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    settled = started + GRASP + 0.5
+    attempt = _attempt(machine, started + GRASP + 0.3, settled)
+    late = attempt.start_time + TIMING.late_join_s  # a slow machine: it took 2 s and more
+    again = one(
+        machine.handle(PlanReady(attempt.plan_id, True, "ok", DURATION, GRASP), late),
+        RequestPlan,
+    )
+    assert "ready after its start time" in machine.transitions[-2].reason
+    assert again.new_attempt and again.window_lead_s == attempt.window_lead_s
+    assert again.start_time >= late + 1.5 * (late - settled) - 1e-9
+    later = again.start_time + TIMING.late_join_s
+    assert machine.handle(PlanReady(again.plan_id, True, "ok", DURATION, GRASP), later) == []
+    assert machine.active.plan_id == 1  # asked once more only
+
+
 def test_a_payload_knocked_off_its_seat_is_not_tried_again():
     machine = MissionMachine(TIMING, START)
     started = to_tracking(machine)

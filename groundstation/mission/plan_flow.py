@@ -63,7 +63,8 @@ MIN_ATTEMPT_WINDOW_S = 1.0
 ATTEMPT_LATER_S = 2.0
 """A new attempt at the grasp whose plan failed is asked once more, its window opening this
 much later [s] (from a drone still flying fast after the miss, a window 3 s on is sometimes
-out of reach)."""
+out of reach); one whose plan came too late to switch in is asked once more with the switch
+1.5 times as far ahead as that plan took (a real-time run beside a CPU-bound process)."""
 TAIL_LEAD_S = 2.5
 """A plan's tail goes up this long before its head ends [s] (its upload takes about 0.5 s,
 up to 1.5 s with 10 % radio loss; the rest is room to send it again)."""
@@ -215,9 +216,12 @@ class PlanFlow:
         takeoff = self.takeoff_at if self.takeoff_at is not None else 0.0
         return takeoff + self.duration_s + attempt * self.lap_s
 
-    def _next_attempt(self, now: float, window_lead_s: float | None = None) -> list[Action]:
+    def _next_attempt(
+        self, now: float, window_lead_s: float | None = None, switch_lead_s: float | None = None
+    ) -> list[Action]:
         """After a missed grasp, ask for a new attempt (:class:`RequestPlan`'s
-        ``new_attempt``) switching in ``attempt_lead_s`` from now, on the flying plan's
+        ``new_attempt``) switching in ``switch_lead_s`` (``attempt_lead_s`` unless given)
+        from now, on the flying plan's
         grid, while the flying plan still lasts; else none. A plan in two parts: the attempt
         takes the spare slot if it switches in ``ATTEMPT_BEFORE_TAIL_S`` before the tail
         starts, with the tail not yet on its way; else it waits until the tail flies. The
@@ -228,7 +232,7 @@ class PlanFlow:
         lead = timing.attempt_window_lead_s if window_lead_s is None else window_lead_s
         tail = self._tail
         step = timing.step_s
-        earliest = now + timing.attempt_lead_s
+        earliest = now + (timing.attempt_lead_s if switch_lead_s is None else switch_lead_s)
         switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
         tail_due = active.tail_offset_s is not None and (
             tail is None or tail.plan_id != active.plan_id or tail.stage != "flying"
@@ -433,8 +437,12 @@ class PlanFlow:
         if request.plan_id == self._attempt_plan:
             self._attempt_plan = None
             self._note(now, f"{reason}; keeping plan {self.active.plan_id}", "warning")
-            if late or self._attempt_window >= self.timing.attempt_window_lead_s + ATTEMPT_LATER_S:
+            if self._attempt_retried:
                 return []
+            self._attempt_retried = True
+            if late:  # the machine is slow now: the switch as far ahead as 1.5 times this took
+                lead = max(self.timing.attempt_lead_s, 1.5 * (now - request.requested_at))
+                return self._next_attempt(now, self._attempt_window, switch_lead_s=lead)
             return self._next_attempt(now, self._attempt_window + ATTEMPT_LATER_S)
         if late:
             self.counters.replans_late += 1

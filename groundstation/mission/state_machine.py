@@ -112,6 +112,8 @@ class MissionMachine(PlanFlow):
         """The plan id of the latest new attempt, until it switches in."""
         self._attempt_window = 0.0
         """How long after its switch the latest new attempt's window opens [s]."""
+        self._attempt_retried = False
+        """The latest new attempt's plan was asked once more (it failed or came late)."""
         self._refresh_due = False
         self._last_request = -math.inf
         """When the last plan was requested [s]."""
@@ -163,6 +165,7 @@ class MissionMachine(PlanFlow):
                 self._note(now, f"no other attempt at the grasp: {event.knocked}")
                 return []
             self._attempt_due, self._attempt_window = True, self.timing.attempt_window_lead_s
+            self._attempt_retried = False
             return [] if self.replanning else self._next_attempt(now, self._attempt_window)
         if (
             isinstance(event, PayloadLeftTrailer)
