@@ -79,9 +79,9 @@ class PlanWatch:
         self.payload_seat: np.ndarray | None = None
         self.hook_error_at_grasp: float | None = None
         self.miss_at_grasp: LoopMiss | None = None
+        """The cup against the loop at the planned grasp, in the loop's frame."""
         self.planned_grasp_at: float | None = None
         """The station time of the flown plan's planned grasp, where the miss was taken [s]."""
-        """The cup against the loop at the planned grasp, in the loop's frame."""
         self._miss = MissRecorder()
         self.delivery_error: float | None = None
         self._landed_since: float | None = None
@@ -93,12 +93,13 @@ class PlanWatch:
         self._shift = (0, np.zeros(3), False)
         """(plan id, shift [m], unloaded) last sent."""
         self._reload_until: float | None = None
-        self._after_miss_told: float | None = None
-        self._off_trailer_since: float | None = None
-        """Since when the payload is farther than :data:`LEFT_TRAILER_M` from its seat [s]."""
-        """The miss whose aftermath the machine was told (:meth:`_watch_after_miss`)."""
         """Until when the drone is told the payload is on the hook after all [s]: a grasp
         seen after the miss test gave up (:data:`RELOAD_S`)."""
+        self._after_miss_told: float | None = None
+        """The miss whose aftermath the machine was told (:meth:`_watch_after_miss`)."""
+        self._off_trailer_since: float | None = None
+        """Since when the payload is farther than :data:`LEFT_TRAILER_M` from its seat and
+        the hook's cup [s] (:meth:`_watch_trailer`)."""
         self._guidance = guidance.GuidanceState(0)
         """What terminal guidance has asked of the flying plan."""
         self._loop_forecast: LoopForecast | None = None
