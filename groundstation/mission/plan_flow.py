@@ -151,7 +151,7 @@ class PlanFlow:
         self.transitions.append(Transition(now, self.phase, phase, reason, level, switch))
         self.phase, self._entered = phase, now
 
-    def _at(self, time: float) -> str:
+    def clock_text(self, time: float) -> str:
         """A station time [s] as the transitions' texts give it: since ``clock_origin``."""
         return f"{time - self.clock_origin:.2f} s"
 
@@ -260,7 +260,7 @@ class PlanFlow:
         self._attempt_plan = self._plans + 1
         reason = f"attempt {attempt} at the grasp"
         self._note(now, f"{reason}: planning it from plan {active.plan_id}, switching in at "
-                        f"{self._at(switch)}")  # fmt: skip
+                        f"{self.clock_text(switch)}")  # fmt: skip
         self._attempt_window = lead
         return self._new_request(
             now, switch, active.plan_id, True, reason, window_lead_s=lead, grasp_by=grasp_by
@@ -306,7 +306,8 @@ class PlanFlow:
             elif tail.stage != "flying" and (
                 tail.stage == "due" or now >= tail.at + TAIL_GRACE_S
             ):  # meanwhile the drone holds the head's last point
-                reason = f"the tail of plan {tail.plan_id} was not on board at {self._at(tail.at)}"
+                at = self.clock_text(tail.at)
+                reason = f"the tail of plan {tail.plan_id} was not on board at {at}"
                 return self._land(now, reason, "error")
             return []
         idle = self._request is None and self.next is None
@@ -329,7 +330,7 @@ class PlanFlow:
         elif event.success:
             tail.stage = "pending"
             self._note(now, f"tail of plan {tail.plan_id} verified in slot {tail.slot}, "
-                            f"starts at {self._at(tail.at)}")  # fmt: skip
+                            f"starts at {self.clock_text(tail.at)}")  # fmt: skip
             return []
         else:
             why = f"the drone refused to start it: {event.reason}"
@@ -401,7 +402,7 @@ class PlanFlow:
                 now,
                 Phase.WAIT_START,
                 f"plan {flown.plan_id} verified in slot {flown.slot}, starts at "
-                f"{self._at(flown.start_time)}",
+                f"{self.clock_text(flown.start_time)}",
             )
             self._refresh_due = self.timing.refresh_lead_s > 0
         else:
@@ -409,7 +410,7 @@ class PlanFlow:
             self._note(
                 now,
                 f"plan {flown.plan_id} verified in slot {flown.slot}, switches in at "
-                f"{self._at(flown.start_time)}",
+                f"{self.clock_text(flown.start_time)}",
             )
         return []
 

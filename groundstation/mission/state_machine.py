@@ -145,7 +145,7 @@ class MissionMachine(PlanFlow):
             return []
         if isinstance(event, GraspDetected) and self.grasped_at is None:
             self.grasped_at = event.time
-            seen = f"grasp seen in the mocap at {self._at(event.time)}"
+            seen = f"grasp seen in the mocap at {self.clock_text(event.time)}"
             if self.missed_at is not None:
                 seen += " after the miss test gave up: the drone is told it carries the payload"
             if self.phase is Phase.TRACK:
@@ -174,13 +174,13 @@ class MissionMachine(PlanFlow):
             and self.phase in BEFORE_GRASP
         ):
             self.left_trailer_at = event.time
-            reason = (f"the payload fell off the trailer at {self._at(event.time)}, before the "
-                      f"grasp: nothing to grasp ({event.how})")  # fmt: skip
+            reason = (f"the payload fell off the trailer at {self.clock_text(event.time)}, "
+                      f"before the grasp: nothing to grasp ({event.how})")  # fmt: skip
             return self._land(now, reason, "warning")
         if isinstance(event, PayloadDropped) and self.phase is Phase.CARRY:
             self.dropped_at = event.time
             return self._land(
-                now, f"the payload fell off the hook at {self._at(event.time)}", "warning"
+                now, f"the payload fell off the hook at {self.clock_text(event.time)}", "warning"
             )
         if isinstance(event, Released) and self.phase is Phase.RELEASE:
             if event.success:

@@ -287,17 +287,17 @@ class PlanWatch:
         :data:`LEFT_HOLD_S` (near the cup it is being lifted: a grasp the mocap has yet to
         show)."""
         machine = self.machine
-        offsets = self._seat_offsets(payload)
-        reach = float(np.linalg.norm(cup - ring_centre(payload)))
         if (
-            offsets is None
-            or offsets[0] <= LEFT_TRAILER_M
-            or reach <= LEFT_TRAILER_M
-            or machine.grasped_at is not None
+            machine.grasped_at is not None
             or machine.missed_at is not None
             or machine.left_trailer_at is not None
             or machine.phase not in sm.BEFORE_GRASP
-        ):
+        ):  # the machine's state first: this runs on every mocap frame
+            self._off_trailer_since = None
+            return
+        offsets = self._seat_offsets(payload)
+        reach = float(np.linalg.norm(cup - ring_centre(payload)))
+        if offsets is None or offsets[0] <= LEFT_TRAILER_M or reach <= LEFT_TRAILER_M:
             self._off_trailer_since = None
             return
         if self._off_trailer_since is None:
@@ -314,7 +314,7 @@ class PlanWatch:
             return
         self._disbelieved = fresh
         reason = (f"loop forecast for plan {fresh.plan_id} measured at "
-                  f"{fresh.measured_at - self.t0:.2f} s "
+                  f"{self.machine.clock_text(fresh.measured_at)} "
                   f"not used: more than {100 * self.options.guidance.believable_m:.0f} cm from "
                   f"the plan's forecast at the grasp")  # fmt: skip
         self.log.note(self.clock(), reason, "warning")
