@@ -385,17 +385,23 @@ class PlanWatch:
         return self.outcomes[active.plan_id], now - active.start_time
 
     def _tracking_error(self, now: float) -> float | None:
-        """Measured hook vs planned hook now [m]; logs it, and the error at the planned grasp."""
-        flown = self._active(now)
-        if flown is None or self.rod is None or self.machine.phase not in (
+        """Measured hook vs planned hook [m] at the drone pose's exposure, not ``now``: the
+        pose is a mocap latency and up to a frame old, which at 1 m/s would read as 1–2 cm
+        of lag that is not there. Logs it at that instant, and the error at the planned grasp."""
+        drone = self.tracks.get(self.options.bodies.drone)
+        if drone is None or self.rod is None or self.machine.phase not in (
             sm.Phase.TRACK, sm.Phase.CARRY, sm.Phase.HOLD
         ):  # fmt: skip
             return None
-        outcome, tau = flown
+        flown = self._active(now)
+        if flown is None or drone.time < self.machine.active.start_time:
+            return None
+        outcome, _ = flown
+        tau = drone.time - self.machine.active.start_time
         planned = np.array([np.interp(tau, outcome.times, c) for c in outcome.hook_path.T])
         hook = self.hook()
         error = float(np.linalg.norm(hook - planned))
-        self.log.tracking(error, hook - planned, now)
+        self.log.tracking(error, hook - planned, drone.time)
         active = self.machine.active
         grasp_at = active.grasp_at
         attempt = self.machine.attempt

@@ -1,0 +1,50 @@
+"""The tracking error compares the hook with the plan at the mocap frame's exposure."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from groundstation.mission import state_machine as sm
+from groundstation.mission.estimate import BodyTrack
+from groundstation.mission.mocap_axes import BodyNames
+from groundstation.mission.watch import PlanWatch
+
+START = 10.0  # [s, station clock] the flying plan's start
+SPEED = 1.0  # [m/s] the planned hook's speed along x
+
+
+def station_at(exposed: float) -> SimpleNamespace:
+    """The part of a station the tracking error reads: a plan whose hook moves at ``SPEED``
+    along x, and a drone pose exposed at ``exposed`` with the hook exactly on that plan."""
+    times = np.linspace(0.0, 5.0, 501)
+    outcome = SimpleNamespace(times=times, hook_path=np.column_stack(
+        [SPEED * times, np.zeros_like(times), np.ones_like(times)]))  # fmt: skip
+    on_plan = np.array([SPEED * (exposed - START), 0.0, 1.0])
+    drone = BodyTrack(exposed, on_plan, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))
+    logged = []
+    active = SimpleNamespace(plan_id=1, start_time=START, grasp_at=None)
+    station = SimpleNamespace(
+        tracks={"drone": drone}, rod=object(), options=SimpleNamespace(bodies=BodyNames()),
+        machine=SimpleNamespace(active=active, phase=sm.Phase.TRACK, attempt=0),
+        outcomes={1: outcome}, logged=logged,
+        log=SimpleNamespace(tracking=lambda e, v, t: logged.append((e, v, t))),
+    )  # fmt: skip
+    station.hook = lambda: drone.position
+    for name in ("_active", "_tracking_error"):
+        setattr(station, name, getattr(PlanWatch, name).__get__(station))
+    return station
+
+
+def test_a_hook_on_its_plan_has_no_error_however_old_its_pose():
+    exposed, age = START + 2.0, 0.02  # a pose 20 ms old when the supervision reads it
+    station = station_at(exposed)
+    error = station._tracking_error(exposed + age)
+    assert error is not None and error < 1e-9  # the old way read SPEED · age = 2 cm
+    ((_, vector, stamp),) = station.logged
+    assert stamp == exposed and np.allclose(vector, 0.0)
+
+
+def test_no_error_for_a_pose_exposed_before_the_plan_started():
+    station = station_at(START - 0.01)
+    assert station._tracking_error(START + 0.01) is None
+    assert station.logged == []
