@@ -3,15 +3,23 @@
  * portable core (../core = firmware/src, API in hg_core.h and hg_mission.h).
  *
  * - app channel: every packet to hg_app_handle (chunked upload into two slots, TIME, START,
- *   SHIFT, VERSION), its reply sent back;
+ *   SHIFT, VERSION), its reply sent back; a SHIFT of the flying plan goes to the shift filter
+ *   (hg_shift_ask: the asked shift and the "no payload" flag);
  * - CRTP port 1, channel 1: the rod's mocap pose (7 floats: position, quaternion x y z w),
  *   turned into the hook angles alpha, beta and their rates; its arrival feeds the pose
  *   watchdog;
  * - out-of-tree controller at 500 Hz: the flight supervisor (hg_supervise: plan switch,
- *   failsafes, landing); in PLAN the tracking law (hg_track) as force and torques; in HOVER
- *   and LAND the stock PID to the supervisor's set point; motors off in OFF and LANDED;
+ *   failsafes, landing); in PLAN the tracking law (hg_track) as force and torques, on the
+ *   reference moved by the shift filter (stepped every tick, hg_shift_switch at a switch to
+ *   another plan, hg_shift_reset at the plan's end) and without the payload's weight while
+ *   the station says "no payload"; in HOVER and LAND the stock PID to the supervisor's set
+ *   point; motors off in OFF and LANDED;
  * - log groups mission (state, slot, plan_id) and hook (alpha, beta), as the station reads
- *   them; param group hookgrasp (watchdog, landing and fence limits).
+ *   them, and shift (the applied shift, unloaded); param group hookgrasp (watchdog, landing
+ *   and fence limits, the shift filter's settings).
+ *
+ * Everything the controller and the app task share is used under `lock` only; the sim's
+ * DroneFirmware (sim_bridge/firmware.py) is the reference for what is called when.
  *
  * Not built in the hookgrasp repository (no crazyflie-firmware tree there): see README.md.
  */
@@ -44,7 +52,8 @@
 
 static hg_app app;                /* the two slots' buffers: ~37 KB of RAM */
 static hg_supervisor supervisor;
-static SemaphoreHandle_t lock;    /* app task vs stabilizer task */
+static hg_shift shift;            /* the station's shift as it is applied */
+static SemaphoreHandle_t lock;    /* app task vs stabilizer task; NULL until appMain's setup */
 static StaticSemaphore_t lockBuffer;
 
 /* parameters (param group hookgrasp) */
@@ -53,6 +62,9 @@ static float landingSpeed = 0.3f, rodLength = 0.4f, groundZ = 0.0f;
 static float fenceHalfWidth = 2.5f, fenceTop = 2.6f, fenceMargin = 0.3f;
 static float feedforwardLead = 0.03f, hookMass = 0.01f;
 static float thrustMax = 8.0f, torqueMax = 0.3f;
+/* the shift filter's (read-only: taken once, at boot), the simulation's FirmwareConfig
+ * (sim_bridge/firmware_config.py: shift_bandwidth, shift_speed_limit, shift_limit) */
+static float shiftBandwidth = 12.0f, shiftSpeedLimit = 0.6f, shiftLimit = 0.15f;
 
 /* the rod pose (written by the CRTP task, read by the stabilizer: 32-bit words, atomic on
  * the Cortex-M4); its stamp is usecTimestamp's low 32 bits (ages taken modulo 2^32 us) */
@@ -109,17 +121,37 @@ static void configure(hg_supervisor_config *c)
     c->stall_samples = 500;
 }
 
+/* The station's SHIFT (sim_bridge/firmware.py on_shift): the flying plan's goes to the
+ * filter, its "no payload" the latest word (a late grasp undoes it); one of another plan, or
+ * outside PLAN, is dropped. Under the lock. */
+static void shiftAsked(void)
+{
+    const hg_shift_command *command = hg_app_shift(&app);
+    const hg_bundle *plan = hg_mission_flying(&app.mission, NULL);
+    if (supervisor.out.mode == HG_MODE_PLAN && plan != NULL &&
+        plan->header.plan_id == command->plan_id) {
+        hg_shift_ask(&shift, command->shift, (int32_t)command->unloaded);
+    }
+}
+
 void appMain(void)
 {
     hg_fence fence;
     uint8_t packet[APPCHANNEL_MTU], reply[APPCHANNEL_MTU];
     size_t length, replyLength;
     hg_supervisor_config c;
+    SemaphoreHandle_t mutex;
     configure(&c);
     fence = c.fence;
-    lock = xSemaphoreCreateMutexStatic(&lockBuffer);
+    mutex = xSemaphoreCreateMutexStatic(&lockBuffer);
     hg_app_init(&app, &fence);
     hg_supervisor_init(&supervisor);
+    if (hg_shift_init(&shift, shiftBandwidth, shiftSpeedLimit, shiftLimit,
+                      1.0f / (float)RATE_500_HZ) != HG_OK) {
+        DEBUG_PRINT("hookgrasp app: shift filter settings refused\n"); /* edited defaults */
+    }
+    portMEMORY_BARRIER(); /* the setup above is done before the controller sees the lock */
+    lock = mutex;         /* (the controller may run first: motors off until then) */
     crtpRegisterPortCB(ROD_PORT, rodPose);
     DEBUG_PRINT("hookgrasp app: %u-byte slots\n", (unsigned)HG_MAX_BUNDLE_SIZE);
     while (1) {
@@ -128,7 +160,10 @@ void appMain(void)
             continue;
         }
         xSemaphoreTake(lock, portMAX_DELAY);
-        hg_app_handle(&app, packet, length, usecTimestamp(), reply, &replyLength);
+        if (hg_app_handle(&app, packet, length, usecTimestamp(), reply, &replyLength) ==
+            HG_APP_SHIFT) {
+            shiftAsked();
+        }
         xSemaphoreGive(lock);
         if (replyLength > 0) {
             appchannelSendDataPacketBlock(reply, replyLength);
@@ -167,7 +202,20 @@ static void estimate(const state_t *state, const sensorData_t *sensors, float xi
     xi[15] = hookBetaRate;
 }
 
-/* PLAN: one hg_track of the flying plan, or the hover at its end once it is over. */
+/* A plan began to fly (sim_bridge/firmware.py _switch_plans): the new reference already
+ * includes the shift it carries, the filter takes it off; a plan's tail (the same plan id as
+ * the one flying until now) keeps what the station said of its head. */
+static void plan_switched(int wasFlying, uint32_t wasPlanId)
+{
+    const hg_bundle *plan = hg_mission_flying(&app.mission, NULL);
+    if (plan != NULL && !(wasFlying && plan->header.plan_id == wasPlanId)) {
+        hg_shift_switch(&shift, plan->header.carried_shift);
+    }
+}
+
+/* PLAN (sim_bridge/firmware.py _fly_plan): the shift filter's step, then one hg_track of the
+ * flying plan with the applied shift and "no payload", or the hover at its end (moved by the
+ * shift) once it is over. */
 static void fly_plan(control_t *control, double now, const float xi[HG_STATES])
 {
     const hg_limits limits = {0.0f, thrustMax, {torqueMax, torqueMax, torqueMax}};
@@ -175,15 +223,26 @@ static void fly_plan(control_t *control, double now, const float xi[HG_STATES])
     double start;
     const hg_bundle *plan = hg_mission_flying(&app.mission, &start);
     float u[HG_INPUTS], end[HG_STATES], uEnd[HG_INPUTS];
-    if (plan == NULL || now - start >= plan->header.duration) {
-        if (plan != NULL && hg_reference_at(plan, plan->header.duration, end, uEnd) == HG_OK) {
-            missionPlanId = plan->header.plan_id;
+    int i;
+    if (plan == NULL) {
+        return;
+    }
+    missionPlanId = plan->header.plan_id;
+    hg_shift_step(&shift);
+    if (now - start >= plan->header.duration) {
+        if (hg_reference_at(plan, plan->header.duration, end, uEnd) == HG_OK) {
+            for (i = 0; i < 3; ++i) {
+                end[i] += shift.shift[i];
+            }
             hg_mission_finish(&app.mission);
+            hg_shift_reset(&shift);
             hg_supervisor_hold(&supervisor, end, end[HG_YAW], (double)INFINITY);
         }
         return;
     }
-    missionPlanId = plan->header.plan_id;
+    memcpy(tracking.shift, shift.shift, sizeof tracking.shift);
+    memcpy(tracking.shift_rate, shift.rate, sizeof tracking.shift_rate);
+    tracking.unloaded = shift.unloaded;
     if (hg_track(plan, &tracking, &limits, now - start, xi, u) != HG_OK) {
         hg_supervisor_land(&supervisor, &app.mission, xi, xi[HG_YAW]);
         return;
@@ -204,7 +263,14 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
     hg_flight_input in;
     float xi[HG_STATES];
     int mode = supervisor.out.mode;
-    if (RATE_DO_EXECUTE(RATE_500_HZ, tick) && xSemaphoreTake(lock, 0) == pdTRUE) {
+    SemaphoreHandle_t mutex = lock;
+    if (mutex == NULL) {
+        mode = HG_MODE_OFF; /* appMain has not set up the app yet: motors off */
+    } else if (RATE_DO_EXECUTE(RATE_500_HZ, tick) && xSemaphoreTake(mutex, 0) == pdTRUE) {
+        /* the plan flown until now (sim_bridge/firmware.py: _flying), for plan_switched */
+        const hg_bundle *flown = mode == HG_MODE_PLAN ? hg_mission_flying(&app.mission, NULL)
+                                                      : NULL;
+        uint32_t flownPlanId = flown != NULL ? flown->header.plan_id : 0u;
         configure(&c);
         estimate(state, sensors, xi);
         in.time = (double)usecTimestamp() * 1e-6;
@@ -222,13 +288,16 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
                                   target[2], 0.0);
         }
         mode = hg_supervise(&supervisor, &c, &app.mission, &in);
+        if (supervisor.out.events & HG_EVENT_SWITCHED) {
+            plan_switched(flown != NULL, flownPlanId);
+        }
         if (mode == HG_MODE_PLAN) {
             fly_plan(control, in.time, xi);
             mode = supervisor.out.mode;
         }
         missionState = (uint8_t)mode;
         missionSlot = (uint8_t)(app.mission.flying >= 0 ? app.mission.flying : 0);
-        xSemaphoreGive(lock);
+        xSemaphoreGive(mutex);
     }
     if (mode == HG_MODE_HOVER || mode == HG_MODE_LAND) {
         memset(&hover, 0, sizeof hover);
@@ -257,6 +326,14 @@ LOG_ADD(LOG_FLOAT, alpha, &hookAlpha)
 LOG_ADD(LOG_FLOAT, beta, &hookBeta)
 LOG_GROUP_STOP(hook)
 
+/* the applied shift s [m, world] and "no payload" (32-bit words, read by the log task) */
+LOG_GROUP_START(shift)
+LOG_ADD(LOG_FLOAT, x, &shift.shift[0])
+LOG_ADD(LOG_FLOAT, y, &shift.shift[1])
+LOG_ADD(LOG_FLOAT, z, &shift.shift[2])
+LOG_ADD(LOG_INT32, unloaded, &shift.unloaded)
+LOG_GROUP_STOP(shift)
+
 PARAM_GROUP_START(mission)
 PARAM_ADD(PARAM_UINT8 | PARAM_RONLY, slots, &missionSlots)
 PARAM_GROUP_STOP(mission)
@@ -275,4 +352,7 @@ PARAM_ADD(PARAM_FLOAT, ffLead, &feedforwardLead)
 PARAM_ADD(PARAM_FLOAT, hookMass, &hookMass)
 PARAM_ADD(PARAM_FLOAT, thrustMax, &thrustMax)
 PARAM_ADD(PARAM_FLOAT, torqueMax, &torqueMax)
+PARAM_ADD(PARAM_FLOAT | PARAM_RONLY, shiftBandwidth, &shiftBandwidth)
+PARAM_ADD(PARAM_FLOAT | PARAM_RONLY, shiftSpeedMax, &shiftSpeedLimit)
+PARAM_ADD(PARAM_FLOAT | PARAM_RONLY, shiftLimit, &shiftLimit)
 PARAM_GROUP_STOP(hookgrasp)
