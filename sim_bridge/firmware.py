@@ -285,7 +285,8 @@ class DroneFirmware:
     # -- the 500 Hz task --------------------------------------------------------------------
 
     def tick(self, time: float) -> np.ndarray:
-        """Estimate, supervise and control at drone time ``time``; returns u (4,) [N, N m]."""
+        """Estimate, supervise and control at drone time ``time``; returns the rotor thrusts
+        (4,) [N], mixer order (zeros with the motors off)."""
         self.estimator.predict(time)
         xi = self.estimator.state()
         failsafe = self.failsafe
@@ -305,10 +306,12 @@ class DroneFirmware:
             u = self._descend(xi)
         else:
             u = np.zeros(4)
-        if self.motors_on:
-            u = prioritize(u, self._allocation, self.config.rotors.thrust_max, self._inverse)
-        self.input = u
-        return u
+        if not self.motors_on:
+            self.input = np.zeros(4)
+            return self.input
+        thrusts = prioritize(u, self._inverse, self.config.rotors.thrust_max)
+        self.input = self._allocation @ thrusts
+        return thrusts
 
     def _report(self, events: int, failsafe: str | None, time: float, xi: np.ndarray) -> None:
         if self.failsafe != failsafe and self.failsafe is not None:

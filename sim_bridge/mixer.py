@@ -40,32 +40,28 @@ def _largest_scale(base: np.ndarray, direction: np.ndarray, high: float) -> floa
     return max(scale, 0.0)
 
 
-def prioritize(
-    u: np.ndarray, allocation: np.ndarray, thrust_max: float, inverse: np.ndarray | None = None
-) -> np.ndarray:
+def prioritize(u: np.ndarray, inverse: np.ndarray, thrust_max: float) -> np.ndarray:
     """The u = [F, τ] the rotors can produce, giving up yaw torque first, then roll and pitch.
 
     The rotor thrusts f = A⁻¹u must lie in [0, ``thrust_max``]; a naive per-rotor clip of
     an unreachable yaw torque would change the total thrust (with this frame's yaw
     coefficient a 0.3 N m yaw demand asks for ±12 N of differential thrust). So: the
     total thrust is clipped to [0, 4 f_max]; τ_z is scaled down until the rotors fit; if
-    F and τ_z = 0 alone do not fit, τ_x, τ_y are scaled likewise. Returns A f.
+    F and τ_z = 0 alone do not fit, τ_x, τ_y are scaled likewise. Returns the rotor
+    thrusts f [N] (4,), mixer order: what the firmware sends its motors.
 
-    ``inverse`` is A⁻¹ (``np.linalg.inv(allocation)``), computed here when not given.
+    ``inverse`` is A⁻¹, the inverse of the allocation matrix.
     """
-    if inverse is None:
-        inverse = np.linalg.inv(allocation)
     u = np.array(u, dtype=float)
     u[0] = min(max(u[0], 0.0), 4 * thrust_max)
     wanted = inverse @ u
     # Each comparison is False for NaN, as numpy's elementwise ones are.
     if all(0.0 <= f <= thrust_max for f in wanted.tolist()):
-        return u  # reachable as it is (yaw may be what keeps a rotor above zero)
+        return wanted  # reachable as it is (yaw may be what keeps a rotor above zero)
     thrust_only = inverse @ np.array([u[0], 0.0, 0.0, 0.0])
     tilt = inverse @ np.array([0.0, u[1], u[2], 0.0])
     s_tilt = _largest_scale(thrust_only, tilt, thrust_max)
     base = thrust_only + s_tilt * tilt
     yaw = inverse @ np.array([0.0, 0.0, 0.0, u[3]])
     s_yaw = _largest_scale(base, yaw, thrust_max) if s_tilt == 1.0 else 0.0
-    f = np.clip(base + s_yaw * yaw, 0.0, thrust_max)
-    return allocation @ f
+    return np.clip(base + s_yaw * yaw, 0.0, thrust_max)

@@ -5,9 +5,10 @@ physics steps of 1–2 ms) at a time. Each period, in order:
 
 1. the drone's IMU is sampled from the truth (gyro: body rates; accelerometer: specific force
    from the CoM's acceleration over the last period), with seeded white noise, and handed
-   to the firmware, which returns u = [F, τ] from its own estimate;
-2. u goes through the rotor mixer (:func:`~groundstation.twin.parts_quadrotor.mix`) to the
-   four thrust actuators (their first-order lag and range are the world's);
+   to the firmware, which computes u = [F, τ] from its own estimate and mixes it into the
+   four rotor thrusts it commands;
+2. the thrusts go to the four thrust actuators (their first-order lag and range are the
+   world's);
 3. the UGV controller runs at its own period; the world steps;
 4. the grasp detector reads the state (no weld, no attach: contact only), the contact
    recorder notes what the drone's geoms touch
@@ -46,7 +47,6 @@ from groundstation.model.params import AerialManipulator
 from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
 from groundstation.twin.contacts import ContactRecorder
 from groundstation.twin.grasp_detector import GraspDetector, GraspStatus
-from groundstation.twin.parts_quadrotor import mix
 from groundstation.twin.predictor import PayloadPredictor, PredictorConfig
 from groundstation.twin.ugv_controller import UgvController
 from groundstation.twin.world import DRONE, LOAD, UGV, TerrainRevealer, World, WorldConfig
@@ -198,7 +198,6 @@ class WorldRunner:
         self._weight = float(
             model.body_subtreemass[model.body(DRONE + "body").id] * -model.opt.gravity[2]
         )
-        self._thrust_max = float(model.actuator_ctrlrange[self._actuators[0], 1])
         self._next_ugv = self.world.time
         self._next_pose = {"drone": self.world.time, "rod": self.world.time}
         self._in_flight: list[_Delayed] = []
@@ -273,7 +272,7 @@ class WorldRunner:
         return vel
 
     def _sense(self) -> None:
-        rotation = rotation_matrix(self.world.data.xquat[self._body], "wxyz")
+        rotation = self.world.data.xmat[self._body].reshape(3, 3)  # MuJoCo's, of xquat
         omega = self._drone_velocity()[:3]
         noise = self.rng.standard_normal(6)  # the same draws as two of 3 (gyro, accelerometer)
         gyro = rotation.T @ omega + self.imu.gyro * noise[:3]
@@ -318,12 +317,8 @@ class WorldRunner:
         if self.mocap is not None:
             self._feed_mocap(now)
         self._sense()
-        u = self.firmware.tick(now + self.clock_offset)
-        if self.firmware.motors_on:
-            thrusts = np.clip(mix(u, world.config.quadrotor), 0.0, self._thrust_max)
-        else:
-            thrusts = np.zeros(4)
-        world.data.ctrl[self._actuators] = thrusts
+        thrusts = self.firmware.tick(now + self.clock_offset)
+        world.data.ctrl[self._actuators] = thrusts  # MuJoCo clamps them to the rotors' range
         if now + 1e-9 >= self._next_ugv:
             command = self.scenario.controller.update(world.car_state())
             world.set_ugv_command(command.steer, command.duty)
@@ -381,6 +376,20 @@ class WorldRunner:
             self.step()
             if until is not None and until():
                 return
+
+    async def run_stepped(self, stop: asyncio.Event) -> None:
+        """Step on a simulated clock (the lockstep loop,
+        :class:`~groundstation.campaign.simulated_loop.SimulatedClockLoop`) until ``stop``:
+        each period is stepped at the loop time of its middle, so that what the world shows
+        between two steps is on average as old as the loop's clock, and the next one at once
+        where nothing else is due before that (the loop's ``advance_if_quiet``)."""
+        loop = asyncio.get_running_loop()
+        offset = loop.time() - self.time + 0.5 * self.period  # world time → its step's time
+        while not stop.is_set():
+            await asyncio.sleep(self.time + offset - loop.time())
+            self.step()
+            while not stop.is_set() and loop.advance_if_quiet(self.time + offset):
+                self.step()
 
     async def run(self, speed: float = 1.0, stop: asyncio.Event | None = None) -> None:
         """Step in real time × ``speed`` on the running loop until ``stop`` is set.

@@ -30,6 +30,30 @@ def test_sleeps_move_the_simulated_clock_in_order():
     assert woke == [("early", pytest.approx(10.002)), ("late", pytest.approx(3610.0))]
 
 
+def test_the_clock_moves_on_its_own_only_up_to_the_next_thing_due():
+    loop = SimulatedClockLoop(start=0.0)
+    seen = []
+
+    async def stepper():
+        """Steps of 2 ms, skipping the loop's round where nothing else is due, as
+        WorldRunner.run_stepped does; a timer at 7 ms must find the clock at 7 ms."""
+        now = asyncio.get_running_loop()
+        loop.call_at(0.007, lambda: seen.append(("timer", now.time())))
+        steps = 0.0
+        while steps < 0.02:
+            steps += 0.002
+            if not loop.advance_if_quiet(steps):
+                seen.append(("yield", now.time()))
+                await asyncio.sleep(steps - now.time())
+        seen.append(("done", now.time()))
+
+    run(loop, stepper())
+    assert [name for name, _ in seen] == ["yield", "timer", "done"]
+    assert seen[0][1] == pytest.approx(0.006)  # 2, 4, 6 ms advanced alone; 8 ms not
+    assert seen[1][1] == pytest.approx(0.007)
+    assert seen[2][1] == pytest.approx(0.02)
+
+
 def test_an_executor_call_arrives_after_its_charge_while_others_run():
     seen = []
 

@@ -80,8 +80,8 @@ def test_prioritized_inputs_are_reachable_and_keep_what_they_can(thrust, tx, ty,
     allocation = allocation_matrix(MODEL.params.quadrotor)
     f_max = RotorLimits().thrust_max
     u = np.array([thrust, tx, ty, tz])
-    out = prioritize(u, allocation, f_max)
-    rotors = np.linalg.solve(allocation, out)
+    rotors = prioritize(u, np.linalg.inv(allocation), f_max)
+    out = allocation @ rotors
     assert np.all(rotors >= -1e-9) and np.all(rotors <= f_max + 1e-9)
     wanted = np.linalg.solve(allocation, u)
     if np.all(wanted >= 0) and np.all(wanted <= f_max):

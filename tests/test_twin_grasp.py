@@ -170,7 +170,8 @@ def test_detector_on_a_resting_payload():
     detector = GraspDetector(world, PROBE)
     for _ in range(200):
         world.step()
-        status = detector.update()
+        detector.update()
+    status = detector.status
     assert not status.grasped and status.time is None
     assert not status.lifted and not status.with_hook
     with pytest.raises(ConfigError):

@@ -186,7 +186,7 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
         stop = asyncio.Event()
         runner = hardware.runner
         world_to_station = loop.time() - runner.time  # the world keeps the loop's time
-        world = asyncio.create_task(runner.run(1.0, stop))
+        world = asyncio.create_task(runner.run_stepped(stop))
         host, port = hardware.fake.address
         options = StationOptions(
             mission=mission,

@@ -95,6 +95,18 @@ class SimulatedClockLoop(asyncio.SelectorEventLoop):
         if seconds > 0:
             self._now += seconds
 
+    def advance_if_quiet(self, until: float) -> bool:
+        """Move the clock to ``until`` [s] if nothing is due before or at it: no callback
+        ready and no timer until then. A caller that steps a simulation on this clock
+        (:meth:`sim_bridge.world_runner.WorldRunner.run_stepped`) steps on without a round
+        of the loop, which is what the loop would have done with nothing else to run."""
+        if self._ready or until < self._now:
+            return False
+        if self._scheduled and self._scheduled[0].when() <= until:
+            return False
+        self._now = until
+        return True
+
     def run_in_executor(self, executor, func, *args):
         future = self.create_future()
         try:

@@ -16,7 +16,7 @@ no equality, no attach; the detector only reads positions and contacts.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -107,7 +107,8 @@ class GraspDetector:
         self._prev: tuple[float, np.ndarray, np.ndarray] | None = None
         self._since: float | None = None
         self._grasp_time: float | None = None
-        self.status = GraspStatus(False, None, False, False, 0.0, np.inf)
+        self._hook: tuple[bool, float] = (False, math.inf)
+        self._status: GraspStatus | None = GraspStatus(False, None, False, False, 0.0, np.inf)
 
     def _touches_plate(self) -> bool:
         d = self.world.data
@@ -141,12 +142,14 @@ class GraspDetector:
         normal = d.site_xmat[self._seat].reshape(3, 3)[:, 2]
         return float(((corners - d.site_xpos[self._seat]) @ normal).min())
 
-    def update(self) -> GraspStatus:
+    def update(self) -> None:
         """Read the world's current state; call after every step (or at a fixed rate).
 
-        Every test runs each time, so :attr:`status` is complete; the shell's corners are
-        computed once for the lift height and the plate test, and the 3-vector distances
-        are written out (``math.sqrt`` of the sum of squares, as ``np.linalg.norm``)."""
+        The hook's test runs each time; the lift tests (the shell's corners against the
+        plate) only while the hook holds the ring, the only time they can decide a grasp.
+        :attr:`status` computes them from the world when it is read between, so read it
+        before the world steps again. The 3-vector distances are written out (``math.sqrt``
+        of the sum of squares, as ``np.linalg.norm``)."""
         d = self.world.data
         t = float(d.time)
         cup, ring = d.site_xpos[self._cup].copy(), d.site_xpos[self._ring].copy()
@@ -157,25 +160,37 @@ class GraspDetector:
             rel_speed = _length((ring - ring0) - (cup - cup0)) / (t - t0)
         self._prev = (t, cup, ring)
         c = self.criteria
-        corners = self._shell_corners()
-        height = self._lift_height(corners)
         distance = _length(ring - cup)
-        clear = height >= c.clearance or not self._over_plate(corners)
-        lifted = clear and not self._touches_plate()
         with_hook = distance <= c.capture_distance and rel_speed <= c.speed_tolerance
-        if lifted and with_hook:
+        self._hook = (with_hook, distance)
+        self._status = None
+        if not with_hook:
+            self._since = None
+            return
+        status = self.status
+        if status.lifted:
             if self._since is None:
                 self._since = t
             if self._grasp_time is None and t - self._since >= c.hold - 1e-12:
                 self._grasp_time = self._since
+                self._status = replace(status, grasped=True, time=self._grasp_time)
         else:
             self._since = None
-        self.status = GraspStatus(
-            grasped=self._grasp_time is not None,
-            time=self._grasp_time,
-            lifted=lifted,
-            with_hook=with_hook,
-            lift_height=height,
-            hook_distance=distance,
-        )
-        return self.status
+
+    @property
+    def status(self) -> GraspStatus:
+        """What the detector has seen, with the lift tests of the world's current state."""
+        if self._status is None:
+            corners = self._shell_corners()
+            height = self._lift_height(corners)
+            clear = height >= self.criteria.clearance or not self._over_plate(corners)
+            with_hook, distance = self._hook
+            self._status = GraspStatus(
+                grasped=self._grasp_time is not None,
+                time=self._grasp_time,
+                lifted=clear and not self._touches_plate(),
+                with_hook=with_hook,
+                lift_height=height,
+                hook_distance=distance,
+            )
+        return self._status

@@ -57,14 +57,14 @@ def allocation_matrix(quad: Quadrotor) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _allocation(quad: Quadrotor) -> np.ndarray:
-    """:func:`allocation_matrix`, built once per frame (read-only): :func:`mix` runs at 500 Hz."""
+    """:func:`allocation_matrix`, built once per frame (read-only)."""
     matrix = allocation_matrix(quad)
     matrix.flags.writeable = False
     return matrix
 
 
 def mix(u, quad: Quadrotor) -> np.ndarray:
-    """Rotor thrusts [N] that produce u = [F, τ_x, τ_y, τ_z] exactly (the firmware's mixer).
+    """Rotor thrusts [N] that produce u = [F, τ_x, τ_y, τ_z] exactly.
 
     The exact inverse of :func:`allocation_matrix`, valid for the asymmetric frame (front and
     rear rotor pairs at different distances from the CoM). No clamping: thrusts outside the
