@@ -19,6 +19,12 @@ from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.pipeline import PlanJob, PlanOutcome
 from groundstation.worker import check_job, run_job
 
+LAND_RETRY_S = 1.0
+"""A land command whose descent the mocap does not show this long after it was sent is sent
+again: the high-level commander's packets get no reply, and a burst of radio loss can take
+all three copies."""
+DESCENT_M = 0.05
+"""The least drop of the drone [m] over ``LAND_RETRY_S`` that shows the land was heard."""
 REFINE_LEAD_S = 10.0
 """A replan with more time than this before its switch may take 20 SQP iterations, one with
 less 8 (about 0.1 s each here; the planner stops as soon as it has converged)."""
@@ -153,7 +159,21 @@ class StationCommands:
         self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True, tail=action.tail))
 
     async def _land(self) -> None:
+        """Land, and land again while the machine waits for it and the mocap shows no
+        descent (``LAND_RETRY_S``, ``DESCENT_M``): a lost command, not a slow landing."""
         await self.link.land()
+        drone = self.options.bodies.drone
+        while self.machine.phase is sm.Phase.LAND:
+            before = self.tracks.get(drone)
+            await asyncio.sleep(LAND_RETRY_S)
+            after = self.tracks.get(drone)
+            if self.machine.phase is not sm.Phase.LAND or before is None or after is None:
+                continue
+            if after.position[2] > before.position[2] - DESCENT_M:
+                self.log.note(self.clock(), f"no descent {LAND_RETRY_S:.1f} s after the land "
+                                            "command (lost on the radio?): sending it again",
+                              "warning")  # fmt: skip
+                await self.link.land()
 
     async def _release(self) -> None:
         """Set the payload down at the target, back the hook out of its loop, move clear
