@@ -19,12 +19,15 @@ from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.pipeline import PlanJob, PlanOutcome
 from groundstation.worker import check_job, run_job
 
-LAND_RETRY_S = 1.0
-"""A land command whose descent the mocap does not show this long after it was sent is sent
-again: the high-level commander's packets get no reply, and a burst of radio loss can take
-all three copies."""
-DESCENT_M = 0.05
-"""The least drop of the drone [m] over ``LAND_RETRY_S`` that shows the land was heard."""
+COMMAND_RETRY_S = 1.0
+"""A take-off or land whose climb or descent the mocap does not show this long after it was
+sent is sent again: the high-level commander's packets get no reply, and a burst of radio
+loss can take all three copies."""
+MOVED_M = 0.05
+"""The least climb or drop of the drone [m] over ``COMMAND_RETRY_S`` that shows the command
+was heard."""
+ARRIVED_M = 0.1
+"""A drone this close to the take-off's height [m] needs no take-off again."""
 REFINE_LEAD_S = 10.0
 """A replan with more time than this before its switch may take 20 SQP iterations, one with
 less 8 (about 0.1 s each here; the planner stops as soon as it has converged)."""
@@ -107,8 +110,33 @@ class StationCommands:
         return await loop.run_in_executor(self._executor, run_job, job)
 
     async def _takeoff(self, action: sm.TakeOff) -> None:
-        await self.link.arm()
-        await self.link.takeoff(self.options.mission.drone_start.position_m[2], action.duration_s)
+        height = float(self.options.mission.drone_start.position_m[2])
+
+        async def arm_and_take_off() -> None:
+            await self.link.arm()
+            await self.link.takeoff(height, action.duration_s)
+
+        await self._until_it_moves(arm_and_take_off, sm.Phase.TAKEOFF, height)
+
+    async def _until_it_moves(self, send, phase: sm.Phase, height: float) -> None:
+        """``send()`` a take-off or land towards ``height`` [m], and again while the machine
+        is in ``phase`` and the mocap shows the drone neither moving towards it
+        (``MOVED_M`` in ``COMMAND_RETRY_S``) nor there (``ARRIVED_M``): a lost command."""
+        await send()
+        drone = self.options.bodies.drone
+        while self.machine.phase is phase:
+            before = self.tracks.get(drone)
+            await asyncio.sleep(COMMAND_RETRY_S)
+            after = self.tracks.get(drone)
+            if self.machine.phase is not phase or before is None or after is None:
+                continue
+            z0, z1 = float(before.position[2]), float(after.position[2])
+            moved = (z1 - z0) * math.copysign(1.0, height - z0) >= MOVED_M
+            if not moved and abs(height - z1) > ARRIVED_M:
+                self.log.note(self.clock(), f"the drone did not move {COMMAND_RETRY_S:.1f} s "
+                                            f"after the {phase} command (lost on the radio?): "
+                                            "sending it again", "warning")  # fmt: skip
+                await send()
 
     async def _plan(self, action: sm.RequestPlan) -> None:
         try:
@@ -159,21 +187,7 @@ class StationCommands:
         self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True, tail=action.tail))
 
     async def _land(self) -> None:
-        """Land, and land again while the machine waits for it and the mocap shows no
-        descent (``LAND_RETRY_S``, ``DESCENT_M``): a lost command, not a slow landing."""
-        await self.link.land()
-        drone = self.options.bodies.drone
-        while self.machine.phase is sm.Phase.LAND:
-            before = self.tracks.get(drone)
-            await asyncio.sleep(LAND_RETRY_S)
-            after = self.tracks.get(drone)
-            if self.machine.phase is not sm.Phase.LAND or before is None or after is None:
-                continue
-            if after.position[2] > before.position[2] - DESCENT_M:
-                self.log.note(self.clock(), f"no descent {LAND_RETRY_S:.1f} s after the land "
-                                            "command (lost on the radio?): sending it again",
-                              "warning")  # fmt: skip
-                await self.link.land()
+        await self._until_it_moves(self.link.land, sm.Phase.LAND, 0.0)
 
     async def _release(self) -> None:
         """Set the payload down at the target, back the hook out of its loop, move clear
