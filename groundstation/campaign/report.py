@@ -56,7 +56,7 @@ def report_text(
 ) -> str:
     """The campaign's table for people."""
     lines = [f"campaign {name}: {len(rows)} lockstep runs in {wall_s:.0f} s ({executor})"]
-    lines.append(rate_line("success (grasped, delivered, landed)", rows))
+    lines.append(rate_line("success (grasped, delivered, released, landed)", rows))
     for key, by_value in groups(rows, grid_keys).items():
         for value, members in by_value.items():
             lines.append("  " + rate_line(f"{key} = {value}", members))

@@ -25,6 +25,7 @@ from groundstation.mission_file import mission_to_toml
 
 CAUSES = (
     ("refused", r"refused before take-off|ended before take-off"),
+    ("release failed", r"release failed"),
     ("no plan", r"no plan to fly|plan \d+ failed|no grasp node"),
     ("missed the grasp", r"ended without a grasp"),
     ("payload dropped", r"fell off the hook"),
@@ -48,13 +49,15 @@ class RunRow:
     values: str
     """The varied campaign values, as JSON."""
     success: bool
-    """Grasped, delivered and the landing confirmed."""
+    """Grasped, delivered, released (set down, the hook backed out) and the landing
+    confirmed."""
     handled: bool
     """Not a success, but handled: refused before take-off with a reason, or the payload
     fell off the UGV before the grasp without the drone touching it, and the mission
     landed (:func:`handled_by_station`)."""
     grasped: bool
     delivered: bool
+    released: bool
     landed: bool
     cause: str
     """``success``, or the cause of :data:`CAUSES` (``other`` if none matches)."""
@@ -159,7 +162,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
     mission_file.write_text(mission_to_toml(run.mission))
     log = folder / "logs" / f"run_{run.index:05d}.mcap"
     summary = run_lockstep(run.mission, log, run.run)
-    success = summary.grasped and summary.delivered and summary.landed
+    success = summary.grasped and summary.delivered and summary.released and summary.landed
     handled = handled_by_station(summary)
     touched = summary.payload_touched_before_grasp_s()
     cause = cause_of(summary.outcome, success, summary.grasped, touched)
@@ -173,6 +176,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         handled=handled,
         grasped=summary.grasped,
         delivered=summary.delivered,
+        released=summary.released,
         landed=summary.landed,
         cause=cause,
         outcome=summary.outcome,
@@ -198,7 +202,7 @@ def _failed_row(run: RunSpec, error: BaseException, directory: str) -> RunRow:
     """A run whose worker raised: counted, with its error as the outcome."""
     folder = Path(directory)
     return RunRow(
-        run.index, run.seed, json.dumps(run.values), False, False, False, False, False,
+        run.index, run.seed, json.dumps(run.values), False, False, False, False, False, False,
         "error", f"{type(error).__name__}: {error}", None, None, None, None, 0,
         None, None, None, math.nan, "",
         replay_command(run, folder / "missions" / f"run_{run.index:05d}.toml",

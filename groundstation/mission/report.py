@@ -225,6 +225,8 @@ class MissionSummary:
         of the loop started from to the shift at the drone (sent, plus half the link's
         round trip) [s]; None without one. The onboard filter then moves the reference
         with a time constant of ``1 / SHIFT_BANDWIDTH_RAD_S``.
+    released
+        Delivered, and the payload then set down and the hook backed out of its loop.
     landed
         The landing was confirmed (drone down and still), not given up on after a timeout.
     transitions
@@ -275,6 +277,7 @@ class MissionSummary:
     log_dropped: int
     faults: dict[str, float]
     landed: bool = False
+    released: bool = False
     reaction_p50_s: float | None = None
     reaction_p95_s: float | None = None
     shift_reaction_p50_s: float | None = None
@@ -317,6 +320,7 @@ class MissionSummary:
             "planned_grasp_s": self.planned_grasp_s,
             "payload_left_trailer_s": self.payload_left_trailer_s,
             "delivery_error_m": self.delivery_error_m,
+            "released": self.released,
             "landed": self.landed,
             "replans": self.replans,
             "replans_flown": self.replans_flown,
@@ -382,6 +386,7 @@ class MissionSummary:
             f"hook error   {metres(self.hook_error_at_grasp_m)} at the planned grasp{loop}",
             f"delivered    {'yes' if self.delivered else 'no'} "
             f"({metres(self.delivery_error_m)} from the target, across the ground)",
+            f"released     {'yes' if self.released else 'no'}",
             f"landed       {'yes' if self.landed else 'not confirmed'}",
             f"replans      {self.replans} requested, {self.replans_flown} flown"
             + ("" if self.max_replan_s is None else f", longest {self.max_replan_s:.2f} s")
@@ -476,6 +481,7 @@ def summarize(station, faults: dict[str, float]) -> MissionSummary:
         log_dropped=sum(station.log.dropped.values()),
         faults=faults,
         landed=machine.landed,
+        released=machine.released,
         reaction_p50_s=p50,
         reaction_p95_s=p95,
         shift_reaction_p50_s=shift_p50,

@@ -91,6 +91,9 @@ class MissionMachine(PlanFlow):
         self.outcome: str | None = None
         self.landed = False
         """True once the landing was confirmed (the drone down and still)."""
+        self.released = False
+        """True once the payload was set down at the target and the hook backed out of its
+        loop (the release succeeded)."""
         self.missed_at: float | None = None
         """When a missed grasp was seen [s], or None."""
         self.dropped_at: float | None = None
@@ -183,6 +186,7 @@ class MissionMachine(PlanFlow):
                 now, f"the payload fell off the hook at {self.clock_text(event.time)}", "warning"
             )
         if isinstance(event, Released) and self.phase is Phase.RELEASE:
+            self.released = event.success
             if event.success:
                 return self._land(now, f"{self.outcome}; {event.reason}")
             return self._land(now, f"{self.outcome}; release failed: {event.reason}", "warning")
