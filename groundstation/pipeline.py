@@ -88,6 +88,7 @@ def forecast_payload(
         at(raw.position),
         at(raw.velocity),
         np.interp(times, raw.times, raw.yaw),
+        held_from=None if raw.held_from is None else max(raw.held_from - lead_s, 0.0),
     )
 
 
@@ -383,9 +384,13 @@ class PipelineWorker:
         timings["encode"] = time.perf_counter() - started
         self.plans[job.plan_id] = (plan, job.start_time)
         position_error, _, _ = plan.grasp_errors()
+        reason = plan.message
+        if forecast.held_from is not None:
+            reason += (f"; the twin's payload slipped off the trailer {forecast.held_from:.1f} s "
+                       "after the plan's start and is held on it from there")  # fmt: skip
         return PlanOutcome(
             success=True,
-            reason=plan.message,
+            reason=reason,
             timings=timings,
             duration_s=reference.duration,
             grasp_time_s=plan.grasp_time_s,

@@ -6,6 +6,7 @@ forecast is compared with what the truth then does. Figures are printed (``pytes
 """
 
 import time
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -191,3 +192,48 @@ def test_benchmark_reports_a_real_time_factor():
     print(f"\ntwin benchmark: {bench.real_time_factor:.0f}x real time at {bench.timestep} s")
     assert bench.horizon == 2.0 and bench.wall_time > 0
     assert bench.real_time_factor == pytest.approx(bench.horizon / bench.wall_time)
+
+
+def test_a_payload_that_slips_off_in_the_twin_is_held_on_the_trailer():
+    """Measured half off the plate's side, the twin's free payload falls at once; the forecast
+    holds it where it stood instead, riding with the trailer's seat (its offset there kept)."""
+    path, world, controller, _ = _truth(0.8, None, settle=3.0)
+    m = measure(world, controller)
+    seat = world.data.site(UGV + "payload_seat")
+    side = seat.xmat.reshape(3, 3)[:, 1]  # the plate's lateral axis
+    off = replace(m.payload, position=m.payload.position + 0.2 * side)  # plate half width 0.15
+    twin = PayloadPredictor(path, 0.8)
+    forecast = twin.predict(replace(m, payload=off), 3.0)
+    assert forecast.held_from == pytest.approx(0.0, abs=0.05)
+    stays = twin.predict(m, 3.0)
+    assert stays.held_from is None
+    # held: the ring keeps its height over the ground while the trailer runs on, 20 cm aside
+    height = forecast.position[:, 2]
+    assert np.ptp(height) < 0.02
+    gap = np.linalg.norm(forecast.position[:, :2] - stays.position[:, :2], axis=1)
+    assert np.all(np.abs(gap - 0.2) < 0.03)
+
+
+def test_holding_on_the_trailer_keeps_the_offset_from_the_last_standing_sample():
+    from groundstation.twin.predictor import hold_on_trailer
+
+    k = np.arange(100)
+    yaw_trailer = 0.01 * k  # turning
+    frame = np.zeros((100, 3, 3))
+    frame[:, 0, 0], frame[:, 0, 1] = np.cos(yaw_trailer), -np.sin(yaw_trailer)
+    frame[:, 1, 0], frame[:, 1, 1] = np.sin(yaw_trailer), np.cos(yaw_trailer)
+    frame[:, 2, 2] = 1.0
+    seat = np.column_stack([0.01 * k, np.zeros(100), np.full(100, 0.3)])
+    offset = np.array([0.05, 0.02, 0.15])
+    ring = seat + np.einsum("kij,j->ki", frame, offset)
+    ring[60:, 2] -= 0.004 * (k[60:] - 59) ** 2  # sinks from sample 60 on
+    yaw = yaw_trailer + 0.3
+    sunk = ring.copy()
+    held = hold_on_trailer(sunk, yaw.copy(), seat, frame)
+    assert held == 60  # the last sample within 1 cm of the start height (sunk 0.4, 1.6, ... cm)
+    expected = seat + np.einsum("kij,j->ki", frame, offset)
+    np.testing.assert_allclose(sunk[:held], ring[:held])
+    np.testing.assert_allclose(sunk[held:, :2], expected[held:, :2], atol=1e-12)
+    flat = ring[:60].copy()
+    assert hold_on_trailer(flat, yaw[:60].copy(), seat[:60], frame[:60]) is None
+    np.testing.assert_array_equal(flat, ring[:60])

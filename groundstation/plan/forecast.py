@@ -22,12 +22,17 @@ class PayloadForecast:
         (K, 3) its velocity v_p [m/s, inertial].
     yaw
         (K,) the payload's yaw ψ_p [rad], unwrapped (continuous).
+    held_from
+        The time [s, as ``times``] from which the twin's payload, which slipped off the
+        trailer there, is held on it where it last stood
+        (:func:`groundstation.twin.predictor.hold_on_trailer`); None if it stayed on.
     """
 
     times: np.ndarray
     position: np.ndarray
     velocity: np.ndarray
     yaw: np.ndarray
+    held_from: float | None = None
 
     def __post_init__(self) -> None:
         count = len(self.times)
@@ -58,11 +63,13 @@ class PayloadForecast:
 
     def shifted(self, steps: int) -> "PayloadForecast":
         """The same forecast seen from ``steps`` grid points later (for replanning)."""
+        start = self.times[steps]
         return PayloadForecast(
-            times=self.times[steps:] - self.times[steps],
+            times=self.times[steps:] - start,
             position=self.position[steps:],
             velocity=self.velocity[steps:],
             yaw=self.yaw[steps:],
+            held_from=None if self.held_from is None else max(self.held_from - start, 0.0),
         )
 
 

@@ -38,7 +38,7 @@ from groundstation.twin.path import ClosedPath, paperclip
 from groundstation.twin.prediction_model import PredictionModel
 from groundstation.twin.terrain import Terrain
 from groundstation.twin.ugv_controller import UgvController
-from groundstation.twin.world import LOAD, World, WorldConfig
+from groundstation.twin.world import LOAD, UGV, World, WorldConfig
 
 __all__ = [
     "SHORT_HORIZON_TWIN",
@@ -145,6 +145,7 @@ class PayloadPredictor:
         self._ground_z = float(model.geom_pos[self._ground_geom, 2])
         self._load = model.body(LOAD + "body").id
         self._ring = model.site(LOAD + "ring_centre").id
+        self._seat = model.site(UGV + "payload_seat").id
         self._fixed_payload = self.config.model.payload == "fixed"
         self._controller = UgvController(path, speed, wc.car)
         period = self._controller.period
@@ -218,14 +219,20 @@ class PayloadPredictor:
         n_grid = int(np.ceil(horizon / self.config.grid_step - 1e-9))
         n_control = n_grid * self._per_grid
         # One sample per control period; the rows of MuJoCo's arrays are copied in place.
-        site_xpos, xquat = world.data.site_xpos, world.data.xquat
+        data = world.data
+        site_xpos, site_xmat, xquat = data.site_xpos, data.site_xmat, data.xquat
         ring, attitude = np.empty((n_control + 1, 3)), np.empty((n_control + 1, 4))
+        seat, frame = np.empty((n_control + 1, 3)), np.empty((n_control + 1, 9))
         ring[0], attitude[0] = site_xpos[self._ring], xquat[self._load]
+        seat[0], frame[0] = site_xpos[self._seat], site_xmat[self._seat]
         for k in range(1, n_control + 1):
             cmd = controller.update(world.car_state())
             world.set_ugv_command(cmd.steer, cmd.duty)
             world.step(self._substeps)
             ring[k], attitude[k] = site_xpos[self._ring], xquat[self._load]
+            seat[k], frame[k] = site_xpos[self._seat], site_xmat[self._seat]
+        yaw = np.unwrap(yaw_angles(attitude, "wxyz"))
+        held = hold_on_trailer(ring, yaw, seat, frame.reshape(-1, 3, 3))
         vel = np.gradient(ring, controller.period, axis=0)
         for _ in range(self.config.smoothing_passes):
             inner = 0.3 * vel[:-2] + 0.4 * vel[1:-1] + 0.3 * vel[2:]
@@ -235,8 +242,53 @@ class PayloadPredictor:
             times=np.arange(n_grid + 1) * self.config.grid_step,
             position=ring[k],
             velocity=vel[k],
-            yaw=np.unwrap(yaw_angles(attitude, "wxyz"))[k],
+            yaw=yaw[k],
+            held_from=None if held is None else held * controller.period,
         )
+
+
+SLIPPED_OFF_M = 0.05
+"""The twin's ring this far below its starting height over the trailer's seat [m]: its payload
+has left the plate (a payload standing or rocking on it keeps that height within ~1 cm)."""
+STILL_ON_M = 0.01
+"""… and the last sample within this of it [m] is where it last stood on the plate."""
+
+
+def hold_on_trailer(
+    ring: np.ndarray, yaw: np.ndarray, seat: np.ndarray, frame: np.ndarray
+) -> int | None:
+    """Where the twin's payload slips off the trailer, hold it on it instead; in place.
+
+    A grasp needs the payload on the trailer, and near the plate's edge on rough ground
+    whether a free payload slips off is decided by millimetres the twin does not know (on
+    the class campaign the twin dropped such payloads a second before the grasp in three of
+    a hundred runs, and the world kept them on): planning a grasp of a payload lying on the
+    ground helps no one, and if the real one falls the station sees it
+    (:mod:`groundstation.mission.watch`). So from the last sample where the payload stood on
+    the plate (``STILL_ON_M``, before it sank ``SLIPPED_OFF_M``) the ring rides with the
+    trailer's seat frame at its offset there, and the yaw turns with the trailer.
+
+    Parameters
+    ----------
+    ring, yaw
+        (K, 3) ring centre [m, inertial] and (K,) payload yaw [rad, unwrapped].
+    seat, frame
+        (K, 3) position [m] and (K, 3, 3) orientation of the trailer's ``payload_seat`` site.
+
+    Returns
+    -------
+    The sample held from, or None if the payload stayed on the trailer.
+    """
+    offset = np.einsum("kji,kj->ki", frame, ring - seat)  # the ring in the seat's frame
+    sunk = np.flatnonzero(offset[:, 2] < offset[0, 2] - SLIPPED_OFF_M)
+    if not sunk.size:
+        return None
+    standing = np.flatnonzero(offset[: sunk[0], 2] >= offset[0, 2] - STILL_ON_M)
+    k = int(standing[-1]) if standing.size else 0
+    ring[k:] = seat[k:] + np.einsum("kij,j->ki", frame[k:], offset[k])
+    trailer_yaw = np.unwrap(np.arctan2(frame[:, 1, 0], frame[:, 0, 0]))
+    yaw[k:] = trailer_yaw[k:] + (yaw[k] - trailer_yaw[k])
+    return k
 
 
 @dataclass(frozen=True)
