@@ -90,6 +90,7 @@ class Station(PlanWatch, StationCommands):
             lap,
             mission.grasp.duration_s,
             clock_origin=self.t0,
+            step_s=mission.planner.step_s,
         )
         self.monitor = SafetyMonitor(options.safety_limits())
         self.tracks: dict[str, BodyTrack] = {}

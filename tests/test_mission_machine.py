@@ -173,6 +173,16 @@ def test_a_late_first_plan_is_replanned_from_the_hover():
     assert "no plan to fly" in land.reason and machine.phase is Phase.LAND
 
 
+@pytest.mark.parametrize("step", [0.05, 0.08])
+def test_a_replan_switches_on_the_grid_of_the_missions_planner(step):
+    machine = MissionMachine(TIMING, START, step_s=step)
+    started = to_tracking(machine)
+    replan = one(machine.handle(WorldChanged("terrain part 2 revealed"), started + 2.01),
+                 RequestPlan)  # fmt: skip
+    steps = (replan.start_time - started) / step
+    assert steps == pytest.approx(round(steps))
+
+
 def test_world_change_replans_into_the_spare_slot_and_switches_at_the_stated_time():
     machine = MissionMachine(TIMING, START)
     started = to_tracking(machine)
@@ -180,7 +190,7 @@ def test_world_change_replans_into_the_spare_slot_and_switches_at_the_stated_tim
     replan = one(machine.handle(WorldChanged("terrain part 2 revealed"), now), RequestPlan)
     assert replan.previous_plan_id == 1 and replan.from_flight
     assert replan.start_time >= now + TIMING.replan_lead_s
-    steps = (replan.start_time - started) / TIMING.step_s
+    steps = (replan.start_time - started) / machine.step_s
     assert steps == pytest.approx(round(steps))  # on the flown plan's grid
     # news while replanning: remembered, asked for after this replan settles
     assert machine.handle(WorldChanged("terrain part 3 revealed"), now + 0.1) == []
@@ -508,8 +518,8 @@ def test_a_missed_grasp_with_the_payload_on_its_seat_is_tried_again_once():
     attempt = _attempt(machine, missed, settled)
     assert attempt.new_attempt and attempt.from_flight and attempt.previous_plan_id == 1
     assert attempt.start_time >= settled + TIMING.attempt_lead_s - 1e-9
-    assert (attempt.start_time - started) / TIMING.step_s == pytest.approx(
-        round((attempt.start_time - started) / TIMING.step_s)
+    assert (attempt.start_time - started) / machine.step_s == pytest.approx(
+        round((attempt.start_time - started) / machine.step_s)
     )  # on the flying plan's grid
     at = attempt.start_time
     upload = one(

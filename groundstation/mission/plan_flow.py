@@ -231,7 +231,7 @@ class PlanFlow:
         active, timing = self.active, self.timing
         lead = timing.attempt_window_lead_s if window_lead_s is None else window_lead_s
         tail = self._tail
-        step = timing.step_s
+        step = self.step_s
         earliest = now + (timing.attempt_lead_s if switch_lead_s is None else switch_lead_s)
         switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
         tail_due = active.tail_offset_s is not None and (
@@ -276,7 +276,7 @@ class PlanFlow:
         if refresh == 0 or now + self._replan_lead() >= latest:
             return []
         last = max(self._last_request, active.start_time)
-        final = latest - self._replan_lead() - 2 * self.timing.step_s  # the switch: on the grid
+        final = latest - self._replan_lead() - 2 * self.step_s  # the switch: on the grid
         if now - last >= refresh:
             return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
         # the flying forecast's age counts from its measurement (the request), not its switch
@@ -471,7 +471,7 @@ class PlanFlow:
         """Request a replan from the plan flown at the switch time, if there is still time."""
         self._replan_reason = None
         active = self.active
-        step = self.timing.step_s
+        step = self.step_s
         earliest = max(now + self._replan_lead(), active.start_time)
         switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
         grasp = active.grasp_at

@@ -70,8 +70,12 @@ class MissionMachine(PlanFlow):
         lap_s: float = math.inf,
         duration_s: float = 0.0,
         clock_origin: float = 0.0,
+        step_s: float = 0.05,
     ) -> None:
         self.timing = timing or MissionTiming()
+        self.step_s = float(step_s)
+        """The planner's grid [s] (the mission's ``planner.step_s``): switch times lie on the
+        active plan's grid."""
         self.start_position = None if start_position is None else np.asarray(start_position, float)
         """The start pose's position (3,) [m, world]; None accepts wherever take-off ends."""
         self.lap_s, self.duration_s = lap_s, duration_s

@@ -53,8 +53,6 @@ class MissionTiming:
         No replan switches in later than this before the planned grasp [s]: on the default
         mission a replan switched in 0.85 s before it missed by 3.4 cm in 10 of 10 lockstep
         seeds (the drone off its new plan by 2.5 cm at the grasp), one 1.2 s before grasped.
-    step_s
-        The planner's grid; switch times lie on the active plan's grid [s].
     release_timeout_s
         Longest release at the target (set down, back out) before landing anyway [s]: three
         attempts (:data:`groundstation.mission.release.RETRY_HEIGHTS_M`) of up to 15 s.
@@ -87,7 +85,6 @@ class MissionTiming:
     start_margin_s: float = 0.2
     late_join_s: float = 0.4
     replan_cutoff_s: float = 1.0
-    step_s: float = 0.05
     release_timeout_s: float = 45.0
     land_timeout_s: float = 12.0
     max_hold_s: float = 3.0
