@@ -228,9 +228,22 @@ class Station(PlanWatch, StationCommands):
         self._ugv_bodies = self.options.bodies.ugv_bodies()
 
     def on_frame(self, frame: MocapFrame) -> None:
-        """Track every body of ``frame`` (world frame), send the drone's and rod's poses (once
-        a link is open), test the grasp."""
+        """Send the drone's and rod's poses of ``frame`` (world frame) first (once a link is
+        open: the drone waits for them), then track every body and test the grasp."""
         names, config = self.options.bodies, self.options.tracking
+        drone, rod = frame.bodies.get(names.drone), frame.bodies.get(names.rod)
+        flying = drone is not None and rod is not None and drone.tracking_valid
+        flying = flying and rod.tracking_valid
+        if flying:
+            self.last_mocap = frame.receive_time
+            due = frame.receive_time - self._last_pose_out >= 1.0 / self.options.pose_rate_hz
+            if due and self.link is not None:
+                self._last_pose_out = frame.receive_time
+                self.link.send_pose("drone", np.asarray(drone.position), np.asarray(
+                    drone.quaternion_xyzw))  # fmt: skip
+                self.link.send_pose("rod", np.asarray(rod.position),
+                                    np.asarray(rod.quaternion_xyzw))  # fmt: skip
+                self.pose_latency.append(self.clock() - frame.receive_time)
         ugv = self._ugv_bodies
         t = frame.exposure_time
         for name, pose in frame.bodies.items():
@@ -247,18 +260,8 @@ class Station(PlanWatch, StationCommands):
                 if name == names.ugv:
                     self.ugv_shadow.update(track)
                 self._log_pose(name, track.position, track.quaternion_xyzw, t)
-        drone, rod = frame.bodies.get(names.drone), frame.bodies.get(names.rod)
-        if drone is None or rod is None or not (drone.tracking_valid and rod.tracking_valid):
-            return
-        self.last_mocap = frame.receive_time
-        due = frame.receive_time - self._last_pose_out >= 1.0 / self.options.pose_rate_hz
-        if due and self.link is not None:
-            self._last_pose_out = frame.receive_time
-            self.link.send_pose("drone", np.asarray(drone.position), np.asarray(
-                drone.quaternion_xyzw))  # fmt: skip
-            self.link.send_pose("rod", np.asarray(rod.position), np.asarray(rod.quaternion_xyzw))
-            self.pose_latency.append(self.clock() - frame.receive_time)
-        self._watch_frame(frame.receive_time, t)
+        if flying:
+            self._watch_frame(frame.receive_time, t)
 
     def _log_pose(self, name: str, position, quaternion, t: float) -> None:
         if t - self._last_logged.get(name, -math.inf) < POSE_LOG_PERIOD:
