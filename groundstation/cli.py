@@ -327,6 +327,11 @@ def _add_mission_parser(command) -> None:
         "it: the profile's, else z)",
     )  # fmt: skip
     add(
+        "--news", metavar="HOST:PORT",
+        help="hardware: subscribe to a terrain news server there, as --sim does to its own "
+        "(python -m sim_bridge serves one on 127.0.0.1:19870; default: none)",
+    )  # fmt: skip
+    add(
         "--log", type=Path, metavar="FILE",
         help="MCAP log, refused if it exists (default: a new TIME_MISSION.mcap in --log-dir)",
     )  # fmt: skip

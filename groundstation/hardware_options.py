@@ -52,6 +52,8 @@ class HardwareChoice:
     natnet: NatNetSpec
     """The NatNet fields after the flags (server, local interface and data port filled)."""
     bodies: BodyNames
+    news: tuple[str, int] | None
+    """The terrain news server to subscribe to (``--news``), None for none."""
     summary: str
     """One line for people: link, mocap, up axis, bodies and the source of each."""
 
@@ -99,6 +101,7 @@ def choose_hardware(args, profile: HardwareProfile | None) -> HardwareChoice:
         data_port=data_port,
     )  # fmt: skip
     bodies = _bodies(profile)
+    news = news_address(getattr(args, "news", None))
     names = ", ".join(
         f"{role} {describe(getattr(bodies, role))}"
         for role in BodyNames.ROLES
@@ -107,10 +110,27 @@ def choose_hardware(args, profile: HardwareProfile | None) -> HardwareChoice:
     summary = (
         f"link {uri} ({link_from}); NatNet {server}:{natnet.command_port} "
         f"{'multicast ' + natnet.multicast_group if multicast else 'unicast'} on {local}, "
-        f"{up.value.upper()} up ({up_from}); bodies {names} ({where or 'the defaults'})"
+        f"{up.value.upper()} up ({up_from}); bodies {names} ({where or 'the defaults'}); "
+        + ("no terrain news" if news is None else f"terrain news {news[0]}:{news[1]}")
     )
     options = {} if key is None else {"signing_key": key}
-    return HardwareChoice(uri, options, natnet, bodies, summary)
+    return HardwareChoice(uri, options, natnet, bodies, news, summary)
+
+
+def news_address(text: str | None) -> tuple[str, int] | None:
+    """``--news HOST:PORT`` as (host, port), None without it.
+
+    Raises
+    ------
+    ConfigError
+        If it is not HOST:PORT with a port in 1 … 65535.
+    """
+    if text is None:
+        return None
+    host, colon, port = text.rpartition(":")
+    if not (colon and host and port.isdigit() and 0 < int(port) < 65536):
+        raise ConfigError(f"--news {text!r}: expected HOST:PORT, e.g. 127.0.0.1:19870")
+    return host.strip("[]"), int(port)
 
 
 def _link(args, profile: HardwareProfile | None) -> tuple[str, str]:

@@ -231,6 +231,7 @@ def hardware_options(args, mission: Mission, choice: HardwareChoice) -> StationO
         natnet_multicast_group=natnet.multicast_group,
         up_axis=natnet.up_axis,
         bodies=choice.bodies,
+        news_address=choice.news,
         radio_loss=args.radio_loss,
         radio_latency_s=args.radio_latency,
         rerun=args.rerun,
@@ -254,6 +255,8 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
     for flag, default in lockstep_only.items():
         if getattr(args, flag[2:].replace("-", "_"), default) != default and not args.lockstep:
             raise HookgraspError(f"{flag} needs --sim --lockstep")
+    if args.sim and getattr(args, "news", None) is not None:
+        raise HookgraspError("--news is for hardware; --sim subscribes to its own sim_bridge's")
     if args.sim and getattr(args, "hardware", None) is not None:
         raise HookgraspError(
             "--hardware describes real hardware and --sim starts its own; for a profile "

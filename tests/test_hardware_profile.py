@@ -218,6 +218,19 @@ def test_flags_alone_still_fly_and_say_that_z_up_is_assumed():
     assert choice.natnet.local == "0.0.0.0" and not choice.natnet.multicast
 
 
+def test_terrain_news_on_hardware_is_asked_for_and_said():
+    base = ("--crazyflie", "udp://127.0.0.1:19850", "--natnet", "127.0.0.1")
+    options = mission_options(args_of(*base, "--news", "127.0.0.1:19870"), default_mission(), None)
+    assert options.news_address == ("127.0.0.1", 19870)
+    choice = choose_hardware(args_of(*base, "--news", "[::1]:19870"), None)
+    assert choice.news == ("::1", 19870) and "terrain news ::1:19870" in choice.summary
+    quiet = choose_hardware(args_of(*base), None)
+    assert quiet.news is None and "no terrain news" in quiet.summary
+    for bad in ("19870", "host:", "host:0", "host:99999", "host:port"):
+        with pytest.raises(ConfigError, match=r"--news .*expected HOST:PORT"):
+            choose_hardware(args_of(*base, "--news", bad), None)
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
