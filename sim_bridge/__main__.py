@@ -46,6 +46,7 @@ import sys
 import time
 from pathlib import Path
 
+from groundstation.cli import LEVELS, HelpFormatter
 from groundstation.mission_file import load_mission, mission_source
 from sim_bridge.hardware import fake_hardware
 from sim_bridge.mocap_dropout import parse_dropout
@@ -54,10 +55,12 @@ from sim_bridge.world_log import write_world_log
 from sim_bridge.world_runner import RIGID_BODIES
 
 
-def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m sim_bridge``."""
     parser = argparse.ArgumentParser(
-        prog="python -m sim_bridge", description=__doc__.split("\n")[0]
-    )
+        prog="python -m sim_bridge", description=__doc__.split("\n")[0],
+        formatter_class=HelpFormatter,
+    )  # fmt: skip
     parser.add_argument(
         "--mission",
         default=None,
@@ -102,7 +105,19 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--speed", type=float, default=1.0, help="world time per wall time")
     parser.add_argument("--timestep", type=float, default=0.002, help="physics step [s]")
     parser.add_argument("--seed", type=int, default=0, help="seed of the IMU noise")
-    parser.add_argument("--log-level", default="INFO")
+    output = parser.add_mutually_exclusive_group()
+    output.add_argument(
+        "-v", "--verbose", dest="log_level", action="store_const", const="DEBUG",
+        default="INFO", help="debug output",
+    )  # fmt: skip
+    output.add_argument(
+        "-q", "--quiet", dest="log_level", action="store_const", const="WARNING",
+        default="INFO", help="warnings and errors only",
+    )  # fmt: skip
+    output.add_argument(
+        "--log-level", type=str.upper, choices=LEVELS, default="INFO", metavar="LEVEL",
+        help=f"one of {', '.join(LEVELS)}",
+    )  # fmt: skip
     parser.add_argument(
         "--world-log",
         type=Path,
@@ -110,6 +125,11 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
         help="write the world's contact episodes to this MCAP file when it stops",
     )
     add_radio_arguments(parser)
+    return parser
+
+
+def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if not args.speed > 0:
         parser.error("--speed must be > 0")

@@ -63,3 +63,22 @@ def test_bench_describes_every_benchmark(capsys):
     choices = next(a for a in subcommands()["bench"]._actions if a.dest == "what").choices
     for what in choices:
         assert f"{what}: " in text, what
+
+
+def test_the_fake_hardwares_help_shows_its_defaults_and_log_options(capsys):
+    from sim_bridge.__main__ import build_parser, parse_arguments
+
+    with pytest.raises(SystemExit) as exit:
+        parse_arguments(["--help"])
+    assert exit.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert text.startswith("usage: python -m sim_bridge")
+    for action in build_parser()._actions:
+        if has_default(action) and action.const is None and "default" not in action.help:
+            default = action.default
+            shown = " ".join(map(str, default)) if isinstance(default, list) else str(default)
+            assert f"(default: {shown})" in text, action.option_strings
+    for option in ("-v, --verbose", "-q, --quiet", "--log-level LEVEL"):
+        assert option in text
+    assert parse_arguments(["-q"]).log_level == "WARNING"
+    assert parse_arguments([]).log_level == "INFO"
