@@ -65,7 +65,10 @@ class VehicleCommands:
         self.armed = False
         self._clock = clock
         self._send = send
-        self._starts: dict[tuple[int, int, int], StartVerdict] = {}
+        self._last_start: tuple[tuple[int, int, int], StartVerdict] | None = None
+        """The last START's (slot, crc, start) and its verdict: a resend of it (its ACK
+        lost) is answered again without starting twice; only the last is kept, as the C
+        app keeps its last START, so a stream of STARTs costs no memory."""
         self._seq = 0
         """Sequence number of the last START handed to the app (each new one differs, so
         the app never takes it for a repeat: repeats are answered here)."""
@@ -100,7 +103,7 @@ class VehicleCommands:
                 self.armed = False
                 stop = p[1] == FORCE_DISARM
                 if stop:
-                    self._starts.clear()
+                    self._last_start = None
                 self._firmware_command(DroneCommand("stop" if stop else "disarm"))
             else:
                 return mavlink.MAV_RESULT_FAILED, 0
@@ -125,12 +128,12 @@ class VehicleCommands:
     def _start(self, params: tuple[float, ...]) -> StartStatus:
         slot, crc, start_us = decode_start(params)
         key = (slot, crc, start_us)
-        if key in self._starts:  # a resent START: answer again, start only once
-            verdict = self._starts[key]
+        if self._last_start is not None and self._last_start[0] == key:  # resent: answer again
+            verdict = self._last_start[1]
         else:
             verdict = self._app_start(slot, crc, start_us)
             logger.info("start of slot %d: %s %s", slot, verdict.status.name, verdict.reason)
-            self._starts[key] = verdict
+            self._last_start = (key, verdict)
         if not verdict.accepted:  # the why, in words, just before the ACK
             text = start_refusal_text(slot, verdict.status, verdict.reason)
             self._send(

@@ -135,3 +135,28 @@ def test_a_tunnel_upload_is_verified_by_the_onboard_receiver_and_a_corrupted_chu
     ]
     assert [(slot, bundle.plan_id, t) for slot, bundle, t in firmware.started] == [(0, 7, 1.0)]
     assert firmware.app.pending_slot == 0
+
+
+def test_a_stream_of_starts_keeps_only_the_last_and_a_resend_starts_nothing_new():
+    """A START whose ACK was lost is sent again: it is answered again, not started twice; any
+    number of different STARTs (a hostile stream) leaves one remembered, as the C app does."""
+    firmware = MocapEchoFirmware()
+    fake = FakeMavlinkVehicle(firmware, port=0)
+    out: list[bytes] = []
+    fake.write = out.append
+    station = mavlink.MAVLink(None)
+
+    def start(slot: int, crc: int, at_us: int) -> None:
+        params = encode_start(slot, crc, at_us)
+        command = mavlink.MAVLink_command_long_message(1, 1, START_PLAN, 0, *params)
+        fake.handle_datagram(bytes(command.pack(CODEC)))
+
+    for k in range(2000):  # nothing uploaded: each refused, each a different START
+        start(k % 2, k, 1_000_000 + k)
+    held = [v for v in vars(fake._commands).values() if isinstance(v, dict | list | set)]
+    assert all(len(container) < 10 for container in held)  # the memory of STARTs: bounded
+    out.clear()
+    start(1, 1999, 1_000_000 + 1999)  # the last one again: answered as before
+    acks = [m for f in out for m in station.parse_buffer(f) or [] if m.get_type() == "COMMAND_ACK"]
+    assert len(acks) == 1 and acks[0].result == mavlink.MAV_RESULT_DENIED
+    assert firmware.started == []
