@@ -51,6 +51,7 @@ import numpy as np
 from drivers.link import open_link
 from groundstation.bench_uplink import fake_process
 from groundstation.geometry import reorder_quaternion
+from groundstation.mission.commands import REPLAN_ITERATIONS
 from groundstation.mission_file import Mission, default_mission
 
 COLD_LEAD_S = 2.0
@@ -59,8 +60,6 @@ REPLAN_LEAD_S = 0.5
 """A replan starts this long after its measurement [s]: the reaction loop's budget."""
 SETTLE_S = 1.0
 """The UGV drives this long before the first measurement [s]."""
-REPLAN_ITERATIONS = 8
-"""SQP iterations of a replan: what the station asks for a replan starting soon."""
 DRONE_OFFSET_M, DRONE_OFFSET_MPS = 0.03, 0.05
 """How far the measured drone is off its plan at a replan: position [m], velocity [m/s]."""
 STAGES = ("predict", "plan", "lqr", "encode", "upload")

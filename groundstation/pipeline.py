@@ -33,7 +33,7 @@ from groundstation.mission.estimate import (
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.plan.planner import GraspPlanner, unreachable
+from groundstation.plan.planner import REPLAN_ITERATIONS, GraspPlanner, unreachable
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan
 from groundstation.plan.transcription import EPSILON, KAPPA
@@ -152,8 +152,9 @@ class PlanJob:
     previous_plan_id: int | None = None
     from_flight: bool = False
     revealed_parts: tuple[int, ...] = ()
-    iterations: int = 3
-    """SQP iterations of a replan (3: real-time iterations; more when there is time)."""
+    iterations: int = REPLAN_ITERATIONS
+    """SQP iterations of a replan (the planner's real-time iterations unless the station
+    gives it more time: :mod:`groundstation.mission.commands`)."""
     dolly: BodyTrack | None = None
     """Tracked dolly, if the mocap has one; else estimated (:func:`dolly_from_drawbar`)."""
     start_window_s: float = 0.0

@@ -29,8 +29,11 @@ was heard."""
 ARRIVED_M = 0.1
 """A drone this close to the take-off's height [m] needs no take-off again."""
 REFINE_LEAD_S = 10.0
-"""A replan with more time than this before its switch may take 20 SQP iterations, one with
-less 8 (about 0.1 s each here; the planner stops as soon as it has converged)."""
+"""A replan with more time than this before its switch may take ``REFINED_ITERATIONS`` SQP
+iterations, one with less ``REPLAN_ITERATIONS`` (about 0.1 s each here; the planner stops as
+soon as it has converged)."""
+REPLAN_ITERATIONS = 8
+REFINED_ITERATIONS = 20
 
 
 class StationCommands:
@@ -65,6 +68,7 @@ class StationCommands:
         from_flight = request is not None and request.from_flight
         shifted_plan, shift, _ = self._shift
         carried = from_flight and shifted_plan == request.previous_plan_id
+        soon = start_time - self.clock() < REFINE_LEAD_S
         return PlanJob(
             plan_id=plan_id,
             start_time=start_time,
@@ -72,7 +76,7 @@ class StationCommands:
             previous_plan_id=None if request is None else request.previous_plan_id,
             from_flight=from_flight,
             carried_shift=tuple(float(v) for v in shift) if carried else (0.0, 0.0, 0.0),
-            iterations=8 if start_time - self.clock() < REFINE_LEAD_S else 20,
+            iterations=REPLAN_ITERATIONS if soon else REFINED_ITERATIONS,
             start_window_s=self.options.timing.start_window_s if first else 0.0,
             requested_at=self.clock(),
             new_attempt=request is not None and request.new_attempt,
