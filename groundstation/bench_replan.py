@@ -78,8 +78,8 @@ def _spread(values: list[float]) -> dict[str, float]:
 
 
 def _track(body, t: float):
-    """A :class:`~groundstation.mission.estimate.BodyTrack` at station time ``t`` of a true body."""
-    from groundstation.mission.estimate import BodyTrack
+    """A :class:`~groundstation.estimate.tracks.BodyTrack` at station time ``t`` of a true body."""
+    from groundstation.estimate.tracks import BodyTrack
 
     return BodyTrack(
         t,

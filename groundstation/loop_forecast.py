@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from groundstation.errors import HookgraspError
-from groundstation.mission.estimate import BodyTrack
+from groundstation.estimate.tracks import BodyTrack
 from groundstation.plan.forecast import PayloadForecast
 from groundstation.worker import this_worker
 

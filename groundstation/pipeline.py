@@ -1,7 +1,7 @@
 """The station's pure core: forecast, plan, gains and bundle; data in, data out.
 
 Estimation (on the loop, cheap: body and rod trackers, the state ξ, the twin's input, the
-grasp test) is :mod:`groundstation.mission.estimate`; the worker's process is
+grasp test) is :mod:`groundstation.estimate.tracks`; the worker's process is
 :mod:`groundstation.worker`.
 
 Planning (in a worker, heavy): :func:`forecast_payload` (the twin, Sec. III-A, its forecast
@@ -25,7 +25,7 @@ from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, s
 from groundstation.control.reference import Reference, reference_from_plan
 from groundstation.control.shift_response import ShiftResponse, shift_response
 from groundstation.errors import ConfigError, HookgraspError
-from groundstation.mission.estimate import (
+from groundstation.estimate.tracks import (
     BodyTrack,
     dolly_from_drawbar,
     ugv_measurement,

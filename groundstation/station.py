@@ -5,7 +5,7 @@ One :class:`asyncio.TaskGroup` runs, on the station clock (the event loop's,
 
 - **mocap in**: NatNet frames (turned into the z-up world if the mocap streams Y up,
   :mod:`groundstation.mission.mocap_axes`) → body trackers
-  (:mod:`groundstation.mission.estimate`) → the drone's and the rod's poses straight out to
+  (:mod:`groundstation.estimate.tracks`) → the drone's and the rod's poses straight out to
   the link (its one-slot mailbox: newest wins, never
   queued behind anything), at most ``pose_rate_hz``; poses logged at a lower rate; the grasp
   test on every frame;
@@ -40,9 +40,9 @@ from drivers.errors import DriverError, LinkError
 from drivers.link import DroneLink, Telemetry, open_link
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
 from groundstation import __version__
+from groundstation.estimate.tracks import BodyTrack, RodTrack, track_body, track_rod
 from groundstation.mission import state_machine as sm
 from groundstation.mission.commands import StationCommands
-from groundstation.mission.estimate import BodyTrack, RodTrack, track_body, track_rod
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.mocap_axes import frame_to_world
 from groundstation.mission.news import NewsError, TerrainNews, receive_news

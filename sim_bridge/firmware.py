@@ -63,7 +63,7 @@ from drivers.protocol.bundle import Bundle, encode_bundle
 from drivers.protocol.chunking import Status
 from drivers.protocol.start import StartStatus, StartVerdict
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.twin.parts_quadrotor import allocation_matrix
+from groundstation.model.rotors import allocation_matrix
 from sim_bridge.estimator import StateEstimator
 from sim_bridge.firmware_config import (
     FirmwareConfig,

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from drivers.errors import InputError
 from groundstation.control.shift_response import SHIFT_BANDWIDTH_RAD_S
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.twin.bodies import RotorLimits
+from groundstation.model.rotors import RotorLimits
 from sim_bridge.estimator import EstimatorGains
 from sim_bridge.onboard_app import Fence, SupervisorConfig, fence
 

@@ -34,7 +34,7 @@ from drivers.protocol.natnet import (
     split_message,
 )
 from groundstation.errors import ModelDomainError
-from groundstation.mission.estimate import TrackingFilter, track_body, track_rod
+from groundstation.estimate.tracks import TrackingFilter, track_body, track_rod
 
 V41 = NatNetVersion(4, 1)
 BAD = [math.nan, math.inf, -math.inf]

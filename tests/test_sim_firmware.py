@@ -19,8 +19,7 @@ from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
 from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.twin.bodies import RotorLimits
-from groundstation.twin.parts_quadrotor import allocation_matrix
+from groundstation.model.rotors import RotorLimits, allocation_matrix
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize
 from sim_bridge.firmware_interface import DroneCommand
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone

@@ -7,8 +7,8 @@ import pytest
 from test_mission_machine import fly_a_replan_and_its_tail
 
 from drivers.link import LinkStatistics, UploadReport
+from groundstation.estimate.tracks import RodTrack
 from groundstation.loop_forecast import LoopForecast
-from groundstation.mission.estimate import RodTrack
 from groundstation.mission.events import Phase, PlanSwitch, Transition
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.mocap_axes import BodyNames

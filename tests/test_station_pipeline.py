@@ -8,13 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.errors import ConfigError
-from groundstation.geometry import (
-    hook_position,
-    quaternion_from_matrix,
-    roll_pitch_yaw,
-    rotation_matrix,
-)
-from groundstation.mission.estimate import (
+from groundstation.estimate.tracks import (
     BodyTrack,
     GraspCriteria,
     GraspWatch,
@@ -25,6 +19,12 @@ from groundstation.mission.estimate import (
     ring_centre,
     track_body,
     track_rod,
+)
+from groundstation.geometry import (
+    hook_position,
+    quaternion_from_matrix,
+    roll_pitch_yaw,
+    rotation_matrix,
 )
 from groundstation.mission_file import default_mission
 from groundstation.model.dynamics import HookedQuadrotor
@@ -187,7 +187,7 @@ def test_the_numeric_cup_is_the_planner_s_cup():
     """The mocap path's cup (numbers) and the planner's (CasADi) are one geometry."""
     import casadi as ca
 
-    from groundstation.mission.estimate import hook_cup_position
+    from groundstation.estimate.tracks import hook_cup_position
     from groundstation.plan.problem import GraspTask, cup_position
 
     rng = np.random.default_rng(4)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from drivers.protocol.bundle import decode_bundle
-from groundstation.mission.estimate import BodyTrack
+from groundstation.estimate.tracks import BodyTrack
 from groundstation.mission_file import default_mission
 from groundstation.pipeline import PipelineWorker, PlanJob, forecast_payload
 from groundstation.scenario import Scenario

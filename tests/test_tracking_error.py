@@ -4,8 +4,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from groundstation.estimate.tracks import BodyTrack
 from groundstation.mission import state_machine as sm
-from groundstation.mission.estimate import BodyTrack
 from groundstation.mission.mocap_axes import BodyNames
 from groundstation.mission.watch import PlanWatch
 

@@ -22,7 +22,8 @@ import pytest
 from groundstation.geometry import rod_angles
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import AerialManipulator
-from groundstation.twin.parts_quadrotor import allocation_matrix, mix, quadrotor_part
+from groundstation.model.rotors import allocation_matrix, mix
+from groundstation.twin.parts_quadrotor import quadrotor_part
 
 DURATION = 1.0
 """Length of the comparison [s]."""

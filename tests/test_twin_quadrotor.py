@@ -7,7 +7,8 @@ import pytest
 from groundstation.errors import ShapeError
 from groundstation.geometry import rod_angles, rod_direction
 from groundstation.model.params import HookRod, Quadrotor
-from groundstation.twin.parts_quadrotor import allocation_matrix, mix, quadrotor_part
+from groundstation.model.rotors import allocation_matrix, mix
+from groundstation.twin.parts_quadrotor import quadrotor_part
 
 
 def _world(gravity: float = 9.81, height: float = 1.0):

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from groundstation.errors import ConfigError
-from groundstation.mission.estimate import (
+from groundstation.estimate.tracks import (
     BodyTrack,
     TrackingFilter,
     dolly_from_drawbar,

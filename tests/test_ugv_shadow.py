@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from groundstation.mission.estimate import BodyTrack, track_body
+from groundstation.estimate.tracks import BodyTrack, track_body
 from groundstation.mission.report import UGV_TRACKING
 from groundstation.mission.ugv_shadow import UgvShadow, car_state
 from groundstation.twin.path import paperclip

@@ -4,7 +4,6 @@ around them.
 - :mod:`.state_machine` (with :mod:`.events`): :class:`MissionMachine`, events in, actions
   out, every transition with its reason;
 - :mod:`.safety`: :class:`SafetyMonitor`, mocap loss, link loss, tracking error, geofence;
-- :mod:`.estimate`: body and rod trackers, the state ξ from mocap, the grasp test;
 - :mod:`.news`: the terrain-news datagrams of the simulated world;
 - :mod:`.report`: the station's options and the mission summary;
 - :mod:`.logbook`: the station's records in the MCAP flight log.

@@ -13,8 +13,8 @@ import math
 import numpy as np
 
 from drivers.errors import LinkError
+from groundstation.estimate.tracks import drone_state
 from groundstation.mission import state_machine as sm
-from groundstation.mission.estimate import drone_state
 from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.pipeline import PlanJob, PlanOutcome
 from groundstation.worker import check_job, run_job

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from drivers.link import LinkStatistics, UploadReport
+from groundstation.estimate.tracks import RodTrack
 from groundstation.loop_forecast import LoopForecast
-from groundstation.mission.estimate import RodTrack
 from groundstation.mission.state_machine import Transition
 from groundstation.pipeline import PlanOutcome
 from logs import (

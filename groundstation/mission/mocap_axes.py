@@ -95,7 +95,7 @@ class BodyNames:
     """Streaming names of the mocap's rigid bodies (the world runner's by default).
 
     ``dolly`` is None when the mocap does not track the dolly; it is then estimated from
-    car and trailer (:func:`groundstation.mission.estimate.dolly_from_drawbar`). A body may
+    car and trailer (:func:`groundstation.estimate.tracks.dolly_from_drawbar`). A body may
     also be given by its streaming id (an int, from a hardware profile); the station turns
     ids into names once it has the model definitions (:meth:`by_name`).
     """

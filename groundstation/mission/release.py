@@ -27,9 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.errors import ConfigError, HookgraspError
+from groundstation.estimate.tracks import ring_centre
 from groundstation.geometry import roll_pitch_yaw, rotation_matrix
-from groundstation.mission.estimate import ring_centre
-from groundstation.twin.bodies import HookHead
+from groundstation.model.params import HookHead
 
 
 class ReleaseError(HookgraspError, RuntimeError):

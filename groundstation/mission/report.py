@@ -13,7 +13,7 @@ import numpy as np
 from drivers.link import LINKS
 from drivers.protocol.natnet import DEFAULT_MULTICAST_GROUP
 from groundstation.errors import ConfigError
-from groundstation.mission.estimate import GraspCriteria, TrackingFilter
+from groundstation.estimate.tracks import GraspCriteria, TrackingFilter
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.mocap_axes import BodyNames, UpAxis
 from groundstation.mission.release import ReleaseSettings

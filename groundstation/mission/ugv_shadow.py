@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import math
 
+from groundstation.estimate.tracks import BodyTrack
 from groundstation.geometry import yaw_angles
-from groundstation.mission.estimate import BodyTrack
 from groundstation.twin.path import ClosedPath
 from groundstation.twin.ugv_controller import UgvController
 from groundstation.twin.world import CarState

@@ -13,17 +13,17 @@ import math
 
 import numpy as np
 
-from groundstation.geometry import hook_position, roll_pitch_yaw, rotation_matrix
-from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
-from groundstation.mission import guidance
-from groundstation.mission import state_machine as sm
-from groundstation.mission.estimate import (
+from groundstation.estimate.tracks import (
     BodyTrack,
     GraspWatch,
     grasp_step,
     hook_cup_position,
     ring_centre,
 )
+from groundstation.geometry import hook_position, roll_pitch_yaw, rotation_matrix
+from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
+from groundstation.mission import guidance
+from groundstation.mission import state_machine as sm
 from groundstation.mission.miss import LoopMiss, MissRecorder
 from groundstation.pipeline import PlanOutcome
 from groundstation.plan.problem import GraspTask

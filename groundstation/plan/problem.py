@@ -15,7 +15,8 @@ from groundstation.checks import as_array
 from groundstation.errors import ConfigError
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import rod_direction
-from groundstation.model.params import AerialManipulator
+from groundstation.model.params import AerialManipulator, HookHead
+from groundstation.model.rotors import RotorLimits, allocation_matrix
 from groundstation.plan.forecast import (
     APPROACHES,
     ApproachFactor,
@@ -23,8 +24,6 @@ from groundstation.plan.forecast import (
     approach_turn,
     grasp_targets,
 )
-from groundstation.twin.bodies import HookHead, RotorLimits
-from groundstation.twin.parts_quadrotor import allocation_matrix
 
 
 @dataclass(frozen=True)
@@ -417,7 +416,7 @@ def torque_limits(
     For each body axis, the largest torque the four rotors can produce about it alone while
     they still carry the unloaded hover thrust F_h = (m + m_hook)·g, each rotor within
     [0, ``rotor_thrust_max``] (a linear program in the rotor thrusts, through the mixer's
-    allocation matrix :func:`~groundstation.twin.parts_quadrotor.allocation_matrix`: arm
+    allocation matrix :func:`~groundstation.model.rotors.allocation_matrix`: arm
     lengths 0.074/0.091 m in x and 0.087 m in y, yaw torque 0.005954 m per newton, lab §1),
     the smaller of its two directions, and never more than ``params.limits.torque_max``
     (0.3 N m, the torque range of the authors' 1-DoF model, lab §1). The unloaded hover is

@@ -1,8 +1,9 @@
 """Physical parameters of the twin's scene parts, one frozen dataclass per physical thing.
 
-The drone and hook rod come from :mod:`groundstation.model.params`; this module holds what
-only the MuJoCo world needs: the hook head's shape, rotor thrust limits, the payload, the
-F1Tenth car and its drive, the trailer, the terrain and the contact parameters. Values come
+The drone, hook rod and hook head come from :mod:`groundstation.model.params`, the rotors'
+limits from :mod:`groundstation.model.rotors`; this module holds what only the MuJoCo world
+needs: the payload, the F1Tenth car and its drive, the trailer, the terrain and the contact
+parameters. Values come
 from the lab hardware notes (docs/sources.md; "lab §N") or the paper; where we chose a value
 ourselves the field says so.
 
@@ -41,56 +42,6 @@ def _require_positive(obj, signed: tuple[str, ...] = ()) -> None:
         value = getattr(obj, f.name)
         if isinstance(value, float) and not value > 0:
             raise ConfigError(f"{type(obj).__name__}.{f.name} must be positive, got {value!r}")
-
-
-@dataclass(frozen=True)
-class RotorLimits:
-    """Thrust range of each of the four rotors (lab §1)."""
-
-    thrust_max: float = 15.0
-    """Greatest thrust of one rotor [N] (lab §1, the authors' sim)."""
-
-    def __post_init__(self) -> None:
-        _require_positive(self)
-
-
-@dataclass(frozen=True)
-class HookHead:
-    """The open J at the rod end (our shape; the authors' prongs of lab §2 hang 5–8.5 cm low).
-
-    In the hook frame (origin at the rod end, axes of the rod body: x along the drone's x when
-    the rod hangs straight down, z up along the rod): a stem goes straight down, a bottom bar
-    runs forward (+x) and a tip rises forward. The cup between stem and tip, open upward,
-    takes the loop's top bar; flying +x through the loop puts it there.
-    """
-
-    stem_length: float = 0.07
-    """Length of the stem below the rod end [m]."""
-    bar_length: float = 0.03
-    """Length of the horizontal bottom bar, forward from the stem's foot [m]."""
-    tip_forward: float = 0.008
-    """Forward run of the tip beyond the bottom bar [m]."""
-    tip_rise: float = 0.02
-    """Rise of the tip above the bottom bar [m]."""
-    radius: float = 0.003
-    """Radius of every capsule of the head [m] (lab §2 boxes are 0.003 half-thick)."""
-
-    def __post_init__(self) -> None:
-        _require_positive(self)
-
-    @property
-    def bar_height(self) -> float:
-        """Height of the bottom bar's axis in the hook frame [m] (negative: below the rod end)."""
-        return -self.stem_length
-
-    @property
-    def cup(self) -> tuple[float, float, float]:
-        """The middle of the cup, where the loop's bar sits when grasped [m, hook frame].
-
-        This is the point the planner brings to the loop's centre (``GraspTask.hook_cup_m``);
-        the rod end, the model's hook point, is above and behind it.
-        """
-        return (self.bar_length / 2, 0.0, self.bar_height + 2 * self.radius)
 
 
 @dataclass(frozen=True)

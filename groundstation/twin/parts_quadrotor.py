@@ -1,7 +1,8 @@
-"""The quadrotor with its hook rod, as a ``mujoco.MjSpec`` part, and the rotor mixer.
+"""The quadrotor with its hook rod, as a ``mujoco.MjSpec`` part.
 
 Frames: the part's body frame is the drone's body frame (origin at the CoM, x forward, y left,
-z up). Rotors, in the order used by the mixer and the actuators:
+z up). Rotors (:mod:`groundstation.model.rotors`), in the order used by the mixer and the
+actuators:
 
 ====  ===========  ==================================  ==========
 index name         position [m; body]                  yaw sign
@@ -18,73 +19,18 @@ The hook rod hangs from a 2-DoF universal joint at the CoM: the outer hinge ``ho
 body y (angle β), then the inner hinge ``hook_x`` about the rotated x (angle α), so that with
 the drone level the rod direction is q = R_y(β) R_x(α) (0, 0, −1) =
 [−cos α sin β, sin α, −cos α cos β] (paper eq. 2b). The rod is massless; the hook mass sits
-at the rod end (L from the joint), where the hook head (:class:`~.bodies.HookHead`) is.
+at the rod end (L from the joint), where the hook head is
+(:class:`~groundstation.model.params.HookHead`).
 """
 
 from __future__ import annotations
 
-import functools
-
 import mujoco
 import numpy as np
 
-from groundstation.errors import ShapeError
-from groundstation.model.params import HookRod, Quadrotor
-from groundstation.twin.bodies import Collision, Contact, HookHead, RotorLimits
-
-ROTOR_NAMES = ("fl", "fr", "rr", "rl")
-"""Rotor names in mixer order."""
-YAW_SIGNS = np.array([-1.0, 1.0, -1.0, 1.0])
-"""Sign of each rotor's reaction yaw torque per unit thrust."""
-
-
-def rotor_positions(quad: Quadrotor) -> np.ndarray:
-    """Rotor positions in the body frame [m], shape (4, 3), in mixer order (lab §1)."""
-    xf, xr, y, z = quad.rotor_x_front, quad.rotor_x_rear, quad.rotor_y, quad.rotor_z
-    return np.array([[xf, y, z], [xf, -y, z], [-xr, -y, z], [-xr, y, z]])
-
-
-def allocation_matrix(quad: Quadrotor) -> np.ndarray:
-    """Map from rotor thrusts f [N] to u = [F, τ_x, τ_y, τ_z] [N, N m], shape (4, 4).
-
-    F = Σ f_i, τ_x = Σ y_i f_i, τ_y = −Σ x_i f_i, τ_z = Σ s_i k f_i, with (x_i, y_i) the rotor
-    positions, s_i the yaw signs and k = ``quad.yaw_torque_per_thrust``. The rotors' height
-    above the CoM adds no torque because each thrust is parallel to body z.
-    """
-    p = rotor_positions(quad)
-    return np.vstack([np.ones(4), p[:, 1], -p[:, 0], YAW_SIGNS * quad.yaw_torque_per_thrust])
-
-
-@functools.lru_cache(maxsize=8)
-def _allocation(quad: Quadrotor) -> np.ndarray:
-    """:func:`allocation_matrix`, built once per frame (read-only)."""
-    matrix = allocation_matrix(quad)
-    matrix.flags.writeable = False
-    return matrix
-
-
-def mix(u, quad: Quadrotor) -> np.ndarray:
-    """Rotor thrusts [N] that produce u = [F, τ_x, τ_y, τ_z] exactly.
-
-    The exact inverse of :func:`allocation_matrix`, valid for the asymmetric frame (front and
-    rear rotor pairs at different distances from the CoM). No clamping: thrusts outside the
-    rotors' range are returned as they are; the actuators clamp them.
-
-    Parameters
-    ----------
-    u : array_like
-        Shape (4,) or (n, 4): total thrust F [N] and body torques τ [N m].
-    quad : Quadrotor
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape (4,) or (n, 4), rotor thrusts in mixer order [N].
-    """
-    u = np.asarray(u, dtype=float)
-    if u.shape[-1:] != (4,) or u.ndim > 2:
-        raise ShapeError(f"u: expected (4,) or (n, 4), got {u.shape}")
-    return np.linalg.solve(_allocation(quad), u.T).T
+from groundstation.model.params import HookHead, HookRod, Quadrotor
+from groundstation.model.rotors import ROTOR_NAMES, YAW_SIGNS, RotorLimits, rotor_positions
+from groundstation.twin.bodies import Collision, Contact
 
 
 def add_hook_head(

@@ -25,8 +25,9 @@ import numpy as np
 
 from groundstation.errors import ConfigError
 from groundstation.geometry import rotation_matrix, yaw_angles, yaw_quaternion
-from groundstation.model.params import HookRod, Quadrotor
-from groundstation.twin.bodies import Car, Contact, HookHead, Payload, RotorLimits, Trailer
+from groundstation.model.params import HookHead, HookRod, Quadrotor
+from groundstation.model.rotors import RotorLimits
+from groundstation.twin.bodies import Car, Contact, Payload, Trailer
 from groundstation.twin.parts_quadrotor import hook_probe_part, quadrotor_part
 from groundstation.twin.parts_ugv import ackermann, car_part, payload_part
 from groundstation.twin.terrain import Terrain
