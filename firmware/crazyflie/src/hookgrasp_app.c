@@ -8,12 +8,17 @@
  * - CRTP port 1, channel 1: the rod's mocap pose (7 floats: position, quaternion x y z w),
  *   turned into the hook angles alpha, beta and their rates; its arrival feeds the pose
  *   watchdog;
- * - out-of-tree controller at 500 Hz: the flight supervisor (hg_supervise: plan switch,
- *   failsafes, landing); in PLAN the tracking law (hg_track) as force and torques, on the
- *   reference moved by the shift filter (stepped every tick, hg_shift_switch at a switch to
- *   another plan, hg_shift_reset at the plan's end) and without the payload's weight while
- *   the station says "no payload"; in HOVER and LAND the stock PID to the supervisor's set
- *   point; motors off in OFF and LANDED;
+ * - CRTP port 8 (the high-level commander's): a copy of every packet, next to the commander's
+ *   own queue; take-off, go-to, land and stop become the supervisor's (hg_supervisor_takeoff,
+ *   _goto, _land, _stop), one call per packet, as sim_bridge/fake_crazyflie.py and
+ *   sim_bridge/firmware.py (on_command) map them; the commander's set point is not flown;
+ * - out-of-tree controller at 500 Hz: those commands, then the flight supervisor
+ *   (hg_supervise: plan switch, failsafes, landing); in PLAN the tracking law (hg_track) as
+ *   force and torques, on the reference moved by the shift filter (stepped every tick,
+ *   hg_shift_switch at a switch to another plan, hg_shift_reset at the plan's end) and without
+ *   the payload's weight while the station says "no payload"; in HOVER and LAND the stock PID
+ *   to the supervisor's set point; motors off in OFF and LANDED, and a stop when the stock
+ *   supervisor no longer lets the motors run (emergency stop, tumble, lock);
  * - log groups mission (state, slot, plan_id) and hook (alpha, beta), as the station reads
  *   them, and shift (the applied shift, unloaded); param group hookgrasp (watchdog, landing
  *   and fence limits, the shift filter's settings).
@@ -21,7 +26,9 @@
  * Everything the controller and the app task share is used under `lock` only; the sim's
  * DroneFirmware (sim_bridge/firmware.py) is the reference for what is called when.
  *
- * Not built in the hookgrasp repository (no crazyflie-firmware tree there): see README.md.
+ * Not built for the drone in the hookgrasp repository (no crazyflie-firmware tree there):
+ * see README.md; tests/test_firmware_crazyflie_app.py builds it on the host against the
+ * stand-in headers of test/stubs.
  */
 #include <math.h>
 #include <stdbool.h>
@@ -29,6 +36,7 @@
 #include <string.h>
 
 #include "FreeRTOS.h"
+#include "queue.h"
 #include "semphr.h"
 #include "task.h"
 
@@ -39,6 +47,7 @@
 #include "crtp.h"
 #include "log.h"
 #include "param.h"
+#include "supervisor.h"
 #include "usec_time.h"
 
 #define DEBUG_MODULE "HOOKGRASP"
@@ -50,11 +59,39 @@
 #define ROD_CHANNEL 1
 #define DEG (3.14159265f / 180.0f)
 
+/* The high-level commander's packets (byte 0 the command, byte 1 the group mask, then the
+ * command's little-endian fields: crazyflie-firmware's crtp_commander_high_level.c, the
+ * station's drivers/crazyflie/app_link.py). */
+#define HL_LAND_OLD 2        /* the deprecated land (cmd, group, height, duration) */
+#define HL_STOP 3            /* cmd, group */
+#define HL_GO_TO 4           /* cmd, group, relative, x, y, z, yaw, duration: 23 bytes */
+#define HL_TAKEOFF_2 7       /* cmd, group, height, yaw, useCurrentYaw, duration: 15 bytes */
+#define HL_LAND_2 8          /* the same layout as take-off 2 */
+#define HL_LAND_VELOCITY 10  /* cmd, group, height, relative, yaw, useCurrentYaw, velocity */
+#define HL_GO_TO_SIZE 23
+#define HL_TAKEOFF_SIZE 15
+#define HL_QUEUE_LENGTH 8    /* the station sends each command three times */
+
 static hg_app app;                /* the two slots' buffers: ~37 KB of RAM */
 static hg_supervisor supervisor;
 static hg_shift shift;            /* the station's shift as it is applied */
 static SemaphoreHandle_t lock;    /* app task vs stabilizer task; NULL until appMain's setup */
 static StaticSemaphore_t lockBuffer;
+
+/* One high-level command as it came (decoded in the CRTP task, applied by the controller). */
+typedef enum { HL_DO_TAKEOFF = 1, HL_DO_GOTO, HL_DO_LAND, HL_DO_STOP } hlKind;
+typedef struct hlCommand {
+    float target[3];     /* go-to [m, world] */
+    float height;        /* take-off [m] */
+    float yaw;           /* [rad] */
+    float duration;      /* [s] */
+    uint8_t kind;        /* hlKind */
+    uint8_t currentYaw;  /* take-off: keep the estimate's yaw */
+} hlCommand;
+static QueueHandle_t hlQueue;     /* CRTP task -> stabilizer task */
+static StaticQueue_t hlQueueBuffer;
+static uint8_t hlQueueStorage[HL_QUEUE_LENGTH * sizeof(hlCommand)];
+static paramVarId_t hlGroupMask;  /* the commander's hlCommander.groupmask */
 
 /* parameters (param group hookgrasp) */
 static float poseTimeout = 0.5f, linkTimeout = 0.5f, failsafeHover = 1.0f;
@@ -134,6 +171,123 @@ static void shiftAsked(void)
     }
 }
 
+static float packetFloat(const CRTPPacket *packet, int offset)
+{
+    float value;
+    memcpy(&value, &packet->data[offset], sizeof value);
+    return value;
+}
+
+/* A packet on the high-level commander's port, in the CRTP task.
+ *
+ * Why the packets and not the commander's set point: the commander plans from its own history
+ * (a go-to while it flies starts from its last goal, planner.c plan_go_to), so after a plan
+ * its set point is still the take-off's hover point, and a land or a stop only shows in it as
+ * a descent to z = 0 and then the null set point. crtpCommanderHighLevelTellState does not
+ * help: it seeds only a take-off, a land, a spiral, a trajectory or a go-to from a stopped or
+ * disabled planner, and while the planner flies the commander overwrites it every 10 ms.
+ * Disabling the planner (crtpCommanderHighLevelDisable) would starve the stock supervisor's
+ * set-point watchdog (500 ms: level out; 2 s: motors stopped). So the commander runs on, its
+ * set point only feeding that watchdog, and the app reads what it was told: the CRTP RX task
+ * (crtp.c, crtpRxTask) gives every packet of a port to the port's task queue and then to the
+ * port's callback if one is registered; the commander takes its packets from its queue and
+ * registers no callback, so this one gets each command the commander gets, in order
+ * (commands an onboard app gives through the commander's C functions are not seen).
+ *
+ * One supervisor call per packet, as sim_bridge/fake_crazyflie.py (_high_level) and
+ * sim_bridge/firmware.py (on_command) make them: take-off 2 and the absolute go-to with finite
+ * numbers (a relative go-to, the other take-offs and go-tos, a spiral or a trajectory are not
+ * the sim's: the drone holds its set point), any land (also the deprecated one and the one
+ * with a velocity: whatever asks to land, lands) and the stop. A packet for another group
+ * (the commander's hlCommander.groupmask) is not this drone's. */
+static void highLevelPacket(CRTPPacket *packet)
+{
+    hlCommand command;
+    uint8_t group;
+    unsigned mine;
+    if (packet->size < 2) {
+        return;
+    }
+    group = packet->data[1];
+    mine = PARAM_VARID_IS_VALID(hlGroupMask) ? paramGetUint(hlGroupMask) : 0u;
+    if (group != 0 && (group & mine) == 0) {
+        return;
+    }
+    memset(&command, 0, sizeof command);
+    switch (packet->data[0]) {
+    case HL_STOP:
+        command.kind = HL_DO_STOP;
+        break;
+    case HL_LAND_OLD:
+    case HL_LAND_2:
+    case HL_LAND_VELOCITY:
+        command.kind = HL_DO_LAND; /* from where the drone is, at landingSpeed */
+        break;
+    case HL_TAKEOFF_2:
+        if (packet->size != HL_TAKEOFF_SIZE) {
+            return;
+        }
+        command.kind = HL_DO_TAKEOFF;
+        command.height = packetFloat(packet, 2);
+        command.yaw = packetFloat(packet, 6);
+        command.currentYaw = packet->data[10] != 0;
+        command.duration = packetFloat(packet, 11);
+        if (!isfinite(command.height) || !isfinite(command.duration) ||
+            (!command.currentYaw && !isfinite(command.yaw))) {
+            return;
+        }
+        break;
+    case HL_GO_TO:
+        if (packet->size != HL_GO_TO_SIZE || packet->data[2] != 0) {
+            return; /* relative go-tos are not the sim's */
+        }
+        command.kind = HL_DO_GOTO;
+        command.target[0] = packetFloat(packet, 3);
+        command.target[1] = packetFloat(packet, 7);
+        command.target[2] = packetFloat(packet, 11);
+        command.yaw = packetFloat(packet, 15);
+        command.duration = packetFloat(packet, 19);
+        if (!isfinite(command.target[0]) || !isfinite(command.target[1]) ||
+            !isfinite(command.target[2]) || !isfinite(command.yaw) ||
+            !isfinite(command.duration) || !(command.duration > 0.0f)) {
+            return;
+        }
+        break;
+    default:
+        return;
+    }
+    (void)xQueueSend(hlQueue, &command, 0); /* full (a flood): dropped */
+}
+
+/* A high-level command at the controller's tick (sim_bridge/firmware.py on_command): take-off
+ * from the estimate (refused while the stock supervisor cannot fly, as the commander refuses
+ * it), go-to in HOVER from the supervisor's set point (a plan's end point after a plan), land
+ * from the estimate, stop. Refusals are the supervisor's (hg_supervisor_*). Under the lock. */
+static void highLevelCommand(const hlCommand *command, double now, const float xi[HG_STATES])
+{
+    switch (command->kind) {
+    case HL_DO_TAKEOFF:
+        if (supervisorCanFly()) {
+            hg_supervisor_takeoff(&supervisor, now, xi,
+                                  command->currentYaw ? xi[HG_YAW] : command->yaw,
+                                  command->height, (double)command->duration);
+        }
+        break;
+    case HL_DO_GOTO:
+        hg_supervisor_goto(&supervisor, now, command->target, command->yaw,
+                           (double)command->duration);
+        break;
+    case HL_DO_LAND:
+        hg_supervisor_land(&supervisor, &app.mission, xi, xi[HG_YAW]);
+        break;
+    case HL_DO_STOP:
+        hg_supervisor_stop(&supervisor, &app.mission);
+        break;
+    default:
+        break;
+    }
+}
+
 void appMain(void)
 {
     hg_fence fence;
@@ -144,6 +298,9 @@ void appMain(void)
     configure(&c);
     fence = c.fence;
     mutex = xSemaphoreCreateMutexStatic(&lockBuffer);
+    hlQueue = xQueueCreateStatic(HL_QUEUE_LENGTH, sizeof(hlCommand), hlQueueStorage,
+                                 &hlQueueBuffer);
+    hlGroupMask = paramGetVarId("hlCommander", "groupmask");
     hg_app_init(&app, &fence);
     hg_supervisor_init(&supervisor);
     if (hg_shift_init(&shift, shiftBandwidth, shiftSpeedLimit, shiftLimit,
@@ -153,6 +310,7 @@ void appMain(void)
     portMEMORY_BARRIER(); /* the setup above is done before the controller sees the lock */
     lock = mutex;         /* (the controller may run first: motors off until then) */
     crtpRegisterPortCB(ROD_PORT, rodPose);
+    crtpRegisterPortCB(CRTP_PORT_SETPOINT_HL, highLevelPacket);
     DEBUG_PRINT("hookgrasp app: %u-byte slots\n", (unsigned)HG_MAX_BUNDLE_SIZE);
     while (1) {
         length = appchannelReceiveDataPacket(packet, sizeof packet, APPCHANNEL_WAIT_FOREVER);
@@ -261,9 +419,11 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
     static hg_supervisor_config c;
     static setpoint_t hover;
     hg_flight_input in;
+    hlCommand command;
     float xi[HG_STATES];
     int mode = supervisor.out.mode;
     SemaphoreHandle_t mutex = lock;
+    (void)setpoint; /* the high-level commander's: its commands are read (highLevelPacket) */
     if (mutex == NULL) {
         mode = HG_MODE_OFF; /* appMain has not set up the app yet: motors off */
     } else if (RATE_DO_EXECUTE(RATE_500_HZ, tick) && xSemaphoreTake(mutex, 0) == pdTRUE) {
@@ -276,16 +436,20 @@ void controllerOutOfTree(control_t *control, const setpoint_t *setpoint,
         in.time = (double)usecTimestamp() * 1e-6;
         in.pose_age = rodPoseSeen ? (double)(uint32_t)((uint32_t)usecTimestamp() - rodPoseUs) * 1e-6
                                   : (double)INFINITY;
-        in.link_age = 0.0; /* the stock supervisor watches the radio link */
+        in.link_age = 0.0; /* no radio watchdog of its own: the rod pose comes by radio */
         memcpy(in.position, xi, sizeof in.position);
         in.yaw = xi[HG_YAW];
-        if (supervisor.out.failsafe == HG_FAILSAFE_NONE && mode != HG_MODE_PLAN &&
-            mode != HG_MODE_LAND && setpoint->mode.z == modeAbs) {
-            /* the high-level commander's take-off, go-to and landing set the hover point */
-            float target[3] = {setpoint->position.x, setpoint->position.y,
-                               setpoint->position.z};
-            hg_supervisor_takeoff(&supervisor, in.time, target, setpoint->attitude.yaw * DEG,
-                                  target[2], 0.0);
+        /* the station's take-offs, go-tos, landings and stops since the last tick, in order
+         * (sim_bridge/firmware.py: on_command between two ticks) */
+        while (xQueueReceive(hlQueue, &command, 0) == pdTRUE) {
+            highLevelCommand(&command, in.time, xi);
+        }
+        /* the stock supervisor stopped the motors (emergency stop, tumble, set-point watchdog,
+         * lock): so does this one, as the sim's emergency stop (never to fly on by itself) */
+        if ((supervisor.out.mode == HG_MODE_HOVER || supervisor.out.mode == HG_MODE_PLAN ||
+             supervisor.out.mode == HG_MODE_LAND) &&
+            !supervisorAreMotorsAllowedToRun()) {
+            hg_supervisor_stop(&supervisor, &app.mission);
         }
         mode = hg_supervise(&supervisor, &c, &app.mission, &in);
         if (supervisor.out.events & HG_EVENT_SWITCHED) {
