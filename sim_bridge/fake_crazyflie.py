@@ -18,11 +18,18 @@ CRTP implemented (protocols §1):
   :mod:`drivers.crazyflie.link`;
 - LOGGING and PARAM (:mod:`sim_bridge.crtp_log_param`);
 - MEM: memory count (none);
-- LOCALIZATION: external pose (generic channel, ``EXT_POSE``), external position (channel 0),
-  emergency stop; APP port channel 1: the rod pose (lab §11), accepted at most every 16 ms as
-  the AIMotionLab firmware does (both poses as :mod:`drivers.protocol.crtp_pose` lays them
-  out; one with a number that is not finite counts as malformed);
+- LOCALIZATION: external pose (generic channel, ``EXT_POSE``), external position (channel 0,
+  x, y, z as float32), emergency stop; APP port channel 1: the rod pose (lab §11), accepted at
+  most every 16 ms as the AIMotionLab firmware does (both poses as
+  :mod:`drivers.protocol.crtp_pose` lays them out);
 - SETPOINT_HL: take-off, land, absolute go-to, stop; SUPERVISOR: arm/disarm.
+
+No number from outside that is not finite reaches the firmware: a pose or a high-level
+command with one (or with a coordinate beyond :data:`MAX_COORDINATE`, or a duration that is
+not positive) is dropped and counts as malformed, as does any packet its handler cannot
+decode; the first on each port and channel is logged. A float parameter written with a
+number that is not finite keeps its value (counted as malformed; the reply, which cflib
+waits for, gives the value kept).
 
 Not implemented (counted in ``counters["unhandled"]``): console, low-level and generic
 setpoints (counted only), trajectory memory and the high-level trajectory commands, relative go-to,
@@ -34,6 +41,7 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import math
 import struct
 from collections import Counter
 from typing import ClassVar
@@ -50,8 +58,8 @@ from drivers.protocol.crtp_pose import (
     decode_external_pose,
     decode_rod_pose,
 )
-from sim_bridge.crtp import CrtpPacket, Port, decode_crtp, encode_crtp
-from sim_bridge.crtp_log_param import LogParamPorts
+from sim_bridge.crtp import CrtpPacket, CType, Port, decode_crtp, encode_crtp
+from sim_bridge.crtp_log_param import PARAM_TOC, LogParamPorts
 from sim_bridge.firmware_interface import Body, DroneCommand, Firmware, MocapEchoFirmware
 from sim_bridge.onboard_app import AppEvent
 from sim_bridge.radio import RadioModel, add_radio_arguments, radio_from_arguments
@@ -63,6 +71,10 @@ PROTOCOL_VERSION = 10
 APP_CHANNEL = 2
 ROD_POSE_INTERVAL = 0.016
 """Rod poses closer together than this [s] are dropped (AIMotionLab firmware, lab §11)."""
+MAX_COORDINATE = 1000.0
+"""Largest magnitude of a pose's coordinate [m] and of a high-level command's numbers [m,
+rad, s] the fake takes: no mocap arena reaches a kilometre, so a number beyond is garbage
+(as far as float32 reaches, a control law on it would overflow)."""
 _COUNTED = {
     AppEvent.CORRUPTED: "corrupted",
     AppEvent.MALFORMED: "malformed",
@@ -115,6 +127,8 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
         self._boot = 0.0
         self._peer: tuple[str, int] | None = None
         self._last_rod = -np.inf
+        self._logged: set[tuple[int, int]] = set()
+        """(port, channel) whose first malformed packet was logged."""
 
     async def __aenter__(self) -> "FakeCrazyflie":
         self._loop = asyncio.get_running_loop()
@@ -179,6 +193,11 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
             self._transport.sendto(raw, addr)
             self.counters["sent"] += 1
 
+    def handle_datagram(self, raw: bytes, addr=None) -> None:
+        """One datagram as the radio delivers it (past its impairments), replies to ``addr``
+        (none if None): what a test or a fuzzer feeds the fake directly."""
+        self._handle(raw, addr)
+
     def _handle(self, raw: bytes, addr) -> None:
         try:
             packet = decode_crtp(raw)
@@ -194,13 +213,26 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
         handler = self._HANDLERS.get(packet.port)
         try:
             reply = handler(self, packet) if handler else None
-        except (ProtocolError, struct.error, IndexError):
-            self.counters["malformed"] += 1
+        except (ProtocolError, struct.error, IndexError) as error:
+            self._malformed(packet, error)
             return
         if handler is None or reply is NotImplemented:
             self.counters["unhandled"] += 1
         elif reply is not None:
             self._send(reply, addr)
+
+    def _malformed(self, packet: CrtpPacket, error: Exception) -> None:
+        """Count a dropped packet; log the first of its port and channel."""
+        self.counters["malformed"] += 1
+        if (packet.port, packet.channel) not in self._logged:
+            self._logged.add((packet.port, packet.channel))
+            logger.warning(
+                "malformed packet on port %d channel %d dropped (%s); further ones there are "
+                "only counted",
+                packet.port,
+                packet.channel,
+                error,
+            )
 
     # -- ports --------------------------------------------------------------------------
 
@@ -239,22 +271,22 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
             return CrtpPacket(Port.MEM, 0, bytes([1, 0]))
         return NotImplemented
 
-    def _pose(self, body: Body, position: np.ndarray, quaternion: np.ndarray) -> None:
+    def _pose(self, body: Body, position: np.ndarray, quaternion: np.ndarray | None) -> None:
         self.counters[f"pose_{body}"] += 1
         self.firmware.on_pose(body, position, quaternion, self.drone_time())
 
     def _localization(self, packet: CrtpPacket):
         if packet.channel == 0 and len(packet.data) == 12:
             position = np.array(struct.unpack("<3f", packet.data), dtype=float)
-            self.counters["pose_drone"] += 1
-            self.firmware.on_pose("drone", position, None, self.drone_time())
+            self._pose("drone", _checked_position("external position", position), None)
             return None
         if (
             packet.channel == EXTERNAL_POSE_CHANNEL
             and packet.data[:1] == bytes([EXTERNAL_POSE_TYPE])
             and len(packet.data) == EXTERNAL_POSE_SIZE
         ):
-            self._pose("drone", *decode_external_pose(packet.data))
+            position, quaternion = decode_external_pose(packet.data)
+            self._pose("drone", _checked_position("external pose", position), quaternion)
             return None
         if packet.channel == 1 and packet.data[:1] == b"\x03":
             self._command(DroneCommand("emergency_stop"))
@@ -265,6 +297,7 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
         if packet.channel != ROD_POSE_CHANNEL or len(packet.data) != ROD_POSE_SIZE:
             return NotImplemented
         position, quaternion = decode_rod_pose(packet.data)
+        position = _checked_position("rod pose", position)
         now = self.drone_time()
         if now - self._last_rod <= ROD_POSE_INTERVAL:
             self.counters["rod_gated"] += 1
@@ -279,12 +312,14 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
             self._command(DroneCommand("stop"))
         elif command == 4 and len(packet.data) == 23:
             _, relative, x, y, z, yaw, duration = struct.unpack("<B?fffff", packet.data[1:])
-            if relative or not all(np.isfinite((x, y, z, yaw, duration))) or duration <= 0:
-                return NotImplemented  # relative go-to is not implemented; bad numbers
+            if relative:
+                return NotImplemented  # relative go-to is not implemented
+            _check_command("go-to", (x, y, z, yaw), duration)
             self._command(DroneCommand("goto", z, duration, yaw, (x, y, z)))
         elif command in (7, 8) and len(packet.data) == 15:
             _, height, yaw, current, duration = struct.unpack("<Bff?f", packet.data[1:])
             kind = "takeoff" if command == 7 else "land"
+            _check_command(kind, (height, yaw), duration)
             self._command(DroneCommand(kind, height, duration, None if current else yaw))
         else:
             return NotImplemented
@@ -299,11 +334,26 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
     def _setpoint(self, packet: CrtpPacket):
         self.counters["setpoints"] += 1
 
+    def _param_port(self, packet: CrtpPacket):
+        """PARAM (:class:`LogParamPorts`), but a float parameter written with a number that is
+        not finite keeps its value: counted as malformed, answered with the value kept."""
+        if packet.channel == 2 and len(packet.data) == 6:
+            ident = packet.data[0] | packet.data[1] << 8
+            entry = PARAM_TOC[ident] if ident < len(PARAM_TOC) else None
+            if entry is not None and entry.ctype is CType.FLOAT and not entry.read_only:
+                (value,) = struct.unpack("<f", packet.data[2:])
+                if not math.isfinite(value):
+                    error = ProtocolError(f"param {entry.full_name}: {value} is not finite")
+                    self._malformed(packet, error)
+                    kept = struct.pack("<f", float(self.params[entry.full_name]))
+                    return CrtpPacket(Port.PARAM, 2, packet.data[:2] + kept)
+        return self._param(packet)
+
     _HANDLERS: ClassVar[dict] = {
         Port.LINKCTRL: _linkctrl,
         Port.PLATFORM: _platform,
         Port.LOGGING: LogParamPorts._logging,
-        Port.PARAM: LogParamPorts._param,
+        Port.PARAM: _param_port,
         Port.MEM: _mem,
         Port.LOCALIZATION: _localization,
         Port.APP: _app_port,
@@ -312,6 +362,26 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
         Port.COMMANDER: _setpoint,
         Port.COMMANDER_GENERIC: _setpoint,
     }
+
+
+def _checked_position(what: str, position: np.ndarray) -> np.ndarray:
+    """``position`` [m], or :class:`ProtocolError` if a coordinate is not finite or is beyond
+    :data:`MAX_COORDINATE`."""
+    if not np.all(np.abs(position) <= MAX_COORDINATE):  # NaN compares false
+        raise ProtocolError(
+            f"{what}: position {position.tolist()} not finite or beyond ±{MAX_COORDINATE:g} m"
+        )
+    return position
+
+
+def _check_command(what: str, numbers: tuple[float, ...], duration: float) -> None:
+    """:class:`ProtocolError` unless every number of a high-level command is finite and within
+    ±:data:`MAX_COORDINATE` and its duration [s] positive."""
+    if not (all(abs(v) <= MAX_COORDINATE for v in numbers) and 0 < duration <= MAX_COORDINATE):
+        raise ProtocolError(
+            f"{what}: numbers {numbers}, duration {duration}: not finite, beyond "
+            f"±{MAX_COORDINATE:g} or the duration not positive"
+        )
 
 
 async def serve(firmware: Firmware, radio: RadioModel | None = None, **options) -> None:

@@ -6,9 +6,11 @@ callbacks on its own threads, as they would against a real drone.
 
 import asyncio
 import contextlib
+import logging
 import struct
 import threading
 import zlib
+from collections import Counter
 
 import cflib.crtp
 import numpy as np
@@ -33,9 +35,13 @@ from drivers.protocol.chunking import (
     decode_packet,
     encode_packet,
 )
+from drivers.protocol.crtp_pose import encode_external_pose
 from drivers.protocol.start import StartStatus
+from groundstation.model.dynamics import HookedQuadrotor
+from sim_bridge.crtp import CrtpPacket, Port, encode_crtp
 from sim_bridge.crtp_log_param import LOG_TOC, PARAM_TOC
 from sim_bridge.fake_crazyflie import FakeCrazyflie
+from sim_bridge.firmware import DroneFirmware, Mode
 from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.radio import RadioConfig, RadioModel
 
@@ -283,3 +289,192 @@ def test_garbage_datagrams_are_counted_and_the_fake_keeps_serving(tmp_path):
     assert counters["received"] + counters["malformed"] + counters["corrupted"] >= 3000
     assert counters["malformed"] > 0 and counters["unhandled"] > 0
     assert groups == len({entry.group for entry in LOG_TOC})
+
+
+# -- numbers from outside that are not finite (or absurd) never reach the firmware -----------
+
+NAN, INF = float("nan"), float("inf")
+MODEL = HookedQuadrotor()
+
+
+def crtp(port: int, channel: int, payload: bytes) -> bytes:
+    return encode_crtp(CrtpPacket(port, channel, payload))
+
+
+def external_position(x: float, y: float, z: float) -> bytes:
+    """The legacy 12-byte external position (LOCALIZATION channel 0)."""
+    return crtp(Port.LOCALIZATION, 0, struct.pack("<3f", x, y, z))
+
+
+def external_pose(position, quaternion=(0.0, 0.0, 0.0, 1.0)) -> bytes:
+    return crtp(Port.LOCALIZATION, 1, encode_external_pose(position, quaternion))
+
+
+def takeoff(height: float, yaw: float, duration: float, current_yaw: bool = False) -> bytes:
+    return crtp(
+        Port.SETPOINT_HL, 0, struct.pack("<BBff?f", 7, 0, height, yaw, current_yaw, duration)
+    )
+
+
+def land(height: float, yaw: float, duration: float) -> bytes:
+    return crtp(Port.SETPOINT_HL, 0, struct.pack("<BBff?f", 8, 0, height, yaw, True, duration))
+
+
+def goto(x: float, y: float, z: float, yaw: float, duration: float) -> bytes:
+    return crtp(Port.SETPOINT_HL, 0, struct.pack("<BBBfffff", 4, 0, False, x, y, z, yaw, duration))
+
+
+def finite(*values) -> bool:
+    return all(np.all(np.isfinite(np.asarray(value, dtype=float))) for value in values)
+
+
+@pytest.mark.parametrize("bad", [NAN, INF, -INF, 1e30])
+def test_a_legacy_position_not_finite_or_absurd_is_dropped_and_the_next_good_one_works(bad, caplog):
+    """The 12-byte external position went to the estimator unchecked: a NaN poisoned the
+    estimate and refreshed the pose watchdog's last pose."""
+    firmware = DroneFirmware(MODEL)
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake:
+            fake.handle_datagram(external_pose((0.5, -0.25, 1.0)))
+            firmware.tick(fake.drone_time())
+            seen = firmware.last_pose
+            await asyncio.sleep(0.005)
+            for packet in (external_position(0.5, bad, 1.0), external_position(bad, 0.0, 0.0)):
+                fake.handle_datagram(packet)
+            firmware.tick(fake.drone_time())
+            dropped = firmware.estimator.state(), firmware.last_pose, Counter(fake.counters)
+            fake.handle_datagram(external_position(0.5, -0.25, 1.0))
+            return seen, dropped, firmware.last_pose, fake.counters
+
+    with caplog.at_level(logging.WARNING, logger="sim_bridge.fake_crazyflie"):
+        seen, (state, last_pose, counters), healed, after = run(scenario())
+    assert finite(state) and state[0:3] == pytest.approx([0.5, -0.25, 1.0], abs=0.01)
+    assert last_pose == seen  # the watchdog did not see a pose
+    assert (counters["malformed"], counters["pose_drone"]) == (2, 1)
+    assert len([r for r in caplog.records if "malformed" in r.getMessage()]) == 1  # once
+    assert healed > seen and after["pose_drone"] == 2 and finite(firmware.estimator.state())
+
+
+def test_an_external_or_rod_pose_beyond_any_arena_is_dropped_and_the_next_good_one_works():
+    """Both poses' decoders refuse numbers that are not finite; a finite one far beyond any
+    arena is refused by the fake (and a dropped rod pose does not use up the 16 ms gate)."""
+    firmware = MocapEchoFirmware()
+    rod = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake:
+            fake.handle_datagram(external_pose((1e30, 0.0, 1.0)))
+            fake.handle_datagram(crtp(Port.APP, 1, struct.pack("<7f", 0.0, -5e3, *rod[2:])))
+            dropped = Counter(fake.counters), firmware.position.copy()
+            fake.handle_datagram(external_pose((0.5, -0.25, 1.0)))
+            fake.handle_datagram(crtp(Port.APP, 1, struct.pack("<7f", *rod)))
+            return dropped, fake.counters
+
+    (counters, position), after = run(scenario())
+    assert counters["malformed"] == 2 and counters["pose_drone"] == counters["pose_rod"] == 0
+    assert position == pytest.approx([0.0, 0.0, 0.0])
+    assert firmware.position == pytest.approx([0.5, -0.25, 1.0])
+    assert firmware.poses == {"drone": 1, "rod": 1} and after["rod_gated"] == 0
+
+
+def test_a_take_off_go_to_or_land_not_finite_is_dropped_and_the_next_good_one_works():
+    """High-level commands reached the firmware unchecked: a NaN take-off height or yaw
+    went into the supervisor's set point."""
+    firmware = DroneFirmware(MODEL)
+    bad_takeoffs = [
+        takeoff(NAN, 0.0, 1.0),
+        takeoff(1.0, NAN, 1.0),
+        takeoff(1.0, 0.0, NAN),
+        takeoff(INF, 0.0, 1.0),
+        takeoff(1.0, -INF, 1.0),
+        takeoff(1.0, 0.0, INF),
+        takeoff(1.0, 0.0, 0.0),
+        takeoff(1.0, 0.0, -1.0),
+        takeoff(1e30, 0.0, 1.0),
+        takeoff(1.0, NAN, 1.0, current_yaw=True),  # a yaw not used is still a bad number
+    ]
+    bad_gotos = [
+        goto(NAN, 0.0, 1.0, 0.3, 1.0),
+        goto(0.5, 0.0, INF, 0.3, 1.0),
+        goto(0.5, 0.0, 1.0, NAN, 1.0),
+        goto(0.5, 0.0, 1.0, 0.3, NAN),
+        goto(0.5, 0.0, 1.0, 0.3, 0.0),
+        goto(-1e30, 0.0, 1.0, 0.3, 1.0),
+    ]
+    bad_lands = [land(NAN, 0.0, 3.0), land(0.0, INF, 3.0), land(0.0, 0.0, NAN), land(0.0, 0, 0)]
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake:
+            steps = []
+
+            def step(packets):
+                for packet in packets:
+                    fake.handle_datagram(packet)
+                firmware.tick(fake.drone_time())
+                supervisor = firmware.supervisor
+                steps.append(
+                    (
+                        firmware.mode,
+                        fake.counters["commands"],
+                        fake.counters["malformed"],
+                        finite(supervisor.setpoint, supervisor.yaw, firmware.input),
+                    )
+                )
+
+            fake.handle_datagram(external_pose((0.0, 0.0, 0.1)))
+            firmware.tick(fake.drone_time())
+            step(bad_takeoffs)
+            step([takeoff(1.0, 0.0, 1.0)])
+            step(bad_gotos)
+            step([goto(0.5, 0.0, 1.0, 0.3, 1.0)])
+            yaw = firmware.supervisor.yaw
+            step(bad_lands)
+            step([land(0.0, 0.0, 3.0)])
+            return steps, yaw, fake.counters
+
+    steps, yaw, counters = run(scenario())
+    n_takeoffs, n_gotos, n_lands = len(bad_takeoffs), len(bad_gotos), len(bad_lands)
+    assert steps == [
+        (Mode.OFF, 0, n_takeoffs, True),
+        (Mode.HOVER, 1, n_takeoffs, True),
+        (Mode.HOVER, 1, n_takeoffs + n_gotos, True),
+        (Mode.HOVER, 2, n_takeoffs + n_gotos, True),
+        (Mode.HOVER, 2, n_takeoffs + n_gotos + n_lands, True),
+        (Mode.LANDED, 3, n_takeoffs + n_gotos + n_lands, True),  # the estimate is low: cut
+    ]
+    assert yaw == pytest.approx(0.3)  # the good go-to's
+    assert counters["unhandled"] == 0
+
+
+def test_a_float_parameter_written_not_finite_keeps_its_value_and_the_reply_says_so():
+    firmware = MocapEchoFirmware()
+    ident = next(i for i, e in enumerate(PARAM_TOC) if e.full_name == "Lqr2.payload_mass")
+
+    async def scenario():
+        loop = asyncio.get_running_loop()
+        replies: asyncio.Queue[bytes] = asyncio.Queue()
+
+        class Station(asyncio.DatagramProtocol):
+            def datagram_received(self, data, addr):
+                replies.put_nowait(data)
+
+        async with FakeCrazyflie(firmware, port=0) as fake:
+            transport, _ = await loop.create_datagram_endpoint(Station, local_addr=("127.0.0.1", 0))
+            station = transport.get_extra_info("sockname")
+            answers = []
+            try:
+                for value in (NAN, INF, 0.096):
+                    write = crtp(Port.PARAM, 2, struct.pack("<Hf", ident, value))
+                    fake.handle_datagram(write, station)
+                    answers.append(await asyncio.wait_for(replies.get(), 2.0))
+            finally:
+                transport.close()
+            return answers, dict(fake.params), fake.counters
+
+    answers, params, counters = run(scenario())
+    kept, healed = crtp(Port.PARAM, 2, struct.pack("<Hf", ident, 0.02)), struct.pack("<f", 0.096)
+    assert answers[:2] == [kept, kept] and answers[2][-4:] == healed
+    assert counters["malformed"] == 2
+    assert params["Lqr2.payload_mass"] == pytest.approx(0.096)
+    assert list(firmware.params) == ["Lqr2.payload_mass"]  # only the good write reached it

@@ -7,6 +7,7 @@ hover → land, geofence → land, touchdown, a stall near the ground (cut) and 
 (hover, then descend again), stop, and the plans' switch.
 """
 
+import ctypes
 import zlib
 
 import numpy as np
@@ -24,6 +25,7 @@ from sim_bridge.onboard_app import (
     OnboardApp,
     Supervisor,
 )
+from sim_bridge.onboard_core import library_path
 
 MODEL = HookedQuadrotor()
 CONFIG = FirmwareConfig()
@@ -171,3 +173,82 @@ def test_the_pending_plan_switches_in_at_its_time_and_a_failsafe_abandons_it():
     assert flight.supervisor.mode is Mode.PLAN and app.flying_slot == 0
     flight.run(1.0, poses=False)
     assert flight.supervisor.mode is Mode.HOVER and app.flying_slot is None
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_take_off_go_to_land_and_hold_refuse_numbers_that_are_not_finite(bad):
+    """The supervisor took them as they came: a NaN take-off height went into the set point's
+    move, a NaN yaw into the set point. On the drone nothing checks them before the core."""
+    flight = Flight()
+    flight.position[2] = 0.0
+    s, at = flight.supervisor, flight.position
+    takeoffs = [
+        s.takeoff(bad, at, 0.3, 1.5, 0.5),
+        s.takeoff(0.0, (0.0, bad, 0.0), 0.3, 1.5, 0.5),
+        s.takeoff(0.0, at, bad, 1.5, 0.5),
+        s.takeoff(0.0, at, 0.3, bad, 0.5),
+        s.takeoff(0.0, at, 0.3, 1.5, bad),
+    ]
+    assert not any(takeoffs) and s.mode is Mode.OFF
+    flight.take_off()  # the next good one works
+    flight.run(0.6)
+    hover = s.setpoint
+    t, target = flight.time, (1.0, 0.0, 1.5)
+    refused = [
+        s.goto(bad, target, 1.0, 1.0),
+        s.goto(t, (1.0, bad, 1.5), 1.0, 1.0),
+        s.goto(t, target, 1.0, bad),
+        s.land((bad, 0.0, 1.5), 0.3),
+        s.land(flight.position, bad),
+    ]
+    if np.isinf(bad):  # a NaN yaw keeps the set point's
+        refused.append(s.goto(t, target, bad, 1.0))
+    assert not any(refused)
+    flight.run(0.1)
+    assert s.mode is Mode.HOVER and s.setpoint == pytest.approx(hover)
+    assert s.yaw == pytest.approx(0.3)
+    assert s.goto(flight.time, target, 1.0, 1.0)
+    s.hold((0.0, bad, 1.5), 0.3)
+    s.hold(hover, bad)
+    s.hold(hover, 0.3, np.nan)  # each refused: the move goes on
+    flight.run(0.5)
+    assert s.setpoint == pytest.approx([0.5, 0.0, 1.5], abs=0.01) and s.yaw == pytest.approx(1)
+    assert s.land(flight.position, 0.3) and s.mode is Mode.LAND
+
+
+def test_hold_says_whether_it_took_the_set_point():
+    """hg_supervisor_hold returns 0 for a number that is not finite (the binding in
+    sim_bridge.onboard_app ignores the result)."""
+    supervisor = Supervisor(supervisor_config(CONFIG, MODEL))
+    hold = ctypes.CDLL(str(library_path())).hg_supervisor_hold  # its own declaration
+    hold.restype = ctypes.c_int
+    hold.argtypes = (ctypes.c_void_p, ctypes.POINTER(ctypes.c_float), ctypes.c_float)
+    hold.argtypes += (ctypes.c_double,)
+
+    def held(position, yaw, until=np.inf) -> int:
+        return hold(supervisor.address, (ctypes.c_float * 3)(*position), yaw, until)
+
+    assert held((0.0, np.nan, 1.0), 0.0) == held((0.0, 0.0, 1.0), np.inf) == 0
+    assert held((0.0, 0.0, 1.0), 0.0, np.nan) == 0 and supervisor.mode is Mode.OFF
+    assert held((0.0, 0.0, 1.0), 0.2) == 1 and supervisor.mode is Mode.HOVER
+    assert supervisor.setpoint == pytest.approx([0.0, 0.0, 1.0])
+
+
+def test_an_estimate_or_a_clock_not_finite_never_makes_the_set_point_so():
+    """A failsafe holds or lands from the estimate; one that is not a number keeps the set
+    point instead. A tick at a time that is not a number leaves a move at its start."""
+    flight = Flight()
+    flight.take_off()
+    flight.run(0.6)
+    s, hover = flight.supervisor, flight.supervisor.setpoint
+    assert s.goto(flight.time, (1.0, 0.0, 1.5), 1.0, 1.0)
+    s.step(np.nan, 0.0, 0.0, flight.position, 0.3)
+    assert s.setpoint == pytest.approx(hover)
+    rows = []
+    for _ in range(round((CONFIG.pose_timeout + CONFIG.failsafe_hover + 0.5) / PERIOD)):
+        flight.time += PERIOD
+        s.step(flight.time, flight.time - flight.last_pose, 0.0, [np.nan] * 3, np.nan)
+        rows.append((s.mode, s.setpoint, s.yaw))
+    assert s.failsafe == "pose" and s.mode is Mode.LAND
+    assert all(np.isfinite(setpoint).all() and np.isfinite(yaw) for _, setpoint, yaw in rows)
+    assert {mode for mode, _, _ in rows} == {Mode.HOVER, Mode.LAND}

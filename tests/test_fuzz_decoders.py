@@ -6,6 +6,7 @@ raise its package's typed error; nothing else. The default run is a short hypoth
 property per decoder; ``-m slow`` runs 10⁵ inputs per decoder and prints a table.
 """
 
+import asyncio
 import math
 import random
 import struct
@@ -16,7 +17,13 @@ from hypothesis import strategies as st
 from link_fixtures import mission_bundle_bytes
 from pymavlink.dialects.v20 import common as mavlink
 
-from drivers.crazyflie.commands import StartRequest, TimeReply, decode_command, encode_command
+from drivers.crazyflie.commands import (
+    ShiftCommand,
+    StartRequest,
+    TimeReply,
+    decode_command,
+    encode_command,
+)
 from drivers.errors import ProtocolError
 from drivers.mavlink.protocol import decode_rod_pose, decode_start, encode_rod_pose, encode_start
 from drivers.mavlink.signing import SigningCodec
@@ -40,7 +47,11 @@ from drivers.protocol.natnet import (
     split_message,
 )
 from groundstation.mission.news import NewsError, TerrainNews, decode_news, encode_news
+from groundstation.model.dynamics import HookedQuadrotor
+from sim_bridge.crtp import CrtpPacket, Port, encode_crtp
+from sim_bridge.fake_crazyflie import FakeCrazyflie
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
+from sim_bridge.firmware import DroneFirmware
 from sim_bridge.firmware_interface import MocapEchoFirmware
 
 V41, V3 = NatNetVersion(4, 1), NatNetVersion(3, 0)
@@ -136,6 +147,89 @@ def _codec(data: bytes):
     return None
 
 
+def _crtp(port: int, channel: int, payload: bytes) -> bytes:
+    return encode_crtp(CrtpPacket(port, channel, payload))
+
+
+CRTP_PACKETS = (
+    _crtp(Port.LINKCTRL, 0, b"ping"),  # echo
+    _crtp(Port.LINKCTRL, 1, b""),  # link source
+    _crtp(Port.PLATFORM, 0, bytes([1, 1])),  # arm
+    _crtp(Port.PLATFORM, 1, bytes([0])),  # protocol version
+    _crtp(Port.PLATFORM, 2, encode_command(ShiftCommand(5, 2, (0.01, -0.02, 0.0)))),
+    _crtp(Port.LOGGING, 0, bytes([3])),  # TOC info
+    _crtp(Port.LOGGING, 1, bytes([6, 1, 7, 0, 0, 7, 1, 0])),  # create a block of x, y
+    _crtp(Port.LOGGING, 1, bytes([3, 1, 10])),  # start it
+    _crtp(Port.PARAM, 0, bytes([2, 4, 0])),  # TOC item
+    _crtp(Port.PARAM, 1, bytes([4, 0])),  # read Lqr2.payload_mass
+    _crtp(Port.PARAM, 2, struct.pack("<Hf", 4, 0.05)),  # write it
+    _crtp(Port.MEM, 0, bytes([1])),  # memory count
+    _crtp(Port.LOCALIZATION, 0, struct.pack("<3f", 0.1, -0.2, 0.3)),  # external position
+    _crtp(Port.LOCALIZATION, 1, crtp_pose.encode_external_pose([0.1, -0.2, 0.3], [0, 0, 0, 1])),
+    _crtp(Port.APP, 1, crtp_pose.encode_rod_pose([0.1, -0.2, 0.0], [0, 0, 0, 1])),
+    _crtp(Port.SETPOINT_HL, 0, struct.pack("<BBff?f", 7, 0, 1.0, 0.5, False, 2.0)),  # take-off
+    _crtp(Port.SETPOINT_HL, 0, struct.pack("<BBBfffff", 4, 0, False, 0.5, 0.5, 1.0, 0.2, 1.0)),
+    _crtp(Port.SETPOINT_HL, 0, struct.pack("<BBff?f", 8, 0, 0.0, 0.0, True, 3.0)),  # land
+    _crtp(Port.SUPERVISOR, 1, bytes([1, 1])),  # arm
+    _crtp(Port.COMMANDER, 0, struct.pack("<fffH", 0.0, 0.0, 0.0, 0)),  # a low-level set point
+    _crtp(Port.COMMANDER_GENERIC, 0, bytes([0])),  # a generic one (stop)
+    _crtp(Port.LOCALIZATION, 1, bytes([3])),  # emergency stop
+)
+"""The seed of the fake Crazyflie's row: a packet on every port and channel it handles (the
+mutations move packets to other ports and channels, cut, join and fill them with NaN)."""
+_PRIME = (
+    _crtp(Port.LOCALIZATION, 1, crtp_pose.encode_external_pose([0, 0, 0.1], [0, 0, 0, 1])),
+    _crtp(Port.SETPOINT_HL, 0, struct.pack("<BBff?f", 7, 0, 1.0, 0.0, True, 1.0)),
+)
+"""What every fuzzed fake gets first: a drone pose (the estimate starts), a take-off."""
+_MODEL = HookedQuadrotor()
+
+
+def _framed(packets) -> bytes:
+    return b"".join(bytes([len(packet)]) + packet for packet in packets)
+
+
+def _unframed(data: bytes) -> list[bytes]:
+    """The datagrams of ``data``: each a length byte and that many bytes (the last cut short)."""
+    packets, at = [], 0
+    while at < len(data):
+        packets.append(data[at + 1 : at + 1 + data[at]])
+        at += 1 + data[at]
+    return packets
+
+
+_REACHED = ("pose_drone", "pose_rod", "commands", "app")
+"""The fake's counters of what reached the firmware."""
+
+
+def _crtp_fake(data: bytes):
+    """The datagrams of ``data`` to a fake Crazyflie flying a :class:`DroneFirmware`; after
+    each one that reached the firmware, its estimator's and supervisor's steps (its tick
+    without the hover law, whose gain is an ARE per yaw). Returns what must stay finite: the
+    estimate, the last pose's time, the set point."""
+    firmware = DroneFirmware(_MODEL)
+
+    def feed(fake: FakeCrazyflie, raw: bytes) -> None:
+        reached = sum(fake.counters[name] for name in _REACHED)
+        fake.handle_datagram(raw)
+        if sum(fake.counters[name] for name in _REACHED) == reached:
+            return
+        time = fake.drone_time()
+        firmware.estimator.predict(time)
+        xi = firmware.estimator.state()
+        firmware.supervisor.step(time, time - firmware.last_pose, 0.0, xi[0:3], xi[8])
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake:
+            for raw in (*_PRIME, *_unframed(data)):
+                feed(fake, raw)
+        supervisor = firmware.supervisor
+        state = firmware.estimator.state()
+        return state, firmware.last_pose, supervisor.setpoint, supervisor.yaw
+
+    return asyncio.run(scenario())
+
+
 DECODERS = {
     # name: (decoder, seed, typed error)
     "terrain news": (_news, encode_news(TerrainNews(3, 4.2)), NewsError),
@@ -179,6 +273,7 @@ DECODERS = {
     "fake vehicle datagram": (_fake, MAV, ProtocolError),
     "fake vehicle, signed": (_signed_fake, MAV, ProtocolError),
     "signing codec": (_codec, MAV, ProtocolError),
+    "fake Crazyflie CRTP": (_crtp_fake, _framed(CRTP_PACKETS), ProtocolError),
 }
 
 

@@ -327,23 +327,25 @@ int hg_supervise(hg_supervisor *s, const hg_supervisor_config *c, hg_mission *m,
                  const hg_flight_input *in);
 
 /* Take off from `position` to `height` [m] over `duration` [s] at `yaw` [rad]; refused (0)
- * unless OFF, LANDED or HOVER. Clears the failsafe. */
+ * unless OFF, LANDED or HOVER, or if a number is not finite. Clears the failsafe. */
 int hg_supervisor_takeoff(hg_supervisor *s, double time, const float position[3], float yaw,
                           float height, double duration);
 
 /* In HOVER only (else 0): move the set point to `target` over `duration` [s]; yaw NaN keeps
- * the set point's. */
+ * the set point's. Refused (0) if another number is not finite or yaw is infinite. */
 int hg_supervisor_goto(hg_supervisor *s, double time, const float target[3], float yaw,
                        double duration);
 
-/* In HOVER or PLAN only (else 0): land from where the drone is. */
+/* In HOVER or PLAN only (else 0): land from where the drone is; refused (0) if a number is
+ * not finite. */
 int hg_supervisor_land(hg_supervisor *s, hg_mission *m, const float position[3], float yaw);
 
 /* Motors off at once (LANDED, or OFF if never flown); nothing flies. */
 void hg_supervisor_stop(hg_supervisor *s, hg_mission *m);
 
-/* Hover at `position`, `yaw` until `until` [s] (infinite: until told), e.g. a plan's end. */
-void hg_supervisor_hold(hg_supervisor *s, const float position[3], float yaw, double until);
+/* Hover at `position`, `yaw` until `until` [s] (infinite: until told), e.g. a plan's end;
+ * refused (0, nothing changes) if position or yaw is not finite or until is NaN. */
+int hg_supervisor_hold(hg_supervisor *s, const float position[3], float yaw, double until);
 
 
 /* Structures whose size hg_sizeof reports (for bindings that mirror them). */

@@ -14,6 +14,11 @@ static int motors_on(int mode)
     return mode == HG_MODE_HOVER || mode == HG_MODE_PLAN || mode == HG_MODE_LAND;
 }
 
+static int finite3(const float p[3])
+{
+    return isfinite(p[0]) && isfinite(p[1]) && isfinite(p[2]);
+}
+
 static int outside(const hg_fence *f, const float p[3])
 {
     double m = f->margin, x = (double)p[0], y = (double)p[1], z = (double)p[2];
@@ -30,19 +35,36 @@ void hg_supervisor_init(hg_supervisor *s)
     }
 }
 
-void hg_supervisor_hold(hg_supervisor *s, const float position[3], float yaw, double until)
+/* The set point at `position`, `yaw` where they are finite; the set point kept where not
+ * (a failsafe acting on an estimate gone bad still gets a set point that is a number). */
+static void aim(hg_supervisor *s, const float position[3], float yaw)
 {
-    memcpy(s->out.position, position, sizeof s->out.position);
-    s->out.yaw = yaw;
+    if (finite3(position)) {
+        memcpy(s->out.position, position, sizeof s->out.position);
+    }
+    s->out.yaw = isfinite(yaw) ? yaw : s->out.yaw;
+}
+
+static void hold(hg_supervisor *s, const float position[3], float yaw, double until)
+{
+    aim(s, position, yaw);
     s->moving = 0;
     s->hover_until = until;
     s->out.mode = HG_MODE_HOVER;
 }
 
+int hg_supervisor_hold(hg_supervisor *s, const float position[3], float yaw, double until)
+{
+    if (s == NULL || position == NULL || !finite3(position) || !isfinite(yaw) || isnan(until)) {
+        return 0;
+    }
+    hold(s, position, yaw, until);
+    return 1;
+}
+
 static void land(hg_supervisor *s, hg_mission *m, const float position[3], float yaw)
 {
-    memcpy(s->out.position, position, sizeof s->out.position);
-    s->out.yaw = yaw;
+    aim(s, position, yaw);
     s->moving = 0;
     s->bottom_count = s->bottom_next = 0;
     s->out.mode = HG_MODE_LAND;
@@ -59,7 +81,12 @@ static void motors_off(hg_supervisor *s, hg_mission *m, int mode)
 int hg_supervisor_takeoff(hg_supervisor *s, double time, const float position[3], float yaw,
                           float height, double duration)
 {
-    int mode = s->out.mode;
+    int mode;
+    if (s == NULL || position == NULL || !isfinite(time) || !finite3(position) ||
+        !isfinite(yaw) || !isfinite(height) || !isfinite(duration)) {
+        return 0;
+    }
+    mode = s->out.mode;
     if (mode != HG_MODE_OFF && mode != HG_MODE_LANDED && mode != HG_MODE_HOVER) {
         return 0;
     }
@@ -80,7 +107,8 @@ int hg_supervisor_takeoff(hg_supervisor *s, double time, const float position[3]
 int hg_supervisor_goto(hg_supervisor *s, double time, const float target[3], float yaw,
                        double duration)
 {
-    if (s->out.mode != HG_MODE_HOVER) {
+    if (s == NULL || target == NULL || !isfinite(time) || !finite3(target) ||
+        isinf(yaw) || !isfinite(duration) || s->out.mode != HG_MODE_HOVER) {
         return 0;
     }
     memcpy(s->move_from, s->out.position, sizeof s->move_from);
@@ -94,7 +122,8 @@ int hg_supervisor_goto(hg_supervisor *s, double time, const float target[3], flo
 
 int hg_supervisor_land(hg_supervisor *s, hg_mission *m, const float position[3], float yaw)
 {
-    if (s->out.mode != HG_MODE_HOVER && s->out.mode != HG_MODE_PLAN) {
+    if (s == NULL || position == NULL || !finite3(position) || !isfinite(yaw) ||
+        (s->out.mode != HG_MODE_HOVER && s->out.mode != HG_MODE_PLAN)) {
         return 0;
     }
     land(s, m, position, yaw);
@@ -103,6 +132,9 @@ int hg_supervisor_land(hg_supervisor *s, hg_mission *m, const float position[3],
 
 void hg_supervisor_stop(hg_supervisor *s, hg_mission *m)
 {
+    if (s == NULL) {
+        return;
+    }
     motors_off(s, m, s->out.mode == HG_MODE_OFF ? HG_MODE_OFF : HG_MODE_LANDED);
 }
 
@@ -130,7 +162,7 @@ static void check_failsafes(hg_supervisor *s, const hg_supervisor_config *c, hg_
     if (reason == HG_FAILSAFE_GEOFENCE) {
         land(s, m, in->position, in->yaw);
     } else if (s->out.mode != HG_MODE_LAND) {
-        hg_supervisor_hold(s, in->position, in->yaw, in->time + c->failsafe_hover);
+        hold(s, in->position, in->yaw, in->time + c->failsafe_hover);
     }
 }
 
@@ -158,7 +190,7 @@ static void descend(hg_supervisor *s, const hg_supervisor_config *c, hg_mission 
     stalled = s->bottom_count == window && (double)(high - low) < c->stall_motion;
     if (stalled && (double)z > c->touchdown_height + c->stall_hold_above) {
         /* never cut far above the ground: the hook rests on something high */
-        hg_supervisor_hold(s, in->position, in->yaw, in->time + c->failsafe_hover);
+        hold(s, in->position, in->yaw, in->time + c->failsafe_hover);
         s->out.events |= HG_EVENT_STALL_HOLD;
         return;
     }
@@ -200,7 +232,7 @@ int hg_supervise(hg_supervisor *s, const hg_supervisor_config *c, hg_mission *m,
         double progress = (in->time - s->move_start) / s->move_duration;
         float share;
         int k;
-        progress = progress < 0.0 ? 0.0 : (progress > 1.0 ? 1.0 : progress);
+        progress = progress > 0.0 ? (progress < 1.0 ? progress : 1.0) : 0.0; /* NaN: 0 */
         share = (float)progress;
         for (k = 0; k < 3; ++k) {
             s->out.position[k] = s->move_from[k] + share * (s->move_to[k] - s->move_from[k]);
