@@ -402,7 +402,11 @@ static void fly_plan(control_t *control, double now, const float xi[HG_STATES])
     memcpy(tracking.shift_rate, shift.rate, sizeof tracking.shift_rate);
     tracking.unloaded = shift.unloaded;
     if (hg_track(plan, &tracking, &limits, now - start, xi, u) != HG_OK) {
-        hg_supervisor_land(&supervisor, &app.mission, xi, xi[HG_YAW]);
+        /* the law refused the estimate or the plan: land from here; with an estimate that
+         * is not finite there is no "here" to land from, and the motors stop */
+        if (!hg_supervisor_land(&supervisor, &app.mission, xi, xi[HG_YAW])) {
+            hg_supervisor_stop(&supervisor, &app.mission);
+        }
         return;
     }
     control->controlMode = controlModeForceTorque;
