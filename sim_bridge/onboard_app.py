@@ -173,7 +173,7 @@ _SIGNATURES = {
     ),
     "hg_supervisor_stop": (None, (ctypes.c_void_p, ctypes.c_void_p)),
     "hg_supervisor_hold": (
-        None,
+        ctypes.c_int,
         (ctypes.c_void_p, _float_p, ctypes.c_float, ctypes.c_double),
     ),
 }
@@ -491,6 +491,7 @@ class Supervisor:
         """Motors off at once."""
         self._lib.hg_supervisor_stop(self.address, self._mission)
 
-    def hold(self, position, yaw: float, until: float = np.inf) -> None:
-        """Hover at ``position`` [m] and ``yaw`` [rad] until ``until`` [s]."""
-        self._lib.hg_supervisor_hold(self.address, self._at(position), yaw, until)
+    def hold(self, position, yaw: float, until: float = np.inf) -> bool:
+        """Hover at ``position`` [m] and ``yaw`` [rad] until ``until`` [s]; False if refused
+        (a number not finite)."""
+        return bool(self._lib.hg_supervisor_hold(self.address, self._at(position), yaw, until))

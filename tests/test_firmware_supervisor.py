@@ -7,7 +7,6 @@ hover → land, geofence → land, touchdown, a stall near the ground (cut) and 
 (hover, then descend again), stop, and the plans' switch.
 """
 
-import ctypes
 import zlib
 
 import numpy as np
@@ -25,7 +24,6 @@ from sim_bridge.onboard_app import (
     OnboardApp,
     Supervisor,
 )
-from sim_bridge.onboard_core import library_path
 
 MODEL = HookedQuadrotor()
 CONFIG = FirmwareConfig()
@@ -208,29 +206,21 @@ def test_take_off_go_to_land_and_hold_refuse_numbers_that_are_not_finite(bad):
     assert s.mode is Mode.HOVER and s.setpoint == pytest.approx(hover)
     assert s.yaw == pytest.approx(0.3)
     assert s.goto(flight.time, target, 1.0, 1.0)
-    s.hold((0.0, bad, 1.5), 0.3)
-    s.hold(hover, bad)
-    s.hold(hover, 0.3, np.nan)  # each refused: the move goes on
+    assert not s.hold((0.0, bad, 1.5), 0.3)
+    assert not s.hold(hover, bad)
+    assert not s.hold(hover, 0.3, np.nan)  # each refused: the move goes on
     flight.run(0.5)
     assert s.setpoint == pytest.approx([0.5, 0.0, 1.5], abs=0.01) and s.yaw == pytest.approx(1)
     assert s.land(flight.position, 0.3) and s.mode is Mode.LAND
 
 
 def test_hold_says_whether_it_took_the_set_point():
-    """hg_supervisor_hold returns 0 for a number that is not finite (the binding in
-    sim_bridge.onboard_app ignores the result)."""
+    """hg_supervisor_hold refuses (False) a number that is not finite."""
     supervisor = Supervisor(supervisor_config(CONFIG, MODEL))
-    hold = ctypes.CDLL(str(library_path())).hg_supervisor_hold  # its own declaration
-    hold.restype = ctypes.c_int
-    hold.argtypes = (ctypes.c_void_p, ctypes.POINTER(ctypes.c_float), ctypes.c_float)
-    hold.argtypes += (ctypes.c_double,)
-
-    def held(position, yaw, until=np.inf) -> int:
-        return hold(supervisor.address, (ctypes.c_float * 3)(*position), yaw, until)
-
-    assert held((0.0, np.nan, 1.0), 0.0) == held((0.0, 0.0, 1.0), np.inf) == 0
-    assert held((0.0, 0.0, 1.0), 0.0, np.nan) == 0 and supervisor.mode is Mode.OFF
-    assert held((0.0, 0.0, 1.0), 0.2) == 1 and supervisor.mode is Mode.HOVER
+    assert not supervisor.hold((0.0, np.nan, 1.0), 0.0)
+    assert not supervisor.hold((0.0, 0.0, 1.0), np.inf)
+    assert not supervisor.hold((0.0, 0.0, 1.0), 0.0, np.nan) and supervisor.mode is Mode.OFF
+    assert supervisor.hold((0.0, 0.0, 1.0), 0.2) and supervisor.mode is Mode.HOVER
     assert supervisor.setpoint == pytest.approx([0.0, 0.0, 1.0])
 
 
