@@ -81,6 +81,13 @@ def test_causes_come_from_the_outcome():
     assert cause_of("plan 3 ended without a grasp", False, False, 0.4) == struck
     assert cause_of("plan 3 ended without a grasp", False, False, 0.05) == "missed the grasp"
     assert cause_of("plan 3 ended without a grasp", False, False, None) == "missed the grasp"
+    delivered = "plan 5 flown with the payload: delivered"
+    caught = f"{delivered}; release failed: the hook is still 0.06 m from the loop (caught)"
+    assert cause_of(caught, False, True) == "release failed"
+    assert cause_of(f"{delivered}; release not done in 45.0 s", False, True) == "release failed"
+    unconfirmed = f"{delivered}; payload set down (landing not confirmed in 12.0 s)"
+    assert cause_of(unconfirmed, False, True) == "landing not confirmed"
+    assert cause_of("plan 5 flown with the payload: 0.3 m off", False, True) == "not delivered"
 
 
 def test_a_payload_lost_by_the_ugv_is_handled_only_where_the_drone_never_touched_it():

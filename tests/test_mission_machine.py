@@ -105,7 +105,7 @@ def test_the_whole_mission_grasps_carries_and_lands():
     assert "delivered" in land.reason and "set down" in land.reason
     assert machine.phase is Phase.LAND
     finish = one(machine.handle(Landed(), started + DURATION + 7), Finish)
-    assert "delivered" in finish.outcome and machine.done and machine.landed
+    assert "delivered" in finish.outcome and machine.done and machine.landed and machine.released
     phases = [t.to_phase for t in machine.transitions if t.to_phase != t.from_phase]
     assert phases == [
         Phase.PREFLIGHT, Phase.TAKEOFF, Phase.PLAN, Phase.UPLOAD, Phase.WAIT_START,
@@ -486,13 +486,14 @@ def test_a_release_that_fails_or_takes_too_long_lands_anyway():
     land = one(
         machine.handle(Released(False, "payload never rested"), started + DURATION + 1), Land
     )
-    assert "release failed: payload never rested" in land.reason
+    assert "release failed: payload never rested" in land.reason and not machine.released
     other = MissionMachine(TIMING, START)
     started = to_tracking(other)
     other.handle(GraspDetected(started + GRASP), started + GRASP + 0.1)
     one(other.handle(Tick(START), started + DURATION), Release)
     late = started + DURATION + TIMING.release_timeout_s + 0.1
     assert "release not done" in one(other.handle(Tick(START), late), Land).reason
+    assert not other.released
 
 
 def test_a_missed_grasp_is_noted_and_the_plan_flown_out():

@@ -25,7 +25,8 @@ from groundstation.mission_file import mission_to_toml
 
 CAUSES = (
     ("refused", r"refused before take-off|ended before take-off"),
-    ("release failed", r"release failed"),
+    ("release failed", r"release failed|release not done"),
+    ("landing not confirmed", r"landing not confirmed"),
     ("no plan", r"no plan to fly|plan \d+ failed|no grasp node"),
     ("missed the grasp", r"ended without a grasp"),
     ("payload dropped", r"fell off the hook"),
@@ -121,8 +122,8 @@ def cause_of(
             if cause == "missed the grasp" and (touched_before_s or 0.0) >= EARLY_TOUCH_S:
                 return "missed: struck the payload before the grasp"
             return cause
-    if grasped:
-        return "not delivered" if "delivered" not in outcome else "landing not confirmed"
+    if grasped and "delivered" not in outcome:
+        return "not delivered"
     return "other"
 
 

@@ -226,7 +226,8 @@ class MissionSummary:
         round trip) [s]; None without one. The onboard filter then moves the reference
         with a time constant of ``1 / SHIFT_BANDWIDTH_RAD_S``.
     released
-        Delivered, and the payload then set down and the hook backed out of its loop.
+        The payload set down at the target and the hook backed out of its loop (the
+        release after the carry succeeded).
     landed
         The landing was confirmed (drone down and still), not given up on after a timeout.
     transitions
