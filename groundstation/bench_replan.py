@@ -51,7 +51,7 @@ import numpy as np
 from drivers.link import open_link
 from groundstation.bench_uplink import fake_process
 from groundstation.geometry import reorder_quaternion
-from groundstation.mission.commands import REPLAN_ITERATIONS
+from groundstation.mission.commands import SOON_REPLAN_ITERATIONS
 from groundstation.mission_file import Mission, default_mission
 
 COLD_LEAD_S = 2.0
@@ -221,7 +221,7 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
             state[3:6] += _offset(rng, DRONE_OFFSET_MPS)
             job = _job(
                 index + 2, start, measured, truth, state, previous.plan_id,
-                iterations=REPLAN_ITERATIONS,
+                iterations=SOON_REPLAN_ITERATIONS,
             )  # fmt: skip
             outcome = executor.submit(run_job, job).result()
             loop_job = LoopJob(

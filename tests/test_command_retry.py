@@ -1,5 +1,6 @@
-"""Take-off and land are sent again while the mocap shows the drone not moving towards the
-command's height (the high-level commander's packets get no reply)."""
+"""Take-off and land are sent again while the mocap shows the drone has not heard them (the
+high-level commander's packets get no reply): a take-off only to a drone still on the
+ground, a land only to one neither descending nor down."""
 
 import asyncio
 from types import SimpleNamespace
@@ -13,12 +14,14 @@ from groundstation.mission.commands import COMMAND_RETRY_S, StationCommands
 from groundstation.mission.mocap_axes import BodyNames
 
 HEIGHT = 1.0  # [m] the take-off's height
+LANDED_HOOK_M = 0.25  # [m] the hook's height the landed check takes for down
+ROD_M = 0.4  # [m] the hook below the drone
 
 
-def flown(phase: sm.Phase, z0: float, climb_m_s: float) -> tuple[list[float], list[str]]:
-    """Take off (or land) a station whose drone starts at ``z0`` [m] and climbs at
-    ``climb_m_s`` (negative: descends); the machine leaves ``phase`` 3.5 retry periods later.
-    Returns when the command was sent [s], and the notes."""
+def flown(phase: sm.Phase, height_at) -> tuple[list[float], list[str]]:
+    """Take off (or land) a station whose drone is at ``height_at(t)`` [m]; the machine
+    leaves ``phase`` 3.5 retry periods later. Returns when the command was sent [s], and the
+    notes."""
     loop = SimulatedClockLoop()
     sent, notes = [], []
 
@@ -29,19 +32,21 @@ def flown(phase: sm.Phase, z0: float, climb_m_s: float) -> tuple[list[float], li
         pass
 
     def track():
-        z = z0 + climb_m_s * loop.time()
-        return BodyTrack(loop.time(), np.array([0.0, 0.0, z]), np.zeros(3),
-                         np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))  # fmt: skip
+        position = np.array([0.0, 0.0, height_at(loop.time())])
+        return BodyTrack(loop.time(), position, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
+                         np.zeros(3))  # fmt: skip
 
     start = SimpleNamespace(position_m=np.array([0.0, 0.0, HEIGHT]))
+    options = SimpleNamespace(bodies=BodyNames(), mission=SimpleNamespace(drone_start=start),
+                              landed_height_m=LANDED_HOOK_M)  # fmt: skip
     station = SimpleNamespace(
         link=SimpleNamespace(land=send, takeoff=send, arm=arm),
-        machine=SimpleNamespace(phase=phase),
-        options=SimpleNamespace(bodies=BodyNames(), mission=SimpleNamespace(drone_start=start)),
-        clock=loop.time, tracks={"drone": track()},
+        machine=SimpleNamespace(phase=phase), options=options, clock=loop.time,
+        tracks={"drone": track()}, rod=object(),
         log=SimpleNamespace(note=lambda t, text, level="info": notes.append(text)),
     )  # fmt: skip
-    station._until_it_moves = StationCommands._until_it_moves.__get__(station)
+    station.hook = lambda: station.tracks["drone"].position - [0.0, 0.0, ROD_M]
+    station._until_heard = StationCommands._until_heard.__get__(station)
 
     async def mocap():
         while station.machine.phase is phase:
@@ -66,18 +71,22 @@ def flown(phase: sm.Phase, z0: float, climb_m_s: float) -> tuple[list[float], li
 
 
 def test_a_land_that_brings_no_descent_is_sent_again():
-    sent, notes = flown(sm.Phase.LAND, 0.7, 0.0)
+    sent, notes = flown(sm.Phase.LAND, lambda t: 0.9)
     assert len(sent) == 4  # at 0, then after each retry period without a descent
     assert np.allclose(np.diff(sent), COMMAND_RETRY_S, atol=0.02)
     assert len(notes) == 3 and all("land command" in text for text in notes)
 
 
-def test_a_descending_drone_gets_the_land_once():
-    assert flown(sm.Phase.LAND, 0.7, -0.2) == ([0.0], [])
+def test_a_descending_or_landed_drone_gets_the_land_once():
+    assert flown(sm.Phase.LAND, lambda t: 0.9 - 0.2 * t) == ([0.0], [])
+    resting = ROD_M + LANDED_HOOK_M - 0.05  # down, still: waiting for the landed check
+    assert flown(sm.Phase.LAND, lambda t: resting) == ([0.0], [])
 
 
-def test_a_take_off_that_brings_no_climb_is_sent_again_until_the_drone_is_up():
-    sent, notes = flown(sm.Phase.TAKEOFF, 0.0, 0.0)
+def test_a_take_off_is_sent_again_only_to_a_drone_still_on_the_ground():
+    sent, notes = flown(sm.Phase.TAKEOFF, lambda t: 0.0)
     assert len(sent) == 4 and all("takeoff command" in text for text in notes)
-    assert flown(sm.Phase.TAKEOFF, 0.0, 0.5) == ([0.0], [])  # climbing
-    assert flown(sm.Phase.TAKEOFF, HEIGHT - 0.05, 0.0) == ([0.0], [])  # there, settling
+    assert flown(sm.Phase.TAKEOFF, lambda t: 0.5 * t) == ([0.0], [])  # climbing
+    assert flown(sm.Phase.TAKEOFF, lambda t: HEIGHT - 0.05) == ([0.0], [])  # there, settling
+    stalled = lambda t: min(0.3, 0.5 * t)  # noqa: E731 (rose, then hangs: no second climb)
+    assert flown(sm.Phase.TAKEOFF, stalled) == ([0.0], [])

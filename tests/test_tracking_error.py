@@ -26,7 +26,7 @@ def station_at(exposed: float) -> SimpleNamespace:
     station = SimpleNamespace(
         tracks={"drone": drone}, rod=object(), options=SimpleNamespace(bodies=BodyNames()),
         machine=SimpleNamespace(active=active, phase=sm.Phase.TRACK, attempt=0),
-        outcomes={1: outcome}, logged=logged,
+        outcomes={1: outcome}, logged=logged, _tracked_exposure=-np.inf,
         log=SimpleNamespace(tracking=lambda e, v, t: logged.append((e, v, t))),
     )  # fmt: skip
     station.hook = lambda: drone.position
@@ -42,6 +42,8 @@ def test_a_hook_on_its_plan_has_no_error_however_old_its_pose():
     assert error is not None and error < 1e-9  # the old way read SPEED · age = 2 cm
     ((_, vector, stamp),) = station.logged
     assert stamp == exposed and np.allclose(vector, 0.0)
+    assert station._tracking_error(exposed + 2 * age) == error  # no new frame: the same,
+    assert len(station.logged) == 1  # and not logged twice
 
 
 def test_no_error_for_a_pose_exposed_before_the_plan_started():

@@ -29,11 +29,13 @@ was heard."""
 ARRIVED_M = 0.1
 """A drone this close to the take-off's height [m] needs no take-off again."""
 REFINE_LEAD_S = 10.0
-"""A replan with more time than this before its switch may take ``REFINED_ITERATIONS`` SQP
-iterations, one with less ``REPLAN_ITERATIONS`` (about 0.1 s each here; the planner stops as
-soon as it has converged)."""
-REPLAN_ITERATIONS = 8
-REFINED_ITERATIONS = 20
+"""A replan with more time than this before its switch may take ``EARLY_REPLAN_ITERATIONS``
+SQP iterations, one with less ``SOON_REPLAN_ITERATIONS`` (about 0.1 s each here; the
+planner stops as soon as it has converged)."""
+SOON_REPLAN_ITERATIONS = 8
+"""SQP iterations of a replan switching in within ``REFINE_LEAD_S``."""
+EARLY_REPLAN_ITERATIONS = 20
+"""SQP iterations of a replan with more time than that."""
 
 
 class StationCommands:
@@ -76,7 +78,7 @@ class StationCommands:
             previous_plan_id=None if request is None else request.previous_plan_id,
             from_flight=from_flight,
             carried_shift=tuple(float(v) for v in shift) if carried else (0.0, 0.0, 0.0),
-            iterations=REPLAN_ITERATIONS if soon else REFINED_ITERATIONS,
+            iterations=SOON_REPLAN_ITERATIONS if soon else EARLY_REPLAN_ITERATIONS,
             start_window_s=self.options.timing.start_window_s if first else 0.0,
             requested_at=self.clock(),
             new_attempt=request is not None and request.new_attempt,
@@ -115,17 +117,34 @@ class StationCommands:
 
     async def _takeoff(self, action: sm.TakeOff) -> None:
         height = float(self.options.mission.drone_start.position_m[2])
+        drone = self.tracks.get(self.options.bodies.drone)
+        ground = None if drone is None else float(drone.position[2])
 
         async def arm_and_take_off() -> None:
             await self.link.arm()
             await self.link.takeoff(height, action.duration_s)
 
-        await self._until_it_moves(arm_and_take_off, sm.Phase.TAKEOFF, height)
+        def heard(before, after) -> bool:
+            """Risen from where the take-off was sent, or up: only a drone still on the
+            ground gets it again (in the air a second one would restart the climb, or end a
+            failsafe's hover)."""
+            z = float(after.position[2])
+            return ground is None or z - ground >= MOVED_M or abs(height - z) <= ARRIVED_M
 
-    async def _until_it_moves(self, send, phase: sm.Phase, height: float) -> None:
-        """``send()`` a take-off or land towards ``height`` [m], and again while the machine
-        is in ``phase`` and the mocap shows the drone neither moving towards it
-        (``MOVED_M`` in ``COMMAND_RETRY_S``) nor there (``ARRIVED_M``): a lost command."""
+        await self._until_heard(arm_and_take_off, sm.Phase.TAKEOFF, heard)
+
+    async def _land(self) -> None:
+        def heard(before, after) -> bool:
+            """Descending, or down as the landed check has it (the hook near the ground)."""
+            down = self.rod is not None and self.hook()[2] < self.options.landed_height_m
+            return down or float(before.position[2] - after.position[2]) >= MOVED_M
+
+        await self._until_heard(self.link.land, sm.Phase.LAND, heard)
+
+    async def _until_heard(self, send, phase: sm.Phase, heard) -> None:
+        """``send()`` a take-off or land, and again each ``COMMAND_RETRY_S`` while the machine
+        is in ``phase`` and ``heard(track a period ago, track now)`` says the mocap shows no
+        sign of it: a lost command, not a slow one."""
         await send()
         drone = self.options.bodies.drone
         while self.machine.phase is phase:
@@ -134,9 +153,7 @@ class StationCommands:
             after = self.tracks.get(drone)
             if self.machine.phase is not phase or before is None or after is None:
                 continue
-            z0, z1 = float(before.position[2]), float(after.position[2])
-            moved = (z1 - z0) * math.copysign(1.0, height - z0) >= MOVED_M
-            if not moved and abs(height - z1) > ARRIVED_M:
+            if not heard(before, after):
                 self.log.note(self.clock(), f"the drone did not move {COMMAND_RETRY_S:.1f} s "
                                             f"after the {phase} command (lost on the radio?): "
                                             "sending it again", "warning")  # fmt: skip
@@ -189,9 +206,6 @@ class StationCommands:
         if self.first_start is None:
             self.first_start = action.at_time
         self.feed(sm.StartAcknowledged(action.plan_id, action.slot, True, tail=action.tail))
-
-    async def _land(self) -> None:
-        await self._until_it_moves(self.link.land, sm.Phase.LAND, 0.0)
 
     async def _release(self) -> None:
         """Set the payload down at the target, back the hook out of its loop, move clear

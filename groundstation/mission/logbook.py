@@ -139,11 +139,13 @@ class StationLog:
             Topic.ROD_ANGLES, self.ns(t), values, log_time_ns=self.received()
         )
 
-    def tracking(self, error: float, vector: np.ndarray, now: float) -> None:
+    def tracking(self, error: float, vector: np.ndarray, exposed: float) -> None:
+        """The hook's tracking error [m] and its vector [m, world] at the drone pose's
+        exposure ``exposed`` [s, station clock]."""
         x, y, z = vector
         values = {"hook_m": error, "hook_x_m": x, "hook_y_m": y, "hook_z_m": z}
         self.flight_log.log_scalars(
-            Topic.TRACKING_ERROR, self.ns(now), values, log_time_ns=self.received()
+            Topic.TRACKING_ERROR, self.ns(exposed), values, log_time_ns=self.received()
         )
 
     def shift(

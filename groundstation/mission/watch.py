@@ -86,6 +86,8 @@ class PlanWatch:
         self.delivery_error: float | None = None
         self._landed_since: float | None = None
         self._last_drift = -math.inf
+        self._tracked_exposure = -math.inf
+        """The exposure of the last drone pose whose tracking error was logged [s]."""
         self._grasp_checked: int | None = None
         """The attempt at the grasp whose miss distance was taken."""
         self._off_hook_since: float | None = None
@@ -401,7 +403,9 @@ class PlanWatch:
         planned = np.array([np.interp(tau, outcome.times, c) for c in outcome.hook_path.T])
         hook = self.hook()
         error = float(np.linalg.norm(hook - planned))
-        self.log.tracking(error, hook - planned, drone.time)
+        if drone.time > self._tracked_exposure:  # a pose not yet logged (no frame: none)
+            self._tracked_exposure = drone.time
+            self.log.tracking(error, hook - planned, drone.time)
         active = self.machine.active
         grasp_at = active.grasp_at
         attempt = self.machine.attempt
