@@ -128,9 +128,15 @@ def news_address(text: str | None) -> tuple[str, int] | None:
     if text is None:
         return None
     host, colon, port = text.rpartition(":")
-    if not (colon and host and port.isdigit() and 0 < int(port) < 65536):
-        raise ConfigError(f"--news {text!r}: expected HOST:PORT, e.g. 127.0.0.1:19870")
-    return host.strip("[]"), int(port)
+    if host.startswith("[") and host.endswith("]"):
+        host = host[1:-1]  # an IPv6 address in brackets
+    elif ":" in host:
+        host = ""  # an IPv6 address needs its brackets
+    if not (colon and host and port.isascii() and port.isdigit() and 0 < int(port) < 65536):
+        raise ConfigError(
+            f"--news {text!r}: expected HOST:PORT, e.g. 127.0.0.1:19870 ([ADDRESS]:PORT for IPv6)"
+        )
+    return host, int(port)
 
 
 def _link(args, profile: HardwareProfile | None) -> tuple[str, str]:

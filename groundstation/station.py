@@ -4,11 +4,10 @@ One :class:`asyncio.TaskGroup` runs, on the station clock (the event loop's,
 :func:`drivers.clock.station_time`):
 
 - **mocap in**: NatNet frames (turned into the z-up world if the mocap streams Y up,
-  :mod:`groundstation.mission.mocap_axes`) → body trackers
-  (:mod:`groundstation.estimate.tracks`) → the drone's and the rod's poses straight out to
-  the link (its one-slot mailbox: newest wins, never
-  queued behind anything), at most ``pose_rate_hz``; poses logged at a lower rate; the grasp
-  test on every frame;
+  :mod:`groundstation.mission.mocap_axes`) → the drone's and the rod's poses straight out
+  to the link first (its one-slot mailbox: newest wins, never queued behind anything), at
+  most ``pose_rate_hz``; then the body trackers (:mod:`groundstation.estimate.tracks`),
+  poses logged at a lower rate, the grasp test on every frame;
 - **telemetry in** from the drone;
 - **supervise** at 20 Hz (absolute deadlines): the safety monitor, the state machine's ticks,
   the tracking error, the payload's drift from its forecast, landing detection, link
@@ -232,9 +231,9 @@ class Station(PlanWatch, StationCommands):
         open: the drone waits for them), then track every body and test the grasp."""
         names, config = self.options.bodies, self.options.tracking
         drone, rod = frame.bodies.get(names.drone), frame.bodies.get(names.rod)
-        flying = drone is not None and rod is not None and drone.tracking_valid
-        flying = flying and rod.tracking_valid
-        if flying:
+        both_seen = drone is not None and rod is not None and drone.tracking_valid
+        both_seen = both_seen and rod.tracking_valid
+        if both_seen:
             self.last_mocap = frame.receive_time
             due = frame.receive_time - self._last_pose_out >= 1.0 / self.options.pose_rate_hz
             if due and self.link is not None:
@@ -260,7 +259,7 @@ class Station(PlanWatch, StationCommands):
                 if name == names.ugv:
                     self.ugv_shadow.update(track)
                 self._log_pose(name, track.position, track.quaternion_xyzw, t)
-        if flying:
+        if both_seen:
             self._watch_frame(frame.receive_time, t)
 
     def _log_pose(self, name: str, position, quaternion, t: float) -> None:

@@ -3,7 +3,7 @@
 It implements :class:`~sim_bridge.firmware_interface.Firmware` (the fake radio end calls
 ``on_app``, ``on_pose``, ``on_command``, ``on_param``, ``log_values``) and is driven by the
 world (:mod:`sim_bridge.world_runner`), which feeds the IMU with :meth:`DroneFirmware.imu`
-and asks for the input with :meth:`DroneFirmware.tick` every controller period. The same
+and asks for the rotor thrusts with :meth:`DroneFirmware.tick` every controller period. The same
 object runs behind the fake Crazyflie and, without any radio, in the closed-loop tests.
 
 What would fly on the drone is the onboard core (``firmware/src``, through ctypes):
@@ -308,7 +308,7 @@ class DroneFirmware:
             u = np.zeros(4)
         if not self.motors_on:
             self.input = np.zeros(4)
-            return self.input
+            return np.zeros(4)
         thrusts = prioritize(u, self._inverse, self.config.rotors.thrust_max)
         self.input = self._allocation @ thrusts
         return thrusts

@@ -41,7 +41,8 @@ def _largest_scale(base: np.ndarray, direction: np.ndarray, high: float) -> floa
 
 
 def prioritize(u: np.ndarray, inverse: np.ndarray, thrust_max: float) -> np.ndarray:
-    """The u = [F, τ] the rotors can produce, giving up yaw torque first, then roll and pitch.
+    """The rotor thrusts nearest u = [F, τ] the rotors can produce: yaw torque given up
+    first, then roll and pitch.
 
     The rotor thrusts f = A⁻¹u must lie in [0, ``thrust_max``]; a naive per-rotor clip of
     an unreachable yaw torque would change the total thrust (with this frame's yaw

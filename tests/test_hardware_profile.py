@@ -226,7 +226,8 @@ def test_terrain_news_on_hardware_is_asked_for_and_said():
     assert choice.news == ("::1", 19870) and "terrain news ::1:19870" in choice.summary
     quiet = choose_hardware(args_of(*base), None)
     assert quiet.news is None and "no terrain news" in quiet.summary
-    for bad in ("19870", "host:", "host:0", "host:99999", "host:port"):
+    for bad in ("19870", "host:", "host:0", "host:99999", "host:port", "[]:80", "fe80::1",
+                "host:١٢"):  # fmt: skip
         with pytest.raises(ConfigError, match=r"--news .*expected HOST:PORT"):
             choose_hardware(args_of(*base, "--news", bad), None)
 

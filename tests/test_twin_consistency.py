@@ -18,11 +18,12 @@ needs on the rod body.
 import mujoco
 import numpy as np
 import pytest
+from rotor_fixtures import thrusts_for
 
 from groundstation.geometry import rod_angles
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import AerialManipulator
-from groundstation.model.rotors import allocation_matrix, mix
+from groundstation.model.rotors import allocation_matrix
 from groundstation.twin.parts_quadrotor import quadrotor_part
 
 DURATION = 1.0
@@ -69,13 +70,13 @@ def test_mujoco_quadrotor_matches_casadi_model(integrator):
         for n in ("fl", "fr", "rr", "rl")
     ]
     ctrls = [model.actuator(f"drone/thrust_{n}").id for n in ("fl", "fr", "rr", "rl")]
-    data.act[acts] = mix(commands[0], quad)
+    data.act[acts] = thrusts_for(commands[0], quad)
     A = allocation_matrix(quad)
 
     applied, hook_mj, angles_mj = [], [], []
     mujoco.mj_forward(model, data)
     for u_cmd in commands:
-        data.ctrl[ctrls] = mix(u_cmd, quad)
+        data.ctrl[ctrls] = thrusts_for(u_cmd, quad)
         applied.append(A @ data.act[acts])
         mujoco.mj_step(model, data)
         rod = data.site("drone/rod_end").xpos - data.body("drone/body").xpos

@@ -229,11 +229,14 @@ def test_holding_on_the_trailer_keeps_the_offset_from_the_last_standing_sample()
     ring[60:, 2] -= 0.004 * (k[60:] - 59) ** 2  # sinks from sample 60 on
     yaw = yaw_trailer + 0.3
     sunk = ring.copy()
-    held = hold_on_trailer(sunk, yaw.copy(), seat, frame)
+    held = hold_on_trailer(sunk, yaw.copy(), seat, frame, offset[2])
     assert held == 60  # the last sample within 1 cm of the start height (sunk 0.4, 1.6, ... cm)
     expected = seat + np.einsum("kij,j->ki", frame, offset)
     np.testing.assert_allclose(sunk[:held], ring[:held])
     np.testing.assert_allclose(sunk[held:, :2], expected[held:, :2], atol=1e-12)
     flat = ring[:60].copy()
-    assert hold_on_trailer(flat, yaw[:60].copy(), seat[:60], frame[:60]) is None
+    assert hold_on_trailer(flat, yaw[:60].copy(), seat[:60], frame[:60], offset[2]) is None
     np.testing.assert_array_equal(flat, ring[:60])
+    fallen = sunk.copy()  # measured off the plate already: forecast as the twin has it
+    fallen[:, 2] = ring[:, 2] - 0.1
+    assert hold_on_trailer(fallen.copy(), yaw.copy(), seat, frame, offset[2]) is None

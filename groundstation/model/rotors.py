@@ -1,7 +1,8 @@
 """The quadrotor's four rotors: their thrust limit, where they sit, and the allocation.
 
 The allocation maps the rotor thrusts f [N] to the body wrench u = [F, τ_x, τ_y, τ_z] the
-model's dynamics take (eq. 1); :func:`mix` is its exact inverse. Rotors in mixer order, with
+model's dynamics take (eq. 1); the firmware's mixer inverts it
+(:func:`sim_bridge.mixer.prioritize`). Rotors in mixer order, with
 x_front, x_rear, y, z from :class:`~groundstation.model.params.Quadrotor` (lab §1):
 
 ====  ===========  ==================================  ==========
@@ -16,12 +17,11 @@ index name         position [m; body]                  yaw sign
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.errors import ConfigError, ShapeError
+from groundstation.errors import ConfigError
 from groundstation.model.params import Quadrotor
 
 
@@ -58,35 +58,3 @@ def allocation_matrix(quad: Quadrotor) -> np.ndarray:
     """
     p = rotor_positions(quad)
     return np.vstack([np.ones(4), p[:, 1], -p[:, 0], YAW_SIGNS * quad.yaw_torque_per_thrust])
-
-
-@functools.lru_cache(maxsize=8)
-def _allocation(quad: Quadrotor) -> np.ndarray:
-    """:func:`allocation_matrix`, built once per frame (read-only)."""
-    matrix = allocation_matrix(quad)
-    matrix.flags.writeable = False
-    return matrix
-
-
-def mix(u, quad: Quadrotor) -> np.ndarray:
-    """Rotor thrusts [N] that produce u = [F, τ_x, τ_y, τ_z] exactly.
-
-    The exact inverse of :func:`allocation_matrix`, valid for the asymmetric frame (front and
-    rear rotor pairs at different distances from the CoM). No clamping: thrusts outside the
-    rotors' range are returned as they are; the actuators clamp them.
-
-    Parameters
-    ----------
-    u : array_like
-        Shape (4,) or (n, 4): total thrust F [N] and body torques τ [N m].
-    quad : Quadrotor
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape (4,) or (n, 4), rotor thrusts in mixer order [N].
-    """
-    u = np.asarray(u, dtype=float)
-    if u.shape[-1:] != (4,) or u.ndim > 2:
-        raise ShapeError(f"u: expected (4,) or (n, 4), got {u.shape}")
-    return np.linalg.solve(_allocation(quad), u.T).T

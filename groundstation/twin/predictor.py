@@ -9,7 +9,8 @@ the loop's ring centre (the point the hook must hit, lab §3.3) on the planner's
 The twin's model is the world's made lighter (:class:`~.prediction_model.PredictionModel`:
 sphere tyres, a plane while the known ground is all flat, lean collision and solver
 bookkeeping), stepped at 25/3 ms. The measured state is written into it as
-:func:`~.measurement.restore_state` says.
+:func:`~.measurement.restore_state` says. A payload that slips off the trailer in the twin
+is held on it where it last stood (:func:`hold_on_trailer`).
 
 The measurement, its noise and the prediction model are part of the twin's public face and
 are imported from here by the station.
@@ -232,7 +233,8 @@ class PayloadPredictor:
             ring[k], attitude[k] = site_xpos[self._ring], xquat[self._load]
             seat[k], frame[k] = site_xpos[self._seat], site_xmat[self._seat]
         yaw = np.unwrap(yaw_angles(attitude, "wxyz"))
-        held = hold_on_trailer(ring, yaw, seat, frame.reshape(-1, 3, 3))
+        resting = self.world.config.payload.ring_centre_height
+        held = hold_on_trailer(ring, yaw, seat, frame.reshape(-1, 3, 3), resting)
         vel = np.gradient(ring, controller.period, axis=0)
         for _ in range(self.config.smoothing_passes):
             inner = 0.3 * vel[:-2] + 0.4 * vel[1:-1] + 0.3 * vel[2:]
@@ -248,25 +250,24 @@ class PayloadPredictor:
 
 
 SLIPPED_OFF_M = 0.05
-"""The twin's ring this far below its starting height over the trailer's seat [m]: its payload
+"""The twin's ring this far below its resting height over the trailer's seat [m]: its payload
 has left the plate (a payload standing or rocking on it keeps that height within ~1 cm)."""
 STILL_ON_M = 0.01
 """… and the last sample within this of it [m] is where it last stood on the plate."""
 
 
 def hold_on_trailer(
-    ring: np.ndarray, yaw: np.ndarray, seat: np.ndarray, frame: np.ndarray
+    ring: np.ndarray, yaw: np.ndarray, seat: np.ndarray, frame: np.ndarray, resting: float
 ) -> int | None:
     """Where the twin's payload slips off the trailer, hold it on it instead; in place.
 
     A grasp needs the payload on the trailer, and near the plate's edge on rough ground
-    whether a free payload slips off is decided by millimetres the twin does not know (on
-    the class campaign the twin dropped such payloads a second before the grasp in three of
-    a hundred runs, and the world kept them on): planning a grasp of a payload lying on the
-    ground helps no one, and if the real one falls the station sees it
-    (:mod:`groundstation.mission.watch`). So from the last sample where the payload stood on
-    the plate (``STILL_ON_M``, before it sank ``SLIPPED_OFF_M``) the ring rides with the
-    trailer's seat frame at its offset there, and the yaw turns with the trailer.
+    whether a free payload slips off is decided by millimetres the twin does not know:
+    planning a grasp of a payload lying on the ground helps no one, and if the real one
+    falls the station sees it (:mod:`groundstation.mission.watch`). So from the last sample
+    where the payload stood on the plate (``STILL_ON_M``, before it sank ``SLIPPED_OFF_M``)
+    the ring rides with the trailer's seat frame at its offset there, and the yaw turns with
+    the trailer. A payload measured off the plate already is forecast as the twin has it.
 
     Parameters
     ----------
@@ -274,16 +275,22 @@ def hold_on_trailer(
         (K, 3) ring centre [m, inertial] and (K,) payload yaw [rad, unwrapped].
     seat, frame
         (K, 3) position [m] and (K, 3, 3) orientation of the trailer's ``payload_seat`` site.
+    resting
+        The ring centre's height over the seat with the payload standing on it [m].
 
     Returns
     -------
-    The sample held from, or None if the payload stayed on the trailer.
+    The sample held from, or None if the payload stayed on the trailer (or was off it at
+    the start).
     """
     offset = np.einsum("kji,kj->ki", frame, ring - seat)  # the ring in the seat's frame
-    sunk = np.flatnonzero(offset[:, 2] < offset[0, 2] - SLIPPED_OFF_M)
+    height = offset[:, 2]
+    if height[0] < resting - SLIPPED_OFF_M / 2:
+        return None
+    sunk = np.flatnonzero(height < resting - SLIPPED_OFF_M)
     if not sunk.size:
         return None
-    standing = np.flatnonzero(offset[: sunk[0], 2] >= offset[0, 2] - STILL_ON_M)
+    standing = np.flatnonzero(height[: sunk[0]] >= resting - STILL_ON_M)
     k = int(standing[-1]) if standing.size else 0
     ring[k:] = seat[k:] + np.einsum("kij,j->ki", frame[k:], offset[k])
     trailer_yaw = np.unwrap(np.arctan2(frame[:, 1, 0], frame[:, 0, 0]))
