@@ -351,19 +351,20 @@ def shipped_profiles() -> dict[str, Traversable]:
 
 
 def profile_source(name: str) -> Path | Traversable:
-    """The file a ``--hardware`` argument names: a path, else a shipped profile by name.
+    """The file a ``--hardware`` argument names: a shipped profile by name, else a path (as
+    for missions: in the repository's root ``sim_bridge`` is also a directory).
 
     Raises
     ------
     ConfigError
         If it is neither, listing the shipped profiles.
     """
-    path = Path(name)
-    if path.exists():
-        return path
     shipped = shipped_profiles()
     if name in shipped:
         return shipped[name]
+    path = Path(name)
+    if path.exists():
+        return path
     raise ConfigError(
         f"{name}: no such hardware profile, nor a shipped one ({', '.join(shipped)} in "
         "groundstation/scenarios/hardware)"

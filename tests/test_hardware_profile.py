@@ -22,6 +22,7 @@ from groundstation.hardware_profile import (
     UpAxis,
     load_profile,
     parse_profile,
+    profile_source,
     shipped_profiles,
 )
 from groundstation.launcher import mission_options
@@ -256,3 +257,13 @@ def test_a_profile_without_a_server_needs_the_flag(tmp_path):
         args_of("--hardware", profile, "--natnet", "127.0.0.1"), default_mission(), None
     )
     assert options.natnet_local_address == "127.0.0.1" and options.up_axis is UpAxis.Y
+
+
+def test_a_shipped_profiles_name_wins_over_a_directory_of_that_name(tmp_path, monkeypatch):
+    """In the repository's root ``sim_bridge`` is a directory too; the recipe's
+    ``--hardware sim_bridge`` means the shipped profile there, as a mission name would."""
+    (tmp_path / "sim_bridge").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_profile(profile_source("sim_bridge")).natnet.server == "127.0.0.1"
+    own = write(tmp_path, MINIMAL)
+    assert load_profile(profile_source(str(own))).name == "lab"
