@@ -5,7 +5,9 @@ import pytest
 
 from drivers.protocol.bundle import decode_bundle
 from groundstation.estimate.tracks import BodyTrack
+from groundstation.geometry import wrap_angle
 from groundstation.mission_file import default_mission
+from groundstation.model.dynamics import YAW
 from groundstation.pipeline import PipelineWorker, PlanJob, forecast_payload
 from groundstation.scenario import Scenario
 from groundstation.twin.predictor import measure
@@ -64,7 +66,9 @@ def test_a_cold_plan_and_a_replan_from_flight():
     assert third.success, third.reason
     assert third.reason.startswith("sqp: best of")  # a fresh choice of the grasp node
     shift = round((start - 102.0) / 0.05)
-    assert third.states[0, :16] == pytest.approx(first.states[shift, :16])
+    expected = first.states[shift, :16].copy()
+    expected[YAW] = wrap_angle(expected[YAW])  # a cold plan counts its yaw from (−π, π]
+    assert third.states[0, :16] == pytest.approx(expected)
     assert 3.0 - 1e-9 <= third.grasp_time_s <= 4.5 + 1e-9  # its window cut at grasp_by
 
 
