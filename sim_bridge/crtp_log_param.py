@@ -2,8 +2,10 @@
 
 :class:`LogParamPorts` is a part of :class:`~sim_bridge.fake_crazyflie.FakeCrazyflie` (its
 base class): the log blocks' configuration and timers, the TOC v2 replies, and parameter
-reads and writes, which reach the firmware's ``on_param``. It uses the fake's ``firmware``,
-``params``, ``counters``, ``_loop``, ``_peer``, ``_send`` and ``drone_time``.
+reads and writes, which reach the firmware's ``on_param`` (a float written with a number
+that is not finite keeps its value, and counts as the fake's malformed packets do). It uses
+the fake's ``firmware``, ``params``, ``counters``, ``_loop``, ``_peer``, ``_send``,
+``_malformed`` and ``drone_time``.
 
 LOGGING: TOC v2, reset, create/append (v2), delete, start, stop, periodic log data with the
 24-bit millisecond timestamp; PARAM: TOC v2, read, write (answered with the new value).
@@ -11,6 +13,7 @@ LOGGING: TOC v2, reset, create/append (v2), delete, start, stop, periodic log da
 
 import errno
 import logging
+import math
 import struct
 
 from sim_bridge.crtp import (
@@ -120,8 +123,12 @@ class LogParamPorts:
         code = "<" + entry.ctype.code
         if packet.channel == 2 and not entry.read_only:
             (value,) = struct.unpack(code, packet.data[2:])
-            self.params[entry.full_name] = value
-            self.firmware.on_param(entry.full_name, value)
+            if entry.ctype is CType.FLOAT and not math.isfinite(value):
+                # kept as it was; the reply (cflib waits for one) gives the value kept
+                self._malformed(packet, f"param {entry.full_name}: {value} is not finite")
+            else:
+                self.params[entry.full_name] = value
+                self.firmware.on_param(entry.full_name, value)
         value = self.params[entry.full_name]
         value = float(value) if entry.ctype is CType.FLOAT else int(value)
         status = b"\x00" if packet.channel == 1 else b""

@@ -41,7 +41,6 @@ import argparse
 import asyncio
 import contextlib
 import logging
-import math
 import struct
 from collections import Counter
 from typing import ClassVar
@@ -58,8 +57,8 @@ from drivers.protocol.crtp_pose import (
     decode_external_pose,
     decode_rod_pose,
 )
-from sim_bridge.crtp import CrtpPacket, CType, Port, decode_crtp, encode_crtp
-from sim_bridge.crtp_log_param import PARAM_TOC, LogParamPorts
+from sim_bridge.crtp import CrtpPacket, Port, decode_crtp, encode_crtp
+from sim_bridge.crtp_log_param import LogParamPorts
 from sim_bridge.firmware_interface import Body, DroneCommand, Firmware, MocapEchoFirmware
 from sim_bridge.onboard_app import AppEvent
 from sim_bridge.radio import RadioModel, add_radio_arguments, radio_from_arguments
@@ -221,7 +220,7 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
         elif reply is not None:
             self._send(reply, addr)
 
-    def _malformed(self, packet: CrtpPacket, error: Exception) -> None:
+    def _malformed(self, packet: CrtpPacket, error: Exception | str) -> None:
         """Count a dropped packet; log the first of its port and channel."""
         self.counters["malformed"] += 1
         if (packet.port, packet.channel) not in self._logged:
@@ -334,26 +333,11 @@ class FakeCrazyflie(LogParamPorts, asyncio.DatagramProtocol):
     def _setpoint(self, packet: CrtpPacket):
         self.counters["setpoints"] += 1
 
-    def _param_port(self, packet: CrtpPacket):
-        """PARAM (:class:`LogParamPorts`), but a float parameter written with a number that is
-        not finite keeps its value: counted as malformed, answered with the value kept."""
-        if packet.channel == 2 and len(packet.data) == 6:
-            ident = packet.data[0] | packet.data[1] << 8
-            entry = PARAM_TOC[ident] if ident < len(PARAM_TOC) else None
-            if entry is not None and entry.ctype is CType.FLOAT and not entry.read_only:
-                (value,) = struct.unpack("<f", packet.data[2:])
-                if not math.isfinite(value):
-                    error = ProtocolError(f"param {entry.full_name}: {value} is not finite")
-                    self._malformed(packet, error)
-                    kept = struct.pack("<f", float(self.params[entry.full_name]))
-                    return CrtpPacket(Port.PARAM, 2, packet.data[:2] + kept)
-        return self._param(packet)
-
     _HANDLERS: ClassVar[dict] = {
         Port.LINKCTRL: _linkctrl,
         Port.PLATFORM: _platform,
         Port.LOGGING: LogParamPorts._logging,
-        Port.PARAM: _param_port,
+        Port.PARAM: LogParamPorts._param,
         Port.MEM: _mem,
         Port.LOCALIZATION: _localization,
         Port.APP: _app_port,

@@ -10,14 +10,13 @@ Hostile bytes are refused with a status, in process and in a build with AddressS
 UndefinedBehaviorSanitizer that reports any read outside the bytes given.
 """
 
-import shutil
 import struct
 import subprocess
 import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
+from c_fixtures import COMPILER, CORE_SOURCES, ROOT, STRICT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from link_fixtures import mission_bundle_bytes
@@ -52,10 +51,6 @@ from sim_bridge.onboard_core import (
     status_name,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-SOURCES = sorted((ROOT / "firmware" / "src").glob("*.c"))
-STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror"]
-COMPILER = shutil.which("cc") or shutil.which("gcc")
 EPS32 = float(np.finfo(np.float32).eps)
 ULPS = 8
 """Allowed error in float32 ulps of a channel's largest coefficient, or of a law's terms."""
@@ -136,7 +131,7 @@ def check_evaluations_agree(data: bytes, seed: int = 0) -> float:
 
 def test_the_core_compiles_clean_with_the_strict_flags(tmp_path):
     assert COMPILER, "a C compiler is a requirement of the install"
-    for source in SOURCES:
+    for source in CORE_SOURCES:
         subprocess.run(
             [COMPILER, *STRICT, "-O2", "-c", str(source), "-o", str(tmp_path / "core.o")],
             check=True,
@@ -149,7 +144,7 @@ def test_the_built_core_is_not_older_than_its_sources():
     library = onboard_core.library_path()
     if library is None or library.parent != ROOT / "sim_bridge":
         pytest.skip("the core is not built in this source tree")
-    newest = max(p.stat().st_mtime for p in [*SOURCES, *SOURCES[0].parent.glob("*.h")])
+    newest = max(p.stat().st_mtime for p in [*CORE_SOURCES, *CORE_SOURCES[0].parent.glob("*.h")])
     assert library.stat().st_mtime >= newest, "stale core: pip install -c constraints.txt -e ."
 
 
@@ -564,7 +559,7 @@ def test_the_core_survives_hostile_bytes_under_the_sanitizers(planned, tmp_path)
     harness = tmp_path / "decode_records"
     build = subprocess.run(
         [COMPILER, *STRICT, "-g", "-O1", "-fsanitize=address,undefined",
-         "-fno-sanitize-recover=all", f"-I{SOURCES[0].parent}", *map(str, SOURCES),
+         "-fno-sanitize-recover=all", f"-I{CORE_SOURCES[0].parent}", *map(str, CORE_SOURCES),
          str(ROOT / "firmware" / "test" / "decode_records.c"), "-lm", "-o", str(harness)],
         capture_output=True, text=True,
     )  # fmt: skip

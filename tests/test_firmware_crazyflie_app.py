@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from c_fixtures import COMPILER, CORE_SOURCES, ROOT, STRICT
 
 from drivers.crazyflie.app_link import HL_GOTO, HL_LAND, HL_STOP, HL_TAKEOFF
 from drivers.crazyflie.commands import (
@@ -37,14 +38,11 @@ from drivers.protocol.chunk_sender import ChunkSender, SenderState
 from drivers.protocol.chunking import CRTP_FRAMING
 from drivers.protocol.gains import compress_gains, compress_reference
 from drivers.protocol.start import StartStatus
+from sim_bridge.onboard_core import declare
 
-ROOT = Path(__file__).resolve().parents[1]
-CORE_SOURCES = sorted((ROOT / "firmware" / "src").glob("*.c"))
 APP = ROOT / "firmware" / "crazyflie" / "src" / "hookgrasp_app.c"
 FAKES = ROOT / "firmware" / "crazyflie" / "test" / "fakes.c"
 STUBS = ROOT / "firmware" / "crazyflie" / "test" / "stubs"
-COMPILER = shutil.which("cc") or shutil.which("gcc")
-CORE_FLAGS = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror"]
 APP_FLAGS = ["-std=gnu11", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-pthread"]
 
 OFF, HOVER, PLAN, LAND, LANDED = 0, 2, 3, 4, 5
@@ -141,7 +139,7 @@ def library(tmp_path_factory) -> Path:
     (build / "include" / "core").mkdir()
     for header in ("hg_core.h", "hg_mission.h"):
         shutil.copyfile(ROOT / "firmware" / "src" / header, build / "include" / "core" / header)
-    objects = [_compile(s, CORE_FLAGS, build / f"core_{s.stem}.o") for s in CORE_SOURCES]
+    objects = [_compile(s, STRICT, build / f"core_{s.stem}.o") for s in CORE_SOURCES]
     app_include = ["-iquote", str(build / "include" / "app"), "-I", str(STUBS)]
     objects.append(_compile(APP, [*APP_FLAGS, *app_include], build / "hookgrasp_app.o"))
     objects.append(_compile(FAKES, [*APP_FLAGS, "-I", str(STUBS)], build / "fakes.o"))
@@ -172,10 +170,7 @@ class Drone:
     def __init__(self, library: Path, directory: Path, position, yaw_deg=0.0, start=True):
         copy = directory / f"hookgrasp_app_{next(_INSTANCES)}.so"
         shutil.copyfile(library, copy)
-        self.lib = lib = ctypes.CDLL(str(copy))
-        for name, (result, arguments) in _SIGNATURES.items():
-            function = getattr(lib, name)
-            function.restype, function.argtypes = result, arguments
+        self.lib = lib = declare(ctypes.CDLL(str(copy)), _SIGNATURES, {}, __name__)
         self.seq = itertools.count(1)
         lib.hgtest_set_time_us(1_000_000)
         self.set_state(position, attitude_deg=(0.0, 0.0, yaw_deg))

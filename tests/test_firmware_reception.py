@@ -11,14 +11,13 @@ answers with the statuses of :class:`~drivers.protocol.start.StartStatus`.
 """
 
 import binascii
-import shutil
 import struct
 import subprocess
 import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
+from c_fixtures import COMPILER, CORE_SOURCES, ROOT, STRICT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from link_fixtures import mission_bundle_bytes
@@ -48,9 +47,6 @@ from groundstation.model.dynamics import HookedQuadrotor
 from sim_bridge.firmware_config import FirmwareConfig, supervisor_config
 from sim_bridge.onboard_app import AppAnswer, AppEvent, OnboardApp, Supervisor, fence
 
-ROOT = Path(__file__).resolve().parents[1]
-SOURCES = sorted((ROOT / "firmware" / "src").glob("*.c"))
-COMPILER = shutil.which("cc") or shutil.which("gcc")
 MAX_BUNDLE = 16384
 """HG_MAX_BUNDLE_SIZE: the largest bundle a slot of the C app holds [bytes]."""
 
@@ -218,10 +214,10 @@ def test_the_reception_survives_hostile_packets_under_the_sanitizers(blob, tmp_p
     harness = tmp_path / "feed_packets"
     build = subprocess.run(
         [
-            *(COMPILER, "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-g", "-O1"),
+            *(COMPILER, *STRICT, "-g", "-O1"),
             *("-fsanitize=address,undefined", "-fno-sanitize-recover=all"),
-            f"-I{SOURCES[0].parent}",
-            *map(str, SOURCES),
+            f"-I{CORE_SOURCES[0].parent}",
+            *map(str, CORE_SOURCES),
             str(ROOT / "firmware" / "test" / "feed_packets.c"),
             *("-lm", "-o", str(harness)),
         ],

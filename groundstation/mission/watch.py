@@ -395,11 +395,10 @@ class PlanWatch:
             sm.Phase.TRACK, sm.Phase.CARRY, sm.Phase.HOLD
         ):  # fmt: skip
             return None
-        flown = self._active(now)
-        if flown is None or drone.time < self.machine.active.start_time:
+        flown = self._active(drone.time)  # the plan at the pose's exposure, if it had begun
+        if flown is None:
             return None
-        outcome, _ = flown
-        tau = drone.time - self.machine.active.start_time
+        outcome, tau = flown
         planned = np.array([np.interp(tau, outcome.times, c) for c in outcome.hook_path.T])
         hook = self.hook()
         error = float(np.linalg.norm(hook - planned))

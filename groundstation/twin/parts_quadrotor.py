@@ -1,19 +1,8 @@
 """The quadrotor with its hook rod, as a ``mujoco.MjSpec`` part.
 
 Frames: the part's body frame is the drone's body frame (origin at the CoM, x forward, y left,
-z up). Rotors (:mod:`groundstation.model.rotors`), in the order used by the mixer and the
-actuators:
-
-====  ===========  ==================================  ==========
-index name         position [m; body]                  yaw sign
-====  ===========  ==================================  ==========
-0     ``fl``       (+x_front, +y, z)                   −1
-1     ``fr``       (+x_front, −y, z)                   +1
-2     ``rr``       (−x_rear, −y, z)                    −1
-3     ``rl``       (−x_rear, +y, z)                    +1
-====  ===========  ==================================  ==========
-
-with x_front, x_rear, y, z from :class:`~groundstation.model.params.Quadrotor` (lab §1).
+z up). The rotors, their sites and thrust actuators, are those of
+:mod:`groundstation.model.rotors` (names, positions, yaw signs), in its mixer order.
 
 The hook rod hangs from a 2-DoF universal joint at the CoM: the outer hinge ``hook_y`` about
 body y (angle β), then the inner hinge ``hook_x`` about the rotated x (angle α), so that with
