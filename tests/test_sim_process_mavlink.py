@@ -34,10 +34,13 @@ def test_a_bundle_goes_up_signed_through_the_lossy_radio_to_the_mavlink_process(
             async with open_link(uri, command_timeout=0.3) as unsigned:
                 with pytest.raises(LinkError, match="signs its messages"):
                     await unsigned.upload(bundle, slot=1)  # refused: not signed
-            async with open_link(uri, signing_key=keyfile, upload_rate=250.0) as link:
+            # a START and its ACK each cross the 20 % loss: 3 tries fail together 1 time in 21
+            # (CI saw it); 8 tries of 0.3 s, 1 in 3500, all before the 4 s start time
+            options = dict(signing_key=keyfile, upload_rate=250.0, command_attempts=8)
+            async with open_link(uri, command_timeout=0.3, **options) as link:
                 report = await link.upload(bundle, slot=0)
                 try:
-                    await link.start(0, time.monotonic() + 1.0)
+                    await link.start(0, time.monotonic() + 4.0)
                     verdict = "ACCEPTED"
                 except StartRefusedError as error:
                     verdict = error.status.name
