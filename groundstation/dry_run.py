@@ -41,7 +41,7 @@ from drivers.natnet import NatNetClient
 from groundstation import __version__
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.mocap_axes import BodyNames, BodySelector, UpAxis, body_name, describe
-from groundstation.mission.report import StationOptions
+from groundstation.mission.options import StationOptions
 from groundstation.station import Station, WorkerFactory, natnet_config
 from groundstation.worker import start_worker
 

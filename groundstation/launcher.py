@@ -29,7 +29,7 @@ from drivers.errors import DriverError
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.hardware_options import HardwareChoice, choose_hardware, load_hardware
 from groundstation.mission.guidance import GuidanceSettings
-from groundstation.mission.report import StationOptions
+from groundstation.mission.options import StationOptions
 from groundstation.mission_file import Mission
 from groundstation.station import run_mission
 from logs import world_log_path

@@ -45,7 +45,8 @@ from groundstation.mission.commands import StationCommands
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.mocap_axes import frame_to_world
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
-from groundstation.mission.report import MissionSummary, StationOptions, summarize
+from groundstation.mission.options import StationOptions
+from groundstation.mission.report import MissionSummary, summarize
 from groundstation.mission.safety import SafetyInputs, SafetyMonitor
 from groundstation.mission.ugv_shadow import UgvShadow
 from groundstation.mission.watch import PlanWatch

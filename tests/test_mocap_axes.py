@@ -26,7 +26,7 @@ from groundstation.mission.mocap_axes import (
     pose_to_world,
     pose_to_y_up,
 )
-from groundstation.mission.report import StationOptions
+from groundstation.mission.options import StationOptions
 from groundstation.mission_file import default_mission
 from groundstation.station import Station, natnet_config
 

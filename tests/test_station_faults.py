@@ -13,7 +13,7 @@ import asyncio
 import numpy as np
 import pytest
 
-from groundstation.mission.report import StationOptions
+from groundstation.mission.options import StationOptions
 from groundstation.mission.state_machine import Phase
 from groundstation.mission.timing import MissionTiming
 from groundstation.mission_file import default_mission

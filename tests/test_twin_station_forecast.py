@@ -23,7 +23,7 @@ from groundstation.estimate.tracks import (
     track_body,
     ugv_measurement,
 )
-from groundstation.mission.report import UGV_TRACKING
+from groundstation.mission.options import UGV_TRACKING
 from groundstation.mission.ugv_shadow import UgvShadow
 from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.scenario import mission_path, mission_terrain

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from groundstation.estimate.tracks import BodyTrack, track_body
-from groundstation.mission.report import UGV_TRACKING
+from groundstation.mission.options import UGV_TRACKING
 from groundstation.mission.ugv_shadow import UgvShadow, car_state
 from groundstation.twin.path import paperclip
 from groundstation.twin.ugv_controller import UgvController

@@ -34,7 +34,8 @@ from groundstation.campaign.latency import Charger, LatencyModel
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
 from groundstation.errors import ConfigError
 from groundstation.mission.guidance import GuidanceSettings
-from groundstation.mission.report import MissionSummary, StationOptions
+from groundstation.mission.options import StationOptions
+from groundstation.mission.report import MissionSummary
 from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
 from groundstation.station import run_mission
