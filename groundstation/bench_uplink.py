@@ -87,35 +87,20 @@ def plan_bundle(
 ) -> PlannedBundle:
     """Plan ``mission`` (horizon ``duration_s``; None: the mission's) and encode its bundle."""
     from groundstation.bundling import bundle_stage
-    from groundstation.control.lqr import Linearization, LqrWeights
-    from groundstation.model.dynamics import HookedQuadrotor
-    from groundstation.pipeline import control_stage
+    from groundstation.pipeline import plan_scenario
     from groundstation.plan.planner import GraspPlanner
     from groundstation.plan.problem import GraspTask
-    from groundstation.scenario import Scenario
 
     mission = mission or default_mission()
     if duration_s is not None:
         grasp = dataclasses.replace(mission.grasp, duration_s=float(duration_s))
         mission = dataclasses.replace(mission, grasp=grasp)
-    scenario = Scenario.from_mission(mission)
-    scenario.drive(2.0)
-    forecast = scenario.forecast(mission.grasp.duration_s)
     progress(f"planning {mission.name} over {mission.grasp.duration_s} s (about a minute)")
     planner = GraspPlanner(GraspTask.from_mission(mission), compile_functions=False)
-    plan = planner.plan(forecast, scenario.drone_start_hook_state(HookedQuadrotor()))
+    made = plan_scenario(mission, planner)
+    plan, reference, schedule = made.plan, made.reference, made.schedule
     if not plan.success:
         raise HookgraspError(f"bench uplink: the plan failed: {plan.message}")
-    model = HookedQuadrotor(planner.params)
-    weights = LqrWeights.from_controller_spec(mission.controller)
-    reference, schedule = control_stage(
-        model,
-        Linearization(model),
-        weights,
-        plan,
-        mission.payload.mass_kg,
-        mission.controller.rate_hz,
-    )
     encoding = time.perf_counter()
     bundle, data = bundle_stage(reference, schedule, plan_id=1, start_time=0.0)
     encode_s = time.perf_counter() - encoding

@@ -98,10 +98,10 @@ def run_missions(args: argparse.Namespace) -> int:
 
 
 def run_plan(args: argparse.Namespace) -> int:
+    from groundstation.pipeline import plan_scenario
     from groundstation.plan.planner import GraspPlanner
     from groundstation.plan.problem import GraspTask
     from groundstation.plots import plot_plan
-    from groundstation.scenario import Scenario
 
     mission = load(args)
     print(
@@ -109,13 +109,11 @@ def run_plan(args: argparse.Namespace) -> int:
         f"{mission.grasp.window_s[0]}–{mission.grasp.window_s[1]} s of "
         f"{mission.grasp.duration_s} s"
     )
-    scenario = Scenario.from_mission(mission)
-    scenario.drive(args.settle)
-    forecast = scenario.forecast(mission.grasp.duration_s)
-    print(f"forecast: {len(forecast.times)} points from the twin")
     planner = GraspPlanner(GraspTask.from_mission(mission))
     print(f"planner built in {planner.build_time_s:.1f} s")
-    plan = planner.plan(forecast, scenario.drone_start_hook_state(HookedQuadrotor()))
+    made = plan_scenario(mission, planner, args.settle, gains=False)
+    plan = made.plan
+    print(f"forecast: {len(made.forecast.times)} points from the twin")
     print(f"plan: {plan.status.value} — {plan.message}")
     if not plan.success:
         return 1

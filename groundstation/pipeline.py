@@ -37,7 +37,7 @@ from groundstation.plan.planner import REPLAN_ITERATIONS, GraspPlanner, unreacha
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan
 from groundstation.plan.transcription import EPSILON, KAPPA
-from groundstation.scenario import mission_path, mission_payload, mission_terrain
+from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
 from groundstation.twin.predictor import (
     SHORT_HORIZON_TWIN,
     PayloadPredictor,
@@ -124,6 +124,41 @@ def control_stage(
         reference, linearization, weights, period=1.0 / rate_hz, implementation=implementation
     )
     return reference, solution.schedule
+
+
+@dataclass(frozen=True)
+class ScenarioPlan:
+    """A plan of a mission's own simulated scenario (:func:`plan_scenario`)."""
+
+    scenario: Scenario
+    """The world the plan was made in, driven up to the plan's start."""
+    forecast: PayloadForecast
+    plan: Plan
+    reference: Reference | None = None
+    """ξ*(t), u*(t) of a successful plan, with ``schedule`` its LTV-LQR gains; else None."""
+    schedule: GainSchedule | None = None
+
+
+def plan_scenario(
+    mission: Mission, planner: GraspPlanner, settle_s: float = 2.0, gains: bool = True
+) -> ScenarioPlan:
+    """Predict, plan and (``gains``) compute the reference and gains of ``mission`` from its
+    own scenario, the UGV driven ``settle_s`` [s] up to speed first: the offline chain of
+    ``groundstation plan``, ``analyze`` and ``bench``, with the station's stages
+    (:func:`control_stage`)."""
+    scenario = Scenario.from_mission(mission)
+    scenario.drive(settle_s)
+    forecast = scenario.forecast(mission.grasp.duration_s)
+    model = HookedQuadrotor(planner.params)
+    plan = planner.plan(forecast, scenario.drone_start_hook_state(model))
+    if not (gains and plan.success):
+        return ScenarioPlan(scenario, forecast, plan)
+    weights = LqrWeights.from_controller_spec(mission.controller)
+    reference, schedule = control_stage(
+        model, Linearization(model), weights, plan, mission.payload.mass_kg,
+        mission.controller.rate_hz,
+    )  # fmt: skip
+    return ScenarioPlan(scenario, forecast, plan, reference, schedule)
 
 
 def attempt_steps(task: GraspTask, window_lead_s: float) -> int:

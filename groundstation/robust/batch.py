@@ -28,17 +28,14 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from groundstation.control.lqr import Linearization, LqrWeights, solve_lqr
-from groundstation.control.reference import reference_from_plan
 from groundstation.errors import HookgraspError
 from groundstation.executors import run_tasks
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.pipeline import load_masses
+from groundstation.pipeline import plan_scenario
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask
 from groundstation.robust.analysis import AnalysisSettings, analyze_reference
-from groundstation.scenario import Scenario
 
 log = logging.getLogger(__name__)
 
@@ -168,21 +165,10 @@ def analyze_case(base: Mission, case: BatchCase, settings: AnalysisSettings) -> 
     mission = case.mission(base)
     model = HookedQuadrotor()
     try:
-        task = GraspTask.from_mission(mission)
-        scenario = Scenario.from_mission(mission)
-        scenario.drive(2.0)
-        forecast = scenario.forecast(task.duration_s)
-        plan = _planner(task, model).plan(forecast, scenario.drone_start_hook_state(model))
-        if not plan.success:
-            raise HookgraspError(f"planner: {plan.status.name}: {plan.message}")
-        # κ rounded as the station does: the solver leaves it within its tolerance of 0 or 1,
-        # and the reference needs m_L to switch exactly once
-        masses = load_masses(plan, model, mission.payload.mass_kg)
-        reference = reference_from_plan(
-            model, plan.times, plan.states[:, :16], plan.inputs[:, :4], masses
-        )
-        weights = LqrWeights.from_controller_spec(mission.controller)
-        schedule = solve_lqr(reference, Linearization(model), weights).schedule
+        made = plan_scenario(mission, _planner(GraspTask.from_mission(mission), model))
+        if not made.plan.success:
+            raise HookgraspError(f"planner: {made.plan.status.name}: {made.plan.message}")
+        reference, schedule = made.reference, made.schedule
         plan_time = time.perf_counter() - started
         result = analyze_reference(
             model, reference, schedule, settings, start=_WARM_START.get("last")
