@@ -19,6 +19,12 @@ Imperfections, seeded: ``loss`` drops frames at random; ``dropouts`` are spans o
 tracking in which no frame is sent at all. A body missing from the pose source's answer is
 sent untracked (tracking-valid bit clear, zero pose).
 
+SERVERINFO announces ``natnet_version`` (4.1 unless configured otherwise) and frames and
+model definitions are encoded for it by :mod:`drivers.protocol.natnet`, whose docstring has
+the full layout. From 4.1 every frame section is an int32 item count, an int32 byte count of
+the items, then the items, and every MODELDEF dataset an int32 kind, an int32 byte count,
+then the dataset; before 4.1 the byte counts are absent.
+
 This module imports only :mod:`drivers.protocol.natnet`; it does not depend on the package
 ``sim_bridge`` being initialised.
 """

@@ -68,9 +68,10 @@ def test_a_non_finite_timestamp_refuses_the_frame(bad):
 
 
 def test_an_unterminated_string_is_truncation_not_a_crash():
-    payload = struct.pack("<ii", 0, 1) + struct.pack("<i", 100) + b"x" * 60_000
+    """Before 4.1 the marker sets' names are read (from 4.1 they are skipped by size)."""
+    payload = struct.pack("<ii", 0, 1) + b"x" * 60_000
     with pytest.raises(ProtocolError, match="NUL"):
-        parse_frame(payload, V41)
+        parse_frame(payload, NatNetVersion(4, 0))
 
 
 # -- frame numbers ---------------------------------------------------------------------------

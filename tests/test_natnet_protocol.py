@@ -84,7 +84,8 @@ def model_definitions(version: NatNetVersion):
         st.builds(SkeletonDescription, names, i32, st.lists(body, max_size=2).map(tuple)),
     ]
     if version >= V41:
-        datasets.append(st.builds(OpaqueDataset, st.integers(3, 9), st.binary(max_size=20)))
+        kinds = st.integers(0, 9).filter(lambda kind: kind != 1)
+        datasets.append(st.builds(OpaqueDataset, kinds, st.binary(max_size=20)))
     return st.lists(st.one_of(datasets), max_size=5).map(lambda d: ModelDefinitions(tuple(d)))
 
 
@@ -92,6 +93,23 @@ def payload(datagram: bytes, expected: MessageId) -> bytes:
     message_id, body = split_message(datagram)
     assert message_id == expected
     return body
+
+
+def as_parsed(models: ModelDefinitions, version: NatNetVersion) -> ModelDefinitions:
+    """What parsing gives back: from 4.1 every dataset but a rigid body comes back as bytes."""
+    if version < V41:
+        return models
+    kept = []
+    for dataset in models.datasets:
+        if isinstance(dataset, RigidBodyDescription | OpaqueDataset):
+            kept.append(dataset)
+        else:
+            alone = payload(
+                pack_model_definitions(ModelDefinitions((dataset,)), version), MessageId.MODELDEF
+            )
+            kind, size = struct.unpack_from("<ii", alone, 4)
+            kept.append(OpaqueDataset(kind, alone[12 : 12 + size]))
+    return ModelDefinitions(tuple(kept))
 
 
 # -- round trips ---------------------------------------------------------------------------
@@ -104,6 +122,8 @@ def test_frame_round_trip(version, frame):
     if version.major < 4:  # no precision timestamp on the wire before 4.0
         frame = FrameOfData(**{**frame.__dict__, "precision_seconds": 0, "precision_fraction": 0})
     datagram = pack_frame(frame, version)
+    if version >= V41:  # the marker-set section is skipped by its size
+        frame = FrameOfData(**{**frame.__dict__, "marker_sets": ()})
     assert parse_frame(payload(datagram, MessageId.FRAMEOFDATA), version) == frame
 
 
@@ -113,7 +133,10 @@ def test_frame_round_trip(version, frame):
 def test_model_definitions_round_trip(version, data):
     models = data.draw(model_definitions(version))
     datagram = pack_model_definitions(models, version)
-    assert parse_model_definitions(payload(datagram, MessageId.MODELDEF), version) == models
+    parsed = parse_model_definitions(payload(datagram, MessageId.MODELDEF), version)
+    assert parsed == as_parsed(models, version)
+    assert parsed.rigid_bodies == models.rigid_bodies
+    assert pack_model_definitions(parsed, version) == datagram
 
 
 @FAST
@@ -312,6 +335,8 @@ def test_unsupported_versions_and_unencodable_fields():
         pack_frame(FrameOfData(1, (RigidBodyData(1, (0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),)), V41)
     with pytest.raises(ProtocolError, match=r"4\.1"):
         pack_model_definitions(ModelDefinitions((OpaqueDataset(3, b""),)), NatNetVersion(4, 0))
+    with pytest.raises(ProtocolError, match="RigidBodyDescription"):
+        pack_model_definitions(ModelDefinitions((OpaqueDataset(1, b""),)), V41)
     with pytest.raises(ProtocolError, match="NUL"):
         pack_model_definitions(ModelDefinitions((RigidBodyDescription("a\0b", 1),)), V41)
     with pytest.raises(InputError):

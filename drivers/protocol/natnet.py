@@ -14,23 +14,55 @@ from                           change
 4.0                            rigid-body descriptions carry marker names; frames carry
                                the precision timestamp (seconds, fraction)
 4.1                            every model-definition dataset and every frame section
-                               is preceded by its size in bytes; frames carry assets
+                               carries its size in bytes; frames carry assets
 =============================  ===================================================
 
 The precision timestamp follows the NatNet SDK's own Python sample, which reads it for every
 major version ≥ 4 (protocols §3.2 gives 4.1).
 
+A FRAMEOFDATA payload (little-endian, no padding)::
+
+    int32                frame number
+    the sections below, in this order, each laid out as
+        int32            item count n
+        int32            size: bytes of the n items that follow (4.1 and later only)
+        n items
+    suffix               uint32 timecode, uint32 subframe, float64 timestamp [s],
+                         uint64 mid-exposure, data-received and transmit stamps,
+                         uint32 precision seconds and fraction (4.0 and later),
+                         int16 flags (bit 0 recording, bit 1 models changed)
+
+    section              one item
+    marker sets          name (NUL-terminated), int32 m, m × float32 x, y, z [m]
+    legacy markers       float32 x, y, z [m]
+    rigid bodies         38-byte rigid-body record (below)
+    skeletons            int32 id, int32 m, m rigid-body records
+    assets (4.1+ only)   int32 id, int32 m, m rigid-body records, int32 k, k × 26-byte markers
+    labelled markers     int32 id, float32 x, y, z, float32 size, int16 params,
+                         float32 residual (26 bytes)
+    force plates         int32 id, int32 channels, each channel: int32 k, k × float32
+    devices              as force plates
+
+A MODELDEF payload is int32 dataset count, then per dataset int32 kind (0 marker set,
+1 rigid body, 2 skeleton, 3 and up other descriptions), from 4.1 int32 size (bytes of the
+dataset that follow), and the dataset.
+
 Rigid-body records in a frame (38 bytes from 3.0): int32 id, float32 x, y, z [m], float32
 qx, qy, qz, qw (the quaternion in **x, y, z, w** order, as on the wire; every field here
 says ``_xyzw``), float32 mean marker error [m], int16 flags with bit 0 = tracking valid.
 
-Parsers check every count against the bytes left, every string for its NUL and UTF-8, and
-every 4.1 size prefix against what it announces, and every float for finiteness (a NaN or
-infinite pose, marker or timestamp refuses the whole message); any violation is a
-:class:`ProtocolError`, and no other exception leaves a parser.
-Frame sections the station does not use (skeletons, assets, labelled markers, force plates,
-devices) are checked for length and skipped; packing writes them empty. Trailing bytes after
-a frame's last field are ignored (NatNet 2's end-of-data tag).
+From 4.1 a parser looks inside only what the station uses: a frame's rigid-body section and
+MODELDEF's rigid-body datasets, whose items must fill exactly their announced size. Every
+other frame section is skipped by its size without being read (:attr:`FrameOfData.marker_sets`
+stays empty) and every other dataset is kept unread as an :class:`OpaqueDataset`. Before 4.1
+there are no sizes, so every item is walked; marker sets are then returned, the other
+sections skipped item by item.
+
+Parsers check every count and size against the bytes left, every string they read for its NUL
+and UTF-8, and every float they read for finiteness (a NaN or infinite pose or timestamp
+refuses the whole message); any violation is a :class:`ProtocolError`, and no other
+exception leaves a parser. Packing writes the unused sections empty. Trailing bytes after a
+frame's last field are ignored (NatNet 2's end-of-data tag).
 
 The module is split for size: framing, versions, connect and server info are in
 :mod:`.natnet_base`, model definitions in :mod:`.natnet_models`, frames of data here; every
@@ -41,7 +73,6 @@ from dataclasses import dataclass
 
 from drivers.errors import ProtocolError
 from drivers.protocol.natnet_base import (
-    _ASSET_MARKER_SIZE,
     _I16,
     _I32,
     _LABELED_MARKER_SIZE,
@@ -57,12 +88,14 @@ from drivers.protocol.natnet_base import (
     NatNetVersion,
     ServerInfo,
     _cstring,
-    _expect_end,
+    _expect_size,
     _frame_version,
     _has_sizes,
     _pack,
     _read_count,
+    _read_size,
     _Reader,
+    _sized_reader,
     pack_connect,
     pack_message,
     pack_server_info,
@@ -159,7 +192,8 @@ class FrameOfData:
     rigid_bodies
         Rigid bodies in wire order.
     marker_sets
-        Marker sets in wire order.
+        Marker sets in wire order; always empty when parsed from NatNet ≥ 4.1, whose
+        marker-set section is skipped by its size.
     timecode, timecode_sub
         SMPTE timecode words.
     timestamp
@@ -235,23 +269,18 @@ def parse_frame(payload: bytes, version: NatNetVersion) -> FrameOfData:
     version = _frame_version(version)
     reader = _Reader(payload, "NatNet FRAMEOFDATA")
     (frame_number,) = reader.unpack(_I32)
-    marker_sets = _read_section(reader, version, "marker sets", 5, _read_marker_set)
-    _read_section(reader, version, "legacy markers", 12, lambda r: r.take(12))
-    bodies = _read_section(reader, version, "rigid bodies", 38, _read_rigid_body)
-    _read_section(reader, version, "skeletons", 8, _skip_skeleton)
     if _has_sizes(version):
-        _read_section(reader, version, "assets", 12, _skip_asset)
-    _read_section(reader, version, "labelled markers", 26, lambda r: r.take(_LABELED_MARKER_SIZE))
-    _read_section(reader, version, "force plates", 8, _skip_channels)
-    _read_section(reader, version, "devices", 8, _skip_channels)
+        marker_sets, bodies = (), _read_sized_sections(reader)
+    else:
+        marker_sets, bodies = _read_sections(reader)
     timecode, timecode_sub, timestamp = reader.finite(_SUFFIX_TIMECODE, "timestamp")
     exposure, received, transmit = reader.unpack(_SUFFIX_STAMPS)
     precision = reader.unpack(_SUFFIX_PRECISION) if version.major >= 4 else (0, 0)
     (flags,) = reader.unpack(_I16)
     return FrameOfData(
         frame_number=frame_number,
-        rigid_bodies=tuple(bodies),
-        marker_sets=tuple(marker_sets),
+        rigid_bodies=bodies,
+        marker_sets=marker_sets,
         timecode=timecode,
         timecode_sub=timecode_sub,
         timestamp=timestamp,
@@ -263,6 +292,55 @@ def parse_frame(payload: bytes, version: NatNetVersion) -> FrameOfData:
         recording=bool(flags & 1),
         models_changed=bool(flags & 2),
     )
+
+
+_SIZED_SECTIONS = (
+    # section, smallest item [bytes]
+    ("marker sets", 5),
+    ("legacy markers", _VEC3.size),
+    ("rigid bodies", _RIGID_BODY.size),
+    ("skeletons", 8),
+    ("assets", 12),
+    ("labelled markers", _LABELED_MARKER_SIZE),
+    ("force plates", 8),
+    ("devices", 8),
+)
+
+
+def _read_sized_sections(reader: _Reader) -> tuple[RigidBodyData, ...]:
+    """The rigid bodies of a ≥ 4.1 frame; every other section is skipped by its size."""
+    bodies = ()
+    for section, least in _SIZED_SECTIONS:
+        what = f"FRAMEOFDATA {section}"
+        count = _read_count(reader, f"{what} count", least)
+        size = _read_size(reader, count * least, what)
+        if section != "rigid bodies":
+            reader.skip(size, what)
+            continue
+        body = _sized_reader(reader, size, what)
+        bodies = tuple(_read_rigid_body(body) for _ in range(count))
+        _expect_size(body, size, what)
+    return bodies
+
+
+def _read_sections(reader: _Reader) -> tuple[tuple[MarkerSetData, ...], tuple[RigidBodyData, ...]]:
+    """The marker sets and rigid bodies of a frame before 4.1, walking every section."""
+    marker_sets = _read_items(reader, "marker sets", 5, _read_marker_set)
+    _skip_items(reader, "legacy markers", _VEC3.size)
+    bodies = _read_items(reader, "rigid bodies", _RIGID_BODY.size, _read_rigid_body)
+    _read_items(reader, "skeletons", 8, _skip_skeleton)
+    _skip_items(reader, "labelled markers", _LABELED_MARKER_SIZE)
+    _read_items(reader, "force plates", 8, _skip_channels)
+    _read_items(reader, "devices", 8, _skip_channels)
+    return marker_sets, bodies
+
+
+def _read_items(reader: _Reader, what: str, least: int, read) -> tuple:
+    return tuple(read(reader) for _ in range(_read_count(reader, f"{what} count", least)))
+
+
+def _skip_items(reader: _Reader, what: str, item_size: int) -> None:
+    reader.skip(item_size * _read_count(reader, f"{what} count", item_size), what)
 
 
 def _pack_rigid_body(body: RigidBodyData) -> bytes:
@@ -295,32 +373,11 @@ def _read_marker_set(reader: _Reader) -> MarkerSetData:
 def _skip_skeleton(reader: _Reader) -> None:
     reader.unpack(_I32)
     count = _read_count(reader, "skeleton bone count", _RIGID_BODY.size)
-    reader.take(count * _RIGID_BODY.size)
-
-
-def _skip_asset(reader: _Reader) -> None:
-    reader.unpack(_I32)
-    bodies = _read_count(reader, "asset rigid body count", _RIGID_BODY.size)
-    reader.take(bodies * _RIGID_BODY.size)
-    markers = _read_count(reader, "asset marker count", _ASSET_MARKER_SIZE)
-    reader.take(markers * _ASSET_MARKER_SIZE)
+    reader.skip(count * _RIGID_BODY.size, "skeleton bones")
 
 
 def _skip_channels(reader: _Reader) -> None:
     reader.unpack(_I32)
     channels = _read_count(reader, "channel count", 4)
     for _ in range(channels):
-        reader.take(4 * _read_count(reader, "channel frame count", 4))
-
-
-def _read_section(reader: _Reader, version: NatNetVersion, what: str, min_size: int, read) -> list:
-    count = _read_count(reader, f"{what} count", min_size)
-    if not _has_sizes(version):
-        return [read(reader) for _ in range(count)]
-    size = _read_count(reader, f"{what} size", 1)
-    body = _Reader(reader.take(size), f"NatNet FRAMEOFDATA {what}")
-    if count * min_size > size:
-        raise ProtocolError(f"NatNet FRAMEOFDATA {what}: {count} items cannot fit {size} bytes")
-    items = [read(body) for _ in range(count)]
-    _expect_end(body)
-    return items
+        reader.skip(4 * _read_count(reader, "channel frame count", 4), "channel frames")

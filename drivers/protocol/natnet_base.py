@@ -52,12 +52,20 @@ _NAME_FIELD = 256
 _CONNECT_PAYLOAD = 271
 _CONNECT_VERSION_AT = 265
 _MAX_PAYLOAD = 0xFFFF
-_ASSET_MARKER_SIZE = 26
 _LABELED_MARKER_SIZE = 26
 
 
 class _Reader(Reader):
-    """The shared byte cursor, plus NUL-terminated UTF-8 strings and finite floats."""
+    """The shared byte cursor, plus skipping, NUL-terminated UTF-8 strings and finite floats."""
+
+    def skip(self, count: int, what: str) -> None:
+        """Move past the next ``count`` bytes without reading or copying them."""
+        if count < 0 or count > self.remaining:
+            raise ProtocolError(
+                f"NatNet {what}: cannot skip {count} bytes at offset {self.position}, "
+                f"{self.remaining} left"
+            )
+        self._position += count
 
     def cstring(self, what: str) -> str:
         """The next NUL-terminated string (the NUL is consumed); truncation if none."""
@@ -272,6 +280,25 @@ def _read_count(reader: _Reader, what: str, min_size: int) -> int:
     return count
 
 
-def _expect_end(reader: _Reader) -> None:
-    if reader.remaining:
-        raise ProtocolError(f"NatNet: {reader.remaining} bytes left over after the last field")
+def _read_size(reader: _Reader, least: int, what: str) -> int:
+    """A 4.1 byte count: at least ``least`` (what its item count needs), at most what is left."""
+    (size,) = reader.unpack(_I32)
+    if not least <= size <= reader.remaining:
+        raise ProtocolError(
+            f"NatNet {what}: announced size {size} impossible "
+            f"(needs ≥ {least} bytes, {reader.remaining} left)"
+        )
+    return size
+
+
+def _sized_reader(reader: _Reader, size: int, what: str) -> _Reader:
+    """A reader over the next ``size`` bytes (a section or dataset of announced size)."""
+    return _Reader(reader.take(size), f"NatNet {what}")
+
+
+def _expect_size(body: _Reader, size: int, what: str) -> None:
+    """:class:`ProtocolError` unless the content of ``body`` filled its announced ``size``."""
+    if body.remaining:
+        raise ProtocolError(
+            f"NatNet {what}: announced {size} bytes, its content ends after {size - body.remaining}"
+        )

@@ -14,12 +14,14 @@ from drivers.protocol.natnet_base import (
     MessageId,
     NatNetVersion,
     _cstring,
-    _expect_end,
+    _expect_size,
     _frame_version,
     _has_sizes,
     _pack,
     _read_count,
+    _read_size,
     _Reader,
+    _sized_reader,
     pack_message,
 )
 
@@ -66,7 +68,10 @@ class SkeletonDescription:
 
 @dataclass(frozen=True)
 class OpaqueDataset:
-    """A dataset this module does not interpret (kind 3–6 …), kept as bytes; needs ≥ 4.1."""
+    """A dataset kept as its bytes, unread: from NatNet 4.1 every kind but rigid bodies (1).
+
+    Packing one needs NatNet ≥ 4.1 (its size prefix is what lets a reader skip it).
+    """
 
     kind: int
     payload: bytes
@@ -98,17 +103,17 @@ def pack_model_definitions(models: ModelDefinitions, version: NatNetVersion) -> 
     parts = [_I32.pack(len(models.datasets))]
     for dataset in models.datasets:
         if isinstance(dataset, OpaqueDataset):
-            if not _has_sizes(version) or dataset.kind in _KIND.values():
+            if not _has_sizes(version) or dataset.kind == _KIND[RigidBodyDescription]:
                 raise ProtocolError(
-                    f"opaque dataset kind {dataset.kind}: needs NatNet ≥ 4.1 "
-                    "and a kind other than 0, 1, 2"
+                    f"opaque dataset kind {dataset.kind}: needs NatNet ≥ 4.1 and a kind other "
+                    "than 1 (rigid bodies are RigidBodyDescription)"
                 )
             kind, body = dataset.kind, bytes(dataset.payload)
         elif type(dataset) in _KIND:
             kind, body = _KIND[type(dataset)], _pack_dataset(dataset, version)
         else:
             raise ProtocolError(f"not a NatNet dataset: {type(dataset).__name__}")
-        parts.append(_I32.pack(kind))
+        parts.append(_pack(_I32, kind))
         if _has_sizes(version):
             parts.append(_I32.pack(len(body)))
         parts.append(body)
@@ -119,27 +124,31 @@ def parse_model_definitions(payload: bytes, version: NatNetVersion) -> ModelDefi
     """A MODELDEF payload encoded with the given bitstream version.
 
     Before 4.1 only marker sets, rigid bodies and skeletons can be read (other kinds have no
-    size prefix to skip them by); from 4.1 other kinds are kept as :class:`OpaqueDataset`.
+    size prefix to skip them by). From 4.1 only rigid-body datasets are read, each of which
+    must fill exactly its announced size; every other dataset is kept unread as an
+    :class:`OpaqueDataset`.
     """
     version = _frame_version(version)
+    sized = _has_sizes(version)
     reader = _Reader(payload, "NatNet MODELDEF")
-    count = _read_count(reader, "dataset count", 8 if _has_sizes(version) else 4)
+    count = _read_count(reader, "dataset count", 8 if sized else 4)
     datasets = []
-    for _ in range(count):
+    for index in range(count):
         (kind,) = reader.unpack(_I32)
-        if _has_sizes(version):
-            size = _read_count(reader, f"dataset kind {kind} size", 1)
-            body = _Reader(reader.take(size), f"NatNet MODELDEF dataset kind {kind}")
-            if kind in (0, 1, 2):
-                datasets.append(_read_dataset(body, kind, version))
-                _expect_end(body)
-            else:
-                datasets.append(OpaqueDataset(kind, body.take(body.remaining)))
-        elif kind in (0, 1, 2):
+        if not sized:
+            if kind not in _KIND.values():
+                raise ProtocolError(f"NatNet MODELDEF: cannot skip dataset kind {kind} before 4.1")
             datasets.append(_read_dataset(reader, kind, version))
-        else:
-            raise ProtocolError(f"NatNet MODELDEF: cannot skip dataset kind {kind} before 4.1")
-    _expect_end(reader)
+            continue
+        what = f"MODELDEF dataset {index} (kind {kind})"
+        size = _read_size(reader, 0, what)
+        if kind != _KIND[RigidBodyDescription]:
+            datasets.append(OpaqueDataset(kind, reader.take(size)))
+            continue
+        body = _sized_reader(reader, size, what)
+        datasets.append(_read_rigid_body_description(body, version))
+        _expect_size(body, size, what)
+    reader.expect_end()
     return ModelDefinitions(tuple(datasets))
 
 
