@@ -1,12 +1,16 @@
 """A fake MAVLink 2 vehicle on UDP for the real :class:`~drivers.mavlink.link.MavlinkLink`.
 
-It listens like an autopilot's UDP port (the station connects with ``udpout://host:port``)
-and answers whoever sent the last datagram that held an accepted message (until one has,
-the first datagram's sender). Every datagram is parsed by pymavlink's own MAVLink 2 codec
-(one datagram holds whole frames; a partial frame left at its end is dropped). The vehicle
-hands a :class:`~sim_bridge.firmware_interface.Firmware`, the same plug-in the fake Crazyflie
-drives, only decoded things in the world frame (conventions in
-:mod:`drivers.mavlink.protocol`), and turns the firmware's log values into telemetry.
+It listens like an autopilot's UDP port (the station connects with ``udpout://host:port``),
+or also sends to a station that listens from the start (``station``; the station on
+``udpin://host:port``, as an autopilot streams to a GCS port). It answers the last sender of
+a datagram that held a correctly signed frame (without a key: any decoded frame) from the
+station's system, the system of the first accepted message; until one has, the first
+datagram's sender (:class:`~drivers.mavlink.peer.PeerAddress`). Every datagram is parsed
+by pymavlink's own MAVLink 2 codec (one datagram holds whole frames; a partial frame left at
+its end is dropped). The vehicle hands a :class:`~sim_bridge.firmware_interface.Firmware`,
+the same plug-in the fake Crazyflie drives, only decoded things in the world frame
+(conventions in :mod:`drivers.mavlink.protocol`), and turns the firmware's log values into
+telemetry.
 
 MAVLink implemented:
 
@@ -52,6 +56,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.errors import InputError, ProtocolError
+from drivers.mavlink.peer import PeerAddress, parse_datagram
 from drivers.mavlink.protocol import (
     HOOK_ALPHA,
     HOOK_BETA,
@@ -121,6 +126,9 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     radio
         The radio model between station and vehicle (its ``max_size`` must hold a frame:
         :data:`~sim_bridge.radio.MAVLINK_PACKET_SIZE`); None: datagrams pass at once.
+    station
+        The (host, port) of a listening station to send to from the start; None: wait for
+        the station's datagrams.
 
     Use ``async with FakeMavlinkVehicle(...) as fake:``; :attr:`counters` counts by kind.
     """
@@ -141,6 +149,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         seed: int = 0,
         clock_skew: float = 0.0,
         radio: RadioModel | None = None,
+        station: tuple[str, int] | None = None,
     ) -> None:
         if not 0 <= port <= 65535 or not 0 <= loss < 1 or not abs(clock_skew) < 0.1:
             raise InputError(f"port {port}, loss {loss} or clock_skew {clock_skew} out of range")
@@ -174,7 +183,13 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self._boot = time.monotonic()
         self._transport: asyncio.DatagramTransport | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._peer: tuple[str, int] | None = None
+        self._peer = PeerAddress(
+            "fake MAVLink vehicle",
+            signed=signing_key is not None,
+            introduces=lambda message: True,
+            address=station,
+            answer_first=True,
+        )
         self._quiet_until = -math.inf
         self._timers: list[asyncio.Task] = []
         self._commands = VehicleCommands(firmware, self.counters, self.drone_time, self._mav.send)
@@ -223,8 +238,9 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
 
     @property
     def peer(self) -> tuple[str, int] | None:
-        """The address the vehicle sends to (module docstring); None before any datagram."""
-        return self._peer
+        """The address the vehicle sends to (module docstring); None before any datagram
+        unless a ``station`` was given."""
+        return self._peer.address
 
     @property
     def blacked_out(self) -> bool:
@@ -251,12 +267,12 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     def write(self, frame: bytes) -> None:
         """The codec's output: one frame to the peer (called by pymavlink's ``send``)."""
         transport = self._transport
-        if transport is None or transport.is_closing() or self._peer is None:
+        if transport is None or transport.is_closing() or self._peer.address is None:
             return
         if self.blacked_out:
             self.counters["blacked_out"] += 1
             return
-        frame, peer = bytes(frame), self._peer
+        frame, peer = bytes(frame), self._peer.address
         if self.radio is not None:
             sent = self._through(self.radio.downlink, frame)
             if sent is not None:
@@ -297,25 +313,16 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
     def _arrived(self, data: bytes, addr) -> None:
         if self._transport is None or self._transport.is_closing():
             return
-        messages = self._parse(data)
-        first = self._peer is None
-        if first or any(message.get_type() != "BAD_DATA" for message in messages):
-            self._peer = addr  # before acting on them, so the answers go to this sender
+        messages = parse_datagram(self._mav, data)
+        first = self._peer.address is None
+        self._peer.offer(addr, messages)  # before acting on them: answers go to the peer
         self._act(messages)
         if first:  # a new ground station: tell it at once who is here
             self._send_heartbeat()
 
     def handle_datagram(self, data: bytes) -> None:
         """Parse one datagram and act on every message in it; never raises on bad bytes."""
-        self._act(self._parse(data))
-
-    def _parse(self, data: bytes) -> list:
-        """The messages of one datagram, each refused frame as a ``BAD_DATA``."""
-        mav = self._mav
-        messages = mav.parse_buffer(bytes(data)) or []
-        mav.buf, mav.buf_index = bytearray(), 0  # UDP keeps frames whole: a partial one is junk
-        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        return messages
+        self._act(parse_datagram(self._mav, data))
 
     def _act(self, messages: list) -> None:
         """Handle each accepted message; a refused one (``BAD_DATA``) is only counted."""
@@ -420,7 +427,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self._mav.send(beat)
 
     def _send_telemetry(self) -> None:
-        if self._peer is None:
+        if self._peer.address is None:
             return
         now = self.drone_time()
         stamp = round(now * 1000) % 2**32

@@ -19,8 +19,9 @@ def ack(result: int, target_system: int = 255, param2: int = 0):
     return mavlink.MAVLink_command_ack_message(ARM, result, 0, param2, target_system, 190)
 
 
-def scripted(answers: list[list]) -> tuple[CommandChannel, list]:
-    """A channel whose n-th sending is answered with the ACKs of ``answers[n]`` (soon after)."""
+def scripted(answers: list[list], timeout: float = 0.05) -> tuple[CommandChannel, list]:
+    """A channel whose n-th sending is answered with the ACKs of ``answers[n]`` (5 ms apart),
+    waiting ``timeout`` [s] for each sending's final answer."""
     sent = []
 
     def send(message) -> None:
@@ -30,7 +31,7 @@ def scripted(answers: list[list]) -> tuple[CommandChannel, list]:
         for delay, reply in enumerate(replies, start=1):
             loop.call_later(0.005 * delay, channel.on_ack, reply)
 
-    channel = CommandChannel("test://", 255, 0.05, 3, send=send, hint=lambda: "; a hint")
+    channel = CommandChannel("test://", 255, timeout, 3, send=send, hint=lambda: "; a hint")
     return channel, sent
 
 
@@ -44,7 +45,7 @@ def test_resent_with_confirmation_counting_up_until_answered():
 
 def test_in_progress_keeps_waiting_and_other_stations_acks_are_ignored():
     answers = [[ack(mavlink.MAV_RESULT_DENIED, 42), ack(mavlink.MAV_RESULT_IN_PROGRESS), ack(0)]]
-    channel, sent = scripted(answers)
+    channel, sent = scripted(answers, timeout=2.0)  # a loaded machine must not resend
     answer = asyncio.run(channel.run(VEHICLE, ARM, PARAMS, "arm"))
     assert answer.result == mavlink.MAV_RESULT_ACCEPTED and len(sent) == 1
 

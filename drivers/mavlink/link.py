@@ -52,6 +52,7 @@ from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.mavlink.address import MavlinkUrlError, parse_mavlink_url
 from drivers.mavlink.commands import CommandChannel, start_refusal
+from drivers.mavlink.peer import is_vehicle_heartbeat
 from drivers.mavlink.port import Port
 from drivers.mavlink.protocol import (
     FORCE_DISARM,
@@ -305,8 +306,7 @@ class MavlinkLink(LinkBase):
                 self._on_bad(message)
                 continue
             source = (message.get_srcSystem(), message.get_srcComponent())
-            vehicle = kind == "HEARTBEAT" and message.type != mavlink.MAV_TYPE_GCS
-            if vehicle and self._target is None:
+            if self._target is None and is_vehicle_heartbeat(message):
                 self._target = source
             if self._target is None or source[0] != self._target[0]:
                 self.counters["other_system"] += 1

@@ -12,7 +12,10 @@ The codec is ``pymavlink.dialects.v20.common`` made explicitly (as
 pymavlink's does not), never mavutil's global
 dialect (MAVLink 1 unless ``MAVLINK20`` is set, and it switches codecs on the first byte,
 losing the signing set-up); mavutil provides only the transports (``udpin``, ``udpout``,
-``tcp`` and a serial device).
+``tcp`` and a serial device). A listening UDP socket (``udpin``) is read and written here
+rather than by mavutil, which would send to the sender of any datagram: each datagram is
+parsed on its own and only the vehicle's frames choose where we send
+(:class:`~drivers.mavlink.peer.PeerAddress`).
 """
 
 import contextlib
@@ -27,6 +30,7 @@ from collections.abc import Callable
 
 from pymavlink import mavutil
 
+from drivers.mavlink.peer import PeerAddress, is_vehicle_heartbeat, parse_datagram
 from drivers.mavlink.protocol import signing_timestamp
 from drivers.mavlink.signing import SigningCodec
 
@@ -37,6 +41,33 @@ _LINK_IDS = itertools.count(1)
 
 Deliver = Callable[[list, float], None]
 """Called on the port's thread with the messages parsed from one wake-up and the time [s]."""
+
+
+class _Listening:
+    """The socket of a listening ``mavutil.mavudp``, read and written by hand.
+
+    ``mavudp.recv`` adds every datagram's sender to the addresses ``mavudp.write`` sends to
+    (:mod:`drivers.mavlink.peer`), and pymavlink offers no other way to choose them; so this
+    reads with ``recvfrom`` and writes (as the codec's file) with ``sendto`` to ``peer``.
+    """
+
+    def __init__(self, connection: mavutil.mavudp, peer: PeerAddress) -> None:
+        self.socket = connection.port
+        self.peer = peer
+
+    def receive(self) -> tuple[bytes, tuple] | None:
+        """One datagram and its sender; None when none is waiting."""
+        try:
+            return self.socket.recvfrom(mavutil.UDP_MAX_PACKET_LEN)
+        except (BlockingIOError, ConnectionRefusedError):  # as mavudp.recv
+            return None
+
+    def write(self, frame: bytes) -> None:
+        """Send ``frame`` to the peer; nothing before one is known. Errors are ignored, as
+        by ``mavudp.write``."""
+        if self.peer.address is not None:
+            with contextlib.suppress(OSError):
+                self.socket.sendto(frame, self.peer.address)
 
 
 class Port(threading.Thread):
@@ -83,7 +114,17 @@ class Port(threading.Thread):
             autoreconnect=False,
             **(connection_options or {}),
         )
-        self.mav = SigningCodec(self.connection, srcSystem=system, srcComponent=component)
+        connection = self.connection
+        self.peer: PeerAddress | None = None
+        """Where a listening UDP port sends (None for other transports)."""
+        self._listening: _Listening | None = None
+        if isinstance(connection, mavutil.mavudp) and connection.udp_server:
+            signed = signing_key is not None
+            self.peer = PeerAddress(self.name, signed=signed, introduces=is_vehicle_heartbeat)
+            self._listening = _Listening(connection, self.peer)
+        self.mav = SigningCodec(
+            self._listening or connection, srcSystem=system, srcComponent=component
+        )
         self.mav.robust_parsing = True
         self.connection.mav = self.mav
         if signing_key is not None:
@@ -156,6 +197,13 @@ class Port(threading.Thread):
             os.close(self._wake_write)
 
     def _receive(self) -> None:
+        batch = self._stream() if self._listening is None else self._datagrams()
+        if batch:
+            self._deliver(batch, time.monotonic())
+
+    def _stream(self) -> list:
+        """The messages in what mavutil's transport received (a byte stream, or the
+        datagrams of a ``udpout`` socket, which sends to its fixed address)."""
         batch: list = []
         while True:
             data = self.connection.recv()
@@ -164,8 +212,17 @@ class Port(threading.Thread):
             batch.extend(self.mav.parse_buffer(data) or ())
         while (message := self.mav.parse_char(b"")) is not None:
             batch.append(message)
-        if batch:
-            self._deliver(batch, time.monotonic())
+        return batch
+
+    def _datagrams(self) -> list:
+        """The waiting datagrams of a listening socket, each parsed on its own and offered
+        to :attr:`peer` with its sender."""
+        batch: list = []
+        while (datagram := self._listening.receive()) is not None:
+            messages = parse_datagram(self.mav, datagram[0])
+            self.peer.offer(datagram[1], messages)
+            batch.extend(messages)
+        return batch
 
     def _flush(self) -> None:
         while self._queue:
