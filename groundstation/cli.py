@@ -291,7 +291,6 @@ def _add_mission_parser(command) -> None:
     )
     add = mission.add_argument
     add("mission", nargs="?", help=MISSION_HELP)
-    add("--config", type=Path, metavar="FILE", help="deprecated: give FILE as the argument")
     add("--sim", action="store_true", help="fly against sim_bridge")
     add(
         "--hardware", metavar="PROFILE",

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from groundstation.errors import ConfigError, HookgraspError
+from groundstation.errors import HookgraspError
 from groundstation.mission_file import Mission, load_mission, mission_source, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from logs.errors import LogError
@@ -169,15 +169,6 @@ def run_bench(args: argparse.Namespace) -> int:
 def run_mission(args: argparse.Namespace) -> int:
     from groundstation.launcher import flight_log_path, fly
 
-    if args.config is not None:
-        print(
-            "warning: --config is deprecated; give the mission as the argument "
-            "(groundstation mission FILE)",
-            file=sys.stderr,
-        )
-        if args.mission is not None:
-            raise ConfigError("give the mission once: as the argument (--config is deprecated)")
-        args.mission = str(args.config)
     if args.lockstep and not args.sim:
         raise HookgraspError("--lockstep needs --sim")
     source = mission_source(args.mission)

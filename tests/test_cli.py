@@ -214,13 +214,10 @@ def test_an_existing_log_is_not_overwritten_without_overwrite(tmp_path, capsys, 
     assert "exists" not in (err := capsys.readouterr().err) and "--sim" in err
 
 
-def test_config_is_a_deprecated_alias_of_the_argument(tmp_path, capsys):
-    mission = str(shipped_missions()["flight_1"])
-    assert main(["mission", "--config", mission, "--log", str(tmp_path / "f.mcap")]) == 2
-    err = capsys.readouterr().err
-    assert "warning: --config is deprecated" in err and "mission flight_1" in err
-    assert main(["mission", "flight_2", "--config", mission]) == 2
-    assert "give the mission once" in capsys.readouterr().err
+def test_the_mission_is_named_one_way_only(capsys):
+    with pytest.raises(SystemExit):
+        main(["mission", "--config", str(shipped_missions()["flight_1"])])
+    assert "unrecognized arguments: --config" in capsys.readouterr().err
 
 
 @pytest.mark.slow
