@@ -45,12 +45,37 @@ NZ = NX + NU
 KAPPA = 16
 EPSILON = 4
 N_GRASP_ROWS = 7
-N_PARAM = 51
-"""Per-stage parameters: ξ̃_ref (16), u_ref (4), r_p (3), v_r (3), ψ_r (1), the diagonals of
-W_Q (16) and W_R (4), m_load (1), and the approach offset (3) that moves the position
-reference while κ = 1 (``GraspProblem.approach_offset``). Weights and payload mass are
-parameters rather than constants so that one compiled stage serves every mission flown with
-the same drone."""
+
+
+class StageParameter:
+    """Where each per-stage parameter sits in a stage's parameter vector p (N_PARAM,).
+
+    Weights and payload mass are parameters rather than constants so that one compiled stage
+    serves every mission flown with the same drone.
+    """
+
+    STATE_REFERENCE = slice(0, 16)
+    """ξ̃_ref (16)."""
+    INPUT_REFERENCE = slice(16, 20)
+    """u_ref (4); its thrust gains the payload's weight once κ = 0."""
+    GRASP_POSITION = slice(20, 23)
+    """r_p, where the loop is (3) [m]."""
+    GRASP_VELOCITY = slice(23, 26)
+    """v_r, the loop's velocity (3) [m/s]."""
+    GRASP_YAW = 26
+    """ψ_r [rad]."""
+    STATE_WEIGHTS = slice(27, 43)
+    """The diagonal of W_Q (16)."""
+    INPUT_WEIGHTS = slice(43, 47)
+    """The diagonal of W_R (4)."""
+    PAYLOAD_MASS = 47
+    """m_load [kg]."""
+    APPROACH_OFFSET = slice(48, 51)
+    """Moves the position reference while κ = 1 (``GraspProblem.approach_offset``) (3) [m]."""
+
+
+N_PARAM = StageParameter.APPROACH_OFFSET.stop
+"""Length of a stage's parameter vector (:class:`StageParameter`)."""
 
 
 @dataclass(frozen=True)
@@ -129,16 +154,17 @@ class Transcription:
         """The per-stage parameters (N, N_PARAM) of ``problem``."""
         self._check_fits(problem)
         n, task = self.horizon, problem.task
+        at = StageParameter
         p = np.zeros((n, N_PARAM))
-        p[:, 0:16] = problem.state_reference
-        p[:, 16:20] = problem.input_reference
-        p[:, 20:23] = problem.grasp_position[:n]
-        p[:, 23:26] = problem.grasp_velocity[:n]
-        p[:, 26] = problem.grasp_yaw[:n]
-        p[:, 27:43] = task.state_weights
-        p[:, 43:47] = task.input_weights
-        p[:, 47] = task.payload_mass_kg
-        p[:, 48:51] = problem.approach_offset
+        p[:, at.STATE_REFERENCE] = problem.state_reference
+        p[:, at.INPUT_REFERENCE] = problem.input_reference
+        p[:, at.GRASP_POSITION] = problem.grasp_position[:n]
+        p[:, at.GRASP_VELOCITY] = problem.grasp_velocity[:n]
+        p[:, at.GRASP_YAW] = problem.grasp_yaw[:n]
+        p[:, at.STATE_WEIGHTS] = task.state_weights
+        p[:, at.INPUT_WEIGHTS] = task.input_weights
+        p[:, at.PAYLOAD_MASS] = task.payload_mass_kg
+        p[:, at.APPROACH_OFFSET] = problem.approach_offset
         return p
 
     def bounds(self, problem: GraspProblem, grasp_node: int | None = None):
@@ -196,23 +222,29 @@ def _stage_functions(
     task: GraspTask, params: AerialManipulator, model: HookedQuadrotor
 ) -> StageFunctions:
     z, p = ca.SX.sym("z", NZ), ca.SX.sym("p", N_PARAM)
-    x, u = z[:NX], z[NX:]
-    load_mass = params.load_mass(x[KAPPA], p[47])
+    x, u, at = z[:NX], z[NX:], StageParameter
+    payload_mass = p[at.PAYLOAD_MASS]
+    load_mass = params.load_mass(x[KAPPA], payload_mass)
     xi_next = rk4(model.hook_dynamics, task.step_s)(x[:16], u[:4], load_mass)
     step = ca.Function("stage_step", [z, p], [ca.vertcat(xi_next, x[KAPPA] - u[EPSILON])])
 
     # the position reference moves by the approach offset until the grasp (κ = 1 there)
-    x_ref = ca.vertcat(p[0:3] + x[KAPPA] * p[48:51], p[3:16])
+    state_reference, input_reference = p[at.STATE_REFERENCE], p[at.INPUT_REFERENCE]
+    x_ref = ca.vertcat(
+        state_reference[0:3] + x[KAPPA] * p[at.APPROACH_OFFSET], state_reference[3:16]
+    )
     # u_r is the hover thrust of what is carried: the payload's weight once κ = 0
-    u_ref = ca.vertcat(p[16] + (1 - x[KAPPA]) * p[47] * params.gravity, p[17:20])
-    weights_q, weights_r = p[27:43], p[43:47]
+    u_ref = ca.vertcat(
+        input_reference[0] + (1 - x[KAPPA]) * payload_mass * params.gravity, input_reference[1:4]
+    )
+    weights_q, weights_r = p[at.STATE_WEIGHTS], p[at.INPUT_WEIGHTS]
     cost = ca.dot(weights_q, (x[:16] - x_ref) ** 2) + ca.dot(weights_r, (u[:4] - u_ref) ** 2)
 
     tol = task.tolerance
     error = ca.vertcat(
-        (cup_position(x, task.hook_cup_m) - p[20:23]) / tol.position_m,
-        (x[3:6] - p[23:26]) / tol.velocity_m_s,
-        2 * ca.sin((x[8] - p[26]) / 2) / tol.yaw_rad,  # zero at ψ = ψ_r only (mod 2π)
+        (cup_position(x, task.hook_cup_m) - p[at.GRASP_POSITION]) / tol.position_m,
+        (x[3:6] - p[at.GRASP_VELOCITY]) / tol.velocity_m_s,
+        2 * ca.sin((x[8] - p[at.GRASP_YAW]) / 2) / tol.yaw_rad,  # zero at ψ = ψ_r only (mod 2π)
     )
     return StageFunctions(
         step=step,
