@@ -86,7 +86,7 @@ def bench_plan(
 
     The forecast comes from the twin, with the UGV driven up to speed first. The replans
     start 1 s later from the plan's own state there, perturbed by 3 cm and 5 cm/s: the warm
-    replan (real-time iterations until solved, at most ``REPLAN_ITERATIONS``) and a single
+    replan (real-time iterations until solved, at most ``replan_iterations``) and a single
     real-time iteration (one QP, the paper's RTI, whose residuals say how far it is from
     solved). Every time is the median of ``runs`` runs (IPOPT: ``ipopt_runs``, default the
     same), measured in the same process one after another; the ratio is of the medians.

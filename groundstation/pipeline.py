@@ -33,7 +33,8 @@ from groundstation.estimate.tracks import (
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.plan.planner import REPLAN_ITERATIONS, GraspPlanner, unreachable
+from groundstation.plan.options import PlannerOptions
+from groundstation.plan.planner import GraspPlanner, unreachable
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan
 from groundstation.plan.transcription import EPSILON, KAPPA
@@ -187,7 +188,7 @@ class PlanJob:
     previous_plan_id: int | None = None
     from_flight: bool = False
     revealed_parts: tuple[int, ...] = ()
-    iterations: int = REPLAN_ITERATIONS
+    iterations: int = PlannerOptions.replan_iterations
     """SQP iterations of a replan (the planner's real-time iterations unless the station
     gives it more time: :mod:`groundstation.mission.commands`)."""
     dolly: BodyTrack | None = None

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from plan_fixtures import STEP, hook_start, short_task, straight_forecast
 
-from groundstation.plan.planner import RECHOOSE_LEAST_AHEAD_S, GraspPlanner
+from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import CALM_AFTER_S, CALM_BEFORE_S, loop_roughness
 
 PATCH_S = (2.9, 3.8)
@@ -92,5 +92,5 @@ def test_a_replan_far_from_the_grasp_moves_it_off_a_patch_learnt_late(planners, 
           f"{rough[replanned.grasp_index]:.2f}")  # fmt: skip
     assert rough[kept] > 0.5
     assert rough[replanned.grasp_index] < 0.5 * rough[kept]
-    assert replanned.grasp_index * STEP >= RECHOOSE_LEAST_AHEAD_S - 1e-9
+    assert replanned.grasp_index * STEP >= calm.options.rechoose_least_ahead_s - 1e-9
     assert "grasp moved" in replanned.message

@@ -1,13 +1,17 @@
 """The SQP's pieces: HPIPM's direct interface, hot starts, Hessian reuse, node predictions."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from plan_fixtures import hook_start, short_task, straight_forecast
 
-from groundstation.plan import sqp
+from groundstation.errors import ConfigError
 from groundstation.plan.hpipm import OcpQp
+from groundstation.plan.options import PlannerOptions, QpSettings, SqpOptions
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.solve import initial_guess
+from groundstation.plan.sqp import SqpSolver
 
 
 def test_hpipm_solves_a_small_ocp_qp_and_reports_multipliers_as_casadi_does():
@@ -46,20 +50,21 @@ def problem(planner):
     return planner.problem(straight_forecast(8.0), hook_start())
 
 
-def _solve(planner, problem, node, **options):
+def _solve(planner, problem, node, solver=None, **options):
     tr = planner.transcription
     lbw, ubw = tr.bounds(problem, node)
     guess = options.pop("guess", None)
     guess = initial_guess(problem, tr, node) if guess is None else guess
-    return planner.sqp.solve(guess, tr.parameters(problem), lbw, ubw, node, **options)
+    solver = planner.sqp if solver is None else solver
+    return solver.solve(guess, tr.parameters(problem), lbw, ubw, node, **options)
 
 
-def test_hot_starts_and_hessian_reuse_change_no_iterate(planner, problem, monkeypatch):
+def test_hot_starts_and_hessian_reuse_change_no_iterate(planner, problem):
     node = sum(problem.window) // 2
     fast = _solve(planner, problem, node, tolerance=1e-8)
-    monkeypatch.setattr(sqp, "HOT_START", False)
-    monkeypatch.setattr(sqp, "REUSE_STEP", 0.0)
-    plain = _solve(planner, problem, node, tolerance=1e-8)
+    options = replace(planner.sqp.options, hot_start=False, reuse_step=0.0)
+    plain_solver = SqpSolver(planner.transcription, options)
+    plain = _solve(planner, problem, node, plain_solver, tolerance=1e-8)
     assert fast.converged and plain.converged
     assert fast.iterations == plain.iterations
     assert fast.qp_iterations < plain.qp_iterations
@@ -110,3 +115,45 @@ def test_predictions_share_the_results_derivatives_and_their_steps_start_the_sol
     assert started.iterations <= moved.iterations
     assert started.qp_iterations < moved.qp_iterations
     assert started.objective == pytest.approx(moved.objective, rel=1e-8)
+
+
+def test_the_planner_hands_its_options_down(planner):
+    assert planner.sqp.options is planner.options.sqp
+    assert planner.nodes.options is planner.options
+    assert planner.options == PlannerOptions()
+
+
+@pytest.mark.parametrize(
+    ("make", "field"),
+    [
+        (lambda: SqpOptions(merit_memory=0), "SqpOptions.merit_memory"),
+        (lambda: SqpOptions(cost_scale=0.0), "SqpOptions.cost_scale"),
+        (lambda: SqpOptions(reuse_step=-0.1), "SqpOptions.reuse_step"),
+        (lambda: SqpOptions(hot_start=1), "SqpOptions.hot_start"),
+        (lambda: SqpOptions(fixed_state_room=float("nan")), "SqpOptions.fixed_state_room"),
+        (lambda: SqpOptions(qp_cache=2.0), "SqpOptions.qp_cache"),
+        (lambda: SqpOptions(clipped_qps=[("robust", 100)]), "SqpOptions.clipped_qps"),
+        (lambda: QpSettings("fast", iter_max=5), "QpSettings.mode"),
+        (lambda: QpSettings("speed", iter_max=0), "QpSettings.iter_max"),
+        (lambda: QpSettings("speed", iter_max=5, ric_alg=2), "QpSettings.ric_alg"),
+        (lambda: PlannerOptions(replan_iterations=0), "PlannerOptions.replan_iterations"),
+        (lambda: PlannerOptions(globalized_iterations=-1), "PlannerOptions.globalized_iterations"),
+        (lambda: PlannerOptions(first_nodes=(0.5, 1.5)), "PlannerOptions.first_nodes"),
+        (lambda: PlannerOptions(first_nodes=()), "PlannerOptions.first_nodes"),
+        (lambda: PlannerOptions(final_tolerance=0.0), "PlannerOptions.final_tolerance"),
+        (lambda: PlannerOptions(sqp={"hot_start": False}), "PlannerOptions.sqp"),
+    ],
+)
+def test_options_out_of_range_or_of_the_wrong_type_are_refused_by_name(make, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        make()
+
+
+def test_options_are_frozen_and_hold_plain_values():
+    options = PlannerOptions(first_nodes=[0.5, 0], ranking_iterations=np.int64(8))
+    assert options.first_nodes == (0.5, 0)
+    assert type(options.ranking_iterations) is int
+    assert type(SqpOptions(probe_penalty=10**6).probe_penalty) is float
+    with pytest.raises(AttributeError):
+        options.sqp = SqpOptions()  # type: ignore[misc]
+    assert hash(options) == hash(PlannerOptions(first_nodes=(0.5, 0), ranking_iterations=8))

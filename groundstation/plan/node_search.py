@@ -7,10 +7,10 @@ solved node's solution, 3-4 ms, against 25-90 ms for a solve). The first node, t
 centre, is solved from the initial guess; from the solution at the current node the
 objective is predicted at its neighbours; if one is lower, the next node is the vertex of
 the parabola through the three (a Newton step on the node) when that lies within
-:data:`NEWTON_REACH`, else the lowest prediction found going that way in doubling strides;
-that node is solved from where its prediction's step led (with the current node's
-multipliers) and becomes current if it is better. The search ends at a node whose
-neighbours are both predicted (or solved) worse; the window's calmest node
+:attr:`PlannerOptions.newton_reach`, else the lowest prediction found going that way in
+doubling strides; that node is solved from where its prediction's step led (with the
+current node's multipliers) and becomes current if it is better. The search ends at a node
+whose neighbours are both predicted (or solved) worse; the window's calmest node
 (:attr:`~groundstation.plan.problem.GraspTask.calm_weight`) is then tried too. On the
 rough-terrain task that was 3 node solves of 4, 2 and 2 iterations and 16 predictions
 (started from the current node's solution with the grasp moved instead, the moved solves
@@ -19,47 +19,22 @@ before the predictions, 5-8 solves of 4-8 iterations each with a coarse ranking 
 successive parabolic interpolation over solved nodes).
 
 What ranks a node is its solve's objective J plus the node's calm penalty
-(:meth:`~groundstation.plan.problem.GraspProblem.node_penalty`).
+(:meth:`~groundstation.plan.problem.GraspProblem.node_penalty`). The search's tolerances,
+iteration budgets and reach are fields of
+:class:`~groundstation.plan.options.PlannerOptions`.
 """
 
 import logging
 
 import numpy as np
 
+from groundstation.plan.options import PlannerOptions
 from groundstation.plan.problem import GraspProblem
 from groundstation.plan.solve import initial_guess
 from groundstation.plan.sqp import SqpSolver
 from groundstation.plan.transcription import EPSILON, KAPPA, Transcription
 
 log = logging.getLogger(__name__)
-
-FIRST_NODES = (0.5, 0.25, 0.75, 0.0, 1.0)
-"""Where in the window the first solve, from the initial guess, pins the grasp (as a
-fraction of the window); the next is tried only if it does not converge."""
-NEWTON_REACH = 2
-"""Farthest a Newton step on the node (the parabola through a node and its neighbours) is
-trusted; beyond it, J over the nodes was not parabolic enough (from the window's centre on
-rough terrain its vertex was 3 nodes away, the minimum 18)."""
-RANKING_TOLERANCE = 1e-5
-"""SQP tolerance of the solves that only rank grasp nodes (relative change of J and largest
-violation). Neighbouring nodes near the optimum differ by about 1e-3 in J, so this ranks
-them; the winner alone is then solved to :data:`FINAL_TOLERANCE` (if it is not already)."""
-RANKING_ITERATIONS = 12
-"""SQP iterations allowed to a ranking solve (they took 2-5 on the shipped tasks)."""
-FINAL_TOLERANCE = 1e-7
-"""SQP tolerance of the winner's solve: its residuals end well below the 1e-6 that "solved"
-asks for, and its objective moved by less than 1e-7 relative in its last step. A winner
-whose ranking solve already left residuals below this is kept as it is (on rough terrain
-they were 1e-8, and continuing moved J by 2e-7 relative, in one more iteration)."""
-FAR_TOLERANCE = 1e-3
-"""SQP tolerance of the first solve, from the initial guess, far from the optimum: its
-solution serves to predict from, and ranks against nodes whose J differs by percents (on
-rough terrain 1e-5 took one iteration more and the predictions from it chose the same
-nodes). The nodes a march reaches are solved to :data:`RANKING_TOLERANCE` all the same: on
-flight 1 the J of one solved to this, 0.03 off, sent a Newton step the wrong way, and the
-search took 5 node solves instead of 3."""
-RANKING_VIOLATION = 1e-3
-"""Largest constraint violation of a solve whose objective may rank its grasp node."""
 
 
 class NodeSearch:
@@ -68,9 +43,12 @@ class NodeSearch:
     :attr:`results` holds every solve since it was last cleared (their iterations are the
     plan's)."""
 
-    def __init__(self, sqp: SqpSolver, transcription: Transcription) -> None:
+    def __init__(
+        self, sqp: SqpSolver, transcription: Transcription, options: PlannerOptions
+    ) -> None:
         self.sqp = sqp
         self.transcription = transcription
+        self.options = options
         self.results: list = []
         self._bounds: tuple = (None, {})
         """(a problem, the bounds of each grasp node asked for in it)."""
@@ -88,7 +66,7 @@ class NodeSearch:
             if target == node:
                 break
             solved[target] = self.pinned(problem, target, result, start=start)
-            if ranked(problem, target, solved[target]) < ranked(problem, node, result):
+            if self.ranked(problem, target, solved[target]) < self.ranked(problem, node, result):
                 node, result = target, solved[target]
         calmest = self._calmest(problem)
         if calmest is None or calmest in solved:
@@ -102,10 +80,12 @@ class NodeSearch:
         )
         predictions += 1
         ahead = guess.objective - self._predicted_here(problem, node, result)
-        if score(result) + ahead + problem.node_penalty(calmest) >= ranked(problem, node, result):
+        if self.score(result) + ahead + problem.node_penalty(calmest) >= self.ranked(
+            problem, node, result
+        ):
             return node, result, predictions
         solved[calmest] = self.pinned(problem, calmest, result, start=guess.w)
-        if ranked(problem, calmest, solved[calmest]) >= ranked(problem, node, result):
+        if self.ranked(problem, calmest, solved[calmest]) >= self.ranked(problem, node, result):
             return node, result, predictions
         node, result, more = self.search(problem, calmest, solved[calmest], solved)
         return node, result, predictions + more
@@ -127,13 +107,13 @@ class NodeSearch:
 
     def first_solve(self, problem: GraspProblem):
         """(node, result) of the first converged solve from the initial guess: at the
-        window's centre, else at the other :data:`FIRST_NODES`; (None, None) if none
-        converges."""
+        window's centre, else at the other :attr:`PlannerOptions.first_nodes`; (None, None)
+        if none converges."""
         lo, hi = problem.window
-        for fraction in FIRST_NODES:
+        for fraction in self.options.first_nodes:
             node = round(lo + fraction * (hi - lo))
-            result = self.pinned(problem, node, None, tolerance=FAR_TOLERANCE)
-            if np.isfinite(score(result)):
+            result = self.pinned(problem, node, None, tolerance=self.options.far_tolerance)
+            if np.isfinite(self.score(result)):
                 return node, result
         return None, None
 
@@ -145,9 +125,9 @@ class NodeSearch:
         relative to the prediction at ``node`` itself; solved nodes count with their own
         objective. If neither neighbour of ``node`` is lower, ``node`` is returned (a local
         minimum over the nodes). Otherwise, if the parabola through ``node`` and its
-        neighbours has its vertex within :data:`NEWTON_REACH` nodes, that vertex is
-        returned; if not, the search goes the lower neighbour's way in doubling strides
-        until the prediction rises or the window ends, and predicts the vertex of the
+        neighbours has its vertex within :attr:`PlannerOptions.newton_reach` nodes, that
+        vertex is returned; if not, the search goes the lower neighbour's way in doubling
+        strides until the prediction rises or the window ends, and predicts the vertex of the
         parabola through the last three nodes.
         """
         lo, hi = problem.window
@@ -161,12 +141,12 @@ class NodeSearch:
             )
             return made[k].objective
 
-        base, values = predict(node), {node: ranked(problem, node, result)}
+        base, values = predict(node), {node: self.ranked(problem, node, result)}
 
         def value(k: int) -> float:
             if k not in values:
                 if k in solved:
-                    values[k] = ranked(problem, k, solved[k])
+                    values[k] = self.ranked(problem, k, solved[k])
                 else:
                     calm = problem.node_penalty(k) - problem.node_penalty(node)
                     values[k] = values[node] + predict(k) - base + calm
@@ -181,7 +161,7 @@ class NodeSearch:
         if len(neighbours) == 2:
             trio = (node - 1, node, node + 1)
             near = _vertex(*trio, *(value(k) for k in trio))
-        if near is not None and abs(near - node) <= NEWTON_REACH:
+        if near is not None and abs(near - node) <= self.options.newton_reach:
             target = int(np.clip(round(near), lo, hi))
             if target != node and target not in solved:
                 value(target)  # its prediction's step: the solve's start
@@ -207,8 +187,8 @@ class NodeSearch:
         problem: GraspProblem,
         node: int,
         warm,
-        tolerance: float = RANKING_TOLERANCE,
-        max_iter: int = RANKING_ITERATIONS,
+        tolerance: float | None = None,
+        max_iter: int | None = None,
         reuse: bool = False,
         start: np.ndarray | None = None,
     ):
@@ -216,8 +196,13 @@ class NodeSearch:
 
         ``warm`` is a result to start from (its grasp is moved to ``node``, or its iterate
         replaced by ``start``, one with the grasp at ``node``; with ``reuse`` it is at
-        ``node`` already and is continued), None for the initial guess.
+        ``node`` already and is continued), None for the initial guess. ``tolerance`` and
+        ``max_iter`` default to a ranking solve's (:attr:`PlannerOptions.ranking_tolerance`,
+        :attr:`PlannerOptions.ranking_iterations`).
         """
+        options = self.options
+        tolerance = options.ranking_tolerance if tolerance is None else tolerance
+        max_iter = options.ranking_iterations if max_iter is None else max_iter
         tr = self.transcription
         if warm is None:
             guess, lam, hessian = initial_guess(problem, tr, node), None, None
@@ -249,6 +234,22 @@ class NodeSearch:
         )
         return result
 
+    def final(self, problem: GraspProblem, node: int, result):
+        """``result``, the winner at ``node``, solved on to :attr:`PlannerOptions.final_tolerance`
+        in at most :attr:`PlannerOptions.final_iterations`."""
+        options = self.options
+        return self.pinned(
+            problem, node, result, options.final_tolerance, options.final_iterations, reuse=True
+        )
+
+    def score(self, result) -> float:
+        """A solve's objective where it may rank its grasp node (nearly feasible), else ∞."""
+        return result.objective if result.max_violation < self.options.ranking_violation else np.inf
+
+    def ranked(self, problem: GraspProblem, node: int, result) -> float:
+        """What ranks grasp ``node`` solved as ``result``: its score plus the node's penalty."""
+        return self.score(result) + problem.node_penalty(node)
+
     def node_bounds(self, problem: GraspProblem, node: int):
         """(lbw, ubw) with the grasp pinned at ``node``, built once per problem (a plan asks
         for them about 20 times, 0.25 ms each)."""
@@ -258,16 +259,6 @@ class NodeSearch:
         if node not in known:
             known[node] = self.transcription.bounds(problem, node)
         return known[node]
-
-
-def score(result) -> float:
-    """A solve's objective where it may rank its grasp node (nearly feasible), else ∞."""
-    return result.objective if result.max_violation < RANKING_VIOLATION else np.inf
-
-
-def ranked(problem: GraspProblem, node: int, result) -> float:
-    """What ranks grasp ``node`` solved as ``result``: its score plus the node's penalty."""
-    return score(result) + problem.node_penalty(node)
 
 
 def _vertex(a: int, b: int, c: int, fa: float, fb: float, fc: float) -> float | None:

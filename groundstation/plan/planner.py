@@ -13,7 +13,10 @@ A replan (paper Sec. III-C, end) shifts the previous plan, its multipliers and i
 blocks by the steps flown, takes the measured state as the new start, keeps the grasp node
 (far from the grasp it may search it again: ``rechoose``), and runs real-time iterations
 (one QP each, the first on the shifted Hessian) until its residuals are below
-:data:`REPLAN_TOLERANCE`. The QP then covers the remaining horizon only.
+:attr:`PlannerOptions.replan_tolerance`. The QP then covers the remaining horizon only.
+
+The planner's settings, and through it the node search's and the SQP's, are one
+:class:`~groundstation.plan.options.PlannerOptions`.
 """
 
 import functools
@@ -27,7 +30,8 @@ from groundstation.geometry import wrap_angle
 from groundstation.model.dynamics import YAW
 from groundstation.model.params import AerialManipulator
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.plan.node_search import FINAL_TOLERANCE, NodeSearch, move_grasp, score
+from groundstation.plan.node_search import NodeSearch, move_grasp
+from groundstation.plan.options import PlannerOptions
 from groundstation.plan.problem import GraspProblem, GraspTask, build_problem
 from groundstation.plan.solve import (
     IpoptSolver,
@@ -40,46 +44,27 @@ from groundstation.plan.solve import (
 from groundstation.plan.sqp import SqpSolver
 from groundstation.plan.transcription import Transcription, transcribe
 
-REPLAN_ITERATIONS = 3
-"""Real-time iterations a replan may take (one QP each)."""
-REPLAN_TOLERANCE = 1e-7
-"""A replan stops iterating once its residuals are below this ..."""
-REPLAN_REUSE_STEP = 0.3
-"""A replan's Hessian reuse (:data:`~groundstation.plan.sqp.REUSE_STEP`): its first
-iteration runs on the previous plan's Hessian blocks, shifted; with this its second does
-too (after a 3 cm, 5 cm/s perturbation on rough terrain the first step was 0.1 and the
-replan's iterates the same to 3e-12 as with the Hessian evaluated there, 6 ms sooner)."""
-GLOBALIZED_ITERATIONS = 20
-"""A replan whose real-time iterations did not converge (the forecast moved too far for
-full steps) is solved again from its shifted guess with the line search, for at most this
-many iterations, rather than keeping the flying plan that the forecast has left."""
-RECHOOSE_LEAST_AHEAD_S = 3.0
-"""A replan that searches the grasp node again (``rechoose``) keeps it at least this long
-after its start [s]: the replans and the terminal guidance of the last seconds need it."""
-REPLAN_SETTLED = 1e-4
-"""... and its last step changed J by less than this, relative. (After a 3 cm, 5 cm/s
-perturbation on rough terrain the second step left residuals of 3e-10 and changed J by
-1e-5 relative, the third by 1e-8: the second is solved by the "solved" standard, which asks
-for residuals below 1e-6 and J within 0.5 % of IPOPT's.)"""
-
 
 class GraspPlanner:
-    """Plans and replans one task; the solvers are built once, at construction."""
+    """Plans and replans one task; the solvers are built once, at construction, with
+    ``options`` (None: the defaults; the SQP's are ``options.sqp``)."""
 
     def __init__(
         self,
         task: GraspTask,
         params: AerialManipulator | None = None,
         compile_functions: bool = True,
+        options: PlannerOptions | None = None,
     ) -> None:
         self.task = task
         self.params = params or AerialManipulator()
+        self.options = options = PlannerOptions() if options is None else options
         started = time.perf_counter()
         self.transcription: Transcription = transcribe(task, self.params)
-        self.sqp = SqpSolver(self.transcription, compile_functions=compile_functions)
+        self.sqp = SqpSolver(self.transcription, options.sqp, compile_functions)
         self.build_time_s = time.perf_counter() - started
         self._ipopt: IpoptSolver | None = None
-        self.nodes = NodeSearch(self.sqp, self.transcription)
+        self.nodes = NodeSearch(self.sqp, self.transcription, options)
 
     def problem(
         self, forecast, initial_state, elapsed_steps: int = 0, turn: float | None = None
@@ -127,7 +112,7 @@ class GraspPlanner:
         timings = {}
         phase_started = time.perf_counter()
         node, result = self.nodes.first_solve(problem)
-        first_node = node  # solved to FAR_TOLERANCE only
+        first_node = node  # solved to the far tolerance only
         timings["first"] = time.perf_counter() - phase_started
         phase_started = time.perf_counter()
         solved = {} if result is None else {node: result}
@@ -136,11 +121,10 @@ class GraspPlanner:
             node, result, predictions = self.nodes.search(problem, node, result, solved)
         timings["search"] = time.perf_counter() - phase_started
         phase_started = time.perf_counter()
-        # a winner of the search solved to residuals below FINAL_TOLERANCE is kept as it is
-        if result is not None and (node == first_node or result.max_violation >= FINAL_TOLERANCE):
-            result = self.nodes.pinned(
-                problem, node, result, tolerance=FINAL_TOLERANCE, max_iter=30, reuse=True
-            )
+        # a winner of the search solved to residuals below the final tolerance is kept as it is
+        final_tolerance = self.options.final_tolerance
+        if result is not None and (node == first_node or result.max_violation >= final_tolerance):
+            result = self.nodes.final(problem, node, result)
         timings["final"] = time.perf_counter() - phase_started
         elapsed = time.perf_counter() - started
         if result is None or not result.converged:
@@ -176,32 +160,37 @@ class GraspPlanner:
         elapsed_steps: int,
         forecast: PayloadForecast,
         initial_state,
-        iterations: int = REPLAN_ITERATIONS,
+        iterations: int | None = None,
         rechoose: bool = False,
-        globalized_iterations: int = GLOBALIZED_ITERATIONS,
+        globalized_iterations: int | None = None,
     ) -> Plan:
         """Replan after ``elapsed_steps`` steps from the first plan's start (Sec. III-C).
 
         ``forecast`` starts now; ``initial_state`` is the measured ξ̃ now. The previous plan
         is shifted to start now, the grasp node moves with it, and at most ``iterations``
-        full SQP steps (real-time iterations, one QP each) are taken from there, stopping
-        as soon as the residuals are below :data:`REPLAN_TOLERANCE`. ``iterations=1`` is the
-        paper's single real-time iteration; its residuals are then those of one Newton step
-        (about 1e-4 after a 3 cm perturbation), which the plan's status reports.
+        (default :attr:`PlannerOptions.replan_iterations`) full SQP steps (real-time
+        iterations, one QP each) are taken from there, stopping as soon as the residuals are
+        below :attr:`PlannerOptions.replan_tolerance`. ``iterations=1`` is the paper's single
+        real-time iteration; its residuals are then those of one Newton step (about 1e-4
+        after a 3 cm perturbation), which the plan's status reports.
 
         Real-time iterations that have not converged by then are followed by at most
-        ``globalized_iterations`` SQP iterations with the line search from the same shifted
-        guess (0: none); they take longer, and the plan is late rather
-        than stale.
+        ``globalized_iterations`` (default :attr:`PlannerOptions.globalized_iterations`) SQP
+        iterations with the line search from the same shifted guess (0: none); they take
+        longer, and the plan is late rather than stale.
 
         With ``rechoose`` the grasp node is searched again from there, as a cold plan
         searches it (J plus the calm penalty), among the nodes at least
-        :data:`RECHOOSE_LEAST_AHEAD_S` after the replan's start: the terrain revealed since
-        the last choice may put a smoother stretch of the loop's path elsewhere in the
-        window. It costs a few more solves; the pipeline asks it of replans far from the
-        grasp only.
+        :attr:`PlannerOptions.rechoose_least_ahead_s` after the replan's start: the terrain
+        revealed since the last choice may put a smoother stretch of the loop's path elsewhere
+        in the window. It costs a few more solves; the pipeline asks it of replans far from
+        the grasp only.
         """
         started = time.perf_counter()
+        options = self.options
+        iterations = options.replan_iterations if iterations is None else iterations
+        if globalized_iterations is None:
+            globalized_iterations = options.globalized_iterations
         try:
             problem = self.problem(
                 forecast, initial_state, elapsed_steps, previous.problem.approach_turn
@@ -236,11 +225,13 @@ class GraspPlanner:
             node,
             active=problem.active_horizon,
             lam_g0=lam,
-            tolerance=REPLAN_TOLERANCE,
-            objective_tolerance=REPLAN_SETTLED,
+            tolerance=options.replan_tolerance,
+            objective_tolerance=options.replan_settled,
             hessian=hessian,
         )
-        result = from_shifted(max_iter=iterations, line_search=False, reuse_step=REPLAN_REUSE_STEP)
+        result = from_shifted(
+            max_iter=iterations, line_search=False, reuse_step=options.replan_reuse_step
+        )
         message = f"sqp-rti: {result.iterations} iterations after a {shift}-step shift"
         iterations_done = result.iterations
         if (
@@ -251,15 +242,13 @@ class GraspPlanner:
             result = from_shifted(max_iter=globalized_iterations)
             message += f", not converged; then {result.iterations} with the line search"
             iterations_done += result.iterations
-        if rechoose and np.isfinite(score(result)):
-            first = round(RECHOOSE_LEAST_AHEAD_S / problem.step)
+        if rechoose and np.isfinite(self.nodes.score(result)):
+            first = round(options.rechoose_least_ahead_s / problem.step)
             searched = replace(problem, window=(max(lo, min(first, node)), hi))
             self.nodes.results = [result]
             moved, best, _ = self.nodes.search(searched, node, result, {node: result})
             if moved != node:
-                best = self.nodes.pinned(
-                    searched, moved, best, tolerance=FINAL_TOLERANCE, max_iter=30, reuse=True
-                )
+                best = self.nodes.final(searched, moved, best)
                 message += f"; grasp moved from node {node} to {moved} (a calmer loop)"
                 result, node = best, moved
             iterations_done = sum(r.iterations for r in self.nodes.results)

@@ -20,8 +20,12 @@ fell back to clipped blocks, converging linearly in 20-30 iterations instead of 
   stage's full block and fails where the exact Hessian is indefinite although the QP is
   convex on its constraints' null space (the stage blocks are indefinite, the grasp rows
   and the terminal state make the reduced Hessian positive definite);
-- a terminal state whose QP bounds are 1e-10 apart, not equal (:data:`FIXED_STATE_ROOM`);
-- hot starts (:data:`HOT_START`) and Hessian reuse (:data:`REUSE_STEP`) near convergence.
+- a terminal state whose QP bounds are 1e-10 apart, not equal
+  (:attr:`~groundstation.plan.options.SqpOptions.fixed_state_room`);
+- hot starts (:attr:`~groundstation.plan.options.SqpOptions.hot_start`) and Hessian reuse
+  (:attr:`~groundstation.plan.options.SqpOptions.reuse_step`) near convergence.
+
+The solver's settings are the fields of an :class:`~groundstation.plan.options.SqpOptions`.
 """
 
 import logging
@@ -31,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from groundstation.plan.hpipm import OcpQp
+from groundstation.plan.options import SqpOptions
 from groundstation.plan.pinned import (
     NV,
     NXI,
@@ -44,48 +49,6 @@ from groundstation.plan.pinned import (
 from groundstation.plan.transcription import N_GRASP_ROWS, Transcription
 
 log = logging.getLogger(__name__)
-
-MERIT_MEMORY = 4
-"""Iterations the non-monotone line search looks back."""
-COST_SCALE = 0.5
-"""The QP's cost is handed to HPIPM times this (its multipliers come back divided by it).
-HPIPM's settings are relative to the cost's scale; ½ is what CasADi's interface passes, and
-the iteration counts here were measured with it."""
-EXACT_QP = ("speed", {"iter_max": 20, "ric_alg": 0})
-"""HPIPM's mode and settings for a QP with the exact Hessian: 8-10 iterations from HPIPM's
-own start. One that is not convex fails (in 2-4 iterations, or 20) and is solved again
-with clipped blocks."""
-CLIPPED_QPS = (("robust", {"iter_max": 100}), ("speed", {"iter_max": 100}))
-"""HPIPM's modes tried in turn on a QP with clipped blocks ("speed" failed on some of them
-where "robust" did not)."""
-REUSE_STEP = 0.05
-"""An iteration reuses the last evaluated Hessian blocks (at an earlier iterate, with the
-multipliers there) while the steps since then add up to less than this (in their largest
-component, SI units): it then evaluates first derivatives only, 2 ms instead of 7 at
-N = 330. Measured: the same iterations as with the Hessian evaluated every time on the
-rough-terrain and short tasks (0.3 cost the short task two more iterations: a Hessian from
-0.1 away made its convergence linear)."""
-HOT_START = True
-"""Start a QP from the last solution of its shape (HPIPM's ``warm_start=3``: its
-multipliers and slacks, a zero step) when the iterate is where that solution's full step
-led. The slacks of the box constraints are then exact and the rest nearly so: near
-convergence the QP is solved in 1-3 interior-point iterations instead of 8-9 (measured on
-the rough-terrain task; the SQP's iterates were the same). If that fails the QP is solved
-from HPIPM's own start."""
-FIXED_STATE_ROOM = 1e-10
-"""How far the QP's bounds of the fixed terminal state are set apart. With equal bounds
-HPIPM's interior point stopped at its minimal step on QPs that were convex (10-20
-iterations lost, and a clipped Hessian after); 1e-11 apart it solved them in 9. The step
-then moves the terminal state by at most this, which the next iterate's clipping to the
-bounds turns into a shooting gap of that size."""
-PROBE_PENALTY = 1e6
-"""Weight of the penalties that hold a prediction's grasp rows, terminal state and active
-bounds (:meth:`SqpSolver.predict`): they are then met to about 1e-6."""
-PROBE_QP = ("speed", {"iter_max": 5, "ric_alg": 0})
-"""HPIPM's settings for a prediction's QP (it has no inequality: HPIPM returns after one
-Riccati recursion)."""
-QP_CACHE = 8
-"""QP shapes (active horizon, grasp node) kept built (each holds HPIPM's workspace)."""
 
 
 @dataclass(frozen=True)
@@ -119,18 +82,19 @@ class SqpResult:
 class SqpSolver:
     """Exact-Hessian SQP with an ℓ1 merit line search, or real-time iterations (full steps).
 
-    Built once per transcription; every solve takes its own parameters, bounds, grasp node
-    and active horizon, so the same solver serves every grasp node and every replan.
+    Built once per transcription, with ``options`` (None: the defaults); every solve takes
+    its own parameters, bounds, grasp node and active horizon, so the same solver serves
+    every grasp node and every replan.
     """
 
     def __init__(
         self,
         transcription: Transcription,
-        regularization: float = 1e-6,
+        options: SqpOptions | None = None,
         compile_functions: bool = True,
     ) -> None:
         self.transcription = transcription
-        self.regularization = regularization
+        self.options = SqpOptions() if options is None else options
         self.slack_max = transcription.slack_max
         self.stages = PinnedStages(transcription, compile_functions)
         self._qps: dict[tuple[int, int], OcpQp] = {}
@@ -168,7 +132,7 @@ class SqpSolver:
         bounds or grasp rows), built once."""
         cache, key = (self._qps, (active, node)) if bounded else (self._probes, active)
         if key not in cache:
-            if len(cache) >= QP_CACHE:
+            if len(cache) >= self.options.qp_cache:
                 cache.pop(next(iter(cache)))
             stages = np.arange(active + 1)
             cache[key] = OcpQp(
@@ -195,7 +159,7 @@ class SqpSolver:
         objective_tolerance: float | None = None,
         line_search: bool = True,
         hessian: np.ndarray | None = None,
-        reuse_step: float = REUSE_STEP,
+        reuse_step: float | None = None,
     ) -> SqpResult:
         """Iterate from ``w0`` with per-stage parameters ``p`` (N, N_PARAM), the grasp
         pinned at ``node`` and the stages from ``active`` on (default N) fixed by the bounds.
@@ -205,8 +169,11 @@ class SqpSolver:
         ``tolerance``) relative. With ``line_search=False`` every step is taken in full (a
         real-time iteration). ``hessian``: stage blocks (an earlier result's, of the same
         active horizon) that the first iteration uses instead of evaluating its own;
-        ``reuse_step``: see :data:`REUSE_STEP`.
+        ``reuse_step``: see :attr:`~groundstation.plan.options.SqpOptions.reuse_step` (default
+        the options').
         """
+        options = self.options
+        reuse_step = options.reuse_step if reuse_step is None else reuse_step
         pin = self._pin(p, lbw, ubw, node, active)
         w = pin.vector(w0, lbw, ubw)
         objective_tolerance = tolerance if objective_tolerance is None else objective_tolerance
@@ -241,7 +208,7 @@ class SqpSolver:
                 curvature = (
                     _curvature(z, clipped)
                     if clipped is not None
-                    else lin.curvature(z, pin.node, self.regularization)
+                    else lin.curvature(z, pin.node, options.regularization)
                 )
                 penalty = _updated_penalty(penalty, z, lin, curvature, infeasibility)
                 alpha, w, (f, _, max_violation) = self._line_search(
@@ -260,7 +227,7 @@ class SqpSolver:
                 self.last_qp_iterations,
             )
             moved += alpha * step_norm
-            if HOT_START and alpha == 1.0 and clipped is None:
+            if options.hot_start and alpha == 1.0 and clipped is None:
                 self._hot[pin.active, pin.node] = w
             m = pin.active
             lam_gaps[:m] += alpha * (gaps_qp - lam_gaps[:m])
@@ -293,7 +260,7 @@ class SqpSolver:
         (a watchdog against the Maratos effect, which otherwise halves full steps).
         """
         merit = lin.f + penalty * infeasibility
-        reference = max([merit, *history[-MERIT_MEMORY:]])
+        reference = max([merit, *history[-self.options.merit_memory :]])
         history.append(merit)
         slope = float(np.sum(lin.grad * stage_steps(step))) - penalty * infeasibility
         for alpha in 0.5 ** np.arange(12):
@@ -307,7 +274,7 @@ class SqpSolver:
 
     def _fill(self, qp: OcpQp, lin: Linearization, w, pin: Pinned) -> None:
         """The QP's dynamics, gradient and bounds at w (the Hessian is set apart)."""
-        m, s = pin.active, COST_SCALE
+        m, s = pin.active, self.options.cost_scale
         qp.A[:m] = lin.jac[:, :NXI, :]
         qp.B[:m] = lin.jac[:, NXI:, :]
         qp.b[:m] = lin.gaps
@@ -317,29 +284,31 @@ class SqpSolver:
             xi, u = pin.stages(w)
             qp.lbx[1:] = pin.lower[1:, :NXI] - xi[1:]
             qp.ubx[1:] = pin.upper[1:, :NXI] - xi[1:]
-            qp.lbx[m] -= FIXED_STATE_ROOM  # the terminal state: see FIXED_STATE_ROOM
-            qp.ubx[m] += FIXED_STATE_ROOM
+            room = self.options.fixed_state_room  # the terminal state's: see its docstring
+            qp.lbx[m] -= room
+            qp.ubx[m] += room
             qp.lbu[:m] = pin.lower[:m, NXI:] - u
             qp.ubu[:m] = pin.upper[:m, NXI:] - u
 
     def _set_hessian(self, qp: OcpQp, blocks: np.ndarray, m: int, extra_diagonal=0.0) -> None:
         """Q, S, R of the stage blocks (M, 20, 20), times the cost scale, with
         ``extra_diagonal`` (the regularization) added; Q_M = δ·I."""
-        s, delta = COST_SCALE, extra_diagonal
+        s, delta = self.options.cost_scale, extra_diagonal
         np.multiply(blocks[:, :NXI, :NXI], s, out=qp.Q[:m])
         np.multiply(blocks[:, :NXI, NXI:], s, out=qp.S[:m])
         np.multiply(blocks[:, NXI:, NXI:], s, out=qp.R[:m])
         if delta:
             qp.Q[:m].reshape(m, NXI * NXI)[:, :: NXI + 1] += s * delta
             qp.R[:m].reshape(m, NV * NV)[:, :: NV + 1] += s * delta
-        qp.Q[m] = s * self.regularization * np.eye(NXI)
+        qp.Q[m] = s * self.options.regularization * np.eye(NXI)
 
     def _solve_qp(self, lin: Linearization, w, pin: Pinned):
         """(step (M, 20) whose row k is [Δξ̃_{k+1}, Δu_k], gap multipliers (M, 16),
         grasp-row multipliers (7,), the clipped blocks or None for the exact Hessian);
         if the exact Hessian's QP fails, its blocks are clipped and it is solved again.
         None if even that fails."""
-        m, g, s = pin.active, pin.node, COST_SCALE
+        options = self.options
+        m, g, s, delta = pin.active, pin.node, options.cost_scale, options.regularization
         qp = self._qp(m, g)
         hot_from = self._hot.pop((m, g), None)
         hot = hot_from is not None and np.array_equal(hot_from, w)
@@ -347,29 +316,29 @@ class SqpSolver:
         qp.C[g] = lin.grasp_jac
         qp.lg[g] = -self.slack_max - lin.rows
         qp.ug[g] = self.slack_max - lin.rows
-        attempts = [(False, *EXACT_QP), *((True, *a) for a in CLIPPED_QPS)]
+        attempts = [(False, options.exact_qp), *((True, a) for a in options.clipped_qps)]
         clipped = None
-        for clip, mode, settings in attempts:
+        for clip, attempt in attempts:
             if not clip:
-                self._set_hessian(qp, lin.stage_hessian, m, self.regularization)
+                self._set_hessian(qp, lin.stage_hessian, m, delta)
                 qp.Q[g] += s * lin.grasp_hessian
             elif clipped is None:
-                clipped = _clipped(lin.hessian(g), self.regularization)
+                clipped = _clipped(lin.hessian(g), delta)
                 self._set_hessian(qp, clipped, m)
             started = time.perf_counter()
             solved = False
             if not clip and hot:
                 qp.keep_duals()
-                solved = qp.solve(mode, **settings, warm_start=3)
+                solved = qp.solve(attempt.mode, **attempt.settings, warm_start=3)
             if not solved:
-                solved = qp.solve(mode, **settings)
+                solved = qp.solve(attempt.mode, **attempt.settings)
             self.last_qp_iterations = qp.iterations
             self.trace.append((clip, qp.iterations, time.perf_counter() - started))
             step = np.hstack([qp.x[1:], qp.u[:m]])
             if solved and np.all(np.isfinite(step)):
                 rows = (qp.lam_ug[g] - qp.lam_lg[g]) / s
                 return step, qp.pi[:m] / s, rows, clipped if clip else None
-            log.debug("QP failed (%s), clip=%s, mode %s", qp.message, clip, mode)
+            log.debug("QP failed (%s), clip=%s, mode %s", qp.message, clip, attempt.mode)
         return None
 
     def predict(
@@ -387,14 +356,14 @@ class SqpSolver:
         and where that QP's step leads.
 
         That QP keeps the bounds active at the solution (at their values) and takes the grasp
-        rows and the terminal state as exact penalties (:data:`PROBE_PENALTY`); its Hessian is
-        the result's own (only the first derivatives are evaluated at the moved point). Its
-        bias (the band ±ν_max of the grasp rows and the dropped bounds: 0.05 of J = 207 on
-        the rough-terrain task) is about the same at every node, so compare predictions
-        with each other, the result's own node included, not with the result's objective.
-        With the result's node converged, a prediction one node away was within 2e-3 of the
-        solved objective there (neighbours differed by 8e-3 and 2e-2), five nodes away within
-        0.05. Infinite if the QP fails.
+        rows and the terminal state as exact penalties (:attr:`SqpOptions.probe_penalty`); its
+        Hessian is the result's own (only the first derivatives are evaluated at the moved
+        point). Its bias (the band ±ν_max of the grasp rows and the dropped bounds: 0.05 of
+        J = 207 on the rough-terrain task) is about the same at every node, so compare
+        predictions with each other, the result's own node included, not with the result's
+        objective. With the result's node converged, a prediction one node away was within
+        2e-3 of the solved objective there (neighbours differed by 8e-3 and 2e-2), five nodes
+        away within 0.05. Infinite if the QP fails.
 
         Moving the grasp changes κ alone, so the first derivatives of the result's stages
         are evaluated once per result, with either mass, and its Hessian blocks are set
@@ -407,7 +376,7 @@ class SqpSolver:
         pin = self._pin(p, lbw, ubw, node, active)
         w = pin.vector(result.w, lbw, ubw)
         lam_gaps, lam_rows = self.multipliers(result.lam_g)
-        m, s, rho = pin.active, COST_SCALE, PROBE_PENALTY
+        m, s, rho = pin.active, self.options.cost_scale, self.options.probe_penalty
         qp = self._qp(m, node, bounded=False)
         first = self._probe_base(result, pin, w, qp)
         lin = linearize(self.stages, w, pin, lam_gaps, lam_rows, result.hessian, first)
@@ -418,14 +387,15 @@ class SqpSolver:
         qp.Q[node] += s * (lin.grasp_hessian + rho * jac.T @ jac)
         qp.q[node] += s * rho * jac.T @ (lin.rows - target)
         started = time.perf_counter()
-        solved = qp.solve(PROBE_QP[0], **PROBE_QP[1])
+        probe = self.options.probe_qp
+        solved = qp.solve(probe.mode, **probe.settings)
         self.trace.append((False, qp.iterations, time.perf_counter() - started))
         qp.Q[node] = held
         if not solved:
             return Prediction(np.inf, None)
         step = np.hstack([qp.x[1:], qp.u[:m]])
         z = stage_steps(step)
-        curvature = lin.curvature(z, node, self.regularization)
+        curvature = lin.curvature(z, node, self.options.regularization)
         objective = float(lin.f + np.sum(lin.grad * z) + 0.5 * curvature)
         return Prediction(objective, pin.stepped(w, step, 1.0))
 
@@ -449,8 +419,8 @@ class SqpSolver:
                 outputs = self.stages.first_order(vectors, varied)
                 masses.append([o.reshape(n, -1).copy() for o in outputs])
             probed = self._probed = (result, qp, params.copy(), *masses)
-            s, rho = COST_SCALE, PROBE_PENALTY
-            self._set_hessian(qp, result.hessian, m, self.regularization)
+            s, rho = self.options.cost_scale, self.options.probe_penalty
+            self._set_hessian(qp, result.hessian, m, self.options.regularization)
             stage, index = pin.at_bounds(w)
             qp.Q[stage[index < NXI], index[index < NXI], index[index < NXI]] += s * rho
             inputs = index >= NXI
