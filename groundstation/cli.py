@@ -11,11 +11,13 @@ the defaults.
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
 from groundstation import __version__
 from groundstation import cli_commands as run
+from groundstation.campaign.spans import span_argument
 from groundstation.cli_review import add_review_parser
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.executors import EXECUTORS
@@ -170,7 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
         "measurements through the station's worker, per stage (predict, plan, lqr, encode, "
         "upload) and their sum, the reaction time, and terminal guidance's shift at the same "
         "points (fresh forecast, radio); campaign: the same lockstep runs of rough_terrain on "
-        "one and on all workers (runs per hour, speed-up over real time, memory); firmware: "
+        "one and on all workers (runs per hour, speed-up over real time, a worker's peak "
+        "memory); firmware: "
         "the onboard core's 500 Hz tick on a plan's bundle, in C, through its binding and "
         "in the Python law, with its flops and the STM32F405's budget.",
     )
@@ -212,7 +215,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="V",
         help="UGV speeds [m/s]",
     )
-    analyze.add_argument("--workers", type=int, default=1, metavar="N", help="processes")
+    cores = os.cpu_count() or 1
+    analyze.add_argument(
+        "--workers", type=int, default=cores, metavar="N",
+        help="processes (1: the cases run in this one); all the cores here",
+    )  # fmt: skip
     analyze.add_argument(
         "--executor", choices=EXECUTORS, default="local", help="where the cases run"
     )
@@ -244,8 +251,10 @@ def build_parser() -> argparse.ArgumentParser:
         "many seeded lockstep missions over mission fields and faults: success rates",
         "Fly every run of a campaign file (groundstation.campaign.spec), or --mission NAME "
         "--seeds N, in lockstep on this machine's cores or a Ray cluster; write runs.csv, "
-        "summary.json and success.png, and print success rates with 95 % intervals, "
-        "causes and the command that replays each failure.",
+        "summary.json and, when some scalar value varies, success.png; print success rates "
+        "with 95 % intervals (overall, per grid value, per bin of each sampled number), "
+        "causes and the commands that replay each failure (lockstep, and real time with "
+        "--rerun).",
     )
     campaign.add_argument("spec", nargs="?", type=Path, help="campaign TOML file")
     campaign.add_argument(
@@ -354,6 +363,11 @@ def _add_mission_parser(command) -> None:
     add(
         "--mocap-dropout", metavar="START_S:DURATION_S", action="append",
         help="--sim: tracking lost in that span (repeatable)",
+    )  # fmt: skip
+    add(
+        "--radio-blackout", metavar="START_S:DURATION_S", action="append", type=span_argument,
+        help="--sim: the radio silent both ways in that span, counted from the station's first "
+        "packet, the mission's start (repeatable)",
     )  # fmt: skip
     add("--signing-key", metavar="FILE", help="MAVLink 2 signing key file")
     add(

@@ -6,8 +6,10 @@ and the station reaches it through the real drivers, exactly as it would reach h
 ``--sim --mavlink udpout:127.0.0.1:PORT`` puts the firmware behind the fake MAVLink vehicle
 on PORT instead (0 or no port: a free one), signed with ``--signing-key FILE`` if given.
 ``--mocap-dropout START_S:DURATION_S`` (repeatable) loses tracking in that span of the
-simulation (the fake NatNet server and the drone's pose stream both stop). The radio's loss
-starts once the station's link is up (``--radio-clean-connect`` of ``sim_bridge``).
+simulation (the fake NatNet server and the drone's pose stream both stop);
+``--radio-blackout START_S:DURATION_S`` (repeatable) silences the radio both ways in that
+span from the station's first packet on. The radio's loss starts once the station's link is
+up (``--radio-clean-connect`` of ``sim_bridge``).
 Each run logs to a new file (:func:`flight_log_path`), the world's log beside it.
 This module never imports ``sim_bridge``, it runs it, but for ``--sim --lockstep``, whose
 one process holds the fake hardware too (:mod:`groundstation.campaign.lockstep`).
@@ -26,6 +28,7 @@ from datetime import datetime
 from pathlib import Path
 
 from drivers.errors import DriverError
+from groundstation.campaign.spans import span_text
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.hardware_options import HardwareChoice, choose_hardware, load_hardware
 from groundstation.mission.guidance import GuidanceSettings
@@ -188,11 +191,18 @@ def _dropouts(args) -> list[str]:
     ]
 
 
+def _blackouts(args) -> tuple[tuple[float, float], ...]:
+    """The ``--radio-blackout`` spans, (start, duration) [s]."""
+    return tuple(getattr(args, "radio_blackout", None) or ())
+
+
 def sim_arguments(args) -> list[str]:
     """The ``sim_bridge`` options the ``mission --sim`` command line asks for."""
     extra = ["--radio-clean-connect"]
     for text in _dropouts(args):
         extra += ["--mocap-dropout", text]
+    for span in _blackouts(args):
+        extra += ["--radio-blackout", span_text(span)]
     key = getattr(args, "signing_key", None)
     if key is not None:
         extra += ["--signing-key", str(key)]
@@ -311,7 +321,11 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
                 )
                 options = replace(options, link_options=link_options)
                 summary = asyncio.run(run(options))
-            return summary if dry_run else replace(summary, sim_world_lag_s=ports.worst_lag_s)
+            if dry_run:
+                return summary
+            blackout = sum(duration for _, duration in _blackouts(args))
+            faults = {**summary.faults, "radio_blackout_s": blackout}
+            return replace(summary, faults=faults, sim_world_lag_s=ports.worst_lag_s)
     except DriverError as error:
         raise HookgraspError(f"link: {error}") from error
 
@@ -331,6 +345,7 @@ def fly_lockstep(args, mission: Mission):
         radio_latency_s=args.radio_latency,
         radio_bit_errors=args.radio_bit_errors,
         mocap_dropouts=dropouts,
+        radio_blackouts=_blackouts(args),
         natnet_rate_hz=args.mocap_rate,
         inertia_scale=args.truth_inertia_scale,
         friction_scale=args.truth_friction_scale,

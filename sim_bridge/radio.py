@@ -22,7 +22,10 @@ to every CRTP packet in and out. What it models (protocols §1.2–1.3):
   :attr:`RadioConfig.mean_loss` either way. The chain is sampled at the time a packet goes
   on the air (when it leaves the rate cap's queue), and starts in the good state at the
   first packet's; packets in the same slot share the state;
-- blackouts: every packet handed over inside a blackout window is lost;
+- blackouts: every packet handed over inside a blackout window is lost, both ways with
+  :meth:`RadioModel.blackout`; ``--radio-blackout START_S:DURATION_S`` schedules one counted
+  from the first packet either direction carries (:class:`BlackoutSchedule`: the station's
+  first contact, so the mission's start, in real time and in lockstep alike);
 - bit errors (:meth:`RadioChannel.send`): each bit on the air flips with
   ``bit_error_rate``; the carrier's own check (the nRF's CRC-16, MAVLink's CRC-16) catches
   a hit packet, except a fraction ``undetected_errors`` (2⁻¹⁶ for a 16-bit check on random
@@ -44,11 +47,13 @@ impair it afterwards, or let the link's connect timeout retry.
 
 import argparse
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from drivers.errors import InputError
+from sim_bridge.mocap_dropout import parse_dropout
 
 MAX_PACKET_SIZE = 31
 """Largest CRTP datagram [bytes]: one CRTP header byte and 30 payload bytes."""
@@ -256,6 +261,8 @@ class RadioChannel:
     _last_arrival: float = -math.inf
     _blackouts: list[tuple[float, float]] = field(default_factory=list)
     _chain: BurstChain = field(init=False)
+    schedule: "BlackoutSchedule | None" = field(default=None, repr=False, compare=False)
+    """Blackouts that start counting at the first packet (:class:`BlackoutSchedule`)."""
 
     def __post_init__(self) -> None:
         self._chain = BurstChain(self.rng)
@@ -281,6 +288,8 @@ class RadioChannel:
         if not 1 <= size <= config.max_size:
             raise InputError(f"size: expected 1 … {config.max_size} bytes, got {size}")
         counters.offered += 1
+        if self.schedule is not None:
+            self.schedule.start(now)
         self._blackouts = [(a, b) for a, b in self._blackouts if b > now]
         if any(a <= now < b for a, b in self._blackouts):
             counters.blacked_out += 1
@@ -332,6 +341,39 @@ class RadioChannel:
 
 
 @dataclass
+class BlackoutSchedule:
+    """Blackouts of every channel given in seconds from the first packet the radio carries.
+
+    The first packet handed to either direction is the station's first contact (its link's
+    connect), the mission's start whenever the fake hardware came up: at it, each
+    (start, duration) [s] becomes a :meth:`RadioChannel.blackout` of every channel in
+    [first + start, first + start + duration).
+    """
+
+    spans: tuple[tuple[float, float], ...]
+    channels: tuple[RadioChannel, ...]
+    origin: float | None = None
+    """Time of the first packet [s, the caller's clock]; None before it."""
+
+    def __post_init__(self) -> None:
+        for start, duration in self.spans:
+            if not (math.isfinite(start) and start >= 0 and math.isfinite(duration)):
+                raise InputError(f"blackout {start!r}:{duration!r}: expected finite, start ≥ 0 s")
+            if not duration > 0:
+                raise InputError(f"blackout {start!r}:{duration!r}: expected a duration > 0 s")
+
+    def start(self, now: float) -> None:
+        """Schedule the blackouts from ``now`` [s], the time of the first packet."""
+        if self.origin is not None:
+            return
+        self.origin = now
+        for channel in self.channels:
+            channel.schedule = None
+            for start, duration in self.spans:
+                channel.blackout(now + start, duration)
+
+
+@dataclass
 class RadioModel:
     """Both directions of the radio, from one seed.
 
@@ -362,6 +404,14 @@ class RadioModel:
         self.uplink.blackout(start, duration)
         self.downlink.blackout(start, duration)
 
+    def blackout_from_first_packet(self, spans: Iterable[tuple[float, float]]) -> None:
+        """Drop everything, both ways, in each (start, duration) [s] counted from the first
+        packet handed to either direction (:class:`BlackoutSchedule`)."""
+        spans = tuple((float(start), float(duration)) for start, duration in spans)
+        if spans:
+            schedule = BlackoutSchedule(spans, (self.uplink, self.downlink))
+            self.uplink.schedule = self.downlink.schedule = schedule
+
     def impair(self) -> bool:
         """Switch to the held-back :attr:`impairment`, once; True if it was switched now."""
         if self.impairment is None:
@@ -390,6 +440,14 @@ def add_radio_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument("--radio-seed", type=int, default=0, help="seed of loss and jitter")
     group.add_argument(
+        "--radio-blackout",
+        metavar="START_S:DURATION_S",
+        type=parse_dropout,
+        action="append",
+        help="both directions silent in [START_S, START_S + DURATION_S), counted from the "
+        "first packet, the station's first contact (repeatable)",
+    )
+    group.add_argument(
         "--radio-clean-connect",
         action="store_true",
         help="no loss until the station's link is up (its first mission command)",
@@ -400,7 +458,8 @@ def radio_from_arguments(args: argparse.Namespace, max_size: int = MAX_PACKET_SI
     """The :class:`RadioModel` the options of :func:`add_radio_arguments` describe.
 
     ``max_size`` is the largest packet [bytes] (:data:`MAVLINK_PACKET_SIZE` for MAVLink).
-    With ``--radio-clean-connect`` the loss is held back in :attr:`RadioModel.impairment`.
+    With ``--radio-clean-connect`` the loss is held back in :attr:`RadioModel.impairment`;
+    the ``--radio-blackout`` spans are not (:meth:`RadioModel.blackout_from_first_packet`).
     """
     config = RadioConfig(
         rate=args.radio_rate,
@@ -417,4 +476,5 @@ def radio_from_arguments(args: argparse.Namespace, max_size: int = MAX_PACKET_SI
     radio = RadioModel.create(config if clean else impaired, seed=args.radio_seed)
     if clean and impaired != config:
         radio.impairment = impaired
+    radio.blackout_from_first_packet(getattr(args, "radio_blackout", None) or ())
     return radio

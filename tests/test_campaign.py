@@ -1,13 +1,13 @@
 """Campaigns: the spec file, its expansion into seeded runs, the rates and the executors."""
 
 import json
-from dataclasses import asdict
 from importlib.resources import files
 from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
+from groundstation.campaign.bench import same_run
 from groundstation.campaign.report import rate_line, wilson_interval
 from groundstation.campaign.runner import cause_of, execute, handled_by_station, replay_command
 from groundstation.campaign.spec import campaign_from_document, load_campaign, seeds_campaign
@@ -140,13 +140,6 @@ def test_the_shipped_campaigns_expand():
     assert [r.seed for r in off] == [r.seed for r in on]  # the same missions, paired
 
 
-def comparable(row) -> dict:
-    fields = asdict(row)
-    for key in ("wall_s", "speedup_over_real_time", "max_rss_mb", "log", "replay"):
-        fields.pop(key)
-    return fields
-
-
 def test_the_local_pool_and_ray_give_the_same_rows(tmp_path):
     """Two seeded runs of the default mission on the local pool and on a local Ray instance
     (lockstep: the executor changes nothing but the wall-clock time)."""
@@ -154,7 +147,7 @@ def test_the_local_pool_and_ray_give_the_same_rows(tmp_path):
     runs = spec.expand()
     local, local_wall = execute(runs, tmp_path / "local", executor="local", workers=2)
     ray_rows, _ = execute(runs, tmp_path / "ray", executor="ray", workers=2)
-    assert [comparable(r) for r in local] == [comparable(r) for r in ray_rows]
+    assert [same_run(r) for r in local] == [same_run(r) for r in ray_rows]
     assert [r.run for r in local] == [0, 1]
     for row in local:
         assert row.cause != "error", row.outcome

@@ -113,6 +113,38 @@ def test_lockstep_options_are_refused_without_lockstep(tmp_path, capsys):
     assert "--lockstep needs --sim" in capsys.readouterr().err
 
 
+def test_a_radio_blackout_silences_the_radio_both_ways_and_the_station_hears_it(
+    tmp_path, capsys, monkeypatch
+):
+    """``--radio-blackout 1:3`` in lockstep: the radio model loses every packet handed to it
+    either way in [1, 4) s of the mission and none outside (no other loss asked), the
+    station declares the link lost after its second of silence, and the summary records
+    the blackout among the faults."""
+    from groundstation.cli import main
+    from sim_bridge.radio import RadioChannel
+
+    handed = []
+    transmit = RadioChannel.transmit
+
+    def recorded(channel, size, now):
+        arrival = transmit(channel, size, now)
+        handed.append((now, arrival is None))
+        return arrival
+
+    monkeypatch.setattr(RadioChannel, "transmit", recorded)
+    log = tmp_path / "blackout.mcap"
+    argv = ["mission", "--sim", "--lockstep", "--radio-blackout", "1:3", "--json", "--log"]
+    assert main([*argv, str(log)]) in (0, 1)
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["faults"]["radio_blackout_s"] == 3.0
+    times, lost = (np.array(column) for column in zip(*handed, strict=True))
+    inside = (times >= 1.0) & (times < 4.0)
+    assert inside.sum() > 100 and lost[inside].all()
+    assert (times < 1.0).sum() > 100 and not lost[~inside].any()
+    link = [t for t in summary["transitions"] if "link lost" in t["reason"]]
+    assert link and 1.9 < link[0]["time_s"] < 2.2, summary["transitions"]
+
+
 @pytest.mark.slow
 def test_model_mismatch_and_faults_reach_the_world(tmp_path):
     """A lockstep run with every fault knob set flies to a safe end and records them."""

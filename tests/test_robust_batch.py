@@ -1,10 +1,12 @@
 """The paper's 48-case batch: the cases, the table and JSON, and (slow) the real batch."""
 
 import json
+import os
 
 import numpy as np
 import pytest
 
+from groundstation.cli import build_parser
 from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.robust.analysis import AnalysisSettings
 from groundstation.robust.batch import (
@@ -95,3 +97,33 @@ def test_the_batch_on_ray_gives_the_local_results():
 
     assert [comparable(r) for r in on_ray.cases] == [comparable(r) for r in here.cases]
     assert on_ray.solved
+
+
+def test_one_case_without_monte_carlo_runs_on_ray():
+    """One case on a local Ray instance started here, without Monte-Carlo flights and with a
+    short multiplier search (a loose but finite ρ*): the batch's Ray path, in seconds."""
+    base = load_mission(shipped_missions()["flight_1"])
+    settings = AnalysisSettings(monte_carlo=None, iterations=3, budget=4)
+    seen = []
+    batch = run_batch(
+        base,
+        paper_cases()[:1],
+        settings,
+        progress=lambda done, total, result: seen.append((done, total, result.case.index)),
+        workers=1,
+        executor="ray",
+    )
+    (result,) = batch.cases
+    assert seen == [(1, 1, 0)]
+    assert result.error is None and 0 < result.radius_m < 1
+    assert result.monte_carlo_m is None and result.ratio is None
+    assert batch.solved == (result,)
+
+
+def test_analyze_runs_on_this_machines_cores_by_default(capsys):
+    cores = os.cpu_count() or 1
+    assert build_parser().parse_args(["analyze"]).workers == cores
+    assert build_parser().parse_args(["analyze", "--workers", "1"]).workers == 1
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["analyze", "--help"])
+    assert f"all the cores here (default: {cores})" in " ".join(capsys.readouterr().out.split())

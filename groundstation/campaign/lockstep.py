@@ -32,6 +32,7 @@ from pathlib import Path
 
 from groundstation.campaign.latency import Charger, LatencyModel
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
+from groundstation.campaign.spans import check_spans, span_text
 from groundstation.errors import ConfigError
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.options import StationOptions
@@ -61,6 +62,9 @@ class LockstepRun:
         Probability that a bit on the air flips (:class:`sim_bridge.radio.RadioConfig`).
     mocap_dropouts
         (start, duration) spans without tracking [s since the fake hardware started].
+    radio_blackouts
+        (start, duration) spans in which the radio carries nothing either way [s since its
+        first packet: the station's connect, at the mission's start].
     natnet_rate_hz
         Mocap frames per second.
     inertia_scale, friction_scale
@@ -82,6 +86,7 @@ class LockstepRun:
     radio_latency_s: float = 0.002
     radio_bit_errors: float = 0.0
     mocap_dropouts: tuple[tuple[float, float], ...] = ()
+    radio_blackouts: tuple[tuple[float, float], ...] = ()
     natnet_rate_hz: float = 120.0
     inertia_scale: float = 1.0
     friction_scale: float = 1.0
@@ -106,6 +111,8 @@ class LockstepRun:
             raise ConfigError(f"ugv_speed_scale: expected [0.5, 2], got {self.ugv_speed_scale!r}")
         if not 0 < self.natnet_rate_hz <= 1000:
             raise ConfigError(f"natnet_rate_hz: expected (0, 1000], got {self.natnet_rate_hz!r}")
+        for name in ("mocap_dropouts", "radio_blackouts"):
+            object.__setattr__(self, name, check_spans(name, getattr(self, name)))
 
     def truth(self) -> AerialManipulator | None:
         """The world's drone and rod (None: the nominal ones)."""
@@ -123,6 +130,7 @@ class LockstepRun:
         """The knobs of this run that the station cannot know, for the summary."""
         return {
             "radio_bit_errors": self.radio_bit_errors,
+            "radio_blackout_s": sum(duration for _, duration in self.radio_blackouts),
             "mocap_rate_hz": self.natnet_rate_hz,
             "inertia_scale": self.inertia_scale,
             "friction_scale": self.friction_scale,
@@ -139,8 +147,10 @@ class LockstepRun:
             "--radio-bit-errors", repr(self.radio_bit_errors),
             "--seed", str(self.seed), "--radio-seed", str(self.seed), "--radio-clean-connect",
         ]  # fmt: skip
-        for start, duration in self.mocap_dropouts:
-            arguments += ["--mocap-dropout", f"{start!r}:{duration!r}"]
+        for span in self.mocap_dropouts:
+            arguments += ["--mocap-dropout", span_text(span)]
+        for span in self.radio_blackouts:
+            arguments += ["--radio-blackout", span_text(span)]
         return arguments
 
 

@@ -2,8 +2,9 @@
 
 The directory gets ``runs.jsonl`` (each run's row as soon as it is done, so an interrupted
 campaign keeps what it flew), ``runs.csv`` (one line per run, in run order), ``summary.json``
-(the figures of :class:`CampaignResult`), ``success.png`` (success against each varied value),
-and each run's mission file and flight log under ``missions/`` and ``logs/``.
+(the figures of :class:`CampaignResult`), ``success.png`` (success against each varied scalar
+value; not written when none varied, which the report says), and each run's mission file and
+flight log under ``missions/`` and ``logs/``.
 """
 
 import json
@@ -28,6 +29,9 @@ class CampaignResult:
     executor: str
     directory: Path
     grid_keys: list[str]
+    sample_keys: list[str]
+    plotted: list[str]
+    """The keys ``success.png`` shows (none: it was not written)."""
 
     def as_dict(self) -> dict:
         """The figures ``--json`` prints."""
@@ -49,7 +53,11 @@ class CampaignResult:
         }
 
     def report(self) -> str:
-        return report_text(self.name, self.rows, self.grid_keys, self.wall_s, self.executor)
+        """The table for people (:func:`~groundstation.campaign.report.report_text`)."""
+        return report_text(
+            self.name, self.rows, self.grid_keys, self.wall_s, self.executor,
+            self.sample_keys, self.plotted,
+        )  # fmt: skip
 
 
 def _progress_bar(stream) -> Callable[[int, int, RunRow], None]:
@@ -94,8 +102,10 @@ def run_campaign(
         )  # fmt: skip
     finally:
         journal.close()
-    result = CampaignResult(spec.name, rows, wall, executor, directory, list(spec.grid))
     write_csv(rows, directory / "runs.csv")
+    plotted = plot_success(rows, directory / "success.png")
+    result = CampaignResult(
+        spec.name, rows, wall, executor, directory, list(spec.grid), list(spec.sample), plotted
+    )
     (directory / "summary.json").write_text(json.dumps(result.as_dict(), indent=2))
-    plot_success(rows, directory / "success.png")
     return result

@@ -3,9 +3,10 @@
 Each run (:class:`~groundstation.campaign.spec.RunSpec`) is one
 :func:`~groundstation.campaign.lockstep.run_lockstep` in a worker process: its mission file
 and log go to the campaign's directory, and it comes back as one :class:`RunRow`, with the
-exact command that replays it. Lockstep runs are deterministic, so the executor
-(:mod:`groundstation.executors`: ``local``, a process pool of ``workers``, the default, or
-``ray``) changes nothing but the wall-clock time.
+exact commands that replay it (in lockstep, and in real time with ``--rerun``). Lockstep
+runs are deterministic, so the executor (:mod:`groundstation.executors`: ``local``, a
+process pool of ``workers``, the default, or ``ray``) changes nothing but the wall-clock
+time.
 """
 
 import functools
@@ -19,6 +20,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from groundstation.campaign.lockstep import LockstepRun
+from groundstation.campaign.spans import span_text
 from groundstation.campaign.spec import RunSpec
 from groundstation.executors import run_tasks
 from groundstation.mission_file import mission_to_toml
@@ -76,7 +79,11 @@ class RunRow:
     """Peak resident memory of the worker process so far [MB]."""
     log: str
     replay: str
-    """The command that flies this run again, in lockstep."""
+    """The command that flies this run again, in lockstep (:func:`replay_command`)."""
+    replay_real_time: str
+    """The command that flies it in real time against ``sim_bridge``, shown in Rerun, with
+    the knobs that path cannot take named in a trailing comment
+    (:func:`real_time_replay_command`)."""
     miss_along_m: float | None = None
     miss_across_m: float | None = None
     miss_up_m: float | None = None
@@ -127,26 +134,62 @@ def cause_of(
     return "other"
 
 
+def _fault_options(faults: LockstepRun) -> list[str]:
+    """The options of the faults both the lockstep and the real-time ``--sim`` fly."""
+    words = ["--radio-loss", repr(faults.radio_loss)]  # repr: the exact float again
+    words += ["--radio-latency", repr(faults.radio_latency_s)]
+    if faults.radio_bit_errors:
+        words += ["--radio-bit-errors", repr(faults.radio_bit_errors)]
+    for span in faults.mocap_dropouts:
+        words += ["--mocap-dropout", span_text(span)]
+    for span in faults.radio_blackouts:
+        words += ["--radio-blackout", span_text(span)]
+    return [*words, "--guidance-window", repr(faults.guidance_window_s)]
+
+
+def _lockstep_only(faults: LockstepRun) -> list[tuple[str, float]]:
+    """The options of ``faults`` only the lockstep flies (``--sim`` in real time refuses
+    them): the NatNet rate and the model mismatch, where they differ from the default."""
+    nominal = LockstepRun()
+    knobs = (
+        ("--mocap-rate", "natnet_rate_hz"),
+        ("--truth-inertia-scale", "inertia_scale"),
+        ("--truth-friction-scale", "friction_scale"),
+        ("--truth-ugv-speed-scale", "ugv_speed_scale"),
+    )
+    return [
+        (flag, getattr(faults, name))
+        for flag, name in knobs
+        if getattr(faults, name) != getattr(nominal, name)
+    ]
+
+
 def replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
     """The ``groundstation mission --sim --lockstep`` command of ``run``."""
     faults = run.run
     words = ["groundstation", "mission", str(mission_file), "--sim", "--lockstep"]
     words += ["--seed", str(run.seed), "--log", str(log), "--overwrite"]
-    words += ["--radio-loss", repr(faults.radio_loss)]  # repr: the exact float again
-    words += ["--radio-latency", repr(faults.radio_latency_s)]
-    if faults.radio_bit_errors:
-        words += ["--radio-bit-errors", repr(faults.radio_bit_errors)]
-    words += ["--mocap-rate", repr(faults.natnet_rate_hz)]
-    for start, duration in faults.mocap_dropouts:
-        words += ["--mocap-dropout", f"{start!r}:{duration!r}"]
-    if faults.inertia_scale != 1.0:
-        words += ["--truth-inertia-scale", repr(faults.inertia_scale)]
-    if faults.friction_scale != 1.0:
-        words += ["--truth-friction-scale", repr(faults.friction_scale)]
-    if faults.ugv_speed_scale != 1.0:
-        words += ["--truth-ugv-speed-scale", repr(faults.ugv_speed_scale)]
-    words += ["--guidance-window", repr(faults.guidance_window_s)]
+    words += _fault_options(faults)
+    for flag, value in _lockstep_only(faults):
+        words += [flag, repr(value)]
     return shlex.join(words)
+
+
+def real_time_replay_command(run: RunSpec, mission_file: Path, log: Path) -> str:
+    """The ``groundstation mission --sim --rerun`` command of ``run``: the same mission file,
+    seed and faults in real time against ``sim_bridge``, logged beside ``log`` (``_realtime``
+    after its stem) and shown in Rerun. The knobs only the lockstep flies (the NatNet rate,
+    the model mismatch) are left out and named in a trailing shell comment; the clock is
+    real, so the run is not the lockstep's to the bit."""
+    words = ["groundstation", "mission", str(mission_file), "--sim", "--seed", str(run.seed)]
+    words += ["--log", str(log.with_name(f"{log.stem}_realtime{log.suffix}")), "--overwrite"]
+    words += [*_fault_options(run.run), "--rerun"]
+    command = shlex.join(words)
+    left_out = _lockstep_only(run.run)
+    if left_out:
+        knobs = ", ".join(f"{flag} {value!r}" for flag, value in left_out)
+        command += f"  # left out, lockstep only: {knobs}"
+    return command
 
 
 def run_one(run: RunSpec, directory: str) -> RunRow:
@@ -192,6 +235,7 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
         max_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         log=str(log),
         replay=replay_command(run, mission_file, log),
+        replay_real_time=real_time_replay_command(run, mission_file, log),
         **{f"miss_{k}_m": v for k, v in (summary.miss_at_grasp_m or {}).items()},
         payload_touched_before_grasp_s=touched,
         shift_reaction_p95_s=summary.shift_reaction_p95_s,
@@ -202,12 +246,13 @@ def run_one(run: RunSpec, directory: str) -> RunRow:
 def _failed_row(run: RunSpec, error: BaseException, directory: str) -> RunRow:
     """A run whose worker raised: counted, with its error as the outcome."""
     folder = Path(directory)
+    mission_file = folder / "missions" / f"run_{run.index:05d}.toml"
+    log = folder / "logs" / f"run_{run.index:05d}.mcap"
     return RunRow(
         run.index, run.seed, json.dumps(run.values), False, False, False, False, False, False,
         "error", f"{type(error).__name__}: {error}", None, None, None, None, 0,
-        None, None, None, math.nan, "",
-        replay_command(run, folder / "missions" / f"run_{run.index:05d}.toml",
-                       folder / "logs" / f"run_{run.index:05d}.mcap"),
+        None, None, None, math.nan, "", replay_command(run, mission_file, log),
+        real_time_replay_command(run, mission_file, log),
     )  # fmt: skip
 
 

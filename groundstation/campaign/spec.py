@@ -24,7 +24,9 @@ mission parser for every run) or a fault of the simulated hardware:
 
 - ``faults.radio_loss`` (mean, bursty), ``faults.radio_latency_s`` [s],
   ``faults.radio_bit_errors`` (probability that a bit on the air flips);
-- ``faults.mocap_dropout`` [start, duration] [s], or a list of them;
+- ``faults.mocap_dropout`` [start, duration] [s], or a list of them (``[]``: none);
+- ``faults.radio_blackout`` [start, duration] [s], or a list of them: the radio silent
+  both ways, counted from its first packet (the mission's start);
 - ``faults.mocap_rate_hz`` (NatNet frames per second);
 - ``truth.inertia_scale``, ``truth.friction_scale``: the world's drone inertia and rod-joint
   friction over the nominal values the planner and firmware believe (model mismatch);
@@ -44,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.campaign.lockstep import LockstepRun
+from groundstation.campaign.spans import spans_of
 from groundstation.errors import ConfigError
 from groundstation.mission_file import (
     Mission,
@@ -54,7 +57,12 @@ from groundstation.mission_file import (
 )
 
 FORMAT_VERSION = 1
-FAULT_KEYS = ("radio_loss", "radio_latency_s", "radio_bit_errors", "mocap_dropout", "mocap_rate_hz")
+FAULT_KEYS = (
+    "radio_loss", "radio_latency_s", "radio_bit_errors", "radio_blackout",
+    "mocap_dropout", "mocap_rate_hz",
+)  # fmt: skip
+SPAN_FAULTS = {"mocap_dropout": "mocap_dropouts", "radio_blackout": "radio_blackouts"}
+"""Faults given as spans (:mod:`groundstation.campaign.spans`) → the LockstepRun field."""
 TRUTH_KEYS = ("inertia_scale", "friction_scale", "ugv_speed_scale")
 STATION_KEYS = ("guidance_window_s",)
 SAMPLERS = ("uniform", "integers", "choice")
@@ -114,14 +122,10 @@ def _run(index: int, seed: int, document: dict, values: dict[str, object]) -> Ru
     faults: dict[str, object] = {}
     for key, value in values.items():
         section, _, name = key.partition(".")
-        if section == "faults":
-            if name == "mocap_dropout":
-                spans = value if value and isinstance(value[0], list | tuple) else [value]
-                faults["mocap_dropouts"] = tuple((float(a), float(b)) for a, b in spans)
-            else:
-                faults[name] = float(value)
-        elif section in ("truth", "station"):
-            faults[name] = float(value)
+        if section == "faults" and name in SPAN_FAULTS:
+            faults[SPAN_FAULTS[name]] = spans_of(key, value)
+        elif section in ("faults", "truth", "station"):
+            faults[name] = _number(key, value)
         else:
             document.setdefault(section, {})[name] = value
     if "path_points_m" in document.get("ugv", {}):
@@ -130,6 +134,12 @@ def _run(index: int, seed: int, document: dict, values: dict[str, object]) -> Ru
     if "mocap_rate_hz" in faults:
         faults["natnet_rate_hz"] = faults.pop("mocap_rate_hz")
     return RunSpec(index, mission, LockstepRun(seed=seed, **faults), values)
+
+
+def _number(key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{key}: expected a number, got {value!r}")
+    return float(value)
 
 
 def _draw(key: str, how: dict, rng: np.random.Generator) -> object:

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from groundstation.errors import HookgraspError
-from groundstation.executors import run_tasks
+from groundstation.executors import check_executor, run_tasks
 from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.pipeline import plan_scenario
@@ -291,12 +291,13 @@ def run_batch(
     cases: Sequence[BatchCase],
     settings: AnalysisSettings | None = None,
     progress: Callable[[int, int, CaseResult], None] | None = None,
-    workers: int = 1,
+    workers: int | None = None,
     executor: str = "local",
     address: str | None = None,
 ) -> BatchResult:
     """Analyze ``cases`` of ``base``: in this process (``workers`` 1, local), else on
-    ``workers`` processes or a Ray cluster at ``address`` (:mod:`groundstation.executors`).
+    ``workers`` processes (this machine's cores if None) or a Ray cluster at ``address``
+    (:mod:`groundstation.executors`).
 
     ``progress(done, total, result)`` is called in this process as each case finishes; the
     results come back in case order.
@@ -304,7 +305,8 @@ def run_batch(
     settings = settings or AnalysisSettings()
     started = time.perf_counter()
     results: dict[int, CaseResult] = {}
-    if executor == "local" and workers <= 1 and address is None:
+    workers = check_executor(executor, workers, address)
+    if executor == "local" and workers == 1:
         finished = ((case, analyze_case(base, case, settings)) for case in cases)
     else:
         job = functools.partial(analyze_case, base, settings=settings)
