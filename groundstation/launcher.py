@@ -312,6 +312,7 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
                     news_address=("127.0.0.1", news),
                     radio_loss=args.radio_loss,
                     radio_latency_s=args.radio_latency,
+                    radio_blackout_s=sum(duration for _, duration in _blackouts(args)),
                     mocap_dropout_s=dropout_seconds(args),
                     seed=args.seed,
                     worker_niceness=SIM_WORKER_NICENESS,
@@ -321,11 +322,7 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
                 )
                 options = replace(options, link_options=link_options)
                 summary = asyncio.run(run(options))
-            if dry_run:
-                return summary
-            blackout = sum(duration for _, duration in _blackouts(args))
-            faults = {**summary.faults, "radio_blackout_s": blackout}
-            return replace(summary, faults=faults, sim_world_lag_s=ports.worst_lag_s)
+            return summary if dry_run else replace(summary, sim_world_lag_s=ports.worst_lag_s)
     except DriverError as error:
         raise HookgraspError(f"link: {error}") from error
 

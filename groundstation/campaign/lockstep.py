@@ -130,7 +130,6 @@ class LockstepRun:
         """The knobs of this run that the station cannot know, for the summary."""
         return {
             "radio_bit_errors": self.radio_bit_errors,
-            "radio_blackout_s": sum(duration for _, duration in self.radio_blackouts),
             "mocap_rate_hz": self.natnet_rate_hz,
             "inertia_scale": self.inertia_scale,
             "friction_scale": self.friction_scale,
@@ -207,6 +206,7 @@ async def _fly(mission: Mission, run: LockstepRun, log_path: Path) -> MissionSum
             news_address=hardware.news.address,
             radio_loss=run.radio_loss,
             radio_latency_s=run.radio_latency_s,
+            radio_blackout_s=sum(duration for _, duration in run.radio_blackouts),
             mocap_dropout_s=sum(duration for _, duration in run.mocap_dropouts),
             seed=run.seed,
             guidance=GuidanceSettings(window_s=run.guidance_window_s),

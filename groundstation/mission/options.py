@@ -47,7 +47,7 @@ class StationOptions:
         The MCAP file to write.
     news_address
         (host, port) of the world's terrain-news server; None without terrain news.
-    radio_loss, radio_latency_s, mocap_dropout_s, seed
+    radio_loss, radio_latency_s, radio_blackout_s, mocap_dropout_s, seed
         Fault knobs of the simulated hardware: the launcher passes them to ``sim_bridge``;
         the station records them in the log and the summary.
     rerun
@@ -97,6 +97,7 @@ class StationOptions:
     news_address: tuple[str, int] | None = None
     radio_loss: float = 0.0
     radio_latency_s: float = 0.0
+    radio_blackout_s: float = 0.0
     mocap_dropout_s: float = 0.0
     seed: int = 0
     rerun: bool = False
@@ -132,6 +133,7 @@ class StationOptions:
         return {
             "radio_loss": self.radio_loss,
             "radio_latency_s": self.radio_latency_s,
+            "radio_blackout_s": self.radio_blackout_s,
             "mocap_dropout_s": self.mocap_dropout_s,
             "seed": float(self.seed),
         }
