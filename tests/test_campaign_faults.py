@@ -30,7 +30,6 @@ def expanded(**fields):
 def test_a_radio_blackout_key_becomes_the_runs_blackouts(value, spans):
     (run,) = expanded(grid={"faults.radio_blackout": [value]})
     assert run.run.radio_blackouts == spans
-    assert sum(d for _, d in run.run.radio_blackouts) == sum(d for _, d in spans)
 
 
 def test_a_sampled_radio_blackout_is_one_span_per_run():
