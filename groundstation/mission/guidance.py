@@ -43,7 +43,11 @@ class GuidanceSettings:
         last replan switches in at least that long before the grasp, and a shift asked of
         a plan that a replan then replaces decays at the switch, swinging the hook by a few
         centimetres a second before the grasp (a 2.5 s window left the default mission's
-        cup 1.2 cm from the loop's centre in all ten seeds, against 0.3–0.4 cm).
+        cup 1.2 cm from the loop's centre in all ten seeds, against 0.3–0.4 cm). On the
+        class campaign (lockstep, seed 1000, the same 54 runs each) a 2 s window grasped
+        and delivered in 35, this one in 50: the earlier shifts ride the rod's swing (the
+        cup answers a shift asked 1–1.3 s before the grasp by ~1.8 times it) and meet the
+        replans that switch in up to a second before the grasp.
     period_s
         Least time between two shifts sent [s].
     forecast_period_s
