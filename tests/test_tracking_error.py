@@ -27,6 +27,7 @@ def station_at(exposed: float) -> SimpleNamespace:
         tracks={"drone": drone}, rod=object(), options=SimpleNamespace(bodies=BodyNames()),
         machine=SimpleNamespace(active=active, phase=sm.Phase.TRACK, attempt=0),
         outcomes={1: outcome}, logged=logged, _tracked_exposure=-np.inf,
+        _shift=(0, np.zeros(3), False),
         log=SimpleNamespace(tracking=lambda e, v, t: logged.append((e, v, t))),
     )  # fmt: skip
     station.hook = lambda: drone.position
@@ -50,3 +51,23 @@ def test_no_error_for_a_pose_exposed_before_the_plan_started():
     station = station_at(START - 0.01)
     assert station._tracking_error(START + 0.01) is None
     assert station.logged == []
+
+
+def test_the_alarm_reads_the_shifted_reference_and_the_log_the_plan():
+    """Guidance moved the flying plan by 10 cm: a hook there is where the drone was told to
+    bring it (no error for the safety monitor); the log keeps the offset from the plan."""
+    exposed = START + 2.0
+    station = station_at(exposed)
+    shift = np.array([0.0, 0.1, 0.0])
+    station.tracks["drone"] = BodyTrack(
+        exposed, np.array([2.0, 0.1, 1.0]), np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]),
+        np.zeros(3),
+    )  # fmt: skip
+    station.hook = lambda: station.tracks["drone"].position
+    station._shift = (1, shift, False)
+    assert station._tracking_error(exposed) < 1e-9
+    ((error, vector, _),) = station.logged
+    assert np.isclose(error, 0.1) and np.allclose(vector, shift)
+    station._shift = (2, shift, False)  # a shift asked of another plan does not move this one
+    station._tracked_exposure = -np.inf
+    assert np.isclose(station._tracking_error(exposed), 0.1)

@@ -1,14 +1,15 @@
 """The safety monitor: separate from the planner, it judges only what is measured now.
 
-It looks at four things (issue 7; protocols §1.11: the firmware itself has no mocap-loss
-failsafe and keeps flying an uploaded plan when the link dies):
+It looks at four things (a drone flying an uploaded plan keeps flying it when the link dies,
+so the station must watch for it):
 
 - **mocap loss**: no valid drone pose for ``mocap_hold_s`` → hold (no new plan is started,
   the drone keeps flying on its own estimate); for ``mocap_land_s`` → land;
 - **link loss**: the driver declares the link lost or closed → land (the drone's own
   watchdog hovers and lands if nothing reaches it);
 - **tracking error**: the measured hook (rod end) further than ``max_tracking_error_m`` from
-  the plan's hook at the same plan time → land (the plan is abandoned);
+  where the drone is told to bring it: the plan's hook at the same plan time, moved by the
+  reference shift the station asked of that plan → land (the plan is abandoned);
 - **geofence**: the drone outside the flying space → land; outside by more than
   ``geofence_margin_m`` → emergency stop.
 

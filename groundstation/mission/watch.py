@@ -387,9 +387,12 @@ class PlanWatch:
         return self.outcomes[active.plan_id], now - active.start_time
 
     def _tracking_error(self, now: float) -> float | None:
-        """Measured hook vs planned hook [m] at the drone pose's exposure, not ``now``: the
-        pose is a mocap latency and up to a frame old, which at 1 m/s would read as 1–2 cm
-        of lag that is not there. Logs it at that instant, and the error at the planned grasp."""
+        """Measured hook vs the reference's hook [m] at the drone pose's exposure, not
+        ``now``: the pose is a mocap latency and up to a frame old, which at 1 m/s would read
+        as 1–2 cm of lag that is not there. The reference is the plan moved by the shift
+        asked of it (guidance's, up to :attr:`~groundstation.mission.guidance.GuidanceSettings.limit_m` per axis: the safety
+        limit is on what the drone does against what it was told). Logs the error against
+        the plan itself at that instant, and the error at the planned grasp."""
         drone = self.tracks.get(self.options.bodies.drone)
         if drone is None or self.rod is None or self.machine.phase not in (
             sm.Phase.TRACK, sm.Phase.CARRY, sm.Phase.HOLD
@@ -401,10 +404,13 @@ class PlanWatch:
         outcome, tau = flown
         planned = np.array([np.interp(tau, outcome.times, c) for c in outcome.hook_path.T])
         hook = self.hook()
-        error = float(np.linalg.norm(hook - planned))
         if drone.time > self._tracked_exposure:  # a pose not yet logged (no frame: none)
             self._tracked_exposure = drone.time
-            self.log.tracking(error, hook - planned, drone.time)
+            self.log.tracking(float(np.linalg.norm(hook - planned)), hook - planned, drone.time)
+        shifted_plan, shift, _ = self._shift
+        if shifted_plan == self.machine.active.plan_id:
+            planned = planned + shift
+        error = float(np.linalg.norm(hook - planned))
         active = self.machine.active
         grasp_at = active.grasp_at
         attempt = self.machine.attempt
