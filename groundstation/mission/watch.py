@@ -390,9 +390,9 @@ class PlanWatch:
         """Measured hook vs the reference's hook [m] at the drone pose's exposure, not
         ``now``: the pose is a mocap latency and up to a frame old, which at 1 m/s would read
         as 1–2 cm of lag that is not there. The reference is the plan moved by the shift
-        asked of it (guidance's, up to :attr:`~groundstation.mission.guidance.GuidanceSettings.limit_m` per axis: the safety
-        limit is on what the drone does against what it was told). Logs the error against
-        the plan itself at that instant, and the error at the planned grasp."""
+        asked of it (guidance's, up to ``GuidanceSettings.limit_m`` per axis: the safety limit
+        is on what the drone does against what it was told). Logs the error against the plan
+        itself at that instant, and the error at the planned grasp."""
         drone = self.tracks.get(self.options.bodies.drone)
         if drone is None or self.rod is None or self.machine.phase not in (
             sm.Phase.TRACK, sm.Phase.CARRY, sm.Phase.HOLD
