@@ -133,7 +133,9 @@ def run_plan(args: argparse.Namespace) -> int:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    from groundstation.bench import bench_plan, bench_twin, format_table, jsonable
+    from groundstation.bench.plan import bench_plan
+    from groundstation.bench.report import format_table, jsonable
+    from groundstation.bench.twin import bench_twin
 
     def progress(message: str) -> None:
         print(message, file=sys.stderr)
@@ -141,11 +143,11 @@ def run_bench(args: argparse.Namespace) -> int:
     if args.what == "plan":
         results = bench_plan(load(args), runs=args.runs, progress=progress)
     elif args.what == "station":
-        from groundstation.bench_station import bench_station
+        from groundstation.bench.station import bench_station
 
         results = bench_station(load(args), progress=progress)
     elif args.what == "uplink":
-        from groundstation.bench_uplink import run_bench_uplink
+        from groundstation.bench.uplink import run_bench_uplink
 
         results = run_bench_uplink(load(args), runs=args.runs, progress=progress)
     elif args.what == "campaign":
@@ -153,11 +155,11 @@ def run_bench(args: argparse.Namespace) -> int:
 
         results = bench_campaign(runs=args.runs, progress=progress)
     elif args.what == "firmware":
-        from groundstation.bench_firmware import run_bench_firmware
+        from groundstation.bench.firmware import run_bench_firmware
 
         results = run_bench_firmware(load(args), runs=args.runs, progress=progress)
     elif args.what == "replan":
-        from groundstation.bench_replan import bench_replan
+        from groundstation.bench.replan import bench_replan
 
         results = bench_replan(load(args), replans=args.replans, progress=progress)
     else:
@@ -211,7 +213,7 @@ def with_figure(summary: "MissionSummary") -> "MissionSummary":
 
 
 def run_campaign(args: argparse.Namespace) -> int:
-    from groundstation.bench import jsonable
+    from groundstation.bench.report import jsonable
     from groundstation.campaign.run import run_campaign as fly_campaign
     from groundstation.campaign.spec import load_campaign, seeds_campaign
 

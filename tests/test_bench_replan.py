@@ -7,8 +7,8 @@ import statistics
 
 import pytest
 
-from groundstation.bench import format_table, jsonable
-from groundstation.bench_replan import STAGES, bench_replan
+from groundstation.bench.replan import STAGES, bench_replan
+from groundstation.bench.report import format_table, jsonable
 from groundstation.cli import build_parser
 
 

@@ -9,8 +9,8 @@ import json
 import pytest
 from link_fixtures import mission_bundle_bytes
 
-from groundstation.bench import jsonable
-from groundstation.bench_uplink import bench_uplink
+from groundstation.bench.report import jsonable
+from groundstation.bench.uplink import bench_uplink
 from groundstation.cli import build_parser
 
 

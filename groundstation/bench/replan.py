@@ -49,7 +49,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from drivers.link import open_link
-from groundstation.bench_uplink import fake_process
+from groundstation.bench.uplink import fake_process
 from groundstation.geometry import reorder_quaternion
 from groundstation.mission.commands import SOON_REPLAN_ITERATIONS
 from groundstation.mission_file import Mission, default_mission

@@ -1,6 +1,6 @@
 """``groundstation bench firmware``: the onboard core's control tick, timed and counted.
 
-The bundle is a real plan's (:func:`groundstation.bench_uplink.plan_bundle` for a mission,
+The bundle is a real plan's (:func:`groundstation.bench.uplink.plan_bundle` for a mission,
 or any bytes given to :func:`bench_firmware`). The tick is the fake firmware's most
 expensive one: ``hg_track`` with the feed-forward read ``FirmwareConfig.feedforward_lead``
 ahead (a second reference evaluation), a reference shift and its rate applied, and "no
@@ -62,7 +62,7 @@ from groundstation.errors import HookgraspError
 from groundstation.mission_file import Mission
 from groundstation.model.params import ActuatorLimits
 
-HARNESS = Path(__file__).resolve().parents[1] / "firmware" / "test" / "time_track.c"
+HARNESS = Path(__file__).resolve().parents[2] / "firmware" / "test" / "time_track.c"
 """The C timing harness (host only)."""
 CLOCK_HZ = 168e6
 """STM32F405 core clock [Hz]."""
@@ -401,7 +401,7 @@ def run_bench_firmware(
 ) -> dict:
     """``groundstation bench firmware``: plan ``mission`` over 17 s, then
     :func:`bench_firmware` on its bundle with ``runs`` passes."""
-    from groundstation.bench_uplink import plan_bundle
+    from groundstation.bench.uplink import plan_bundle
 
     planned = plan_bundle(mission, progress=progress)
     progress(f"timing the tick on the {len(planned.data)}-byte bundle")
