@@ -39,8 +39,8 @@ from drivers.errors import DriverError, LinkError
 from drivers.link import open_link
 from drivers.natnet import NatNetClient
 from groundstation import __version__
+from groundstation.config.mocap_axes import BodyNames, BodySelector, UpAxis, body_name, describe
 from groundstation.mission.logbook import StationLog
-from groundstation.mission.mocap_axes import BodyNames, BodySelector, UpAxis, body_name, describe
 from groundstation.mission.options import StationOptions
 from groundstation.station import Station, WorkerFactory, natnet_config
 from groundstation.worker import start_worker
@@ -78,7 +78,7 @@ class BodyCheck:
     def problem(self, arena, up: UpAxis) -> str | None:
         """Why this body cannot be flown with, or None: not defined, not tracked, off the
         ground (the UGV's bodies) or outside the ``arena`` (an
-        :class:`~groundstation.mission_schema.ArenaSpec`) in x, y; ``up`` is the up axis
+        :class:`~groundstation.config.mission_schema.ArenaSpec`) in x, y; ``up`` is the up axis
         the mocap is read with."""
         if self.name is None:
             return f"{self.role}: Motive defines no rigid body {describe(self.selector)}"

@@ -29,11 +29,11 @@ from pathlib import Path
 
 from drivers.errors import DriverError
 from groundstation.campaign.spans import span_text
+from groundstation.config.hardware_options import HardwareChoice, choose_hardware, load_hardware
+from groundstation.config.mission_file import Mission
 from groundstation.errors import ConfigError, HookgraspError
-from groundstation.hardware_options import HardwareChoice, choose_hardware, load_hardware
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.options import StationOptions
-from groundstation.mission_file import Mission
 from groundstation.station import run_mission
 from logs import world_log_path
 
@@ -222,7 +222,7 @@ def dropout_seconds(args) -> float:
 
 def mission_options(args, mission: Mission, mission_file: Path | None) -> StationOptions:
     """The station's options on hardware: the profile of ``--hardware`` and the flags over it
-    (:func:`groundstation.hardware_options.choose_hardware`)."""
+    (:func:`groundstation.config.hardware_options.choose_hardware`)."""
     return hardware_options(args, mission, choose_hardware(args, load_hardware(args)))
 
 
@@ -288,7 +288,7 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
         with tempfile.TemporaryDirectory() as scratch:
             if mission_file is None:  # the embedded default: hand sim_bridge the same file
                 mission_file = Path(scratch) / "mission.toml"
-                from groundstation.mission_file import mission_to_toml
+                from groundstation.config.mission_file import mission_to_toml
 
                 mission_file.write_text(mission_to_toml(mission))
             link = "mavlink" if args.mavlink else "crazyflie"

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from groundstation.bundling import plan_bundles
+from groundstation.config.mission_file import Mission
 from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, solve_lqr
 from groundstation.control.reference import Reference, reference_from_plan
 from groundstation.control.shift_response import ShiftResponse, shift_response
@@ -30,7 +31,6 @@ from groundstation.estimate.tracks import (
     dolly_from_drawbar,
     ugv_measurement,
 )
-from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
 from groundstation.plan.options import PlannerOptions

@@ -9,9 +9,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from groundstation.config.mission_file import Mission
+from groundstation.config.mission_schema import PathKind, TerrainKind
 from groundstation.errors import ConfigError
-from groundstation.mission_file import Mission
-from groundstation.mission_schema import PathKind, TerrainKind
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
 from groundstation.twin.bodies import Payload, TerrainSpec

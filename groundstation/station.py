@@ -4,7 +4,7 @@ One :class:`asyncio.TaskGroup` runs, on the station clock (the event loop's,
 :func:`drivers.clock.station_time`):
 
 - **mocap in**: NatNet frames (turned into the z-up world if the mocap streams Y up,
-  :mod:`groundstation.mission.mocap_axes`) → the drone's and the rod's poses straight out
+  :mod:`groundstation.config.mocap_axes`) → the drone's and the rod's poses straight out
   to the link first (its one-slot mailbox: newest wins, never queued behind anything), at
   most ``pose_rate_hz``; then the body trackers (:mod:`groundstation.estimate.tracks`),
   poses logged at a lower rate, the grasp test on every frame;
@@ -39,11 +39,11 @@ from drivers.errors import DriverError, LinkError
 from drivers.link import DroneLink, Telemetry, open_link
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
 from groundstation import __version__
+from groundstation.config.mocap_axes import frame_to_world
 from groundstation.estimate.tracks import BodyTrack, RodTrack, track_body, track_rod
 from groundstation.mission import state_machine as sm
 from groundstation.mission.commands import StationCommands
 from groundstation.mission.logbook import StationLog
-from groundstation.mission.mocap_axes import frame_to_world
 from groundstation.mission.news import NewsError, TerrainNews, receive_news
 from groundstation.mission.options import StationOptions
 from groundstation.mission.report import MissionSummary, summarize
@@ -218,7 +218,7 @@ class Station(PlanWatch, StationCommands):
 
     def to_world(self, frame: MocapFrame) -> MocapFrame:
         """``frame`` as it enters the station: its poses in the z-up world
-        (:func:`~groundstation.mission.mocap_axes.frame_to_world` for the mocap's up axis)."""
+        (:func:`~groundstation.config.mocap_axes.frame_to_world` for the mocap's up axis)."""
         return frame_to_world(frame, self.options.up_axis)
 
     def use_bodies(self, defined: Mapping[str, int]) -> None:

@@ -13,8 +13,8 @@ import multiprocessing
 import os
 from concurrent.futures import Future, ProcessPoolExecutor
 
+from groundstation.config.mission_file import Mission
 from groundstation.errors import HookgraspError
-from groundstation.mission_file import Mission
 from groundstation.pipeline import PipelineError, PipelineWorker, PlanJob, PlanOutcome
 
 _worker: PipelineWorker | None = None

@@ -46,8 +46,8 @@ import sys
 import time
 from pathlib import Path
 
-from groundstation.cli import LEVELS, HelpFormatter
-from groundstation.mission_file import load_mission, mission_source
+from groundstation.cli.parser import LEVELS, HelpFormatter
+from groundstation.config.mission_file import load_mission, mission_source
 from sim_bridge.hardware import fake_hardware
 from sim_bridge.mocap_dropout import parse_dropout
 from sim_bridge.radio import add_radio_arguments

@@ -16,9 +16,9 @@ import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 
-from groundstation.mission.mocap_axes import pose_to_y_up
-from groundstation.mission_file import Mission
-from groundstation.mission_schema import TerrainKind
+from groundstation.config.mission_file import Mission
+from groundstation.config.mission_schema import TerrainKind
+from groundstation.config.mocap_axes import pose_to_y_up
 from groundstation.model.params import AerialManipulator
 from groundstation.twin.world import TerrainRevealer
 from sim_bridge.fake_crazyflie import FakeCrazyflie
@@ -45,7 +45,7 @@ class FakeHardware:
 def motive_poses(poses: PoseSource, names: dict[str, str], up_axis: str) -> PoseSource:
     """The world's ``poses`` as a lab's Motive streams them: the bodies renamed by ``names``
     (role → name) and, with ``up_axis`` ``"y"``, in Motive's Y-up frame
-    (:func:`groundstation.mission.mocap_axes.pose_to_y_up`)."""
+    (:func:`groundstation.config.mocap_axes.pose_to_y_up`)."""
     if not names and up_axis == "z":
         return poses
 

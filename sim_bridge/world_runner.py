@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 import mujoco
 import numpy as np
 
+from groundstation.config.mission_file import Mission
 from groundstation.errors import ConfigError
 from groundstation.geometry import (
     quaternion_product,
@@ -42,7 +43,6 @@ from groundstation.geometry import (
     roll_pitch_yaw,
     rotation_matrix,
 )
-from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
 from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
 from groundstation.twin.contacts import ContactRecorder

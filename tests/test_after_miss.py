@@ -6,9 +6,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from groundstation.config.mocap_axes import BodyNames
 from groundstation.estimate.tracks import BodyTrack
 from groundstation.mission import state_machine as sm
-from groundstation.mission.mocap_axes import BodyNames
 from groundstation.mission.watch import (
     LEFT_HOLD_S,
     LEFT_TRAILER_M,

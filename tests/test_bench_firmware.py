@@ -15,7 +15,7 @@ from test_protocol_bundle import simple_bundle
 from drivers.protocol.bundle import decode_bundle, encode_bundle
 from groundstation.bench.firmware import TickSetup, bench_firmware, tick_operations
 from groundstation.bench.report import format_table, jsonable
-from groundstation.cli import build_parser
+from groundstation.cli.parser import build_parser
 
 PATHS = ("core", "binding", "python_law")
 

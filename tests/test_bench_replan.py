@@ -9,7 +9,7 @@ import pytest
 
 from groundstation.bench.replan import STAGES, bench_replan
 from groundstation.bench.report import format_table, jsonable
-from groundstation.cli import build_parser
+from groundstation.cli.parser import build_parser
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from groundstation.cli import build_parser, main
+from groundstation.cli.parser import build_parser, main
 
 
 def subcommands() -> dict[str, argparse.ArgumentParser]:

@@ -7,8 +7,8 @@ import urllib.request
 import pytest
 from test_logs_roundtrip import write_synthetic_flight
 
-from groundstation import cli_review
 from groundstation.cli import main
+from groundstation.cli import review as cli_review
 
 
 @pytest.fixture(scope="module")

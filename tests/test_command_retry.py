@@ -8,10 +8,10 @@ from types import SimpleNamespace
 import numpy as np
 
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
+from groundstation.config.mocap_axes import BodyNames
 from groundstation.estimate.tracks import BodyTrack
 from groundstation.mission import state_machine as sm
 from groundstation.mission.commands import COMMAND_RETRY_S, StationCommands
-from groundstation.mission.mocap_axes import BodyNames
 
 HEIGHT = 1.0  # [m] the take-off's height
 LANDED_HOOK_M = 0.25  # [m] the hook's height the landed check takes for down

@@ -12,6 +12,8 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm, solve_continuous_are, solve_discrete_are
 from test_control_cases import feasible_plan, hover_plan
 
+from groundstation.config.mission_file import load_mission
+from groundstation.config.mission_schema import ControllerSpec
 from groundstation.control.lqr import (
     PAPER_INPUT_WEIGHTS,
     PAPER_STATE_WEIGHTS,
@@ -23,8 +25,6 @@ from groundstation.control.lqr import (
 )
 from groundstation.control.reference import ControlError, reference_from_plan
 from groundstation.errors import ShapeError
-from groundstation.mission_file import load_mission
-from groundstation.mission_schema import ControllerSpec
 from groundstation.model.dynamics import HookedQuadrotor
 
 PERIOD = 0.002

@@ -11,7 +11,7 @@ from link_fixtures import mission_bundle_bytes
 
 from groundstation.bench.report import jsonable
 from groundstation.bench.uplink import bench_uplink
-from groundstation.cli import build_parser
+from groundstation.cli.parser import build_parser
 
 
 def test_the_bench_uploads_over_both_links_at_both_losses_and_through_bit_errors():

@@ -10,10 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.cli import build_parser
-from groundstation.errors import ConfigError
-from groundstation.hardware_options import choose_hardware
-from groundstation.hardware_profile import (
+from groundstation.cli.parser import build_parser
+from groundstation.config.hardware_options import choose_hardware
+from groundstation.config.hardware_profile import (
     BodiesSpec,
     HardwareProfile,
     HardwareProfileError,
@@ -25,10 +24,11 @@ from groundstation.hardware_profile import (
     profile_source,
     shipped_profiles,
 )
+from groundstation.config.mission_checks import MissionError
+from groundstation.config.mission_file import default_mission
+from groundstation.config.mocap_axes import BodyNames
+from groundstation.errors import ConfigError
 from groundstation.launcher import mission_options
-from groundstation.mission.mocap_axes import BodyNames
-from groundstation.mission_checks import MissionError
-from groundstation.mission_file import default_mission
 from groundstation.station import natnet_config
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "hardware.md"

@@ -15,8 +15,8 @@ import pytest
 
 from groundstation.campaign.lockstep import log_digest
 from groundstation.campaign.runner import EARLY_TOUCH_S
+from groundstation.config.mission_file import shipped_missions
 from groundstation.mission.guidance import GuidanceSettings
-from groundstation.mission_file import shipped_missions
 from logs import Topic, open_log, world_log_path
 
 WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log", "figure")

@@ -14,8 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from groundstation.errors import ConfigError
-from groundstation.mission_file import (
+from groundstation.config.mission_file import (
     ArenaSpec,
     ControllerSpec,
     DroneStartSpec,
@@ -37,6 +36,7 @@ from groundstation.mission_file import (
     parse_mission,
     shipped_missions,
 )
+from groundstation.errors import ConfigError
 
 MINIMAL = """\
 format_version = 1
@@ -628,7 +628,7 @@ def warnings_of(text: str, caplog: pytest.LogCaptureFixture) -> list[Fault]:
     """The warnings passed to ``warn``, after checking they were also logged as such."""
     caplog.clear()
     warnings: list[Fault] = []
-    with caplog.at_level(logging.WARNING, logger="groundstation.mission_file"):
+    with caplog.at_level(logging.WARNING, logger="groundstation.config.mission_file"):
         parse_mission(text, source="case.toml", warn=warnings.append)
     assert [r.getMessage() for r in caplog.records] == [f"case.toml: {w}" for w in warnings]
     assert all(r.levelno == logging.WARNING for r in caplog.records)
@@ -666,7 +666,7 @@ def test_unlikely_speed_and_mass_warn(caplog) -> None:
 @pytest.mark.parametrize("name", ["rough_terrain", "flight_1", "flight_2", "flight_3"])
 def test_shipped_missions_load_without_warnings(name: str, caplog) -> None:
     warnings: list[Fault] = []
-    with caplog.at_level(logging.DEBUG, logger="groundstation.mission_file"):
+    with caplog.at_level(logging.DEBUG, logger="groundstation.config.mission_file"):
         load_mission(shipped_missions()[name], warn=warnings.append)
     assert warnings == []
     assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []

@@ -16,9 +16,8 @@ from hypothesis import strategies as st
 
 from drivers.natnet import MocapFrame, RigidBodyPose
 from groundstation import __version__
-from groundstation.geometry import rotation_matrix
-from groundstation.mission.logbook import StationLog
-from groundstation.mission.mocap_axes import (
+from groundstation.config.mission_file import default_mission
+from groundstation.config.mocap_axes import (
     BodyNames,
     UpAxis,
     body_name,
@@ -26,8 +25,9 @@ from groundstation.mission.mocap_axes import (
     pose_to_world,
     pose_to_y_up,
 )
+from groundstation.geometry import rotation_matrix
+from groundstation.mission.logbook import StationLog
 from groundstation.mission.options import StationOptions
-from groundstation.mission_file import default_mission
 from groundstation.station import Station, natnet_config
 
 R_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])

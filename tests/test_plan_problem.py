@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from plan_fixtures import hook_start, short_task, straight_forecast
 
+from groundstation.config.mission_file import parse_mission, shipped_missions
 from groundstation.errors import ConfigError
 from groundstation.geometry import wrap_angle
-from groundstation.mission_file import parse_mission, shipped_missions
 from groundstation.model.params import ActuatorLimits, AerialManipulator
 from groundstation.plan.forecast import approach_turn, grasp_targets
 from groundstation.plan.problem import GraspTask, build_problem, torque_limits

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from test_planner import assert_one_grasp_within_tolerances
 
-from groundstation.mission_file import load_mission, shipped_missions
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask

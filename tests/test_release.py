@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
+from groundstation.config.mocap_axes import BodyNames
 from groundstation.estimate.tracks import ring_centre
 from groundstation.mission.events import FlownPlan
-from groundstation.mission.mocap_axes import BodyNames
 from groundstation.mission.release import (
     FREE_M,
     RETRY_HEIGHTS_M,

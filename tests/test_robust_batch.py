@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-from groundstation.cli import build_parser
-from groundstation.mission_file import load_mission, shipped_missions
+from groundstation.cli.parser import build_parser
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.robust.analysis import AnalysisSettings
 from groundstation.robust.batch import (
     HOOK_RADIUS,

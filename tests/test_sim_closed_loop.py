@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from test_sim_cases import plan_from_state
 
-from groundstation.mission_file import load_mission, shipped_missions
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import AerialManipulator
 from groundstation.twin.world import LOAD

@@ -15,9 +15,9 @@ from drivers.protocol.bundle import REFERENCE_CHANNELS, encode_bundle, reference
 from drivers.protocol.chunk_sender import ChunkSender, SenderState
 from drivers.protocol.chunking import CRTP_FRAMING
 from drivers.protocol.start import StartStatus
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
-from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.rotors import RotorLimits, allocation_matrix
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize

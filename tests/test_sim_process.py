@@ -24,7 +24,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from drivers.natnet import NatNetClient, NatNetConfig
-from groundstation.mission_file import load_mission, shipped_missions
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.twin.terrain import Terrain
 from sim_bridge.terrain_news import TerrainNewsServer, nodes_to_array
 

@@ -12,10 +12,10 @@ import pytest
 from test_control_cases import feasible_plan
 from test_sim_cases import make_bundle
 
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
 from groundstation.geometry import wrap_angle
-from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from sim_bridge.firmware import DroneFirmware, Mode
 from sim_bridge.firmware_interface import DroneCommand

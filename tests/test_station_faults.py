@@ -13,10 +13,10 @@ import asyncio
 import numpy as np
 import pytest
 
+from groundstation.config.mission_file import default_mission
 from groundstation.mission.options import StationOptions
 from groundstation.mission.state_machine import Phase
 from groundstation.mission.timing import MissionTiming
-from groundstation.mission_file import default_mission
 from groundstation.scenario import Scenario
 from groundstation.station import run_mission
 from groundstation.twin.predictor import measure

@@ -7,11 +7,11 @@ import pytest
 from test_mission_machine import fly_a_replan_and_its_tail
 
 from drivers.link import LinkStatistics, UploadReport
+from groundstation.config.mocap_axes import BodyNames
 from groundstation.estimate.tracks import RodTrack
 from groundstation.loop_forecast import LoopForecast
 from groundstation.mission.events import Phase, PlanSwitch, Transition
 from groundstation.mission.logbook import StationLog
-from groundstation.mission.mocap_axes import BodyNames
 from groundstation.pipeline import PlanOutcome
 from groundstation.plan.forecast import PayloadForecast
 from logs import PlanSwitchKind, PlanSwitchLog, Topic, convert, open_log

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from groundstation.config.mission_file import default_mission
 from groundstation.errors import ConfigError
 from groundstation.estimate.tracks import (
     BodyTrack,
@@ -26,7 +27,6 @@ from groundstation.geometry import (
     roll_pitch_yaw,
     rotation_matrix,
 )
-from groundstation.mission_file import default_mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.scenario import Scenario
 from groundstation.twin.predictor import measure

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from drivers.protocol.bundle import decode_bundle
+from groundstation.config.mission_file import default_mission
 from groundstation.estimate.tracks import BodyTrack
 from groundstation.geometry import wrap_angle
-from groundstation.mission_file import default_mission
 from groundstation.model.dynamics import YAW
 from groundstation.pipeline import PipelineWorker, PlanJob, forecast_payload
 from groundstation.scenario import Scenario

@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.errors import ConfigError
 from groundstation.estimate.tracks import (
     BodyTrack,
@@ -25,7 +26,6 @@ from groundstation.estimate.tracks import (
 )
 from groundstation.mission.options import UGV_TRACKING
 from groundstation.mission.ugv_shadow import UgvShadow
-from groundstation.mission_file import load_mission, shipped_missions
 from groundstation.scenario import mission_path, mission_terrain
 from groundstation.twin.path import paperclip
 from groundstation.twin.predictor import (

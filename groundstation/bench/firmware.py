@@ -58,8 +58,8 @@ import numpy as np
 
 from drivers.protocol.bundle import Bundle, decode_bundle, gains_at, load_mass_at, reference_at
 from drivers.protocol.spline import Spline
+from groundstation.config.mission_file import Mission
 from groundstation.errors import HookgraspError
-from groundstation.mission_file import Mission
 from groundstation.model.params import ActuatorLimits
 
 HARNESS = Path(__file__).resolve().parents[2] / "firmware" / "test" / "time_track.c"

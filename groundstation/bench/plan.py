@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable
 
 from groundstation.bench.report import spread
-from groundstation.mission_file import Mission, default_mission
+from groundstation.config.mission_file import Mission, default_mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask

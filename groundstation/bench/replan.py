@@ -50,9 +50,9 @@ import numpy as np
 
 from drivers.link import open_link
 from groundstation.bench.uplink import fake_process
+from groundstation.config.mission_file import Mission, default_mission
 from groundstation.geometry import reorder_quaternion
 from groundstation.mission.commands import SOON_REPLAN_ITERATIONS
-from groundstation.mission_file import Mission, default_mission
 
 COLD_LEAD_S = 2.0
 """The cold plan starts this long after its measurement [s]."""

@@ -47,8 +47,8 @@ from drivers.link import open_link
 from drivers.protocol.bundle import Bundle, decode_bundle
 from drivers.protocol.gains import compression_error, gain_compression_error
 from drivers.protocol.spline import encoded_spline_size
+from groundstation.config.mission_file import Mission, default_mission
 from groundstation.errors import HookgraspError
-from groundstation.mission_file import Mission, default_mission
 
 REFERENCE_NAMES = (
     *("x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps"),

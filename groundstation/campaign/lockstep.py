@@ -33,11 +33,11 @@ from pathlib import Path
 from groundstation.campaign.latency import Charger, LatencyModel
 from groundstation.campaign.simulated_loop import SimulatedClockLoop
 from groundstation.campaign.spans import check_spans, span_text
+from groundstation.config.mission_file import Mission
 from groundstation.errors import ConfigError
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.options import StationOptions
 from groundstation.mission.report import MissionSummary
-from groundstation.mission_file import Mission
 from groundstation.model.params import AerialManipulator
 from groundstation.station import run_mission
 from groundstation.worker import init_worker

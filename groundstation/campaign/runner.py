@@ -23,8 +23,8 @@ from pathlib import Path
 from groundstation.campaign.lockstep import LockstepRun
 from groundstation.campaign.spans import span_text
 from groundstation.campaign.spec import RunSpec
+from groundstation.config.mission_file import mission_to_toml
 from groundstation.executors import run_tasks
-from groundstation.mission_file import mission_to_toml
 
 CAUSES = (
     ("refused", r"refused before take-off|ended before take-off"),

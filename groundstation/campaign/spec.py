@@ -47,14 +47,14 @@ import numpy as np
 
 from groundstation.campaign.lockstep import LockstepRun
 from groundstation.campaign.spans import spans_of
-from groundstation.errors import ConfigError
-from groundstation.mission_file import (
+from groundstation.config.mission_file import (
     Mission,
     load_mission,
     mission_from_document,
     mission_source,
     mission_to_toml,
 )
+from groundstation.errors import ConfigError
 
 FORMAT_VERSION = 1
 FAULT_KEYS = (

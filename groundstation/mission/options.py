@@ -8,14 +8,14 @@ from pathlib import Path
 
 from drivers.link import LINKS
 from drivers.protocol.natnet import DEFAULT_MULTICAST_GROUP
+from groundstation.config.mission_file import Mission, mission_to_toml
+from groundstation.config.mocap_axes import BodyNames, UpAxis
 from groundstation.errors import ConfigError
 from groundstation.estimate.tracks import GraspCriteria, TrackingFilter
 from groundstation.mission.guidance import GuidanceSettings
-from groundstation.mission.mocap_axes import BodyNames, UpAxis
 from groundstation.mission.release import ReleaseSettings
 from groundstation.mission.safety import SafetyLimits
 from groundstation.mission.timing import MissionTiming
-from groundstation.mission_file import Mission, mission_to_toml
 
 __all__ = ["UGV_TRACKING", "StationOptions"]
 
@@ -40,7 +40,7 @@ class StationOptions:
         Join the server's multicast group instead of unicast, and which group.
     up_axis
         The mocap's up axis; Y-up poses are turned into the z-up world as they enter the
-        station (:mod:`groundstation.mission.mocap_axes`).
+        station (:mod:`groundstation.config.mocap_axes`).
     bodies
         Rigid-body names (or streaming ids).
     log_path

@@ -12,8 +12,8 @@ import casadi as ca
 import numpy as np
 
 from groundstation.checks import as_array
+from groundstation.config.mission_file import Mission
 from groundstation.errors import ConfigError
-from groundstation.mission_file import Mission
 from groundstation.model.dynamics import rod_direction
 from groundstation.model.params import AerialManipulator, HookHead
 from groundstation.model.rotors import RotorLimits, allocation_matrix

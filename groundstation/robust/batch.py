@@ -28,9 +28,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from groundstation.config.mission_file import Mission
 from groundstation.errors import HookgraspError
 from groundstation.executors import check_executor, run_tasks
-from groundstation.mission_file import Mission
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.pipeline import plan_scenario
 from groundstation.plan.planner import GraspPlanner

@@ -2,7 +2,7 @@
 
 A hardware profile is what ``groundstation mission --hardware PROFILE.toml`` flies with
 (``docs/hardware.md``, "Flying real hardware", is the reference of every key). It is read as
-a mission file is (:mod:`groundstation.toml_tables`: UTF-8 TOML, every fault at once, each
+a mission file is (:mod:`groundstation.config.toml_tables`: UTF-8 TOML, every fault at once, each
 with its line and key, unknown keys refused with a hint), and checked by the dataclasses
 below when they are built::
 
@@ -20,7 +20,7 @@ below when they are built::
     drone = "cf7"
 
 A refusal is a :class:`HardwareProfileError` (a
-:class:`~groundstation.mission_checks.MissionError`, so a
+:class:`~groundstation.config.mission_checks.MissionError`, so a
 :class:`~groundstation.errors.ConfigError`) listing every fault, e.g.::
 
     lab.toml: line 7: natnet.up_axis: unknown value 'Y-up'; valid values: "z", "y"
@@ -42,9 +42,7 @@ from typing import ClassVar
 from drivers.errors import InputError
 from drivers.mavlink.address import parse_mavlink_url
 from drivers.protocol.natnet import DEFAULT_COMMAND_PORT, DEFAULT_MULTICAST_GROUP
-from groundstation.errors import ConfigError
-from groundstation.mission.mocap_axes import BodySelector, UpAxis
-from groundstation.mission_checks import (
+from groundstation.config.mission_checks import (
     Checks,
     Fault,
     MissionError,
@@ -54,7 +52,9 @@ from groundstation.mission_checks import (
     integer,
     string,
 )
-from groundstation.toml_tables import DocumentSchema, Warn, read_text
+from groundstation.config.mocap_axes import BodySelector, UpAxis
+from groundstation.config.toml_tables import DocumentSchema, Warn, read_text
+from groundstation.errors import ConfigError
 
 __all__ = [
     "BodiesSpec",
@@ -195,7 +195,7 @@ class NatNetSpec:
 
     up_axis: UpAxis
     """``"z"`` or ``"y"``: Motive's streaming up axis (its default is Y up). Y-up poses are
-    turned into the station's z-up world (:mod:`groundstation.mission.mocap_axes`)."""
+    turned into the station's z-up world (:mod:`groundstation.config.mocap_axes`)."""
     server: str | None = None
     """The Motive machine's host name or IPv4 address (``--natnet HOST`` overrides it; one
     of the two is required)."""

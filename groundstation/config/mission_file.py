@@ -4,12 +4,12 @@ A mission file is UTF-8 TOML read with :mod:`tomllib` (nothing is ever evaluated
 ``format_version`` (:data:`SUPPORTED_FORMAT_VERSIONS`), a ``name`` and the tables ``[ugv]``,
 ``[terrain]``, ``[grasp]``, ``[target]``, ``[payload]``, ``[drone_start]``, ``[arena]``,
 ``[planner]`` and ``[controller]``. Its keys carry their unit in the name, and each table
-becomes one frozen dataclass of :mod:`groundstation.mission_schema`, whose field names are
+becomes one frozen dataclass of :mod:`groundstation.config.mission_schema`, whose field names are
 the keys. ``docs/mission_file.md`` is the reference of every table and key; the shipped
 missions in ``groundstation/scenarios`` are examples. Every ``<stem>_rad`` angle also reads
 as ``<stem>_deg`` in [−360, 360], converted to radians on load (one of the two per table).
 
-A refusal is one :class:`~groundstation.mission_checks.MissionError` (a
+A refusal is one :class:`~groundstation.config.mission_checks.MissionError` (a
 :class:`~groundstation.errors.ConfigError`) listing every fault found, one per line, each
 with the line of the file it concerns::
 
@@ -25,10 +25,10 @@ window) is looked for once each of those fields is valid.
 
 Legal but unlikely values are warnings, not refusals: a ``*_rad`` angle that looks like
 degrees, a UGV faster than the twin is validated for
-(:data:`~groundstation.mission_schema.VALIDATED_UGV_SPEED_M_S`), a payload mass outside
-:data:`~groundstation.mission_schema.PLAUSIBLE_PAYLOAD_MASS_KG`. Each is logged on this
+(:data:`~groundstation.config.mission_schema.VALIDATED_UGV_SPEED_M_S`), a payload mass outside
+:data:`~groundstation.config.mission_schema.PLAUSIBLE_PAYLOAD_MASS_KG`. Each is logged on this
 module's logger at WARNING level and passed to the ``warn`` callback of the reading
-functions, as a :class:`~groundstation.mission_checks.Fault`.
+functions, as a :class:`~groundstation.config.mission_checks.Fault`.
 """
 
 import dataclasses
@@ -41,9 +41,8 @@ from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
-from groundstation.errors import ConfigError
-from groundstation.mission_checks import Fault, MissionError, string
-from groundstation.mission_schema import (
+from groundstation.config.mission_checks import Fault, MissionError, string
+from groundstation.config.mission_schema import (
     PLAUSIBLE_PAYLOAD_MASS_KG,
     VALIDATED_UGV_SPEED_M_S,
     ArenaSpec,
@@ -60,7 +59,8 @@ from groundstation.mission_schema import (
     TerrainSpec,
     UgvSpec,
 )
-from groundstation.toml_tables import DocumentSchema, Warn, angle_fields, emit, read_text
+from groundstation.config.toml_tables import DocumentSchema, Warn, angle_fields, emit, read_text
+from groundstation.errors import ConfigError
 
 __all__ = [
     "DEFAULT_MISSION",
@@ -100,7 +100,7 @@ DEFAULT_MISSION = "rough_terrain"
 """Name of the shipped mission :func:`default_mission` returns (paper Sec. VI-B)."""
 
 SCHEMA = DocumentSchema(Mission, FORMAT_VERSION, SUPPORTED_FORMAT_VERSIONS)
-"""The tables and keys of a mission file (:mod:`groundstation.toml_tables`)."""
+"""The tables and keys of a mission file (:mod:`groundstation.config.toml_tables`)."""
 _SECTIONS = SCHEMA.sections
 """Table name -> dataclass, in the order of :class:`Mission`'s fields."""
 

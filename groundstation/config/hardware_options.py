@@ -2,7 +2,7 @@
 command line.
 
 Each field comes from its flag if given, else from the profile (``--hardware``,
-:mod:`groundstation.hardware_profile`), else from the default below; :func:`hardware_options`
+:mod:`groundstation.config.hardware_profile`), else from the default below; :func:`hardware_options`
 says in one line where each came from (:attr:`HardwareChoice.summary`):
 
 =====================  ===============================  ====================================
@@ -32,15 +32,15 @@ from dataclasses import dataclass
 from drivers.errors import InputError
 from drivers.mavlink.address import parse_mavlink_url
 from drivers.protocol.natnet import DEFAULT_DATA_PORT
-from groundstation.errors import ConfigError
-from groundstation.hardware_profile import (
+from groundstation.config.hardware_profile import (
     CRAZYFLIE_SCHEMES,
     HardwareProfile,
     NatNetSpec,
     load_profile,
     profile_source,
 )
-from groundstation.mission.mocap_axes import BodyNames, UpAxis, describe
+from groundstation.config.mocap_axes import BodyNames, UpAxis, describe
+from groundstation.errors import ConfigError
 
 
 @dataclass(frozen=True)

@@ -2,19 +2,19 @@
 share.
 
 A :class:`DocumentSchema` describes one kind of file by its root dataclass (a
-:class:`~groundstation.mission_schema.Mission`, a
-:class:`~groundstation.hardware_profile.HardwareProfile`): each field of the root whose type
+:class:`~groundstation.config.mission_schema.Mission`, a
+:class:`~groundstation.config.hardware_profile.HardwareProfile`): each field of the root whose type
 is a dataclass is a table of the file, every other field a top-level key, and
 ``format_version`` is always a top-level key. A table's keys are the field names of its
 dataclass, and every ``<stem>_rad`` angle also reads as ``<stem>_deg`` in [−360, 360],
 converted to radians (one of the two per table). The dataclasses check their own values
-(``__post_init__`` with :class:`~groundstation.mission_checks.Checks`); the schema finds
+(``__post_init__`` with :class:`~groundstation.config.mission_checks.Checks`); the schema finds
 what they cannot see: unknown keys (with the table a misplaced key belongs in, or the
 closest valid key), missing required fields and tables, a ``format_version`` missing or not
-read here. Every fault is a :class:`~groundstation.mission_checks.Fault`, and
+read here. Every fault is a :class:`~groundstation.config.mission_checks.Fault`, and
 :meth:`DocumentSchema.parse` gathers them all into one
-:class:`~groundstation.mission_checks.MissionError` (or the subclass a file kind names),
-each with the line of the file it concerns (:class:`~groundstation.mission_toml.KeyLines`).
+:class:`~groundstation.config.mission_checks.MissionError` (or the subclass a file kind names),
+each with the line of the file it concerns (:class:`~groundstation.config.mission_toml.KeyLines`).
 """
 
 import dataclasses
@@ -27,9 +27,9 @@ from dataclasses import is_dataclass
 from importlib.resources.abc import Traversable
 from pathlib import Path
 
+from groundstation.config.mission_checks import Fault, MissionError, describe, fault, yaw_degrees
+from groundstation.config.mission_toml import KeyLines, read_toml
 from groundstation.errors import ConfigError
-from groundstation.mission_checks import Fault, MissionError, describe, fault, yaw_degrees
-from groundstation.mission_toml import KeyLines, read_toml
 
 __all__ = ["DocumentSchema", "Warn", "in_order", "read_text", "required_fields"]
 

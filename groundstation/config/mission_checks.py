@@ -4,7 +4,7 @@ Each value check converts a value read from a mission file (or given in Python) 
 :class:`MissionError` naming the dotted field path and the kind of fault ("wrong type",
 "out of range", ...). :class:`Checks` runs the checks of one table and gathers their faults
 into one :class:`MissionError`, whose message lists them one per line. The tables themselves
-are the dataclasses of :mod:`groundstation.mission_schema`.
+are the dataclasses of :mod:`groundstation.config.mission_schema`.
 """
 
 import enum

@@ -1,4 +1,5 @@
-"""What the ``groundstation`` subcommands do (:mod:`groundstation.cli` parses their options).
+"""What the ``groundstation`` subcommands do (:mod:`groundstation.cli.parser` parses their
+options).
 
 Each ``run_<command>(args)`` returns the exit status; errors raised on purpose are
 :class:`~groundstation.errors.HookgraspError` and reach ``main``, which prints them. The
@@ -15,8 +16,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from groundstation.config.mission_file import (
+    Mission,
+    load_mission,
+    mission_source,
+    shipped_missions,
+)
 from groundstation.errors import HookgraspError
-from groundstation.mission_file import Mission, load_mission, mission_source, shipped_missions
 from groundstation.model.dynamics import HookedQuadrotor
 from logs.errors import LogError
 

@@ -9,7 +9,7 @@ document itself is always tomllib's.
 import re
 import tomllib
 
-from groundstation.mission_checks import Fault
+from groundstation.config.mission_checks import Fault
 
 __all__ = ["KeyLines", "read_toml"]
 

@@ -1,11 +1,11 @@
 """The ``groundstation`` command: its options; what each subcommand does is in
-:mod:`groundstation.cli_commands` and :mod:`groundstation.cli_review`.
+:mod:`groundstation.cli.commands` and :mod:`groundstation.cli.review`.
 
 Only finished subcommands are listed. Conventions shared by all of them: ``-v``/``-vv``,
 ``-q`` and ``--log-level`` go before or after the subcommand (the ``-v`` add up, the
 top-level ``--log-level`` wins); a mission is the positional argument, a file or a shipped
 mission's name (``groundstation missions``),
-:data:`~groundstation.mission_file.DEFAULT_MISSION` when left out; every ``--help`` shows
+:data:`~groundstation.config.mission_file.DEFAULT_MISSION` when left out; every ``--help`` shows
 the defaults.
 """
 
@@ -16,14 +16,14 @@ import sys
 from pathlib import Path
 
 from groundstation import __version__
-from groundstation import cli_commands as run
 from groundstation.campaign.spans import span_argument
-from groundstation.cli_review import add_review_parser
+from groundstation.cli import commands as run
+from groundstation.cli.logging_setup import configure_logging
+from groundstation.cli.review import add_review_parser
+from groundstation.config.mission_file import DEFAULT_MISSION
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.executors import EXECUTORS
-from groundstation.logging_setup import configure_logging
 from groundstation.mission.guidance import GuidanceSettings
-from groundstation.mission_file import DEFAULT_MISSION
 
 LOG_DIRECTORY = Path("flights")
 """Where ``mission`` writes each run's log when no ``--log`` names one (relative to the working
@@ -418,7 +418,3 @@ def main(argv: list[str] | None = None) -> int:
     except HookgraspError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,14 +1,14 @@
 """The mission: one grasping task as frozen dataclasses, each checked when it is built.
 
-One dataclass per table of the mission file (``groundstation/mission_file.py`` reads and
+One dataclass per table of the mission file (``groundstation/config/mission_file.py`` reads and
 writes the file). Field names are the file's keys, with the unit in the name (``speed_m_s``,
 ``window_s``, ``yaw_rad``), so an error path such as ``grasp.window_s`` names both the key in
 the file and the attribute in the code. Every check lives in ``__post_init__``: a mission
 built in Python is held to the same rules as one read from a file. A refusal is a
-:class:`~groundstation.mission_checks.MissionError` (a
+:class:`~groundstation.config.mission_checks.MissionError` (a
 :class:`~groundstation.errors.ConfigError`) listing every fault of the table, one per line,
 each starting with the dotted field path and saying what kind of fault it is ("wrong type",
-"out of range", ...); the value checks are in :mod:`groundstation.mission_checks`.
+"out of range", ...); the value checks are in :mod:`groundstation.config.mission_checks`.
 
 Frames: positions are in the inertial (motion-capture) frame, z up, in metres; yaw is about
 +z in radians. Defaults are the paper's (Sec. VI) unless a field says otherwise. Equation
@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from groundstation.mission_checks import (
+from groundstation.config.mission_checks import (
     CM,
     GRAMS,
     KMH,
@@ -315,7 +315,7 @@ class ArenaSpec:
         return all(lo <= p <= hi for p, lo, hi in zip(point, self.min_m, self.max_m, strict=False))
 
     def check_inside(self, path: str, point: Sequence[float]) -> None:
-        """Raise a :class:`~groundstation.mission_checks.MissionError` naming ``path``
+        """Raise a :class:`~groundstation.config.mission_checks.MissionError` naming ``path``
         unless ``point`` is in the box."""
         if self.contains(point):
             return
@@ -391,7 +391,7 @@ class ControllerSpec:
 class Mission:
     """One grasping task: what the UGV does, when to grasp, where to take the payload.
 
-    Built by :func:`groundstation.mission_file.load_mission` from a file, or directly in
+    Built by :func:`groundstation.config.mission_file.load_mission` from a file, or directly in
     Python; either way every table is checked, and so is how they fit together: the drone
     start, the target and a path given as points lie in the arena, and the planner step fits
     before the window opens and between its end and ``duration_s``.
