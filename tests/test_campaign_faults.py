@@ -7,9 +7,9 @@ import pytest
 from groundstation.campaign.lockstep import LockstepRun
 from groundstation.campaign.runner import real_time_replay_command, replay_command
 from groundstation.campaign.spec import campaign_from_document
+from groundstation.cli.launcher import sim_arguments
 from groundstation.cli.parser import build_parser
 from groundstation.errors import ConfigError
-from groundstation.launcher import sim_arguments
 from sim_bridge.__main__ import parse_arguments
 from sim_bridge.radio import radio_from_arguments
 

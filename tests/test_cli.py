@@ -8,9 +8,9 @@ from datetime import datetime
 
 import pytest
 
+from groundstation.cli.launcher import LogExistsError, flight_log_path
 from groundstation.cli.parser import build_parser, log_level, main
 from groundstation.config.mission_file import shipped_missions
-from groundstation.launcher import LogExistsError, flight_log_path
 from logs import world_log_path
 
 
@@ -263,8 +263,8 @@ def test_analyze_one_case_prints_a_sound_bound(capsys):
 def test_the_natnet_client_listens_where_a_remote_motive_can_reach_it(
     extra, local, multicast, tmp_path
 ):
+    from groundstation.cli.launcher import mission_options
     from groundstation.config.mission_file import default_mission
-    from groundstation.launcher import mission_options
 
     command = ["mission", "--crazyflie", "radio://0/80/2M", "--log", str(tmp_path / "f.mcap")]
     args = build_parser().parse_args([*command, *extra])

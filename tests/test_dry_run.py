@@ -13,7 +13,7 @@ import pytest
 
 from groundstation.cli import main
 from groundstation.config.mission_file import default_mission
-from groundstation.launcher import free_udp_ports, sim_bridge
+from groundstation.sim_process import free_udp_ports, sim_bridge
 
 START = np.array(default_mission().drone_start.position_m)
 
@@ -97,8 +97,8 @@ def test_a_mavlink_vehicle_is_checked_by_its_heartbeat(tmp_path, capsys):
 
 
 def test_what_a_body_shows_is_judged_without_hardware():
+    from groundstation.cli.dry_run import BodyCheck, DryRunReport
     from groundstation.config.mocap_axes import UpAxis
-    from groundstation.dry_run import BodyCheck, DryRunReport
 
     arena, up = default_mission().arena, UpAxis.Z
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from groundstation.cli.launcher import mission_options
 from groundstation.cli.parser import build_parser
 from groundstation.config.hardware_options import choose_hardware
 from groundstation.config.hardware_profile import (
@@ -28,7 +29,6 @@ from groundstation.config.mission_checks import MissionError
 from groundstation.config.mission_file import default_mission
 from groundstation.config.mocap_axes import BodyNames
 from groundstation.errors import ConfigError
-from groundstation.launcher import mission_options
 from groundstation.station import natnet_config
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "hardware.md"

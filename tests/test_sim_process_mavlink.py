@@ -15,8 +15,9 @@ from link_fixtures import mission_bundle_bytes
 from drivers.errors import LinkError, StartRefusedError
 from drivers.link import open_link
 from drivers.natnet import NatNetClient, NatNetConfig
+from groundstation.cli.launcher import dropout_seconds, sim_arguments
 from groundstation.errors import HookgraspError
-from groundstation.launcher import dropout_seconds, mavlink_port, sim_arguments, sim_bridge
+from groundstation.sim_process import mavlink_port, sim_bridge
 
 KEY = bytes(range(7, 39))
 

@@ -9,10 +9,11 @@ import asyncio
 
 import pytest
 
+from groundstation.cli.launcher import SIM_WORKER_NICENESS
 from groundstation.config.mission_file import default_mission, load_mission, shipped_missions
-from groundstation.launcher import SIM_WORKER_NICENESS, sim_bridge, sim_link
 from groundstation.mission.options import StationOptions
 from groundstation.mission.timing import MissionTiming
+from groundstation.sim_process import sim_bridge, sim_link
 from groundstation.station import run_mission
 from logs import Topic, open_log
 

@@ -26,9 +26,9 @@ import numpy as np
 from drivers.link import open_link
 from drivers.natnet import NatNetClient
 from groundstation.config.mission_file import Mission, default_mission, mission_to_toml
-from groundstation.launcher import sim_bridge, sim_link
 from groundstation.mission.logbook import StationLog
 from groundstation.mission.options import StationOptions
+from groundstation.sim_process import sim_bridge, sim_link
 from groundstation.station import Station, natnet_config
 
 BUDGET_MS = 2.0

@@ -175,7 +175,7 @@ def run_bench(args: argparse.Namespace) -> int:
 
 
 def run_mission(args: argparse.Namespace) -> int:
-    from groundstation.launcher import flight_log_path, fly
+    from groundstation.cli.launcher import flight_log_path, fly
 
     if args.lockstep and not args.sim:
         raise HookgraspError("--lockstep needs --sim")

@@ -27,7 +27,7 @@ from groundstation.mission.guidance import GuidanceSettings
 
 LOG_DIRECTORY = Path("flights")
 """Where ``mission`` writes each run's log when no ``--log`` names one (relative to the working
-directory); :func:`groundstation.launcher.flight_log_path` names the file."""
+directory); :func:`groundstation.cli.launcher.flight_log_path` names the file."""
 LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 """What ``--log-level`` accepts (any case)."""
 MISSION_HELP = (

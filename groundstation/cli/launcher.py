@@ -11,19 +11,17 @@ simulation (the fake NatNet server and the drone's pose stream both stop);
 span from the station's first packet on. The radio's loss starts once the station's link is
 up (``--radio-clean-connect`` of ``sim_bridge``).
 Each run logs to a new file (:func:`flight_log_path`), the world's log beside it.
-This module never imports ``sim_bridge``, it runs it, but for ``--sim --lockstep``, whose
-one process holds the fake hardware too (:mod:`groundstation.campaign.lockstep`).
+This module never imports ``sim_bridge``, it runs it (:mod:`groundstation.sim_process`), but
+for ``--sim --lockstep``, whose one process holds the fake hardware too
+(:mod:`groundstation.campaign.lockstep`).
 """
 
 import asyncio
-import contextlib
 import os
 import re
-import socket
-import subprocess
 import sys
 import tempfile
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from datetime import datetime
 from pathlib import Path
 
@@ -34,16 +32,15 @@ from groundstation.config.mission_file import Mission
 from groundstation.errors import ConfigError, HookgraspError
 from groundstation.mission.guidance import GuidanceSettings
 from groundstation.mission.options import StationOptions
+from groundstation.sim_process import mavlink_port, sim_bridge, sim_link
 from groundstation.station import run_mission
 from logs import world_log_path
 
 SIM_WORKER_NICENESS = 10
 """With --sim the planner's worker yields the cores to the simulated hardware, which must keep
 real time (on hardware the drone and the mocap do not share the station's cores)."""
-SIM_START_TIMEOUT_S = 60.0
-"""Longest wait for ``sim_bridge`` to say it listens [s]."""
 NO_LOG = Path(os.devnull)
-"""The log path of a dry run, which keeps no log (:mod:`groundstation.dry_run`)."""
+"""The log path of a dry run, which keeps no log (:mod:`groundstation.cli.dry_run`)."""
 
 
 class LogExistsError(HookgraspError, FileExistsError):
@@ -85,102 +82,6 @@ def flight_log_path(
     except OSError as error:
         raise ConfigError(f"log {chosen}: cannot create its directory: {error}") from error
     return chosen
-
-
-def free_udp_ports(count: int) -> list[int]:
-    """``count`` UDP ports on loopback that are free now."""
-    sockets = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(count)]
-    try:
-        for s in sockets:
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in sockets]
-    finally:
-        for s in sockets:
-            s.close()
-
-
-@dataclass
-class SimBridge:
-    """A running ``sim_bridge`` process: its ports and, once it stopped, how it kept time.
-
-    Unpacks as (drone port, natnet port, news port).
-    """
-
-    drone_port: int
-    natnet_port: int
-    news_port: int
-    worst_lag_s: float | None = None
-    """How far its world fell behind real time at worst [s]; None until it stopped and said."""
-    drone_commands: str | None = None
-    """The drone commands its fake firmware received, as it said when it stopped (``none``,
-    or e.g. ``arm 1, land 1, takeoff 1``); None until then."""
-
-    def __iter__(self):
-        return iter((self.drone_port, self.natnet_port, self.news_port))
-
-
-WORLD_LAG = re.compile(r"worst lag behind real time ([0-9.]+) s")
-"""sim_bridge's last line, see ``sim_bridge.__main__.serve``."""
-DRONE_COMMANDS = re.compile(r"drone commands: (.*)$", re.MULTILINE)
-
-
-@contextlib.contextmanager
-def sim_bridge(*arguments: str, link: str = "crazyflie", mavlink_port: int | None = None):
-    """``python -m sim_bridge ARGUMENTS`` on free loopback ports, as a process.
-
-    ``link`` is ``crazyflie`` or ``mavlink`` (then on ``mavlink_port``, a free one if None
-    or 0). Yields a :class:`SimBridge`; the process is ended on exit, and its world's worst
-    lag behind real time and the drone commands it received are read from its last line.
-    """
-    if link not in ("crazyflie", "mavlink"):
-        raise HookgraspError(f"sim_bridge: unknown link {link!r}")
-    ports = free_udp_ports(4)
-    if link == "mavlink" and mavlink_port:
-        ports[3] = mavlink_port
-    drone = ports[3] if link == "mavlink" else ports[0]
-    command = [
-        sys.executable, "-m", "sim_bridge", "--port", str(ports[0]),
-        "--natnet-port", str(ports[1]), "--news-port", str(ports[2]),
-        "--link", link, "--mavlink-port", str(ports[3]),
-        "--log-level", "WARNING", *arguments,
-    ]  # fmt: skip
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
-    bridge = SimBridge(drone, ports[1], ports[2])
-    try:
-        line = process.stdout.readline()
-        if not line.startswith("sim_bridge:"):
-            raise HookgraspError(f"sim_bridge did not start (it said {line.strip()!r})")
-        print(line.strip(), file=sys.stderr)
-        yield bridge
-    finally:
-        process.terminate()
-        try:
-            said, _ = process.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            said, _ = process.communicate()
-        lag = WORLD_LAG.search(said or "")
-        bridge.worst_lag_s = float(lag.group(1)) if lag else None
-        commands = DRONE_COMMANDS.search(said or "")
-        bridge.drone_commands = commands.group(1).strip() if commands else None
-
-
-def mavlink_port(url: str) -> int:
-    """The port of a MAVLink URL (``udpout:host:port`` or ``udpout://host:port``); 0 if none."""
-    match = re.fullmatch(r"(?:udpout|udpin|udp|tcp):(?://)?[^:/]*(?::(\d{1,5}))?", url)
-    if match is None:
-        raise HookgraspError(f"--mavlink {url!r}: expected udpout:HOST:PORT")
-    return int(match[1] or 0)
-
-
-def sim_link(link: str, port: int, signing_key=None) -> tuple[str, dict]:
-    """The URI and link options that reach ``sim_bridge``'s fake drone on ``port``."""
-    if link == "mavlink":
-        options = {"upload_rate": 250.0}
-        if signing_key is not None:
-            options["signing_key"] = signing_key
-        return f"udpout://127.0.0.1:{port}", options
-    return f"udp://127.0.0.1:{port}", {}
 
 
 def _dropouts(args) -> list[str]:
@@ -257,7 +158,7 @@ def _status_line(line: str) -> None:
 
 def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False):
     """Run one mission and return its summary; with ``dry_run`` its dry run instead
-    (:func:`groundstation.dry_run.dry_run`), returning the :class:`DryRunReport`. Errors of
+    (:func:`groundstation.cli.dry_run.dry_run`), returning the :class:`DryRunReport`. Errors of
     links and setup become HookgraspError."""
     lockstep_only = {"--mocap-rate": 120.0, "--truth-inertia-scale": 1.0,
                      "--truth-friction-scale": 1.0, "--truth-ugv-speed-scale": 1.0,
@@ -274,7 +175,7 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
         )
     run = run_mission
     if dry_run:
-        from groundstation.dry_run import dry_run as run
+        from groundstation.cli.dry_run import dry_run as run
 
         if args.lockstep:
             raise HookgraspError("--dry-run checks hardware (or --sim's sim_bridge), not lockstep")
