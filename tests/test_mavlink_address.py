@@ -133,16 +133,9 @@ def test_pymavlink_opens_the_network_forms_with_these_arguments():
             client.close()
 
 
-def test_a_serial_address_without_pyserial_is_a_clear_link_error():
-    try:
-        import serial  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("pyserial is installed here: the link would try the device")
-
+def test_a_serial_device_that_is_not_there_is_a_clear_link_error():
     async def scenario():
-        with pytest.raises(LinkError, match="needs pyserial"):
+        with pytest.raises(LinkError, match=r"/dev/ttyACM9.*cannot open"):
             async with open_link(MavlinkAddress("serial", device="/dev/ttyACM9", baud=57600).uri):
                 pass
 

@@ -220,9 +220,6 @@ class MavlinkLink(LinkBase):
             )
         except OSError as error:
             raise LinkError(f"{self.uri}: cannot open: {error}") from None
-        except ImportError as error:  # pymavlink imports pyserial only for a serial device
-            message = f"{self.uri}: a serial link needs pyserial ({error}), a dependency of "
-            raise LinkError(message + "hookgrasp: install it with the lock") from None
         self._port.start()
         self._connected = True
 
