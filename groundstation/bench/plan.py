@@ -43,7 +43,8 @@ def _timed(
 
 
 PLAN_TARGETS = {"sqp_cold_s": 0.3, "sqp_warm_s": 0.05, "ratio_ipopt_over_sqp": 30.0}
-"""The planner issue's targets (benchmarks, not tests)."""
+"""What a plan should take here: cold SQP, warm replan [s], and IPOPT's time over the SQP's
+(shown beside the measured figures; benchmarks, not tests)."""
 
 
 def _phases(plans: list, names: tuple[str, ...]) -> dict[str, float]:

@@ -259,7 +259,7 @@ class BatchResult:
         return "\n".join(lines)
 
     def to_json(self) -> str:
-        """``cases``, ``rho_max_m``, ``mc_max_m``, ``median_case_s`` (issue 5, item 7)."""
+        """The batch as JSON: ``cases``, ``rho_max_m``, ``mc_max_m``, ``median_case_s``."""
         return json.dumps(
             {
                 "cases": [
