@@ -117,7 +117,10 @@ def check_accounting(frames: list[MocapFrame], client: NatNetClient) -> None:
     # one taken here are counted but not in ``frames`` (at most a queue's worth).
     unread = stats.frames - len(frames)
     assert 0 <= unread <= client.config.queue_size
-    if unread == 0:
+    # The fake server shares the test's event loop and numbers its frames by time: a stall
+    # of the loop on a busy machine (0.59 s seen in CI) skips ~200 numbers at once, which
+    # the client takes for a server restart and counts from anew (``restarts``).
+    if unread == 0 and stats.restarts == 0:
         assert stats.lost == numbers[-1] - first_seen + 1 - len(frames)
     assert stats.stale == 0 and stats.overflow == 0
 
