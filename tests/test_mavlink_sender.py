@@ -150,16 +150,18 @@ def listening_port(key: bytes | None, accept_unsigned: bool = False):
         port.join(2.0)
 
 
-def settle(condition, timeout: float = 2.0) -> None:
-    deadline = time.monotonic() + timeout
+def settle(condition) -> None:
+    """Wait for ``condition()``, which the port's own thread makes true; no wall-clock bound
+    here (a hang is ended by the suite's per-test timeout)."""
     while not condition():
-        assert time.monotonic() < deadline, "timed out"
         time.sleep(0.005)
 
 
 def parsed(port: Port, count: int) -> None:
-    """Wait until ``port`` has parsed ``count`` messages since it opened (``BAD_DATA`` too)."""
-    settle(lambda: port.mav.total_packets_received == count)
+    """Wait until ``port`` has parsed ``count`` messages since it opened (``BAD_DATA`` too),
+    and no more."""
+    settle(lambda: port.mav.total_packets_received >= count)
+    assert port.mav.total_packets_received == count
 
 
 GCS_BEAT = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3)
