@@ -110,15 +110,21 @@ def sim_arguments(args) -> list[str]:
     return extra
 
 
-def dropout_seconds(args) -> float:
-    """Total length of the ``--mocap-dropout`` spans [s] (for the station's record)."""
-    total = 0.0
+def _dropout_spans(args) -> tuple[tuple[float, float], ...]:
+    """The ``--mocap-dropout`` spans, (start, duration) [s]."""
+    spans = []
     for text in _dropouts(args):
+        start, _, duration = text.partition(":")
         try:
-            total += float(text.partition(":")[2])
+            spans.append((float(start), float(duration)))
         except ValueError:
             raise HookgraspError(f"--mocap-dropout {text!r}: expected START_S:DURATION_S") from None
-    return total
+    return tuple(spans)
+
+
+def dropout_seconds(args) -> float:
+    """Total length of the ``--mocap-dropout`` spans [s] (for the station's record)."""
+    return sum(duration for _, duration in _dropout_spans(args))
 
 
 def mission_options(args, mission: Mission, mission_file: Path | None) -> StationOptions:
@@ -235,8 +241,7 @@ def fly_lockstep(args, mission: Mission):
     if args.mavlink or getattr(args, "signing_key", None) or args.rerun:
         raise HookgraspError("--lockstep flies the Crazyflie link without a viewer: "
                              "leave out --mavlink, --signing-key and --rerun")  # fmt: skip
-    dropout_seconds(args)  # refuses a malformed span
-    dropouts = tuple(tuple(float(v) for v in text.split(":")) for text in _dropouts(args))
+    dropouts = _dropout_spans(args)
     run = LockstepRun(
         seed=args.seed,
         radio_loss=args.radio_loss,
