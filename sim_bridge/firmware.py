@@ -11,8 +11,11 @@ What would fly on the drone is the onboard core (``firmware/src``, through ctype
 - the mission app (:class:`~sim_bridge.onboard_app.OnboardApp`): every app-channel packet,
   the chunked upload into two slots, the START verdicts (``INVALID_BUNDLE`` if the core's
   decoder refuses the bytes, ``EXPIRED`` for a plan over before now, ``GEOFENCE`` for a
-  reference leaving the fence, ``UNFLYABLE`` for one not finite), the pending plan switching
-  in at its start time (atomic: one slot flies, the other waits or takes the next upload);
+  reference leaving the fence, ``UNFLYABLE`` for one not finite, or for one that borrows its
+  gains with no plan flying), the pending plan switching in at its start time (atomic: one
+  slot flies, the other waits or takes the next upload); a plan that borrows its gains (a
+  replan's head) flies those of the plan it took over from, copied onboard at the switch,
+  and with no plan flying then it is dropped and the drone hovers on;
 - the supervisor (:class:`~sim_bridge.onboard_app.Supervisor`): the modes, the set point,
   and the failsafes: no drone pose for ``pose_timeout`` or no radio packet for
   ``link_timeout`` while flying → hover at the estimated position for ``failsafe_hover``,
@@ -73,6 +76,7 @@ from sim_bridge.firmware_config import (
 )
 from sim_bridge.mixer import hover_gain, prioritize
 from sim_bridge.onboard_app import (
+    DROPPED,
     STALL_HOLD,
     SWITCHED,
     TOUCHDOWN,
@@ -291,8 +295,15 @@ class DroneFirmware:
         xi = self.estimator.state()
         failsafe = self.failsafe
         link_age = 0.0 if self.link_time is None else time - self.link_time()
+        waiting = self.app.pending_slot
         events = self.supervisor.step(time, time - self.last_pose, link_age, xi[0:3], xi[8])
         self._report(events, failsafe, time, xi)
+        if events & DROPPED:
+            logger.warning(
+                "plan %d of slot %d dropped at %.3f s: it borrows gains and no flying plan can"
+                " lend them; %s goes on", self.app.plan(waiting).plan_id, waiting, time,
+                self.mode.name,
+            )  # fmt: skip
         if events & SWITCHED:
             self._switch_plans()
         mode = self.mode

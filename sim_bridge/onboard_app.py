@@ -225,7 +225,7 @@ class Mode(enum.IntEnum):
 
 FAILSAFES = (None, "pose", "link", "geofence")
 """``hg_failsafe`` → the name the firmware reports."""
-FAILSAFE, SWITCHED, TOUCHDOWN, STALL_HOLD = 1, 2, 4, 8
+FAILSAFE, SWITCHED, TOUCHDOWN, STALL_HOLD, DROPPED = 1, 2, 4, 8, 16
 """Events of a supervisor tick (``HG_EVENT_*``), a bit mask."""
 
 

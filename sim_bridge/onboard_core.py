@@ -7,7 +7,8 @@ plain shared library without a Python API; :func:`core` loads it, or raises
 - :class:`CoreBundle`: a bundle's bytes decoded by the C decoder (a refusal raises
   :class:`BundleRefusedError` with the core's status), with ξ*(t), u*(t) (drone form, eq. 1 [SI];
   thrust [N], torques [N m]), K(t) (4, 16) and the load mass m_L(t) [kg] evaluated in C at
-  plan time t [s];
+  plan time t [s] (a bundle that borrows its gains, G = 0, has K(t) once the mission app's
+  switch attached those of the plan before it: a slot's :meth:`CoreBundle.view`);
 - :func:`control_law`: u = sat(u* − K (ξ̂ − ξ*)), yaw error wrapped, in C;
 - :class:`CoreTracker`: the firmware's control tick of a flying bundle in C: the flown
   reference (shift [m, world] and its rate [m/s] added, u* read ``feedforward_lead`` ahead,
@@ -41,9 +42,10 @@ from groundstation.model.params import ActuatorLimits
 LIBRARY = "_onboard_core"
 """Module name under which setup.py builds the core, beside this file."""
 STATES, INPUTS = 16, 4
-OK, TIME, NOT_FINITE = 0, 23, 24
+OK, EMPTY, TIME, NOT_FINITE = 0, 13, 23, 24
 """hg_status values this module acts on (``firmware/src/hg_core.h``)."""
-_STATUS_NAMES = {OK: b"ok", TIME: b"plan time not finite", NOT_FINITE: b"input not finite"}
+_STATUS_NAMES = {OK: b"ok", EMPTY: b"zero channels or segments", TIME: b"plan time not finite",
+                 NOT_FINITE: b"input not finite"}  # fmt: skip
 
 _float_p = ctypes.c_void_p  # the address of a float32 array (numpy buffers go by address)
 
@@ -113,6 +115,8 @@ _SIGNATURES = {
     "hg_crc32": (ctypes.c_uint32, (ctypes.c_void_p, ctypes.c_size_t)),
     "hg_bundle_decode": (ctypes.c_int, (ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)),
     "hg_bundle_header": (ctypes.POINTER(_Header), (ctypes.c_void_p,)),
+    "hg_bundle_borrows_gains": (ctypes.c_int, (ctypes.c_void_p,)),
+    "hg_bundle_gain_offset": (ctypes.c_int, (ctypes.c_void_p, ctypes.POINTER(ctypes.c_double))),
     "hg_reference_at": (ctypes.c_int, (ctypes.c_void_p, ctypes.c_double, _float_p, _float_p)),
     "hg_gains_at": (ctypes.c_int, (ctypes.c_void_p, ctypes.c_double, _float_p)),
     "hg_load_mass_at": (
@@ -251,7 +255,7 @@ class CoreBundle:
     Parameters
     ----------
     data
-        Exactly one encoded bundle (``drivers.protocol.bundle`` format 3).
+        Exactly one encoded bundle (``drivers.protocol.bundle`` format 4).
 
     Raises
     ------
@@ -318,10 +322,26 @@ class CoreBundle:
         _raise_for(self._lib.hg_reference_at(self.address, t, self._xi_at, self._u_at), t)
         return self._xi.astype(np.float64), self._u.astype(np.float64)
 
+    @property
+    def borrows_gains(self) -> bool:
+        """The bundle has no gain block (G = 0): it flies the gains of the plan before it."""
+        return bool(self._lib.hg_bundle_borrows_gains(self.address))
+
+    @property
+    def gain_offset(self) -> float | None:
+        """K is read at t + this [s]: 0 for own gains, start − start_prev (summed along a
+        chain) for borrowed ones; None while a borrowing bundle has none attached."""
+        status = self._lib.hg_bundle_gain_offset(self.address, ctypes.byref(self._mass))
+        return self._mass.value if status == OK else None
+
     def gains_at(self, t: float) -> np.ndarray:
-        """K(t) (4, 16) at plan time ``t`` [s], clamped to [0, T]."""
+        """K(t) (4, 16) at plan time ``t`` [s], clamped to [0, T] (borrowed: at t +
+        :attr:`gain_offset`, clamped to their span; a ProtocolError while none are attached)."""
         t = _time(t)
-        _raise_for(self._lib.hg_gains_at(self.address, t, self._k_at), t)
+        status = self._lib.hg_gains_at(self.address, t, self._k_at)
+        if status == EMPTY and self.borrows_gains:
+            raise ProtocolError(f"plan {self.plan_id}: borrows gains, none attached (no switch)")
+        _raise_for(status, t)
         return self._k.astype(np.float64).reshape(INPUTS, STATES)
 
     def load_mass_at(self, t: float) -> float:

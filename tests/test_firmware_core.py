@@ -13,6 +13,7 @@ UndefinedBehaviorSanitizer that reports any read outside the bytes given.
 import struct
 import subprocess
 import zlib
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -110,15 +111,22 @@ def channel_tolerance(spline: Spline) -> np.ndarray:
 
 
 def check_evaluations_agree(data: bytes, seed: int = 0) -> float:
-    """The core's ξ*, u*, K and m_L against the station's at edge and random times; returns
-    the worst error in ulps of the channel's largest coefficient."""
+    """The core's ξ*, u*, K and m_L against the station's at edge and random times (a
+    bundle that borrows its gains: none to evaluate before a switch); returns the worst error
+    in ulps of the channel's largest coefficient."""
     bundle, core = decode_bundle(data), CoreBundle(data)
     rng = np.random.default_rng(seed)
     worst = 0.0
-    for spline, evaluate in (
-        (bundle.reference, lambda t: np.concatenate(core.reference_at(t))),
-        (bundle.gains, lambda t: core.gains_at(t).ravel()),
-    ):
+    assert core.borrows_gains is bundle.borrows_gains
+    checks = [(bundle.reference, lambda t: np.concatenate(core.reference_at(t)))]
+    if bundle.borrows_gains:
+        assert core.gain_offset is None
+        with pytest.raises(ProtocolError, match="borrows gains"):
+            core.gains_at(0.0)
+    else:
+        assert core.gain_offset == 0.0
+        checks.append((bundle.gains, lambda t: core.gains_at(t).ravel()))
+    for spline, evaluate in checks:
         tolerance = channel_tolerance(spline)
         for t in edge_times(spline, rng):
             error = np.abs(evaluate(t) - spline.evaluate(t))
@@ -498,6 +506,9 @@ def hostile_cases() -> list[tuple[str, bytes]]:
     good = encode_bundle(simple_bundle())
     return [
         ("ok", with_blocks(reference, gains)),
+        ("ok", with_blocks(reference, b"")),  # G = 0: the bundle borrows its gains
+        ("spline block truncated", with_blocks(b"", gains)),  # R = 0: no reference
+        ("spline block truncated", with_blocks(reference, b"\0")),
         ("ok", with_blocks(reference, block(3, 64, (0.0, 2.0), (1,), constant(64, 0.5, -0.0)))),
         *one_gain.items(),
         ("spline block truncated", with_blocks(struct.pack("<BBH", 1, 20, 65535), gains)),
@@ -521,6 +532,8 @@ def hostile_cases() -> list[tuple[str, bytes]]:
         ("header value out of range", patch(good, 64, "<d", float("inf"))),
         ("wrong magic", recrc(b"HGMC" + good[4:])),
         ("unknown format version", patch(good, 4, "<H", 2)),
+        ("unknown format version", patch(good, 4, "<H", 3)),  # format 3: gains always there
+        ("unknown format version", patch(good, 4, "<H", 5)),
         ("wrong header length", patch(good, 6, "<H", 60)),
         ("trailing bytes", recrc(good[:-4] + b"\0" + good[-4:])),
         ("CRC mismatch", good[:-1] + bytes([good[-1] ^ 1])),
@@ -540,7 +553,8 @@ def hostile_records(planned: bytes, count: int) -> list[bytes]:
     bytes changed behind a fixed CRC, some with the blocks cut short and announced so."""
     rng = np.random.default_rng(4)
     records = [data for _, data in hostile_cases()]
-    sources = [planned, mission_bundle_bytes(1), encode_bundle(simple_bundle())]
+    borrowing = encode_bundle(replace(simple_bundle(), gains=None))
+    sources = [planned, mission_bundle_bytes(1), encode_bundle(simple_bundle()), borrowing]
     for index in range(count):
         data = bytearray(sources[index % len(sources)])
         if index % 4 == 0:

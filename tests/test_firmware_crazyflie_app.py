@@ -18,6 +18,7 @@ import shutil
 import struct
 import subprocess
 import zlib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -489,3 +490,43 @@ def test_a_shift_of_the_flying_plan_moves_the_reference(library, tmp_path, plan)
     assert drone.mode == HOVER and drone.log("shift", "x") == 0.0  # the filter is reset
     end = reference_at(bundle, DURATION)[0][0:3]
     assert list(out.pid_position) == pytest.approx(end + applied, abs=1e-4)
+
+
+def test_a_head_borrowing_gains_flies_them_and_one_with_no_plan_to_lend_them_is_dropped(
+    library, tmp_path, plan
+):
+    """A replan's head without gains of its own flies with the plan's it took over from (the
+    core copies them at the switch); one that starts after that plan ended is dropped, and
+    the drone holds the end point it hovers at."""
+    bundle, _ = plan
+    head = replace(bundle, plan_id=PLAN_ID + 1, gains=None)
+    head_blob = encode_bundle(head)
+    drone, start_time = flying_plan(library, tmp_path, plan)
+    drone.upload(1, head_blob)
+    head_start = start_time + 0.5
+    assert drone.start_plan(1, head_blob, head_start) is StartStatus.ACCEPTED
+    drone.run(head_start + 0.3 - drone.now)
+    assert drone.mode == PLAN and drone.log("mission", "plan_id") == PLAN_ID + 1
+    assert drone.log("mission", "slot") == 1
+    t = drone.now + 0.001 - head_start
+    xi_ref, _ = reference_at(bundle, t)
+    position, velocity = xi_ref[0:3] + np.array([0.02, -0.01, 0.03]), xi_ref[3:6]
+    drone.set_state(position, velocity)
+    out, executed = law_step(drone)
+    xi = np.zeros(16)
+    xi[0:3], xi[3:6] = np.float32(position), np.float32(velocity)
+    # the head's reference with the lender's (constant) gains
+    expected = expected_input(bundle, executed - head_start, xi)
+    assert out.control_mode == FORCE_TORQUE
+    np.testing.assert_allclose([out.thrust_si, *out.torque], expected, rtol=1e-4, atol=1e-6)
+    assert abs(expected[0] - THRUST) > 0.01
+
+    drone, start_time = flying_plan(library, tmp_path, plan)
+    drone.upload(1, head_blob)
+    late = start_time + DURATION + 0.3
+    assert drone.start_plan(1, head_blob, late) is StartStatus.ACCEPTED  # the plan flies now
+    out = drone.run(late + 0.2 - drone.now)
+    assert drone.mode == HOVER and drone.log("mission", "plan_id") == PLAN_ID
+    end = reference_at(bundle, DURATION)[0][0:3]
+    assert out.control_mode == LEGACY and list(out.pid_position) == pytest.approx(end, abs=1e-5)
+    assert drone.start_plan(1, head_blob, drone.now + 0.2) is StartStatus.UNFLYABLE

@@ -69,7 +69,7 @@ def bundles(draw) -> Bundle:
         load_mass_before=draw(st.floats(0.0, 1.0)),
         load_mass_after=draw(st.floats(0.0, 1.0)),
         reference=draw(splines(REFERENCE_CHANNELS, duration)),
-        gains=draw(splines(GAIN_CHANNELS, duration)),
+        gains=draw(st.none() | splines(GAIN_CHANNELS, duration)),
         carried_shift=tuple(draw(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3))),
     )
 
@@ -115,9 +115,25 @@ def test_encode_decode_is_the_identity(bundle):
     data = encode_bundle(bundle)
     assert decode_bundle(data) == bundle
     assert encode_bundle(decode_bundle(data)) == data
-    expected = HEADER_SIZE + 4
-    expected += encoded_spline_size(bundle.reference) + encoded_spline_size(bundle.gains)
+    expected = HEADER_SIZE + 4 + encoded_spline_size(bundle.reference)
+    expected += 0 if bundle.gains is None else encoded_spline_size(bundle.gains)
     assert len(data) == expected
+
+
+def test_a_bundle_without_gains_borrows_them_and_has_none_to_evaluate():
+    own = simple_bundle()
+    borrowing = Bundle(
+        own.plan_id, own.start_time, own.duration, own.switch_time, own.load_mass_before,
+        own.load_mass_after, own.reference, None,
+    )  # fmt: skip
+    data = encode_bundle(borrowing)
+    assert struct.unpack_from("<I", data, 16)[0] == 0  # no gain block
+    assert len(data) == len(encode_bundle(own)) - encoded_spline_size(own.gains)
+    decoded = decode_bundle(data)
+    assert decoded.borrows_gains and not own.borrows_gains and decoded == borrowing
+    assert np.array_equal(reference_at(decoded, 0.5)[0], reference_at(own, 0.5)[0])
+    with pytest.raises(ProtocolError, match="borrows"):
+        gains_at(decoded, 0.5)
 
 
 @FAST

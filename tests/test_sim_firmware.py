@@ -22,6 +22,7 @@ from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.rotors import RotorLimits, allocation_matrix
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize
 from sim_bridge.firmware_interface import DroneCommand
+from sim_bridge.onboard_core import CoreBundle
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
 
 MODEL = HookedQuadrotor()
@@ -322,3 +323,48 @@ def test_a_tail_of_the_same_plan_stays_unloaded_and_flies_the_hook_alone(hover_b
     ahead = reference_at(tail, 0.1 + lead)[1][0]
     assert ahead - thrust == pytest.approx(payload * 9.81, abs=rounding)
     assert firmware.load_mass == pytest.approx(MODEL.params.hook.hook_mass)
+
+
+# -- borrowed gains ---------------------------------------------------------------------------
+
+
+def test_a_replans_head_flies_borrowed_gains_and_its_tail_takes_the_freed_slot(hover_bundle):
+    """The head (no gains of its own) flies the flying plan's gains at the same drone-clock
+    instants; the plan's tail, with its own, goes into the slot the lender flew from."""
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.5)
+    head = replace(hover_bundle, plan_id=hover_bundle.plan_id + 1, gains=None)
+    assert firmware.on_start(1, head, 0.8).accepted
+    run(firmware, 0.5, 0.9)
+    assert firmware.mode is Mode.PLAN and firmware.flying_slot(0.9) == 1
+    lender, offset = CoreBundle.from_bundle(hover_bundle), 0.8 - 0.1
+    flown = firmware._controller.source.gains
+    for t in (0.0, 0.05, 0.15):
+        np.testing.assert_array_equal(flown(t), lender.gains_at(t + offset))
+    tail = replace(hover_bundle, plan_id=head.plan_id)
+    assert firmware.on_start(0, tail, 1.0).accepted  # the lender's slot is free
+    run(firmware, 0.9, 1.1)
+    assert firmware.mode is Mode.PLAN and firmware.flying_slot(1.1) == 0
+    np.testing.assert_array_equal(firmware._controller.source.gains(0.05), lender.gains_at(0.05))
+    assert not firmware.refused
+
+
+def test_a_head_whose_lender_ended_before_its_start_is_dropped_and_the_drone_hovers(
+    hover_bundle, caplog
+):
+    firmware = hovering_firmware()
+    firmware.on_start(0, hover_bundle, 0.1)
+    run(firmware, 0.002, 0.5)
+    head = replace(hover_bundle, plan_id=hover_bundle.plan_id + 1, gains=None)
+    assert firmware.on_start(1, head, 2.5).accepted  # a plan flies at the START …
+    with caplog.at_level("WARNING", logger="sim_bridge.firmware"):
+        run(firmware, 0.5, 3.0)  # … and ends at 2.1 s, before the head's start
+    assert firmware.mode is Mode.HOVER
+    assert firmware.app.flying_slot is None and firmware.app.pending_slot is None
+    assert any("dropped" in r.message and "borrows gains" in r.message for r in caplog.records)
+    end = reference_at(hover_bundle, hover_bundle.duration)[0][0:3]
+    np.testing.assert_allclose(firmware.supervisor.setpoint, end, atol=1e-5)
+    assert np.linalg.norm(firmware.estimator.state()[0:3] - end) < 0.05
+    assert firmware.on_start(1, head, 3.2).status is StartStatus.UNFLYABLE
+    assert firmware.refused[-1] == (1, "no plan to borrow gains")

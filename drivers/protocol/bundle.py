@@ -14,17 +14,21 @@ Channels:
 - reference, 20 channels: ξ* in the drone representation (eq. 1, 16 states, in the model's
   order), then u* (4 inputs: total thrust [N], torques τx, τy, τz [N m]);
 - gains, 64 channels: K (4 × 16) row-major, entry (input row r, state column c) at 16 r + c
-  [input unit / state unit].
+  [input unit / state unit]; or none (G = 0): the bundle *borrows* its gains. While it flies
+  the drone uses the gains of the plan flying when it switched in, at the same instants of
+  the drone clock, K(t) = K_prev(t + s − s_prev) with s, s_prev the two plans' start times
+  (offsets add up along a chain of borrowing plans); the station sends a replan's short head
+  so, its tail with the plan's own gains right after (:mod:`groundstation.bundling`).
 
 Byte layout (little-endian, no padding)::
 
     offset  size  type   field
     0       4     4s     magic b"HGMB"
-    4       2     u16    format version (3)
+    4       2     u16    format version (4)
     6       2     u16    header length (88)
     8       4     u32    total length L, including this header and the CRC [bytes]
     12      4     u32    reference block length R [bytes]
-    16      4     u32    gain block length G [bytes]
+    16      4     u32    gain block length G [bytes], 0: borrowed gains
     20      4     u32    plan id
     24      8     f64    start time [s, station clock]
     32      8     f64    duration T [s], > 0
@@ -33,7 +37,7 @@ Byte layout (little-endian, no padding)::
     56      8     f64    load mass from the switch on [kg], ≥ 0
     64      24    3 f64  carried shift x, y, z [m, world], each within ±1 m
     88      R     block  reference spline (20 channels; layout in :mod:`.spline`)
-    88 + R  G     block  gain spline (64 channels)
+    88 + R  G     block  gain spline (64 channels), absent when G = 0
     L − 4   4     u32    CRC-32 (zlib.crc32) of bytes 0 … L − 5
 
 L = 88 + R + G + 4. Decoding checks, in order: length ≥ 92, magic, version, header length,
@@ -52,9 +56,9 @@ from drivers.errors import InputError, ProtocolError
 from drivers.protocol.spline import Reader, Spline, encode_spline, read_spline
 
 MAGIC = b"HGMB"
-FORMAT_VERSION = 3
-"""3: the carried shift in the header; 2: per-channel int8 or int16 codes in the spline
-blocks (1: int16 only)."""
+FORMAT_VERSION = 4
+"""4: an empty gain block borrows the gains flying; 3: the carried shift in the header; 2:
+per-channel int8 or int16 codes in the spline blocks (1: int16 only)."""
 CARRIED_SHIFT_LIMIT_M = 1.0
 """Largest carried shift per axis a bundle may state [m]."""
 STATE_COUNT = 16
@@ -105,8 +109,8 @@ class Bundle:
     """Lumped load mass m_L from the switch on [kg] (hook plus payload)."""
     reference: Spline
     """ξ*(t) (16 states) then u*(t) (4 inputs), 20 channels of plan time."""
-    gains: Spline
-    """K(t), 4 × 16 row-major, 64 channels of plan time."""
+    gains: Spline | None
+    """K(t), 4 × 16 row-major, 64 channels of plan time; None: borrowed (module docstring)."""
     carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
     """The reference shift of the plan flown before this one that this plan's reference
     already includes [m, world]: a replan of a shifted plan starts where the shifted
@@ -114,6 +118,11 @@ class Bundle:
     reference it flies stays continuous (:mod:`sim_bridge.firmware`)."""
     version: int = FORMAT_VERSION
     """Format version; only :data:`FORMAT_VERSION` exists."""
+
+    @property
+    def borrows_gains(self) -> bool:
+        """The bundle has no gains of its own (module docstring)."""
+        return self.gains is None
 
     def __post_init__(self) -> None:
         if type(self.plan_id) is not int or not 0 <= self.plan_id < 2**32:
@@ -149,6 +158,8 @@ class Bundle:
             raise ProtocolError("load masses: must be ≥ 0 kg")
         for name, expected in (("reference", REFERENCE_CHANNELS), ("gains", GAIN_CHANNELS)):
             spline = getattr(self, name)
+            if spline is None and name == "gains":
+                continue
             if not isinstance(spline, Spline):
                 raise ProtocolError(f"{name}: expected a Spline, got {type(spline).__name__}")
             if spline.channels != expected:
@@ -167,7 +178,7 @@ def encode_bundle(bundle: Bundle) -> bytes:
     The encoded bundle, ending with its CRC-32.
     """
     reference = encode_spline(bundle.reference)
-    gains = encode_spline(bundle.gains)
+    gains = b"" if bundle.gains is None else encode_spline(bundle.gains)
     total = HEADER_SIZE + len(reference) + len(gains) + _CRC.size
     header = _HEADER.pack(
         MAGIC,
@@ -228,7 +239,7 @@ def decode_bundle(data: bytes) -> Bundle:
             f"bundle: block lengths {reference_size} + {gain_size} do not fill {total} bytes"
         )
     reference = _read_block(reader, reference_size, "reference block")
-    gains = _read_block(reader, gain_size, "gain block")
+    gains = None if gain_size == 0 else _read_block(reader, gain_size, "gain block")
     reader.expect_end()
     start_time, duration, switch_time, mass_before, mass_after = fields[7:12]
     return Bundle(
@@ -285,7 +296,14 @@ def gains_at(bundle: Bundle, t: float) -> np.ndarray:
     the stored degree (degree 1 is linear interpolation between knot values, the weight
     u = x − ⌊x⌋ computed once), the piece index capped at the last piece, the later segment
     at a break (the post-grasp gains apply from the grasp on).
+
+    Raises
+    ------
+    ProtocolError
+        If the bundle borrows its gains (they are the drone's, of the plan flown before).
     """
+    if bundle.gains is None:
+        raise ProtocolError(f"plan {bundle.plan_id}: the bundle borrows the gains flying")
     return bundle.gains.evaluate(_plan_time(t)).reshape(INPUT_COUNT, STATE_COUNT)
 
 

@@ -1,5 +1,6 @@
 /*
- * The mission bundle (format 3): decoding and evaluation of its splines at plan time.
+ * The mission bundle (format 4): decoding and evaluation of its splines at plan time; a
+ * bundle without a gain block (G = 0) borrows its gains (hg_core.h, hg_mission_switch).
  *
  * Byte layout and rules: drivers/protocol/bundle.py (header, blocks, CRC) and
  * drivers/protocol/spline.py (spline blocks, evaluation rule). Everything little-endian.
@@ -199,6 +200,27 @@ static hg_status read_spline(const uint8_t *block, size_t size, unsigned expecte
     return check_spline(s);
 }
 
+hg_status hg_spline_decode(const uint8_t *block, size_t size, unsigned channels,
+                           hg_spline *out)
+{
+    hg_status status;
+    if (out == NULL) {
+        return HG_ERR_NULL;
+    }
+    memset(out, 0, sizeof *out);
+    if (block == NULL) {
+        return HG_ERR_NULL;
+    }
+    if (channels > HG_GAIN_CHANNELS) {
+        return HG_ERR_CHANNELS;
+    }
+    status = read_spline(block, size, channels, out);
+    if (status != HG_OK) {
+        memset(out, 0, sizeof *out);
+    }
+    return status;
+}
+
 static int spans(const hg_spline *s, double duration)
 {
     return break_at(s, 0) == 0.0 && break_at(s, s->segments) == duration;
@@ -283,10 +305,15 @@ static hg_status decode(const uint8_t *data, size_t length, hg_bundle *out)
     if (status != HG_OK) {
         return status;
     }
-    status = read_spline(data + HG_HEADER_SIZE + reference_size, gain_size, HG_GAIN_CHANNELS,
-                         &out->gains);
-    if (status != HG_OK) {
-        return status;
+    if (gain_size == 0) {
+        out->borrows_gains = 1; /* no gain view until a switch attaches borrowed gains */
+    } else {
+        out->gain_block = data + HG_HEADER_SIZE + reference_size;
+        out->gain_block_size = gain_size;
+        status = read_spline(out->gain_block, gain_size, HG_GAIN_CHANNELS, &out->gains);
+        if (status != HG_OK) {
+            return status;
+        }
     }
     read_header(data, &out->header);
     status = check_header(&out->header);
@@ -294,7 +321,7 @@ static hg_status decode(const uint8_t *data, size_t length, hg_bundle *out)
         return status;
     }
     if (!spans(&out->reference, out->header.duration) ||
-        !spans(&out->gains, out->header.duration)) {
+        (!out->borrows_gains && !spans(&out->gains, out->header.duration))) {
         return HG_ERR_SPAN;
     }
     return HG_OK;
@@ -320,6 +347,23 @@ hg_status hg_bundle_decode(const uint8_t *data, size_t length, hg_bundle *out)
 const hg_header *hg_bundle_header(const hg_bundle *bundle)
 {
     return bundle == NULL ? NULL : &bundle->header;
+}
+
+int hg_bundle_borrows_gains(const hg_bundle *bundle)
+{
+    return bundle != NULL && bundle->borrows_gains;
+}
+
+hg_status hg_bundle_gain_offset(const hg_bundle *bundle, double *offset)
+{
+    if (bundle == NULL || offset == NULL) {
+        return HG_ERR_NULL;
+    }
+    if (bundle->gains.segments == 0) {
+        return HG_ERR_EMPTY;
+    }
+    *offset = bundle->gain_offset;
+    return HG_OK;
 }
 
 /* Weights w_j(u) of the degree + 1 coefficients of one piece (spline.py, step 4). */
@@ -395,12 +439,14 @@ static void evaluate(const hg_spline *s, double t, float *out)
     }
 }
 
-static hg_status ready(const hg_bundle *bundle, double t)
+/* Whether the bundle can be evaluated at t: decoded (its reference is there), and with
+ * gains (its own or attached borrowed ones) if `gains` is nonzero. */
+static hg_status ready(const hg_bundle *bundle, double t, int gains)
 {
     if (bundle == NULL) {
         return HG_ERR_NULL;
     }
-    if (bundle->reference.segments == 0 || bundle->gains.segments == 0) {
+    if (bundle->reference.segments == 0 || (gains && bundle->gains.segments == 0)) {
         return HG_ERR_EMPTY;
     }
     return isfinite(t) ? HG_OK : HG_ERR_TIME;
@@ -410,7 +456,7 @@ hg_status hg_reference_at(const hg_bundle *bundle, double t, float xi[HG_STATES]
                           float u[HG_INPUTS])
 {
     float values[HG_REFERENCE_CHANNELS];
-    hg_status status = ready(bundle, t);
+    hg_status status = ready(bundle, t, 0);
     if (status == HG_OK && (xi == NULL || u == NULL)) {
         status = HG_ERR_NULL;
     }
@@ -425,19 +471,22 @@ hg_status hg_reference_at(const hg_bundle *bundle, double t, float xi[HG_STATES]
 
 hg_status hg_gains_at(const hg_bundle *bundle, double t, float gain[HG_GAIN_CHANNELS])
 {
-    hg_status status = ready(bundle, t);
+    hg_status status = ready(bundle, t, 1);
     if (status == HG_OK && gain == NULL) {
         status = HG_ERR_NULL;
     }
+    if (status == HG_OK && isnan(t + bundle->gain_offset)) {
+        status = HG_ERR_TIME; /* an offset that is not a number (beyond +-inf it clamps) */
+    }
     if (status == HG_OK) {
-        evaluate(&bundle->gains, t, gain);
+        evaluate(&bundle->gains, t + bundle->gain_offset, gain);
     }
     return status;
 }
 
 hg_status hg_load_mass_at(const hg_bundle *bundle, double t, double *mass)
 {
-    hg_status status = ready(bundle, t);
+    hg_status status = ready(bundle, t, 0);
     if (status == HG_OK && mass == NULL) {
         status = HG_ERR_NULL;
     }

@@ -14,7 +14,8 @@
  * Portable C99: no heap, no global state (the only static data are constant tables), every
  * function works on what its arguments point to. The caller owns every structure (on the
  * drone: one static hg_app and one hg_supervisor); the largest, hg_app, holds the two slots'
- * buffers of HG_MAX_BUNDLE_SIZE bytes each. The arithmetic of the evaluation and the
+ * buffers of HG_MAX_BUNDLE_SIZE bytes each and the buffer of borrowed gains
+ * (HG_MAX_GAIN_BLOCK bytes). The arithmetic of the evaluation and the
  * law is float32 (the Cortex-M4F FPU); plan time, the bundle's header and the spline breaks
  * stay double, as on the wire, so that segment choice and clamping at the ends are exactly
  * those of the station's Python (drivers/protocol/bundle.py, spline.py).
@@ -23,6 +24,19 @@
  * for positions and velocities): x, y, z, vx, vy, vz, roll, pitch, yaw, body rates wx, wy,
  * wz, hook angles alpha, beta, their rates. Inputs u are total thrust [N] and body torques
  * tau_x, tau_y, tau_z [N m]. Gains K are 4 x 16, row-major [input unit / state unit].
+ *
+ * The bundle (format 4, layout in drivers/protocol/bundle.py): an 88-byte header, the
+ * reference spline block (R bytes), the gain spline block (G bytes), the CRC-32. A bundle
+ * with G = 0 borrows its gains: while it flies, the drone reads the gains of the plan that
+ * was flying when it switched in, at the same instants of the drone clock,
+ *
+ *     K(t) = K_prev(t + gain_offset),  gain_offset = start - start_prev (+ the previous
+ *                                      plan's own gain_offset if it borrowed too)
+ *
+ * with start, start_prev the two plans' start times on the drone clock; the borrowed spline
+ * is evaluated by the usual rule, clamped to its own span [0, T_prev]. hg_mission_switch
+ * attaches them (it copies the flying plan's gain block into hg_mission's borrowed_gains,
+ * the flying slot being free for the next upload once the switch is done).
  */
 #ifndef HG_CORE_H
 #define HG_CORE_H
@@ -34,7 +48,7 @@
 extern "C" {
 #endif
 
-#define HG_FORMAT_VERSION 3u
+#define HG_FORMAT_VERSION 4u
 #define HG_HEADER_SIZE 88u
 #define HG_CRC_SIZE 4u
 #define HG_MIN_SIZE (HG_HEADER_SIZE + HG_CRC_SIZE)
@@ -54,7 +68,7 @@ typedef enum hg_status {
     HG_ERR_NULL,            /* a null pointer argument */
     HG_ERR_SHORT,           /* fewer bytes than the smallest bundle (92) */
     HG_ERR_MAGIC,           /* not "HGMB" */
-    HG_ERR_VERSION,         /* format version other than 3 */
+    HG_ERR_VERSION,         /* format version other than 4 */
     HG_ERR_HEADER_LENGTH,   /* header length other than 88 */
     HG_ERR_TRUNCATED,       /* the header announces more bytes than were given */
     HG_ERR_TRAILING,        /* ... or fewer */
@@ -63,7 +77,8 @@ typedef enum hg_status {
     HG_ERR_BLOCK_TRUNCATED, /* a spline block ends inside a field */
     HG_ERR_BLOCK_TRAILING,  /* a spline block has bytes after its last channel */
     HG_ERR_DEGREE,          /* spline degree other than 1 or 3 */
-    HG_ERR_EMPTY,           /* zero channels or segments (or an undecoded bundle) */
+    HG_ERR_EMPTY,           /* zero channels or segments (or an undecoded bundle, or the
+                               gains of a borrowing bundle with none attached) */
     HG_ERR_CHANNELS,        /* not 20 reference or 64 gain channels */
     HG_ERR_TOO_LARGE,       /* more than 65535 coefficients per channel or 2^22 in all */
     HG_ERR_BREAKS,          /* breaks not finite or not strictly increasing */
@@ -105,11 +120,18 @@ typedef struct hg_header {
 } hg_header;
 
 /* A decoded bundle. It points into the bytes it was decoded from, which must stay unchanged
- * while it is used (on the drone: the slot's buffer, which refuses uploads while it flies). */
+ * while it is used (on the drone: the slot's buffer, which refuses uploads while it flies).
+ * A bundle that borrows its gains (G = 0) has no gain view (channels 0: its gains are
+ * refused with HG_ERR_EMPTY) until hg_mission_switch attaches borrowed ones: a view into
+ * hg_mission's borrowed_gains, read at plan time t + gain_offset. */
 typedef struct hg_bundle {
     hg_header header;
-    hg_spline reference;  /* xi* (16) then u* (4) */
-    hg_spline gains;      /* K, 64 channels, row-major 4 x 16 */
+    hg_spline reference;         /* xi* (16) then u* (4) */
+    hg_spline gains;             /* K, 64 channels, row-major 4 x 16: its own or borrowed */
+    double gain_offset;          /* K is read at plan time t + gain_offset [s]; 0: own gains */
+    const uint8_t *gain_block;   /* its own gain block (G bytes) in its bytes; NULL: borrows */
+    uint32_t gain_block_size;    /* G [bytes] */
+    uint8_t borrows_gains;       /* 1: G = 0, the gains are borrowed at the switch */
 } hg_bundle;
 
 /* Actuator bounds (ActuatorLimits of groundstation/model/params.py). */
@@ -154,17 +176,34 @@ typedef struct hg_shift {
 uint32_t hg_crc32(const uint8_t *data, size_t length);
 
 /* Decode exactly one bundle of `length` bytes into *out. Accepts exactly what
- * drivers.protocol.bundle.decode_bundle accepts: magic, version 3, header length 88, the
+ * drivers.protocol.bundle.decode_bundle accepts: magic, version 4, header length 88, the
  * announced total length, the CRC-32, the block lengths; each spline block (degree 1 or 3,
  * 20 resp. 64 channels, finite strictly increasing breaks, pieces >= 1, code widths 1 or 2,
  * finite offsets and scales >= 0, coefficients within float32, the size limits, no byte
- * left over); finite header numbers with duration > 0, switch time in [0, T], masses >= 0,
- * |carried shift| <= 1 m per axis, and both splines spanning [0, T]. Reads no byte outside
- * data[0 .. length - 1]. On failure *out is zeroed, and evaluating it returns HG_ERR_EMPTY. */
+ * left over), the gain block possibly empty (G = 0: borrows_gains = 1, no gain view);
+ * finite header numbers with duration > 0, switch time in [0, T], masses >= 0,
+ * |carried shift| <= 1 m per axis, and the splines it has spanning [0, T]. Reads no byte
+ * outside data[0 .. length - 1]. On failure *out is zeroed, and evaluating it returns
+ * HG_ERR_EMPTY. */
 hg_status hg_bundle_decode(const uint8_t *data, size_t length, hg_bundle *out);
+
+/* Decode one spline block of exactly `size` bytes with `channels` channels (20 or 64; at
+ * most HG_GAIN_CHANNELS) into *out, a view into block[0 .. size - 1], with the block checks
+ * of hg_bundle_decode (not the span, which the bundle's duration decides). On failure *out
+ * is zeroed (zero segments: evaluating a bundle holding it returns HG_ERR_EMPTY). */
+hg_status hg_spline_decode(const uint8_t *block, size_t size, unsigned channels,
+                           hg_spline *out);
 
 /* The header of a decoded bundle. */
 const hg_header *hg_bundle_header(const hg_bundle *bundle);
+
+/* 1 if the bundle borrows its gains (G = 0), else 0 (also for NULL). */
+int hg_bundle_borrows_gains(const hg_bundle *bundle);
+
+/* The offset its gains are read at (K at plan time t + offset) [s] into *offset: 0 for its
+ * own gains, the attached ones' for a borrowing bundle; HG_ERR_EMPTY if it has no gains
+ * (a borrowing bundle with none attached, an undecoded bundle). */
+hg_status hg_bundle_gain_offset(const hg_bundle *bundle, double *offset);
 
 /* xi*(t) (16) and u*(t) (4) at plan time t [s], clamped to [0, T]: the evaluation rule of
  * drivers/protocol/spline.py (right-continuous at breaks, the piece index capped at the last
@@ -172,7 +211,10 @@ const hg_header *hg_bundle_header(const hg_bundle *bundle);
 hg_status hg_reference_at(const hg_bundle *bundle, double t, float xi[HG_STATES],
                           float u[HG_INPUTS]);
 
-/* K(t), 64 values row-major (input row r, state column c at 16 r + c), same rule. */
+/* K(t), 64 values row-major (input row r, state column c at 16 r + c), same rule, at
+ * t + gain_offset: for a borrowing bundle the borrowed spline K_prev at t + gain_offset,
+ * clamped to that spline's own span [0, T_prev] (t is not clamped to [0, T] first);
+ * HG_ERR_EMPTY for a borrowing bundle with no gains attached. */
 hg_status hg_gains_at(const hg_bundle *bundle, double t, float gain[HG_GAIN_CHANNELS]);
 
 /* Lumped load mass m_L [kg] at plan time t: the "after" mass from the switch time on. */
@@ -193,7 +235,8 @@ hg_status hg_control_law(const float xi[HG_STATES], const float xi_ref[HG_STATES
 hg_status hg_flown_reference(const hg_bundle *bundle, const hg_tracking *tracking, double t,
                              float xi_ref[HG_STATES], float u_ref[HG_INPUTS]);
 
-/* One control tick: hg_flown_reference, K(t), hg_control_law on the estimate xi. */
+/* One control tick: hg_flown_reference, K(t) (hg_gains_at: own or borrowed gains),
+ * hg_control_law on the estimate xi. */
 hg_status hg_track(const hg_bundle *bundle, const hg_tracking *tracking,
                    const hg_limits *limits, double t, const float xi[HG_STATES],
                    float u[HG_INPUTS]);

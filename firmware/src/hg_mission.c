@@ -1,8 +1,10 @@
 /*
  * The two plan slots: the START verdict, the pending and the flying plan, the switch at the
  * agreed time (the rules of drivers/protocol/start.py and sim_bridge's firmware, header
- * hg_core.h). A slot's decoded hg_bundle points into the slot's bytes, which cannot change
- * while it flies: the receiver refuses uploads into the flying slot.
+ * hg_mission.h). A slot's decoded hg_bundle points into the slot's bytes, which cannot change
+ * while it flies: the receiver refuses uploads into the flying slot. A borrowing plan's gains
+ * point into the mission's borrowed_gains, written only at a switch to a borrowing plan
+ * from one with its own gains; then only the new plan keeps a view of it.
  */
 #include "hg_mission.h"
 
@@ -183,6 +185,63 @@ static hg_start_status check_plan(const hg_mission *m, const hg_bundle *plan, do
     return HG_START_ACCEPTED;
 }
 
+/* The gains of a borrowing bundle are gone (to be attached again at its next switch). */
+static void detach_gains(hg_bundle *bundle)
+{
+    memset(&bundle->gains, 0, sizeof bundle->gains);
+    bundle->gain_offset = 0.0;
+}
+
+/* Why the flying plan cannot lend its gains to a borrowing plan (a reason), or NULL. */
+static const char *cannot_lend(const hg_mission *m)
+{
+    const hg_bundle *flying = m->flying < 0 ? NULL : &m->bundle[m->flying];
+    if (flying == NULL || flying->gains.segments == 0) {
+        return "no plan to borrow gains"; /* (a flying plan has gains: its own or borrowed) */
+    }
+    if (!flying->borrows_gains && flying->gain_block_size > HG_MAX_GAIN_BLOCK) {
+        return "gains too large to borrow";
+    }
+    return NULL;
+}
+
+/* The flying plan's gains attached to the borrowing plan of `slot`, which flies from
+ * `start` [s, drone clock]: the flying plan's own gain block copied into borrowed_gains and
+ * decoded there, offset start - flying_start; or the flying plan's borrowed view passed on,
+ * its offset plus start - flying_start. Every other borrowing plan loses its gains (the
+ * buffer is this plan's now). 0: nothing attached (no plan to lend them). */
+static int borrow_gains(hg_mission *m, int slot, double start)
+{
+    hg_bundle *plan = &m->bundle[slot];
+    const hg_bundle *flying;
+    double offset;
+    int other;
+    if (cannot_lend(m) != NULL) {
+        return 0;
+    }
+    flying = &m->bundle[m->flying];
+    offset = start - m->flying_start + flying->gain_offset;
+    if (!isfinite(offset)) {
+        return 0; /* start times ~1e308 apart: not the drone clock's */
+    }
+    if (!flying->borrows_gains) {
+        memcpy(m->borrowed_gains, flying->gain_block, flying->gain_block_size);
+        if (hg_spline_decode(m->borrowed_gains, flying->gain_block_size, HG_GAIN_CHANNELS,
+                             &plan->gains) != HG_OK) {
+            return 0; /* not met: the same bytes decoded when the flying plan started */
+        }
+    } else if (flying != plan) {
+        plan->gains = flying->gains;
+    }
+    plan->gain_offset = offset;
+    for (other = 0; other < HG_SLOTS; ++other) {
+        if (other != slot && m->bundle[other].borrows_gains) {
+            detach_gains(&m->bundle[other]);
+        }
+    }
+    return 1;
+}
+
 hg_start_status hg_mission_start(hg_mission *m, int slot, uint32_t crc, double start_time,
                                  char reason[HG_REASON_SIZE + 1])
 {
@@ -215,6 +274,16 @@ hg_start_status hg_mission_start(hg_mission *m, int slot, uint32_t crc, double s
     if (verdict != HG_START_ACCEPTED) {
         return verdict;
     }
+    if (m->bundle[slot].borrows_gains) {
+        const char *why = cannot_lend(m);
+        if (why != NULL) {
+            append(reason, 0, why);
+            return HG_START_UNFLYABLE;
+        }
+        if (slot != m->flying) { /* gains of an earlier flight, not those it will fly */
+            detach_gains(&m->bundle[slot]);
+        }
+    }
     m->pending_start = start_time;
     m->pending = (int8_t)slot;
     return HG_START_ACCEPTED;
@@ -223,6 +292,11 @@ hg_start_status hg_mission_start(hg_mission *m, int slot, uint32_t crc, double s
 int hg_mission_switch(hg_mission *m, double now)
 {
     if (m == NULL || m->pending < 0 || !(now >= m->pending_start)) {
+        return 0;
+    }
+    if (m->bundle[m->pending].borrows_gains &&
+        !borrow_gains(m, m->pending, m->pending_start)) {
+        m->pending = -1; /* no plan flies to lend it gains: it cannot fly */
         return 0;
     }
     m->flying_start = m->pending_start;

@@ -104,9 +104,18 @@ const uint8_t *hg_receiver_verified(const hg_receiver *rx, int slot, uint32_t *l
  * A START names a slot, the CRC-32 of its upload and the drone-clock time to fly it from.
  * It is refused unless the slot's upload is verified with that CRC and decodes; then unless
  * the plan ends after the drone's now and its reference, sampled every 50 ms or finer, is
- * finite and inside the geofence. An accepted plan waits (pending) until its start time,
- * when hg_mission_switch makes it the flying one in one assignment; the flying slot refuses
- * uploads, and an upload that opens a new transfer in the pending slot cancels its start. */
+ * finite and inside the geofence; then, for a bundle that borrows its gains (G = 0), unless
+ * a plan flies now whose gains it can borrow. An accepted plan waits (pending) until its
+ * start time, when hg_mission_switch makes it the flying one in one assignment; the flying
+ * slot refuses uploads, and an upload that opens a new transfer in the pending slot cancels
+ * its start.
+ *
+ * Borrowed gains (hg_core.h): at the switch to a borrowing plan, the plan flying until then
+ * lends its gains, K(t) = K_prev(t + start - start_prev): its own gain block is copied into
+ * borrowed_gains (its slot is free for the next upload, typically the new plan's tail, right
+ * after the switch) and the new plan's gain view decoded from the copy; a plan that itself
+ * flies on borrowed gains passes on its view of that buffer, the offsets adding up. With no
+ * plan flying at the switch (it ended or was abandoned) the borrowing plan is dropped. */
 
 /* START verdicts, the wire codes of drivers.protocol.start.StartStatus. */
 typedef enum hg_start_status {
@@ -120,6 +129,7 @@ typedef enum hg_start_status {
 } hg_start_status;
 
 #define HG_REASON_SIZE 27u  /* most bytes of a START reply's reason */
+#define HG_MAX_GAIN_BLOCK 8192u  /* largest gain block a plan lends [bytes]; 17 s: ~2 KB */
 #define HG_PLAN_CHECK_STEP 0.05  /* longest step between the sampled reference points [s] */
 
 /* The allowed drone positions [m, world]: x and y in [min - margin, max + margin], z at most
@@ -133,6 +143,7 @@ typedef struct hg_fence {
 typedef struct hg_mission {
     hg_receiver receiver;
     hg_bundle bundle[HG_SLOTS];  /* each a view into its slot's bytes, valid if decoded */
+    uint8_t borrowed_gains[HG_MAX_GAIN_BLOCK];  /* the gain block lent to a borrowing plan */
     hg_fence fence;
     double now;                  /* drone clock of the last hg_supervise [s]; NaN: none */
     double pending_start;        /* [s, drone clock] */
@@ -156,11 +167,15 @@ hg_packet hg_mission_feed(hg_mission *m, const uint8_t *packet, size_t length, u
 int hg_mission_load(hg_mission *m, int slot, const uint8_t *data, size_t length);
 
 /* The verdict on flying `slot` (CRC-32 `crc`) from `start_time` [s, drone clock]; the reason
- * (NUL-terminated, at most HG_REASON_SIZE bytes, empty when accepted) into `reason`. */
+ * (NUL-terminated, at most HG_REASON_SIZE bytes, empty when accepted) into `reason`. A
+ * borrowing bundle is UNFLYABLE with "no plan to borrow gains" when no plan flies, or "gains
+ * too large to borrow" when the flying plan's own gain block exceeds HG_MAX_GAIN_BLOCK. */
 hg_start_status hg_mission_start(hg_mission *m, int slot, uint32_t crc, double start_time,
                                  char reason[HG_REASON_SIZE + 1]);
 
-/* The pending plan becomes the flying one if its start time has come (1, else 0). */
+/* The pending plan becomes the flying one if its start time has come (1, else 0); a
+ * borrowing one gets the flying plan's gains first, or is dropped (nothing pending, 0) when
+ * no plan flies to lend them. */
 int hg_mission_switch(hg_mission *m, double now);
 
 /* The plan waiting in `slot` will not fly (its slot is being written by another carrier). */
@@ -271,6 +286,7 @@ typedef enum hg_failsafe {
 #define HG_EVENT_SWITCHED 2u    /* the pending plan began to fly */
 #define HG_EVENT_TOUCHDOWN 4u   /* the motors were cut after a landing */
 #define HG_EVENT_STALL_HOLD 8u  /* a stall high above the ground: hovering before going on */
+#define HG_EVENT_DROPPED 16u    /* the pending plan borrowed gains and no plan flew: dropped */
 
 typedef struct hg_supervisor_config {
     hg_fence fence;

@@ -220,11 +220,15 @@ int hg_supervise(hg_supervisor *s, const hg_supervisor_config *c, hg_mission *m,
             land(s, m, in->position, in->yaw);
         }
     }
-    if ((s->out.mode == HG_MODE_HOVER || s->out.mode == HG_MODE_PLAN) &&
-        hg_mission_switch(m, in->time)) {
-        s->out.mode = HG_MODE_PLAN;
-        s->moving = 0;
-        s->out.events |= HG_EVENT_SWITCHED;
+    if (s->out.mode == HG_MODE_HOVER || s->out.mode == HG_MODE_PLAN) {
+        int waiting = hg_mission_pending_slot(m) >= 0;
+        if (hg_mission_switch(m, in->time)) {
+            s->out.mode = HG_MODE_PLAN;
+            s->moving = 0;
+            s->out.events |= HG_EVENT_SWITCHED;
+        } else if (waiting && hg_mission_pending_slot(m) < 0) {
+            s->out.events |= HG_EVENT_DROPPED; /* borrowed gains, no plan to lend them */
+        }
     }
     if (s->out.mode == HG_MODE_LAND) {
         descend(s, c, m, in);

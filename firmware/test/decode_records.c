@@ -5,7 +5,9 @@
  * A record is a u32 little-endian length and that many bytes, each copied into a heap block
  * of exactly its length, so that AddressSanitizer reports any read past it. For each record
  * one line goes to stdout: the decode's hg_status, then (accepted) the number of evaluation
- * calls that did not return HG_OK, or (refused) whether the zeroed bundle is refused.
+ * calls that did not return HG_OK (for a bundle that borrows its gains: gains and tick that
+ * did not return HG_ERR_EMPTY, none being attached), or (refused) whether the zeroed bundle
+ * is refused.
  */
 #include "hg_core.h"
 
@@ -21,18 +23,20 @@ static double break_of(const hg_spline *s, unsigned index)
     return value;
 }
 
-/* Evaluation calls at time t that failed: reference, gains, load mass, one tick. */
+/* Evaluation calls at time t that failed: reference, gains, load mass, one tick (gains and
+ * tick of a borrowing bundle must be refused as empty). */
 static int evaluate_at(const hg_bundle *bundle, double t)
 {
     float xi[HG_STATES] = {0}, u[HG_INPUTS], gain[HG_GAIN_CHANNELS];
     double mass;
     hg_tracking tracking = {0.03, {0.01f, -0.02f, 0.0f}, {0.1f, 0.0f, 0.0f}, 0.02f, 9.81f, 1};
     const hg_limits limits = {0.0f, 8.0f, {0.3f, 0.3f, 0.3f}};
+    hg_status expected = hg_bundle_borrows_gains(bundle) ? HG_ERR_EMPTY : HG_OK;
     int failed = 0;
     failed += hg_reference_at(bundle, t, xi, u) != HG_OK;
-    failed += hg_gains_at(bundle, t, gain) != HG_OK;
+    failed += hg_gains_at(bundle, t, gain) != expected;
     failed += hg_load_mass_at(bundle, t, &mass) != HG_OK;
-    failed += hg_track(bundle, &tracking, &limits, t, xi, u) != HG_OK;
+    failed += hg_track(bundle, &tracking, &limits, t, xi, u) != expected;
     return failed;
 }
 
@@ -51,7 +55,7 @@ static int exercise(const hg_bundle *bundle)
     failed += evaluate_at(bundle, bundle->header.switch_time);
     for (which = 0; which < 2; ++which) {
         const hg_spline *s = splines[which];
-        for (i = 0; i <= s->segments; ++i) {
+        for (i = 0; s->segments > 0 && i <= s->segments; ++i) { /* no gains: borrowing */
             double b = break_of(s, i);
             failed += evaluate_at(bundle, b);
             failed += evaluate_at(bundle, nextafter(b, -INFINITY));

@@ -12,7 +12,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-static hg_app app; /* 38 KB: static, as on the drone */
+static hg_app app; /* 46 KB: static, as on the drone */
 
 int main(void)
 {

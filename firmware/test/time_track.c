@@ -10,8 +10,9 @@
  * (16 f32), native byte order. The ticks are run once untimed (warm caches), then once
  * timed. Standard output: the timer's own cost (i64 ns, the median of back-to-back clock
  * reads), then per tick the time of its hg_track call (i64 ns, clock reads included) and
- * its u (4 f32). Exit status 2 for bad arguments or input, 3 for a refused bundle or a
- * failed tick, with the reason on standard error.
+ * its u (4 f32). Exit status 2 for bad arguments or input, 3 for a refused bundle, one that
+ * borrows its gains (G = 0: it has none of its own) or a failed tick, with the reason on
+ * standard error.
  */
 #define _POSIX_C_SOURCE 199309L
 
@@ -105,6 +106,10 @@ int main(int argc, char **argv)
     status = hg_bundle_decode(blob, blob_length, &bundle);
     if (status != HG_OK) {
         fprintf(stderr, "bundle refused: %s\n", hg_status_name(status));
+        return 3;
+    }
+    if (hg_bundle_borrows_gains(&bundle)) {
+        fprintf(stderr, "bundle borrows its gains: none to track with on its own\n");
         return 3;
     }
     memset(&tracking, 0, sizeof tracking);

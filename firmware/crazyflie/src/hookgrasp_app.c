@@ -14,9 +14,11 @@
  *   sim_bridge/firmware.py (on_command) map them; the commander's set point is not flown;
  * - out-of-tree controller at 500 Hz: those commands, then the flight supervisor
  *   (hg_supervise: plan switch, failsafes, landing); in PLAN the tracking law (hg_track) as
- *   force and torques, on the reference moved by the shift filter (stepped every tick,
- *   hg_shift_switch at a switch to another plan, hg_shift_reset at the plan's end) and without
- *   the payload's weight while the station says "no payload"; in HOVER and LAND the stock PID
+ *   force and torques (with the plan's own gains, or those a replan's head borrowed at its
+ *   switch: a borrowing plan with no plan flying at its start is dropped, the hover goes on),
+ *   on the reference moved by the shift filter (stepped every tick, hg_shift_switch at a
+ *   switch to another plan, hg_shift_reset at the plan's end) and without the payload's
+ *   weight while the station says "no payload"; in HOVER and LAND the stock PID
  *   to the supervisor's set point; motors off in OFF and LANDED, and a stop when the stock
  *   supervisor no longer lets the motors run (emergency stop, tumble, lock);
  * - log groups mission (state, slot, plan_id) and hook (alpha, beta), as the station reads
@@ -72,7 +74,7 @@
 #define HL_TAKEOFF_SIZE 15
 #define HL_QUEUE_LENGTH 8    /* the station sends each command three times */
 
-static hg_app app;                /* the two slots' buffers: ~37 KB of RAM */
+static hg_app app;                /* the two slots' and the borrowed gains' buffers: ~45 KB */
 static hg_supervisor supervisor;
 static hg_shift shift;            /* the station's shift as it is applied */
 static SemaphoreHandle_t lock;    /* app task vs stabilizer task; NULL until appMain's setup */
