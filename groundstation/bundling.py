@@ -2,17 +2,19 @@
 
 :func:`bundle_stage` encodes a plan time window ``[begin, end]`` of a reference ξ*(t), u*(t)
 and its gain schedule K(t) as one :class:`~drivers.protocol.bundle.Bundle`, its plan time 0
-at ``begin``. A replan is flown in two parts (:func:`split_time`): a short *head* that goes
-up first, so that a correction reaches the drone within a few tenths of a second of upload
-instead of the whole remaining horizon's (about 0.8 s over the radio for 16 s), and the
-*tail*, the rest of the same plan, uploaded into the other slot shortly before the head
-ends (unless a newer replan replaced the plan by then) and started at the head's end. The
-drone switches from head to tail as between any two plans (atomic, at the agreed time);
-both carry the same plan id, so a shift of the flying plan, or its "no payload", applies
-to either.
+at ``begin``. A plan with its own gains goes up whole. A replan whose head can fly the gains
+of the plan it replaces (:func:`borrowed_gains`: the replan starts from that plan's state
+and stays within centimetres of it, so the LTV-LQR gains along the two differ little) goes
+up in two parts (:func:`split_time`): a *head* without gains (a bundle that borrows them,
+:class:`~drivers.protocol.bundle.Bundle`: the drone keeps the gains flying, at the same
+instants of its clock), about a third of the whole plan's bytes, and the *tail*, the rest
+of the plan with its own gains, made while the head uploads (the Riccati sweep runs
+backwards from the plan's end, so even the head's gains would need the whole horizon) and
+sent into the other slot shortly before the head ends, unless a newer replan took the slot
+first. The drone switches from head to tail as between any two plans (atomic, at the agreed
+time); both carry the same plan id, so a shift of the flying plan, or its "no payload",
+applies to either.
 """
-
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,50 +25,42 @@ from groundstation.control.reference import Reference
 from groundstation.errors import ConfigError
 
 HEAD_S = 6.0
-"""Length of a replan's head [s]: room for the next replans to switch in before the tail
-must go up (:data:`groundstation.mission.plan_flow.TAIL_LEAD_S` before the head's
-end), at about a third of the whole plan's bytes."""
+"""Length of a replan's head [s]: its tail goes up only ``TAIL_LEAD_S`` (2.5 s) before the
+head ends (:mod:`groundstation.mission.tail_flow`), so the next replan, due within about
+2 s, usually takes the spare slot first and the tail never goes up: about one upload per
+replan on a radio shared with the poses."""
+SHORTEST_HEAD_S = 1.5
+"""A head shortened to keep its end away from the grasp is at least this long [s]."""
+TAIL_BEFORE_GRASP_S = 0.5
+"""The switch from head to tail comes at least this long before the planned grasp [s] ...
+"""
 GRASP_CLEARANCE_S = 1.0
-"""A head lengthened past the planned grasp ends this long after it [s]: the switch to the
-tail stays out of the grasp's way."""
-LAST_REPLANS_S = 4.5
-"""The head never ends within this long before the planned grasp [s] (it is lengthened past
-the grasp instead): the tail takes the spare slot ``TAIL_LEAD_S`` (2.5 s) before the head
-ends, and a replan that would switch in after that waits until the tail flies, by when the
-grasp is too close to replan (seen on the class campaign: a head ending 2 s before the
-grasp kept every replan out of the last 5 s while the payload left its forecast by 29 cm)."""
+"""... or, where the head cannot be shortened that far, this long after it [s]: the
+switch stays out of the grasp's way."""
 SHORTEST_TAIL_S = 1.0
 """A plan that would leave a tail shorter than this [s] is flown whole."""
 _EPS = 1e-9
-
-
-@dataclass(frozen=True)
-class PlanBundles:
-    """The encoded parts of one plan: ``head`` alone, or ``head`` then ``tail`` from
-    ``tail_offset_s`` [s, plan time]."""
-
-    head: bytes
-    tail: bytes = b""
-    tail_offset_s: float | None = None
 
 
 def split_time(duration: float, grasp_time: float | None, head_s: float = HEAD_S) -> float | None:
     """Where a plan of ``duration`` [s] with its grasp at ``grasp_time`` [s, plan time] is
     split into head and tail [s, plan time], or None to fly it whole.
 
-    The head is ``head_s`` long, lengthened to end :data:`GRASP_CLEARANCE_S` after the grasp
-    when it would end less than :data:`LAST_REPLANS_S` before the grasp or less than
-    :data:`GRASP_CLEARANCE_S` after it.
+    The head is ``head_s`` long; one that would end less than :data:`TAIL_BEFORE_GRASP_S`
+    before the grasp or less than :data:`GRASP_CLEARANCE_S` after it ends
+    :data:`TAIL_BEFORE_GRASP_S` before the grasp if that leaves :data:`SHORTEST_HEAD_S`,
+    else :data:`GRASP_CLEARANCE_S` after it.
     """
     split = head_s
-    if grasp_time is not None and -LAST_REPLANS_S < split - grasp_time < GRASP_CLEARANCE_S:
-        split = grasp_time + GRASP_CLEARANCE_S
+    if grasp_time is not None and -TAIL_BEFORE_GRASP_S < split - grasp_time < GRASP_CLEARANCE_S:
+        shorter = grasp_time - TAIL_BEFORE_GRASP_S
+        split = shorter if shorter >= SHORTEST_HEAD_S else grasp_time + GRASP_CLEARANCE_S
     return split if split <= duration - SHORTEST_TAIL_S else None
 
 
 def bundle_stage(
     reference: Reference,
-    schedule: GainSchedule,
+    schedule: GainSchedule | None,
     plan_id: int,
     start_time: float,
     window: tuple[float, float] | None = None,
@@ -75,7 +69,8 @@ def bundle_stage(
     reference_tolerance: float = 1e-2,
     gain_tolerance: float = 2e-2,
 ) -> tuple[Bundle, bytes]:
-    """The bundle flying ``window`` (default: all) of ``reference`` with ``schedule``.
+    """The bundle flying ``window`` (default: all) of ``reference`` with ``schedule`` (None:
+    the bundle borrows the gains flying).
 
     ``start_time`` [s, station clock] is when the plan's first node is; the bundle starts
     ``window[0]`` [s, plan time] into the plan; ``carried_shift`` [m] is the flying plan's
@@ -116,7 +111,7 @@ def bundle_stage(
             breaks,
             relative_tolerance=reference_tolerance,
         ),
-        gains=_gain_window(schedule, begin, end, gain_tolerance),
+        gains=None if schedule is None else _gain_window(schedule, begin, end, gain_tolerance),
         carried_shift=carried_shift,
     )
     return bundle, encode_bundle(bundle)
@@ -134,25 +129,60 @@ def _gain_window(schedule: GainSchedule, begin: float, end: float, tolerance: fl
     return compress_gains(times, gains, (0.0, *inner, end - begin), tolerance)
 
 
-def plan_bundles(
+def plan_split(reference: Reference) -> float | None:
+    """:func:`split_time` of ``reference`` [s, plan time from its start], or None."""
+    t_g = reference.grasp_time
+    return split_time(reference.duration, None if t_g is None else t_g - reference.start_time)
+
+
+def head_bundle(
     reference: Reference,
-    schedule: GainSchedule,
+    schedule: GainSchedule | None,
     plan_id: int,
     start_time: float,
-    split: bool,
+    offset: float,
     carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0),
-) -> PlanBundles:
-    """The plan's bundles: whole, or (``split``) head and tail at :func:`split_time`; the
-    first carries ``carried_shift`` [m] (the tail follows its own head, shift and all)."""
-    offset = None
-    if split:
-        t_g = reference.grasp_time
-        offset = split_time(reference.duration, None if t_g is None else t_g - reference.start_time)
-    if offset is None:
-        whole = bundle_stage(reference, schedule, plan_id, start_time, None, carried_shift)
-        return PlanBundles(whole[1])
-    at = reference.start_time + offset
-    window_head, window_tail = (reference.start_time, at), (at, reference.end_time)
-    _, head = bundle_stage(reference, schedule, plan_id, start_time, window_head, carried_shift)
-    _, tail = bundle_stage(reference, schedule, plan_id, start_time, window_tail)
-    return PlanBundles(head, tail, offset)
+) -> bytes:
+    """The head of ``reference`` up to ``offset`` [s, plan time from its start], flown with
+    ``schedule`` (its own gains), or None: with the gains flying (:func:`borrowed_gains`)."""
+    window = (reference.start_time, reference.start_time + offset)
+    return bundle_stage(reference, schedule, plan_id, start_time, window, carried_shift)[1]
+
+
+def tail_bundle(
+    reference: Reference, schedule: GainSchedule, plan_id: int, start_time: float, offset: float
+) -> bytes:
+    """The tail of ``reference`` from ``offset`` [s, plan time from its start] on."""
+    window = (reference.start_time + offset, reference.end_time)
+    return bundle_stage(reference, schedule, plan_id, start_time, window)[1]
+
+
+def borrowed_gains(
+    reference: Reference,
+    start_time: float,
+    flown: GainSchedule,
+    flown_start_time: float,
+    flown_reference_start: float,
+    offset: float,
+) -> GainSchedule | None:
+    """The gains the drone flies a head of ``reference`` with when it borrows them from the
+    plan flown before (module docstring), in ``reference``'s time, or None where they do not
+    serve.
+
+    ``start_time`` [s, station clock] is when ``reference``'s first node is; ``flown`` is
+    the earlier plan's schedule in its own time, whose node ``flown_reference_start`` [s]
+    lies at ``flown_start_time`` [s, station clock]; ``offset`` [s] the head's length. They
+    serve when they cover the head and switch at the same grasp as ``reference`` (half a
+    controller tick apart at most), or neither has a grasp: a later replan borrows them
+    again, and its head may reach the grasp.
+    """
+    moved = flown.moved(
+        (flown_start_time - flown_reference_start) - (start_time - reference.start_time)
+    )
+    begin, end = reference.start_time, reference.start_time + offset
+    if moved.times[0] > begin + _EPS or moved.times[-1] < end - _EPS:
+        return None
+    grasp, lent = reference.grasp_time, moved.break_time
+    if (grasp is None) != (lent is None) or (grasp is not None and abs(grasp - lent) > 1e-3):
+        return None
+    return moved

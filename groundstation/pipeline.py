@@ -4,11 +4,12 @@ Estimation (on the loop, cheap: body and rod trackers, the state ξ, the twin's 
 grasp test) is :mod:`groundstation.estimate.tracks`; the worker's process is
 :mod:`groundstation.worker`.
 
-Planning (in a worker, heavy): :func:`forecast_payload` (the twin, Sec. III-A, its forecast
-resampled to start exactly at the plan's start time), the cold plan or the
-shrinking-horizon replan (Sec. III-C) of :class:`~groundstation.plan.planner.GraspPlanner`,
-:func:`control_stage` (reference and LTV-LQR gains, Sec. IV) and
-:func:`groundstation.bundling.plan_bundles` (the bytes that go up: a replan in two parts).
+Planning (in a worker, heavy), with the stages of :mod:`groundstation.stages`:
+:func:`~groundstation.stages.forecast_payload` (the twin, Sec. III-A, its forecast resampled
+to start exactly at the plan's start time), the cold plan or the shrinking-horizon replan
+(Sec. III-C) of :class:`~groundstation.plan.planner.GraspPlanner`, the reference and LTV-LQR
+gains (Sec. IV) and :mod:`groundstation.bundling` (the bytes that go up: a replan in two
+parts, its head on the flown plan's gains when they serve, its own gains with the tail).
 :class:`PipelineWorker` holds the objects that are expensive to build (planner, twin,
 linearization) and the plans made so far; :func:`groundstation.worker.run_job` runs one
 :class:`PlanJob` on it in the worker process, each stage timed.
@@ -20,25 +21,33 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from groundstation.bundling import plan_bundles
+from groundstation.bundling import (
+    borrowed_gains,
+    bundle_stage,
+    head_bundle,
+    plan_split,
+    tail_bundle,
+)
 from groundstation.config.mission_file import Mission
 from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, solve_lqr
-from groundstation.control.reference import Reference, reference_from_plan
+from groundstation.control.reference import Reference
 from groundstation.control.shift_response import ShiftResponse, shift_response
-from groundstation.errors import ConfigError, HookgraspError
+from groundstation.errors import ConfigError
 from groundstation.estimate.tracks import (
     BodyTrack,
     dolly_from_drawbar,
     ugv_measurement,
 )
+from groundstation.mission.timing import RECHOOSE_LEAD_S
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
 from groundstation.plan.options import PlannerOptions
 from groundstation.plan.planner import GraspPlanner, unreachable
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan
-from groundstation.plan.transcription import EPSILON, KAPPA
-from groundstation.scenario import Scenario, mission_path, mission_payload, mission_terrain
+from groundstation.plan.transcription import KAPPA
+from groundstation.scenario import mission_path, mission_payload, mission_terrain
+from groundstation.stages import PipelineError, forecast_payload, plan_reference
 from groundstation.twin.predictor import (
     SHORT_HORIZON_TWIN,
     PayloadPredictor,
@@ -50,116 +59,13 @@ from groundstation.twin.world import UGV, WorldConfig
 # -- planning -----------------------------------------------------------------------------
 
 
-RECHOOSE_LEAD_S = 4.0
-"""A replan starting this long or longer before the flown plan's grasp searches the grasp
-node again (:meth:`~groundstation.plan.planner.GraspPlanner.replan`'s ``rechoose``): the
-terrain revealed since the node was chosen may show a calmer stretch of the loop's path."""
+FORECAST_PAST_WINDOW_S = 0.5
+"""A plan's forecast runs this long past its grasp window's end [s] and holds its last point
+after that: the problem reads the payload's motion only up to the window's end (phase 3 flies
+to the target), and the twin's time is the largest part of a replan's reaction."""
 COLD_FALLBACK_LEAD_S = 8.0
 """A replan of a plan that has not started yet, failed with this much time left before its
 start, is planned again cold (a cold plan takes a few seconds here)."""
-
-
-class PipelineError(HookgraspError, RuntimeError):
-    """A planning job could not be run (bad request; solver failures are outcomes, not errors)."""
-
-
-def forecast_payload(
-    predictor: PayloadPredictor,
-    measurement: UgvMeasurement,
-    lead_s: float,
-    duration_s: float,
-    step_s: float,
-) -> PayloadForecast:
-    """The payload's forecast from ``lead_s`` after the measurement, for ``duration_s``.
-
-    The twin runs from the measurement for lead + duration, and its forecast is resampled
-    (linearly, between its grid points) onto the plan's grid lead + k·h, k = 0 … N.
-    """
-    if lead_s < 0:
-        raise PipelineError(f"the plan starts {-lead_s:.3f} s before its measurement")
-    steps = round(duration_s / step_s)
-    raw = predictor.predict(measurement, lead_s + duration_s + 2 * step_s)
-    times = lead_s + step_s * np.arange(steps + 1)
-
-    def at(values: np.ndarray) -> np.ndarray:
-        return np.column_stack([np.interp(times, raw.times, v) for v in values.T])
-
-    return PayloadForecast(
-        times - lead_s,
-        at(raw.position),
-        at(raw.velocity),
-        np.interp(times, raw.times, raw.yaw),
-        held_from=None if raw.held_from is None else max(raw.held_from - lead_s, 0.0),
-    )
-
-
-def load_masses(plan: Plan, model: HookedQuadrotor, payload_mass_kg: float) -> np.ndarray:
-    """m_L per stage from κ at the stage's start (eq. 15f), (N,) [kg]."""
-    kappa = np.clip(plan.states[:-1, KAPPA], 0.0, 1.0).round()
-    return model.params.load_mass(kappa, payload_mass_kg)
-
-
-def control_stage(
-    model: HookedQuadrotor,
-    linearization: Linearization,
-    weights: LqrWeights,
-    plan: Plan,
-    payload_mass_kg: float,
-    rate_hz: float,
-    implementation: str = "casadi",
-) -> tuple[Reference, GainSchedule]:
-    """The reference ξ*(t), u*(t) and the LTV-LQR gain schedule K(t) of ``plan`` (Sec. IV).
-
-    ``payload_mass_kg`` [kg] sets m_L after the grasp, ``rate_hz`` [Hz] the controller's
-    ticks the problem is discretized on; ``implementation`` is :func:`solve_lqr`'s route
-    (the same gains to rounding; ``"numpy"`` is the slower reference).
-    """
-    reference = reference_from_plan(
-        model,
-        plan.times,
-        plan.states[:, :KAPPA],
-        plan.inputs[:, :EPSILON],
-        load_masses(plan, model, payload_mass_kg),
-    )
-    solution = solve_lqr(
-        reference, linearization, weights, period=1.0 / rate_hz, implementation=implementation
-    )
-    return reference, solution.schedule
-
-
-@dataclass(frozen=True)
-class ScenarioPlan:
-    """A plan of a mission's own simulated scenario (:func:`plan_scenario`)."""
-
-    scenario: Scenario
-    """The world the plan was made in, driven up to the plan's start."""
-    forecast: PayloadForecast
-    plan: Plan
-    reference: Reference | None = None
-    """ξ*(t), u*(t) of a successful plan, with ``schedule`` its LTV-LQR gains; else None."""
-    schedule: GainSchedule | None = None
-
-
-def plan_scenario(
-    mission: Mission, planner: GraspPlanner, settle_s: float = 2.0, gains: bool = True
-) -> ScenarioPlan:
-    """Predict, plan and (``gains``) compute the reference and gains of ``mission`` from its
-    own scenario, the UGV driven ``settle_s`` [s] up to speed first: the offline chain of
-    ``groundstation plan``, ``analyze`` and ``bench``, with the station's stages
-    (:func:`control_stage`)."""
-    scenario = Scenario.from_mission(mission)
-    scenario.drive(settle_s)
-    forecast = scenario.forecast(mission.grasp.duration_s)
-    model = HookedQuadrotor(planner.params)
-    plan = planner.plan(forecast, scenario.drone_start_hook_state(model))
-    if not (gains and plan.success):
-        return ScenarioPlan(scenario, forecast, plan)
-    weights = LqrWeights.from_controller_spec(mission.controller)
-    reference, schedule = control_stage(
-        model, Linearization(model), weights, plan, mission.payload.mass_kg,
-        mission.controller.rate_hz,
-    )  # fmt: skip
-    return ScenarioPlan(scenario, forecast, plan, reference, schedule)
 
 
 def attempt_steps(task: GraspTask, window_lead_s: float) -> int:
@@ -225,8 +131,8 @@ class PlanOutcome:
     reason: str
     start_time: float
     timings: dict[str, float]
-    """Wall-clock time of each stage [s]: predict, plan, lqr (the gains and their shift
-    response), encode."""
+    """Wall-clock time of each stage [s]: predict, plan, lqr (the reference, the gains and
+    their shift response; only the reference for a head on borrowed gains), encode."""
     duration_s: float = math.nan
     grasp_time_s: float | None = None
     bundle: bytes = b""
@@ -235,6 +141,10 @@ class PlanOutcome:
     """The rest of the plan from ``tail_offset_s`` on, or empty."""
     tail_offset_s: float | None = None
     """Where the tail starts [s, plan time], or None (one part)."""
+    tail_pending: bool = False
+    """The head flies borrowed gains (:func:`groundstation.bundling.borrowed_gains`) and the
+    tail, with the plan's own gains and shift response, comes from
+    :meth:`PipelineWorker.run_tail`."""
     solver: dict = field(default_factory=dict)
     """iterations, solve_time_s, objective, max_gap, grasp position error [m]."""
     times: np.ndarray | None = None
@@ -243,11 +153,39 @@ class PlanOutcome:
     hook_path: np.ndarray | None = None
     """Planned hook positions (N + 1, 3) [m]."""
     forecast: PayloadForecast | None = None
+    predicted_s: float = math.nan
+    """How far past its measurement the twin ran for ``forecast`` [s] (the rest is held)."""
     gain_times: np.ndarray | None = None
     gains: np.ndarray | None = None
     shift_response: ShiftResponse | None = None
     """How the hook at the grasp answers a reference shift (terminal guidance), or None
-    for a plan without a grasp."""
+    for a plan without a grasp (or whose tail is pending)."""
+
+
+@dataclass(frozen=True)
+class TailOutcome:
+    """The second half of a replan whose head flies borrowed gains: its own gains, their
+    shift response and the tail bundle (:meth:`PipelineWorker.run_tail`)."""
+
+    plan_id: int
+    success: bool
+    reason: str
+    timings: dict[str, float]
+    """Wall-clock time [s] of ``tail_lqr`` (gains and shift response) and ``tail_encode``."""
+    tail: bytes = b""
+    gain_times: np.ndarray | None = None
+    gains: np.ndarray | None = None
+    shift_response: ShiftResponse | None = None
+
+
+@dataclass(frozen=True)
+class _PendingTail:
+    """What :meth:`PipelineWorker.run_tail` needs of a replan flown on borrowed gains."""
+
+    reference: Reference
+    grasp_time_s: float | None
+    start_time: float
+    offset_s: float
 
 
 class PipelineWorker:
@@ -283,6 +221,14 @@ class PipelineWorker:
         """Where the drawbar hangs on the car [m, car frame]."""
         self.plans: dict[int, tuple[Plan, float]] = {}
         """Plans by id, with their start time [s, station clock]."""
+        self.schedules: dict[int, tuple[GainSchedule, float, float]] = {}
+        """The gains each plan's first bundle flies, by id, with the station time [s] of the
+        plan's first node and that node's time in the schedule [s]: its own (a whole plan's
+        bundle, which covers the plan to its end), or borrowed (its head's)."""
+        self.tail_schedules: dict[int, tuple[GainSchedule, float, float, float]] = {}
+        """The own gains of a replan's tail, by id, as :attr:`schedules` has them, and the
+        station time [s] from which the tail flies."""
+        self._pending_tails: dict[int, _PendingTail] = {}
 
     def reveal(self, parts: tuple[int, ...]) -> None:
         """Tell the twin's terrain the parts revealed so far (indices)."""
@@ -370,10 +316,11 @@ class PipelineWorker:
         started = time.perf_counter()
         if previous is None and job.start_window_s > 0:
             job = replace(job, start_time=self.best_start(job), start_window_s=0.0)
+        lead = job.start_time - job.measured_at
+        needed = min(duration, (self.task.grid()[1] - elapsed) * step + FORECAST_PAST_WINDOW_S)
         forecast = forecast_payload(
-            self.predictor, self.measurement(job), job.start_time - job.measured_at, duration,
-            step,
-        )  # fmt: skip
+            self.predictor, self.measurement(job), lead, duration, step, needed
+        )
         timings["predict"] = time.perf_counter() - started
         started = time.perf_counter()
         if previous is None or job.new_attempt:
@@ -396,28 +343,38 @@ class PipelineWorker:
             ):  # not flown yet and time for a cold plan: the forecast moved too far to follow
                 plan = self.planner.plan(forecast, initial)
         timings["plan"] = time.perf_counter() - started
-        base = dict(plan_id=job.plan_id, start_time=job.start_time, forecast=forecast)
+        base = dict(
+            plan_id=job.plan_id, start_time=job.start_time, forecast=forecast,
+            predicted_s=lead + needed,
+        )  # fmt: skip
         if not plan.success:
             return PlanOutcome(success=False, reason=plan.message, timings=timings, **base)
         started = time.perf_counter()
-        mass = self.task.payload_mass_kg
-        rate = self.mission.controller.rate_hz
-        reference, schedule = control_stage(
-            self.model, self.linearization, self.weights, plan, mass, rate
-        )
-        response = None
-        if reference.grasp_time is not None:
-            cup_along_rod = -self.task.hook_cup_m[2]
-            response = shift_response(
-                reference, schedule, self.linearization, grasp_time=plan.grasp_time_s,
-                cup_along_rod_m=cup_along_rod,
-            )  # fmt: skip
-        timings["lqr"] = time.perf_counter() - started
-        started = time.perf_counter()
+        reference = plan_reference(self.model, plan, self.task.payload_mass_kg)
         carried = job.carried_shift if job.from_flight else (0.0, 0.0, 0.0)
-        parts = plan_bundles(
-            reference, schedule, job.plan_id, job.start_time, previous is not None, carried
-        )
+        borrowed = None if job.new_attempt else self._borrowed(job, reference)
+        gains_out: dict = {}
+        if borrowed is None:
+            schedule, response = self._own_gains(reference, plan.grasp_time_s)
+            timings["lqr"] = time.perf_counter() - started
+            started = time.perf_counter()
+            bundle = bundle_stage(reference, schedule, job.plan_id, job.start_time, None, carried)[
+                1
+            ]  # whole: a head's own gains would end with it, and no replan could borrow them
+            tail_offset = None
+            self.schedules[job.plan_id] = (schedule, job.start_time, reference.start_time)
+            gains_out = dict(
+                gain_times=schedule.times, gains=schedule.gains, shift_response=response
+            )
+        else:
+            tail_offset, schedule = borrowed
+            timings["lqr"] = time.perf_counter() - started
+            started = time.perf_counter()
+            bundle = head_bundle(reference, None, job.plan_id, job.start_time, tail_offset, carried)
+            self.schedules[job.plan_id] = (schedule, job.start_time, reference.start_time)
+            self._pending_tails[job.plan_id] = _PendingTail(
+                reference, plan.grasp_time_s, job.start_time, tail_offset
+            )
         timings["encode"] = time.perf_counter() - started
         self.plans[job.plan_id] = (plan, job.start_time)
         position_error, _, _ = plan.grasp_errors()
@@ -431,9 +388,9 @@ class PipelineWorker:
             timings=timings,
             duration_s=reference.duration,
             grasp_time_s=plan.grasp_time_s,
-            bundle=parts.head,
-            tail=parts.tail,
-            tail_offset_s=parts.tail_offset_s,
+            bundle=bundle,
+            tail_offset_s=tail_offset,
+            tail_pending=borrowed is not None,
             solver=dict(
                 iterations=plan.iterations,
                 solve_time_s=plan.solve_time_s,
@@ -446,8 +403,62 @@ class PipelineWorker:
             states=plan.states,
             inputs=plan.inputs,
             hook_path=plan.states[:, 0:3],
-            gain_times=schedule.times,
-            gains=schedule.gains,
-            shift_response=response,
+            **gains_out,
             **base,
         )
+
+    def _own_gains(
+        self, reference: Reference, grasp_time_s: float | None
+    ) -> tuple[GainSchedule, ShiftResponse | None]:
+        """The LTV-LQR gains along ``reference`` and, with a grasp, their shift response."""
+        period = 1.0 / self.mission.controller.rate_hz
+        schedule = solve_lqr(reference, self.linearization, self.weights, period=period).schedule
+        response = None
+        if reference.grasp_time is not None:
+            response = shift_response(
+                reference, schedule, self.linearization, grasp_time=grasp_time_s,
+                cup_along_rod_m=-self.task.hook_cup_m[2],
+            )  # fmt: skip
+        return schedule, response
+
+    def _borrowed(self, job: PlanJob, reference: Reference):
+        """(head length [s], the flown plan's gains for the head) for a replan whose head can
+        fly them (:func:`groundstation.bundling.borrowed_gains`), else None. The plan it
+        replaces must be flying already when it is asked for: the drone lends the gains of
+        the plan flying at the head's START and switch."""
+        if job.previous_plan_id not in self.schedules:
+            return None
+        if job.requested_at < self.plans[job.previous_plan_id][1]:
+            return None  # a refresh before the flown plan's start: nothing flies to lend
+        offset = plan_split(reference)
+        if offset is None:
+            return None
+        flown, flown_start, flown_origin = self.schedules[job.previous_plan_id]
+        tail = self.tail_schedules.get(job.previous_plan_id)
+        if tail is not None and job.start_time >= tail[3] - 1e-9:  # the tail lends then
+            flown, flown_start, flown_origin, _ = tail
+        gains = borrowed_gains(reference, job.start_time, flown, flown_start, flown_origin, offset)
+        return None if gains is None else (offset, gains)
+
+    def run_tail(self, plan_id: int) -> TailOutcome:
+        """The own gains, shift response and tail bundle of replan ``plan_id`` whose head
+        was made on borrowed gains; a replan of it switching in once the tail flies borrows
+        these (one switching in before takes the tail's slot and borrows the head's)."""
+        pending = self._pending_tails.pop(plan_id, None)
+        if pending is None:
+            raise PipelineError(f"plan {plan_id} has no tail waiting for its gains")
+        started = time.perf_counter()
+        schedule, response = self._own_gains(pending.reference, pending.grasp_time_s)
+        lqr = time.perf_counter() - started
+        started = time.perf_counter()
+        tail = tail_bundle(
+            pending.reference, schedule, plan_id, pending.start_time, pending.offset_s
+        )
+        encode = time.perf_counter() - started
+        origin = pending.reference.start_time
+        tail_at = pending.start_time + pending.offset_s
+        self.tail_schedules[plan_id] = (schedule, pending.start_time, origin, tail_at)
+        return TailOutcome(
+            plan_id, True, "gains and tail", {"tail_lqr": lqr, "tail_encode": encode}, tail,
+            schedule.times, schedule.gains, response,
+        )  # fmt: skip

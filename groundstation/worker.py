@@ -3,7 +3,8 @@
 The station (and the benches, the campaign's lockstep) start one process with
 :func:`start_worker`: spawned, single-threaded BLAS, the worker built by :func:`init_worker`
 as the pool's initializer. Jobs go to it as picklable functions of this module:
-:func:`run_job` (a plan), :func:`check_job` (the preflight's feasibility), and
+:func:`run_job` (a plan), :func:`run_tail_job` (the gains and tail of a replan whose head
+flies borrowed gains), :func:`check_job` (the preflight's feasibility), and
 :func:`groundstation.loop_forecast.run_loop_job` (the loop's fresh forecast), each on
 :func:`this_worker`.
 """
@@ -15,7 +16,8 @@ from concurrent.futures import Future, ProcessPoolExecutor
 
 from groundstation.config.mission_file import Mission
 from groundstation.errors import HookgraspError
-from groundstation.pipeline import PipelineError, PipelineWorker, PlanJob, PlanOutcome
+from groundstation.pipeline import PipelineWorker, PlanJob, PlanOutcome, TailOutcome
+from groundstation.stages import PipelineError
 
 _worker: PipelineWorker | None = None
 """The worker of this process (:func:`init_worker`); one per worker process."""
@@ -50,6 +52,15 @@ def run_job(job: PlanJob) -> PlanOutcome:
         return PlanOutcome(
             job.plan_id, False, f"{type(error).__name__}: {error}", job.start_time, {}
         )
+
+
+def run_tail_job(plan_id: int) -> TailOutcome:
+    """:meth:`PipelineWorker.run_tail` of ``plan_id``; failures come back with a reason."""
+    worker = this_worker()
+    try:
+        return worker.run_tail(plan_id)
+    except (HookgraspError, ValueError, ArithmeticError) as error:
+        return TailOutcome(plan_id, False, f"{type(error).__name__}: {error}", {})
 
 
 def check_job(job: PlanJob) -> str | None:

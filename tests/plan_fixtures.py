@@ -60,8 +60,8 @@ def planned_bundle_bytes(plan_id: int = 42, start_time: float = 1234.5) -> bytes
     from groundstation.bundling import bundle_stage
     from groundstation.control.lqr import Linearization, LqrWeights
     from groundstation.model.dynamics import HookedQuadrotor
-    from groundstation.pipeline import control_stage
     from groundstation.plan.planner import GraspPlanner
+    from groundstation.stages import control_stage
 
     task, model = short_task(), HookedQuadrotor()
     plan = GraspPlanner(task).plan(straight_forecast(8.0), hook_start())

@@ -1,12 +1,14 @@
 """The lockstep's latency model: what it charges for a worker job, and its refit."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from groundstation.campaign.latency import Charger, LatencyModel
-from groundstation.pipeline import PlanJob, PlanOutcome
+from groundstation.pipeline import PlanJob, PlanOutcome, TailOutcome
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.worker import run_job
+from groundstation.worker import run_job, run_tail_job
 
 
 def job_and_outcome(horizon_s=16.5, iterations=4, nodes=330, timings=None):
@@ -46,3 +48,22 @@ def test_a_refit_recovers_per_unit_costs_from_measured_timings():
     assert fitted.twin_real_time_factor == pytest.approx(80.0)
     assert fitted.plan_per_iteration_s == pytest.approx(0.03)
     assert fitted.lqr_per_node_s == pytest.approx(truth.lqr_per_node_s)
+
+
+def test_a_head_on_borrowed_gains_is_charged_without_them_and_its_tail_with_them():
+    model = LatencyModel()
+    job, outcome = job_and_outcome()
+    head = replace(outcome, tail_pending=True, tail_offset_s=2.0, predicted_s=4.0)
+    stages = model.stages(job, head)
+    assert stages["predict"] == pytest.approx(0.01 + 4.0 / model.twin_real_time_factor)
+    assert stages["lqr"] == pytest.approx(330 * model.reference_per_node_s)
+    assert stages["encode"] == pytest.approx(40 * model.encode_per_node_s)  # 2 s of nodes
+    charger = Charger(model)
+    charger(run_job, (job,), head)
+    tail = TailOutcome(2, True, "ok", {"tail_lqr": 0.2, "tail_encode": 0.1}, b"x")
+    delay, charged = charger(run_tail_job, (2,), tail)
+    assert charged.timings == {
+        "tail_lqr": pytest.approx(330 * model.lqr_per_node_s),
+        "tail_encode": pytest.approx(330 * model.encode_per_node_s),
+    }
+    assert delay == pytest.approx(sum(charged.timings.values()))

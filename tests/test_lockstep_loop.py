@@ -86,6 +86,27 @@ def test_an_executor_call_arrives_after_its_charge_while_others_run():
     assert ticks == [pytest.approx(t) for t in (1.0, 2.0, 3.0)]
 
 
+def test_executor_calls_queue_as_in_the_one_worker_process():
+    loop = SimulatedClockLoop(lambda function, args, result: (args[0], result))
+
+    async def main():
+        clock = asyncio.get_running_loop()
+        first = clock.run_in_executor(None, float, 2.0)
+        await asyncio.sleep(0.5)
+        second = clock.run_in_executor(None, float, 1.0)  # waits for the first to end
+        await first
+        done_first = clock.time()
+        await second
+        done_second = clock.time()
+        await asyncio.sleep(5.0)
+        third = clock.run_in_executor(None, float, 1.0)  # an idle worker starts at once
+        await third
+        return done_first, done_second, clock.time()
+
+    first, second, third = run(loop, main())
+    assert (first, second, third) == (pytest.approx(2.0), pytest.approx(3.0), pytest.approx(9.0))
+
+
 def test_a_failing_executor_call_raises_in_the_awaiting_task():
     def broken():
         raise ValueError("bad job")

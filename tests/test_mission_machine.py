@@ -14,8 +14,6 @@ from groundstation.mission.plan_flow import (
     FIRST_PLAN_ATTEMPTS,
     FIRST_PLAN_RETRY_S,
     MIN_ATTEMPT_WINDOW_S,
-    TAIL_GRACE_S,
-    TAIL_LEAD_S,
 )
 from groundstation.mission.safety import SafetyAction, SafetyVerdict
 from groundstation.mission.state_machine import (
@@ -44,12 +42,15 @@ from groundstation.mission.state_machine import (
     Safety,
     Start,
     StartAcknowledged,
+    TailReady,
     TakeOff,
     Tick,
     Uploaded,
     WorldChanged,
     describe,
 )
+from groundstation.mission.tail_flow import TAIL_GRACE_S, TAIL_LEAD_S, TAIL_YIELD_S
+from groundstation.mission.timing import RECHOOSE_LEAD_S
 
 START = np.array([1.0, 1.0, 1.1])
 TIMING = MissionTiming(first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2)
@@ -382,6 +383,34 @@ def test_a_slow_replan_stretches_the_next_replans_lead():
     assert again.start_time - now >= 1.25 * took > TIMING.replan_lead_s
 
 
+def test_a_replan_verified_too_late_stretches_the_next_replans_lead():
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    now = started + 0.5
+    replan = one(machine.handle(WorldChanged("terrain part 1"), now), RequestPlan)
+    machine.handle(PlanReady(replan.plan_id, True, "ok", DURATION, GRASP), now + 0.5)
+    took = replan.start_time + TIMING.late_join_s - now  # a slow radio: past the late join
+    assert machine.handle(Uploaded(replan.plan_id, 1, True), now + took) == []
+    assert machine.counters.replans_late == 1
+    later = now + took + 0.01
+    again = one(machine.handle(WorldChanged("terrain part 2"), later), RequestPlan)
+    assert again.start_time - later >= 1.25 * took > TIMING.replan_lead_s
+
+
+def test_a_replan_that_may_move_the_grasp_node_is_given_the_longer_lead():
+    timing = replace(TIMING, replan_lead_s=0.5, replan_lead_far_s=1.2, track_refresh_s=0.0)
+    machine = MissionMachine(timing, START)
+    started = to_tracking(machine)
+    grasp = started + GRASP
+    now = grasp - RECHOOSE_LEAD_S - 1.0  # far: its replan may choose the grasp node again
+    far = one(machine.handle(WorldChanged("terrain part 1"), now), RequestPlan)
+    assert far.start_time - now >= timing.replan_lead_far_s - 1e-9
+    machine.handle(PlanReady(far.plan_id, False, "no plan"), now + 0.3)
+    now = grasp - RECHOOSE_LEAD_S + 0.5  # near: the node stays, the head borrows the gains
+    near = one(machine.handle(WorldChanged("terrain part 2"), now), RequestPlan)
+    assert timing.replan_lead_s <= near.start_time - now < timing.replan_lead_far_s
+
+
 def test_a_first_plan_verified_early_is_refreshed_shortly_before_its_start():
     timing = MissionTiming(first_plan_lead_s=20.0, replan_lead_s=1.5, refresh_lead_s=4.0)
     machine = MissionMachine(timing, START)
@@ -648,6 +677,22 @@ def test_a_new_attempt_takes_the_spare_slot_from_a_tail_not_yet_sent():
     assert later.window_lead_s == TIMING.attempt_window_lead_s + ATTEMPT_LATER_S
 
 
+def test_a_new_attempt_verified_too_late_gives_the_tails_slot_back():
+    machine, replan, start, tail_at = _head_flying()
+    machine.handle(Tick(START), start.at_time)
+    missed = tail_at - TAIL_LEAD_S - 0.6
+    machine.handle(GraspMissed(missed), missed)
+    settled = tail_at - ATTEMPT_BEFORE_TAIL_S - TIMING.attempt_lead_s - 0.05
+    attempt = one(machine.handle(PayloadAfterMiss(settled, None), settled), RequestPlan)
+    ready = PlanReady(attempt.plan_id, True, "ok", DURATION - 3, 5.0)
+    upload = one(machine.handle(ready, settled + 0.3), Upload)
+    assert upload.slot == 0 and not upload.tail  # the tail's slot
+    late = attempt.start_time + TIMING.late_join_s  # a slow radio: too late to start
+    machine.handle(Uploaded(attempt.plan_id, 0, True), late)
+    again = [a for a in machine.handle(Tick(START), late + 0.01) if isinstance(a, Upload)]
+    assert again and again[0].tail and again[0].plan_id == replan.plan_id  # not lost
+
+
 def test_a_new_attempt_waits_for_the_tail_that_holds_the_spare_slot():
     machine, replan, start, tail_at = _head_flying()
     machine.handle(Tick(START), start.at_time)
@@ -659,6 +704,36 @@ def test_a_new_attempt_waits_for_the_tail_that_holds_the_spare_slot():
     machine.handle(StartAcknowledged(replan.plan_id, 0, True, tail=True), tail_at - 0.85)
     attempt = one(machine.handle(Tick(START), tail_at), RequestPlan)  # once the tail flies
     assert attempt.new_attempt and attempt.previous_plan_id == replan.plan_id
+
+
+def _borrowed_head_flying(offset: float = 2.0):
+    """A machine flying a replan's head on borrowed gains whose tail is still being made:
+    (machine, the replan, when its tail starts)."""
+    machine = MissionMachine(TIMING, START)
+    started = to_tracking(machine)
+    at = started + 1.0
+    replan = one(machine.handle(WorldChanged("payload drifted"), at), RequestPlan)
+    ready = PlanReady(replan.plan_id, True, "ok", DURATION - 3, 10.0, None, offset, True)
+    upload = one(machine.handle(ready, at + 0.3), Upload)
+    start = one(machine.handle(Uploaded(replan.plan_id, upload.slot, True), at + 0.4), Start)
+    machine.handle(StartAcknowledged(replan.plan_id, upload.slot, True), at + 0.45)
+    machine.handle(Tick(START), start.at_time)
+    return machine, replan, start.at_time + offset
+
+
+def test_a_tail_goes_up_once_the_worker_has_made_it():
+    machine, replan, tail_at = _borrowed_head_flying()
+    assert machine.handle(Tick(START), tail_at - 1.8) == []  # the head flies, no tail yet
+    assert machine.handle(TailReady(replan.plan_id, True), tail_at - 1.7) == []
+    upload = one(machine.handle(Tick(START), tail_at - 1.7), Upload)
+    assert upload.tail and upload.plan_id == replan.plan_id
+
+
+def test_a_tail_the_worker_could_not_make_lands_the_drone():
+    machine, replan, tail_at = _borrowed_head_flying()
+    machine.handle(TailReady(replan.plan_id, False, "no gains"), tail_at - 1.8)
+    land = one(machine.handle(Tick(START), tail_at - 1.7), Land)
+    assert "tail of plan 2 failed: no gains" in land.reason
 
 
 def test_a_grasp_seen_after_the_miss_test_gave_up_is_carried():
@@ -718,7 +793,7 @@ def test_each_plan_the_drone_starts_to_fly_rides_on_its_transition_as_a_plan_swi
 
 
 def test_a_replan_in_two_parts_sends_its_tail_shortly_before_the_head_ends():
-    machine, replan, start, tail_at = _head_flying()
+    machine, replan, start, tail_at = _head_flying(replace(TIMING, track_refresh_s=0.0))
     assert machine.handle(Tick(START), start.at_time) == []  # the head flies
     assert machine.handle(Tick(START), tail_at - TAIL_LEAD_S - 0.01) == []
     tail_upload = one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
@@ -765,12 +840,46 @@ def test_a_replan_before_the_tail_is_due_replaces_the_plan_and_its_tail():
     assert upload.tail and upload.plan_id == second.plan_id
 
 
-def test_a_replan_that_would_switch_after_the_tail_is_due_waits_for_it():
-    machine, _first, _start, tail_at = _head_flying()
-    late = tail_at - TAIL_LEAD_S - TIMING.replan_lead_s + 0.2
+def test_a_replan_that_would_switch_in_shortly_before_the_tail_waits_for_it():
+    machine, _first, _start, tail_at = _head_flying(replace(TIMING, track_refresh_s=0.0))
+    late = tail_at - TAIL_YIELD_S - TIMING.replan_lead_s + 0.1
     assert machine.handle(WorldChanged("news"), late) == []
     assert not any("replanning" in t.reason and t.time == late for t in machine.transitions)
     one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+
+
+def _tail_on_board():
+    """A machine flying a replan's head whose tail waits on board to start: (machine, the
+    replan, when its tail starts)."""
+    machine, first, _start, tail_at = _head_flying(replace(TIMING, track_refresh_s=0.0))
+    one(machine.handle(Tick(START), tail_at - TAIL_LEAD_S), Upload)
+    one(machine.handle(Uploaded(first.plan_id, 0, True, tail=True), tail_at - 2.45), Start)
+    machine.handle(StartAcknowledged(first.plan_id, 0, True, tail=True), tail_at - 2.44)
+    return machine, first, tail_at
+
+
+def test_a_replan_takes_the_slot_of_a_tail_on_board_and_gives_it_back_if_it_fails():
+    machine, first, tail_at = _tail_on_board()
+    asked = tail_at - TAIL_YIELD_S - TIMING.replan_lead_s - 0.1
+    replan = one(machine.handle(WorldChanged("news"), asked), RequestPlan)
+    assert replan.start_time <= tail_at - TAIL_YIELD_S
+    ready = PlanReady(replan.plan_id, True, "ok", DURATION - 5, 6.0, None, 2.0)
+    upload = one(machine.handle(ready, asked + 0.3), Upload)
+    assert upload.slot == 0 and not upload.tail  # the tail's slot
+    machine.handle(Uploaded(replan.plan_id, 0, False, "chunk 3 unanswered"), asked + 0.5)
+    again = one(machine.handle(Tick(START), asked + 0.51), Upload)  # the tail after all
+    assert again.tail and again.plan_id == first.plan_id and again.slot == 0
+
+
+def test_a_replan_that_took_the_tails_slot_replaces_the_plan_and_its_tail():
+    machine, _first, tail_at = _tail_on_board()
+    asked = tail_at - TAIL_YIELD_S - TIMING.replan_lead_s - 0.1
+    second, second_start, _ = _split_replan(machine, asked, offset=2.0)
+    machine.handle(Tick(START), second_start.at_time)
+    assert machine.active.plan_id == second.plan_id and machine.active.slot == 0
+    actions = machine.handle(Tick(START), tail_at)  # the old tail is moot: no landing
+    assert not any(isinstance(a, Land) for a in actions) and machine.phase is Phase.TRACK
+    assert all(a.plan_id == second.plan_id for a in actions if isinstance(a, Upload))
 
 
 def test_a_payload_that_falls_off_the_hook_lands_the_drone():

@@ -103,6 +103,7 @@ def _job(plan_id: int, start: float, measured: float, truth, hook, previous=None
         np.asarray(hook, dtype=float),
         previous_plan_id=previous,
         dolly=_track(truth.dolly, measured),
+        requested_at=measured,
         **options,
     )
 
@@ -116,7 +117,7 @@ def _lqr_reference(mission: Mission, outcomes: list, progress) -> dict:
     """Both LQR routes on every replan's plan, back to back in this process (the reference)."""
     from groundstation.control.lqr import Linearization, LqrWeights
     from groundstation.model.dynamics import HookedQuadrotor
-    from groundstation.pipeline import control_stage
+    from groundstation.stages import control_stage
 
     model = HookedQuadrotor()  # the worker's nominal model (the planner's default parameters)
     linearization = Linearization(model)
@@ -187,7 +188,7 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
     from groundstation.model.dynamics import HookedQuadrotor
     from groundstation.scenario import Scenario
     from groundstation.twin.predictor import measure
-    from groundstation.worker import run_job, start_worker, stop_worker
+    from groundstation.worker import run_job, run_tail_job, start_worker, stop_worker
 
     rng = np.random.default_rng(seed)
     progress("starting the planning worker (builds and loads the planner)")
@@ -208,7 +209,7 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
         last_point = max(1.0, (cold.grasp_time_s or cold.duration_s) - 1.0)
         points = np.round(np.linspace(1.0, last_point, replans) / step) * step
         previous, clock = cold, now
-        outcomes = []
+        outcomes, tail_times = [], []
         for index, point in enumerate(points):
             start = cold.start_time + float(point)
             measured = start - REPLAN_LEAD_S
@@ -232,14 +233,22 @@ def _plans(mission: Mission, replans: int, seed: int, progress) -> tuple[dict, l
             asked = time.perf_counter()
             executor.submit(run_loop_job, loop_job).result()
             loop_forecast_s.append(time.perf_counter() - asked)
+            tail = None
+            if outcome.success and outcome.tail_pending:  # as the station does, off the path
+                tail = executor.submit(run_tail_job, outcome.plan_id).result()
+                tail_times.append(tail.timings)
+            verdict = "ok" if outcome.success else "failed: " + outcome.reason
+            borrowed = "borrowed gains, " if outcome.tail_pending else ""
             progress(
-                f"replan {index + 1}/{replans} at {point:.2f} s into plan 1: "
-                f"{'ok' if outcome.success else 'failed: ' + outcome.reason} {_timings(outcome)}"
+                f"replan {index + 1}/{replans} at {point:.2f} s into plan 1: {verdict} "
+                f"{_timings(outcome)}; head {len(outcome.bundle)} B ({borrowed}"
+                f"{outcome.tail_offset_s or outcome.duration_s:.2f} s)"
+                + ("" if tail is None else f"; tail {_timings(tail)}")
             )
             outcomes.append(outcome)
             if outcome.success:
                 previous = outcome
-        return {"cold": cold, "loop_forecast_s": loop_forecast_s}, outcomes
+        return {"cold": cold, "loop_forecast_s": loop_forecast_s, "tails": tail_times}, outcomes
     finally:
         stop_worker(executor)
 
@@ -286,6 +295,10 @@ def bench_replan(
         "reaction_per_replan_s": reactions,
         "bundle_bytes": _spread([float(len(o.bundle)) for o in done]),
         "upload_packets": _spread([float(r.packets) for r in reports]),
+        "tail_stages": {
+            name: _spread([t[name] for t in first["tails"] if name in t])
+            for name in ("tail_lqr", "tail_encode")
+        },
         "reference": _lqr_reference(mission, done, progress),
         "shift": _shift_path(first["loop_forecast_s"], one_way, seed),
     }

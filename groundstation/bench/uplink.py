@@ -87,9 +87,9 @@ def plan_bundle(
 ) -> PlannedBundle:
     """Plan ``mission`` (horizon ``duration_s``; None: the mission's) and encode its bundle."""
     from groundstation.bundling import bundle_stage
-    from groundstation.pipeline import plan_scenario
     from groundstation.plan.planner import GraspPlanner
     from groundstation.plan.problem import GraspTask
+    from groundstation.stages import plan_scenario
 
     mission = mission or default_mission()
     if duration_s is not None:

@@ -24,10 +24,22 @@ import numpy as np
 
 from groundstation.errors import ConfigError
 from groundstation.loop_forecast import run_loop_job
-from groundstation.pipeline import PlanJob, PlanOutcome
-from groundstation.worker import check_job, run_job
+from groundstation.pipeline import PlanJob, PlanOutcome, TailOutcome
+from groundstation.worker import check_job, run_job, run_tail_job
 
 CHARGES = ("model", "measured")
+
+
+def _twin_seconds(job: PlanJob, outcome: PlanOutcome) -> float:
+    """How far the twin ran for ``outcome``'s forecast [s]."""
+    if math.isfinite(outcome.predicted_s):
+        return outcome.predicted_s
+    return float(outcome.forecast.times[-1]) + job.start_time - job.measured_at
+
+
+def job_step(outcome: PlanOutcome) -> float:
+    """The plan's node spacing [s]."""
+    return float(outcome.times[1] - outcome.times[0])
 
 
 @dataclass(frozen=True)
@@ -52,6 +64,9 @@ class LatencyModel:
         The shift response of a plan with a grasp (:mod:`groundstation.control.shift_response`,
         2.5 s at 5 ms), part of the ``lqr`` stage [s]: 18 ms on a quiet machine here, 40 ms
         with a campaign beside it; the larger is charged.
+    reference_per_node_s
+        The reference of a plan per node, the ``lqr`` stage of a replan whose head flies
+        borrowed gains (its gains are made with the tail) [s].
     check_s
         The preflight's feasibility check (one cold plan) [s].
     """
@@ -64,6 +79,7 @@ class LatencyModel:
     lqr_per_node_s: float = 4.0e-4
     encode_per_node_s: float = 3.6e-4
     shift_response_s: float = 0.04
+    reference_per_node_s: float = 3.0e-5
     check_s: float = 0.3
 
     def __post_init__(self) -> None:
@@ -75,18 +91,33 @@ class LatencyModel:
         """The charged seconds of each stage ``outcome`` went through."""
         charged: dict[str, float] = {}
         if outcome.forecast is not None:
-            horizon = float(outcome.forecast.times[-1]) + job.start_time - job.measured_at
+            horizon = _twin_seconds(job, outcome)
             charged["predict"] = self.predict_fixed_s + horizon / self.twin_real_time_factor
         if "plan" in outcome.timings:
             iterations = outcome.solver.get("iterations", job.iterations)
             charged["plan"] = self.plan_fixed_s + self.plan_per_iteration_s * iterations
         if outcome.success and outcome.times is not None:
             nodes = len(outcome.times) - 1
+            if outcome.tail_pending:  # the reference alone, and the head's nodes encoded
+                head = min(nodes, math.ceil(outcome.tail_offset_s / job_step(outcome)))
+                charged["lqr"] = self.reference_per_node_s * nodes
+                charged["encode"] = self.encode_per_node_s * head
+                return charged
             charged["lqr"] = self.lqr_per_node_s * nodes
             if outcome.shift_response is not None:
                 charged["lqr"] += self.shift_response_s
             charged["encode"] = self.encode_per_node_s * nodes
         return charged
+
+    def tail_stages(self, tail: TailOutcome, nodes: int) -> dict[str, float]:
+        """The charged seconds of a replan's tail: its gains, shift response and bundle,
+        over its plan's ``nodes``."""
+        if not tail.success:
+            return {}
+        lqr = self.lqr_per_node_s * nodes
+        if tail.shift_response is not None:
+            lqr += self.shift_response_s
+        return {"tail_lqr": lqr, "tail_encode": self.encode_per_node_s * nodes}
 
     @classmethod
     def fit(cls, samples: list[tuple[PlanJob, PlanOutcome]]) -> "LatencyModel":
@@ -109,9 +140,7 @@ class LatencyModel:
             return float(units @ times / (units @ units))
 
         def horizon(job, outcome):
-            if outcome.forecast is None:
-                return 0.0
-            return float(outcome.forecast.times[-1]) + job.start_time - job.measured_at
+            return 0.0 if outcome.forecast is None else _twin_seconds(job, outcome)
 
         def nodes(job, outcome):
             return 0.0 if outcome.times is None else len(outcome.times) - 1.0
@@ -148,6 +177,8 @@ class Charger:
     model: LatencyModel = field(default_factory=LatencyModel)
     charge: str = "model"
     samples: list[tuple[PlanJob, PlanOutcome]] = field(default_factory=list)
+    _nodes: dict[int, int] = field(default_factory=dict)
+    """Plan nodes of each replan whose tail is still to be charged, by plan id."""
 
     def __post_init__(self) -> None:
         if self.charge not in CHARGES:
@@ -157,6 +188,8 @@ class Charger:
         if function is run_job:
             job, outcome = args[0], result
             self.samples.append((job, outcome))
+            if outcome.tail_pending:
+                self._nodes[outcome.plan_id] = len(outcome.times) - 1
             if self.charge == "measured":
                 return sum(outcome.timings.values()), outcome
             charged = self.model.stages(job, outcome)
@@ -164,6 +197,12 @@ class Charger:
             if "solve_time_s" in solver:
                 solver["solve_time_s"] = charged["plan"]
             return sum(charged.values()), replace(outcome, timings=charged, solver=solver)
+        if function is run_tail_job:
+            nodes = self._nodes.pop(args[0], 0)
+            charged = self.model.tail_stages(result, nodes)
+            if self.charge == "measured":
+                return sum(result.timings.values()), result
+            return sum(charged.values()), replace(result, timings=charged)
         if function is check_job:
             return self.model.check_s, result
         if function is run_loop_job:

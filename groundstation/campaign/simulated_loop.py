@@ -10,7 +10,9 @@ clock (the pattern of PX4 SITL's lockstep and AirSim's clock, in an event loop):
 - ``run_in_executor`` runs the call on the spot; ``charge(call, args, result)`` says how
   many simulated seconds it took and what to deliver, and the result arrives that much
   later: the station's worker jobs take the simulated time its real machine would need
-  (:mod:`groundstation.campaign.latency`), while the world goes on meanwhile;
+  (:mod:`groundstation.campaign.latency`), while the world goes on meanwhile. The calls
+  queue as in the station's one worker process: a call made while an earlier one is still
+  being charged begins when that one ends;
 - ``create_datagram_endpoint`` binds an endpoint of :class:`DatagramNetwork` instead of a
   socket (a socket passed in is only read for its address); ``sendto`` hands the datagram to
   the endpoint at that address in the same instant, and a datagram to nobody is lost, as UDP
@@ -84,6 +86,7 @@ class SimulatedClockLoop(asyncio.SelectorEventLoop):
     def __init__(self, charge: Charge = _no_charge, start: float = 0.0) -> None:
         self._now = float(start)
         self._charge = charge
+        self._worker_free_at = self._now
         self.network = DatagramNetwork(self)
         super().__init__(_ClockSelector(self))
 
@@ -115,7 +118,9 @@ class SimulatedClockLoop(asyncio.SelectorEventLoop):
             self.call_soon(future.set_exception, error)
             return future
         delay, result = self._charge(func, args, result)
-        self.call_at(self._now + max(0.0, float(delay)), _resolve, future, result)
+        done = max(self._now, self._worker_free_at) + max(0.0, float(delay))
+        self._worker_free_at = done
+        self.call_at(done, _resolve, future, result)
         return future
 
     async def getaddrinfo(self, host, port, *, family=0, type=0, proto=0, flags=0):

@@ -104,10 +104,10 @@ def run_missions(args: argparse.Namespace) -> int:
 
 
 def run_plan(args: argparse.Namespace) -> int:
-    from groundstation.pipeline import plan_scenario
     from groundstation.plan.planner import GraspPlanner
     from groundstation.plan.problem import GraspTask
     from groundstation.plots import plot_plan
+    from groundstation.stages import plan_scenario
 
     mission = load(args)
     print(

@@ -266,6 +266,13 @@ class GainSchedule:
         inner = () if self.break_time is None else (self.break_time,)
         return (float(self.times[0]), *inner, float(self.times[-1]))
 
+    def moved(self, offset: float) -> "GainSchedule":
+        """The same gains ``offset`` [s] later on the time axis: K'(t) = K(t − offset), the
+        schedule in the time of a plan whose time 0 lies ``offset`` earlier on the clock."""
+        times = self.times + float(offset)
+        moved_break = None if self.break_time is None else float(self.break_time + offset)
+        return GainSchedule(times, self.gains, moved_break)
+
     def gain(self, t: float) -> np.ndarray:
         """K(t), (4, 16), by the interpolation rule of the class docstring; t [s] finite."""
         if not math.isfinite(t):

@@ -9,6 +9,7 @@ back to the machine as an event, its failure as one too.
 
 import asyncio
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from groundstation.estimate.tracks import drone_state
 from groundstation.mission import state_machine as sm
 from groundstation.mission.release import ReleaseError, release_payload
 from groundstation.pipeline import PlanJob, PlanOutcome
-from groundstation.worker import check_job, run_job
+from groundstation.worker import check_job, run_job, run_tail_job
 
 COMMAND_RETRY_S = 1.0
 """A take-off or land whose climb or descent the mocap does not show this long after it was
@@ -179,8 +180,18 @@ class StationCommands:
                 outcome.grasp_time_s,
                 outcome.start_time,
                 outcome.tail_offset_s,
+                outcome.success and outcome.tail_pending,
             )
         )
+        if outcome.success and outcome.tail_pending:  # its gains, while the head goes up
+            tail = await loop.run_in_executor(self._executor, run_tail_job, outcome.plan_id)
+            self.log.tail(tail, self.clock())
+            if tail.success:
+                self.outcomes[outcome.plan_id] = replace(
+                    outcome, tail=tail.tail, tail_pending=False, gain_times=tail.gain_times,
+                    gains=tail.gains, shift_response=tail.shift_response,
+                )  # fmt: skip
+            self.feed(sm.TailReady(outcome.plan_id, tail.success, tail.reason))
 
     async def _upload(self, action: sm.Upload) -> None:
         outcome = self.outcomes[action.plan_id]

@@ -28,6 +28,22 @@ class Phase(enum.StrEnum):
     DONE = "done"
 
 
+FLYING = frozenset(
+    {
+        Phase.TAKEOFF,
+        Phase.PLAN,
+        Phase.UPLOAD,
+        Phase.WAIT_START,
+        Phase.TRACK,
+        Phase.CARRY,
+        Phase.RELEASE,
+    }
+)
+"""Phases in which the drone is in the air and under the mission's control."""
+BEFORE_GRASP = FLYING - {Phase.CARRY, Phase.RELEASE}
+"""The flying phases in which the payload is still to be grasped."""
+
+
 # -- events ---------------------------------------------------------------------------------
 
 
@@ -64,6 +80,19 @@ class PlanReady:
     """When the plan starts, if the pipeline chose a later start than asked [s]."""
     tail_offset_s: float | None = None
     """Where the plan's tail starts [s, plan time] when it flies in two parts, else None."""
+    tail_pending: bool = False
+    """The tail is still being made (the head flies borrowed gains): :class:`TailReady`
+    says when it can go up."""
+
+
+@dataclass(frozen=True)
+class TailReady:
+    """The worker made (or failed to make) the tail of plan ``plan_id`` whose head flies
+    borrowed gains: its own gains and bundle."""
+
+    plan_id: int
+    success: bool
+    reason: str = ""
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from drivers.link import LinkStatistics, UploadReport
 from groundstation.estimate.tracks import RodTrack
 from groundstation.loop_forecast import LoopForecast
 from groundstation.mission.state_machine import Transition
-from groundstation.pipeline import PlanOutcome
+from groundstation.pipeline import PlanOutcome, TailOutcome
 from logs import (
     EventLevel,
     FlightLog,
@@ -250,7 +250,25 @@ class StationLog:
             ),
         )
         self.flight_log.log_plan(Topic.PLAN, now, plan, log_time_ns=self.received())
-        gains = GainScheduleLog(outcome.plan_id, outcome.gain_times, outcome.gains)
+        if outcome.gains is not None:  # else they come with the tail (:meth:`tail`)
+            gains = GainScheduleLog(outcome.plan_id, outcome.gain_times, outcome.gains)
+            self.flight_log.log_gains(Topic.GAINS, now, gains, log_time_ns=self.received())
+
+    def tail(self, tail: TailOutcome, now_s: float) -> None:
+        """The gains and tail of a replan whose head flew borrowed gains, at ``now_s`` [s]."""
+        now = self.ns(now_s)
+        for stage, seconds in tail.timings.items():
+            self.flight_log.log_timing(
+                Topic.TIMING, now, stage, seconds, log_time_ns=self.received()
+            )
+        if not tail.success:
+            self.flight_log.log_event(
+                Topic.EVENTS, now, "worker", "worker",
+                f"plan {tail.plan_id}: no tail: {tail.reason}", EventLevel.WARNING,
+                log_time_ns=self.received(),
+            )  # fmt: skip
+            return
+        gains = GainScheduleLog(tail.plan_id, tail.gain_times, tail.gains)
         self.flight_log.log_gains(Topic.GAINS, now, gains, log_time_ns=self.received())
 
     def upload(

@@ -17,7 +17,7 @@ these methods with the station time.
 """
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from groundstation.mission.events import (
     Action,
@@ -34,22 +34,11 @@ from groundstation.mission.events import (
     Upload,
     Uploaded,
 )
-from groundstation.mission.timing import MissionTiming
-
-FLYING = frozenset(
-    {
-        Phase.TAKEOFF,
-        Phase.PLAN,
-        Phase.UPLOAD,
-        Phase.WAIT_START,
-        Phase.TRACK,
-        Phase.CARRY,
-        Phase.RELEASE,
-    }
+from groundstation.mission.tail_flow import (
+    TAIL_YIELD_S,
+    TailFlow,
 )
-"""Phases in which the drone is in the air and under the mission's control."""
-BEFORE_GRASP = FLYING - {Phase.CARRY, Phase.RELEASE}
-"""The flying phases in which the payload is still to be grasped."""
+from groundstation.mission.timing import RECHOOSE_LEAD_S, MissionTiming
 
 FIRST_PLAN_ATTEMPTS = 3
 """Cold plans tried before the mission lands for want of one in time."""
@@ -65,12 +54,6 @@ ATTEMPT_LATER_S = 2.0
 much later [s] (from a drone still flying fast after the miss, a window 3 s on is sometimes
 out of reach); one whose plan came too late to switch in is asked once more with the switch
 1.5 times as far ahead as that plan took (a real-time run beside a CPU-bound process)."""
-TAIL_LEAD_S = 2.5
-"""A plan's tail goes up this long before its head ends [s] (its upload takes about 0.5 s,
-up to 1.5 s with 10 % radio loss; the rest is room to send it again)."""
-TAIL_GRACE_S = 0.5
-"""A tail still on its way when the head ends may start this much later [s]; the drone
-holds the head's last point meanwhile. Later than that the mission lands."""
 
 
 @dataclass
@@ -79,20 +62,10 @@ class _Request:
     start_time: float
     previous_plan_id: int | None
     requested_at: float
+    asked_at: float
+    """When the replan was first wanted [s]: its request may wait for a slot."""
     ready: PlanReady | None = None
     slot: int | None = None
-
-
-@dataclass
-class _Tail:
-    """The tail of the flying plan (:mod:`groundstation.bundling`): ``due`` to upload when
-    no replan uses the spare slot, ``uploading``, ``starting``, ``pending`` (on board, starts
-    at ``at``), or ``flying``."""
-
-    plan_id: int
-    slot: int
-    at: float
-    stage: str = "due"
 
 
 @dataclass
@@ -111,7 +84,7 @@ class MissionCounters:
     deviation measured) to its reference flying onboard (the switch) [s]."""
 
 
-class PlanFlow:
+class PlanFlow(TailFlow):
     """Requests, uploads, starts and tails of the mission's plans (module docstring), and
     the bookkeeping of phases and notes both this and the machine use; the base of
     :class:`~groundstation.mission.state_machine.MissionMachine`, which sets up the state
@@ -126,8 +99,9 @@ class PlanFlow:
     active: FlownPlan | None
     next: FlownPlan | None
     _request: _Request | None
-    _tail: _Tail | None
     _replan_reason: str | None
+    _replan_asked_at: float | None
+    """When the deferred ``_replan_reason`` first arose [s]."""
     _plans: int
     _first_attempts: int
     _attempt_due: bool
@@ -138,7 +112,9 @@ class PlanFlow:
     duration_s: float
     _refresh_due: bool
     _last_request: float
-    _replan_took: float
+    _replan_took: dict[bool, float]
+    """Request to verified start of the last replan flown, near (False) and far (True) from
+    the grasp (:meth:`_far`) [s]; stretches the next lead of its kind."""
 
     def _go(
         self,
@@ -190,12 +166,15 @@ class PlanFlow:
         reason: str,
         window_lead_s: float | None = None,
         grasp_by: float = math.inf,
+        asked_at: float | None = None,
     ) -> list[Action]:
         """Ask for a plan; with ``window_lead_s`` a new attempt at the grasp whose window
-        opens that long after ``start_time`` [s] and closes by ``grasp_by`` [s]."""
+        opens that long after ``start_time`` [s] and closes by ``grasp_by`` [s];
+        ``asked_at`` [s] when it was first wanted (default now)."""
         self._plans += 1
         self._last_request = now
-        self._request = _Request(self._plans, start_time, previous, now)
+        asked = now if asked_at is None else asked_at
+        self._request = _Request(self._plans, start_time, previous, now, asked)
         attempt = window_lead_s is not None
         lead = window_lead_s or 0.0
         return [
@@ -273,69 +252,15 @@ class PlanFlow:
         in a third of the runs)."""
         refresh, active = self.timing.track_refresh_s, self.active
         latest = active.grasp_at - self.timing.replan_cutoff_s
-        if refresh == 0 or now + self._replan_lead() >= latest:
+        if refresh == 0 or now + self._replan_lead(now) >= latest:
             return []
         last = max(self._last_request, active.start_time)
-        final = latest - self._replan_lead() - 2 * self.step_s  # the switch: on the grid
+        final = latest - self._replan_lead(now) - 2 * self.step_s  # the switch: on the grid
         if now - last >= refresh:
             return self._replan(f"no fresh forecast for {refresh:g} s before the grasp", now)
         # the flying forecast's age counts from its measurement (the request), not its switch
         if now >= final and final - self._last_request >= refresh / 2:
             return self._replan("the last forecast before the grasp", now)
-        return []
-
-    def _tend_tail(self, now: float) -> list[Action]:
-        """The flying plan's tail: uploaded into the spare slot ``TAIL_LEAD_S`` before the
-        head ends unless a replan takes over first (replans switch in before that, or wait
-        until the tail flies), started at the head's end, where it takes the head's place."""
-        active = self.active
-        if active is None or active.tail_offset_s is None or now < active.start_time:
-            return []
-        tail = self._tail
-        if tail is None or tail.plan_id != active.plan_id:
-            at = active.start_time + active.tail_offset_s
-            tail = self._tail = _Tail(active.plan_id, 1 - active.slot, at)
-        if now >= tail.at:
-            if tail.stage == "pending":
-                tail.stage = "flying"
-                self.active = replace(active, slot=tail.slot)
-                switch = PlanSwitch("tail", tail.plan_id, tail.plan_id, tail.slot, tail.at)
-                self._note(
-                    now, f"plan {tail.plan_id} flies its tail (slot {tail.slot})", switch=switch
-                )
-            elif tail.stage != "flying" and (
-                tail.stage == "due" or now >= tail.at + TAIL_GRACE_S
-            ):  # meanwhile the drone holds the head's last point
-                at = self.clock_text(tail.at)
-                reason = f"the tail of plan {tail.plan_id} was not on board at {at}"
-                return self._land(now, reason, "error")
-            return []
-        idle = self._request is None and self.next is None
-        if tail.stage == "due" and idle and now >= tail.at - TAIL_LEAD_S:
-            tail.stage = "uploading"
-            return [Upload(tail.plan_id, tail.slot, tail=True)]
-        return []
-
-    def _tail_pipeline(self, event: Uploaded | StartAcknowledged, now: float) -> list[Action]:
-        tail, active = self._tail, self.active
-        if tail is None or event.plan_id != tail.plan_id or active is None:
-            return []
-        if active.plan_id != tail.plan_id or self.phase not in FLYING:
-            return []
-        if isinstance(event, Uploaded):
-            if event.success and now < tail.at + TAIL_GRACE_S:  # a late one starts at once
-                tail.stage = "starting"
-                return [Start(tail.plan_id, tail.slot, tail.at, tail=True)]
-            why = f"upload failed: {event.reason}" if not event.success else "verified too late"
-        elif event.success:
-            tail.stage = "pending"
-            self._note(now, f"tail of plan {tail.plan_id} verified in slot {tail.slot}, "
-                            f"starts at {self.clock_text(tail.at)}")  # fmt: skip
-            return []
-        else:
-            why = f"the drone refused to start it: {event.reason}"
-        tail.stage = "due"  # again while there is time; a tail missing at its start lands
-        self._note(now, f"tail of plan {tail.plan_id}: {why}; sending it again", "warning")
         return []
 
     def _too_late(self, request: _Request, first: bool, now: float) -> bool:
@@ -354,6 +279,8 @@ class PlanFlow:
             request.ready = event
             if not event.success:
                 return self._rejected(request, f"plan {event.plan_id} failed: {event.reason}", now)
+            if event.tail_pending:
+                self._tails_made[event.plan_id] = None
             if first and event.start_time is not None and event.start_time > request.start_time:
                 later = event.start_time - request.start_time
                 self._note(now, f"plan {event.plan_id} starts {later:.2f} s later than asked, "
@@ -368,6 +295,14 @@ class PlanFlow:
                     request, f"plan {event.plan_id} ready after its start time", now, late=True
                 )
             request.slot = 0 if self.active is None else 1 - self.active.slot
+            tail = self._tail
+            if (
+                not first
+                and tail is not None
+                and tail.plan_id == self.active.plan_id
+                and tail.stage in ("due", "pending")
+            ):  # the replan takes the tail's slot (:data:`TAIL_YIELD_S`)
+                tail.stage = "yielded"
             if self.phase is Phase.PLAN:
                 self._go(now, Phase.UPLOAD, f"plan {event.plan_id} ready: {event.reason}")
             return [Upload(event.plan_id, request.slot)]
@@ -390,12 +325,12 @@ class PlanFlow:
             request.start_time,
             ready.duration_s,
             ready.grasp_time_s,
-            request.requested_at,
+            request.asked_at,
             ready.tail_offset_s,
         )
         self._request = None
         if not first:
-            self._replan_took = now - request.requested_at
+            self._replan_took[self._far(request.start_time)] = now - request.requested_at
         if first:
             self.active = flown
             self._go(
@@ -421,6 +356,9 @@ class PlanFlow:
         path, the solver another problem); then the mission lands. A failed replan is
         dropped and the current plan kept."""
         self._request = None
+        tail = self._tail
+        if tail is not None and tail.stage == "yielded":
+            tail.stage = "due"  # the plan that took its slot will not fly: it goes up after all
         if self.active is None:
             if self.phase not in (Phase.PLAN, Phase.UPLOAD):
                 return []
@@ -447,6 +385,8 @@ class PlanFlow:
             return self._next_attempt(now, self._attempt_window + ATTEMPT_LATER_S)
         if late:
             self.counters.replans_late += 1
+            took = now - request.requested_at  # the next one of its kind asks more time
+            self._replan_took[self._far(request.start_time)] = took
         else:
             self.counters.replans_failed += 1
         self._note(now, f"{reason}; keeping plan {self.active.plan_id}", "warning")
@@ -454,25 +394,44 @@ class PlanFlow:
 
     def _world_changed(self, reason: str, now: float) -> list[Action]:
         if self.phase in (Phase.PLAN, Phase.UPLOAD):
-            self._replan_reason = reason  # the plan being made may not know it yet
+            self._defer_replan(reason, now)  # the plan being made may not know it yet
             return []
         if self.phase not in (Phase.WAIT_START, Phase.TRACK):
             return []
         if self.replanning:
-            self._replan_reason = reason  # replan again once the current one is settled
+            self._defer_replan(reason, now)  # replan again once the current one is settled
             return []
         return self._replan(reason, now)
 
-    def _replan_lead(self) -> float:
-        """How long after its request a replan may switch in [s]: stretched by the last one."""
-        return max(self.timing.replan_lead_s, 1.25 * self._replan_took)
+    def _defer_replan(self, reason: str, now: float) -> None:
+        """Replan for ``reason`` once a slot is free, counting its reaction from now (or
+        from when an earlier deferred reason arose)."""
+        self._replan_reason = reason
+        if self._replan_asked_at is None:
+            self._replan_asked_at = now
+
+    def _far(self, switch: float) -> bool:
+        """Whether a replan switching in at ``switch`` [s] comes ``RECHOOSE_LEAD_S`` or more
+        before the planned grasp: it may choose the grasp node again, and a plan whose grasp
+        moved goes up whole with its own gains (:mod:`groundstation.bundling`)."""
+        grasp = None if self.active is None else self.active.grasp_at
+        return grasp is not None and grasp - switch >= RECHOOSE_LEAD_S
+
+    def _replan_lead(self, now: float) -> float:
+        """How long after its request a replan may switch in [s]: ``replan_lead_s``, or
+        ``replan_lead_far_s`` far from the grasp, stretched by the last one of its kind."""
+        near = max(self.timing.replan_lead_s, 1.25 * self._replan_took[False])
+        if not self._far(now + near):
+            return near
+        return max(near, self.timing.replan_lead_far_s, 1.25 * self._replan_took[True])
 
     def _replan(self, reason: str, now: float) -> list[Action]:
         """Request a replan from the plan flown at the switch time, if there is still time."""
-        self._replan_reason = None
+        asked_at = now if self._replan_asked_at is None else self._replan_asked_at
+        self._replan_reason, self._replan_asked_at = None, None
         active = self.active
         step = self.step_s
-        earliest = max(now + self._replan_lead(), active.start_time)
+        earliest = max(now + self._replan_lead(now), active.start_time)
         switch = active.start_time + step * math.ceil((earliest - active.start_time) / step - 1e-9)
         grasp = active.grasp_at
         tail = self._tail
@@ -480,9 +439,9 @@ class PlanFlow:
             tail is not None
             and tail.plan_id == active.plan_id
             and tail.stage != "flying"
-            and switch > tail.at - TAIL_LEAD_S
-        ):  # the tail goes up into the spare slot first; the replan follows once it flies
-            self._replan_reason = reason
+            and (tail.stage in ("uploading", "starting") or switch > tail.at - TAIL_YIELD_S)
+        ):  # the tail keeps the spare slot; the replan follows once it flies
+            self._replan_reason, self._replan_asked_at = reason, asked_at
             return []
         if grasp is None or switch > grasp - self.timing.replan_cutoff_s:
             self.counters.replans_skipped += 1
@@ -490,4 +449,4 @@ class PlanFlow:
             return []
         self.counters.replans_requested += 1
         self._note(now, f"replanning: {reason}")
-        return self._new_request(now, switch, active.plan_id, True, reason)
+        return self._new_request(now, switch, active.plan_id, True, reason, asked_at=asked_at)

@@ -22,6 +22,8 @@ import math
 import numpy as np
 
 from groundstation.mission.events import (
+    BEFORE_GRASP,
+    FLYING,
     Action,
     Connected,
     EmergencyStop,
@@ -48,6 +50,7 @@ from groundstation.mission.events import (
     Safety,
     Start,
     StartAcknowledged,
+    TailReady,
     TakeOff,
     Tick,
     Transition,
@@ -55,7 +58,7 @@ from groundstation.mission.events import (
     Uploaded,
     WorldChanged,
 )
-from groundstation.mission.plan_flow import BEFORE_GRASP, FLYING, MissionCounters, PlanFlow
+from groundstation.mission.plan_flow import MissionCounters, PlanFlow
 from groundstation.mission.safety import SafetyAction, SafetyVerdict
 from groundstation.mission.timing import MissionTiming
 
@@ -106,7 +109,9 @@ class MissionMachine(PlanFlow):
         """When the payload was seen off the UGV's trailer before any grasp [s], or None."""
         self._request = None
         self._tail = None
+        self._tails_made: dict[int, str | None] = {}
         self._replan_reason: str | None = None
+        self._replan_asked_at: float | None = None
         self._plans = 0
         self._entered = 0.0
         self._settled_since: float | None = None
@@ -124,7 +129,7 @@ class MissionMachine(PlanFlow):
         self._refresh_due = False
         self._last_request = -math.inf
         """When the last plan was requested [s]."""
-        self._replan_took = 0.0
+        self._replan_took = {False: 0.0, True: 0.0}
         """Request to verified start of the last replan flown [s]; stretches the next lead."""
 
     # -- bookkeeping ------------------------------------------------------------------------
@@ -194,6 +199,8 @@ class MissionMachine(PlanFlow):
             if event.success:
                 return self._land(now, f"{self.outcome}; {event.reason}")
             return self._land(now, f"{self.outcome}; release failed: {event.reason}", "warning")
+        if isinstance(event, TailReady):
+            return self._tail_made(event, now)
         if isinstance(event, Uploaded | StartAcknowledged) and event.tail:
             return self._tail_pipeline(event, now)
         if isinstance(event, PlanReady | Uploaded | StartAcknowledged):
@@ -388,6 +395,7 @@ __all__ = [
     "Safety",
     "Start",
     "StartAcknowledged",
+    "TailReady",
     "TakeOff",
     "Tick",
     "Transition",

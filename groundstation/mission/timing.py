@@ -5,6 +5,12 @@ from dataclasses import dataclass
 
 from groundstation.errors import ConfigError
 
+RECHOOSE_LEAD_S = 4.0
+"""A replan starting this long or longer before the flown plan's grasp searches the grasp
+node again (:meth:`~groundstation.plan.planner.GraspPlanner.replan`'s ``rechoose``, in
+:class:`~groundstation.pipeline.PipelineWorker`): the terrain revealed since the node was
+chosen may show a calmer stretch of the loop's path."""
+
 
 @dataclass(frozen=True)
 class MissionTiming:
@@ -25,7 +31,12 @@ class MissionTiming:
         longer lead). The drone hovers meanwhile, so it is no longer than that.
     replan_lead_s
         A replan switches in at least this long after it is requested [s]; longer if the
-        last replan took more than 80 % of it.
+        last such replan took more than 80 % of it. Its head flies borrowed gains
+        (:mod:`groundstation.bundling`), so this covers predict, plan, the reference, the
+        head's encoding and its upload (1.5–2 KB) ...
+    replan_lead_far_s
+        ... except a replan switching in ``RECHOOSE_LEAD_S`` or more before the grasp [s]: it
+        may move the grasp node, and then goes up whole with its own gains (about 6 KB).
     refresh_lead_s
         The first plan is replanned from a fresh measurement this long before its start
         (its forecast was made a cold plan's time earlier) [s]; 0: no refresh.
@@ -78,7 +89,8 @@ class MissionTiming:
     start_tolerance_m: float = 0.1
     settle_s: float = 0.5
     first_plan_lead_s: float = 5.0
-    replan_lead_s: float = 1.2
+    replan_lead_s: float = 0.5
+    replan_lead_far_s: float = 1.2
     refresh_lead_s: float = 10.0
     start_window_s: float = 8.0
     track_refresh_s: float = 2.0

@@ -32,10 +32,10 @@ from groundstation.config.mission_file import Mission
 from groundstation.errors import HookgraspError
 from groundstation.executors import check_executor, run_tasks
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.pipeline import plan_scenario
 from groundstation.plan.planner import GraspPlanner
 from groundstation.plan.problem import GraspTask
 from groundstation.robust.analysis import AnalysisSettings, analyze_reference
+from groundstation.stages import plan_scenario
 
 log = logging.getLogger(__name__)
 
