@@ -38,10 +38,9 @@ from groundstation.estimate.tracks import (
     dolly_from_drawbar,
     ugv_measurement,
 )
-from groundstation.mission.timing import RECHOOSE_LEAD_S
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.plan.options import PlannerOptions
+from groundstation.plan.options import RECHOOSE_LEAD_S, PlannerOptions
 from groundstation.plan.planner import GraspPlanner, unreachable
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan

@@ -269,7 +269,7 @@ def test_the_mission_app_says_its_versions_and_other_versions_are_refused(tmp_pa
             return said, fake.counters["command arm"]
 
     said, armed = run(scenario)
-    assert said == "hookgrasp app: commands v1, upload protocol v2, bundle format 3, 2 slots"
+    assert said == "hookgrasp app: commands v1, upload protocol v2, bundle format 4, 2 slots"
     assert armed == 0
 
 

@@ -60,7 +60,7 @@ def test_a_y_up_lab_with_its_own_names_is_ready_and_a_wrong_profile_says_why(tmp
         print(wrong_out)
     assert status == 0, out
     assert "result    ready" in out
-    assert "hookgrasp app: commands v1, upload protocol v2, bundle format 3, 2 slots" in out
+    assert "hookgrasp app: commands v1, upload protocol v2, bundle format 4, 2 slots" in out
     assert "Y up" in out and "plan      plan 1: grasp at" in out
     line, position = row(out, "drone")
     assert "'cf1' (id 1)" in line and " yes " in line

@@ -50,7 +50,7 @@ from groundstation.mission.state_machine import (
     describe,
 )
 from groundstation.mission.tail_flow import TAIL_GRACE_S, TAIL_LEAD_S, TAIL_YIELD_S
-from groundstation.mission.timing import RECHOOSE_LEAD_S
+from groundstation.plan.options import RECHOOSE_LEAD_S
 
 START = np.array([1.0, 1.0, 1.1])
 TIMING = MissionTiming(first_plan_lead_s=5.0, replan_lead_s=1.5, refresh_lead_s=0.0, settle_s=0.2)

@@ -38,7 +38,8 @@ from groundstation.mission.tail_flow import (
     TAIL_YIELD_S,
     TailFlow,
 )
-from groundstation.mission.timing import RECHOOSE_LEAD_S, MissionTiming
+from groundstation.mission.timing import MissionTiming
+from groundstation.plan.options import RECHOOSE_LEAD_S
 
 FIRST_PLAN_ATTEMPTS = 3
 """Cold plans tried before the mission lands for want of one in time."""

@@ -5,12 +5,6 @@ from dataclasses import dataclass
 
 from groundstation.errors import ConfigError
 
-RECHOOSE_LEAD_S = 4.0
-"""A replan starting this long or longer before the flown plan's grasp searches the grasp
-node again (:meth:`~groundstation.plan.planner.GraspPlanner.replan`'s ``rechoose``, in
-:class:`~groundstation.pipeline.PipelineWorker`): the terrain revealed since the node was
-chosen may show a calmer stretch of the loop's path."""
-
 
 @dataclass(frozen=True)
 class MissionTiming:
@@ -35,7 +29,8 @@ class MissionTiming:
         (:mod:`groundstation.bundling`), so this covers predict, plan, the reference, the
         head's encoding and its upload (1.5–2 KB) ...
     replan_lead_far_s
-        ... except a replan switching in ``RECHOOSE_LEAD_S`` or more before the grasp [s]: it
+        ... except a replan switching in :data:`~groundstation.plan.options.RECHOOSE_LEAD_S`
+        or more before the grasp [s]: it
         may move the grasp node, and then goes up whole with its own gains (about 6 KB).
     refresh_lead_s
         The first plan is replanned from a fresh measurement this long before its start

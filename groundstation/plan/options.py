@@ -16,6 +16,12 @@ from dataclasses import dataclass
 from groundstation.errors import ConfigError
 from groundstation.plan.hpipm import MODES
 
+RECHOOSE_LEAD_S = 4.0
+"""A replan starting this long or longer before the flown plan's grasp searches the grasp
+node again (:meth:`~groundstation.plan.planner.GraspPlanner.replan`'s ``rechoose``, in
+:class:`~groundstation.pipeline.PipelineWorker`): the terrain revealed since the node was
+chosen may show a calmer stretch of the loop's path."""
+
 
 def _fault(options, name: str, fault: str) -> ConfigError:
     return ConfigError(f"{type(options).__name__}.{name} = {getattr(options, name)!r}: {fault}")
