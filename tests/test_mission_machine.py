@@ -658,13 +658,21 @@ def test_a_second_attempt_grasps_by_the_mission_s_duration_and_two_laps_after_th
             assert "the mission's duration and 2 laps" in machine.transitions[-1].reason
 
 
-def test_a_new_attempt_takes_the_spare_slot_from_a_tail_not_yet_sent():
+def _attempt_before_the_tail():
+    """A machine whose replan's head flies, its tail not yet sent, asking for a new attempt
+    after a miss: (machine, the replan, the attempt's request, when it was asked, when the
+    tail starts)."""
     machine, replan, start, tail_at = _head_flying()
     machine.handle(Tick(START), start.at_time)
     missed = tail_at - TAIL_LEAD_S - 0.6
     machine.handle(GraspMissed(missed), missed)
     settled = tail_at - ATTEMPT_BEFORE_TAIL_S - TIMING.attempt_lead_s - 0.05
     attempt = one(machine.handle(PayloadAfterMiss(settled, None), settled), RequestPlan)
+    return machine, replan, attempt, settled, tail_at
+
+
+def test_a_new_attempt_takes_the_spare_slot_from_a_tail_not_yet_sent():
+    machine, replan, attempt, settled, tail_at = _attempt_before_the_tail()
     assert attempt.start_time <= tail_at - ATTEMPT_BEFORE_TAIL_S
     failed = PlanReady(attempt.plan_id, False, "no converged plan")
     assert machine.handle(failed, settled + 0.3) == []  # asked again only after the tail
@@ -678,12 +686,7 @@ def test_a_new_attempt_takes_the_spare_slot_from_a_tail_not_yet_sent():
 
 
 def test_a_new_attempt_verified_too_late_gives_the_tails_slot_back():
-    machine, replan, start, tail_at = _head_flying()
-    machine.handle(Tick(START), start.at_time)
-    missed = tail_at - TAIL_LEAD_S - 0.6
-    machine.handle(GraspMissed(missed), missed)
-    settled = tail_at - ATTEMPT_BEFORE_TAIL_S - TIMING.attempt_lead_s - 0.05
-    attempt = one(machine.handle(PayloadAfterMiss(settled, None), settled), RequestPlan)
+    machine, replan, attempt, settled, _tail_at = _attempt_before_the_tail()
     ready = PlanReady(attempt.plan_id, True, "ok", DURATION - 3, 5.0)
     upload = one(machine.handle(ready, settled + 0.3), Upload)
     assert upload.slot == 0 and not upload.tail  # the tail's slot
