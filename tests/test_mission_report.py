@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 from types import SimpleNamespace
 
-from test_mission_machine import fly_a_replan_and_its_tail
+from mission_fixtures import fly_a_replan_and_its_tail
 
 from groundstation.mission.report import (
     SIM_LAG_WARNING_S,

@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 import pytest
-from test_mission_machine import fly_a_replan_and_its_tail
+from mission_fixtures import fly_a_replan_and_its_tail
 
 from drivers.link import LinkStatistics, UploadReport
 from groundstation.config.mocap_axes import BodyNames
