@@ -27,8 +27,8 @@ What would fly on the drone is the onboard core (``firmware/src``, through ctype
   descends again;
 - the law of every mode, u = sat(u* − K (ξ̂ − ξ*)), float32 like a Cortex-M4F; in PLAN the
   whole tick (flown reference, K(t), law) is ``hg_track``
-  (:class:`~sim_bridge.onboard_core.CoreTracker`);
-- the shift (``hg_shift``, :class:`~sim_bridge.onboard_core.CoreShift`): the station's SHIFT
+  (:class:`~sim_bridge.onboard_tracking.CoreTracker`);
+- the shift (``hg_shift``, :class:`~sim_bridge.onboard_tracking.CoreShift`): the station's SHIFT
   (:class:`~drivers.crazyflie.commands.ShiftCommand`) names the flying plan and moves its
   reference positions by up to ``shift_limit`` per axis; the applied shift follows the asked
   one through a critically damped second-order filter (``shift_bandwidth``, its rate capped
@@ -86,7 +86,8 @@ from sim_bridge.onboard_app import (
     OnboardApp,
     Supervisor,
 )
-from sim_bridge.onboard_core import CoreBundle, CoreShift, CoreTracker, control_law
+from sim_bridge.onboard_core import control_law
+from sim_bridge.onboard_tracking import CoreBundle, CoreShift, CoreTracker
 
 logger = logging.getLogger(__name__)
 

@@ -25,7 +25,8 @@ import numpy as np
 from drivers.errors import InputError
 from drivers.protocol.chunking import SLOTS, Status
 from drivers.protocol.start import StartStatus, StartVerdict
-from sim_bridge.onboard_core import OK, CoreBundle, core, declare, opaque, status_name
+from sim_bridge.onboard_core import OK, core, declare, opaque, status_name
+from sim_bridge.onboard_tracking import CoreBundle
 
 
 class Fence(ctypes.Structure):

@@ -32,7 +32,8 @@ from drivers.protocol.spline import Spline
 from drivers.protocol.start import StartStatus, StartVerdict
 from groundstation.model.params import ActuatorLimits
 from sim_bridge.onboard_app import OnboardApp
-from sim_bridge.onboard_core import BundleRefusedError, CoreBundle, CoreTracker, status_name
+from sim_bridge.onboard_core import status_name
+from sim_bridge.onboard_tracking import BundleRefusedError, CoreBundle, CoreTracker
 
 EPS32 = float(np.finfo(np.float32).eps)
 HG_ERR_VERSION = 4

@@ -41,16 +41,8 @@ from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.params import ActuatorLimits
 from sim_bridge import onboard_core
 from sim_bridge.firmware_config import FirmwareConfig
-from sim_bridge.onboard_core import (
-    OK,
-    BundleRefusedError,
-    CoreBundle,
-    CoreShift,
-    CoreTracker,
-    OnboardCoreMissingError,
-    crc32,
-    status_name,
-)
+from sim_bridge.onboard_core import OK, OnboardCoreMissingError, crc32, status_name
+from sim_bridge.onboard_tracking import BundleRefusedError, CoreBundle, CoreShift, CoreTracker
 
 EPS32 = float(np.finfo(np.float32).eps)
 ULPS = 8

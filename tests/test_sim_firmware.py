@@ -22,7 +22,7 @@ from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.model.rotors import RotorLimits, allocation_matrix
 from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize
 from sim_bridge.firmware_interface import DroneCommand
-from sim_bridge.onboard_core import CoreBundle
+from sim_bridge.onboard_tracking import CoreBundle
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
 
 MODEL = HookedQuadrotor()

@@ -10,7 +10,7 @@ the machine's load:
 
 - **core**: ``hg_track`` timed in C around the bare call (``firmware/test/time_track.c``,
   compiled here with ``cc`` and linked to the built core itself);
-- **binding**: :meth:`sim_bridge.onboard_core.CoreTracker.command`, as the simulated
+- **binding**: :meth:`sim_bridge.onboard_tracking.CoreTracker.command`, as the simulated
   firmware calls it (ctypes, the modifiers read, the arrays converted);
 - **python_law**: the same tick in the station's Python (``drivers.protocol.bundle``'s
   evaluation, :func:`groundstation.control.onboard.control_law`), the in-run reference.
@@ -332,7 +332,8 @@ def bench_firmware(
 
     ``ticks``: the first that many 500 Hz ticks of the plan (None: all of them).
     """
-    from sim_bridge.onboard_core import CoreBundle, CoreTracker, library_path
+    from sim_bridge.onboard_core import library_path
+    from sim_bridge.onboard_tracking import CoreBundle, CoreTracker
 
     bundle, setup = decode_bundle(data), TickSetup.firmware()
     times, estimates = _ticks(bundle, ticks)
