@@ -37,7 +37,7 @@ def _twin_seconds(job: PlanJob, outcome: PlanOutcome) -> float:
     return float(outcome.forecast.times[-1]) + job.start_time - job.measured_at
 
 
-def job_step(outcome: PlanOutcome) -> float:
+def _node_step(outcome: PlanOutcome) -> float:
     """The plan's node spacing [s]."""
     return float(outcome.times[1] - outcome.times[0])
 
@@ -99,7 +99,7 @@ class LatencyModel:
         if outcome.success and outcome.times is not None:
             nodes = len(outcome.times) - 1
             if outcome.tail_pending:  # the reference alone, and the head's nodes encoded
-                head = min(nodes, math.ceil(outcome.tail_offset_s / job_step(outcome)))
+                head = min(nodes, math.ceil(outcome.tail_offset_s / _node_step(outcome)))
                 charged["lqr"] = self.reference_per_node_s * nodes
                 charged["encode"] = self.encode_per_node_s * head
                 return charged

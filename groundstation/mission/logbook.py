@@ -204,17 +204,18 @@ class StationLog:
             ), log_time_ns=self.received(),
         )  # fmt: skip
 
+    def _timings(self, now_ns: int, timings: dict[str, float]) -> None:
+        """Each stage's wall-clock time [s] of a worker job, at station time ``now_ns``."""
+        for stage, seconds in timings.items():
+            self.flight_log.log_timing(
+                Topic.TIMING, now_ns, stage, seconds, log_time_ns=self.received()
+            )
+
     def outcome(self, outcome: PlanOutcome, wall_s: float, now_s: float) -> None:
         """The timings of a pipeline run, its forecast, and its plan and gains if it has one,
         at station time ``now_s`` [s]."""
         now = self.ns(now_s)
-        for stage, seconds in outcome.timings.items():
-            self.flight_log.log_timing(
-                Topic.TIMING, now, stage, seconds, log_time_ns=self.received()
-            )
-        self.flight_log.log_timing(
-            Topic.TIMING, now, "pipeline", wall_s, log_time_ns=self.received()
-        )
+        self._timings(now, {**outcome.timings, "pipeline": wall_s})
         verdict = "ready" if outcome.success else "failed"
         self.flight_log.log_event(
             Topic.EVENTS, now, "worker", "worker",
@@ -257,10 +258,7 @@ class StationLog:
     def tail(self, tail: TailOutcome, now_s: float) -> None:
         """The gains and tail of a replan whose head flew borrowed gains, at ``now_s`` [s]."""
         now = self.ns(now_s)
-        for stage, seconds in tail.timings.items():
-            self.flight_log.log_timing(
-                Topic.TIMING, now, stage, seconds, log_time_ns=self.received()
-            )
+        self._timings(now, tail.timings)
         if not tail.success:
             self.flight_log.log_event(
                 Topic.EVENTS, now, "worker", "worker",
