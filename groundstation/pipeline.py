@@ -137,7 +137,8 @@ class PlanOutcome:
     bundle: bytes = b""
     """The plan's bundle, or its head when it flies in two parts (:mod:`groundstation.bundling`)."""
     tail: bytes = b""
-    """The rest of the plan from ``tail_offset_s`` on, or empty."""
+    """The rest of the plan from ``tail_offset_s`` on, once its :class:`TailOutcome` came
+    (:meth:`with_tail`); empty before and for a plan in one part."""
     tail_offset_s: float | None = None
     """Where the tail starts [s, plan time], or None (one part)."""
     tail_pending: bool = False
@@ -159,6 +160,14 @@ class PlanOutcome:
     shift_response: ShiftResponse | None = None
     """How the hook at the grasp answers a reference shift (terminal guidance), or None
     for a plan without a grasp (or whose tail is pending)."""
+
+    def with_tail(self, tail: "TailOutcome") -> "PlanOutcome":
+        """This plan with its tail's bundle, own gains and shift response (``tail`` made by
+        :meth:`PipelineWorker.run_tail` for this plan, successfully)."""
+        return replace(
+            self, tail=tail.tail, tail_pending=False, gain_times=tail.gain_times,
+            gains=tail.gains, shift_response=tail.shift_response,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)

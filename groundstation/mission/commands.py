@@ -9,7 +9,6 @@ back to the machine as an event, its failure as one too.
 
 import asyncio
 import math
-from dataclasses import replace
 
 import numpy as np
 
@@ -187,10 +186,7 @@ class StationCommands:
             tail = await loop.run_in_executor(self._executor, run_tail_job, outcome.plan_id)
             self.log.tail(tail, self.clock())
             if tail.success:
-                self.outcomes[outcome.plan_id] = replace(
-                    outcome, tail=tail.tail, tail_pending=False, gain_times=tail.gain_times,
-                    gains=tail.gains, shift_response=tail.shift_response,
-                )  # fmt: skip
+                self.outcomes[outcome.plan_id] = outcome.with_tail(tail)
             self.feed(sm.TailReady(outcome.plan_id, tail.success, tail.reason))
 
     async def _upload(self, action: sm.Upload) -> None:
