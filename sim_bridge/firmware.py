@@ -40,18 +40,22 @@ What would fly on the drone is the onboard core (``firmware/src``, through ctype
 - "no payload" (the shift's flag): the hook alone's weight in the feed-forward thrust and
   the load mass flown (``hg_flown_load_mass``) from the plan's switch time on (a missed
   grasp), through the plan's tail, until a shift of the same plan says the payload is on the
-  hook after all (a grasp seen late).
+  hook after all (a grasp seen late);
+- the mixer (``hg_mix``, :class:`~sim_bridge.onboard_core.CoreMixer`): the rotor thrusts of
+  the law's input, each in [0, the rotor's largest thrust]; when they do not all fit, the
+  yaw torque is given up first, then roll and pitch, the total thrust kept where the rotors
+  can give it.
 
 Modes (``mission.state`` in the log): OFF 0, HOVER 2 (hold the set point with the constant
 LQR gain of the model linearized at hover, scipy's continuous ARE with the paper's weights,
 feed-forward (m + m_L) g), PLAN 3, LAND 4 (hover gains on the drone states only: the hook
 touches the ground first), LANDED 5.
 
-Still in Python here (the drone's would be fixed tables or its own code): the estimator, the
-hover gains (an ARE per load mass and yaw), the mixer's saturation priorities. When a plan
-ends the drone hovers at its last point; the hover after it uses the load mass last flown
-(the hook's alone after "no payload"), and a "no payload" shift of that plan in the hover
-says the payload was set down.
+Still in Python here (the drone's would be fixed tables or its own code): the estimator and
+the hover gains (an ARE per load mass and yaw). When a plan ends the drone hovers at its
+last point; the hover after it uses the load mass last flown (the hook's alone after "no
+payload"), and a "no payload" shift of that plan in the hover says the payload was set
+down.
 
 Times are the drone clock [s since boot]; in the radio-less tests the world's time.
 """
@@ -74,7 +78,7 @@ from sim_bridge.firmware_config import (
     supervisor_config,
     touchdown_height,
 )
-from sim_bridge.mixer import hover_gain, prioritize
+from sim_bridge.hover_gain import hover_gain
 from sim_bridge.onboard_app import (
     DROPPED,
     STALL_HOLD,
@@ -86,12 +90,12 @@ from sim_bridge.onboard_app import (
     OnboardApp,
     Supervisor,
 )
-from sim_bridge.onboard_core import control_law
+from sim_bridge.onboard_core import CoreMixer, control_law
 from sim_bridge.onboard_tracking import CoreBundle, CoreShift, CoreTracker
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DroneFirmware", "FirmwareConfig", "Mode", "hover_gain", "prioritize"]
+__all__ = ["DroneFirmware", "FirmwareConfig", "Mode", "hover_gain"]
 
 HOOK_STATES = slice(12, 16)
 """Columns of α, β, α̇, β̇ in the gain (zeroed while landing)."""
@@ -132,7 +136,8 @@ class DroneFirmware:
         self.estimator = StateEstimator(self.config.estimator)
         self.limits = self.model.params.limits
         self._allocation = allocation_matrix(self.model.params.quadrotor)
-        self._inverse = np.linalg.inv(self._allocation)
+        self._mixer = CoreMixer(np.linalg.inv(self._allocation), self.config.rotors.thrust_max)
+        """The mixer in C: the rotor thrusts of the law's input, saturation priorities."""
         self.refused: list[tuple[int, str]] = []
         """(slot, reason) of every plan refused."""
         self.params: dict[str, float] = {}
@@ -321,7 +326,7 @@ class DroneFirmware:
         if not self.motors_on:
             self.input = np.zeros(4)
             return np.zeros(4)
-        thrusts = prioritize(u, self._inverse, self.config.rotors.thrust_max)
+        thrusts = self._mixer(u)
         self.input = self._allocation @ thrusts
         return thrusts
 

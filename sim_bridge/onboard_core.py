@@ -10,7 +10,9 @@ or raises :class:`OnboardCoreMissingError` saying how to build it. Besides the l
 - the helpers the bindings share: :func:`opaque` storage for a structure the core sizes,
   float32 arguments (:func:`floats`), the limits' mirror (:func:`limits_mirror`), the
   error of a failed call (:func:`raise_for`), :func:`status_name` and :func:`crc32`;
-- :func:`control_law`: u = sat(u* − K (ξ̂ − ξ*)), yaw error wrapped, in C.
+- :func:`control_law`: u = sat(u* − K (ξ̂ − ξ*)), yaw error wrapped, in C;
+- :class:`CoreMixer`: the rotor thrusts of an input with the mixer's saturation priorities
+  (``hg_mix``: the yaw torque given up first, then roll and pitch).
 
 The core computes in float32; results come back as float64 arrays of those values. The
 bundle, the tracker and the shift are driven from :mod:`sim_bridge.onboard_tracking`, the
@@ -30,7 +32,7 @@ from groundstation.model.params import ActuatorLimits
 
 LIBRARY = "_onboard_core"
 """Module name under which setup.py builds the core, beside this file."""
-STATES, INPUTS = 16, 4
+STATES, INPUTS, ROTORS = 16, 4, 4
 OK, EMPTY, TIME, NOT_FINITE = 0, 13, 23, 24
 """hg_status values the bindings act on (``firmware/src/hg_core.h``)."""
 _STATUS_NAMES = {OK: b"ok", EMPTY: b"zero channels or segments", TIME: b"plan time not finite",
@@ -114,6 +116,7 @@ _SIGNATURES = {
     ),
     "hg_wrap_angle": (ctypes.c_float, (ctypes.c_float,)),
     "hg_control_law": (ctypes.c_int, (_float_p,) * 4 + (ctypes.c_void_p, _float_p)),
+    "hg_mix": (ctypes.c_int, (_float_p, _float_p, ctypes.c_float, _float_p)),
     "hg_flown_reference": (
         ctypes.c_int,
         (ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, _float_p, _float_p),
@@ -253,3 +256,48 @@ def control_law(xi, xi_ref, u_ref, gain, limits: ActuatorLimits) -> np.ndarray:
     bounds = ctypes.addressof(limits_mirror(limits))
     raise_for(core().hg_control_law(*(a.ctypes.data for a in arrays), bounds, u.ctypes.data))
     return u.astype(np.float64)
+
+
+class CoreMixer:
+    """The core's mixer (``hg_mix``) of one frame: the rotor thrusts nearest an input that
+    the rotors can produce, each in [0, ``rotor_max``], the yaw torque given up first, then
+    roll and pitch, the total thrust clamped to [0, 4 ``rotor_max``] (the rule in
+    ``firmware/src/hg_core.h``), in float32.
+
+    Parameters
+    ----------
+    inverse
+        A⁻¹ (4, 4), the inverse of the allocation matrix A (u = A f, rotors in mixer order).
+    rotor_max
+        The largest thrust of one rotor [N], > 0.
+
+    Raises
+    ------
+    ShapeError
+        If ``inverse`` is not (4, 4).
+    InputError
+        If ``inverse`` is not finite or ``rotor_max`` not a finite number > 0.
+    """
+
+    def __init__(self, inverse, rotor_max: float) -> None:
+        self._lib = core()
+        self._inverse = floats("inverse", inverse, (ROTORS, INPUTS))
+        if not np.all(np.isfinite(self._inverse)):
+            raise InputError("inverse: not finite")
+        if not (np.isfinite(rotor_max) and rotor_max > 0):
+            raise InputError(f"rotor_max: expected a finite number > 0, got {rotor_max}")
+        self.rotor_max = float(rotor_max)
+        self._u = np.zeros(INPUTS, dtype=np.float32)
+        self._thrusts = np.zeros(ROTORS, dtype=np.float32)
+        self._addresses = (self._u.ctypes.data, self._inverse.ctypes.data)
+
+    def __call__(self, u) -> np.ndarray:
+        """The rotor thrusts f (4,) [N], mixer order, for the input ``u`` (4,) [N, N m]."""
+        if np.shape(u) != (INPUTS,):
+            raise ShapeError(f"u: expected ({INPUTS},), got {np.shape(u)}")
+        self._u[:] = u
+        status = self._lib.hg_mix(*self._addresses, self.rotor_max, self._thrusts.ctypes.data)
+        if status == NOT_FINITE:
+            raise ShapeError(f"mixer: the input is not finite: {list(np.asarray(u))}")
+        raise_for(status)
+        return self._thrusts.astype(np.float64)

@@ -22,7 +22,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from link_fixtures import mission_bundle_bytes
 from plan_fixtures import planned_bundle_bytes
-from test_protocol_bundle import bundles, patch, recrc, simple_bundle
+from test_protocol_bundle import bundles, named_faults, patch, recrc, simple_bundle
 
 from drivers.errors import InputError, ProtocolError
 from drivers.protocol.bundle import (
@@ -538,6 +538,39 @@ def test_hostile_cases_get_their_status_and_the_stations_verdict():
     for name, data in hostile_cases():
         assert status_name(decode_status(data)) == name
         assert station_accepts(data) == (name == "ok"), name
+
+
+CORE_NAMES = {
+    "wrong magic": "wrong magic",
+    "format version": "unknown format version",
+    "header length": "wrong header length",
+    "announces": "truncated",
+    "trailing bytes after": "trailing bytes",
+    "CRC mismatch": "CRC mismatch",
+    "block lengths": "block lengths do not fill",
+    "duration": "header value out of range",  # NaN
+    "switch_time": "header value out of range",  # 99 s in a 2 s plan
+    "load masses": "header value out of range",  # -0.1 kg
+    "carried_shift": "header value out of range",  # 1.5 m
+    "not strictly increasing": "breaks not increasing",
+    "truncated": "truncated",
+    "trailing": "trailing bytes",
+    "not finite": "bad offset or scale",  # an infinite offset
+}
+"""The core's status name for each fault the station names (``named_faults``)."""
+
+
+def test_the_faults_the_station_names_are_refused_by_the_core():
+    """Each of ``test_protocol_bundle``'s named faults through the C decoder (a START's
+    INVALID_BUNDLE with this reason): refused, with the status of that fault."""
+    faults = named_faults()
+    assert faults.keys() == CORE_NAMES.keys()
+    for needle, mutated in faults.items():
+        with pytest.raises(BundleRefusedError) as refused:
+            CoreBundle(mutated)
+        assert refused.value.name == CORE_NAMES[needle], needle
+        assert refused.value.name == status_name(refused.value.status)
+        assert not station_accepts(mutated)
 
 
 def hostile_records(planned: bytes, count: int) -> list[bytes]:

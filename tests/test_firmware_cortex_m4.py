@@ -20,7 +20,7 @@ ARM = "arm-none-eabi-"
 TOOLS = ("gcc", "size", "objdump")
 FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os"]
 API = ("hg_bundle_decode", "hg_bundle_header", "hg_reference_at", "hg_gains_at",
-       "hg_load_mass_at", "hg_control_law", "hg_flown_reference", "hg_track", "hg_crc32",
+       "hg_load_mass_at", "hg_control_law", "hg_flown_reference", "hg_track", "hg_mix", "hg_crc32",
        "hg_status_name", "hg_sizeof", "hg_app_init", "hg_app_handle", "hg_mission_flying",
        "hg_mission_finish", "hg_supervisor_init", "hg_supervise", "hg_supervisor_takeoff",
        "hg_supervisor_goto", "hg_supervisor_land", "hg_supervisor_stop",

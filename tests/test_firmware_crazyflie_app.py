@@ -530,3 +530,78 @@ def test_a_head_borrowing_gains_flies_them_and_one_with_no_plan_to_lend_them_is_
     end = reference_at(bundle, DURATION)[0][0:3]
     assert out.control_mode == LEGACY and list(out.pid_position) == pytest.approx(end, abs=1e-5)
     assert drone.start_plan(1, head_blob, drone.now + 0.2) is StartStatus.UNFLYABLE
+
+
+def test_a_rod_pose_lost_in_a_plan_hovers_then_lands_and_cuts_the_motors(library, tmp_path, plan):
+    """The pose watchdog (``poseTimeout`` 0.5 s): with no rod pose in a plan the drone hovers
+    where its estimate is for ``failsafeHover`` (1 s), then lands from there and cuts the
+    motors at touchdown; latched: a rod pose coming back in the hover does not resume the
+    plan or stop the landing."""
+    bundle, _ = plan
+    drone, start_time = flying_plan(library, tmp_path, plan)
+    drone.run(0.3)
+    here = reference_at(bundle, drone.now - start_time)[0][0:3]
+    drone.set_state(here)  # the estimate (in PLAN the stock PID does not move it)
+    drone.variable("param", "hookgrasp", "landingSpeed").value = 1.0
+    drone.lib.hgtest_rod_every(0)
+    lost = drone.now  # the last rod pose came at most 10 ms before
+    drone.run(0.45)
+    assert drone.mode == PLAN
+    out = drone.run(0.1)
+    assert drone.mode == HOVER and out.control_mode == LEGACY
+    assert list(out.pid_position) == pytest.approx(here, abs=1e-6)
+    drone.lib.hgtest_rod_every(10)  # the rod pose is back: the failsafe goes on
+    out = drone.run(lost + 1.45 - drone.now)
+    assert drone.mode == HOVER and list(out.pid_position) == pytest.approx(here, abs=1e-6)
+    while drone.mode == HOVER and drone.now < lost + 1.55:
+        drone.run(0.002)
+    assert drone.mode == LAND
+    heights = []
+    for _ in range(2000):
+        out = drone.run(0.002)
+        if drone.mode != LAND:
+            break
+        assert out.control_mode == LEGACY
+        assert list(out.pid_position[0:2]) == pytest.approx(here[0:2], abs=1e-6)
+        heights.append(out.pid_position[2])
+    assert drone.mode == LANDED
+    assert np.all(np.diff(heights) < 0) and heights[0] > here[2] - 0.01
+    assert TOUCHDOWN - 0.003 < heights[-1] <= TOUCHDOWN + 0.02
+    out = drone.run(0.3)
+    assert (out.control_mode, out.thrust_si, *out.torque) == (FORCE_TORQUE, 0, 0, 0, 0)
+    assert drone.mode == LANDED
+
+
+def test_an_estimate_outside_the_param_fence_lands(library, tmp_path, plan):
+    """The geofence of the ``hookgrasp`` params (``fenceHalfWidth``, ``fenceTop``,
+    ``fenceMargin``, read at every tick): an estimate more than the margin outside it lands
+    from where it is, in a plan and in a hover; within the margin the drone flies on."""
+    drone, _ = flying_plan(library, tmp_path, plan)
+    drone.run(0.2)
+    drone.set_state((1.4, 0.0, 1.3))  # inside the default fence, ±2.5 m
+    drone.run(0.05)
+    assert drone.mode == PLAN
+    drone.variable("param", "hookgrasp", "fenceHalfWidth").value = 1.0
+    drone.set_state((1.25, 0.0, 1.3))  # outside 1.0 m but within the 0.3 m margin
+    drone.run(0.05)
+    assert drone.mode == PLAN
+    drone.set_state((1.4, 0.0, 1.3))
+    out = drone.run(0.004)
+    assert drone.mode == LAND and out.control_mode == LEGACY
+    assert list(out.pid_position) == pytest.approx([1.4, 0.0, 1.3], abs=2e-3)
+    descent = drone.run(0.2).pid_position[2]
+    assert 1.2 < descent < 1.3 - 0.02 and drone.mode == LAND
+
+    drone = Drone(library, tmp_path, (0.0, 0.0, 0.05))
+    drone.high_level(takeoff(1.0, 0.5))
+    drone.run(0.6)
+    assert drone.mode == HOVER
+    drone.variable("param", "hookgrasp", "fenceTop").value = 1.2
+    drone.lib.hgtest_follow(0)  # the estimate stays where the test puts it
+    drone.set_state((0.0, 0.0, 1.45))  # within the margin above the top
+    drone.run(0.05)
+    assert drone.mode == HOVER
+    drone.set_state((0.2, -0.1, 1.55))
+    out = drone.run(0.004)
+    assert drone.mode == LAND
+    assert list(out.pid_position) == pytest.approx([0.2, -0.1, 1.55], abs=2e-3)

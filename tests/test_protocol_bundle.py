@@ -190,9 +190,10 @@ def test_mutations_behind_a_fixed_crc_give_a_bundle_or_protocol_error(bundle, da
     assert isinstance(decoded, Bundle)
 
 
-def test_specific_faults_are_named():
+def named_faults() -> dict[str, bytes]:
+    """``simple_bundle()``'s bytes with one fault each, under a word of the station's error."""
     data = encode_bundle(simple_bundle())
-    cases = {
+    return {
         "wrong magic": recrc(b"XXXX" + data[4:]),
         "format version": patch(data, 4, "<H", FORMAT_VERSION + 1),
         "header length": patch(data, 6, "<H", 60),
@@ -207,19 +208,15 @@ def test_specific_faults_are_named():
         "not strictly increasing": patch(data, HEADER_SIZE + 4, "<dd", 0.0, 0.0),
         "truncated": data[:-7],
         "trailing": recrc(data[:-4] + b"\0" + data[-4:]),
+        # reference block: head 4, breaks 16, pieces 2, then channel 0: offset f32, scale f32
+        "not finite": patch(data, HEADER_SIZE + 4 + 16 + 2, "<f", float("inf")),
     }
-    for needle, mutated in cases.items():
+
+
+def test_specific_faults_are_named():
+    for needle, mutated in named_faults().items():
         with pytest.raises(ProtocolError, match=needle):
             decode_bundle(mutated)
-
-
-def test_non_finite_coefficients_are_rejected():
-    data = bytearray(encode_bundle(simple_bundle()))
-    # reference block: head 4, breaks 16, pieces 2, then channel 0: offset f32, scale f32
-    channel = HEADER_SIZE + 4 + 16 + 2
-    struct.pack_into("<f", data, channel, float("inf"))
-    with pytest.raises(ProtocolError, match="not finite"):
-        decode_bundle(recrc(bytes(data)))
 
 
 def test_protocol_error_is_a_driver_error_and_a_value_error():

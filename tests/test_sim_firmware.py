@@ -1,12 +1,10 @@
-"""The fake firmware on its own and in the world: plan checks, slots, mixer, failsafes."""
+"""The fake firmware on its own and in the world: plan checks, slots, failsafes."""
 
 import zlib
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from test_control_cases import hover_plan
 from test_sim_cases import make_bundle
 
@@ -19,8 +17,7 @@ from groundstation.config.mission_file import load_mission, shipped_missions
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.reference import reference_from_plan
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.model.rotors import RotorLimits, allocation_matrix
-from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain, prioritize
+from sim_bridge.firmware import DroneFirmware, FirmwareConfig, Mode, hover_gain
 from sim_bridge.firmware_interface import DroneCommand
 from sim_bridge.onboard_tracking import CoreBundle
 from sim_bridge.world_runner import MocapFeed, WorldRunner, scenario_with_drone
@@ -67,30 +64,6 @@ def test_hover_gain_stabilizes_the_model_at_hover():
     xi[8] = 0.7
     a, b = Linearization(MODEL).jacobians(xi, [MODEL.params.hover_thrust(mass), 0, 0, 0], mass)
     assert np.linalg.eigvals(a - b @ gain).real.max() < 0
-
-
-@settings(max_examples=200, deadline=None)
-@given(
-    st.floats(-2.0, 70.0),
-    st.floats(-2.0, 2.0),
-    st.floats(-2.0, 2.0),
-    st.floats(-1.0, 1.0),
-)
-def test_prioritized_inputs_are_reachable_and_keep_what_they_can(thrust, tx, ty, tz):
-    allocation = allocation_matrix(MODEL.params.quadrotor)
-    f_max = RotorLimits().thrust_max
-    u = np.array([thrust, tx, ty, tz])
-    rotors = prioritize(u, np.linalg.inv(allocation), f_max)
-    out = allocation @ rotors
-    assert np.all(rotors >= -1e-9) and np.all(rotors <= f_max + 1e-9)
-    wanted = np.linalg.solve(allocation, u)
-    if np.all(wanted >= 0) and np.all(wanted <= f_max):
-        np.testing.assert_allclose(out, u, atol=1e-9)
-    elif 0 <= thrust <= 4 * f_max:
-        tilt_ok = np.linalg.solve(allocation, [thrust, tx, ty, 0.0])
-        if np.all(tilt_ok >= 0) and np.all(tilt_ok <= f_max):
-            np.testing.assert_allclose(out[:3], u[:3], atol=1e-9)  # only yaw gave way
-            assert abs(out[3]) <= abs(tz) + 1e-12
 
 
 def upload(firmware: DroneFirmware, slot: int, blob: bytes, tag: int = 1) -> None:

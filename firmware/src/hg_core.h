@@ -54,6 +54,7 @@ extern "C" {
 #define HG_MIN_SIZE (HG_HEADER_SIZE + HG_CRC_SIZE)
 #define HG_STATES 16
 #define HG_INPUTS 4
+#define HG_ROTORS 4
 #define HG_YAW 8
 #define HG_REFERENCE_CHANNELS (HG_STATES + HG_INPUTS)
 #define HG_GAIN_CHANNELS (HG_INPUTS * HG_STATES)
@@ -229,6 +230,19 @@ float hg_wrap_angle(float angle);
 hg_status hg_control_law(const float xi[HG_STATES], const float xi_ref[HG_STATES],
                          const float u_ref[HG_INPUTS], const float gain[HG_GAIN_CHANNELS],
                          const hg_limits *limits, float u[HG_INPUTS]);
+
+/* The rotor thrusts f [N] (mixer order) nearest u = [F, tau_x, tau_y, tau_z] that the rotors
+ * can produce, each in [0, rotor_max], the yaw torque given up first, then roll and pitch
+ * (a rotor clipped alone would change the total thrust: a small yaw torque asks for a large
+ * differential thrust). inverse is A^-1, row-major 4 x 4 (rotor r, input c at 4 r + c), of
+ * the allocation u = A f. With F clamped to [0, 4 rotor_max]: f = A^-1 u if every rotor is
+ * in range; else f = f_F + s_t f_t + s_z f_z, f_F, f_t and f_z the rotor thrusts of F, of
+ * (tau_x, tau_y) and of tau_z alone, s_t the largest scale in [0, 1] that keeps
+ * f_F + s_t f_t in range, s_z the largest that then keeps f in range if s_t = 1 (else 0),
+ * each rotor finally clamped to [0, rotor_max] (float32). HG_ERR_NOT_FINITE (f all 0) if u
+ * or inverse is not finite or rotor_max is not a finite number > 0. */
+hg_status hg_mix(const float u[HG_INPUTS], const float inverse[HG_ROTORS * HG_INPUTS],
+                 float rotor_max, float thrust[HG_ROTORS]);
 
 /* The reference the firmware flies at plan time t: xi*(t) moved by the shift and its rate,
  * u*(t + lead), less the payload's weight when unloaded. */

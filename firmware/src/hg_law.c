@@ -1,7 +1,9 @@
 /*
  * The tracking law of groundstation/control/onboard.py and the reference the firmware flies
  * (sim_bridge/firmware.py): the station's shift and its filter, feed-forward lead and the
- * payload's weight when unloaded.
+ * payload's weight when unloaded; and the mixer's saturation (hg_mix): the rotor thrusts
+ * nearest the law's input that the rotors can produce, the yaw torque given up first, then
+ * roll and pitch, the total thrust kept where the rotors can give it.
  */
 #include "hg_core.h"
 
@@ -231,4 +233,81 @@ hg_status hg_track(const hg_bundle *bundle, const hg_tracking *tracking,
         status = hg_control_law(xi, xi_ref, u_ref, gain, limits, u);
     }
     return status;
+}
+
+/* f = inverse * (the input's entries first .. last - 1, the others taken as 0). */
+static void rotor_thrusts(const float inverse[HG_ROTORS * HG_INPUTS], const float u[HG_INPUTS],
+                          unsigned first, unsigned last, float f[HG_ROTORS])
+{
+    unsigned r, c;
+    for (r = 0; r < HG_ROTORS; ++r) {
+        float sum = 0.0f;
+        for (c = first; c < last; ++c) {
+            sum += inverse[HG_INPUTS * r + c] * u[c];
+        }
+        f[r] = sum;
+    }
+}
+
+/* Largest s in [0, 1] with 0 <= base + s direction <= high on every rotor (base inside). */
+static float largest_scale(const float base[HG_ROTORS], const float direction[HG_ROTORS],
+                           float high)
+{
+    float scale = 1.0f;
+    unsigned r;
+    for (r = 0; r < HG_ROTORS; ++r) {
+        float f0 = base[r], d = direction[r], limit = scale;
+        if (d > 0.0f && f0 + d > high) {
+            limit = (high - f0) / d;
+        } else if (d < 0.0f && f0 + d < 0.0f) {
+            limit = -f0 / d;
+        }
+        scale = limit < scale ? limit : scale;
+    }
+    return scale > 0.0f ? scale : 0.0f;
+}
+
+hg_status hg_mix(const float u[HG_INPUTS], const float inverse[HG_ROTORS * HG_INPUTS],
+                 float rotor_max, float thrust[HG_ROTORS])
+{
+    float v[HG_INPUTS], wanted[HG_ROTORS], base[HG_ROTORS], tilt[HG_ROTORS], yaw[HG_ROTORS];
+    float tilt_scale, yaw_scale;
+    unsigned r;
+    int fits = 1;
+    if (u == NULL || inverse == NULL || thrust == NULL) {
+        return HG_ERR_NULL;
+    }
+    for (r = 0; r < HG_ROTORS; ++r) {
+        thrust[r] = 0.0f;
+    }
+    if (!all_finite(u, HG_INPUTS) || !all_finite(inverse, HG_ROTORS * HG_INPUTS) ||
+        !isfinite(rotor_max) || !(rotor_max > 0.0f)) {
+        return HG_ERR_NOT_FINITE;
+    }
+    for (r = 0; r < HG_INPUTS; ++r) {
+        v[r] = u[r];
+    }
+    v[0] = clamp(u[0], 0.0f, (float)HG_ROTORS * rotor_max);
+    rotor_thrusts(inverse, v, 0, HG_INPUTS, wanted);
+    for (r = 0; r < HG_ROTORS; ++r) {
+        fits = fits && wanted[r] >= 0.0f && wanted[r] <= rotor_max;
+    }
+    if (fits) { /* reachable as it is (yaw may be what keeps a rotor above zero) */
+        for (r = 0; r < HG_ROTORS; ++r) {
+            thrust[r] = wanted[r];
+        }
+        return HG_OK;
+    }
+    rotor_thrusts(inverse, v, 0, 1, base);
+    rotor_thrusts(inverse, v, 1, 3, tilt);
+    rotor_thrusts(inverse, v, 3, 4, yaw);
+    tilt_scale = largest_scale(base, tilt, rotor_max);
+    for (r = 0; r < HG_ROTORS; ++r) {
+        base[r] += tilt_scale * tilt[r];
+    }
+    yaw_scale = tilt_scale == 1.0f ? largest_scale(base, yaw, rotor_max) : 0.0f;
+    for (r = 0; r < HG_ROTORS; ++r) {
+        thrust[r] = clamp(base[r] + yaw_scale * yaw[r], 0.0f, rotor_max);
+    }
+    return HG_OK;
 }

@@ -1,8 +1,8 @@
 """The quadrotor's four rotors: their thrust limit, where they sit, and the allocation.
 
 The allocation maps the rotor thrusts f [N] to the body wrench u = [F, τ_x, τ_y, τ_z] the
-model's dynamics take (eq. 1); the firmware's mixer inverts it
-(:func:`sim_bridge.mixer.prioritize`). Rotors in mixer order, with
+model's dynamics take (eq. 1); the firmware's mixer inverts it (``hg_mix`` of the onboard
+core, :class:`sim_bridge.onboard_core.CoreMixer`). Rotors in mixer order, with
 x_front, x_rear, y, z from :class:`~groundstation.model.params.Quadrotor` (lab §1):
 
 ====  ===========  ==================================  ==========
