@@ -173,7 +173,9 @@ class Station(PlanWatch, StationCommands):
                 self.feed(sm.Failure(str(error)))
 
     def preflight_problems(self) -> tuple[str, ...]:
-        """What forbids take-off: missing bodies, the drone away from its start, the link."""
+        """What forbids take-off: missing bodies, the drone away from its start, the link, a
+        battery below 3.4 V. An unknown battery (no telemetry yet, no reading, or one that
+        is NaN or infinite) forbids nothing."""
         problems = []
         tracked = set(self.tracks)
         if self.rod is not None:
@@ -199,7 +201,7 @@ class Station(PlanWatch, StationCommands):
         if not statistics.connected or statistics.lost:
             problems.append("the drone link is down")
         battery = math.nan if self.telemetry is None else self.telemetry.battery
-        if battery < 3.4:
+        if math.isfinite(battery) and battery < 3.4:
             problems.append(f"battery at {battery:.2f} V")
         return tuple(problems)
 
@@ -430,6 +432,7 @@ def natnet_config(options: StationOptions) -> NatNetConfig:
         data_port=options.natnet_data_port,
         multicast=options.natnet_multicast,
         multicast_group=options.natnet_multicast_group,
+        stream_port=options.natnet_stream_port,
         required_bodies=options.bodies.required(),
         frame_timeout=0.25,
     )

@@ -4,8 +4,11 @@ It listens like an autopilot's UDP port (the station connects with ``udpout://ho
 or also sends to a station that listens from the start (``station``; the station on
 ``udpin://host:port``, as an autopilot streams to a GCS port). It answers the last sender of
 a datagram that held a correctly signed frame (without a key: any decoded frame) from the
-station's system, the system of the first accepted message; until one has, the first
-datagram's sender (:class:`~drivers.mavlink.peer.PeerAddress`). Every datagram is parsed
+station's system, the system of the first accepted message that is not the vehicle's own
+(its own frames echoed back introduce nobody); until one has, the first datagram's sender
+(:class:`~drivers.mavlink.peer.PeerAddress`). Only messages from the station's system count
+as heard from it (:attr:`~FakeMavlinkVehicle.last_packet`, which the link-loss failsafe
+reads); the others are counted in ``counters["not_station"]``. Every datagram is parsed
 by pymavlink's own MAVLink 2 codec (one datagram holds whole frames; a partial frame left at
 its end is dropped). The vehicle hands a :class:`~sim_bridge.firmware_interface.Firmware`,
 the same plug-in the fake Crazyflie drives, only decoded things in the world frame
@@ -73,6 +76,7 @@ from drivers.mavlink.protocol import (
     world_to_ned,
 )
 from drivers.mavlink.signing import SigningCodec
+from drivers.mavlink.telemetry import NO_BATTERY
 from drivers.protocol.chunking import TUNNEL_FRAMING, TUNNEL_PAYLOAD_TYPE
 from sim_bridge.firmware_interface import Firmware, MocapEchoFirmware
 from sim_bridge.onboard_app import MAX_BUNDLE, AppEvent
@@ -168,7 +172,8 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self.refused: Counter[str] = Counter()
         """Messages refused by signing, by message name."""
         self.last_packet = -math.inf
-        """Vehicle-clock time [s] of the last accepted message (for link watchdogs)."""
+        """Vehicle-clock time [s] of the last accepted message from the station's system
+        (for link watchdogs)."""
         self._rng = np.random.default_rng(seed)
         self._mav = SigningCodec(self, srcSystem=system, srcComponent=component)
         self._mav.robust_parsing = True
@@ -186,7 +191,7 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self._peer = PeerAddress(
             "fake MAVLink vehicle",
             signed=signing_key is not None,
-            introduces=lambda message: True,
+            introduces=lambda message: message.get_srcSystem() != system,
             address=station,
             answer_first=True,
         )
@@ -325,14 +330,18 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
         self._act(parse_datagram(self._mav, data))
 
     def _act(self, messages: list) -> None:
-        """Handle each accepted message; a refused one (``BAD_DATA``) is only counted."""
+        """Handle each accepted message; a refused one (``BAD_DATA``) is only counted. Only
+        a message from the station counts as received and refreshes :attr:`last_packet`."""
         for message in messages:
             kind = message.get_type()
             if kind == "BAD_DATA":
                 self._bad(message)
                 continue
-            self.counters["received"] += 1
-            self.last_packet = self.drone_time()
+            if self._from_station(message):
+                self.counters["received"] += 1
+                self.last_packet = self.drone_time()
+            else:
+                self.counters["not_station"] += 1
             handler = self._HANDLERS.get(kind)
             if handler is None:
                 self.counters["unhandled"] += 1
@@ -344,6 +353,13 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             except ProtocolError as error:
                 self.counters["malformed"] += 1
                 logger.debug("malformed %s: %s", kind, error)
+
+    def _from_station(self, message) -> bool:
+        """Whether ``message`` is from the station's system; while none is known (datagrams
+        fed by :meth:`handle_datagram`), from any system but the vehicle's own."""
+        station = self._peer.system
+        source = message.get_srcSystem()
+        return source == station if station is not None else source != self.system
 
     def _bad(self, message) -> None:
         if "signature" not in str(message.reason):
@@ -447,11 +463,17 @@ class FakeMavlinkVehicle(asyncio.DatagramProtocol):
             (MISSION_SLOT, "mission.slot"),
             (PLAN_ID, "mission.plan_id"),
         ):
-            value = (int(get(key)) + 2**31) % 2**32 - 2**31  # wrapped into int32
+            raw = get(key)
+            if not math.isfinite(raw):  # no number to send: the station keeps the last
+                continue
+            value = (int(raw) + 2**31) % 2**32 - 2**31  # wrapped into int32
             send(mavlink.MAVLink_named_value_int_message(stamp, name.encode(), value))
         self.counters["telemetry"] += 1
         if (self.counters["telemetry"] - 1) % max(1, round(self.telemetry_rate)) == 0:
-            millivolts = min(0xFFFE, max(0, round(get("pm.vbat") * 1000)))
+            volts = get("pm.vbat")
+            millivolts = NO_BATTERY  # the vehicle does not know
+            if math.isfinite(volts):
+                millivolts = min(0xFFFE, max(0, round(volts * 1000)))
             status = (0, 0, 0, 0, millivolts, -1, -1, 0, 0, 0, 0, 0, 0)
             send(mavlink.MAVLink_sys_status_message(*status))
         position, velocity = world_to_ned(state[:3]), world_to_ned(state[3:6])

@@ -230,6 +230,11 @@ class FakeNatNetServer:
         return self._command.get_extra_info("sockname")[:2]
 
     @property
+    def data_address(self) -> tuple[str, int]:
+        """The address and port frames are sent from (the client's ``stream_port``)."""
+        return self._data.get_extra_info("sockname")[:2]
+
+    @property
     def clients(self) -> tuple[tuple, ...]:
         """Unicast clients currently receiving frames."""
         return tuple(self._clients)

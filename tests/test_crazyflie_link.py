@@ -6,6 +6,7 @@ then the radio is impaired. Run with ``-s`` to see the upload figures.
 """
 
 import asyncio
+import math
 import socket
 import subprocess
 import sys
@@ -386,3 +387,33 @@ def test_the_link_tracks_a_skewed_drone_clock_and_starts_on_it(bundle_bytes, tmp
     print(f"\nskew {stats.clock_skew:.5f} (true {skew}), start {start_time - truth:+.4f} s off")
     assert stats.clock_skew == pytest.approx(skew, abs=3e-3)
     assert start_time == pytest.approx(truth, abs=0.05)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_log_values_are_dropped_and_every_sample_stays_finite(bad, tmp_path):
+    """The firmware logs a NaN or infinite hook angle (state block) and x (pose block): the
+    angle keeps its last finite value, a pose block holding one makes no sample, and each
+    dropped value is counted; once x is finite again the samples carry it."""
+    firmware = MocapEchoFirmware()
+    firmware.hook_angles = (0.25, -0.5)
+    firmware.position = np.array([0.5, -0.25, 1.0])
+
+    async def scenario():
+        async with FakeCrazyflie(firmware, port=0) as fake, connect(fake, tmp_path) as link:
+            samples = link.telemetry()
+            while (await anext(samples)).hook_angles[0] != 0.25:
+                pass
+            firmware.hook_angles = (bad, -0.5)
+            firmware.position = np.array([bad, -0.25, 1.0])
+            await wait_until(lambda: min(link.refused["pose"], link.refused["state"]) >= 3, 2.0)
+            firmware.position = np.array([0.75, -0.25, 1.0])
+            received = [await anext(samples)]
+            while received[-1].position[0] != 0.75:
+                received.append(await anext(samples))
+            await samples.aclose()
+            return received
+
+    received = run(scenario)
+    for sample in received:
+        assert np.all(np.isfinite(sample.position)) and np.all(np.isfinite(sample.hook_angles))
+    assert received[-1].hook_angles.tolist() == [0.25, -0.5]

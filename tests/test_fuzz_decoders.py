@@ -10,12 +10,15 @@ import asyncio
 import math
 import random
 import struct
+import tempfile
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from link_fixtures import mission_bundle_bytes
 from pymavlink.dialects.v20 import common as mavlink
+from test_hostile_logs import small_log
 
 from drivers.crazyflie.commands import (
     ShiftCommand,
@@ -46,8 +49,12 @@ from drivers.protocol.natnet import (
     parse_server_info,
     split_message,
 )
+from groundstation.config.mission_file import mission_source, parse_mission
+from groundstation.errors import ConfigError
 from groundstation.mission.news import NewsError, TerrainNews, decode_news, encode_news
 from groundstation.model.dynamics import HookedQuadrotor
+from logs import open_log
+from logs.errors import LogReadError
 from sim_bridge.crtp import CrtpPacket, Port, encode_crtp
 from sim_bridge.fake_crazyflie import FakeCrazyflie
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
@@ -230,6 +237,23 @@ def _crtp_fake(data: bytes):
     return asyncio.run(scenario())
 
 
+def _mission(data: bytes):
+    """``data`` as the text of a mission file; bytes that are not UTF-8 become U+FFFD, as
+    :func:`~groundstation.config.mission_file.load_mission` refuses them before parsing."""
+    return parse_mission(data.decode("utf-8", errors="replace"))
+
+
+def _log(data: bytes):
+    """``data`` as a flight log file, read whole: each message's topic, time and sequence
+    number (every message decoded), the metadata and the attachments' names."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "fuzzed.mcap"
+        path.write_bytes(data)
+        log = open_log(path)
+        messages = [(m.topic, m.log_time_ns, m.sequence) for m in log.messages()]
+        return messages, log.metadata(), [a.name for a in log.attachments()]
+
+
 DECODERS = {
     # name: (decoder, seed, typed error)
     "terrain news": (_news, encode_news(TerrainNews(3, 4.2)), NewsError),
@@ -274,6 +298,8 @@ DECODERS = {
     "fake vehicle, signed": (_signed_fake, MAV, ProtocolError),
     "signing codec": (_codec, MAV, ProtocolError),
     "fake Crazyflie CRTP": (_crtp_fake, _framed(CRTP_PACKETS), ProtocolError),
+    "mission file": (_mission, mission_source().read_bytes(), ConfigError),
+    "flight log (MCAP)": (_log, small_log("zstd"), LogReadError),
 }
 
 

@@ -132,6 +132,7 @@ payload = -1
         ),
         (MINIMAL + 'multicast_group = "10.0.0.1"\n', "is not a multicast address"),
         (MINIMAL + "command_port = 70000\n", "natnet.command_port: out of range"),
+        (MINIMAL + "stream_port = 0\n", "natnet.stream_port: out of range"),
         (
             MINIMAL + '[bodies]\ndrone = "cf"\nrod = "cf"\n',
             "bodies.rod: the same body as bodies.drone ('cf')",
@@ -175,6 +176,7 @@ def test_the_example_profile_becomes_the_station_options():
     assert options.bodies == BodyNames("cf7", "cf7_rod", "car", "trailer", 5)
     config = natnet_config(options)  # a multicast client needs the data port (was 0)
     assert (config.multicast, config.data_port, config.required_bodies[-1]) == (True, 1511, 5)
+    assert config.stream_port == 1511  # frames from the server's other ports are dropped
 
 
 PROFILE = """\

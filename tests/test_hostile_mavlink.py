@@ -2,8 +2,9 @@
 
 The fake vehicle is fed datagrams through ``datagram_received`` with a transport that only
 records what it sends (or straight into ``handle_datagram``); the station's codec and
-telemetry are fed frames and messages directly. One test runs the real link against the
-fake on loopback, to show that forged frames move none of the station's link state.
+telemetry are fed frames and messages directly. Two tests run the real link against the
+fake on loopback: forged frames move none of the station's link state, and non-finite
+telemetry from the vehicle spoils none of the station's later samples.
 """
 
 import asyncio
@@ -191,6 +192,51 @@ def test_no_refused_frame_moves_the_fakes_link_state(name):
     assert not fake.armed  # the station's next signed frame is taken
 
 
+class Clock:
+    """A vehicle clock that moves only when told (``fake.drone_time = clock``)."""
+
+    def __init__(self) -> None:
+        self.now = 1.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def own_heartbeat(fake: FakeMavlinkVehicle, wire: Wire) -> bytes:
+    """A HEARTBEAT the vehicle sent, correctly signed with its key, as a reflector returns it."""
+    fake._send_heartbeat()
+    return wire.sent[-1][0]
+
+
+def test_the_vehicles_own_heartbeat_echoed_back_does_not_feed_its_link_watchdog():
+    fake = signed_fake()
+    wire = on_wire(fake)
+    fake.drone_time = clock = Clock()
+    fake.datagram_received(command(codec(KEY), ARM, 1.0), STATION)
+    assert fake.last_packet == 1.0 and fake.counters["received"] == 1
+    clock.now = 2.0
+    fake.datagram_received(own_heartbeat(fake, wire), FORGER)
+    assert fake.last_packet == 1.0 and fake.counters["received"] == 1
+    assert fake.counters["not_station"] == 1 and fake.peer == STATION
+    clock.now = 3.0
+    fake.datagram_received(command(codec(KEY, NOW + 10), ARM, 0.0), STATION)
+    assert fake.last_packet == 3.0 and fake.counters["received"] == 2
+
+
+def test_an_echo_before_the_station_introduces_nobody():
+    """The vehicle streams to a listening station first; its echo arrives before the
+    station has sent anything: it makes no station of the vehicle's own system."""
+    fake = FakeMavlinkVehicle(MocapEchoFirmware(), port=0, signing_key=KEY, station=STATION)
+    fake._mav.signing.timestamp = NOW
+    wire = on_wire(fake)
+    fake.drone_time = clock = Clock()
+    fake.datagram_received(own_heartbeat(fake, wire), FORGER)
+    assert fake.last_packet == -math.inf and fake.peer == STATION
+    clock.now = 2.0
+    fake.datagram_received(command(codec(KEY), ARM, 1.0), STATION)
+    assert fake.armed and fake.last_packet == 2.0 and fake.peer == STATION
+
+
 def test_before_any_accepted_frame_the_fake_answers_the_first_sender():
     fake = signed_fake()
     wire = on_wire(fake)
@@ -274,3 +320,73 @@ def test_a_non_finite_position_makes_no_sample_and_the_next_one_does():
     sample = telemetry.take(position(4.0), 2.0)
     assert sample.position.tolist() == [4.0, -2.0, 3.0]
     assert math.isnan(sample.attitude[0])
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_hook_angles_from_the_vehicle_leave_the_stations_samples_finite(bad):
+    """Over loopback: the fake vehicle's firmware reports a hook angle of NaN or inf, sent
+    as ``NAMED_VALUE_FLOAT`` before every ``LOCAL_POSITION_NED``; every sample the station
+    makes from then on keeps the last finite angle."""
+    firmware = MocapEchoFirmware()
+    firmware.hook_angles = (0.25, -0.5)
+
+    async def scenario():
+        async with (
+            FakeMavlinkVehicle(firmware, port=0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            samples = link.telemetry()
+            while (await anext(samples)).hook_angles[0] != 0.25:
+                pass
+            firmware.hook_angles = (bad, -0.5)
+            since = fake.drone_time() + 0.002  # after the millisecond stamps round
+            later = []
+            while len(later) < 20:
+                sample = await anext(samples)
+                if sample.drone_time > since:
+                    later.append(sample)
+            await samples.aclose()
+            return later
+
+    for sample in run(scenario):
+        assert sample.hook_angles.tolist() == [0.25, -0.5]
+
+
+class UnreadableFirmware(MocapEchoFirmware):
+    """An echo firmware whose battery and mission state read as not finite once told."""
+
+    unreadable = False
+
+    def log_values(self, time):
+        values = dict(super().log_values(time))
+        if self.unreadable:
+            values |= {"pm.vbat": math.nan, "mission.state": math.inf}
+        return values
+
+
+def test_an_unreadable_battery_or_state_keeps_the_vehicles_telemetry_going():
+    """Over loopback: once the firmware's battery and mission state are not finite, the fake
+    vehicle still streams its telemetry, the battery as unknown (``SYS_STATUS``'s 0xFFFF)
+    and without the state it cannot send."""
+    firmware = UnreadableFirmware()
+
+    async def scenario():
+        async with (
+            FakeMavlinkVehicle(firmware, port=0, telemetry_rate=50.0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            samples = link.telemetry()
+            while not (await anext(samples)).battery > 0:
+                pass
+            firmware.unreadable = True
+            since = fake.drone_time() + 0.05
+            later = []
+            while len(later) < 60:
+                sample = await anext(samples)
+                if sample.drone_time > since:
+                    later.append(sample)
+            await samples.aclose()
+            return later
+
+    later = run(scenario)
+    assert math.isnan(later[-1].battery)

@@ -5,15 +5,28 @@ can spoof the stream's source port is played by sending through the server's own
 transport. Nothing here asserts a duration.
 """
 
+import asyncio
 import math
 import socket
 import struct
 
 import numpy as np
 import pytest
-from test_natnet_client import LOCAL, collect, connected, run, server_config, world
+from link_fixtures import wait_until
+from test_natnet_client import (
+    LOCAL,
+    check_poses,
+    client_config,
+    collect,
+    connected,
+    free_udp_port,
+    run,
+    server_config,
+    world,
+)
 
 from drivers.errors import ProtocolError
+from drivers.natnet import NatNetClient
 from drivers.natnet.guard import (
     MAX_JUMP,
     REORDER_WINDOW,
@@ -22,6 +35,7 @@ from drivers.natnet.guard import (
     SourceGuard,
     Verdict,
 )
+from drivers.protocol import natnet
 from drivers.protocol.natnet import (
     FrameOfData,
     ModelDefinitions,
@@ -35,6 +49,7 @@ from drivers.protocol.natnet import (
 )
 from groundstation.errors import ModelDomainError
 from groundstation.estimate.tracks import TrackingFilter, track_body, track_rod
+from sim_bridge.natnet_server import FakeNatNetServer
 
 V41 = NatNetVersion(4, 1)
 BAD = [math.nan, math.inf, -math.inf]
@@ -72,6 +87,81 @@ def test_an_unterminated_string_is_truncation_not_a_crash():
     payload = struct.pack("<ii", 0, 1) + b"x" * 60_000
     with pytest.raises(ProtocolError, match="NUL"):
         parse_frame(payload, NatNetVersion(4, 0))
+
+
+SUFFIX_40 = 16 + 24 + 8 + 2
+"""Bytes of a 4.0 frame's suffix: timecode and timestamp, stamps, precision, flags."""
+
+
+def counting(monkeypatch, name: str) -> list:
+    """Count the calls of the frame parser's item reader ``name`` (the list grows by one each)."""
+    calls, read = [], getattr(natnet, name)
+
+    def counted(*args):
+        calls.append(None)
+        return read(*args)
+
+    monkeypatch.setattr(natnet, name, counted)
+    return calls
+
+
+@pytest.mark.parametrize("version", [NatNetVersion(3, 0), NatNetVersion(4, 0)])
+def test_marker_sets_leaving_no_room_for_the_rest_of_the_frame_are_refused_unwalked(
+    version, monkeypatch
+):
+    """13,105 empty marker sets (a NUL and a zero count, the least a marker set takes) fill
+    a 64 KB datagram: there is no room left for the later sections and the suffix, so the
+    count is refused before one marker set is read."""
+    count = (65535 - 8) // 5
+    payload = struct.pack("<ii", 1, count) + b"\0\0\0\0\0" * count
+    calls = counting(monkeypatch, "_read_marker_set")
+    with pytest.raises(ProtocolError, match=rf"marker sets count {count}: .* needed after"):
+        parse_frame(payload, version)
+    assert calls == []
+
+
+def test_a_marker_count_leaving_no_room_for_the_rest_of_the_frame_is_refused_unread(monkeypatch):
+    """Two marker sets, the first claiming every marker the datagram could hold: its markers
+    would leave no room for the second set, the later counts and the suffix."""
+    room = 65535 - 8 - 2 - 4
+    markers = room // 12
+    payload = struct.pack("<ii", 1, 2) + b"a\0" + struct.pack("<i", markers) + bytes(12 * markers)
+    calls = counting(monkeypatch, "_read_marker_set")
+    with pytest.raises(ProtocolError, match=rf"marker count {markers}: .* needed after"):
+        parse_frame(payload, NatNetVersion(4, 0))
+    assert len(calls) == 1  # the first set's name and count only: no marker was read
+
+
+@pytest.mark.parametrize(
+    "padding, refusal",
+    [
+        (0, r"rigid bodies count 1000: .* needed after the items"),
+        (200, r"rigid bodies: announced size 38200 impossible .* needed after it"),
+    ],
+)
+def test_a_sized_section_leaving_no_room_for_the_later_ones_is_refused_unread(
+    padding, refusal, monkeypatch
+):
+    """4.1: a rigid-body section of 1000 well-formed bodies (and ``padding`` bytes) that
+    takes every byte left: its count, or else its size, leaves no room for the later
+    sections and the suffix."""
+    bodies = b"".join(struct.pack("<i3f4ffh", i, 0, 0, 0, 0, 0, 0, 1, 0, 1) for i in range(1000))
+    section = struct.pack("<ii", 1000, len(bodies) + padding) + bodies + bytes(padding)
+    payload = struct.pack("<i", 1) + struct.pack("<ii", 0, 0) * 2 + section
+    calls = counting(monkeypatch, "_read_rigid_body")
+    with pytest.raises(ProtocolError, match=refusal):
+        parse_frame(payload, V41)
+    assert calls == []
+
+
+def test_a_frame_that_just_holds_its_items_is_read():
+    """The least bytes a 4.0 frame with one empty and one named marker set can take."""
+    sets = b"\0" + struct.pack("<i", 0) + b"all\0" + struct.pack("<i", 1) + bytes(12)
+    payload = struct.pack("<ii", 5, 2) + sets + struct.pack("<i", 0) * 6 + bytes(SUFFIX_40)
+    frame = parse_frame(payload, NatNetVersion(4, 0))
+    assert [(s.name, len(s.markers)) for s in frame.marker_sets] == [("", 0), ("all", 1)]
+    with pytest.raises(ProtocolError):
+        parse_frame(payload[:-1], NatNetVersion(4, 0))
 
 
 # -- frame numbers ---------------------------------------------------------------------------
@@ -120,11 +210,39 @@ def test_sources_by_address_and_port():
     assert guard.classify(("10.0.0.6", 1510), False, 0.0) is Source.FOREIGN
     assert guard.classify(("10.0.0.5", 1510), False, 0.0) is Source.COMMAND
     assert guard.classify(("10.0.0.5", 40000), False, 0.0) is Source.FOREIGN  # no stream yet
+    assert guard.classify(("10.0.0.5", 40000), True, 0.0) is Source.FOREIGN  # no handshake
+    guard.answered()
     assert guard.classify(("10.0.0.5", 40000), True, 0.0) is Source.STREAM  # learnt
     assert guard.classify(("10.0.0.5", 40000), False, 0.1) is Source.STREAM
     assert guard.classify(("10.0.0.5", 40001), True, 0.2) is Source.FOREIGN  # stream alive
     assert guard.classify(("10.0.0.5", 40001), True, 1.0) is Source.STREAM  # after silence
     assert guard.classify(("10.0.0.5", 40000), True, 1.1) is Source.FOREIGN
+
+
+def test_a_stranger_sending_before_the_handshake_does_not_take_the_stream():
+    """Unconfigured: the stranger's frames before SERVERINFO claim nothing, and once the
+    real stream is learnt the stranger's frames never take it over while it flows."""
+    guard = SourceGuard(("10.0.0.5", 1510))
+    stranger, real = ("10.0.0.5", 5000), ("10.0.0.5", 1511)
+    times = [k * 0.01 for k in range(200)]
+    assert {guard.classify(stranger, True, t) for t in times[:50]} == {Source.FOREIGN}
+    guard.answered()
+    assert guard.classify(real, True, times[50]) is Source.STREAM
+    for t in times[51:]:
+        assert guard.classify(stranger, True, t) is Source.FOREIGN
+        assert guard.classify(real, True, t + 0.005) is Source.STREAM
+    assert guard.stream_port == 1511
+
+
+def test_a_configured_stream_port_is_the_only_stream_whatever_comes_first():
+    guard = SourceGuard(("10.0.0.5", 1510), stream_port=1511)
+    stranger, real = ("10.0.0.5", 5000), ("10.0.0.5", 1511)
+    assert guard.classify(real, True, 0.0) is Source.STREAM  # before the handshake too
+    guard.answered()
+    for t in (0.1, 5.0, 60.0):  # the real stream silent for a minute: still nobody else
+        assert guard.classify(stranger, True, t) is Source.FOREIGN
+    assert guard.classify(real, True, 61.0) is Source.STREAM
+    assert guard.stream_port == 1511
 
 
 # -- over sockets --------------------------------------------------------------------------
@@ -162,6 +280,57 @@ def test_unsolicited_model_definitions_relabel_nothing():
     assert stats.foreign == 2 and stats.unsolicited == 2
     for frame in frames:
         assert frame.bodies["bb3"].id == names["bb3"]
+
+
+def withheld_frames(server: FakeNatNetServer) -> asyncio.Event:
+    """Make ``server`` send no frame (it still answers commands) until the event is set."""
+    send, release = server._send, asyncio.Event()
+    server._send = lambda datagram: send(datagram) if release.is_set() else None
+    return release
+
+
+def test_a_stranger_that_sends_first_and_keeps_sending_never_takes_the_stream():
+    """A stranger on the server's address sends frames (plausibly numbered, at 9, 9, 9) to
+    the client's data port from before the client exists to the end. The client, given
+    the server's stream port, drops them after the handshake while the server is still
+    silent, and then delivers the real frames and none of the stranger's."""
+    data_port = free_udp_port()
+    forged_at = (9.0, 9.0, 9.0)
+
+    async def scenario():
+        config = server_config(unicast_to_data_port=True, data_port=data_port)
+        async with FakeNatNetServer(config, world) as server:
+            release = withheld_frames(server)
+            sent = 0
+
+            async def stranger():
+                nonlocal sent
+                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+                    sock.bind((LOCAL, 0))
+                    while True:
+                        forged = frame_bytes(max(server.frame_number, 0) + 1, forged_at)
+                        sock.sendto(forged, (LOCAL, data_port))
+                        sent += 1
+                        await asyncio.sleep(0.005)
+
+            task = asyncio.create_task(stranger())
+            await wait_until(lambda: sent >= 3, 2.0)
+            changes = dict(data_port=data_port, stream_port=server.data_address[1])
+            try:
+                async with NatNetClient(client_config(server, **changes)) as client:
+                    await wait_until(lambda: client.statistics().foreign >= 3, 2.0)
+                    before_stream = client.statistics().foreign
+                    release.set()
+                    frames = await collect(client, 0.3)
+            finally:
+                task.cancel()
+            return client, frames, before_stream
+
+    client, frames, before_stream = run(scenario())
+    assert len(frames) > 30
+    check_poses(frames)  # every body of every frame is the real scene's
+    assert all(f.bodies["bb3"].position != forged_at for f in frames)
+    assert client.statistics().foreign > before_stream  # it went on sending, still dropped
 
 
 def test_a_forged_far_ahead_frame_from_the_stream_port_withholds_nothing():

@@ -5,20 +5,26 @@ the motion capture is the fake NatNet server playing a scripted scene: the drone
 the mission's start pose with the rod hanging, the UGV, trailer and payload standing where
 the mission starts them. The scene reacts to the firmware: it descends once a land command
 arrived, and it injects the fault under test relative to the take-off command. The pipeline
-runs for real in its worker process (it is still planning when the faults strike).
+runs for real in its worker process (it is still planning when the faults strike). The
+pre-flight battery check is tried on a station of its own, with a link that is up.
 """
 
 import asyncio
+import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+from drivers.link import Telemetry
+from groundstation import __version__
 from groundstation.config.mission_file import default_mission
+from groundstation.mission.logbook import StationLog
 from groundstation.mission.options import StationOptions
 from groundstation.mission.state_machine import Phase
 from groundstation.mission.timing import MissionTiming
 from groundstation.scenario import Scenario
-from groundstation.station import run_mission
+from groundstation.station import Station, run_mission
 from groundstation.twin.predictor import measure
 from logs import Topic, open_log
 from sim_bridge.fake_crazyflie import FakeCrazyflie
@@ -193,3 +199,44 @@ def test_ctrl_c_lands_the_drone_and_closes_the_log(tmp_path):
     log = open_log(tmp_path / "flight.mcap")
     assert not log.recovered  # closed properly: summary and footer written
     assert any("landing" in r for r in event_reasons(log.path))
+
+
+class LinkUp:
+    """What the pre-flight check asks of a link that is up."""
+
+    def statistics(self) -> SimpleNamespace:
+        return SimpleNamespace(connected=True, lost=False)
+
+
+@pytest.mark.parametrize(
+    "battery, problem",
+    [
+        (None, None),  # no telemetry yet
+        (math.nan, None),  # no reading (MAVLink's "unknown" too)
+        (math.inf, None),
+        (-math.inf, None),
+        (3.9, None),
+        (3.2, "battery at 3.20 V"),
+    ],
+)
+def test_a_non_finite_battery_reading_is_unknown_like_a_missing_one(tmp_path, battery, problem):
+    options = StationOptions(
+        mission=default_mission(), drone_uri="udp://127.0.0.1:1", log_path=tmp_path / "f.mcap"
+    )
+
+    async def problems() -> tuple[str, ...]:
+        log = StationLog.open(options.log_path, options.log_metadata(__version__))
+        try:
+            station = Station(options, log)
+            station.link = LinkUp()
+            if battery is not None:
+                zeros = np.zeros(3)
+                station.telemetry = Telemetry(
+                    0.0, 0.0, zeros, zeros, zeros, zeros[:2], battery, 0, 0
+                )
+            return station.preflight_problems()
+        finally:
+            log.close()
+
+    found = [p for p in asyncio.run(problems()) if p.startswith("battery")]
+    assert found == ([problem] if problem else [])

@@ -13,8 +13,9 @@ rod's pose on the APP port channel 1 as 7 float32 (the AIMotionLab firmware's lo
 lab §11); the bundle over the app channel, paced and acknowledged by :mod:`drivers.upload`;
 START (a refusal raises :class:`~drivers.errors.StartRefusedError` with the drone's status and
 reason) and the clock exchange of :mod:`.commands` (the clock fit of :mod:`drivers.clock`); land
-and stop by the high-level commander; telemetry from two log blocks; latency from cflib's echo
-pings. What every link shares (statistics, streams, close) is :class:`drivers.link_base.LinkBase`.
+and stop by the high-level commander; telemetry from two log blocks (a NaN or infinite value
+dropped); latency from cflib's echo pings. What every link shares (statistics, streams,
+close) is :class:`drivers.link_base.LinkBase`.
 
 Why the app channel and not cflib's memory writes for the bundle: a memory write is
 stop-and-wait (24 bytes per packet, one request in flight, a 1 s resend timeout, no resend at
@@ -32,6 +33,7 @@ import logging
 import math
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import cflib.crtp
@@ -64,6 +66,8 @@ class CrazyflieLink(CrtpAppLink):
         self._sender = SendThread(cf.send_packet)
         self._connected_future: asyncio.Future | None = None
         self._state_values: dict[str, float] = {}
+        self.refused: Counter[str] = Counter()
+        """Log values dropped for being NaN or infinite, by log block (``pose``, ``state``)."""
         self._stamp = (0, 0)
         cf.connected.add_callback(lambda uri: self._post(self._on_connected, None))
         cf.connection_failed.add_callback(lambda uri, why: self._post(self._on_connected, why))
@@ -210,11 +214,19 @@ class CrazyflieLink(CrtpAppLink):
             config.start()
 
     def _on_log(self, block: str, stamp: int, data: dict) -> None:
+        """One log block's values. A NaN or infinite value is dropped (counted in
+        :attr:`refused` by block): in the state block it leaves the variable as it was, in
+        the pose block it makes no sample, as the MAVLink link does with such messages."""
         previous, wraps = self._stamp
         wraps += stamp < previous - (1 << 23)
         self._stamp = (stamp, wraps)
+        finite = {name: value for name, value in data.items() if math.isfinite(value)}
+        if len(finite) < len(data):
+            self.refused[block] += len(data) - len(finite)
         if block == "state":
-            self._state_values.update(data)
+            self._state_values.update(finite)
+            return
+        if len(finite) < len(data):
             return
         values = self._state_values
 

@@ -8,15 +8,16 @@ rigid bodies' names and ids), and in unicast mode a KEEPALIVE every
 SDK's own sample allows in unicast mode, on the command socket; both are read.
 
 Only datagrams from the server's address are read, and of those only replies from its
-command port and frames from the port it streams from (:class:`~.guard.SourceGuard`);
-others are counted as ``foreign`` and dropped unread. A MODELDEF is taken only in reply to
-the client's own request, or pushed from the stream's port; others are ``unsolicited``.
-Datagrams from the server that do not parse, NaN and infinite numbers included, are counted
-as ``malformed`` and dropped. Frame numbers are judged by :class:`~.guard.FrameSequence`:
-a repeat or a reordered frame is ``stale``, gaps are ``lost``, and a frame numbered far from
-the last is ``held`` until the next frame confirms it, so no single frame can withhold the
-ones after it. A tracked body whose quaternion is far from unit length is delivered as
-untracked (``non_rotation``).
+command port and frames from the port it streams from (:class:`~.guard.SourceGuard`: the
+configured :attr:`NatNetConfig.stream_port`, or the port of the first frame after
+SERVERINFO); others are counted as ``foreign`` and dropped unread. A MODELDEF is taken
+only in reply to the client's own request, or pushed from the stream's port; others are
+``unsolicited``. Datagrams from the server that do not parse, NaN and infinite numbers
+included, are counted as ``malformed`` and dropped. Frame numbers are judged by
+:class:`~.guard.FrameSequence`: a repeat or a reordered frame is ``stale``, gaps are
+``lost``, and a frame numbered far from the last is ``held`` until the next frame confirms
+it, so no single frame can withhold the ones after it. A tracked body whose quaternion is
+far from unit length is delivered as untracked (``non_rotation``).
 
 Times: every frame carries its arrival on the station clock (``time.monotonic`` unless
 another clock is injected) and its camera mid-exposure mapped onto that clock through the
@@ -154,7 +155,7 @@ class NatNetClient:
         except OSError as error:
             raise LinkError(f"NatNet server {config.server_address!r}: {error}") from error
         self._server = infos[0][4][:2]
-        self._guard = SourceGuard(self._server)
+        self._guard = SourceGuard(self._server, config.stream_port)
         try:
             self._command = await self._endpoint(self._command_socket())
             await self._endpoint(self._data_socket())
@@ -397,6 +398,8 @@ class NatNetClient:
                 future = self._replies[message_id]
                 if not future.done():
                     future.set_result(payload)
+                if message_id == MessageId.SERVERINFO:  # frames after it may name the stream
+                    guard.answered()
             elif message_id == MessageId.MODELDEF:
                 if source is not Source.STREAM or self._server_info is None:
                     self._counts["unsolicited"] += 1

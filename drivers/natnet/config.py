@@ -29,6 +29,11 @@ class NatNetConfig:
         The server's command port [UDP].
     data_port
         Local port frames arrive on [UDP]; 0 lets the OS choose (unicast only).
+    stream_port
+        The server's port frames are sent from [UDP] (Motive: its data port, 1511 unless
+        changed); frames from any other port are dropped. None: learnt from the first frame
+        after the handshake (:class:`~drivers.natnet.guard.SourceGuard`), which a stranger
+        on the server's address sending frames all along may win.
     multicast
         True to join :attr:`multicast_group` for frames; False for unicast.
     multicast_group
@@ -56,6 +61,7 @@ class NatNetConfig:
     local_address: str = "0.0.0.0"
     command_port: int = DEFAULT_COMMAND_PORT
     data_port: int = DEFAULT_DATA_PORT
+    stream_port: int | None = None
     multicast: bool = True
     multicast_group: str = DEFAULT_MULTICAST_GROUP
     requested_version: NatNetVersion = _REQUESTED_VERSION
@@ -73,7 +79,10 @@ class NatNetConfig:
         _ipv4(self.local_address, "local_address")
         if not _ipv4(self.multicast_group, "multicast_group").is_multicast:
             raise InputError(f"multicast_group: {self.multicast_group} is not multicast")
-        for name, low in (("command_port", 1), ("data_port", 0)):
+        ports = [("command_port", 1), ("data_port", 0)]
+        if self.stream_port is not None:
+            ports.append(("stream_port", 1))
+        for name, low in ports:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= 65535:
                 raise InputError(f"{name}: expected a UDP port {low}…65535, got {value!r}")

@@ -5,11 +5,15 @@ Two small state machines, pure (no sockets, no clock of their own), used by
 
 - :class:`SourceGuard`: replies (SERVERINFO, a requested MODELDEF) are read only from the
   server's command port; frames, and a MODELDEF the server pushes unasked, only from the
-  port the server streams from. That port is not announced (SERVERINFO's data port is where
-  frames are sent *to*), so it is learnt from the first frame and kept; another port of the
-  server's address takes over only after the stream has been silent for
-  :data:`STREAM_SILENCE_S`, so a stranger's datagram can neither claim the stream first for
-  good nor interleave with it.
+  port the server streams from. When that port is configured
+  (:attr:`~drivers.natnet.config.NatNetConfig.stream_port`; Motive sends from its data
+  port) no other port is ever the stream. Otherwise it is learnt, as it is not announced
+  (SERVERINFO's data port is where frames are sent *to*): from the first frame after the
+  server answered the handshake (:meth:`SourceGuard.answered`), and kept; another port of
+  the server's address takes over only after the stream has been silent for
+  :data:`STREAM_SILENCE_S`. So a stranger's datagrams before the handshake claim nothing and
+  none interleaves with a flowing stream; but a stranger that sends frames all along may
+  still be first after the handshake, which only a configured port rules out.
 - :class:`FrameSequence`: frame numbers. A frame numbered just above the last is accepted
   (a gap counts as lost), a little below it is stale; one far from the last (more than
   :data:`MAX_JUMP` ahead, or more than :data:`REORDER_WINDOW` behind) is held as the start
@@ -41,12 +45,28 @@ class Source(Enum):
 
 
 class SourceGuard:
-    """Classifies datagrams by source address and port (module docstring)."""
+    """Classifies datagrams by source address and port (module docstring).
 
-    def __init__(self, server: tuple[str, int]) -> None:
+    Parameters
+    ----------
+    server
+        The server's address and command port.
+    stream_port
+        The server's port frames come from; None to learn it once :meth:`answered`.
+    """
+
+    def __init__(self, server: tuple[str, int], stream_port: int | None = None) -> None:
         self.server = server
-        self.stream_port: int | None = None
+        self.stream_port = stream_port
+        self.learns = False
+        """Whether a frame from another port of the server's address may make it the
+        stream's port (after :meth:`answered`, when no stream port was given)."""
+        self._configured = stream_port is not None
         self._stream_heard = -float("inf")
+
+    def answered(self) -> None:
+        """The server answered the handshake: the next frame may name the stream's port."""
+        self.learns = not self._configured
 
     def classify(self, addr: tuple, frame: bool, now: float) -> Source:
         """The source of a datagram from ``addr``; ``frame`` if it is FRAMEOFDATA."""
@@ -61,7 +81,7 @@ class SourceGuard:
             if frame:
                 self._stream_heard = now
             return Source.COMMAND
-        if frame and now - self._stream_heard > STREAM_SILENCE_S:
+        if frame and self.learns and now - self._stream_heard > STREAM_SILENCE_S:
             self.stream_port, self._stream_heard = port, now
             return Source.STREAM
         return Source.FOREIGN

@@ -58,11 +58,14 @@ stays empty) and every other dataset is kept unread as an :class:`OpaqueDataset`
 there are no sizes, so every item is walked; marker sets are then returned, the other
 sections skipped item by item.
 
-Parsers check every count and size against the bytes left, every string they read for its NUL
-and UTF-8, and every float they read for finiteness (a NaN or infinite pose or timestamp
-refuses the whole message); any violation is a :class:`ProtocolError`, and no other
-exception leaves a parser. Packing writes the unused sections empty. Trailing bytes after a
-frame's last field are ignored (NatNet 2's end-of-data tag).
+Parsers check every count and size against the bytes left before reading its items (in a
+frame, against the bytes left less the least its rest needs: the later items, the later
+sections' counts and sizes, the suffix; so a count the datagram cannot hold is refused
+before any item is walked), every string they read for its NUL and UTF-8, and every float
+they read for finiteness (a NaN or infinite pose or timestamp refuses the whole message);
+any violation is a :class:`ProtocolError`, and no other exception leaves a parser. Packing
+writes the unused sections empty. Trailing bytes after a frame's last field are ignored
+(NatNet 2's end-of-data tag).
 
 The module is split for size: framing, versions, connect and server info are in
 :mod:`.natnet_base`, model definitions in :mod:`.natnet_models`, frames of data here; every
@@ -269,10 +272,12 @@ def parse_frame(payload: bytes, version: NatNetVersion) -> FrameOfData:
     version = _frame_version(version)
     reader = _Reader(payload, "NatNet FRAMEOFDATA")
     (frame_number,) = reader.unpack(_I32)
+    suffix = _SUFFIX_TIMECODE.size + _SUFFIX_STAMPS.size + _I16.size
+    suffix += _SUFFIX_PRECISION.size if version.major >= 4 else 0
     if _has_sizes(version):
-        marker_sets, bodies = (), _read_sized_sections(reader)
+        marker_sets, bodies = (), _read_sized_sections(reader, suffix)
     else:
-        marker_sets, bodies = _read_sections(reader)
+        marker_sets, bodies = _read_sections(reader, suffix)
     timecode, timecode_sub, timestamp = reader.finite(_SUFFIX_TIMECODE, "timestamp")
     exposure, received, transmit = reader.unpack(_SUFFIX_STAMPS)
     precision = reader.unpack(_SUFFIX_PRECISION) if version.major >= 4 else (0, 0)
@@ -307,13 +312,18 @@ _SIZED_SECTIONS = (
 )
 
 
-def _read_sized_sections(reader: _Reader) -> tuple[RigidBodyData, ...]:
-    """The rigid bodies of a ≥ 4.1 frame; every other section is skipped by its size."""
+def _read_sized_sections(reader: _Reader, suffix: int) -> tuple[RigidBodyData, ...]:
+    """The rigid bodies of a ≥ 4.1 frame; every other section is skipped by its size.
+
+    Every count and size must leave room for the later sections' count and size fields and
+    the ``suffix`` bytes.
+    """
     bodies = ()
-    for section, least in _SIZED_SECTIONS:
+    for index, (section, least) in enumerate(_SIZED_SECTIONS):
         what = f"FRAMEOFDATA {section}"
-        count = _read_count(reader, f"{what} count", least)
-        size = _read_size(reader, count * least, what)
+        after = suffix + 2 * _I32.size * (len(_SIZED_SECTIONS) - 1 - index)
+        count = _read_count(reader, f"{what} count", least, _I32.size + after)
+        size = _read_size(reader, count * least, what, after)
         if section != "rigid bodies":
             reader.skip(size, what)
             continue
@@ -323,24 +333,39 @@ def _read_sized_sections(reader: _Reader) -> tuple[RigidBodyData, ...]:
     return bodies
 
 
-def _read_sections(reader: _Reader) -> tuple[tuple[MarkerSetData, ...], tuple[RigidBodyData, ...]]:
-    """The marker sets and rigid bodies of a frame before 4.1, walking every section."""
-    marker_sets = _read_items(reader, "marker sets", 5, _read_marker_set)
-    _skip_items(reader, "legacy markers", _VEC3.size)
-    bodies = _read_items(reader, "rigid bodies", _RIGID_BODY.size, _read_rigid_body)
-    _read_items(reader, "skeletons", 8, _skip_skeleton)
-    _skip_items(reader, "labelled markers", _LABELED_MARKER_SIZE)
-    _read_items(reader, "force plates", 8, _skip_channels)
-    _read_items(reader, "devices", 8, _skip_channels)
+def _read_sections(
+    reader: _Reader, suffix: int
+) -> tuple[tuple[MarkerSetData, ...], tuple[RigidBodyData, ...]]:
+    """The marker sets and rigid bodies of a frame before 4.1, walking every section.
+
+    Every count, of a section or inside an item, must leave room for what follows it at
+    least (the section's later items, the later sections' counts and the ``suffix`` bytes),
+    so one no datagram could hold is refused before any of its items is walked.
+    """
+
+    def after(later_sections: int) -> int:
+        return suffix + _I32.size * later_sections
+
+    marker_sets = _read_items(reader, "marker sets", 5, _read_marker_set, after(6))
+    _skip_items(reader, "legacy markers", _VEC3.size, after(5))
+    count = _read_count(reader, "rigid bodies count", _RIGID_BODY.size, after(4))
+    bodies = tuple(_read_rigid_body(reader) for _ in range(count))
+    _read_items(reader, "skeletons", 8, _skip_skeleton, after(3))
+    _skip_items(reader, "labelled markers", _LABELED_MARKER_SIZE, after(2))
+    _read_items(reader, "force plates", 8, _skip_channels, after(1))
+    _read_items(reader, "devices", 8, _skip_channels, after(0))
     return marker_sets, bodies
 
 
-def _read_items(reader: _Reader, what: str, least: int, read) -> tuple:
-    return tuple(read(reader) for _ in range(_read_count(reader, f"{what} count", least)))
+def _read_items(reader: _Reader, what: str, least: int, read, after: int) -> tuple:
+    """A section of items of at least ``least`` bytes, each read by ``read(reader, rest)``,
+    ``rest`` being what the later items and the ``after`` bytes need at least."""
+    count = _read_count(reader, f"{what} count", least, after)
+    return tuple(read(reader, least * (count - 1 - index) + after) for index in range(count))
 
 
-def _skip_items(reader: _Reader, what: str, item_size: int) -> None:
-    reader.skip(item_size * _read_count(reader, f"{what} count", item_size), what)
+def _skip_items(reader: _Reader, what: str, item_size: int, after: int) -> None:
+    reader.skip(item_size * _read_count(reader, f"{what} count", item_size, after), what)
 
 
 def _pack_rigid_body(body: RigidBodyData) -> bytes:
@@ -364,20 +389,21 @@ def _read_rigid_body(reader: _Reader) -> RigidBodyData:
     return RigidBodyData(body_id, (x, y, z), (qx, qy, qz, qw), error, bool(flags & 1))
 
 
-def _read_marker_set(reader: _Reader) -> MarkerSetData:
+def _read_marker_set(reader: _Reader, after: int) -> MarkerSetData:
     name = reader.cstring("marker set name")
-    count = _read_count(reader, "marker count", 12)
+    count = _read_count(reader, "marker count", _VEC3.size, after)
     return MarkerSetData(name, tuple(reader.finite(_VEC3, "marker") for _ in range(count)))
 
 
-def _skip_skeleton(reader: _Reader) -> None:
+def _skip_skeleton(reader: _Reader, after: int) -> None:
     reader.unpack(_I32)
-    count = _read_count(reader, "skeleton bone count", _RIGID_BODY.size)
+    count = _read_count(reader, "skeleton bone count", _RIGID_BODY.size, after)
     reader.skip(count * _RIGID_BODY.size, "skeleton bones")
 
 
-def _skip_channels(reader: _Reader) -> None:
+def _skip_channels(reader: _Reader, after: int) -> None:
     reader.unpack(_I32)
-    channels = _read_count(reader, "channel count", 4)
-    for _ in range(channels):
-        reader.skip(4 * _read_count(reader, "channel frame count", 4), "channel frames")
+    channels = _read_count(reader, "channel count", 4, after)
+    for index in range(channels):
+        rest = 4 * (channels - 1 - index) + after
+        reader.skip(4 * _read_count(reader, "channel frame count", 4, rest), "channel frames")

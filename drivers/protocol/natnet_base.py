@@ -273,20 +273,28 @@ def _cstring(text: str, what: str) -> bytes:
     return raw + b"\0"
 
 
-def _read_count(reader: _Reader, what: str, min_size: int) -> int:
+def _read_count(reader: _Reader, what: str, min_size: int, after: int = 0) -> int:
+    """An item count whose items, of at least ``min_size`` bytes each, fit in what is left
+    less the ``after`` bytes that the rest of the message needs at least; checked before any
+    item is read, so a count no message could hold costs nothing."""
     (count,) = reader.unpack(_I32)
-    if count < 0 or count * min_size > reader.remaining:
-        raise ProtocolError(f"NatNet {what} {count}: impossible with {reader.remaining} bytes left")
+    if count < 0 or count * min_size + after > reader.remaining:
+        raise ProtocolError(
+            f"NatNet {what} {count}: impossible with {reader.remaining} bytes left"
+            + (f", {after} of them needed after the items" if after else "")
+        )
     return count
 
 
-def _read_size(reader: _Reader, least: int, what: str) -> int:
-    """A 4.1 byte count: at least ``least`` (what its item count needs), at most what is left."""
+def _read_size(reader: _Reader, least: int, what: str, after: int = 0) -> int:
+    """A 4.1 byte count: at least ``least`` (what its item count needs), at most what is left
+    less the ``after`` bytes that the rest of the message needs at least."""
     (size,) = reader.unpack(_I32)
-    if not least <= size <= reader.remaining:
+    if not least <= size <= reader.remaining - after:
         raise ProtocolError(
             f"NatNet {what}: announced size {size} impossible "
-            f"(needs ≥ {least} bytes, {reader.remaining} left)"
+            f"(needs ≥ {least} bytes, {reader.remaining} left"
+            + (f", {after} of them needed after it)" if after else ")")
         )
     return size
 

@@ -98,7 +98,7 @@ def choose_hardware(args, profile: HardwareProfile | None) -> HardwareChoice:
     natnet = NatNetSpec(
         up_axis=up, server=server, local=local, multicast=multicast,
         multicast_group=spec.multicast_group, command_port=spec.command_port,
-        data_port=data_port,
+        data_port=data_port, stream_port=spec.stream_port,
     )  # fmt: skip
     bodies = _bodies(profile)
     news = news_address(getattr(args, "news", None))

@@ -211,6 +211,10 @@ class NatNetSpec:
     data_port: int | None = None
     """Motive's data port [UDP]; default 1511 with multicast; unicast frames then go to an
     OS-chosen port or come on the command socket (as the NatNet SDK's sample reads them)."""
+    stream_port: int | None = None
+    """The port Motive sends its frames from [UDP] (its Data Port, 1511 unless changed):
+    frames from any other port of the server are dropped. Unset: the port of the first
+    frame after the handshake (:class:`~drivers.natnet.guard.SourceGuard`)."""
 
     def __post_init__(self) -> None:
         with Checks(self) as check:
@@ -221,6 +225,7 @@ class NatNetSpec:
             check("multicast_group", _ipv4, True)
             check("command_port", integer, 1, 65535)
             check("data_port", _optional(integer), 0, 65535)
+            check("stream_port", _optional(integer), 1, 65535)
         with Checks(self) as check:
             if self.multicast and self.data_port == 0:
                 check.fault("natnet.data_port", "out of range: multicast needs Motive's data port")

@@ -38,6 +38,9 @@ class StationOptions:
         to an OS-chosen port), and the local interface.
     natnet_multicast, natnet_multicast_group
         Join the server's multicast group instead of unicast, and which group.
+    natnet_stream_port
+        The server's port frames come from [UDP], or None: learnt after the handshake
+        (:attr:`drivers.natnet.NatNetConfig.stream_port`).
     up_axis
         The mocap's up axis; Y-up poses are turned into the z-up world as they enter the
         station (:mod:`groundstation.config.mocap_axes`).
@@ -92,6 +95,7 @@ class StationOptions:
     natnet_local_address: str = "127.0.0.1"
     natnet_multicast: bool = False
     natnet_multicast_group: str = DEFAULT_MULTICAST_GROUP
+    natnet_stream_port: int | None = None
     up_axis: UpAxis = UpAxis.Z
     bodies: BodyNames = field(default_factory=BodyNames)
     news_address: tuple[str, int] | None = None
