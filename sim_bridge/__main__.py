@@ -1,12 +1,13 @@
 """``python -m sim_bridge``: the whole fake hardware in one asyncio process.
 
-The mission's MuJoCo world (UGV with trailer and payload, terrain, the drone with its hook)
-runs in real time × ``--speed`` under :class:`~sim_bridge.world_runner.WorldRunner`; the
-drone flies on :class:`~sim_bridge.firmware.DroneFirmware` behind a fake Crazyflie that
+The mission is the positional argument (a mission file or a shipped mission's name; the default
+mission when left out). Its MuJoCo world (UGV with trailer and payload, terrain, the drone with
+its hook) runs in real time × ``--speed`` under :class:`~sim_bridge.world_runner.WorldRunner`;
+the drone flies on :class:`~sim_bridge.firmware.DroneFirmware` behind a fake Crazyflie that
 unmodified cflib reaches at ``udp://127.0.0.1:PORT`` through the radio model; a fake NatNet
 server streams the world's rigid bodies (``drone``, ``rod``, ``ugv``, ``trailer``,
-``payload``); terrain news (:mod:`sim_bridge.terrain_news`) announces each terrain part as
-the world reveals it (from the drone's take-off on, at the mission's least interval).
+``payload``); terrain news (:mod:`sim_bridge.terrain_news`) announces each terrain part as the
+world reveals it (from the drone's take-off on, at the mission's least interval).
 
 The drone stands at the mission's start pose, motors off, until the station takes off; the
 station streams the drone's and the rod's poses back (as it would from a real mocap), and
@@ -46,8 +47,8 @@ import sys
 import time
 from pathlib import Path
 
-from groundstation.cli.parser import LEVELS, HelpFormatter
-from groundstation.config.mission_file import load_mission, mission_source
+from groundstation.cli.parser import LEVELS, MISSION_HELP, HelpFormatter
+from groundstation.config.mission_file import DEFAULT_MISSION, load_mission, mission_source
 from sim_bridge.hardware import fake_hardware
 from sim_bridge.mocap_dropout import parse_dropout
 from sim_bridge.radio import add_radio_arguments
@@ -61,11 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m sim_bridge", description=__doc__.split("\n")[0],
         formatter_class=HelpFormatter,
     )  # fmt: skip
-    parser.add_argument(
-        "--mission",
-        default=None,
-        help="mission TOML file, or the name of a shipped one (default: the default mission)",
-    )
+    parser.add_argument("mission", nargs="?", default=DEFAULT_MISSION, help=MISSION_HELP)
     parser.add_argument("--host", default="127.0.0.1", help="address of every server")
     parser.add_argument(
         "--link",
@@ -89,7 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=parse_dropout,
         action="append",
         default=[],
-        help="tracking lost in [START_S, START_S + DURATION_S) (repeatable)",
+        help="tracking lost in [START_S, START_S + DURATION_S) (repeatable; default: none, "
+        "tracking is never lost)",
     )
     parser.add_argument("--natnet-port", type=int, default=1510, help="NatNet command port")
     parser.add_argument("--natnet-rate", type=float, default=240.0, help="mocap rate [Hz]")
@@ -99,7 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     parser.add_argument(
         "--natnet-names", type=parse_names, default={}, metavar="ROLE=NAME,…",
-        help="stream these rigid bodies under other names, e.g. drone=cf1,ugv=car",
+        help="stream these rigid bodies under other names, e.g. drone=cf1,ugv=car (default: "
+        f"none, each under its role's name: {', '.join(RIGID_BODIES)})",
     )  # fmt: skip
     parser.add_argument("--news-port", type=int, default=19870, help="terrain news UDP port")
     parser.add_argument("--speed", type=float, default=1.0, help="world time per wall time")
@@ -140,7 +139,7 @@ def parse_arguments(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def mission_of(name: str | None):
+def mission_of(name: str):
     return load_mission(mission_source(name))
 
 

@@ -6,6 +6,7 @@ import contextlib
 import csv
 import io
 import json
+import shutil
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -108,6 +109,50 @@ def test_the_report_lists_each_failure_with_both_replay_commands(tiny):
 def test_success_png_is_written_when_a_value_varies(tiny):
     out, _ = tiny
     assert (out / "success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def snapshot(directory: Path) -> dict[Path, tuple[bytes, int]]:
+    """Every file under ``directory``: its bytes and modification time."""
+    return {
+        path: (path.read_bytes(), path.stat().st_mtime_ns)
+        for path in directory.rglob("*")
+        if path.is_file()
+    }
+
+
+def test_a_second_campaign_into_the_same_directory_is_refused_without_overwrite(
+    tiny, tmp_path, capsys
+):
+    out = tmp_path / "out"
+    shutil.copytree(tiny[0], out)
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY)
+    before = snapshot(out)
+    assert main(["campaign", str(spec), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: --out {out}: {out / 'runs.jsonl'} exists")
+    assert "--overwrite" in err
+    assert snapshot(out) == before
+    for name in ("runs.csv", "summary.json", "runs.jsonl", "success.png", "missions"):
+        path = out / name
+        shutil.rmtree(path) if path.is_dir() else path.unlink()
+    assert main(["campaign", "--mission", "flight_3", "--seeds", "1", "--out", str(out)]) == 2
+    assert f"{out / 'logs' / 'run_00000.mcap'} exists" in capsys.readouterr().err
+
+
+def test_overwrite_replaces_an_earlier_campaigns_results(tiny, tmp_path):
+    out = tmp_path / "out"
+    shutil.copytree(tiny[0], out)
+    (out / "logs" / "run_00009.mcap").write_bytes(b"a run of a larger campaign")
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY.replace('"truth.inertia_scale" = { uniform = [0.9, 1.1] }\n', ""))
+    assert main(["campaign", str(spec), "--out", str(out), "--workers", "2", "--overwrite"]) == 0
+    assert {path.name.split(".")[0] for path in (out / "logs").iterdir()} == {
+        "run_00000",
+        "run_00001",
+    }
+    with (out / "runs.csv").open() as file:
+        assert "truth.inertia_scale" not in next(csv.reader(file))
 
 
 def made_up_rows(values: list[dict], successes: list[bool]) -> list[RunRow]:

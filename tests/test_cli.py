@@ -187,6 +187,9 @@ def test_each_run_logs_to_a_new_timestamped_file(tmp_path):
     first.touch()
     second = flight_log_path(None, "rough_terrain", tmp_path / "flights", now=at)
     assert second.name == "2026-12-24T11-30-05_rough_terrain_2.mcap"
+    second.with_suffix(".png").touch()  # a figure whose log was deleted keeps its name taken
+    third = flight_log_path(None, "rough_terrain", tmp_path / "flights", now=at)
+    assert third.name == "2026-12-24T11-30-05_rough_terrain_3.mcap"
     odd = flight_log_path(None, "my test/1", tmp_path, now=at)
     assert odd.parent == tmp_path and odd.name == "2026-12-24T11-30-05_my_test_1.mcap"
 
@@ -200,7 +203,7 @@ def test_the_default_log_is_named_before_anything_flies(tmp_path, capsys):
     assert "--sim" in err  # then refused: no drone was given
 
 
-@pytest.mark.parametrize("existing", ["f.mcap", "f.world.mcap"])
+@pytest.mark.parametrize("existing", ["f.mcap", "f.world.mcap", "f.png"])
 def test_an_existing_log_is_not_overwritten_without_overwrite(tmp_path, capsys, existing):
     (tmp_path / existing).write_bytes(b"an earlier flight")
     log = str(tmp_path / "f.mcap")
@@ -239,6 +242,9 @@ def test_the_main_job_grasps_the_payload_through_the_real_drivers(tmp_path):
     (log,) = (tmp_path / "flights").glob("*_rough_terrain.mcap")
     assert summary["log"] == str(log.relative_to(tmp_path))
     assert log.stat().st_size > 10_000 and world_log_path(log).exists()
+    assert summary["world_log"] == str(world_log_path(log.relative_to(tmp_path)))
+    assert summary["figure"] == str(log.relative_to(tmp_path).with_suffix(".png"))
+    assert log.with_suffix(".png").is_file()
 
 
 @pytest.mark.slow

@@ -74,7 +74,7 @@ def test_connect_without_a_viewer_is_a_clear_error(flight_log, capsys):
     assert f"--connect ftp://127.0.0.1:{port}: " in capsys.readouterr().err
 
 
-def test_without_a_display_the_native_viewer_points_at_web_and_save(
+def test_without_a_display_the_native_viewer_points_at_web_connect_and_save(
     flight_log, monkeypatch, capsys
 ):
     monkeypatch.delenv("DISPLAY", raising=False)
@@ -83,11 +83,11 @@ def test_without_a_display_the_native_viewer_points_at_web_and_save(
     assert main(["review", str(flight_log)]) == 2
     err = capsys.readouterr().err
     assert "no display" in err and "--web" in err and "--save" in err
+    assert "--connect [ADDR] (a Rerun viewer already running)" in err
     assert "Traceback" not in err
 
 
 def test_plot_writes_the_figure_beside_the_log_or_where_told(flight_log, tmp_path, capsys):
-    pytest.importorskip("groundstation.flight_figure")
     assert main(["review", str(flight_log), "--plot"]) == 0
     beside = flight_log.with_suffix(".png")
     assert capsys.readouterr().out.strip() == f"figure: {beside}"

@@ -19,7 +19,7 @@ from groundstation.config.mission_file import shipped_missions
 from groundstation.mission.guidance import GuidanceSettings
 from logs import Topic, open_log, world_log_path
 
-WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log", "figure")
+WALL_CLOCK_FIELDS = ("speedup_over_real_time", "wall_s", "log", "world_log", "figure")
 
 
 def lockstep_command(seed: int, log, *extra: str) -> list[str]:
@@ -49,6 +49,7 @@ def test_the_same_seed_flies_the_same_mission_in_two_processes(tmp_path):
     first, second = (json.loads(out) for out, _ in outputs)
     print(f"\nlockstep: {first['outcome']}; {first['speedup_over_real_time']:.2f}× real time")
     assert first["log_digest"] == log_digest(tmp_path / "a.mcap")
+    assert first["world_log"] == str(world_log_path(tmp_path / "a.mcap"))
     for key in WALL_CLOCK_FIELDS:
         first.pop(key), second.pop(key)
     assert first == second

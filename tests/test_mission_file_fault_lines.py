@@ -6,7 +6,13 @@ import pickle
 import pytest
 from mission_file_fixtures import MINIMAL, edited
 
-from groundstation.config.mission_file import Fault, MissionError, UgvSpec, parse_mission
+from groundstation.config.mission_file import (
+    Fault,
+    GraspSpec,
+    MissionError,
+    UgvSpec,
+    parse_mission,
+)
 from groundstation.errors import ConfigError
 
 
@@ -58,6 +64,55 @@ def test_every_fault_of_one_table_is_reported() -> None:
 def test_a_missing_table_has_no_line_and_comes_last() -> None:
     text = edited(("[payload]\nmass_kg = 0.1\n", ""), ("zeta = 1.0", "zeta = -1"))
     assert faults_of(text) == [(10, "grasp.zeta"), (None, "payload")]
+
+
+def test_a_reversed_window_is_reported_with_a_fault_of_another_grasp_field() -> None:
+    text = edited(("zeta = 1.0", "zeta = -1"), ("window_s = [5.5, 8.5]", "window_s = [8.5, 5.5]"))
+    with pytest.raises(MissionError) as caught:
+        parse_mission(text, source="case.toml")
+    assert str(caught.value).splitlines() == [
+        "case.toml: line 8: grasp.window_s: reversed: start 8.5 s is after end 5.5 s; "
+        "write [T_g_lo, T_g_hi]",
+        "case.toml: line 10: grasp.zeta: out of range: -1 is outside (0, inf] ",
+    ]
+    with pytest.raises(MissionError) as caught:
+        GraspSpec(window_s=(8.5, 5.5), duration_s=14.5, zeta=-1.0, approach="sideways")
+    assert [item.path for item in caught.value.faults] == [
+        "grasp.zeta",
+        "grasp.approach",
+        "grasp.window_s",
+    ]
+
+
+def test_a_window_is_not_judged_against_a_faulty_duration() -> None:
+    text = edited(("duration_s = 14.5", "duration_s = -1"), ("zeta = 1.0", "zeta = -1"))
+    assert faults_of(text) == [(9, "grasp.duration_s"), (10, "grasp.zeta")]
+
+
+def test_a_target_outside_the_arena_is_reported_with_a_field_fault_of_another_table() -> None:
+    text = edited(
+        ("position_m = [1.2, 0.6, 0.25]", "position_m = [9.2, 0.6, 0.25]"),
+        ("mass_kg = 0.1", "mass_kg = -1"),
+    )
+    with pytest.raises(MissionError) as caught:
+        parse_mission(text, source="case.toml")
+    assert str(caught.value).splitlines() == [
+        "case.toml: line 13: target.position_m: out of range: (9.2, 0.6, 0.25) m lies outside "
+        "the arena: x = 9.2 m is not in [-2.5, 2.5] m",
+        "case.toml: line 17: payload.mass_kg: out of range: -1 is outside (0, 0.5] kg",
+    ]
+
+
+def test_the_step_against_the_window_is_reported_with_the_other_faults() -> None:
+    text = edited(("mass_kg = 0.1", "mass_kg = -1")) + "\n[planner]\nstep_s = 0.5\n"
+    text = text.replace("window_s = [5.5, 8.5]", "window_s = [0.2, 8.5]", 1)
+    assert faults_of(text) == [(17, "payload.mass_kg"), (23, "planner.step_s")]
+
+
+def test_a_faulty_arena_is_no_yardstick_for_the_points_in_it() -> None:
+    """The target lies outside the faulty arena, but only the arena's fault is reported."""
+    text = MINIMAL + "\n[arena]\nmin_m = [-2.5, -2.5, 0.05]\nmax_m = [1, 2.5, -1]\n"
+    assert faults_of(text) == [(24, "arena.max_m")]
 
 
 def test_lines_step_over_values_on_several_lines() -> None:

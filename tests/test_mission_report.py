@@ -64,3 +64,16 @@ def test_the_summary_counts_transition_and_plan_switch_times_from_the_station_st
         ("replan", replan_at - 2.0),
         ("tail", tail_at - 2.0),
     ]
+
+
+def test_the_report_ends_with_the_paths_of_the_log_the_world_log_and_the_figure():
+    simulated = summary(world_log_path=Path("flight.world.mcap"), figure_path=Path("flight.png"))
+    assert simulated.report().splitlines()[-3:] == [
+        "log          flight.mcap",
+        "world log    flight.world.mcap",
+        "figure       flight.png",
+    ]
+    assert json.loads(simulated.to_json())["world_log"] == "flight.world.mcap"
+    hardware = summary()
+    assert "world log" not in hardware.report()
+    assert json.loads(hardware.to_json())["world_log"] is None

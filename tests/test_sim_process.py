@@ -41,7 +41,7 @@ def free_udp_port() -> int:
 def sim_process():
     ports = {"--port": free_udp_port(), "--natnet-port": free_udp_port()}
     ports["--news-port"] = free_udp_port()
-    command = [sys.executable, "-m", "sim_bridge", "--mission", "flight_3"]
+    command = [sys.executable, "-m", "sim_bridge", "flight_3"]
     for option, port in ports.items():
         command += [option, str(port)]
     process = subprocess.Popen(

@@ -26,7 +26,7 @@ def test_a_bundle_goes_up_signed_through_the_lossy_radio_to_the_mavlink_process(
     keyfile = tmp_path / "mavlink.key"
     keyfile.write_text(KEY.hex())
     bundle = mission_bundle_bytes(plan_id=12)
-    arguments = ("--mission", "flight_3", "--signing-key", str(keyfile), "--radio-loss", "0.2")
+    arguments = ("flight_3", "--signing-key", str(keyfile), "--radio-loss", "0.2")
     arguments += ("--radio-seed", "1", "--radio-clean-connect")
 
     async def scenario(port: int):
@@ -95,7 +95,7 @@ def test_a_mocap_dropout_silences_natnet_for_its_span():
                     break
         return stamps
 
-    arguments = ("--mission", "flight_3", "--natnet-rate", "120", "--mocap-dropout", "2:1.5")
+    arguments = ("flight_3", "--natnet-rate", "120", "--mocap-dropout", "2:1.5")
     with sim_bridge(*arguments) as (_, natnet, _news):
         stamps = np.array(asyncio.run(asyncio.wait_for(frames_for(natnet, 5.0), 30.0)))
     gaps = np.diff(stamps)

@@ -23,7 +23,7 @@ def fly_sim(
 ):
     """Fly ``mission`` (a shipped name; default: the default mission) against sim_bridge,
     through cflib (``link="crazyflie"``) or pymavlink (``link="mavlink"``)."""
-    extra = () if mission is None else ("--mission", mission)
+    extra = () if mission is None else (mission,)
     with sim_bridge(*arguments, *extra, link=link) as (drone, natnet, news):
         uri, link_options = sim_link(link, drone)
         if link == "crazyflie":

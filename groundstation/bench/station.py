@@ -60,7 +60,7 @@ async def _measure(mission: Mission, rate_hz: float, duration_s: float, scratch:
                    progress: Callable[[str], None]) -> dict:  # fmt: skip
     mission_file = scratch / "mission.toml"
     mission_file.write_text(mission_to_toml(mission))
-    with sim_bridge("--mission", str(mission_file), "--natnet-rate", f"{rate_hz:g}") as ports:
+    with sim_bridge(str(mission_file), "--natnet-rate", f"{rate_hz:g}") as ports:
         crazyflie, natnet, _ = ports
         uri, link_options = sim_link("crazyflie", crazyflie)
         options = StationOptions(

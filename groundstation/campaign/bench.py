@@ -20,6 +20,7 @@ from pathlib import Path
 
 from groundstation.campaign.runner import RunRow, execute
 from groundstation.campaign.spec import seeds_campaign
+from groundstation.config.mission_file import DEFAULT_MISSION
 
 WALL_CLOCK_FIELDS = (
     "wall_s", "speedup_over_real_time", "max_rss_mb", "log", "replay", "replay_real_time",
@@ -39,7 +40,7 @@ def bench_campaign(runs: int = 2, progress: Callable[[str], None] | None = None)
     """Fly the same lockstep missions on 1 and on N workers; the figures of the module."""
     wide = max(2, os.cpu_count() or 1)
     count = wide * math.ceil(max(1, runs) / wide)
-    missions = seeds_campaign("rough_terrain", count).expand()
+    missions = seeds_campaign(DEFAULT_MISSION, count).expand()
     passes = {}
     with tempfile.TemporaryDirectory() as scratch:
         for workers in (1, wide):
@@ -54,7 +55,7 @@ def bench_campaign(runs: int = 2, progress: Callable[[str], None] | None = None)
     speedups = [r.speedup_over_real_time for r in rows if r.speedup_over_real_time]
     memory = [r.max_rss_mb for r in rows if not math.isnan(r.max_rss_mb)]
     return {
-        "mission": "rough_terrain",
+        "mission": DEFAULT_MISSION,
         "runs_per_pass": count,
         "seeds": [r.seed for r in one_rows],
         "runs_per_hour_1_worker": one_rate,

@@ -4,7 +4,9 @@ The directory gets ``runs.jsonl`` (each run's row as soon as it is done, so an i
 campaign keeps what it flew), ``runs.csv`` (one line per run, in run order), ``summary.json``
 (the figures of :class:`CampaignResult`), ``success.png`` (success against each varied scalar
 value; not written when none varied, which the report says), and each run's mission file and
-flight log under ``missions/`` and ``logs/``.
+flight log under ``missions/`` and ``logs/``. A directory that holds an earlier campaign's
+results is refused (:class:`CampaignExistsError`) unless told to replace them, which removes
+them before the first run flies.
 """
 
 import json
@@ -15,8 +17,23 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from groundstation.campaign.report import plot_success, report_text, wilson_interval, write_csv
-from groundstation.campaign.runner import RunRow, execute
+from groundstation.campaign.runner import RunRow, execute, run_files
 from groundstation.campaign.spec import CampaignSpec
+from groundstation.errors import HookgraspError
+
+RESULT_FILES = ("runs.jsonl", "runs.csv", "summary.json", "success.png")
+"""What a campaign writes at the top of its directory."""
+
+
+class CampaignExistsError(HookgraspError, FileExistsError):
+    """The directory a campaign was told to write holds an earlier campaign's results."""
+
+
+def earlier_results(directory: Path) -> list[Path]:
+    """The files an earlier campaign wrote in ``directory``: :data:`RESULT_FILES`, then each
+    run's (:func:`~groundstation.campaign.runner.run_files`)."""
+    found = [directory / name for name in RESULT_FILES if (directory / name).is_file()]
+    return found + run_files(directory)
 
 
 @dataclass(frozen=True)
@@ -82,9 +99,25 @@ def run_campaign(
     workers: int | None = None,
     address: str | None = None,
     progress_stream=None,
+    overwrite: bool = False,
 ) -> CampaignResult:
-    """Fly ``spec`` (module docstring); a progress bar on ``progress_stream`` if given."""
+    """Fly ``spec`` (module docstring); a progress bar on ``progress_stream`` if given.
+
+    Raises
+    ------
+    CampaignExistsError
+        If ``directory`` holds an earlier campaign's results (:func:`earlier_results`) and
+        not ``overwrite``; nothing is then written. With ``overwrite`` they are removed.
+    """
     runs = spec.expand()
+    earlier = earlier_results(directory)
+    if earlier and not overwrite:
+        raise CampaignExistsError(
+            f"--out {directory}: {earlier[0]} exists (an earlier campaign's results); give "
+            "another directory, or --overwrite to replace them"
+        )
+    for path in earlier:
+        path.unlink()
     directory.mkdir(parents=True, exist_ok=True)
     bar = None if progress_stream is None else _progress_bar(progress_stream)
     journal = (directory / "runs.jsonl").open("w")

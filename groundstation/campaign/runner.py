@@ -192,6 +192,17 @@ def real_time_replay_command(run: RunSpec, mission_file: Path, log: Path) -> str
     return command
 
 
+RUN_FILES = ("missions/run_*", "logs/run_*")
+"""What runs leave in a campaign's directory (patterns): each run's mission file and logs,
+with what lies beside a log (the world log; a replay's log and figure)."""
+
+
+def run_files(directory: Path) -> list[Path]:
+    """The files of :data:`RUN_FILES` in ``directory``, sorted."""
+    found = (path for pattern in RUN_FILES for path in directory.glob(pattern))
+    return sorted(path for path in found if path.is_file())
+
+
 def run_one(run: RunSpec, directory: str) -> RunRow:
     """Fly ``run`` in lockstep with its files under ``directory`` (a worker's task)."""
     import logging

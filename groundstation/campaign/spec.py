@@ -48,6 +48,7 @@ import numpy as np
 from groundstation.campaign.lockstep import LockstepRun
 from groundstation.campaign.spans import spans_of
 from groundstation.config.mission_file import (
+    DEFAULT_MISSION,
     Mission,
     load_mission,
     mission_from_document,
@@ -220,7 +221,7 @@ def campaign_from_document(
     both = set(grid) & set(sample)
     if both:
         raise ConfigError(f"{source}: {', '.join(sorted(both))} both in [grid] and [sample]")
-    mission = _mission_named(str(document.get("mission", "rough_terrain")), relative_to)
+    mission = _mission_named(str(document.get("mission", DEFAULT_MISSION)), relative_to)
     spec = CampaignSpec(str(document.get("name", "campaign")), mission, seed, runs, grid, sample)
     try:
         spec.expand()  # every run's mission through the mission parser, before any flies

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from groundstation.config.mission_file import (
+    DEFAULT_MISSION,
     Mission,
     load_mission,
     mission_source,
@@ -24,6 +25,7 @@ from groundstation.config.mission_file import (
 )
 from groundstation.errors import HookgraspError
 from groundstation.model.dynamics import HookedQuadrotor
+from logs import world_log_path
 from logs.errors import LogError
 
 if TYPE_CHECKING:
@@ -33,6 +35,11 @@ EXCITATION_STEP = 1e-3
 """Integration step of the model self-check [s]."""
 MONTE_CARLO_RANDOM = 4
 """Random Monte-Carlo flights per ``analyze`` case, beside the 16 adversarial ones."""
+BENCH_WITHOUT_MISSION = {
+    "twin": "it times the twin on the paperclip, on flat ground and on rough ground of its own",
+    "campaign": f"it flies {DEFAULT_MISSION}",
+}
+"""The benchmarks that take no mission, and what they run instead."""
 
 
 def load(args: argparse.Namespace) -> Mission:
@@ -146,6 +153,11 @@ def run_bench(args: argparse.Namespace) -> int:
     def progress(message: str) -> None:
         print(message, file=sys.stderr)
 
+    if args.mission is not None and args.what in BENCH_WITHOUT_MISSION:
+        raise HookgraspError(
+            f"bench {args.what} takes no mission ({BENCH_WITHOUT_MISSION[args.what]}); "
+            f"leave out {args.mission!r}"
+        )
     if args.what == "plan":
         results = bench_plan(load(args), runs=args.runs, progress=progress)
     elif args.what == "station":
@@ -200,6 +212,9 @@ def run_mission(args: argparse.Namespace) -> int:
         print(f"\nstopped by Ctrl-C (a land was sent if the drone flew){log}", file=sys.stderr)
         return 130
     summary = with_figure(summary)
+    world_log = world_log_path(summary.log_path)
+    if args.sim and world_log.exists():
+        summary = dataclasses.replace(summary, world_log_path=world_log)
     print(file=sys.stderr)
     print(summary.to_json() if args.json else summary.report())
     return 0 if summary.grasped else 1
@@ -231,7 +246,7 @@ def run_campaign(args: argparse.Namespace) -> int:
         spec = seeds_campaign(args.mission, args.seeds, args.first_seed)
     result = fly_campaign(
         spec, args.out, executor=args.executor, workers=args.workers, address=args.address,
-        progress_stream=sys.stderr,
+        progress_stream=sys.stderr, overwrite=args.overwrite,
     )  # fmt: skip
     print(json.dumps(jsonable(result.as_dict()), indent=2) if args.json else result.report())
     return 0

@@ -10,7 +10,8 @@ simulation (the fake NatNet server and the drone's pose stream both stop);
 ``--radio-blackout START_S:DURATION_S`` (repeatable) silences the radio both ways in that
 span from the station's first packet on. The radio's loss starts once the station's link is
 up (``--radio-clean-connect`` of ``sim_bridge``).
-Each run logs to a new file (:func:`flight_log_path`), the world's log beside it.
+Each run logs to a new file (:func:`flight_log_path`), the world's log and the flight's figure
+beside it.
 This module never imports ``sim_bridge``, it runs it (:mod:`groundstation.sim_process`), but
 for ``--sim --lockstep``, whose one process holds the fake hardware too
 (:mod:`groundstation.campaign.lockstep`).
@@ -44,7 +45,15 @@ NO_LOG = Path(os.devnull)
 
 
 class LogExistsError(HookgraspError, FileExistsError):
-    """The log a mission was told to write (or the world log beside it) exists already."""
+    """The log a mission was told to write, or a file beside it (:func:`flight_files`), exists
+    already."""
+
+
+def flight_files(log: Path) -> tuple[Path, Path, Path]:
+    """The files a mission run writes: its log, the world log beside it
+    (:func:`logs.world_log_path`) and the flight's figure, the log's path with ``.png``
+    (:func:`groundstation.flight_figure.render_flight_figure`)."""
+    return log, world_log_path(log), log.with_suffix(".png")
 
 
 def flight_log_path(
@@ -56,14 +65,14 @@ def flight_log_path(
 ) -> Path:
     """The file a mission logs to; its directory is created.
 
-    ``log`` given: that file, refused with :class:`LogExistsError` if it or the world log
-    beside it (:func:`logs.world_log_path`) exists, unless ``overwrite``. Otherwise a new file
-    per run in ``directory``, named by the local time and the mission,
+    ``log`` given: that file, refused with :class:`LogExistsError` if it or a file beside it
+    (:func:`flight_files`) exists, unless ``overwrite``. Otherwise a new file per run in
+    ``directory``, named by the local time and the mission,
     ``2026-12-24T11-30-05_rough_terrain.mcap`` (``_2``, ``_3`` … after the stem if a run of
-    the same second has it), so no run replaces another's log.
+    the same second has it or a file beside it), so no run replaces another's files.
     """
     if log is not None:
-        taken = [path for path in (log, world_log_path(log)) if path.exists()]
+        taken = [path for path in flight_files(log) if path.exists()]
         if taken and not overwrite:
             raise LogExistsError(
                 f"--log {log}: {taken[0]} exists; give another file, or --overwrite to replace it"
@@ -74,7 +83,7 @@ def flight_log_path(
         name = re.sub(r"[^A-Za-z0-9_.-]+", "_", mission_name).strip("._") or "mission"
         chosen = directory / f"{stamp}_{name}.mcap"
         suffix = 1
-        while chosen.exists() or world_log_path(chosen).exists():
+        while any(path.exists() for path in flight_files(chosen)):
             suffix += 1
             chosen = directory / f"{stamp}_{name}_{suffix}.mcap"
     try:
@@ -143,6 +152,7 @@ def hardware_options(args, mission: Mission, choice: HardwareChoice) -> StationO
         natnet_server=natnet.server,
         natnet_command_port=natnet.command_port,
         natnet_data_port=natnet.data_port,
+        natnet_stream_port=natnet.stream_port,
         natnet_local_address=natnet.local,
         natnet_multicast=natnet.multicast,
         natnet_multicast_group=natnet.multicast_group,
@@ -201,7 +211,7 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
             link = "mavlink" if args.mavlink else "crazyflie"
             world_log = [] if args.log is None else ["--world-log", str(world_log_path(args.log))]
             with sim_bridge(
-                "--mission", str(mission_file), "--natnet-rate", "120",
+                str(mission_file), "--natnet-rate", "120",
                 "--radio-loss", str(args.radio_loss), "--radio-latency", str(args.radio_latency),
                 "--radio-bit-errors", str(args.radio_bit_errors),
                 "--seed", str(args.seed), "--radio-seed", str(args.seed),

@@ -171,9 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
         "through the radio model; replan: a cold plan, then replans from perturbed "
         "measurements through the station's worker, per stage (predict, plan, lqr, encode, "
         "upload) and their sum, the reaction time, and terminal guidance's shift at the same "
-        "points (fresh forecast, radio); campaign: the same lockstep runs of rough_terrain on "
-        "one and on all workers (runs per hour, speed-up over real time, a worker's peak "
-        "memory); firmware: "
+        "points (fresh forecast, radio); campaign: the same lockstep runs of "
+        f"{DEFAULT_MISSION} on one and on all workers (runs per hour, speed-up over real time, "
+        "a worker's peak memory); firmware: "
         "the onboard core's 500 Hz tick on a plan's bundle, in C, through its binding and "
         "in the Python law, with its flops and the STM32F405's budget.",
     )
@@ -181,13 +181,22 @@ def build_parser() -> argparse.ArgumentParser:
         "what", choices=["plan", "station", "twin", "uplink", "replan", "campaign", "firmware"],
         help="which benchmark (see above)",
     )  # fmt: skip
-    bench.add_argument("mission", nargs="?", help=f"{MISSION_HELP} (not for twin and campaign)")
     bench.add_argument(
-        "--runs", type=int, default=3, metavar="N", help="repetitions of each timing"
-    )
+        "mission", nargs="?",
+        help=f"{MISSION_HELP}; twin and campaign take none (refused)",
+    )  # fmt: skip
     bench.add_argument(
-        "--replans", type=int, default=12, metavar="N", help="replan: how many replans"
-    )
+        "--runs", type=int, default=3, metavar="N",
+        help="plan: repetitions of each timing (cold, warm replan, one iteration, IPOPT); "
+        "twin: timed forecasts per ground and model (and up to 3 starts of the error); "
+        "uplink: uploads per link and loss; firmware: timing passes over the plan's ticks; "
+        "campaign: lockstep runs per pass, rounded up to a multiple of the cores; station "
+        "and replan do not use it",
+    )  # fmt: skip
+    bench.add_argument(
+        "--replans", type=int, default=12, metavar="N",
+        help="replan only: how many replans, spread over the cold plan",
+    )  # fmt: skip
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(run=run.run_bench)
 
@@ -251,15 +260,18 @@ def build_parser() -> argparse.ArgumentParser:
         "many seeded lockstep missions over mission fields and faults: success rates",
         "Fly every run of a campaign file (groundstation.campaign.spec), or --mission NAME "
         "--seeds N, in lockstep on this machine's cores or a Ray cluster; write runs.csv, "
-        "summary.json and, when some scalar value varies, success.png; print success rates "
+        "summary.json and, when some scalar value varies, success.png into --out, never over "
+        "an earlier campaign's results unless --overwrite; print success rates "
         "with 95 % intervals (overall, per grid value, per bin of each sampled number), "
         "causes and the commands that replay each failure (lockstep, and real time with "
         "--rerun).",
     )
     campaign.add_argument("spec", nargs="?", type=Path, help="campaign TOML file")
     campaign.add_argument(
-        "--mission", metavar="NAME", help="instead of a file: a shipped mission or file"
-    )
+        "--mission", metavar="NAME",
+        help="the mission when no campaign file is given: a shipped mission's name or a "
+        "mission file, flown as it is with --seeds seeds",
+    )  # fmt: skip
     campaign.add_argument(
         "--seeds", type=int, default=10, metavar="N", help="with --mission: how many seeds"
     )
@@ -276,8 +288,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=int, metavar="N", help="processes (default: the cores here)"
     )
     campaign.add_argument(
-        "--out", type=Path, default=Path("campaign"), metavar="DIR", help="results directory"
-    )
+        "--out", type=Path, default=Path("campaign"), metavar="DIR",
+        help="results directory, refused if it holds an earlier campaign's results",
+    )  # fmt: skip
+    campaign.add_argument(
+        "--overwrite", action="store_true",
+        help="let --out replace an earlier campaign's results (they are removed first)",
+    )  # fmt: skip
     campaign.add_argument("--json", action="store_true", help="print one JSON object")
     campaign.set_defaults(run=run.run_campaign)
     return parser
@@ -341,10 +358,14 @@ def _add_mission_parser(command) -> None:
     )  # fmt: skip
     add(
         "--log", type=Path, metavar="FILE",
-        help="MCAP log, refused if it exists (default: a new TIME_MISSION.mcap in --log-dir)",
+        help="MCAP log, refused if it or the world log or figure beside it exists (default: a "
+        "new TIME_MISSION.mcap in --log-dir)",
     )  # fmt: skip
     add("--log-dir", type=Path, default=LOG_DIRECTORY, metavar="DIR", help="where new logs go")
-    add("--overwrite", action="store_true", help="let --log replace an existing log")
+    add(
+        "--overwrite", action="store_true",
+        help="let --log replace an existing log (and the world log and figure beside it)",
+    )  # fmt: skip
     add("--radio-loss", type=float, default=0.0, metavar="P", help="--sim: mean packet loss, 0 … 1")
     add(
         "--radio-bit-errors",

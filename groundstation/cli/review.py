@@ -111,7 +111,10 @@ def review_command(args: argparse.Namespace) -> int:
             try:
                 spawn_review(args.log)
             except ViewerError as error:
-                raise ViewerError(f"{error}; use --web (a browser) or --save FILE.rrd") from None
+                raise ViewerError(
+                    f"{error}; use --web (a browser), --connect [ADDR] (a Rerun viewer "
+                    "already running) or --save FILE.rrd"
+                ) from None
     except (LogError, OSError) as error:
         print(f"error: {args.log}: {error}", file=sys.stderr)
         return 2

@@ -64,8 +64,9 @@ class Checks:
     """Runs the checks of one table, gathering their faults instead of stopping at the first.
 
     Use as a context manager: leaving the block raises one :class:`MissionError` with every
-    fault found in it. A check that relates several fields belongs in a later block, which
-    then runs only once each of those fields is valid.
+    fault found in it. A check that relates several fields runs once each of those fields is
+    valid: in the same block behind :meth:`valid`, so that it is reported with the faults of
+    the other fields, or in a later block, which runs only once every field is valid.
     """
 
     def __init__(self, spec: object) -> None:
@@ -92,6 +93,15 @@ class Checks:
             self.faults.extend(error.faults)
         else:
             object.__setattr__(self._spec, name, value)
+
+    def valid(self, *names: str) -> bool:
+        """Whether no fault was found so far in the fields ``names`` (nor in their items)."""
+        paths = [f"{self._section}.{name}" if self._section else name for name in names]
+        return not any(
+            item.path == path or item.path.startswith((f"{path}[", f"{path}."))
+            for item in self.faults
+            for path in paths
+        )
 
     def rule(self, check: Callable, *args) -> None:
         """Run ``check(*args)``, keeping the faults of a :class:`MissionError` it raises."""

@@ -21,7 +21,9 @@ in, or the valid keys of that table), duplicate key, wrong type, wrong length, o
 (with a hint when the number looks like the wrong unit), reversed, out of order, unsupported
 format_version, TOML syntax error, mission file not found. Its ``faults`` attribute holds
 them as (line, path, message). A fault that relates several fields of a table (a reversed
-window) is looked for once each of those fields is valid.
+window) is looked for once each of those fields is valid, and one that relates tables (a
+target outside the arena) once each of those tables is; either comes with the file's other
+faults.
 
 Legal but unlikely values are warnings, not refusals: a ``*_rad`` angle that looks like
 degrees, a UGV faster than the twin is validated for
@@ -58,6 +60,7 @@ from groundstation.config.mission_schema import (
     TerrainKind,
     TerrainSpec,
     UgvSpec,
+    fit_faults,
 )
 from groundstation.config.toml_tables import DocumentSchema, Warn, angle_fields, emit, read_text
 from groundstation.errors import ConfigError
@@ -103,6 +106,12 @@ SCHEMA = DocumentSchema(Mission, FORMAT_VERSION, SUPPORTED_FORMAT_VERSIONS)
 """The tables and keys of a mission file (:mod:`groundstation.config.toml_tables`)."""
 _SECTIONS = SCHEMA.sections
 """Table name -> dataclass, in the order of :class:`Mission`'s fields."""
+_DEFAULT_TABLES = {
+    f.name: f.default_factory
+    for f in dataclasses.fields(Mission)
+    if f.name in _SECTIONS and f.default_factory is not dataclasses.MISSING
+}
+"""Table name -> what makes the table a file may leave out."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -189,8 +198,8 @@ def _build(document: dict) -> tuple[Mission, list[Fault]]:
     Raises
     ------
     MissionError
-        Listing every fault found (without lines): those of every table, and, once every
-        table is valid, those of how the tables fit together.
+        Listing every fault found (without lines): those of every table, and those of how
+        the tables that are valid fit together (a table the file leaves out at its default).
     """
     faults = SCHEMA.top_level_faults(document)
     values = {key: document[key] for key in ("name", "description") if key in document}
@@ -206,7 +215,8 @@ def _build(document: dict) -> tuple[Mission, list[Fault]]:
             except MissionError as error:
                 faults += error.faults
     if faults:
-        raise MissionError(faults)
+        tables = {name: spec() for name, spec in _DEFAULT_TABLES.items() if name not in document}
+        raise MissionError(faults + fit_faults({**tables, **values}))
     mission = Mission(**values)
     return mission, _plausibility(document, mission)
 

@@ -3,7 +3,7 @@
 One dataclass per table of the mission file (``groundstation/config/mission_file.py`` reads and
 writes the file). Field names are the file's keys, with the unit in the name (``speed_m_s``,
 ``window_s``, ``yaw_rad``), so an error path such as ``grasp.window_s`` names both the key in
-the file and the attribute in the code. Every check lives in ``__post_init__``: a mission
+the file and the attribute in the code. Every check runs in ``__post_init__``: a mission
 built in Python is held to the same rules as one read from a file. A refusal is a
 :class:`~groundstation.config.mission_checks.MissionError` (a
 :class:`~groundstation.errors.ConfigError`) listing every fault of the table, one per line,
@@ -18,7 +18,7 @@ bounds eq. 11, relaxed complementarity eq. 14.
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -28,6 +28,8 @@ from groundstation.config.mission_checks import (
     KMH,
     MS,
     Checks,
+    Fault,
+    MissionError,
     choice,
     describe,
     fault,
@@ -215,19 +217,19 @@ class GraspSpec:
             check("window_s", vector, 2)
             check("zeta", speed_schedule)
             check("approach", choice, GraspApproach)
-        with Checks(self) as check:
-            (lo, hi), duration = self.window_s, self.duration_s
-            if lo > hi:
-                check.fault(
-                    "grasp.window_s",
-                    f"reversed: start {lo:g} s is after end {hi:g} s; write [T_g_lo, T_g_hi]",
-                )
-            elif lo <= 0 or hi >= duration:
-                check.fault(
-                    "grasp.window_s",
-                    f"window [{lo:g}, {hi:g}] s is not inside (0, duration_s) = "
-                    f"(0, {duration:g}) s; need 0 < T_g_lo <= T_g_hi < T_f",
-                )
+            if check.valid("window_s", "duration_s"):
+                (lo, hi), duration = self.window_s, self.duration_s
+                if lo > hi:
+                    check.fault(
+                        "grasp.window_s",
+                        f"reversed: start {lo:g} s is after end {hi:g} s; write [T_g_lo, T_g_hi]",
+                    )
+                elif lo <= 0 or hi >= duration:
+                    check.fault(
+                        "grasp.window_s",
+                        f"window [{lo:g}, {hi:g}] s is not inside (0, duration_s) = "
+                        f"(0, {duration:g}) s; need 0 < T_g_lo <= T_g_hi < T_f",
+                    )
 
 
 @dataclass(frozen=True)
@@ -392,9 +394,8 @@ class Mission:
     """One grasping task: what the UGV does, when to grasp, where to take the payload.
 
     Built by :func:`groundstation.config.mission_file.load_mission` from a file, or directly in
-    Python; either way every table is checked, and so is how they fit together: the drone
-    start, the target and a path given as points lie in the arena, and the planner step fits
-    before the window opens and between its end and ``duration_s``.
+    Python; either way every table is checked, and so is how they fit together
+    (:func:`fit_faults`).
     """
 
     name: str
@@ -415,20 +416,7 @@ class Mission:
         with Checks(self) as check:
             check("name", string)
             check("description", string, allow_empty=True)
-            check.rule(
-                self.arena.check_inside, "drone_start.position_m", self.drone_start.position_m
-            )
-            check.rule(self.arena.check_inside, "target.position_m", self.target.position_m)
-            for i, point in enumerate(self.ugv.path_points_m):
-                check.rule(self.arena.check_inside, f"ugv.path_points_m[{i}]", point)
-            step, (lo, hi) = self.planner.step_s, self.grasp.window_s
-            if step > lo or step > self.grasp.duration_s - hi:
-                check.fault(
-                    "planner.step_s",
-                    f"out of range: the step {step:g} s must fit before the window opens "
-                    f"({lo:g} s) and between its end and duration_s "
-                    f"({self.grasp.duration_s - hi:g} s)",
-                )
+            check.faults += fit_faults(vars(self))
 
     def summary(self) -> str:
         """A few aligned lines describing the mission for a person, units included."""
@@ -460,6 +448,39 @@ class Mission:
         }
         width = max(len(label) for label in rows)
         return "\n".join(f"{label:<{width}}  {text}" for label, text in rows.items())
+
+
+def fit_faults(tables: Mapping[str, object]) -> list[Fault]:
+    """The faults of how the checked tables of a mission fit together: the drone start, the
+    target and a path given as points lie in the arena, and the planner step fits before the
+    grasp window opens and between its end and ``duration_s``. ``tables`` maps a table's name
+    (a field of :class:`Mission`) to its dataclass; a relation of a table left out (a faulty
+    one) is not looked at, so that a file's other faults come with these."""
+    faults: list[Fault] = []
+    arena, ugv = tables.get("arena"), tables.get("ugv")
+    if isinstance(arena, ArenaSpec):
+        points = [
+            (f"{name}.position_m", spec.position_m)
+            for name in ("drone_start", "target")
+            if isinstance(spec := tables.get(name), DroneStartSpec | TargetSpec)
+        ]
+        if isinstance(ugv, UgvSpec):
+            points += [(f"ugv.path_points_m[{i}]", p) for i, p in enumerate(ugv.path_points_m)]
+        for path, point in points:
+            try:
+                arena.check_inside(path, point)
+            except MissionError as error:
+                faults += error.faults
+    planner, grasp = tables.get("planner"), tables.get("grasp")
+    if isinstance(planner, PlannerSpec) and isinstance(grasp, GraspSpec):
+        step, (lo, hi) = planner.step_s, grasp.window_s
+        if step > lo or step > grasp.duration_s - hi:
+            message = (
+                f"out of range: the step {step:g} s must fit before the window opens "
+                f"({lo:g} s) and between its end and duration_s ({grasp.duration_s - hi:g} s)"
+            )
+            faults.append(Fault(None, "planner.step_s", message))
+    return faults
 
 
 def _angle(rad: float) -> str:

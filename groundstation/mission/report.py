@@ -86,6 +86,9 @@ class MissionSummary:
         started].
     log_path, log_dropped
         The MCAP file and the messages its writer dropped.
+    world_log_path
+        The simulated world's own log beside the log (``<log>.world.mcap``,
+        :func:`logs.world_log_path`), None if none was written (on hardware).
     figure_path
         The flight's one-page figure beside the log
         (:func:`groundstation.flight_figure.render_flight_figure`), None if none was drawn.
@@ -146,6 +149,7 @@ class MissionSummary:
     attempt_started_s: float | None = None
     payload_left_trailer_s: float | None = None
     contacts: tuple[dict, ...] | None = None
+    world_log_path: Path | None = None
     figure_path: Path | None = None
 
     def payload_touched_before_grasp_s(self) -> float | None:
@@ -193,6 +197,7 @@ class MissionSummary:
             ],
             "log": str(self.log_path),
             "log_dropped": self.log_dropped,
+            "world_log": None if self.world_log_path is None else str(self.world_log_path),
             "figure": None if self.figure_path is None else str(self.figure_path),
             "faults": dict(self.faults),
             "sim_world_lag_s": self.sim_world_lag_s,
@@ -281,6 +286,8 @@ class MissionSummary:
             )
         dropped = f" ({self.log_dropped} messages dropped)" if self.log_dropped else ""
         lines.append(f"log          {self.log_path}{dropped}")
+        if self.world_log_path is not None:
+            lines.append(f"world log    {self.world_log_path}")
         if self.figure_path is not None:
             lines.append(f"figure       {self.figure_path}")
         return "\n".join(lines)
