@@ -16,11 +16,14 @@ time); both carry the same plan id, so a shift of the flying plan, or its "no pa
 applies to either.
 """
 
+import functools
+
 import numpy as np
 
-from drivers.protocol.bundle import Bundle, encode_bundle
+from drivers.protocol.bundle import Bundle, encode_bundle, gains_at, reference_at
 from drivers.protocol.gains import compress_gains, compress_reference
 from groundstation.control.lqr import GainSchedule
+from groundstation.control.onboard import TrackingSource
 from groundstation.control.reference import Reference
 from groundstation.errors import ConfigError
 
@@ -115,6 +118,15 @@ def bundle_stage(
         carried_shift=carried_shift,
     )
     return bundle, encode_bundle(bundle)
+
+
+def bundle_tracking_source(bundle: Bundle) -> TrackingSource:
+    """The onboard law's source read from an uploaded bundle, exactly as the drone evaluates it
+    (plan time t ∈ [0, T]; :func:`~drivers.protocol.bundle.reference_at` and
+    :func:`~drivers.protocol.bundle.gains_at`)."""
+    return TrackingSource(
+        functools.partial(reference_at, bundle), functools.partial(gains_at, bundle)
+    )
 
 
 def _gain_window(schedule: GainSchedule, begin: float, end: float, tolerance: float):

@@ -8,6 +8,7 @@ import pytest
 from test_control_cases import feasible_plan, make_bundle
 
 from drivers.protocol.bundle import decode_bundle, encode_bundle
+from groundstation.bundling import bundle_tracking_source
 from groundstation.control.closed_loop import (
     ClosedLoopOptions,
     perturbed_params,
@@ -165,7 +166,7 @@ def test_flying_the_uploaded_bundle_grasps_like_the_schedule(nominal, flight, pe
     """The fake firmware's path: bytes → bundle → the same law; the grasp error barely moves."""
     reference, _, schedule = flight
     uploaded = decode_bundle(encode_bundle(make_bundle(reference, schedule)))
-    controller = OnboardController(TrackingSource.from_bundle(uploaded), nominal.params.limits)
+    controller = OnboardController(bundle_tracking_source(uploaded), nominal.params.limits)
     result = simulate_closed_loop(nominal, controller, reference, perturbed_start(reference))
     change = abs(result.grasp_error - perturbed_run.grasp_error)
     print(

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 from test_control_cases import feasible_plan, make_bundle
 
 from drivers.protocol.bundle import decode_bundle, encode_bundle
+from groundstation.bundling import bundle_tracking_source
 from groundstation.control.lqr import Linearization, solve_lqr
 from groundstation.control.onboard import (
     OnboardController,
@@ -114,7 +115,7 @@ def test_controller_from_schedule_and_from_bundle_agree(flight):
     bundle = make_bundle(reference, schedule)
     uploaded = decode_bundle(encode_bundle(bundle))
     on_station = OnboardController(TrackingSource.from_schedule(reference, schedule), LIMITS)
-    on_drone = OnboardController(TrackingSource.from_bundle(uploaded), LIMITS)
+    on_drone = OnboardController(bundle_tracking_source(uploaded), LIMITS)
     assert on_drone.period == pytest.approx(0.002)
     rng = np.random.default_rng(0)
     worst = 0.0

@@ -49,3 +49,19 @@ def test_no_part_of_the_station_imports_one_that_imports_it_back():
     for part in sorted(graph):
         if part not in seen:
             visit(part, [part])
+
+
+def test_control_knows_no_wire_format():
+    """``groundstation/control`` imports nothing from ``drivers`` (bytes are bundling's)."""
+    found = {}
+    for path in (ROOT / "control").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            elif isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            for name in names:
+                if name == "drivers" or name.startswith("drivers."):
+                    found.setdefault(name, str(path.relative_to(ROOT.parent)))
+    assert not found, f"control imports drivers: {found}"

@@ -13,22 +13,19 @@ simulation of :mod:`.closed_loop` and the tests run the same code.
 Reference and gains come from a :class:`TrackingSource`: two callables of plan time, built
 either from a :class:`~groundstation.control.reference.Reference` and a
 :class:`~groundstation.control.lqr.GainSchedule` (:meth:`TrackingSource.from_schedule`) or
-from an uploaded :class:`~drivers.protocol.bundle.Bundle` (:meth:`TrackingSource.from_bundle`,
-through :func:`~drivers.protocol.bundle.reference_at` and
-:func:`~drivers.protocol.bundle.gains_at`), or from any two callables with those signatures.
+from an uploaded bundle (:func:`groundstation.bundling.bundle_tracking_source`; this package
+knows no wire format), or from any two callables with those signatures.
 
 The rod angles in ξ̂ come from the rod's own pose (it is its own rigid body), by inverting
 eq. (2b) (:func:`groundstation.geometry.rod_angles`); α and β are absolute angles (not
 relative to the drone's body), as in the model.
 """
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.protocol.bundle import Bundle, gains_at, reference_at
 from groundstation.control.lqr import GainSchedule
 from groundstation.control.reference import ControlError, Reference
 from groundstation.errors import ShapeError
@@ -112,11 +109,6 @@ class TrackingSource:
             return reference.state(float(t)), reference.input(float(t))
 
         return cls(reference_of, schedule.gain)
-
-    @classmethod
-    def from_bundle(cls, bundle: Bundle) -> "TrackingSource":
-        """From an uploaded bundle, exactly as the drone evaluates it (plan time t ∈ [0, T])."""
-        return cls(functools.partial(reference_at, bundle), functools.partial(gains_at, bundle))
 
 
 @dataclass(frozen=True)
