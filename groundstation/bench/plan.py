@@ -8,6 +8,7 @@ spread (min/median/max over the runs), and no test asserts on any of them.
 import statistics
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 from groundstation.bench.report import spread
 from groundstation.config.mission_file import Mission, default_mission
@@ -20,26 +21,42 @@ REPLAN_AFTER_STEPS = 20
 """Steps flown before the benchmark's replan (1 s at h = 0.05 s)."""
 
 
+@dataclass
+class _Runs:
+    """``runs`` calls of one solve: wall-clock and processor times of this process [s], and
+    every call's result."""
+
+    times: list[float] = field(default_factory=list)
+    cpu_times: list[float] = field(default_factory=list)
+    results: list = field(default_factory=list)
+
+    @property
+    def last(self):
+        """The last call's result (``None`` after no calls)."""
+        return self.results[-1] if self.results else None
+
+
 def _timed(
     function: Callable,
     runs: int,
     progress: Callable[[str], None],
     label: str,
     phases: tuple[str, ...] = (),
-):
-    """(wall-clock times, processor times of this process, the last result) of ``runs`` calls."""
-    times, cpu_times, result = [], [], None
+) -> _Runs:
+    """``runs`` calls of ``function``, each timed and reported to ``progress``."""
+    measured = _Runs()
     for run in range(runs):
         started, cpu_started = time.perf_counter(), time.process_time()
         result = function()
-        times.append(time.perf_counter() - started)
-        cpu_times.append(time.process_time() - cpu_started)
+        measured.times.append(time.perf_counter() - started)
+        measured.cpu_times.append(time.process_time() - cpu_started)
+        measured.results.append(result)
         detail = f" ({_phase_line(result, phases)})" if phases else ""
         progress(
-            f"{label}: run {run + 1}/{runs} took {times[-1]:.3f} s "
-            f"(cpu {cpu_times[-1]:.3f} s){detail}"
+            f"{label}: run {run + 1}/{runs} took {measured.times[-1]:.3f} s "
+            f"(cpu {measured.cpu_times[-1]:.3f} s){detail}"
         )
-    return times, cpu_times, result
+    return measured
 
 
 PLAN_TARGETS = {"sqp_cold_s": 0.3, "sqp_warm_s": 0.05, "ratio_ipopt_over_sqp": 30.0}
@@ -91,74 +108,102 @@ def bench_plan(
     started = time.perf_counter()
     planner = GraspPlanner(GraspTask.from_mission(mission))
     build_s = time.perf_counter() - started
-    cold = []
-
-    def cold_plan():
-        cold.append(planner.plan(forecast, start))
-        return cold[-1]
-
-    cold_times, cold_cpu, plan = _timed(cold_plan, runs, progress, "sqp cold", COLD_PHASES)
+    cold = _timed(lambda: planner.plan(forecast, start), runs, progress, "sqp cold", COLD_PHASES)
+    plan = cold.last
     if not plan.success:
         return {"mission": mission.name, "status": plan.status.value, "message": plan.message}
-    state = plan.states[REPLAN_AFTER_STEPS, :16].copy()
-    state[0:3] += [0.03, -0.02, 0.01]
-    state[3:6] += [0.05, 0.0, 0.0]
-    later = forecast.shifted(REPLAN_AFTER_STEPS)
-    warm, rti = [], []
-
-    def warm_replan():
-        warm.append(planner.replan(plan, REPLAN_AFTER_STEPS, later, state))
-        return warm[-1]
-
-    def one_iteration():
-        rti.append(
-            planner.replan(
-                plan, REPLAN_AFTER_STEPS, later, state, iterations=1, globalized_iterations=0
-            )
-        )
-        return rti[-1]
-
-    warm_times, warm_cpu, replan = _timed(
-        warm_replan, runs, progress, "sqp warm replan", REPLAN_PHASES
-    )
-    rti_times, rti_cpu, single = _timed(one_iteration, runs, progress, "one rti", REPLAN_PHASES)
-    ipopt_times, ipopt_cpu, reference = _timed(
+    warm, rti = _time_replans(planner, plan, forecast, runs, progress)
+    ipopt = _timed(
         lambda: planner.reference_plan(forecast, start, plan.grasp_index),
         ipopt_runs,
         progress,
         "ipopt",
     )
-    position, velocity, yaw = plan.grasp_errors()
-    sqp_cold, sqp_warm = statistics.median(cold_times), statistics.median(warm_times)
-    ipopt = statistics.median(ipopt_times)
-    ratio = ipopt / sqp_cold
-    timings = plan.timings
     return {
         "mission": mission.name,
         "horizon_nodes": planner.transcription.horizon,
         "runs": runs,
         "ipopt_runs": ipopt_runs,
         "build_s": build_s,
+        **_plan_report(cold, warm, rti, ipopt),
+    }
+
+
+def _time_replans(
+    planner: GraspPlanner, plan, forecast, runs: int, progress: Callable[[str], None]
+) -> tuple[_Runs, _Runs]:
+    """The warm replan and the single real-time iteration, both from the plan's state
+    ``REPLAN_AFTER_STEPS`` in, perturbed by 3 cm and 5 cm/s, ``runs`` times each."""
+    state = plan.states[REPLAN_AFTER_STEPS, :16].copy()
+    state[0:3] += [0.03, -0.02, 0.01]
+    state[3:6] += [0.05, 0.0, 0.0]
+    later = forecast.shifted(REPLAN_AFTER_STEPS)
+
+    def warm_replan():
+        return planner.replan(plan, REPLAN_AFTER_STEPS, later, state)
+
+    def one_iteration():
+        return planner.replan(
+            plan, REPLAN_AFTER_STEPS, later, state, iterations=1, globalized_iterations=0
+        )
+
+    warm = _timed(warm_replan, runs, progress, "sqp warm replan", REPLAN_PHASES)
+    rti = _timed(one_iteration, runs, progress, "one rti", REPLAN_PHASES)
+    return warm, rti
+
+
+def _plan_report(cold: _Runs, warm: _Runs, rti: _Runs, ipopt: _Runs) -> dict:
+    """The figures of the timed solves: their times, the cold plan against IPOPT's, the
+    replan, and which targets the medians meet."""
+    timing = _timing_figures(cold, warm, rti, ipopt)
+    return {
+        **timing,
+        **_solution_figures(cold.last, warm.last, ipopt.last),
+        "targets": PLAN_TARGETS,
+        "targets_met": {
+            "sqp_cold_s": timing["sqp_cold_s"] < PLAN_TARGETS["sqp_cold_s"],
+            "sqp_warm_s": timing["sqp_warm_s"] < PLAN_TARGETS["sqp_warm_s"],
+            "ratio_ipopt_over_sqp": timing["ratio_ipopt_over_sqp"]
+            >= PLAN_TARGETS["ratio_ipopt_over_sqp"],
+        },
+    }
+
+
+def _timing_figures(cold: _Runs, warm: _Runs, rti: _Runs, ipopt: _Runs) -> dict:
+    """Median, spread and phases of each solve's times, and IPOPT's over the cold SQP's."""
+    sqp_cold = statistics.median(cold.times)
+    ipopt_s = statistics.median(ipopt.times)
+    single = rti.last
+    return {
         "sqp_cold_s": sqp_cold,
-        "sqp_cold_spread_s": spread(cold_times),
-        "sqp_cold_cpu_spread_s": spread(cold_cpu),
-        "sqp_cold_phases_s": _phases(cold, COLD_PHASES),
-        "sqp_warm_s": sqp_warm,
-        "sqp_warm_spread_s": spread(warm_times),
-        "sqp_warm_cpu_spread_s": spread(warm_cpu),
-        "sqp_warm_phases_s": _phases(warm, REPLAN_PHASES),
-        "sqp_warm_iterations": replan.iterations,
-        "sqp_rti_s": statistics.median(rti_times),
-        "sqp_rti_spread_s": spread(rti_times),
-        "sqp_rti_cpu_spread_s": spread(rti_cpu),
+        "sqp_cold_spread_s": spread(cold.times),
+        "sqp_cold_cpu_spread_s": spread(cold.cpu_times),
+        "sqp_cold_phases_s": _phases(cold.results, COLD_PHASES),
+        "sqp_warm_s": statistics.median(warm.times),
+        "sqp_warm_spread_s": spread(warm.times),
+        "sqp_warm_cpu_spread_s": spread(warm.cpu_times),
+        "sqp_warm_phases_s": _phases(warm.results, REPLAN_PHASES),
+        "sqp_warm_iterations": warm.last.iterations,
+        "sqp_rti_s": statistics.median(rti.times),
+        "sqp_rti_spread_s": spread(rti.times),
+        "sqp_rti_cpu_spread_s": spread(rti.cpu_times),
         "sqp_rti_max_gap": single.max_gap,
         "sqp_rti_status": single.status.value,
-        "ipopt_s": ipopt,
-        "ipopt_spread_s": spread(ipopt_times),
-        "ipopt_cpu_spread_s": spread(ipopt_cpu),
-        "ratio_ipopt_over_sqp": ratio,
-        "ratio_ipopt_over_sqp_spread": spread([t / sqp_cold for t in ipopt_times]),
-        "ratio_ipopt_over_sqp_cpu": statistics.median(ipopt_cpu) / statistics.median(cold_cpu),
+        "ipopt_s": ipopt_s,
+        "ipopt_spread_s": spread(ipopt.times),
+        "ipopt_cpu_spread_s": spread(ipopt.cpu_times),
+        "ratio_ipopt_over_sqp": ipopt_s / sqp_cold,
+        "ratio_ipopt_over_sqp_spread": spread([t / sqp_cold for t in ipopt.times]),
+        "ratio_ipopt_over_sqp_cpu": statistics.median(ipopt.cpu_times)
+        / statistics.median(cold.cpu_times),
+    }
+
+
+def _solution_figures(plan, replan, reference) -> dict:
+    """The cold plan's solver counts and grasp against IPOPT's reference, and the replan's."""
+    position, velocity, yaw = plan.grasp_errors()
+    timings = plan.timings
+    return {
         "sqp_iterations": plan.iterations,
         "sqp_node_solves": int(timings.get("node_solves", 0)),
         "sqp_node_predictions": int(timings.get("predictions", 0)),
@@ -182,10 +227,4 @@ def bench_plan(
         if replan.grasp_time_s is None
         else replan.grasp_time_s + REPLAN_AFTER_STEPS * plan.step,
         "ipopt_status": reference.status.value,
-        "targets": PLAN_TARGETS,
-        "targets_met": {
-            "sqp_cold_s": sqp_cold < PLAN_TARGETS["sqp_cold_s"],
-            "sqp_warm_s": sqp_warm < PLAN_TARGETS["sqp_warm_s"],
-            "ratio_ipopt_over_sqp": ratio >= PLAN_TARGETS["ratio_ipopt_over_sqp"],
-        },
     }
