@@ -227,3 +227,30 @@ def hook_position(drone_position, rod_angles_rad, rod_length: float) -> np.ndarr
     """r_L = r + L q(α, β) (eq. 2a) [m, world] of the drone's position r and [α, β] [rad]."""
     alpha, beta = rod_angles_rad
     return np.asarray(drone_position, dtype=float) + rod_length * rod_direction(alpha, beta)
+
+
+def hook_positions(drone_positions, rod_angles_rad, rod_length: float) -> np.ndarray:
+    """:func:`hook_position` element-wise: r_L = r + L q(α, β) (eq. 2a) of drone positions
+    (..., 3) [m, world] and rod angles [α, β] (..., 2) [rad], shape (..., 3).
+
+    The array form for a plan's or a flight's many points (numpy's ``cos`` and ``sin``, so
+    not bit for bit :func:`hook_position`'s ``math`` ones).
+    """
+    angles = np.asarray(rod_angles_rad, dtype=float)
+    alpha, beta = angles[..., 0], angles[..., 1]
+    q = np.stack(
+        [-np.cos(alpha) * np.sin(beta), np.sin(alpha), -np.cos(alpha) * np.cos(beta)], axis=-1
+    )
+    return np.asarray(drone_positions, dtype=float) + rod_length * q
+
+
+def hook_cup_position(hook, rod_angles_rad, yaw_rad: float, cup) -> np.ndarray:
+    """The hook's cup [m, world] from the rod end ``hook`` [m, world], the rod angles
+    [α, β] [rad], the drone's yaw ψ [rad] and the cup's place ``cup`` [m, hook frame]
+    (``GraspTask.hook_cup_m``): ``cup[2]`` along the rod from its end, ``cup[0]`` forward
+    along the level heading. The numbers-only twin of
+    :func:`groundstation.plan.problem.cup_position` (same geometry, no CasADi on the
+    mocap path, where it cost 0.2 ms a frame)."""
+    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    alpha, beta = rod_angles_rad
+    return np.asarray(hook, dtype=float) - cup[2] * rod_direction(alpha, beta) + (cup[0] * heading)

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from groundstation.errors import ConfigError, ModelDomainError, ShapeError
 from groundstation.geometry import (
     hook_position,
+    hook_positions,
     quaternion_from_matrix,
     quaternion_from_rotation_vector,
     quaternion_product,
@@ -118,6 +119,17 @@ def test_rod_angles_invert_the_rod_direction_and_its_quaternion(alpha, beta, spi
     assert hook_position([1.0, 2.0, 3.0], (alpha, beta), 0.5) == pytest.approx(
         np.array([1.0, 2.0, 3.0]) + 0.5 * direction, abs=0
     )
+
+
+def test_the_array_form_of_the_hook_is_the_hook_of_each_point():
+    rng = np.random.default_rng(7)
+    positions, angles = rng.uniform(-1, 1, (4, 5, 3)), rng.uniform(-1.5, 1.5, (4, 5, 2))
+    hooks = hook_positions(positions, angles, 0.5)
+    assert hooks.shape == (4, 5, 3)
+    for index in np.ndindex(4, 5):
+        assert hooks[index] == pytest.approx(
+            hook_position(positions[index], angles[index], 0.5), abs=1e-15
+        )
 
 
 def test_what_has_no_rotation_or_direction_is_refused():

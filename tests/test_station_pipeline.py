@@ -187,7 +187,7 @@ def test_the_numeric_cup_is_the_planner_s_cup():
     """The mocap path's cup (numbers) and the planner's (CasADi) are one geometry."""
     import casadi as ca
 
-    from groundstation.estimate.tracks import hook_cup_position
+    from groundstation.geometry import hook_cup_position
     from groundstation.plan.problem import GraspTask, cup_position
 
     rng = np.random.default_rng(4)

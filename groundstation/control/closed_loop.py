@@ -21,7 +21,8 @@ import numpy as np
 
 from groundstation.checks import as_array
 from groundstation.control.onboard import OnboardController
-from groundstation.control.reference import ControlError, Reference, hook_position
+from groundstation.control.reference import ControlError, Reference
+from groundstation.geometry import hook_positions
 from groundstation.model.dynamics import N_STATE, HookedQuadrotor, rk4
 from groundstation.model.params import AerialManipulator
 
@@ -169,7 +170,8 @@ def simulate_closed_loop(
         states.append(state)
         inputs.append(u)
     states = np.array(states)
-    errors = hook_position(states, truth.params.hook.length) - reference.hook_position(times)
+    hooks = hook_positions(states[:, 0:3], states[:, 12:14], truth.params.hook.length)
+    errors = hooks - reference.hook_position(times)
     return ClosedLoopResult(
         times=times,
         states=states,

@@ -37,6 +37,7 @@ from scipy.interpolate import CubicHermiteSpline
 
 from groundstation.checks import as_array
 from groundstation.errors import HookgraspError, ShapeError
+from groundstation.geometry import hook_positions
 from groundstation.model.dynamics import N_INPUT, N_STATE, YAW, HookedQuadrotor
 
 _GRID_TOLERANCE = 1e-9
@@ -176,7 +177,8 @@ class Reference:
 
     def hook_position(self, t, segment: int | None = None) -> np.ndarray:
         """Planned hook position r* + L q(α*, β*) (eq. 2a), (3,) or (T, 3) [m, inertial]."""
-        return hook_position(self.state(t, segment), self.rod_length)
+        xi = self.state(t, segment)
+        return hook_positions(xi[..., 0:3], xi[..., 12:14], self.rod_length)
 
     def load_mass(self, t, segment: int | None = None):
         """m_L(t) [kg]: the pre-grasp mass before t_g, the post-grasp mass from t_g on."""
@@ -186,16 +188,6 @@ class Reference:
         _, scalar, index = self._select(t, segment)
         masses = np.array([self.segments[s].load_mass for s in index])
         return float(masses[0]) if scalar else masses
-
-
-def hook_position(states, rod_length: float) -> np.ndarray:
-    """r + L q(α, β) (eq. 2a) of drone-form states (16,) or (T, 16) [m, inertial frame]."""
-    xi = np.asarray(states, dtype=float)
-    alpha, beta = xi[..., 12], xi[..., 13]
-    q = np.stack(
-        [-np.cos(alpha) * np.sin(beta), np.sin(alpha), -np.cos(alpha) * np.cos(beta)], axis=-1
-    )
-    return xi[..., 0:3] + rod_length * q
 
 
 def _check_grid(times: np.ndarray) -> float:

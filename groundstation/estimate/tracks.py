@@ -26,7 +26,6 @@ from groundstation.geometry import (
     quaternion_from_matrix,
     reorder_quaternion,
     rod_angles,
-    rod_direction,
     rod_direction_from_quaternion,
     roll_pitch_yaw,
     rotation_matrix,
@@ -220,15 +219,6 @@ def drone_state(drone: BodyTrack, rod: RodTrack) -> np.ndarray:
     rpy = roll_pitch_yaw(drone.quaternion_xyzw, "xyzw")
     omega_body = rotation_matrix(drone.quaternion_xyzw, "xyzw").T @ drone.angular_velocity
     return np.concatenate([drone.position, drone.velocity, rpy, omega_body, rod.angles, rod.rates])
-
-
-def hook_cup_position(hook, rod_angles_rad, yaw_rad: float, cup) -> np.ndarray:
-    """The hook's cup from the rod end ``hook`` [m]: the numbers-only twin of
-    :func:`groundstation.plan.problem.cup_position` (same geometry, no CasADi on the
-    mocap path, where it cost 0.2 ms a frame)."""
-    heading = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    alpha, beta = rod_angles_rad
-    return np.asarray(hook, dtype=float) - cup[2] * rod_direction(alpha, beta) + (cup[0] * heading)
 
 
 def _measurement(track: BodyTrack) -> BodyMeasurement:

@@ -13,14 +13,13 @@ import math
 
 import numpy as np
 
-from groundstation.estimate.tracks import (
-    BodyTrack,
-    GraspWatch,
-    grasp_step,
+from groundstation.estimate.tracks import BodyTrack, GraspWatch, grasp_step, ring_centre
+from groundstation.geometry import (
     hook_cup_position,
-    ring_centre,
+    hook_position,
+    roll_pitch_yaw,
+    rotation_matrix,
 )
-from groundstation.geometry import hook_position, roll_pitch_yaw, rotation_matrix
 from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
 from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
@@ -41,8 +40,8 @@ DROP_HOLD_S = 0.3
 RELOAD_S = 1.0
 """A grasp seen after the miss test gave up (the payload lifted late): the drone is told
 every shift period for this long that the payload is on the hook after all, so a lost
-packet does not leave it flying the hook alone's thrust under the payload [s]. On the class
-campaign (session 9) three such runs ended with the payload dropped or the landing not
+packet does not leave it flying the hook alone's thrust under the payload [s]. On a class
+campaign three such runs ended with the payload dropped or the landing not
 confirmed."""
 
 

@@ -81,10 +81,6 @@ class MonteCarloResult:
         """max ‖e(t_g)‖ over the samples [m]."""
         return max(s.hook_error for s in self.samples)
 
-    @property
-    def worst_sample(self) -> MonteCarloSample:
-        return max(self.samples, key=lambda s: s.hook_error)
-
 
 def adversarial_direction(
     plant: UncertainClosedLoop, ellipsoid: np.ndarray, disturbance_bound: float, ticks: np.ndarray
