@@ -99,7 +99,7 @@ def start_worker(
 ) -> tuple[ProcessPoolExecutor, Future]:
     """A one-process pool whose process holds a :class:`PipelineWorker` of ``mission``.
 
-    The process is spawned now (not forked: the station runs cflib threads), with
+    The process is spawned (not forked: the station runs cflib threads), with
     single-threaded BLAS; the returned future of :func:`warm_up` is done once the planner
     is built there.
     """

@@ -1,4 +1,4 @@
-"""The fake firmware's hover gain (split off :mod:`.firmware`): the constant LQR gain that
+"""The fake firmware's hover gain (for :mod:`.firmware`): the constant LQR gain that
 holds HOVER and LAND set points, one continuous ARE per load mass and yaw."""
 
 import numpy as np

@@ -3,8 +3,8 @@
 It takes decoded pymavlink messages and returns values; no I/O, no threads. A message that
 carries a NaN or infinite number is not taken: it leaves every value as it was and makes no
 sample (counted in :attr:`TelemetryAssembler.refused`), so one bad message cannot spoil the
-samples after it. The vehicle clock
-moved to :mod:`drivers.clock` (both links fit it the same way); it is still importable here.
+samples after it. The vehicle clock is
+:class:`drivers.clock.VehicleClock` (both links fit it the same way), imported here too.
 """
 
 import math

@@ -57,8 +57,8 @@ from drivers.protocol.spline import Reader, Spline, encode_spline, read_spline
 
 MAGIC = b"HGMB"
 FORMAT_VERSION = 4
-"""4: an empty gain block borrows the gains flying; 3: the carried shift in the header; 2:
-per-channel int8 or int16 codes in the spline blocks (1: int16 only)."""
+"""The one format decoded: the carried shift in the header, per-channel int8 or int16 codes in
+the spline blocks, and an empty gain block borrowing the gains flying."""
 CARRIED_SHIFT_LIMIT_M = 1.0
 """Largest carried shift per axis a bundle may state [m]."""
 STATE_COUNT = 16

@@ -38,7 +38,6 @@ Byte layout of a spline block (little-endian, no padding)::
 
 The encoder writes a channel's codes as int8 when they all lie in −128 … 127 (the quantizer
 of :mod:`.gains` aims at that range first), else as int16; in memory codes are always int16.
-(Format 1 of the bundle had no width byte and only int16 codes.)
 
 Limits: M ≤ 65535 and C · M ≤ 2²² (:data:`MAX_WIDTH`, :data:`MAX_CODES`).
 """

@@ -7,8 +7,10 @@ At the attitude rate (500 Hz) the drone computes
 from its state estimate ξ̂ (drone form, eq. 1), with the yaw error wrapped to (−π, π]; the
 thrust is clamped to [thrust_min, thrust_max], each torque to ±torque_max, and the torques are
 zero whenever the applied thrust is ≤ 0 (no thrust, no authority; lab §10.2). Everything here
-is a pure function of arrays, so the fake firmware (``sim_bridge``), the closed-loop
-simulation of :mod:`.closed_loop` and the tests run the same code.
+is a pure function of arrays: the closed-loop simulation of :mod:`.closed_loop`, the
+Monte-Carlo runs of :mod:`groundstation.robust.montecarlo` and the tests run it, and the
+firmware's C core (``firmware/src/hg_law.c``, which the fake firmware of ``sim_bridge`` flies)
+is checked against it to float32 rounding.
 
 Reference and gains come from a :class:`TrackingSource`: two callables of plan time, built
 either from a :class:`~groundstation.control.reference.Reference` and a

@@ -125,7 +125,7 @@ async def release_payload(station, settings: ReleaseSettings, note=None) -> int:
 
     A hook caught in the loop (:class:`CaughtError`) sets the payload down again where it
     now is and backs out once more, the J centred :data:`RETRY_HEIGHTS_M` off the loop's
-    centre in turn (on the class campaigns of session 9, 1 of 35 and 3 of 38 releases left
+    centre in turn (on two class campaigns, 1 of 35 and 3 of 38 releases left
     the J caught on the loop's rim); ``note`` (text → None) hears of each retry. The last
     attempt's error is raised if none frees it.
     """

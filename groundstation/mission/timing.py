@@ -41,7 +41,7 @@ class MissionTiming:
         0: start when asked. The drone hovers meanwhile. With 16 s (a lap of the paperclip
         at 0.5 m/s) the class campaign hovered 9.0 s (median), 16.2 s (p90), 19.7 s (max)
         in ``wait_start`` for 89/100 successes; with 8 s 7.5, 11.5 and 11.7 s for 88/100
-        (the same outcome in 99 runs; session 15).
+        (the same outcome in 99 runs).
     track_refresh_s
         While tracking towards the grasp, the plan is replanned from a fresh measurement at
         least this often [s] (0: only on news and drift): the twin's forecast error grows

@@ -131,8 +131,8 @@ class GraspTask:
     cost does not pull the hook back out of the loop: after the grasp Phase 2 follows the
     loop's path, which lifts the bar into the cup.
 
-    Measured in MuJoCo (``tests/test_sim_closed_loop.py``), when grasps still came late in
-    the window: flight 2's hook met the loop first at 7.364 s for a grasp planned at 7.35 s,
+    Measured in MuJoCo (``tests/test_sim_closed_loop.py``) on grasps planned late in the
+    window: flight 2's hook met the loop first at 7.364 s for a grasp planned at 7.35 s,
     0.3 mm off its plan (30 mm with the paper's reference); rough terrain's first contact
     moved from 8.13 s (2.4 s early) to 10.55 s for a grasp at 10.50 s."""
     phase1_behind: str = "approach_axis"
@@ -152,8 +152,8 @@ class GraspTask:
 
     Why: a grasp is won or lost by about a centimetre, and where the trailer rocks the
     payload leaves its forecast fastest, too late for a replan or a shift to follow (the
-    shift's authority ends about 0.5 s before the grasp). On the class campaign of 100 runs
-    (session 9) the runs whose loop the forecast had accelerating least around the planned
+    shift's authority ends about 0.5 s before the grasp). On a class campaign of 100 runs
+    the runs whose loop the forecast had accelerating least around the planned
     grasp succeeded far more often at the same speed (UGV 0.3–0.6 m/s: 20 of 23 in the
     calmer half against 14 of 24; 0.6–0.8 m/s: 11 of 12 against 7 of 12), while over the
     window the loop's roughness varied by a factor of 2–8 and J by 10–40. With 0.5 the
