@@ -219,7 +219,7 @@ def test_errors_in_a_file_name_the_file(tmp_path) -> None:
     assert str(caught.value).splitlines() == [
         f"{path}: line 7: grasp.zeta: missing required field",
         f"{path}: line 10: grasp.zta: unknown key; did you mean 'zeta'?; valid keys of [grasp]: "
-        "window_s, duration_s, zeta, approach",
+        "window_s, duration_s, zeta, lift_m_s, approach",
     ]
     path.write_bytes(b'format_version = 1\nname = "\xff"\n')
     with pytest.raises(ConfigError, match=r": line 2: TOML syntax error: not UTF-8"):

@@ -82,6 +82,31 @@ def test_one_branch_per_plan_when_the_payload_sways_across_ninety_degrees():
     assert np.max(np.abs(np.diff(kept.state_reference[until_window_end, 8]))) < 0.5
 
 
+def test_the_lift_raises_the_grasp_velocity_and_nothing_else():
+    """v_r gains the lift upward; its level part and ψ_r are eq. (9)'s."""
+    forecast = straight_forecast(1.0, speed=0.8, yaw=2.0)
+    turn = approach_turn(forecast, slice(None), "loop_axis")
+    level_yaw, level = grasp_targets(forecast, zeta=1.0, turn=turn)
+    yaw, lifted = grasp_targets(forecast, zeta=1.0, turn=turn, lift=0.15)
+    np.testing.assert_array_equal(yaw, level_yaw)
+    np.testing.assert_array_equal(lifted[:, :2], level[:, :2])
+    np.testing.assert_allclose(lifted[:, 2] - level[:, 2], 0.15)
+    task = short_task(lift_m_s=0.15)
+    problem = build_problem(task, straight_forecast(task.duration_s, speed=0.8), hook_start())
+    np.testing.assert_allclose(problem.grasp_velocity[:, 2], 0.15)
+
+
+def test_mission_file_sets_the_lift_within_its_range():
+    text = shipped_missions()["rough_terrain"].read_text()
+    assert "lift_m_s" not in text
+    assert GraspTask.from_mission(parse_mission(text)).lift_m_s == 0.15  # the default
+    level = text.replace("zeta = 1.0\n", "zeta = 1.0\nlift_m_s = 0\n")
+    assert GraspTask.from_mission(parse_mission(level)).lift_m_s == 0.0
+    steep = text.replace("zeta = 1.0\n", "zeta = 1.0\nlift_m_s = 0.8\n")
+    with pytest.raises(ConfigError, match=r"grasp\.lift_m_s: out of range"):
+        parse_mission(steep)
+
+
 def test_unknown_approach_is_refused():
     with pytest.raises(ValueError, match="approach must be one of"):
         approach_turn(straight_forecast(1.0), slice(None), approach="sideways")
@@ -174,6 +199,7 @@ def test_references_follow_the_three_phases():
         ({"window_s": (0.01, 2.0)}, "on the grid"),  # opens before the first step
         ({"phase2_standoff_m": -0.01}, "phase2_standoff_m must be finite and ≥ 0"),
         ({"calm_weight": -1.0}, "calm_weight must be finite and ≥ 0"),
+        ({"lift_m_s": float("nan")}, "lift_m_s must be finite and ≥ 0"),
     ],
 )
 def test_malformed_tasks_are_refused(changes, message):

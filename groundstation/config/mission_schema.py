@@ -176,6 +176,10 @@ class TerrainSpec:
 MAX_DURATION_S = 120.0
 """Longest accepted mission [s]: far beyond the paper's 17 s, well inside one battery."""
 
+MAX_LIFT_M_S = 0.5
+"""Fastest accepted upward hook speed at the grasp [m/s]: the cup rises past the loop's top
+bar (2.2 cm above its centre) in 0.04 s at this speed, before the stem has reached it."""
+
 
 class GraspApproach(enum.Enum):
     """How the hook comes in when the payload's body x axis points away from its velocity
@@ -206,6 +210,12 @@ class GraspSpec:
     number or rows ``[speed_m_s, ζ]`` read piecewise linearly in the payload's horizontal
     speed (constant beyond the first and last row), see
     :func:`~groundstation.plan.forecast.approach_factor`."""
+    lift_m_s: float = 0.15
+    """Upward speed of the hook at the grasp, added to eq. (9)'s v_r [m/s] (ours; the paper's
+    v_r is level). The cup then meets the loop's top bar from below and takes it up as the
+    stem reaches it, instead of the stem striking the bar level, which at 0.7–0.9 m/s tips a
+    light payload forward out of the hook (see :func:`~groundstation.plan.forecast.grasp_targets`).
+    0 is the paper's condition."""
     approach: GraspApproach = GraspApproach.LOOP_AXIS
     """Eq. (9)'s second branch (|ψ̄_p| > π/2): ``"loop_axis"`` (default, ϑ = sgn(ψ̄_p)·π, along
     the payload's x axis, which its loop needs) or ``"paper"`` (ϑ = sgn(ψ̄_p)·π/2, from the
@@ -216,6 +226,7 @@ class GraspSpec:
             check("duration_s", real, 0.0, MAX_DURATION_S, "s", lo_open=True, hint=MS)
             check("window_s", vector, 2)
             check("zeta", speed_schedule)
+            check("lift_m_s", real, 0.0, MAX_LIFT_M_S, "m/s")
             check("approach", choice, GraspApproach)
             if check.valid("window_s", "duration_s"):
                 (lo, hi), duration = self.window_s, self.duration_s

@@ -125,9 +125,10 @@ def approach_factor(zeta: ApproachFactor, speed: np.ndarray) -> np.ndarray:
 
 
 def grasp_targets(
-    forecast: PayloadForecast, zeta: ApproachFactor, turn: float
+    forecast: PayloadForecast, zeta: ApproachFactor, turn: float, lift: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Target hook yaw ψ_r and velocity v_r of eq. (9) along the forecast, for ϑ = ``turn``.
+    """Target hook yaw ψ_r and velocity v_r of eq. (9) along the forecast, for ϑ = ``turn``,
+    with ``lift`` [m/s] added upward.
 
     With ϑ = 0 (the payload's body x axis within 90° of its velocity) the hook approaches
     along body x: ψ_r = ψ_p and v_r = v_p + ζ·R_z(ψ̄_p)·v_p, a relative velocity ζ·|v_p|
@@ -144,6 +145,14 @@ def grasp_targets(
     continuous as the forecast's yaw. ζ is taken at each point's horizontal speed
     (:func:`approach_factor`).
 
+    The lift is ours (eq. 9's v_r is level). The hook is a 10 g head on a pendulum; when its
+    stem meets the loop's top bar level at the relative speed (0.7–0.9 m/s at the class's
+    faster UGVs), the bar is struck 10 cm above the payload's base, the light payload tips
+    forward and the ring leaves the cup before the drone has taken any load (class
+    campaign, lockstep: the ring 7–20 cm ahead of the cup 0.3 s later, with the cup within
+    0.5 cm of the loop's centre at the planned grasp). Rising, the cup meets the bar from
+    below as the stem reaches it, and takes it up.
+
     Returns
     -------
     (yaw [rad] of shape (K,), velocity [m/s] of shape (K, 3)).
@@ -152,4 +161,5 @@ def grasp_targets(
     yaw = forecast.yaw - turn
     relative = rotate_z(forecast.velocity, forecast.velocity_angle - turn)
     velocity = forecast.velocity + factor[:, None] * relative
+    velocity[:, 2] += lift
     return yaw, velocity

@@ -59,6 +59,9 @@ class GraspTask:
     zeta
         Relative approach velocity factor ζ of eq. (9), one number or rows (speed, ζ)
         (:data:`~groundstation.plan.forecast.ApproachFactor`).
+    lift_m_s
+        Upward speed added to v_r at the grasp [m/s]
+        (:attr:`groundstation.config.mission_schema.GraspSpec.lift_m_s`).
     approach
         Eq. (9)'s second branch: ``"loop_axis"`` (ϑ = sgn(ψ̄_p)·π) or ``"paper"``
         (ϑ = sgn(ψ̄_p)·π/2); see :func:`~groundstation.plan.forecast.grasp_targets`.
@@ -91,6 +94,7 @@ class GraspTask:
     target_yaw_rad: float
     zeta: ApproachFactor
     payload_mass_kg: float
+    lift_m_s: float = 0.0
     approach: str = "loop_axis"
     step_s: float = 0.05
     delay_steps: int = 10
@@ -181,7 +185,7 @@ class GraspTask:
             raise ConfigError(
                 f"phase1_behind must be 'path' or 'approach_axis', got {self.phase1_behind!r}"
             )
-        for name in ("phase2_standoff_m", "calm_weight"):
+        for name in ("phase2_standoff_m", "calm_weight", "lift_m_s"):
             if not 0 <= getattr(self, name) < np.inf:
                 raise ConfigError(f"{name} must be finite and ≥ 0, got {getattr(self, name)!r}")
 
@@ -193,6 +197,7 @@ class GraspTask:
             target_position_m=mission.target.position_m,
             target_yaw_rad=mission.target.yaw_rad,
             zeta=mission.grasp.zeta,
+            lift_m_s=mission.grasp.lift_m_s,
             approach=mission.grasp.approach.value,
             payload_mass_kg=mission.payload.mass_kg,
             step_s=mission.planner.step_s,
@@ -345,7 +350,7 @@ def build_problem(
     x0 = as_array("initial_state", initial_state, (16,))
     if turn is None:
         turn = approach_turn(forecast, slice(lo, hi + 1), task.approach)
-    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, turn)
+    grasp_yaw, grasp_velocity = grasp_targets(forecast, task.zeta, turn, task.lift_m_s)
     position = _hold_last(forecast.position[: active + 1], horizon + 1)
     grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
