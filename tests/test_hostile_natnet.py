@@ -12,12 +12,11 @@ import struct
 
 import numpy as np
 import pytest
-from link_fixtures import wait_until
+from natnet_waits import WAIT, paused, take, until
 from test_natnet_client import (
     LOCAL,
     check_poses,
     client_config,
-    collect,
     connected,
     free_udp_port,
     run,
@@ -246,6 +245,10 @@ def test_a_configured_stream_port_is_the_only_stream_whatever_comes_first():
 
 
 # -- over sockets --------------------------------------------------------------------------
+#
+# The fake server shares the test's event loop and numbers its frames by time, so on a busy
+# machine nothing can be said of how many frames come in a given time: the scenarios wait for
+# conditions (a count of frames, a counter reached), each bounded by WAIT.
 
 
 def swapped_models(server) -> bytes:
@@ -261,7 +264,7 @@ def swapped_models(server) -> bytes:
 def test_unsolicited_model_definitions_relabel_nothing():
     async def scenario():
         async with connected(server_config(), world) as (server, client):
-            await collect(client, 0.1)
+            await take(client, 1)  # the stream's port is known from its first frame
             names = dict(client.rigid_bodies)
             forged = swapped_models(server)
             stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -271,7 +274,11 @@ def test_unsolicited_model_definitions_relabel_nothing():
                 stranger.sendto(forged, target)  # the server's address, another port
                 server._command.sendto(forged, target)  # its command port, unasked
             stranger.close()
-            frames = await collect(client, 0.3)
+            await until(
+                lambda: client.statistics().foreign >= 2 and client.statistics().unsolicited >= 2,
+                "the four forged MODELDEFs read",
+            )
+            frames = await take(client, 100)
             return names, client, frames
 
     names, client, frames = run(scenario())
@@ -314,35 +321,46 @@ def test_a_stranger_that_sends_first_and_keeps_sending_never_takes_the_stream():
                         await asyncio.sleep(0.005)
 
             task = asyncio.create_task(stranger())
-            await wait_until(lambda: sent >= 3, 2.0)
+            await until(lambda: sent >= 3, "the stranger's first three frames sent")
             changes = dict(data_port=data_port, stream_port=server.data_address[1])
             try:
                 async with NatNetClient(client_config(server, **changes)) as client:
-                    await wait_until(lambda: client.statistics().foreign >= 3, 2.0)
+                    await until(
+                        lambda: client.statistics().foreign >= 3,
+                        "three of the stranger's frames dropped before the server streams",
+                    )
                     before_stream = client.statistics().foreign
                     release.set()
-                    frames = await collect(client, 0.3)
+                    frames = await take(client, 31)
+                    await until(
+                        lambda: client.statistics().foreign > before_stream,
+                        "a stranger's frame dropped while the server streams",
+                    )
             finally:
                 task.cancel()
-            return client, frames, before_stream
+            return frames
 
-    client, frames, before_stream = run(scenario())
+    frames = run(scenario())
     assert len(frames) > 30
     check_poses(frames)  # every body of every frame is the real scene's
     assert all(f.bodies["bb3"].position != forged_at for f in frames)
-    assert client.statistics().foreign > before_stream  # it went on sending, still dropped
 
 
 def test_a_forged_far_ahead_frame_from_the_stream_port_withholds_nothing():
     async def scenario():
         async with connected(server_config(), world) as (server, client):
-            first = (await collect(client, 0.1))[-1].frame_number
+            first = (await take(client, 1))[-1].frame_number
             server._data.sendto(frame_bytes(first + 360, (9.0, 9.0, 9.0)), client.data_address)
-            frames = await collect(client, 0.5)
+            statistics = client.statistics
+            await until(
+                lambda: statistics().held - statistics().restarts >= 1,
+                "the forged frame held",
+            )
+            frames = await take(client, 101)
             return client, frames
 
     client, frames = run(scenario())
-    assert len(frames) > 100
+    assert len(frames) > 100  # all delivered after the forged frame was held
     assert all(f.bodies["bb3"].position != (9.0, 9.0, 9.0) for f in frames if "bb3" in f.bodies)
     statistics = client.statistics()
     # A stall of the loop longer than MAX_JUMP frames makes the server skip numbers, and the
@@ -353,31 +371,41 @@ def test_a_forged_far_ahead_frame_from_the_stream_port_withholds_nothing():
 def test_a_nan_frame_is_malformed_and_the_frames_after_it_are_delivered():
     async def scenario():
         async with connected(server_config(), world) as (server, client):
-            first = (await collect(client, 0.1))[-1].frame_number
+            first = (await take(client, 1))[-1].frame_number
             nan_frame = frame_bytes(first + 1, (math.nan, 0.0, 0.0))
             server._data.sendto(nan_frame, client.data_address)
-            frames = await collect(client, 0.5)
+            await until(lambda: client.statistics().malformed >= 1, "the NaN frame read")
+            frames = await take(client, 101)
             return client, frames
 
     client, frames = run(scenario())
     assert client.statistics().malformed == 1
-    assert len(frames) > 100
+    assert len(frames) > 100  # all delivered after the NaN frame was read
     assert all(math.isfinite(v) for f in frames for b in f.bodies.values() for v in b.position)
 
 
 def test_a_tracked_body_with_a_zero_quaternion_is_delivered_untracked():
-    async def scenario():
-        async with connected(server_config(), world) as (server, client):
-            first = (await collect(client, 0.1))[-1].frame_number
-            zero = frame_bytes(first + 1, quaternion=(0.0, 0.0, 0.0, 0.0))
-            server._data.sendto(zero, client.data_address)
-            async for frame in client.frames():
-                if frame.frame_number == first + 1:
-                    return client, frame
-            return client, None
+    """The zero-quaternion frame must be the only frame with its number: one the server also
+    sends is a repeat of whichever of the two arrives first, and the real one may (on a
+    loaded machine) be first. So the server is paused, its last frame is let reach the
+    client, and the forged frame is numbered right after it."""
 
-    client, frame = run(scenario())
-    assert frame is not None and not frame.bodies["bb3"].tracking_valid
+    async def scenario():
+        async with connected(server_config(), world, frame_timeout=WAIT) as (server, client):
+            await take(client, 1)  # the stream's port is known from its first frame
+            last = paused(server)
+            sequence = client._sequence
+            await until(
+                lambda: last in (sequence.last, sequence._candidate),
+                f"the server's last frame ({last}) read by the client",
+            )
+            zero = frame_bytes(last + 1, quaternion=(0.0, 0.0, 0.0, 0.0))
+            server._data.sendto(zero, client.data_address)
+            return client, (await take(client, 1))[0], last + 1
+
+    client, frame, number = run(scenario())
+    assert frame.frame_number == number
+    assert not frame.bodies["bb3"].tracking_valid
     assert client.statistics().non_rotation == 1
 
 

@@ -6,6 +6,7 @@ measured and bounded generously, never asserted tightly.
 
 import asyncio
 import contextlib
+import itertools
 import math
 import random
 import socket
@@ -13,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from natnet_waits import WAIT, take, until
 
 from drivers.errors import InputError, LinkError
 from drivers.natnet import MocapFrame, NatNetClient, NatNetConfig
@@ -164,7 +166,7 @@ def test_older_bitstreams(version):
     async def scenario():
         async with connected(server_config(natnet_version=version), world) as (_server, client):
             assert client.server_info.natnet_version == version
-            return await collect(client, 0.5)
+            return await take(client, 21)
 
     frames = run(scenario())
     assert len(frames) > 20
@@ -174,9 +176,10 @@ def test_older_bitstreams(version):
 def test_untracked_body_has_its_flag_cleared():
     async def scenario():
         async with connected(server_config(), world_without_payload) as (_server, client):
-            return await collect(client, 0.3)
+            return await take(client, 30)
 
     frames = run(scenario())
+    assert len(frames) == 30
     check_poses(frames, world_without_payload)
     assert not any(f.bodies["payload2"].tracking_valid for f in frames)
 
@@ -215,14 +218,21 @@ def test_survives_garbage_from_the_server_and_from_elsewhere():
 
     async def scenario():
         async with connected(server_config(), world) as (server, client):
-            await collect(client, 0.1)  # the stream's port is known from its first frame
+            await take(client, 1)  # the stream's port is known from its first frame
             command = client._command.get_extra_info("sockname")[:2]
             stop = asyncio.Event()
             sprayer = asyncio.create_task(spray(server, [client.data_address, command], stop))
-            frames = await collect(client, 2.0)
-            stop.set()
-            await sprayer
-            await collect(client, 0.2)  # let the last garbage drain
+            try:
+                frames = await take(client, 301)
+                await until(lambda: sent["server"] > 500, lambda: f"500 garbage datagrams: {sent}")
+            finally:
+                stop.set()
+                await sprayer
+            stats = client.statistics
+            await until(  # the last garbage drains
+                lambda: (stats().malformed, stats().foreign) == (sent["server"], sent["foreign"]),
+                lambda: f"every datagram sprayed counted: sent {sent}, {stats()}",
+            )
             return client, frames, server
 
     client, frames, server = run(scenario())
@@ -239,15 +249,100 @@ def test_survives_garbage_from_the_server_and_from_elsewhere():
     assert stats.restarts == 0 or server.frames_skipped > MAX_JUMP
 
 
-def test_lost_frames_are_counted():
-    async def scenario():
-        async with connected(server_config(loss=0.2, seed=3), world) as (_server, client):
-            return client, await collect(client, 1.0)
+class Ledger:
+    """What the fake server does with each frame number, from its first (installed before it
+    publishes) until :meth:`close`, after which it sends nothing more."""
 
-    client, frames = run(scenario())
+    def __init__(self, server: FakeNatNetServer) -> None:
+        self.made: list[int] = []
+        """Numbers of the frames it made (every number it did not skip)."""
+        self.sent: list[int] = []
+        """Numbers of the frames it sent (made and not dropped by ``loss``)."""
+        self.counts: tuple[int, int, int] | None = None
+        """Its own (frame_number, frames_lost, frames_skipped) at :meth:`close`."""
+        self._server = server
+        make, send = server._frame, server._send
+
+        def made(number: int, exposure: float) -> bytes:
+            if self.counts is None:
+                self.made.append(number)
+            return make(number, exposure)
+
+        def sent(datagram: bytes) -> None:
+            if self.counts is None:
+                self.sent.append(server.frame_number)
+                send(datagram)
+
+        server._frame, server._send = made, sent
+
+    def close(self) -> None:
+        server = self._server
+        self.counts = (server.frame_number, server.frames_lost, server.frames_skipped)
+
+
+def test_lost_frames_are_counted():
+    """Every frame number the client counts lost is one the server dropped on purpose
+    (``loss``) or skipped (it falls behind when the shared loop stalls), and every frame it
+    sent reached the client: the count is what the server did, not a figure."""
+
+    async def scenario():
+        async with FakeNatNetServer(server_config(loss=0.2, seed=3), world) as server:
+            ledger = Ledger(server)  # before the server's first frame
+            async with NatNetClient(client_config(server)) as client:
+                frames = []
+                # No await between the handshake and this iterator: it sees the first frame
+                # the client accepts, and (one iterator) every frame after it.
+                async with contextlib.aclosing(client.frames()) as stream:
+                    try:
+                        async with asyncio.timeout(WAIT):
+                            async for frame in stream:
+                                frames.append(frame)
+                                if len(frames) == 300:
+                                    break
+                    except TimeoutError:
+                        delivered = f"{len(frames)} of 300 frames delivered within {WAIT} s"
+                        raise AssertionError(delivered) from None
+                    ledger.close()
+                    sequence = client._sequence
+                    await until(
+                        lambda: ledger.sent[-1] in (sequence.last, sequence._candidate),
+                        f"the server's last frame ({ledger.sent[-1]}) read by the client",
+                    )
+                    while len(frames) < client.statistics().frames:  # those still queued
+                        frames.append(await anext(stream))
+                return client, frames, ledger
+
+    client, frames, ledger = run(scenario())
     check_accounting(frames, client)
-    span = frames[-1].frame_number - frames[0].frame_number + 1
-    assert 0.05 * span < client.statistics().lost < 0.5 * span
+    stats = client.statistics()
+    assert stats.frames == len(frames) and stats.stale == 0
+    numbers = [f.frame_number for f in frames]
+    first, last = numbers[0], numbers[-1]
+    # The server's own counts are what it was seen doing.
+    frame_number, frames_lost, frames_skipped = ledger.counts
+    made, sent = set(ledger.made), set(ledger.sent)
+    dropped = made - sent
+    skipped = set(range(frame_number + 1)) - made
+    assert frames_lost == len(dropped) and frames_skipped == len(skipped)
+    # Every frame sent from the client's first on reached it; only those held (the first of
+    # a jump past MAX_JUMP, after a stall) were not delivered.
+    since_first = [n for n in ledger.sent if n >= first]
+    assert set(numbers) <= sent
+    assert len(since_first) == len(numbers) + stats.held
+    # Each gap between delivered frames is counted lost, unless it is a jump the client took
+    # as a restart; every number counted is one the server dropped or skipped.
+    pairs = list(itertools.pairwise(numbers))
+    counted = [n for a, b in pairs if b - a <= MAX_JUMP for n in range(a + 1, b)]
+    assert sum(b - a > MAX_JUMP for a, b in pairs) == stats.restarts
+    assert stats.lost == len(counted)
+    assert set(counted) <= dropped | skipped
+    assert stats.lost <= frames_lost + frames_skipped
+    missing = [n for n in range(first, last + 1) if n in dropped or n in skipped]
+    if stats.restarts == 0:
+        assert stats.lost == len(missing)
+    # The configured loss shows: 5–50 % of the frames the server made in the span dropped.
+    made_here = [n for n in ledger.made if first <= n <= last]
+    assert 0.05 * len(made_here) < len(dropped.intersection(made_here)) < 0.5 * len(made_here)
 
 
 def test_unknown_ids_are_counted_and_names_refreshed():
@@ -332,15 +427,26 @@ def test_closing_ends_iteration_and_disconnects():
             client = NatNetClient(client_config(server))
             await client.__aenter__()
             assert len(server.clients) == 1
+            count = 0
 
-            async def close_soon():
-                await asyncio.sleep(0.2)
+            async def close_after_21_frames():
+                await until(lambda: count > 20, lambda: f"21 frames delivered ({count})")
                 await client.close()
 
-            closer = asyncio.create_task(close_soon())
-            count = sum([1 async for _ in client.frames()])
-            await closer
-            await asyncio.sleep(0.05)
+            closer = asyncio.create_task(close_after_21_frames())
+            try:
+                async with asyncio.timeout(WAIT):
+                    async for _ in client.frames():
+                        count += 1
+            except TimeoutError:
+                raise AssertionError(
+                    f"iteration not ended by close within {WAIT} s ({count} frames)"
+                ) from None
+            finally:
+                closer.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await closer
+            await until(lambda: server.clients == (), "the client's DISCONNECT reached the server")
             assert count > 20
             assert server.clients == ()
 
@@ -359,7 +465,7 @@ def test_unicast_frames_to_the_clients_data_port():
     async def scenario():
         config = server_config(unicast_to_data_port=True, data_port=data_port)
         async with connected(config, world, data_port=data_port) as (_server, client):
-            return await collect(client, 0.3)
+            return await take(client, 31)
 
     frames = run(scenario())
     assert len(frames) > 30
@@ -393,7 +499,7 @@ def test_multicast_on_loopback():
         changes = {"multicast": True, "data_port": data_port}
         async with connected(config, world, **changes) as (_server, client):
             assert client.server_info.multicast
-            return await collect(client, 0.5)
+            return await take(client, 51)
 
     frames = run(scenario())
     assert len(frames) > 50

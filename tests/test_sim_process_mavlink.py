@@ -103,4 +103,6 @@ def test_a_mocap_dropout_silences_natnet_for_its_span():
     assert np.count_nonzero(gaps > 0.5) == 1
     [where] = np.flatnonzero(gaps > 0.5)
     assert stamps[where] == pytest.approx(2.0, abs=0.02)
-    assert stamps[where + 1] == pytest.approx(3.5, abs=0.02)
+    # the stream resumes with the first frame at or after 3.5 s of world time; a world that
+    # lags real time on a loaded machine skips frames, so that one may come a few late
+    assert 3.5 - 0.02 <= stamps[where + 1] <= 3.5 + 0.1
