@@ -114,6 +114,20 @@ class LinkStatistics:
         return 0.0 if math.isnan(self.latency) else self.latency / 2000
 
 
+def check_exposure_time(exposure_time: float | None) -> float | None:
+    """``exposure_time`` [s] of :meth:`DroneLink.send_pose` as a float (None stays None), or
+    :class:`InputError` if it is not a finite number."""
+    if exposure_time is None:
+        return None
+    try:
+        value = float(exposure_time)
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(exposure_time, bool) or not math.isfinite(value):
+        raise InputError(f"pose: expected a finite exposure time [s], got {exposure_time!r}")
+    return value
+
+
 class DroneLink(abc.ABC):
     """A connection to one drone (module docstring for the shape)."""
 
@@ -144,8 +158,21 @@ class DroneLink(abc.ABC):
         """Stop the motors now."""
 
     @abc.abstractmethod
-    def send_pose(self, name: PoseName, position: np.ndarray, quaternion: np.ndarray) -> None:
-        """Queue an external pose (3,) [m, world] and (4,) x, y, z, w; never blocks; newest wins."""
+    def send_pose(
+        self,
+        name: PoseName,
+        position: np.ndarray,
+        quaternion: np.ndarray,
+        exposure_time: float | None = None,
+    ) -> None:
+        """Queue an external pose (3,) [m, world] and (4,) x, y, z, w; never blocks; newest wins.
+
+        ``exposure_time`` is when the pose was true [s, station clock]: the mocap frame's
+        mid-exposure (:attr:`drivers.natnet.MocapFrame.exposure_time`); None means now. A
+        link whose wire carries a stamp sends it (one in the future counts as now); a
+        non-finite one raises :class:`~drivers.errors.InputError`
+        (:func:`check_exposure_time`).
+        """
 
     async def goto(self, position: np.ndarray, yaw: float, duration: float) -> None:
         """Fly straight to ``position`` (3,) [m, world] with ``yaw`` [rad] in ``duration`` [s]

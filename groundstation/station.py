@@ -242,9 +242,10 @@ class Station(PlanWatch, StationCommands):
             if due and self.link is not None:
                 self._last_pose_out = frame.receive_time
                 self.link.send_pose("drone", np.asarray(drone.position), np.asarray(
-                    drone.quaternion_xyzw))  # fmt: skip
+                    drone.quaternion_xyzw), frame.exposure_time)  # fmt: skip
                 self.link.send_pose("rod", np.asarray(rod.position),
-                                    np.asarray(rod.quaternion_xyzw))  # fmt: skip
+                                    np.asarray(rod.quaternion_xyzw),
+                                    frame.exposure_time)  # fmt: skip
                 self.pose_latency.append(self.clock() - frame.receive_time)
         ugv = self._ugv_bodies
         t = frame.exposure_time

@@ -182,8 +182,9 @@ def test_streamed_poses_reach_the_fake_newest_first(tmp_path):
 
     async def scenario():
         async with FakeCrazyflie(firmware, port=0) as fake, connect(fake, tmp_path) as link:
-            for i in range(sent):
-                link.send_pose("drone", [0.01 * i, 1.0, 2.0], [0.0, 0.0, 0.0, 1.0])
+            for i in range(sent):  # the exposure time is accepted; CRTP does not carry it
+                exposure = time.monotonic() - 0.03
+                link.send_pose("drone", [0.01 * i, 1.0, 2.0], [0.0, 0.0, 0.0, 1.0], exposure)
                 link.send_pose("rod", [0.01 * i, 1.0, 1.5], [np.sin(0.1), 0.0, 0.0, np.cos(0.1)])
             newest = 0.01 * (sent - 1)
             await wait_until(lambda: firmware.position[0] == pytest.approx(newest), 2.0)
@@ -202,6 +203,9 @@ def test_streamed_poses_reach_the_fake_newest_first(tmp_path):
             await samples.aclose()
             with pytest.raises(InputError):
                 link.send_pose("payload", [0, 0, 0], [0, 0, 0, 1])
+            for bad in (math.nan, math.inf):
+                with pytest.raises(InputError, match="exposure time"):
+                    link.send_pose("drone", [0, 0, 0], [0, 0, 0, 1], exposure_time=bad)
             return link.statistics(), sample
 
     stats, sample = run(scenario)

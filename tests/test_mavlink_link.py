@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from drivers.errors import InputError, LinkError
 from drivers.link import open_link
 from drivers.mavlink.link import MavlinkLink
+from drivers.mavlink.protocol import decode_rod_pose
 from sim_bridge.fake_mavlink import FakeMavlinkVehicle
 from sim_bridge.firmware_interface import MocapEchoFirmware
 from sim_bridge.radio import MAVLINK_PACKET_SIZE, RadioConfig, RadioModel
@@ -157,6 +158,47 @@ def test_commands_reach_the_firmware_and_poses_arrive_in_the_world_frame():
     np.testing.assert_allclose(sample.attitude, [0.0, 0.0, angle], atol=1e-6)
     np.testing.assert_allclose(sample.hook_angles, [0.0, 0.0], atol=1e-6)
     assert sample.battery == pytest.approx(3.9) and sample.mission_state == 2
+
+
+def _pose_stamp(message) -> int:
+    """The vehicle-clock stamp [µs] of an ``ATT_POS_MOCAP`` or a rod-pose ``TUNNEL``."""
+    if message.get_type() == "ATT_POS_MOCAP":
+        return message.time_usec
+    return decode_rod_pose(bytes(message.payload[: message.payload_length]))[0]
+
+
+def test_poses_are_stamped_with_their_exposure_time_on_the_vehicle_clock():
+    pose = ([0.5, -1.25, 1.5], [0.0, 0.0, 0.0, 1.0])
+
+    async def scenario():
+        async with (
+            FakeMavlinkVehicle(MocapEchoFirmware(), port=0) as fake,
+            open_link(fake.uri, **FAST) as link,
+        ):
+            assert link._clock.known  # synchronised while connecting
+            await wait_until(lambda: fake.drone_time() > 0.1, 1.0)  # 30 ms ago: after boot
+            sent = []
+            link._port.send_latest = lambda name, message: sent.append((name, message))
+            stamps = {}
+            for name in ("drone", "rod"):
+                now = time.monotonic()
+                link.send_pose(name, *pose, exposure_time=now - 0.030)
+                link.send_pose(name, *pose)
+                link.send_pose(name, *pose, exposure_time=now + 1.0)  # the future: now
+                stamps[name] = [_pose_stamp(message) for _, message in sent[-3:]]
+                assert [key for key, _ in sent[-3:]] == [name] * 3
+            vehicle_now = fake.drone_time()
+            for bad in (math.nan, math.inf, -math.inf):
+                with pytest.raises(InputError, match="exposure time"):
+                    link.send_pose("drone", *pose, exposure_time=bad)
+            return stamps, vehicle_now, len(sent)
+
+    stamps, vehicle_now, count = run(scenario)
+    assert count == 6  # the refused poses queued nothing
+    for past, now, future in stamps.values():
+        assert now - past == pytest.approx(30_000, abs=1_000)  # [µs]
+        assert future - now == pytest.approx(0, abs=1_000)
+        assert now * 1e-6 == pytest.approx(vehicle_now, abs=0.01)  # the vehicle clock
 
 
 def test_with_the_right_key_everything_is_signed_and_works(bundle_bytes, tmp_path):

@@ -39,7 +39,7 @@ from drivers.crazyflie.commands import (
 )
 from drivers.crazyflie.sender import app_packet, crtp_packet
 from drivers.errors import InputError, LinkError, ProtocolError, StartRefusedError
-from drivers.link import PoseName, UploadReport
+from drivers.link import PoseName, UploadReport, check_exposure_time
 from drivers.link_base import LinkBase, check_pose
 from drivers.protocol.bundle import FORMAT_VERSION as BUNDLE_FORMAT
 from drivers.protocol.chunking import CRTP_FRAMING
@@ -248,10 +248,18 @@ class CrtpAppLink(LinkBase):
         """Send the high-level stop, which turns the motors off (three times: no reply)."""
         await self._repeat(crtp_packet(CRTPPort.SETPOINT_HL, 0, bytes([HL_STOP, 0])))
 
-    def send_pose(self, name: PoseName, position, quaternion) -> None:
+    def send_pose(
+        self, name: PoseName, position, quaternion, exposure_time: float | None = None
+    ) -> None:
         """Queue the drone's or the rod's pose packet (:mod:`drivers.protocol.crtp_pose`); a
-        number that is not finite or beyond float32 raises :class:`ProtocolError`."""
+        number that is not finite or beyond float32 raises :class:`ProtocolError`.
+
+        ``exposure_time`` [s, station clock] is checked (a non-finite one raises
+        :class:`InputError`) but not carried: the CRTP external-pose packet (and the rod-pose
+        packet) has no time field, and the Crazyflie firmware takes a pose as of its arrival.
+        """
         position, quaternion = check_pose(position, quaternion)
+        check_exposure_time(exposure_time)
         if name == "drone":
             data = encode_external_pose(position, quaternion)
             packet = crtp_packet(CRTPPort.LOCALIZATION, EXTERNAL_POSE_CHANNEL, data)

@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.clock import keep_synchronised, quickest_exchange
 from drivers.errors import InputError, LinkError, StartRefusedError
-from drivers.link import PoseName, UploadReport
+from drivers.link import PoseName, UploadReport, check_exposure_time
 from drivers.link_base import LinkBase, check_pose
 from drivers.mavlink.address import MavlinkUrlError, parse_mavlink_url
 from drivers.mavlink.commands import CommandChannel, start_refusal
@@ -461,18 +461,25 @@ class MavlinkLink(LinkBase):
 
     # -- poses, and what LinkBase asks of the wire --------------------------------------
 
-    def send_pose(self, name: PoseName, position, quaternion) -> None:
+    def send_pose(
+        self, name: PoseName, position, quaternion, exposure_time: float | None = None
+    ) -> None:
         """Queue a pose (3,) [m, world] and (4,) x, y, z, w; stamped on the vehicle clock.
 
         The drone's goes as ``ATT_POS_MOCAP`` (NED, w, x, y, z), the rod's as the rod-pose
-        ``TUNNEL`` payload of :mod:`.protocol`. The stamp is the vehicle clock [µs] once
-        synchronised, the station clock before.
+        ``TUNNEL`` payload of :mod:`.protocol`. The stamp [µs] is ``exposure_time``, when the
+        pose was true [s, station clock: :func:`time.monotonic`, the clock of the
+        ``TIMESYNC`` exchanges and of asyncio's loops], or now if None; one in the future is
+        clamped to now. It goes on the vehicle clock once synchronised, the station clock
+        before. A non-finite ``exposure_time`` raises :class:`InputError`.
         """
         position, quaternion = check_pose(position, quaternion)
+        exposure_time = check_exposure_time(exposure_time)
         if self._closed or self._port is None or self._target is None:
             return
         now = time.monotonic()
-        clock = self._clock.to_vehicle(now) if self._clock.known else now
+        true_at = now if exposure_time is None else min(exposure_time, now)
+        clock = self._clock.to_vehicle(true_at) if self._clock.known else true_at
         stamp = max(0, round(clock * 1e6))
         if name == "drone":
             ned = world_to_ned(position)
