@@ -12,12 +12,13 @@ gains (Sec. IV) and :mod:`groundstation.bundling` (the bytes that go up: a repla
 parts, its head on the flown plan's gains when they serve, its own gains with the tail).
 :class:`PipelineWorker` holds the objects that are expensive to build (planner, twin,
 linearization) and the plans made so far; :func:`groundstation.worker.run_job` runs one
-:class:`PlanJob` on it in the worker process, each stage timed.
+:class:`PlanJob` on it in the worker process, each stage timed. The job and what comes
+back (:class:`PlanOutcome`, :class:`TailOutcome`) are :mod:`groundstation.plan_jobs`'s.
 """
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,18 +34,15 @@ from groundstation.control.lqr import GainSchedule, Linearization, LqrWeights, s
 from groundstation.control.reference import Reference
 from groundstation.control.shift_response import ShiftResponse, shift_response
 from groundstation.errors import ConfigError
-from groundstation.estimate.tracks import (
-    BodyTrack,
-    dolly_from_drawbar,
-    ugv_measurement,
-)
+from groundstation.estimate.tracks import dolly_from_drawbar, ugv_measurement
 from groundstation.model.dynamics import HookedQuadrotor
 from groundstation.plan.forecast import PayloadForecast
-from groundstation.plan.options import RECHOOSE_LEAD_S, PlannerOptions
+from groundstation.plan.options import RECHOOSE_LEAD_S
 from groundstation.plan.planner import GraspPlanner, unreachable
 from groundstation.plan.problem import GraspTask
 from groundstation.plan.solve import Plan
 from groundstation.plan.transcription import KAPPA
+from groundstation.plan_jobs import PlanJob, PlanOutcome, TailOutcome
 from groundstation.scenario import mission_path, mission_payload, mission_terrain
 from groundstation.stages import PipelineError, forecast_payload, plan_reference
 from groundstation.twin.predictor import (
@@ -73,117 +71,6 @@ def attempt_steps(task: GraspTask, window_lead_s: float) -> int:
     start: a cold plan on the first plan's structure, so one compiled solver serves it."""
     lo, _, _ = task.grid()
     return max(0, lo - round(window_lead_s / task.step_s))
-
-
-@dataclass(frozen=True)
-class PlanJob:
-    """One request to the worker (station clock [s] throughout).
-
-    ``hook_state`` is the measured ξ̃ (16,) at ``measured_at``; ``previous_plan_id`` and
-    ``from_flight`` as in :class:`groundstation.mission.state_machine.RequestPlan`.
-    """
-
-    plan_id: int
-    start_time: float
-    measured_at: float
-    car: BodyTrack
-    trailer: BodyTrack
-    payload: BodyTrack
-    hook_state: np.ndarray
-    previous_plan_id: int | None = None
-    from_flight: bool = False
-    revealed_parts: tuple[int, ...] = ()
-    iterations: int = PlannerOptions.replan_iterations
-    """SQP iterations of a replan (the planner's real-time iterations unless the station
-    gives it more time: :mod:`groundstation.mission.commands`)."""
-    dolly: BodyTrack | None = None
-    """Tracked dolly, if the mocap has one; else estimated (:func:`dolly_from_drawbar`)."""
-    start_window_s: float = 0.0
-    """A cold plan may start up to this long after ``start_time`` [s]: see
-    :meth:`PipelineWorker.best_start`."""
-    requested_at: float = -math.inf
-    """When the station asked [s]; a failed replan is planned again cold only with time left
-    (``COLD_FALLBACK_LEAD_S``) between this and its start."""
-    carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    """With ``from_flight``: the reference shift the station has asked of the previous
-    plan (terminal guidance) [m, world]. The replan starts from the previous plan's state
-    moved by it, where the drone's shifted reference is, and its bundle carries it, so that
-    the drone takes it off its shift at the switch (:class:`~drivers.protocol.bundle.Bundle`)."""
-    steer: float | None = None
-    """The UGV's steering command [rad] (:class:`~groundstation.mission.ugv_shadow.UgvShadow`),
-    or None: read off the yaw rate."""
-    new_attempt: bool = False
-    """A new attempt at the grasp after a miss (with ``previous_plan_id`` and
-    ``from_flight``): a cold plan from the previous plan's state at the start, its grasp
-    window moved to open ``window_lead_s`` after the start (:func:`attempt_steps`)."""
-    window_lead_s: float = 0.0
-    grasp_by: float = math.inf
-    """A new attempt grasps by then [s, station clock]: its window is cut there."""
-
-
-@dataclass(frozen=True)
-class PlanOutcome:
-    """What the worker hands back: the plan's verdict, its bundle and what to log."""
-
-    plan_id: int
-    success: bool
-    reason: str
-    start_time: float
-    timings: dict[str, float]
-    """Wall-clock time of each stage [s]: predict, plan, lqr (the reference, the gains and
-    their shift response; only the reference for a head on borrowed gains), encode."""
-    duration_s: float = math.nan
-    grasp_time_s: float | None = None
-    bundle: bytes = b""
-    """The plan's bundle, or its head when it flies in two parts (:mod:`groundstation.bundling`)."""
-    tail: bytes = b""
-    """The rest of the plan from ``tail_offset_s`` on, once its :class:`TailOutcome` came
-    (:meth:`with_tail`); empty before and for a plan in one part."""
-    tail_offset_s: float | None = None
-    """Where the tail starts [s, plan time], or None (one part)."""
-    tail_pending: bool = False
-    """The head flies borrowed gains (:func:`groundstation.bundling.borrowed_gains`) and the
-    tail, with the plan's own gains and shift response, comes from
-    :meth:`PipelineWorker.run_tail`."""
-    solver: dict = field(default_factory=dict)
-    """iterations, solve_time_s, objective, max_gap, grasp position error [m]."""
-    times: np.ndarray | None = None
-    states: np.ndarray | None = None
-    inputs: np.ndarray | None = None
-    hook_path: np.ndarray | None = None
-    """Planned hook positions (N + 1, 3) [m]."""
-    forecast: PayloadForecast | None = None
-    predicted_s: float = math.nan
-    """How far past its measurement the twin ran for ``forecast`` [s] (the rest is held)."""
-    gain_times: np.ndarray | None = None
-    gains: np.ndarray | None = None
-    shift_response: ShiftResponse | None = None
-    """How the hook at the grasp answers a reference shift (terminal guidance), or None
-    for a plan without a grasp (or whose tail is pending)."""
-
-    def with_tail(self, tail: "TailOutcome") -> "PlanOutcome":
-        """This plan with its tail's bundle, own gains and shift response (``tail`` made by
-        :meth:`PipelineWorker.run_tail` for this plan, successfully)."""
-        return replace(
-            self, tail=tail.tail, tail_pending=False, gain_times=tail.gain_times,
-            gains=tail.gains, shift_response=tail.shift_response,
-        )  # fmt: skip
-
-
-@dataclass(frozen=True)
-class TailOutcome:
-    """The second half of a replan whose head flies borrowed gains: its own gains, their
-    shift response and the tail bundle (:meth:`PipelineWorker.run_tail`)."""
-
-    plan_id: int
-    success: bool
-    reason: str
-    timings: dict[str, float]
-    """Wall-clock time [s] of ``tail_lqr`` (gains and shift response) and ``tail_encode``."""
-    tail: bytes = b""
-    gain_times: np.ndarray | None = None
-    gains: np.ndarray | None = None
-    shift_response: ShiftResponse | None = None
 
 
 @dataclass(frozen=True)
@@ -300,15 +187,78 @@ class PipelineWorker:
     def run(self, job: PlanJob) -> PlanOutcome:
         """Predict, plan, compute gains and encode ``job``; solver failures are outcomes."""
         self.reveal(job.revealed_parts)
-        step = self.task.step_s
         timings: dict[str, float] = {}
-        previous = None
+        replaced, initial, elapsed = self._start_state(job)
+        started = time.perf_counter()
+        if replaced is None and job.start_window_s > 0:
+            job = replace(job, start_time=self.best_start(job), start_window_s=0.0)
+        forecast, predicted_s = self._forecast(job, elapsed)
+        timings["predict"] = time.perf_counter() - started
+        started = time.perf_counter()
+        if replaced is None or job.new_attempt:
+            plan = self._cold_plan(job, forecast, initial, elapsed)
+        else:
+            plan = self._replan(job, forecast, initial, elapsed, *replaced)
+        timings["plan"] = time.perf_counter() - started
+        base = dict(
+            plan_id=job.plan_id, start_time=job.start_time, forecast=forecast,
+            predicted_s=predicted_s,
+        )  # fmt: skip
+        if not plan.success:
+            return PlanOutcome(success=False, reason=plan.message, timings=timings, **base)
+        reference, encoded = self._gains_and_bundle(job, plan, timings)
+        self.plans[job.plan_id] = (plan, job.start_time)
+        position_error, _, _ = plan.grasp_errors()
+        reason = plan.message
+        if forecast.held_from is not None:
+            reason += (f"; the twin's payload slipped off the trailer {forecast.held_from:.1f} s "
+                       "after the plan's start and is held on it from there")  # fmt: skip
+        return PlanOutcome(
+            success=True,
+            reason=reason,
+            timings=timings,
+            duration_s=reference.duration,
+            grasp_time_s=plan.grasp_time_s,
+            solver=dict(
+                iterations=plan.iterations,
+                solve_time_s=plan.solve_time_s,
+                objective=float(plan.objective),
+                max_gap=float(plan.max_gap),
+                grasp_position_error_m=position_error,
+                grasp_index=plan.grasp_index,
+            ),
+            times=plan.times,
+            states=plan.states,
+            inputs=plan.inputs,
+            hook_path=plan.states[:, 0:3],
+            **encoded,
+            **base,
+        )
+
+    def _start_state(self, job: PlanJob) -> tuple[tuple[Plan, float] | None, np.ndarray, int]:
+        """Where ``job``'s plan starts from.
+
+        Returns
+        -------
+        replaced
+            The plan ``job`` replans and that plan's start [s, station clock], from
+            :attr:`plans`; None for a plan without a previous one.
+        initial
+            ξ̃(0) (16,): the measured ``hook_state``, or from flight the previous plan's state
+            at the start moved by ``carried_shift`` [m].
+        elapsed
+            N_rp, the steps the problem is shrunk by: those flown since the first plan's
+            start, or for a new attempt :func:`attempt_steps`.
+        """
+        step = self.task.step_s
+        replaced = None
         initial = np.asarray(job.hook_state, dtype=float)
         elapsed = 0
         if job.previous_plan_id is not None:
             if job.previous_plan_id not in self.plans:
                 raise PipelineError(f"plan {job.previous_plan_id} is not known to the worker")
-            previous, previous_start = self.plans[job.previous_plan_id]
+            replaced = self.plans[job.previous_plan_id]
+            previous, previous_start = replaced
             shift = round((job.start_time - previous_start) / step)
             if shift < 0 or shift >= len(previous.states) - 1:
                 raise PipelineError(f"start {shift} steps into plan {job.previous_plan_id}")
@@ -317,46 +267,77 @@ class PipelineWorker:
                 initial = previous.states[shift, :KAPPA].copy()
                 initial[0:3] += job.carried_shift
         if job.new_attempt:
-            if previous is None or not job.from_flight:
+            if replaced is None or not job.from_flight:
                 raise PipelineError("a new attempt is planned from the flying plan's state")
             elapsed = attempt_steps(self.task, job.window_lead_s)
+        return replaced, initial, elapsed
+
+    def _forecast(self, job: PlanJob, elapsed: int) -> tuple[PayloadForecast, float]:
+        """The payload's forecast for ``job`` on the plan's grid over the duration left after
+        ``elapsed`` steps, and how far past the measurement the twin ran for it [s]: to
+        :data:`FORECAST_PAST_WINDOW_S` past the grasp window's end, held after that."""
+        step = self.task.step_s
         duration = self.task.duration_s - elapsed * step
-        started = time.perf_counter()
-        if previous is None and job.start_window_s > 0:
-            job = replace(job, start_time=self.best_start(job), start_window_s=0.0)
         lead = job.start_time - job.measured_at
         needed = min(duration, (self.task.grid()[1] - elapsed) * step + FORECAST_PAST_WINDOW_S)
         forecast = forecast_payload(
             self.predictor, self.measurement(job), lead, duration, step, needed
         )
-        timings["predict"] = time.perf_counter() - started
-        started = time.perf_counter()
-        if previous is None or job.new_attempt:
-            latest = None  # the node a new attempt grasps by
-            if job.new_attempt and math.isfinite(job.grasp_by):
-                latest = math.floor((job.grasp_by - job.start_time) / step + 1e-9)
-            plan = self.planner.plan(forecast, initial, elapsed, latest)
-        else:
-            grasp = previous.grasp_time_s
-            rechoose = grasp is not None and previous_start + grasp - job.start_time >= (
-                RECHOOSE_LEAD_S
-            )
-            plan = self.planner.replan(
-                previous, elapsed, forecast, initial, job.iterations, rechoose=rechoose
-            )
-            if (
-                not plan.success
-                and elapsed == 0
-                and job.start_time - job.requested_at > COLD_FALLBACK_LEAD_S
-            ):  # not flown yet and time for a cold plan: the forecast moved too far to follow
-                plan = self.planner.plan(forecast, initial)
-        timings["plan"] = time.perf_counter() - started
-        base = dict(
-            plan_id=job.plan_id, start_time=job.start_time, forecast=forecast,
-            predicted_s=lead + needed,
-        )  # fmt: skip
-        if not plan.success:
-            return PlanOutcome(success=False, reason=plan.message, timings=timings, **base)
+        return forecast, lead + needed
+
+    def _cold_plan(
+        self, job: PlanJob, forecast: PayloadForecast, initial: np.ndarray, elapsed: int
+    ) -> Plan:
+        """The plan of ``job`` with a fresh choice of the grasp node, on a problem shrunk by
+        ``elapsed`` steps; a new attempt's window is cut at its ``grasp_by``."""
+        latest = None  # the node a new attempt grasps by
+        if job.new_attempt and math.isfinite(job.grasp_by):
+            latest = math.floor((job.grasp_by - job.start_time) / self.task.step_s + 1e-9)
+        return self.planner.plan(forecast, initial, elapsed, latest)
+
+    def _replan(
+        self,
+        job: PlanJob,
+        forecast: PayloadForecast,
+        initial: np.ndarray,
+        elapsed: int,
+        previous: Plan,
+        previous_start: float,
+    ) -> Plan:
+        """The shrinking-horizon replan (Sec. III-C) of ``previous``, started at
+        ``previous_start`` [s, station clock], ``elapsed`` steps on.
+
+        Starting :data:`~groundstation.plan.options.RECHOOSE_LEAD_S` or more before the
+        previous grasp it may choose the grasp node again. A failed replan of a plan not flown
+        yet is planned again cold with more than :data:`COLD_FALLBACK_LEAD_S` between the
+        request and the start.
+        """
+        grasp = previous.grasp_time_s
+        rechoose = grasp is not None and previous_start + grasp - job.start_time >= (
+            RECHOOSE_LEAD_S
+        )
+        plan = self.planner.replan(
+            previous, elapsed, forecast, initial, job.iterations, rechoose=rechoose
+        )
+        if (
+            not plan.success
+            and elapsed == 0
+            and job.start_time - job.requested_at > COLD_FALLBACK_LEAD_S
+        ):  # not flown yet and time for a cold plan: the forecast moved too far to follow
+            plan = self.planner.plan(forecast, initial)
+        return plan
+
+    def _gains_and_bundle(
+        self, job: PlanJob, plan: Plan, timings: dict[str, float]
+    ) -> tuple[Reference, dict]:
+        """The reference of ``plan`` and the :class:`PlanOutcome` fields of its bundle.
+
+        A plan whose head can fly the flown plan's gains (:meth:`_borrowed`) goes up as that
+        head, its own gains left to :meth:`run_tail`; any other goes up whole with its own
+        LTV-LQR gains and shift response. Records the gains the bundle flies in
+        :attr:`schedules` (and the pending tail) and the wall-clock times ``lqr`` and
+        ``encode`` [s] in ``timings``.
+        """
         started = time.perf_counter()
         reference = plan_reference(self.model, plan, self.task.payload_mass_kg)
         carried = job.carried_shift if job.from_flight else (0.0, 0.0, 0.0)
@@ -378,42 +359,19 @@ class PipelineWorker:
             tail_offset, schedule = borrowed
             timings["lqr"] = time.perf_counter() - started
             started = time.perf_counter()
-            bundle = head_bundle(reference, None, job.plan_id, job.start_time, tail_offset, carried)
+            bundle = head_bundle(
+                reference, None, job.plan_id, job.start_time, tail_offset, carried
+            )  # fmt: skip
             self.schedules[job.plan_id] = (schedule, job.start_time, reference.start_time)
             self._pending_tails[job.plan_id] = _PendingTail(
                 reference, plan.grasp_time_s, job.start_time, tail_offset
             )
         timings["encode"] = time.perf_counter() - started
-        self.plans[job.plan_id] = (plan, job.start_time)
-        position_error, _, _ = plan.grasp_errors()
-        reason = plan.message
-        if forecast.held_from is not None:
-            reason += (f"; the twin's payload slipped off the trailer {forecast.held_from:.1f} s "
-                       "after the plan's start and is held on it from there")  # fmt: skip
-        return PlanOutcome(
-            success=True,
-            reason=reason,
-            timings=timings,
-            duration_s=reference.duration,
-            grasp_time_s=plan.grasp_time_s,
-            bundle=bundle,
-            tail_offset_s=tail_offset,
-            tail_pending=borrowed is not None,
-            solver=dict(
-                iterations=plan.iterations,
-                solve_time_s=plan.solve_time_s,
-                objective=float(plan.objective),
-                max_gap=float(plan.max_gap),
-                grasp_position_error_m=position_error,
-                grasp_index=plan.grasp_index,
-            ),
-            times=plan.times,
-            states=plan.states,
-            inputs=plan.inputs,
-            hook_path=plan.states[:, 0:3],
+        encoded = dict(
+            bundle=bundle, tail_offset_s=tail_offset, tail_pending=borrowed is not None,
             **gains_out,
-            **base,
-        )
+        )  # fmt: skip
+        return reference, encoded
 
     def _own_gains(
         self, reference: Reference, grasp_time_s: float | None

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from groundstation.campaign.latency import Charger, LatencyModel
-from groundstation.pipeline import PlanJob, PlanOutcome, TailOutcome
 from groundstation.plan.forecast import PayloadForecast
+from groundstation.plan_jobs import PlanJob, PlanOutcome, TailOutcome
 from groundstation.worker import run_job, run_tail_job
 
 

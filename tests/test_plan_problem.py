@@ -11,7 +11,8 @@ from groundstation.errors import ConfigError
 from groundstation.geometry import wrap_angle
 from groundstation.model.params import ActuatorLimits, AerialManipulator
 from groundstation.plan.forecast import approach_turn, grasp_targets
-from groundstation.plan.problem import GraspTask, build_problem, torque_limits
+from groundstation.plan.problem import GraspTask, build_problem
+from groundstation.plan.torque_bounds import torque_limits
 from groundstation.plan.transcription import KAPPA, NX, NZ, transcribe
 
 

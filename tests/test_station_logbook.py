@@ -12,8 +12,8 @@ from groundstation.estimate.tracks import RodTrack
 from groundstation.loop_forecast import LoopForecast
 from groundstation.mission.events import Phase, PlanSwitch, Transition
 from groundstation.mission.logbook import StationLog
-from groundstation.pipeline import PlanOutcome
 from groundstation.plan.forecast import PayloadForecast
+from groundstation.plan_jobs import PlanOutcome
 from logs import PlanSwitchKind, PlanSwitchLog, Topic, convert, open_log
 
 

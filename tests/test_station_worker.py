@@ -8,7 +8,8 @@ from groundstation.config.mission_file import default_mission
 from groundstation.estimate.tracks import BodyTrack
 from groundstation.geometry import wrap_angle
 from groundstation.model.dynamics import YAW
-from groundstation.pipeline import FORECAST_PAST_WINDOW_S, PipelineWorker, PlanJob
+from groundstation.pipeline import FORECAST_PAST_WINDOW_S, PipelineWorker
+from groundstation.plan_jobs import PlanJob
 from groundstation.scenario import Scenario
 from groundstation.stages import PipelineError, forecast_payload
 from groundstation.twin.predictor import measure

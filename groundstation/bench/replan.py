@@ -7,7 +7,7 @@ single-threaded BLAS, the planner's functions compiled) and asked for
 1. a cold plan, measured after the UGV has driven up to speed, starting
    :data:`COLD_LEAD_S` later;
 2. ``replans`` replans at points spread evenly from 1 s into the plan to 1 s before its
-   grasp, each as the station makes one: a :class:`~groundstation.pipeline.PlanJob` with
+   grasp, each as the station makes one: a :class:`~groundstation.plan_jobs.PlanJob` with
    ``previous_plan_id`` the last plan (so each shifts the plan before it), measured
    :data:`REPLAN_LEAD_S` before its start from the simulated world driven on to that time,
    and the drone measured off its plan by a seeded random 3 cm and 5 cm/s (the deviation a
@@ -91,7 +91,7 @@ def _track(body, t: float):
 
 
 def _job(plan_id: int, start: float, measured: float, truth, hook, previous=None, **options):
-    from groundstation.pipeline import PlanJob
+    from groundstation.plan_jobs import PlanJob
 
     tracks = (_track(truth.car, measured), _track(truth.trailer, measured))
     return PlanJob(

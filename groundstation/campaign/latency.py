@@ -24,7 +24,7 @@ import numpy as np
 
 from groundstation.errors import ConfigError
 from groundstation.loop_forecast import run_loop_job
-from groundstation.pipeline import PlanJob, PlanOutcome, TailOutcome
+from groundstation.plan_jobs import PlanJob, PlanOutcome, TailOutcome
 from groundstation.worker import check_job, run_job, run_tail_job
 
 CHARGES = ("model", "measured")

@@ -16,7 +16,7 @@ from drivers.errors import LinkError
 from groundstation.estimate.tracks import drone_state
 from groundstation.mission import state_machine as sm
 from groundstation.mission.release import ReleaseError, release_payload
-from groundstation.pipeline import PlanJob, PlanOutcome
+from groundstation.plan_jobs import PlanJob, PlanOutcome
 from groundstation.worker import check_job, run_job, run_tail_job
 
 COMMAND_RETRY_S = 1.0

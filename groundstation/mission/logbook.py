@@ -16,7 +16,7 @@ from drivers.link import LinkStatistics, UploadReport
 from groundstation.estimate.tracks import RodTrack
 from groundstation.loop_forecast import LoopForecast
 from groundstation.mission.state_machine import Transition
-from groundstation.pipeline import PlanOutcome, TailOutcome
+from groundstation.plan_jobs import PlanOutcome, TailOutcome
 from logs import (
     EventLevel,
     FlightLog,

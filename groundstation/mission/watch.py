@@ -24,8 +24,8 @@ from groundstation.loop_forecast import LoopForecast, LoopJob, run_loop_job
 from groundstation.mission import guidance
 from groundstation.mission import state_machine as sm
 from groundstation.mission.miss import LoopMiss, MissRecorder
-from groundstation.pipeline import PlanOutcome
 from groundstation.plan.problem import GraspTask
+from groundstation.plan_jobs import PlanOutcome
 
 MISS_DELAY_S = 0.1
 """The miss at the planned grasp is read this long after it [s]: the frames exposed around

@@ -41,7 +41,7 @@ from groundstation.plan.solve import (
     initial_guess,
     judge,
 )
-from groundstation.plan.sqp import SqpSolver
+from groundstation.plan.sqp import SqpResult, SqpSolver
 from groundstation.plan.transcription import Transcription, transcribe
 
 
@@ -109,6 +109,34 @@ class GraspPlanner:
         if reason:
             return failed_plan(problem, PlanStatus.INFEASIBLE, reason)
         lo, hi = problem.window
+        result, node_solves, predictions, timings = self._choose_node(problem)
+        elapsed = time.perf_counter() - started
+        if result is None or not result.converged:
+            return failed_plan(
+                problem,
+                PlanStatus.NOT_CONVERGED,
+                f"no grasp node of {lo}..{hi} gave a converged plan",
+            )
+        return self._judged_plan(problem, result, node_solves, predictions, timings, elapsed)
+
+    def _choose_node(
+        self, problem: GraspProblem
+    ) -> tuple[SqpResult | None, int, int, dict[str, float]]:
+        """Solve at the first node that converges (:meth:`NodeSearch.first_solve`), search the
+        grasp node from there with predictions, and solve the winner on to
+        :attr:`PlannerOptions.final_tolerance` unless it is there already.
+
+        Returns
+        -------
+        result
+            The chosen node's result, None if no first solve converged.
+        node_solves
+            The number of nodes solved.
+        predictions
+            The number of predictions made.
+        timings
+            Seconds [s] in each phase: ``first``, ``search`` and ``final``.
+        """
         timings = {}
         phase_started = time.perf_counter()
         node, result = self.nodes.first_solve(problem)
@@ -126,13 +154,20 @@ class GraspPlanner:
         if result is not None and (node == first_node or result.max_violation >= final_tolerance):
             result = self.nodes.final(problem, node, result)
         timings["final"] = time.perf_counter() - phase_started
-        elapsed = time.perf_counter() - started
-        if result is None or not result.converged:
-            return failed_plan(
-                problem,
-                PlanStatus.NOT_CONVERGED,
-                f"no grasp node of {lo}..{hi} gave a converged plan",
-            )
+        return result, len(solved), predictions, timings
+
+    def _judged_plan(
+        self,
+        problem: GraspProblem,
+        result: SqpResult,
+        node_solves: int,
+        predictions: int,
+        timings: dict[str, float],
+        elapsed: float,
+    ) -> Plan:
+        """The cold plan of ``result``, judged, with its multipliers and Hessian blocks;
+        ``elapsed`` [s] is its solve time, ``timings`` [s] its phases', to which the totals
+        of the SQP solves' QP and evaluation times are added."""
         iterations = sum(r.iterations for r in self.nodes.results)
         plan = judge(
             problem,
@@ -140,12 +175,12 @@ class GraspPlanner:
             result.w,
             iterations,
             elapsed,
-            f"sqp: best of {len(solved)} grasp nodes, {result.message}",
+            f"sqp: best of {node_solves} grasp nodes, {result.message}",
             {
                 **timings,
                 "qp": sum(r.qp_time_s for r in self.nodes.results),
                 "evaluation": sum(r.eval_time_s for r in self.nodes.results),
-                "node_solves": float(len(solved)),
+                "node_solves": float(node_solves),
                 "predictions": float(predictions),
                 "qp_interior_iterations": float(sum(r.qp_iterations for r in self.nodes.results)),
             },
@@ -187,10 +222,6 @@ class GraspPlanner:
         the grasp only.
         """
         started = time.perf_counter()
-        options = self.options
-        iterations = options.replan_iterations if iterations is None else iterations
-        if globalized_iterations is None:
-            globalized_iterations = options.globalized_iterations
         try:
             problem = self.problem(
                 forecast, initial_state, elapsed_steps, previous.problem.approach_turn
@@ -206,16 +237,71 @@ class GraspPlanner:
             )
         lo, hi = problem.window
         node = int(np.clip(previous.grasp_index - shift, lo, hi))
+        start = self._shifted_start(problem, previous, shift, node)
+        prepared = time.perf_counter()
+        result, message, iterations_done = self._solve_from_shifted(
+            problem, node, shift, start, iterations, globalized_iterations
+        )
+        if rechoose and np.isfinite(self.nodes.score(result)):
+            result, message, iterations_done = self._rechoose_node(problem, node, result, message)
+        return self._judged_replan(problem, result, iterations_done, message, started, prepared)
+
+    def _shifted_start(
+        self, problem: GraspProblem, previous: Plan, shift: int, node: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """The replan's start: ``previous`` shifted by ``shift`` steps, with the grasp moved to
+        ``node``.
+
+        Returns
+        -------
+        guess
+            The shifted plan's decision vector, the grasp at ``node``.
+        lbw, ubw
+            The bounds of ``problem`` with the grasp at ``node``.
+        lam
+            The previous plan's multipliers moved with their stages (None if it has none).
+        hessian
+            The previous plan's stage Hessian blocks from the ``shift``-th on (None if it has
+            none).
+        """
         tr = self.transcription
         guess = _shifted(tr, problem, previous, shift)
         guess = move_grasp(tr, guess, node, problem.initial_kappa)
         lbw, ubw = tr.bounds(problem, node)
-        # the previous plan's multipliers and Hessian blocks, moved with their stages
         lam = (
             None if previous.lam_g is None else self.sqp.shifted_multipliers(previous.lam_g, shift)
         )
         hessian = None if previous.hessian is None else previous.hessian[shift:]
-        prepared = time.perf_counter()
+        return guess, lbw, ubw, lam, hessian
+
+    def _solve_from_shifted(
+        self,
+        problem: GraspProblem,
+        node: int,
+        shift: int,
+        start: tuple,
+        iterations: int | None,
+        globalized_iterations: int | None,
+    ) -> tuple[SqpResult, str, int]:
+        """Real-time iterations from the shifted ``start`` (of :meth:`_shifted_start`), then,
+        if they neither converged nor gave a solved plan, SQP iterations with the line search
+        from the same start (``iterations``, ``globalized_iterations`` as in :meth:`replan`).
+
+        Returns
+        -------
+        result
+            The last solve's result.
+        message
+            What was run.
+        iterations
+            The SQP iterations of both solves.
+        """
+        options = self.options
+        iterations = options.replan_iterations if iterations is None else iterations
+        if globalized_iterations is None:
+            globalized_iterations = options.globalized_iterations
+        guess, lbw, ubw, lam, hessian = start
+        tr = self.transcription
         from_shifted = functools.partial(
             self.sqp.solve,
             guess,
@@ -242,22 +328,53 @@ class GraspPlanner:
             result = from_shifted(max_iter=globalized_iterations)
             message += f", not converged; then {result.iterations} with the line search"
             iterations_done += result.iterations
-        if rechoose and np.isfinite(self.nodes.score(result)):
-            first = round(options.rechoose_least_ahead_s / problem.step)
-            searched = replace(problem, window=(max(lo, min(first, node)), hi))
-            self.nodes.results = [result]
-            moved, best, _ = self.nodes.search(searched, node, result, {node: result})
-            if moved != node:
-                best = self.nodes.final(searched, moved, best)
-                message += f"; grasp moved from node {node} to {moved} (a calmer loop)"
-                result, node = best, moved
-            iterations_done = sum(r.iterations for r in self.nodes.results)
+        return result, message, iterations_done
+
+    def _rechoose_node(
+        self, problem: GraspProblem, node: int, result: SqpResult, message: str
+    ) -> tuple[SqpResult, str, int]:
+        """Search the grasp node again from ``result`` (at ``node``) among the nodes at least
+        :attr:`PlannerOptions.rechoose_least_ahead_s` ahead; a new node's result is solved on
+        to :attr:`PlannerOptions.final_tolerance`.
+
+        Returns
+        -------
+        result
+            The result at the node chosen.
+        message
+            ``message``, with the move if the node moved.
+        iterations
+            The SQP iterations of ``result`` and of the search's solves.
+        """
+        lo, hi = problem.window
+        first = round(self.options.rechoose_least_ahead_s / problem.step)
+        searched = replace(problem, window=(max(lo, min(first, node)), hi))
+        self.nodes.results = [result]
+        moved, best, _ = self.nodes.search(searched, node, result, {node: result})
+        if moved != node:
+            best = self.nodes.final(searched, moved, best)
+            message += f"; grasp moved from node {node} to {moved} (a calmer loop)"
+            result = best
+        return result, message, sum(r.iterations for r in self.nodes.results)
+
+    def _judged_replan(
+        self,
+        problem: GraspProblem,
+        result: SqpResult,
+        iterations: int,
+        message: str,
+        started: float,
+        prepared: float,
+    ) -> Plan:
+        """The replan of ``result``, judged, with its multipliers and Hessian blocks, and its
+        times [s]: since ``started`` (the solve time), of the preparation until ``prepared``,
+        of the SQP since, and of judging."""
         solved = time.perf_counter()
         plan = judge(
             problem,
-            tr,
+            self.transcription,
             result.w,
-            iterations_done,
+            iterations,
             solved - started,
             message,
             {

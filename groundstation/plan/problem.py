@@ -6,7 +6,6 @@ per-node references, weights and bounds of the OCP (15), ready to be transcribed
 """
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -16,7 +15,6 @@ from groundstation.config.mission_file import Mission
 from groundstation.errors import ConfigError
 from groundstation.model.dynamics import rod_direction
 from groundstation.model.params import AerialManipulator, HookHead
-from groundstation.model.rotors import RotorLimits, allocation_matrix
 from groundstation.plan.forecast import (
     APPROACHES,
     ApproachFactor,
@@ -332,21 +330,8 @@ def build_problem(
         ϑ of eq. (9) [rad]; None chooses it from the forecast over the grasp window.
     """
     params = params or AerialManipulator()
-    lo, hi, horizon = task.grid()
-    if not 0 < lo <= hi < horizon:
-        raise ConfigError(
-            f"grasp window {task.window_s} s must lie inside (0, {task.duration_s}) s "
-            f"(on the grid: nodes {lo}..{hi} of {horizon})"
-        )
-    lo, hi = max(lo - elapsed_steps, 1), hi - elapsed_steps
-    active = horizon - elapsed_steps
-    if hi < 1:
-        raise ConfigError(f"the grasp window closed {-hi * task.step_s:.2f} s ago; nothing to plan")
-    if abs(forecast.step - task.step_s) > 1e-9 or len(forecast.times) < active + 1:
-        raise ConfigError(
-            f"forecast: need {active + 1} points spaced {task.step_s} s, got "
-            f"{len(forecast.times)} spaced {forecast.step:.4g} s"
-        )
+    grid = _shrunk_grid(task, forecast, elapsed_steps)
+    lo, hi, horizon, active = grid
     x0 = as_array("initial_state", initial_state, (16,))
     if turn is None:
         turn = approach_turn(forecast, slice(lo, hi + 1), task.approach)
@@ -354,40 +339,12 @@ def build_problem(
     position = _hold_last(forecast.position[: active + 1], horizon + 1)
     grasp_velocity = _hold_last(grasp_velocity[: active + 1], horizon + 1)
     grasp_yaw = _hold_last(_unwrap_near(grasp_yaw[: active + 1], x0[8]), horizon + 1)
-
-    # The references of phases 1 and 2 are for the rod end: where, hanging, it puts the cup
-    # on the payload's loop (the paper's hook point is the cup itself).
-    forward, _, up = task.hook_cup_m
-    heading = np.column_stack([np.cos(grasp_yaw), np.sin(grasp_yaw), np.zeros(len(grasp_yaw))])
-    rod_end = position - forward * heading - [0.0, 0.0, up]
-    reference = np.zeros((horizon, 16))
-    nodes = np.arange(horizon)
-    delayed = np.clip(nodes - task.delay_steps, 0, None)
-    phase1, phase2 = nodes < lo, (nodes >= lo) & (nodes < hi)
-    phase3 = nodes >= hi
-    if task.phase1_behind == "path":
-        reference[phase1, 0:3] = rod_end[delayed[phase1]]
-        reference[phase1, 8] = grasp_yaw[delayed[phase1]]
-    else:
-        speed = np.linalg.norm(_hold_last(forecast.velocity[: active + 1, :2], horizon + 1), axis=1)
-        behind = rod_end - (speed * task.delay_steps * task.step_s)[:, None] * heading
-        reference[phase1, 0:3] = behind[nodes[phase1]]
-        reference[phase1, 8] = grasp_yaw[nodes[phase1]]
-    reference[phase2, 0:3] = rod_end[nodes[phase2]]
-    reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
-    reference[phase2, 8] = grasp_yaw[nodes[phase2]]
     target_yaw = _unwrap_near(np.array([task.target_yaw_rad]), grasp_yaw[hi])[0]
-    reference[phase3, 0:3] = task.target_position_m
-    reference[phase3, 8] = target_yaw
-
-    # until the grasp, Phase 2 waits behind the loop along ψ_r (see phase2_standoff_m)
-    approach_offset = np.zeros((horizon, 3))
-    approach_offset[phase2] = -task.phase2_standoff_m * heading[nodes[phase2]]
-
-    hook = params.hook.hook_mass
+    reference, approach_offset = _phase_references(
+        task, forecast, grid, position, grasp_velocity, grasp_yaw, target_yaw
+    )
     input_reference = np.zeros((horizon, 4))
-    input_reference[:, 0] = params.hover_thrust(hook)
-
+    input_reference[:, 0] = params.hover_thrust(params.hook.hook_mass)
     terminal = np.zeros(16)
     terminal[0:3] = task.target_position_m
     terminal[8] = target_yaw
@@ -412,47 +369,79 @@ def build_problem(
     )
 
 
-@lru_cache(maxsize=16)
-def torque_limits(
-    params: AerialManipulator, rotor_thrust_max: float = RotorLimits().thrust_max
-) -> tuple[float, float, float]:
-    """Per-axis bounds on |τ| [N m] for the planner: what the rotors give around hover.
+def _shrunk_grid(
+    task: GraspTask, forecast: PayloadForecast, elapsed_steps: int
+) -> tuple[int, int, int, int]:
+    """(N_g_lo, N_g_hi, N, N_f − N_rp): the task's grid with the window and the active
+    horizon shrunk by ``elapsed_steps`` = N_rp (Sec. III-C; the window opens at node 1 at
+    the earliest). Raise :class:`ConfigError` if the window is not inside the horizon or has
+    closed, or ``forecast`` is off the grid or ends before the active horizon."""
+    lo, hi, horizon = task.grid()
+    if not 0 < lo <= hi < horizon:
+        raise ConfigError(
+            f"grasp window {task.window_s} s must lie inside (0, {task.duration_s}) s "
+            f"(on the grid: nodes {lo}..{hi} of {horizon})"
+        )
+    lo, hi = max(lo - elapsed_steps, 1), hi - elapsed_steps
+    active = horizon - elapsed_steps
+    if hi < 1:
+        closed = -hi * task.step_s
+        raise ConfigError(f"the grasp window closed {closed:.2f} s ago; nothing to plan")
+    if abs(forecast.step - task.step_s) > 1e-9 or len(forecast.times) < active + 1:
+        raise ConfigError(
+            f"forecast: need {active + 1} points spaced {task.step_s} s, got "
+            f"{len(forecast.times)} spaced {forecast.step:.4g} s"
+        )
+    return lo, hi, horizon, active
 
-    For each body axis, the largest torque the four rotors can produce about it alone while
-    they still carry the unloaded hover thrust F_h = (m + m_hook)·g, each rotor within
-    [0, ``rotor_thrust_max``] (a linear program in the rotor thrusts, through the mixer's
-    allocation matrix :func:`~groundstation.model.rotors.allocation_matrix`: arm
-    lengths 0.074/0.091 m in x and 0.087 m in y, yaw torque 0.005954 m per newton, lab §1),
-    the smaller of its two directions, and never more than ``params.limits.torque_max``
-    (0.3 N m, the torque range of the authors' 1-DoF model, lab §1). The unloaded hover is
-    the smaller thrust, so the bound holds with the payload too. With the default
-    parameters: roll ≈ 0.47 → 0.3, pitch ≈ 0.45 → 0.3, and yaw ≈ 0.032 N m, the one that
-    binds: a yaw torque moves thrust from one diagonal pair to the other, no rotor can go
-    below zero, and the asymmetric frame keeps the pairs from carrying it all (k·F_h would be
-    0.036 N m). Each bound is for that axis alone (roll and yaw at
-    their bounds together may exceed what the rotors give); the firmware saturates the rest.
+
+def _phase_references(
+    task: GraspTask,
+    forecast: PayloadForecast,
+    grid: tuple[int, int, int, int],
+    position: np.ndarray,
+    grasp_velocity: np.ndarray,
+    grasp_yaw: np.ndarray,
+    target_yaw: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The state references ξ̃_r^i(k) of each node's phase (N, 16) and the approach offset
+    (N, 3) [m] (:class:`GraspProblem`'s ``state_reference`` and ``approach_offset``).
+
+    ``grid`` is (N_g_lo, N_g_hi, N, N_f − N_rp); ``position``, ``grasp_velocity`` and
+    ``grasp_yaw`` are r_p [m], v_r [m/s] and ψ_r [rad] per node (N + 1, …), ``target_yaw``
+    is ψ_f [rad]; ``forecast`` gives the payload's speed |v_p| [m/s] by which Phase 1 waits
+    behind the loop on the approach axis (:attr:`GraspTask.phase1_behind`).
     """
-    from scipy.optimize import linprog
+    lo, hi, horizon, active = grid
+    # The references of phases 1 and 2 are for the rod end: where, hanging, it puts the cup
+    # on the payload's loop (the paper's hook point is the cup itself).
+    forward, _, up = task.hook_cup_m
+    heading = np.column_stack([np.cos(grasp_yaw), np.sin(grasp_yaw), np.zeros(len(grasp_yaw))])
+    rod_end = position - forward * heading - [0.0, 0.0, up]
+    reference = np.zeros((horizon, 16))
+    nodes = np.arange(horizon)
+    delayed = np.clip(nodes - task.delay_steps, 0, None)
+    phase1, phase2 = nodes < lo, (nodes >= lo) & (nodes < hi)
+    phase3 = nodes >= hi
+    if task.phase1_behind == "path":
+        reference[phase1, 0:3] = rod_end[delayed[phase1]]
+        reference[phase1, 8] = grasp_yaw[delayed[phase1]]
+    else:
+        held = _hold_last(forecast.velocity[: active + 1, :2], horizon + 1)
+        speed = np.linalg.norm(held, axis=1)
+        behind = rod_end - (speed * task.delay_steps * task.step_s)[:, None] * heading
+        reference[phase1, 0:3] = behind[nodes[phase1]]
+        reference[phase1, 8] = grasp_yaw[nodes[phase1]]
+    reference[phase2, 0:3] = rod_end[nodes[phase2]]
+    reference[phase2, 3:6] = grasp_velocity[nodes[phase2]]
+    reference[phase2, 8] = grasp_yaw[nodes[phase2]]
+    reference[phase3, 0:3] = task.target_position_m
+    reference[phase3, 8] = target_yaw
 
-    allocation = allocation_matrix(params.quadrotor)
-    hover = params.hover_thrust(params.hook.hook_mass)
-    limits = []
-    for axis in range(1, 4):
-        others = [row for row in range(1, 4) if row != axis]
-        equality = allocation[[0, *others]]
-        target = np.array([hover, 0.0, 0.0])
-        reach = []
-        for sign in (1.0, -1.0):
-            result = linprog(
-                -sign * allocation[axis],
-                A_eq=equality,
-                b_eq=target,
-                bounds=[(0.0, rotor_thrust_max)] * 4,
-                method="highs",
-            )
-            reach.append(-result.fun if result.success else 0.0)
-        limits.append(min(min(reach), params.limits.torque_max[axis - 1]))
-    return tuple(float(v) for v in limits)
+    # until the grasp, Phase 2 waits behind the loop along ψ_r (see phase2_standoff_m)
+    approach_offset = np.zeros((horizon, 3))
+    approach_offset[phase2] = -task.phase2_standoff_m * heading[nodes[phase2]]
+    return reference, approach_offset
 
 
 def cup_position(hook_state, cup):

@@ -79,6 +79,32 @@ class SqpResult:
     """The Lagrangian's stage blocks at the last linearization (see :meth:`SqpSolver.predict`)."""
 
 
+@dataclass
+class _Iterate:
+    """What an SQP solve carries from one iteration to the next."""
+
+    w: np.ndarray
+    lam_gaps: np.ndarray
+    lam_rows: np.ndarray
+    lin: Linearization | None = None
+    moved: float = 0.0
+    """Σ α·max|step| since the stage Hessian blocks in use were evaluated."""
+    penalty: float = 10.0
+    """ρ of the ℓ1 merit f + ρ‖c‖₁."""
+    merits: list[float] = field(default_factory=list)
+    """The merits at the linearization points (the line search's memory)."""
+    f: float = np.inf
+    max_violation: float = np.inf
+    step_norm: float = np.inf
+    qp_time_s: float = 0.0
+    eval_time_s: float = 0.0
+
+    def settled(self, tolerance: float, objective_tolerance: float) -> bool:
+        """Violation below ``tolerance``, objective moved ≤ ``objective_tolerance`` relative."""
+        room = objective_tolerance * max(1.0, abs(self.f))
+        return self.max_violation < tolerance and abs(self.f - self.lin.f) <= room
+
+
 class SqpSolver:
     """Exact-Hessian SQP with an ℓ1 merit line search, or real-time iterations (full steps).
 
@@ -172,85 +198,108 @@ class SqpSolver:
         ``reuse_step``: see :attr:`~groundstation.plan.options.SqpOptions.reuse_step` (default
         the options').
         """
-        options = self.options
-        reuse_step = options.reuse_step if reuse_step is None else reuse_step
+        reuse_step = self.options.reuse_step if reuse_step is None else reuse_step
         pin = self._pin(p, lbw, ubw, node, active)
-        w = pin.vector(w0, lbw, ubw)
+        state = _Iterate(pin.vector(w0, lbw, ubw), *self.multipliers(lam_g0))
         objective_tolerance = tolerance if objective_tolerance is None else objective_tolerance
-        lam_gaps, lam_rows = self.multipliers(lam_g0)
-        penalty, merits = 10.0, []
-        qp_time = eval_time = 0.0
-        step_norm, message, converged = np.inf, "maximum iterations", False
-        f = max_violation = np.inf
-        iteration, lin, moved = 0, None, 0.0
+        message, converged, iteration = "maximum iterations", False, 0
         first_qp = len(self.trace)
         for iteration in range(1, max_iter + 1):
-            started = time.perf_counter()
-            if lin is None:
-                reuse = hessian if hessian is not None and len(hessian) == pin.active else None
-            else:
-                reuse = lin.stage_hessian if moved < reuse_step else None
-            moved = moved if reuse is not None else 0.0
-            lin = linearize(self.stages, w, pin, lam_gaps, lam_rows, hessian=reuse)
-            eval_time += time.perf_counter() - started
-            infeasibility, violation = lin.violations(self.slack_max)
-            f, max_violation = lin.f, violation
-            started = time.perf_counter()
-            solution = self._solve_qp(lin, w, pin)
-            qp_time += time.perf_counter() - started
-            if solution is None:
+            if not self._iterate(state, pin, iteration, hessian, reuse_step, line_search):
                 message = "QP failed even with a convexified Hessian"
                 break
-            step, gaps_qp, rows_qp, clipped = solution
-            step_norm = float(np.max(np.abs(step)))
-            if line_search:
-                z = stage_steps(step)
-                curvature = (
-                    _curvature(z, clipped)
-                    if clipped is not None
-                    else lin.curvature(z, pin.node, options.regularization)
-                )
-                penalty = _updated_penalty(penalty, z, lin, curvature, infeasibility)
-                alpha, w, (f, _, max_violation) = self._line_search(
-                    w, step, pin, lin, penalty, infeasibility, merits
-                )
-            else:
-                alpha, w = 1.0, pin.stepped(w, step, 1.0)
-                f, _, max_violation = merit_terms(self.stages, w, pin, self.slack_max)
-            log.debug(
-                "sqp %2d: f %.8g, violation %.2e, |step| %.2e, alpha %.3g, qp iterations %s",
-                iteration,
-                lin.f,
-                violation,
-                step_norm,
-                alpha,
-                self.last_qp_iterations,
-            )
-            moved += alpha * step_norm
-            if options.hot_start and alpha == 1.0 and clipped is None:
-                self._hot[pin.active, pin.node] = w
-            m = pin.active
-            lam_gaps[:m] += alpha * (gaps_qp - lam_gaps[:m])
-            lam_rows += alpha * (rows_qp - lam_rows)
-            if max_violation < tolerance and abs(f - lin.f) <= objective_tolerance * max(
-                1.0, abs(f)
-            ):
+            if state.settled(tolerance, objective_tolerance):
                 converged, message = True, f"converged in {iteration} iterations"
                 break
         return SqpResult(
-            w=w,
-            lam_g=np.concatenate([lam_gaps.ravel(), lam_rows]),
-            objective=f,
+            w=state.w,
+            lam_g=np.concatenate([state.lam_gaps.ravel(), state.lam_rows]),
+            objective=state.f,
             iterations=iteration,
             converged=converged,
-            max_violation=max_violation,
-            step_norm=step_norm,
-            qp_time_s=qp_time,
-            eval_time_s=eval_time,
+            max_violation=state.max_violation,
+            step_norm=state.step_norm,
+            qp_time_s=state.qp_time_s,
+            eval_time_s=state.eval_time_s,
             message=message,
             qp_iterations=sum(int(its or 0) for _, its, _ in self.trace[first_qp:]),
-            hessian=None if lin is None else lin.stage_hessian,
+            hessian=None if state.lin is None else state.lin.stage_hessian,
         )
+
+    def _iterate(
+        self, state: _Iterate, pin: Pinned, iteration: int, hessian, reuse_step, line_search
+    ) -> bool:
+        """Iteration ``iteration`` of :meth:`solve` (and its arguments) on ``state``: linearize,
+        solve the QP, step, and move the multipliers toward the QP's by the step's fraction α.
+
+        Returns
+        -------
+        bool
+            False if the QP failed (``state`` then linearized anew, its iterate unmoved).
+        """
+        started = time.perf_counter()
+        lin = state.lin = self._linearized(state, pin, hessian, reuse_step)
+        state.eval_time_s += time.perf_counter() - started
+        infeasibility, violation = lin.violations(self.slack_max)
+        state.f, state.max_violation = lin.f, violation
+        started = time.perf_counter()
+        solution = self._solve_qp(lin, state.w, pin)
+        state.qp_time_s += time.perf_counter() - started
+        if solution is None:
+            return False
+        step, gaps_qp, rows_qp, clipped = solution
+        state.step_norm = float(np.max(np.abs(step)))
+        if line_search:
+            alpha = self._merit_step(state, step, pin, lin, clipped, infeasibility)
+        else:
+            alpha, state.w = 1.0, pin.stepped(state.w, step, 1.0)
+            terms = merit_terms(self.stages, state.w, pin, self.slack_max)
+            state.f, _, state.max_violation = terms
+        log.debug(
+            "sqp %2d: f %.8g, violation %.2e, |step| %.2e, alpha %.3g, qp iterations %s",
+            iteration,
+            lin.f,
+            violation,
+            state.step_norm,
+            alpha,
+            self.last_qp_iterations,
+        )
+        state.moved += alpha * state.step_norm
+        if self.options.hot_start and alpha == 1.0 and clipped is None:
+            self._hot[pin.active, pin.node] = state.w
+        m = pin.active
+        state.lam_gaps[:m] += alpha * (gaps_qp - state.lam_gaps[:m])
+        state.lam_rows += alpha * (rows_qp - state.lam_rows)
+        return True
+
+    def _linearized(self, state: _Iterate, pin: Pinned, hessian, reuse_step) -> Linearization:
+        """The linearization at ``state``'s iterate, reusing stage Hessian blocks: first
+        ``hessian`` if it covers the active horizon, then the last linearization's while the
+        iterate has moved less than ``reuse_step`` (Σ α·max|step|) since their evaluation."""
+        if state.lin is None:
+            reuse = hessian if hessian is not None and len(hessian) == pin.active else None
+        else:
+            reuse = state.lin.stage_hessian if state.moved < reuse_step else None
+        state.moved = state.moved if reuse is not None else 0.0
+        return linearize(self.stages, state.w, pin, state.lam_gaps, state.lam_rows, hessian=reuse)
+
+    def _merit_step(
+        self, state: _Iterate, step, pin: Pinned, lin: Linearization, clipped, infeasibility
+    ) -> float:
+        """Raise the ℓ1 merit's penalty so ``step`` descends on it (curvature of the ``clipped``
+        blocks if the QP had them), then move ``state``'s iterate, objective and violation to
+        the line search's point: α."""
+        z = stage_steps(step)
+        curvature = (
+            _curvature(z, clipped)
+            if clipped is not None
+            else lin.curvature(z, pin.node, self.options.regularization)
+        )
+        state.penalty = _updated_penalty(state.penalty, z, lin, curvature, infeasibility)
+        alpha, state.w, (state.f, _, state.max_violation) = self._line_search(
+            state.w, step, pin, lin, state.penalty, infeasibility, state.merits
+        )
+        return alpha
 
     def _line_search(self, w, step, pin, lin, penalty, infeasibility, history: list[float]):
         """Backtracking on the ℓ1 merit f + ρ‖c‖₁, non-monotone over recent iterations:

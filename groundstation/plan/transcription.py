@@ -37,7 +37,8 @@ import numpy as np
 
 from groundstation.model.dynamics import HookedQuadrotor, rk4
 from groundstation.model.params import AerialManipulator
-from groundstation.plan.problem import GraspProblem, GraspTask, cup_position, torque_limits
+from groundstation.plan.problem import GraspProblem, GraspTask, cup_position
+from groundstation.plan.torque_bounds import torque_limits
 
 NX = 17
 NU = 5
