@@ -51,14 +51,14 @@ from groundstation.mission.safety import SafetyInputs, SafetyMonitor
 from groundstation.mission.ugv_shadow import UgvShadow
 from groundstation.mission.watch import PlanWatch
 from groundstation.model.dynamics import HookedQuadrotor
-from groundstation.pipeline import PlanOutcome
+from groundstation.plan_jobs import PlanOutcome
 from groundstation.scenario import mission_path
 from groundstation.worker import start_worker, stop_worker
 
 logger = logging.getLogger(__name__)
 
 WorkerFactory = Callable[..., tuple[ProcessPoolExecutor | None, Future]]
-"""(mission, compile_functions[, niceness]) → the planning worker's executor and the future
+"""(mission, compile_functions) → the planning worker's executor and the future
 of its build time (:func:`~groundstation.worker.start_worker`)."""
 
 SUPERVISE_PERIOD = 0.05
@@ -356,12 +356,7 @@ class Station(PlanWatch, StationCommands):
     def launch_worker(self) -> asyncio.Future:
         """Start the planning worker; the future of its planner's build time [s]."""
         options = self.options
-        if self._start_worker is start_worker:
-            self._executor, built = start_worker(
-                options.mission, options.compile_functions, options.worker_niceness
-            )
-        else:
-            self._executor, built = self._start_worker(options.mission, options.compile_functions)
+        self._executor, built = self._start_worker(options.mission, options.compile_functions)
         return asyncio.wrap_future(built)
 
     def stop_worker(self) -> None:

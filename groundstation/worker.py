@@ -16,23 +16,22 @@ from concurrent.futures import Future, ProcessPoolExecutor
 
 from groundstation.config.mission_file import Mission
 from groundstation.errors import HookgraspError
-from groundstation.pipeline import PipelineWorker, PlanJob, PlanOutcome, TailOutcome
+from groundstation.pipeline import PipelineWorker
+from groundstation.plan_jobs import PlanJob, PlanOutcome, TailOutcome
 from groundstation.stages import PipelineError
 
 _worker: PipelineWorker | None = None
 """The worker of this process (:func:`init_worker`); one per worker process."""
 
 
-def init_worker(mission: Mission, compile_functions: bool = True, niceness: int = 0) -> None:
+def init_worker(mission: Mission, compile_functions: bool = True) -> None:
     """Build this process's :class:`PipelineWorker` (a ``ProcessPoolExecutor`` initializer).
 
-    The process lowers its scheduling priority by ``niceness`` first (0: not at all), so
-    that on a busy machine the real-time processes (the station's loop, a simulated world)
-    can come first; on a machine shared with other work that starves the planner.
+    It runs at the station's own priority: lowered (niceness 10 beside the simulated world),
+    it got so small a share of a core beside another CPU-bound process that replans took
+    1–4 s instead of about 0.3 s.
     """
     global _worker
-    if niceness and hasattr(os, "nice"):
-        os.nice(niceness)
     _worker = PipelineWorker(mission, compile_functions)
 
 
@@ -95,7 +94,7 @@ def _single_threaded_numerics():
 
 
 def start_worker(
-    mission: Mission, compile_functions: bool = True, niceness: int = 0
+    mission: Mission, compile_functions: bool = True
 ) -> tuple[ProcessPoolExecutor, Future]:
     """A one-process pool whose process holds a :class:`PipelineWorker` of ``mission``.
 
@@ -107,7 +106,7 @@ def start_worker(
         1,
         mp_context=multiprocessing.get_context("spawn"),
         initializer=init_worker,
-        initargs=(mission, compile_functions, niceness),
+        initargs=(mission, compile_functions),
     )
     with _single_threaded_numerics():  # the process is spawned inside the first submit
         built = executor.submit(warm_up)

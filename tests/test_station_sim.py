@@ -9,7 +9,6 @@ import asyncio
 
 import pytest
 
-from groundstation.cli.launcher import SIM_WORKER_NICENESS
 from groundstation.config.mission_file import default_mission, load_mission, shipped_missions
 from groundstation.mission.options import StationOptions
 from groundstation.mission.timing import MissionTiming
@@ -38,7 +37,6 @@ def fly_sim(
             news_address=("127.0.0.1", news),
             link_options=link_options,
             timing=timing or MissionTiming(),
-            worker_niceness=SIM_WORKER_NICENESS,
             status=lambda line: print(line, flush=True),
         )
 

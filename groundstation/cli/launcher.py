@@ -37,9 +37,6 @@ from groundstation.sim_process import mavlink_port, sim_bridge, sim_link
 from groundstation.station import run_mission
 from logs import world_log_path
 
-SIM_WORKER_NICENESS = 10
-"""With --sim the planner's worker yields the cores to the simulated hardware, which must keep
-real time (on hardware the drone and the mocap do not share the station's cores)."""
 NO_LOG = Path(os.devnull)
 """The log path of a dry run, which keeps no log (:mod:`groundstation.cli.dry_run`)."""
 
@@ -232,7 +229,6 @@ def fly(args, mission: Mission, mission_file: Path | None, dry_run: bool = False
                     radio_blackout_s=sum(duration for _, duration in _blackouts(args)),
                     mocap_dropout_s=dropout_seconds(args),
                     seed=args.seed,
-                    worker_niceness=SIM_WORKER_NICENESS,
                     rerun=args.rerun,
                     status=_status_line,
                     guidance=GuidanceSettings(window_s=args.guidance_window),

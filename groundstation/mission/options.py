@@ -80,8 +80,6 @@ class StationOptions:
         Extra options of the drone link's ``connect``.
     compile_functions
         Compile the planner's CasADi functions to C (faster solves, slower start).
-    worker_niceness
-        How much the planning worker lowers its scheduling priority (Unix ``nice``).
     status
         Called with a one-line status about twice a second (the CLI's live status line).
     """
@@ -117,7 +115,6 @@ class StationOptions:
     landed_height_m: float = 0.25
     link_options: Mapping[str, object] = field(default_factory=dict)
     compile_functions: bool = True
-    worker_niceness: int = 0
     status: Callable[[str], None] | None = None
 
     def __post_init__(self) -> None:
