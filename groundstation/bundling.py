@@ -42,6 +42,8 @@ GRASP_CLEARANCE_S = 1.0
 switch stays out of the grasp's way."""
 SHORTEST_TAIL_S = 1.0
 """A plan that would leave a tail shorter than this [s] is flown whole."""
+REFERENCE_TOLERANCE = 3e-2
+"""The reference splines' relative fitting tolerance (:func:`bundle_stage`)."""
 _EPS = 1e-9
 
 
@@ -69,7 +71,7 @@ def bundle_stage(
     window: tuple[float, float] | None = None,
     carried_shift: tuple[float, float, float] = (0.0, 0.0, 0.0),
     samples_per_segment: int = 351,
-    reference_tolerance: float = 1e-2,
+    reference_tolerance: float = REFERENCE_TOLERANCE,
     gain_tolerance: float = 2e-2,
 ) -> tuple[Bundle, bytes]:
     """The bundle flying ``window`` (default: all) of ``reference`` with ``schedule`` (None:
@@ -79,8 +81,12 @@ def bundle_stage(
     ``window[0]`` [s, plan time] into the plan; ``carried_shift`` [m] is the flying plan's
     shift that its reference includes (:class:`~drivers.protocol.bundle.Bundle`). The
     tolerances are the splines' relative fitting tolerances (:mod:`drivers.protocol.gains`):
-    on a 16.5 s plan 1e-2 and 2e-2 keep the reference within about 0.1 mm and K(t) within
-    about 3 % of its largest entry, at less than half the bytes of the drivers' defaults.
+    the reference's positions, velocities, attitude and rod angles stay within the drivers'
+    absolute ceilings (0.2 mm, 0.5 mrad: the hook point within about half a millimetre),
+    its rates and inputs within 3 % of their largest sample, K(t) within about 3 % of its
+    largest entry. A replan's head across the grasp then takes 2.0–2.8 KB instead of
+    2.3–3.3 KB with 1e-2, and the class campaign (lockstep, seed 1000) grasps as often
+    (91/100 either way, 6 runs won and 6 lost).
     """
     begin, end = (reference.start_time, reference.end_time) if window is None else window
     if not reference.start_time - _EPS <= begin < end <= reference.end_time + _EPS:

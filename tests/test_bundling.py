@@ -11,6 +11,7 @@ from drivers.protocol.bundle import decode_bundle, gains_at, load_mass_at, refer
 from groundstation.bundling import (
     GRASP_CLEARANCE_S,
     HEAD_S,
+    REFERENCE_TOLERANCE,
     SHORTEST_HEAD_S,
     SHORTEST_TAIL_S,
     TAIL_BEFORE_GRASP_S,
@@ -73,8 +74,9 @@ def test_head_and_tail_fly_what_the_whole_bundle_flies(flight):
         part, local = (head, t) if t < offset else (tail, t - offset)
         x_part, u_part = reference_at(part, local)
         x_whole, u_whole = reference_at(whole, t)
-        assert np.all(np.abs(x_part - x_whole) <= 0.01 * scale_x + 2e-4), t
-        assert np.allclose(u_part, u_whole, rtol=0.02, atol=0.02), t
+        # each within the fitting tolerance of the plan, so within twice it of each other
+        assert np.all(np.abs(x_part - x_whole) <= 2 * REFERENCE_TOLERANCE * scale_x + 2e-4), t
+        assert np.allclose(u_part, u_whole, rtol=2 * REFERENCE_TOLERANCE, atol=0.02), t
         assert np.abs(gains_at(part, local) - gains_at(whole, t)).max() < 0.05 * scale_k, t
         assert load_mass_at(part, local) == load_mass_at(whole, t), t
 

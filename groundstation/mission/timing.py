@@ -27,7 +27,7 @@ class MissionTiming:
         A replan switches in at least this long after it is requested [s]; longer if the
         last such replan took more than 80 % of it. Its head flies borrowed gains
         (:mod:`groundstation.bundling`), so this covers predict, plan, the reference, the
-        head's encoding and its upload (1.4–3.2 KB) ...
+        head's encoding and its upload (1.1–2.8 KB) ...
     replan_lead_far_s
         ... except a replan switching in :data:`~groundstation.plan.options.RECHOOSE_LEAD_S`
         or more before the grasp [s]: it
