@@ -114,20 +114,6 @@ class LinkStatistics:
         return 0.0 if math.isnan(self.latency) else self.latency / 2000
 
 
-def check_exposure_time(exposure_time: float | None) -> float | None:
-    """``exposure_time`` [s] of :meth:`DroneLink.send_pose` as a float (None stays None), or
-    :class:`InputError` if it is not a finite number."""
-    if exposure_time is None:
-        return None
-    try:
-        value = float(exposure_time)
-    except (TypeError, ValueError):
-        value = math.nan
-    if isinstance(exposure_time, bool) or not math.isfinite(value):
-        raise InputError(f"pose: expected a finite exposure time [s], got {exposure_time!r}")
-    return value
-
-
 class DroneLink(abc.ABC):
     """A connection to one drone (module docstring for the shape)."""
 
@@ -171,7 +157,7 @@ class DroneLink(abc.ABC):
         mid-exposure (:attr:`drivers.natnet.MocapFrame.exposure_time`); None means now. A
         link whose wire carries a stamp sends it (one in the future counts as now); a
         non-finite one raises :class:`~drivers.errors.InputError`
-        (:func:`check_exposure_time`).
+        (:func:`drivers.link_base.check_pose`).
         """
 
     async def goto(self, position: np.ndarray, yaw: float, duration: float) -> None:

@@ -25,8 +25,12 @@ from drivers.link import DroneLink, LinkStatistics, Telemetry
 from drivers.upload import SlotUploads
 
 
-def check_pose(position, quaternion) -> tuple[np.ndarray, np.ndarray]:
-    """``position`` (3,) [m] and ``quaternion`` (4,) as float arrays, or :class:`InputError`."""
+def check_pose(
+    position, quaternion, exposure_time: float | None = None
+) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """``position`` (3,) [m] and ``quaternion`` (4,) as float arrays and ``exposure_time``
+    [s] as a float (None stays None), or :class:`InputError` (a wrong shape, an exposure
+    time that is not a finite number)."""
     position = np.asarray(position, dtype=float)
     quaternion = np.asarray(quaternion, dtype=float)
     if position.shape != (3,) or quaternion.shape != (4,):
@@ -34,7 +38,15 @@ def check_pose(position, quaternion) -> tuple[np.ndarray, np.ndarray]:
             f"pose: expected position (3,) and quaternion (4,), got {position.shape} "
             f"and {quaternion.shape}"
         )
-    return position, quaternion
+    if exposure_time is None:
+        return position, quaternion, None
+    try:
+        value = float(exposure_time)
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(exposure_time, bool) or not math.isfinite(value):
+        raise InputError(f"pose: expected a finite exposure time [s], got {exposure_time!r}")
+    return position, quaternion, value
 
 
 class TelemetryFanout:

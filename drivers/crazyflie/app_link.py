@@ -39,7 +39,7 @@ from drivers.crazyflie.commands import (
 )
 from drivers.crazyflie.sender import app_packet, crtp_packet
 from drivers.errors import InputError, LinkError, ProtocolError, StartRefusedError
-from drivers.link import PoseName, UploadReport, check_exposure_time
+from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.protocol.bundle import FORMAT_VERSION as BUNDLE_FORMAT
 from drivers.protocol.chunking import CRTP_FRAMING
@@ -258,8 +258,7 @@ class CrtpAppLink(LinkBase):
         :class:`InputError`) but not carried: the CRTP external-pose packet (and the rod-pose
         packet) has no time field, and the Crazyflie firmware takes a pose as of its arrival.
         """
-        position, quaternion = check_pose(position, quaternion)
-        check_exposure_time(exposure_time)
+        position, quaternion, _ = check_pose(position, quaternion, exposure_time)
         if name == "drone":
             data = encode_external_pose(position, quaternion)
             packet = crtp_packet(CRTPPort.LOCALIZATION, EXTERNAL_POSE_CHANNEL, data)

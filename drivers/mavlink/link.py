@@ -48,7 +48,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from drivers.clock import keep_synchronised, quickest_exchange
 from drivers.errors import InputError, LinkError, StartRefusedError
-from drivers.link import PoseName, UploadReport, check_exposure_time
+from drivers.link import PoseName, UploadReport
 from drivers.link_base import LinkBase, check_pose
 from drivers.mavlink.address import MavlinkUrlError, parse_mavlink_url
 from drivers.mavlink.commands import CommandChannel, start_refusal
@@ -473,8 +473,7 @@ class MavlinkLink(LinkBase):
         clamped to now. It goes on the vehicle clock once synchronised, the station clock
         before. A non-finite ``exposure_time`` raises :class:`InputError`.
         """
-        position, quaternion = check_pose(position, quaternion)
-        exposure_time = check_exposure_time(exposure_time)
+        position, quaternion, exposure_time = check_pose(position, quaternion, exposure_time)
         if self._closed or self._port is None or self._target is None:
             return
         now = time.monotonic()
